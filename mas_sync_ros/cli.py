@@ -1,0 +1,145 @@
+"""The ``mas-sync`` command line: simulate, design, scenarios."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .core.errors import ScenarioError
+from .core.gains import design_gains, theorem_quantities, zoh_critical_gain, zoh_gain_cap
+from .core.links import ExponentialLinks, LinkSchedule
+from .core.metrics import write_run
+from .core.scenario import load_scenario, packaged_scenarios
+from .core.simulate import simulate
+
+EXIT_USAGE = 2
+
+
+def _progress(t: float, horizon: float) -> None:
+    print(f'  t = {t:7.2f} / {horizon:g} s', file=sys.stderr, flush=True)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario, args.set or ())
+    schedule = None
+    if args.schedule:
+        schedule = LinkSchedule.load(args.schedule, scenario.topology)
+    sim = scenario.simulation
+    if not args.quiet:
+        print(f'simulating {scenario.name}: {scenario.n_agents} agents, mode={sim.mode}, '
+              f'protocol={scenario.control.protocol}, gain={scenario.control.gain}, '
+              f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
+    result = simulate(scenario, seed=args.seed, schedule=schedule,
+                      progress=None if args.quiet else _progress)
+    summary = write_run(result, args.out)
+    keys = ('final_max_error', 'final_max_relative_error', 'max_error_at',
+            'mean_unreachable_agents', 'diverged', 'wall_time_s')
+    print(json.dumps({k: summary[k] for k in keys}, indent=1))
+    print(f'wrote {Path(args.out) / "summary.json"}', file=sys.stderr)
+    return 0
+
+
+def _fmt(mat: np.ndarray) -> str:
+    return np.array2string(np.atleast_2d(mat), precision=5, suppress_small=False,
+                           max_line_width=110)
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario, args.set or ())
+    design = design_gains(sc.plant, k_star=sc.control.k_star)
+    plant = sc.plant
+    acl = design.closed_loop(plant.A, plant.B)
+    print(f'scenario {sc.name}: plant {plant.name} (n={plant.n}, m={plant.m}), '
+          f'{sc.n_agents} agents, {sc.topology.n_arcs} arcs, pins {sc.topology.pins.tolist()}')
+    print(f'k* = {design.k_star:g}')
+    print('K (A - k* B K Hurwitz) =\n' + _fmt(design.K))
+    print('eig(A - k* B K) =', np.round(np.linalg.eigvals(acl), 5))
+    print('P (sym(P (A - k* B K)) = -k* I) =\n' + _fmt(design.P))
+    print(f'  eig(P) = {np.round(np.linalg.eigvalsh(design.P), 5)}, '
+          f'Lyapunov residual = {design.lyapunov_residual(plant.A, plant.B):.2e}')
+    print('calK = K K^T B^T P =\n' + _fmt(design.calK))
+    h = sc.simulation.control_period
+    g_crit = zoh_critical_gain(plant, design, h)
+    print(f'ZOH critical scalar gain at h = {h:g} s: {g_crit:.5g}')
+    if np.isfinite(g_crit):
+        cap = zoh_gain_cap(sc.topology, g_crit)
+        print(f'  automatic gain cap per agent: min {cap.min():.4g}, max {cap.max():.4g}')
+    links = sc.links
+    if isinstance(links, ExponentialLinks):
+        lam, mu = links.failure_rate, links.repair_rate
+    else:
+        lam, mu = 1.0, 1.0
+        print('(links are not exponential: m_c below uses lambda = mu = 1 for illustration)')
+    tq = theorem_quantities(plant, sc.topology, design, sc.control.kappa, lam, mu)
+    print(f'Theta (Lemma 1, scaled so sym(Theta H) > k* I): diag = {np.round(tq.theta, 4)}')
+    print(f'  min eig sym(Theta H) = {tq.sym_theta_h_min_eig:.4g}; |eig H| in '
+          f'[{tq.h_min_abs_eig:.4g}, {tq.h_max_abs_eig:.4g}]')
+    rho = 'none (f is not globally Lipschitz; taken as 0)' if tq.rho is None else f'{tq.rho:g}'
+    print(f'Lipschitz constant rho: {rho}')
+    print(f'Theorem 1 with kappa = {sc.control.kappa:g} on the healthy graph:')
+    print(f'  Lyapunov bound V1\' <= c |xi|^2, c = {tq.lyapunov_bound:.5g}')
+    print(f'  guaranteed convergence rate wp_star = {tq.convergence_rate:.5g} 1/s '
+          f'(paper\'s printed expression (rela): {tq.paper_rate_printed:.5g})')
+    print(f'Theorem 2: divergence rate wp_diamond = lmax(sym A)/2 + rho = '
+          f'{tq.divergence_rate:.5g} 1/s')
+    print(f'  m_c = (mu/(lambda+mu))^N = {tq.m_c_paper:.4g}; required wp_star > '
+          f'{(1 - tq.m_c_paper) / tq.m_c_paper * tq.divergence_rate:.4g}: '
+          f'{"holds" if tq.condition_paper else "does NOT hold"}')
+    print(f'  with the healthy graph depth {tq.depth} instead of N: m_c = {tq.m_c_depth:.4g}; '
+          f'required wp_star > {(1 - tq.m_c_depth) / tq.m_c_depth * tq.divergence_rate:.4g}: '
+          f'{"holds" if tq.condition_depth else "does NOT hold"}')
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    for name in packaged_scenarios():
+        sc = load_scenario(name)
+        print(f'{name:28s} {sc.n_agents:3d} agents  plant={sc.plant.name:12s} '
+              f'links={type(sc.links).__name__}')
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='mas-sync', description='Multi-agent synchronization under failing links with '
+        'the network transformation mapping: centralized simulation and gain design.')
+    sub = parser.add_subparsers(dest='command', required=True)
+    p = sub.add_parser('simulate', help='run the centralized simulator')
+    p.add_argument('scenario', help='packaged scenario name or YAML path')
+    p.add_argument('--seed', type=int, default=1, help='seed of links and initial states')
+    p.add_argument('--set', action='append', metavar='KEY=VALUE',
+                   help='override a scenario key (mode, protocol, gain, control_period, '
+                   'horizon, ... or a dotted key such as links.failure_rate)')
+    p.add_argument('--schedule', help='replay this links.json instead of drawing links')
+    p.add_argument('--out', required=True, help='run directory to write')
+    p.add_argument('--quiet', action='store_true', help='no progress output')
+    p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser('design', help='print the gain design and Theorem 1-2 quantities')
+    p.add_argument('scenario')
+    p.add_argument('--set', action='append', metavar='KEY=VALUE')
+    p.set_defaults(func=cmd_design)
+    p = sub.add_parser('scenarios', help='list the packaged scenarios')
+    p.set_defaults(func=cmd_scenarios)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``mas-sync``."""
+    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f'mas-sync: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print('mas-sync: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""Gain design of Theorems 1-3, the sufficient condition's quantities, and the ZOH gain limit.
+
+``K`` is an LQR gain scaled so that ``A - k* B K`` is Hurwitz; ``P`` solves
+``P (A - k* B K) + (A - k* B K)^T P = -k* I``; the coupling matrix is
+``calK = K K^T B^T P`` (an ``m x n`` matrix, so ``u = kappa calK xi`` is an input).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import scipy.linalg as sla
+
+from .graph import Topology, laplacian_matrices, mapped_weights, theta_for, union_depth
+from .plants import Plant
+
+#: Default design constant ``k*`` (``kappa_*`` of Theorem 1, ``gamma_*`` of Theorem 3, > 1).
+DEFAULT_K_STAR = 2.0
+#: Fraction of the zero-order-hold critical gain that the automatic gain cap allows.
+ZOH_GAIN_MARGIN = 0.5
+#: Search range of the scalar loop gain when looking for the ZOH limit.
+ZOH_GAIN_SEARCH = (1e-4, 1e7)
+ZOH_GAIN_GRID_POINTS = 600
+
+
+@dataclass(frozen=True, eq=False)
+class GainDesign:
+    """Result of :func:`design_gains`.
+
+    Attributes
+    ----------
+    K : ndarray, shape (m, n)
+        ``A - k_star B K`` is Hurwitz.
+    P : ndarray, shape (n, n)
+        Symmetric positive definite solution of the Lyapunov equation.
+    calK : ndarray, shape (m, n)
+        ``K K^T B^T P``.
+    k_star : float
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    calK: np.ndarray
+    k_star: float
+
+    def closed_loop(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """``A - k_star B K``."""
+        return A - self.k_star * B @ self.K
+
+    def lyapunov_residual(self, A: np.ndarray, B: np.ndarray) -> float:
+        """Max-abs residual of ``sym(P (A - k* B K)) + k* I``."""
+        acl = self.closed_loop(A, B)
+        res = self.P @ acl + acl.T @ self.P + self.k_star * np.eye(A.shape[0])
+        return float(np.max(np.abs(res)))
+
+
+def design_gains(plant: Plant, k_star: float = DEFAULT_K_STAR,
+                 q_weight: Optional[np.ndarray] = None,
+                 r_weight: Optional[np.ndarray] = None) -> GainDesign:
+    """Design ``K``, ``P`` and ``calK`` for a plant.
+
+    Parameters
+    ----------
+    plant : Plant
+        Must have ``(A, B)`` stabilizable (controllable by Assumption 1).
+    k_star : float
+        Positive design constant ``k*``.
+    q_weight, r_weight : ndarray, optional
+        LQR weights (identity by default).
+
+    Raises
+    ------
+    ValueError
+        If ``k_star <= 0`` or the Riccati equation has no stabilizing solution.
+    """
+    if not k_star > 0:
+        raise ValueError(f'k_star must be positive, got {k_star}')
+    A, B = plant.A, plant.B
+    q = np.eye(plant.n) if q_weight is None else np.asarray(q_weight, dtype=float)
+    r = np.eye(plant.m) if r_weight is None else np.asarray(r_weight, dtype=float)
+    try:
+        x = sla.solve_continuous_are(A, B, q, r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(f'LQR design failed for plant {plant.name!r}: {exc}') from None
+    k_lqr = np.linalg.solve(r, B.T @ x)
+    K = k_lqr / k_star
+    acl = A - k_star * B @ K
+    P = sla.solve_continuous_lyapunov(acl.T, -k_star * np.eye(plant.n))
+    P = 0.5 * (P + P.T)
+    calK = K @ K.T @ B.T @ P
+    return GainDesign(K=K, P=P, calK=calK, k_star=float(k_star))
+
+
+def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float):
+    """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)``."""
+    n, m = B.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = A
+    aug[:n, n:] = B
+    ex = sla.expm(aug * h)
+    return ex[:n, :n], ex[:n, n:]
+
+
+def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -> float:
+    """Largest scalar gain ``g`` for which ``x+ = (Ad - g Bd calK) x`` is stable.
+
+    This is the loop of one agent whose coupling ``g = (gain) x (eigenvalue of H)`` is applied
+    with a zero-order hold of period ``control_period``; beyond ``g_crit`` the sampled loop
+    diverges although the continuous one would converge.  Returns ``inf`` if no upper limit
+    is found in the search range.
+
+    Raises
+    ------
+    ValueError
+        If no gain in the search range stabilizes the sampled loop.
+    """
+    ad, bd = zoh_matrices(plant.A, plant.B, control_period)
+    bk = bd @ design.calK
+
+    def radius(g: float) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(ad - g * bk))))
+
+    grid = np.geomspace(*ZOH_GAIN_SEARCH, ZOH_GAIN_GRID_POINTS)
+    stable = np.array([radius(g) < 1.0 for g in grid])
+    if not stable.any():
+        raise ValueError('no coupling gain stabilizes the sampled loop at this control period')
+    first = int(np.argmax(stable))
+    after = np.nonzero(~stable[first:])[0]
+    if len(after) == 0:
+        return float('inf')
+    lo, hi = grid[first + after[0] - 1], grid[first + after[0]]
+    for _ in range(60):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if radius(mid) < 1.0 else (lo, mid)
+    return float(lo)
+
+
+def zoh_gain_cap(topology: Topology, g_crit: float,
+                 margin: float = ZOH_GAIN_MARGIN) -> np.ndarray:
+    """Per-agent cap on the total coupling gain for a sampled run, shape (N,).
+
+    By Gershgorin, the eigenvalues of ``H`` seen by agent ``i`` lie in a disc of centre
+    ``d_i + iota_i`` and radius ``d_i``, so ``|lambda| <= 2 d_i + iota_i`` with the healthy
+    in-degree ``d_i``; keeping ``gain x |lambda|`` below ``margin x g_crit`` keeps the
+    sampled loop inside its stability range.  A deviation from the paper, whose laws are
+    continuous-time and uncapped.
+    """
+    bound = 2.0 * topology.in_degree() + topology.pinned().astype(float)
+    bound = np.maximum(bound, 1.0)
+    return margin * g_crit / bound
+
+
+@dataclass(frozen=True)
+class TheoremQuantities:
+    """Quantities of Theorems 1-2 for the healthy graph and a fixed gain ``kappa``."""
+
+    rho: Optional[float]
+    lambda_max_sym_a: float
+    theta: np.ndarray
+    theta_min: float
+    theta_max: float
+    sym_theta_h_min_eig: float
+    h_min_abs_eig: float
+    h_max_abs_eig: float
+    m_c_paper: float
+    m_c_depth: float
+    depth: int
+    lyapunov_bound: float
+    convergence_rate: float
+    paper_rate_printed: float
+    divergence_rate: float
+    condition_paper: bool
+    condition_depth: bool
+
+
+def theorem_quantities(plant: Plant, topology: Topology, design: GainDesign, kappa: float,
+                       failure_rate: float, repair_rate: float,
+                       rho: Optional[float] = None) -> TheoremQuantities:
+    """Evaluate Theorems 1 and 2 on the healthy graph with all gains equal to ``kappa``.
+
+    ``Theta`` is Lemma 1's construction scaled so that ``sym(Theta H) > k* I`` as the proof
+    of Theorem 1 requires.  From eq. (V2) of the proof,
+    ``V1' <= c |xi|^2`` with
+    ``c = k* (-kappa theta_min + theta_max^2) + 2 sqrt(N) rho lmax(P) lmax(H) lmin(H) kappa
+    theta_max``; the guaranteed decay rate of ``V1`` is ``-c / (kappa theta_max lmax(P))``.
+    The paper's printed expression (rela) is reported beside it as printed.  The divergence
+    rate of an isolated agent is ``lmax(sym A) / 2 + rho`` (Theorem 2 with all arcs removed).
+    ``m_c = (mu / (lambda + mu))^N`` is the paper's bound on the fraction of time a path is up;
+    ``m_c_depth`` uses the healthy graph's depth instead of ``N``.
+    """
+    n = topology.n_agents
+    if rho is None:
+        rho = plant.lipschitz
+    rho_val = 0.0 if rho is None else float(rho)
+    live = np.ones(topology.n_arcs, dtype=bool)
+    weights, iota = mapped_weights(topology, live, np.ones(n, dtype=bool), 'ntm')
+    _, _, h_mat = laplacian_matrices(topology, weights, iota)
+    theta = theta_for(h_mat)
+    sym_min = float(np.linalg.eigvalsh(theta @ h_mat + h_mat.T @ theta).min())
+    theta = theta * (1.01 * design.k_star / sym_min)  # sym(Theta H) > k* I
+    sym_min = float(np.linalg.eigvalsh(theta @ h_mat + h_mat.T @ theta).min())
+    th = np.diag(theta)
+    abs_eigs = np.abs(np.linalg.eigvals(h_mat))
+    lp = float(np.linalg.eigvalsh(design.P).max())
+    k_s = design.k_star
+    pert = 2.0 * np.sqrt(n) * rho_val * lp * abs_eigs.max() * abs_eigs.min()
+    c = k_s * (-kappa * th.min() + th.max() ** 2) + pert * kappa * th.max()
+    conv = -c / (kappa * th.max() * lp)
+    printed = (2.0 / (kappa * th.max())) * (-kappa * kappa * th.min() + kappa * th.max() ** 2) \
+        + 2.0 * pert
+    lam_sym = 0.5 * float(np.linalg.eigvalsh(plant.A + plant.A.T).max())
+    div = lam_sym + rho_val
+    p_up = repair_rate / (failure_rate + repair_rate)
+    depth = union_depth(topology)
+    m_c = p_up ** n
+    m_c_depth = p_up ** depth
+    return TheoremQuantities(
+        rho=rho, lambda_max_sym_a=lam_sym, theta=th, theta_min=float(th.min()),
+        theta_max=float(th.max()), sym_theta_h_min_eig=sym_min,
+        h_min_abs_eig=float(abs_eigs.min()), h_max_abs_eig=float(abs_eigs.max()),
+        m_c_paper=m_c, m_c_depth=m_c_depth, depth=depth, lyapunov_bound=float(c),
+        convergence_rate=float(conv), paper_rate_printed=float(printed),
+        divergence_rate=float(div),
+        condition_paper=bool(conv > (1 - m_c) / m_c * div),
+        condition_depth=bool(conv > (1 - m_c_depth) / m_c_depth * div))

@@ -1,0 +1,342 @@
+"""Link up/down processes and the schedules they produce.
+
+A :class:`LinkSchedule` is a value: the topology's arcs, which are up at ``t = 0``, and the
+time-ordered up/down events up to ``known_until``.  It can be saved, loaded and replayed;
+the simulator, the fault-injector node and the followers all read link states from one.
+
+Processes (:class:`ExponentialLinks`, :class:`CyclicLinks`) generate schedules for any
+horizon.  They are *prefix-stable*: the schedule to ``T`` is the start of the schedule to
+any ``T' > T``, because every arc draws from its own random stream
+(``SeedSequence(seed, spawn_key=(stream, arc))``) in time order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import json
+from pathlib import Path
+from typing import Iterator, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from .errors import ScenarioError
+from .graph import has_spanning_tree, Topology
+from .reachability import TIME_TOLERANCE_S
+
+#: Random-stream identifiers under a scenario seed (never change them: they fix results).
+STREAM_INITIAL_BREAKS = 1
+STREAM_ARC_TIMES = 2
+STREAM_INITIAL_STATES = 3
+#: How many random draws of the initially broken set are tried before giving up.
+MAX_INITIAL_BREAK_DRAWS = 10000
+
+
+def stream(seed: int, *key: int) -> np.random.Generator:
+    """Independent generator for ``(seed, key...)``."""
+    return np.random.default_rng(np.random.SeedSequence(entropy=int(seed), spawn_key=key))
+
+
+@dataclass(frozen=True, eq=False)
+class LinkSchedule:
+    """Link states over time.
+
+    Parameters
+    ----------
+    arcs : ndarray of int, shape (E, 2)
+        ``(src, dst)`` of each arc, in the topology's order.
+    initial_up : ndarray of bool, shape (E,)
+    times : ndarray of float, shape (K,)
+        Event times, non-decreasing, [s].
+    arc : ndarray of int, shape (K,)
+        Arc index of each event.
+    up : ndarray of bool, shape (K,)
+        New state of that arc.
+    known_until : float
+        Events are complete up to this time, [s]; later states are not known.
+    """
+
+    arcs: np.ndarray
+    initial_up: np.ndarray
+    times: np.ndarray
+    arc: np.ndarray
+    up: np.ndarray
+    known_until: float
+
+    def __post_init__(self) -> None:
+        times = np.asarray(self.times, dtype=float)
+        if np.any(np.diff(times) < 0):
+            raise ScenarioError('links.events: times must be non-decreasing')
+        if times.size and times[0] < 0:
+            raise ScenarioError('links.events: times must be >= 0')
+        arc = np.asarray(self.arc, dtype=np.int64)
+        n_arcs = np.asarray(self.arcs).reshape(-1, 2).shape[0]
+        if arc.size and (arc.min() < 0 or arc.max() >= n_arcs):
+            raise ScenarioError('links.events: an event names an arc outside the topology')
+        object.__setattr__(self, 'arcs', np.asarray(self.arcs, dtype=np.int64).reshape(-1, 2))
+        object.__setattr__(self, 'initial_up', np.asarray(self.initial_up, dtype=bool))
+        object.__setattr__(self, 'times', times)
+        object.__setattr__(self, 'arc', arc)
+        object.__setattr__(self, 'up', np.asarray(self.up, dtype=bool))
+
+    @property
+    def n_arcs(self) -> int:
+        """Number of arcs."""
+        return self.arcs.shape[0]
+
+    def state_at(self, t: float) -> np.ndarray:
+        """Which arcs are up at time ``t``: all events with time ``<= t`` applied."""
+        live = self.initial_up.copy()
+        k = int(np.searchsorted(self.times, t + TIME_TOLERANCE_S, side='right'))
+        live[self.arc[:k]] = self.up[:k]  # later events overwrite earlier ones
+        return live
+
+    def segments(self, horizon: float) -> Iterator[Tuple[float, float, np.ndarray]]:
+        """Yield ``(t_start, t_end, live)`` over ``[0, horizon]`` with links constant inside."""
+        live = self.initial_up.copy()
+        t0 = 0.0
+        k = 0
+        n_ev = len(self.times)
+        while k < n_ev and self.times[k] <= TIME_TOLERANCE_S:
+            live[self.arc[k]] = self.up[k]
+            k += 1
+        while t0 < horizon:
+            t1 = float(self.times[k]) if k < n_ev else horizon
+            t1 = min(t1, horizon)
+            if t1 > t0:
+                yield t0, t1, live.copy()
+            t0 = t1
+            while k < n_ev and self.times[k] <= t0 + TIME_TOLERANCE_S:
+                live[self.arc[k]] = self.up[k]
+                k += 1
+            if k >= n_ev and t0 >= horizon:
+                break
+
+    def to_dict(self) -> dict:
+        """JSON-ready representation (arcs named by endpoints, so files are readable)."""
+        return {
+            'arcs': self.arcs.tolist(),
+            'initial_up': [bool(v) for v in self.initial_up],
+            'known_until': float(self.known_until),
+            'events': [[float(t), int(self.arcs[a, 0]), int(self.arcs[a, 1]), bool(u)]
+                       for t, a, u in zip(self.times, self.arc, self.up)],
+        }
+
+    def save(self, path: Union[str, Path]) -> None:
+        """Write the schedule as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @staticmethod
+    def from_dict(data: dict, topology: Optional[Topology] = None) -> 'LinkSchedule':
+        """Inverse of :meth:`to_dict`; with a ``topology``, arcs are matched to its order.
+
+        ``initial_up`` may be omitted (all up) and ``known_until`` too (last event time, or
+        infinity for a file of scripted events, whose links then stay as last set).
+        """
+        if not isinstance(data, dict) or 'events' not in data:
+            raise ScenarioError('links: a schedule needs an "events" list')
+        if topology is not None:
+            arcs = topology.arcs
+        else:
+            if 'arcs' not in data:
+                raise ScenarioError('links: a schedule without a topology needs "arcs"')
+            arcs = np.array(data['arcs'], dtype=np.int64).reshape(-1, 2)
+        index = {(int(s), int(d)): k for k, (s, d) in enumerate(arcs)}
+        initial = data.get('initial_up')
+        if initial is None:
+            initial_up = np.ones(len(arcs), dtype=bool)
+        elif isinstance(initial, list) and len(initial) == len(arcs) and 'arcs' in data:
+            file_arcs = [tuple(int(v) for v in a) for a in data['arcs']]
+            initial_up = np.ones(len(arcs), dtype=bool)
+            for a, flag in zip(file_arcs, initial):
+                if a not in index:
+                    raise ScenarioError(f'links.initial_up: arc {a} is not in the topology')
+                initial_up[index[a]] = bool(flag)
+        else:
+            raise ScenarioError('links.initial_up: must list one flag per arc of "arcs"')
+        times, arc_ids, ups = [], [], []
+        for k, ev in enumerate(data['events']):
+            try:
+                t, s, d, u = ev
+                key = (int(s), int(d))
+                t = float(t)
+            except (TypeError, ValueError):
+                raise ScenarioError(
+                    f'links.events[{k}]: must be [time, src, dst, up], got {ev!r}') from None
+            if key not in index:
+                raise ScenarioError(f'links.events[{k}]: arc {key} is not in the topology')
+            if not np.isfinite(t):
+                raise ScenarioError(f'links.events[{k}]: time must be finite')
+            times.append(t)
+            arc_ids.append(index[key])
+            ups.append(bool(u))
+        order = np.argsort(np.asarray(times, dtype=float), kind='stable')
+        known = data.get('known_until', float('inf'))
+        return LinkSchedule(arcs=arcs, initial_up=initial_up,
+                            times=np.asarray(times, dtype=float)[order],
+                            arc=np.asarray(arc_ids, dtype=np.int64)[order],
+                            up=np.asarray(ups, dtype=bool)[order], known_until=float(known))
+
+    @staticmethod
+    def load(path: Union[str, Path], topology: Optional[Topology] = None) -> 'LinkSchedule':
+        """Read a schedule saved by :meth:`save` (or written by hand, JSON or YAML)."""
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ScenarioError(f'links.file: cannot read {path}: {exc.strerror}') from None
+        if path.suffix in ('.yaml', '.yml'):
+            import yaml
+            try:
+                data = yaml.safe_load(text)
+            except yaml.YAMLError as exc:
+                raise ScenarioError(f'links.file: {path} is not valid YAML: {exc}') from None
+        else:
+            try:
+                data = json.loads(text)
+            except json.JSONDecodeError as exc:
+                raise ScenarioError(f'links.file: {path} is not valid JSON: {exc}') from None
+        return LinkSchedule.from_dict(data, topology)
+
+
+@dataclass(frozen=True)
+class ExponentialLinks:
+    """Every arc alternates up/down with exponential up-times and down-times (Assumption 1).
+
+    Parameters
+    ----------
+    failure_rate : float
+        ``lambda``: rate of an up arc failing, [1/s] (mean up-time ``1 / lambda``).
+    repair_rate : float
+        ``mu``: rate of a down arc being repaired, [1/s].
+    initially_broken : int
+        Arcs down at ``t = 0``, drawn at random so that the initial graph has no spanning
+        tree rooted at the leader (paper Sec. 6.1: 10).
+    require_no_spanning_tree : bool
+        Redraw the initially broken arcs until the initial graph has no spanning tree.
+    """
+
+    failure_rate: float
+    repair_rate: float
+    initially_broken: int = 0
+    require_no_spanning_tree: bool = True
+
+    def initial_up(self, topology: Topology, seed: int) -> np.ndarray:
+        """Draw which arcs are up at ``t = 0``."""
+        e = topology.n_arcs
+        k = self.initially_broken
+        if not 0 <= k <= e:
+            raise ScenarioError(f'links.initially_broken: must be in 0..{e}, got {k}')
+        rng = stream(seed, STREAM_INITIAL_BREAKS)
+        for _ in range(MAX_INITIAL_BREAK_DRAWS):
+            up = np.ones(e, dtype=bool)
+            up[rng.choice(e, size=k, replace=False)] = False
+            if not self.require_no_spanning_tree or not has_spanning_tree(topology, up):
+                return up
+        raise ScenarioError(
+            f'links.initially_broken: no draw of {k} broken arcs out of '
+            f'{MAX_INITIAL_BREAK_DRAWS} leaves the graph without a spanning tree; '
+            'break more arcs or set require_no_spanning_tree: false')
+
+    def schedule(self, topology: Topology, seed: int, horizon: float) -> LinkSchedule:
+        """Realize the process on ``[0, horizon]``."""
+        up0 = self.initial_up(topology, seed)
+        times: List[float] = []
+        arcs: List[int] = []
+        ups: List[bool] = []
+        mean_up, mean_down = 1.0 / self.failure_rate, 1.0 / self.repair_rate
+        for a in range(topology.n_arcs):
+            rng = stream(seed, STREAM_ARC_TIMES, a)
+            t, state = 0.0, bool(up0[a])
+            while True:
+                t += rng.exponential(mean_up if state else mean_down)
+                if t > horizon:
+                    break
+                state = not state
+                times.append(t)
+                arcs.append(a)
+                ups.append(state)
+        order = np.argsort(np.asarray(times), kind='stable')
+        return LinkSchedule(arcs=topology.arcs, initial_up=up0,
+                            times=np.asarray(times, dtype=float)[order],
+                            arc=np.asarray(arcs, dtype=np.int64)[order],
+                            up=np.asarray(ups, dtype=bool)[order], known_until=float(horizon))
+
+
+@dataclass(frozen=True, eq=False)
+class CyclicLinks:
+    """A fixed sequence of graphs, each held for ``dwell`` seconds, repeated (Sec. 5.1).
+
+    Parameters
+    ----------
+    graphs : ndarray of bool, shape (G, E)
+        Which arcs of the topology are up in each graph.
+    dwell : float
+        Time each graph is held, [s].
+    """
+
+    graphs: np.ndarray
+    dwell: float
+
+    def initial_up(self, topology: Topology, seed: int) -> np.ndarray:
+        """The first graph's arcs."""
+        return np.asarray(self.graphs[0], dtype=bool).copy()
+
+    def schedule(self, topology: Topology, seed: int, horizon: float) -> LinkSchedule:
+        """Switch events at every multiple of ``dwell`` up to ``horizon``."""
+        graphs = np.asarray(self.graphs, dtype=bool)
+        times: List[float] = []
+        arcs: List[int] = []
+        ups: List[bool] = []
+        prev = graphs[0]
+        m = 1
+        while m * self.dwell <= horizon + TIME_TOLERANCE_S:
+            cur = graphs[m % len(graphs)]
+            for a in np.nonzero(cur != prev)[0]:
+                times.append(m * self.dwell)
+                arcs.append(int(a))
+                ups.append(bool(cur[a]))
+            prev = cur
+            m += 1
+        return LinkSchedule(arcs=topology.arcs, initial_up=graphs[0].copy(),
+                            times=np.asarray(times, dtype=float),
+                            arc=np.asarray(arcs, dtype=np.int64),
+                            up=np.asarray(ups, dtype=bool), known_until=float(horizon))
+
+
+@dataclass(frozen=True, eq=False)
+class ScriptedLinks:
+    """A schedule given in advance (a file of timed events, or a saved run's schedule)."""
+
+    recorded: LinkSchedule
+
+    def initial_up(self, topology: Topology, seed: int) -> np.ndarray:
+        """The recorded initial state."""
+        return self.recorded.initial_up.copy()
+
+    def schedule(self, topology: Topology, seed: int, horizon: float) -> LinkSchedule:
+        """The recorded schedule; an error if it stops before ``horizon``."""
+        if self.recorded.known_until + TIME_TOLERANCE_S < horizon:
+            raise ScenarioError(
+                f'links: the scripted schedule is known until {self.recorded.known_until} s, '
+                f'shorter than the horizon {horizon} s')
+        return self.recorded
+
+
+LinkProcess = Union[ExponentialLinks, CyclicLinks, ScriptedLinks]
+
+
+def graphs_to_masks(topology: Topology, graphs: Sequence[Sequence[Sequence[int]]],
+                    where: str = 'links.graphs') -> np.ndarray:
+    """Convert lists of ``(src, dst)`` arcs into boolean masks over the topology's arcs."""
+    masks = np.zeros((len(graphs), topology.n_arcs), dtype=bool)
+    index = {(int(s), int(d)): k for k, (s, d) in enumerate(topology.arcs)}
+    for g, arcs in enumerate(graphs):
+        for a in arcs:
+            try:
+                key = (int(a[0]), int(a[1]))
+            except (TypeError, ValueError, IndexError):
+                raise ScenarioError(f'{where}[{g}]: {a!r} is not an arc [src, dst]') from None
+            if key not in index:
+                raise ScenarioError(f'{where}[{g}]: arc {key} is not in the topology')
+            masks[g, index[key]] = True
+    return masks

@@ -1,0 +1,345 @@
+"""Agent plants ``x' = A x + f(x) + B u``: the paper's two examples and user-defined ones.
+
+Every function here is vectorized over agents: a state array has shape ``(M, n)`` for ``M``
+agents of state dimension ``n``; a single state ``(n,)`` is accepted too.
+
+Besides ``f`` a plant offers ``f_diff(x0, e) = f(x0 + e) - f(x0)``, the nonlinearity of the
+tracking-error dynamics.  The leader's state is unbounded, so subtracting two evaluations of
+``f`` at huge arguments would bury a small error under rounding; the built-in plants
+implement ``f_diff`` with trigonometric identities that are exact to rounding in ``e``.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass, field
+import importlib
+from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import ScenarioError
+
+StateFunction = Callable[[np.ndarray], np.ndarray]
+DiffFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+#: Names an ``f`` expression in a scenario file may use besides ``x``.
+EXPRESSION_FUNCTIONS: Dict[str, object] = {
+    'sin': np.sin, 'cos': np.cos, 'tan': np.tan, 'exp': np.exp, 'log': np.log,
+    'sqrt': np.sqrt, 'tanh': np.tanh, 'arctan': np.arctan, 'abs': np.abs,
+    'sign': np.sign, 'pi': np.pi, 'minimum': np.minimum, 'maximum': np.maximum,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A nonlinear agent model ``x' = A x + f(x) + B u``.
+
+    Parameters
+    ----------
+    name : str
+        Identifier (used in scenario files and reports).
+    A : ndarray, shape (n, n)
+        System matrix.
+    B : ndarray, shape (n, m)
+        Input matrix.
+    f : callable
+        ``f(x)`` for ``x`` of shape ``(M, n)``, returning ``(M, n)``.
+    state_labels : tuple of str
+        One label per state, with units, e.g. ``'delta [rad]'``.
+    f_diff : callable, optional
+        ``f_diff(x0, e) = f(x0 + e) - f(x0)`` computed without cancellation; by default the
+        plain difference.
+    lipschitz : float, optional
+        A global Lipschitz constant ``rho`` of ``f`` (Assumption 2), if one exists.
+    description : str
+        Free text.
+    """
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    f: StateFunction
+    state_labels: Tuple[str, ...]
+    f_diff: Optional[DiffFunction] = None
+    lipschitz: Optional[float] = None
+    description: str = ''
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        A = np.array(self.A, dtype=float)
+        B = np.array(self.B, dtype=float)
+        if B.ndim == 1:
+            B = B.reshape(-1, 1)
+        if A.ndim != 2 or A.shape[0] != A.shape[1]:
+            raise ScenarioError(f'plant.A: must be a square matrix, got shape {A.shape}')
+        if B.ndim != 2 or B.shape[0] != A.shape[0]:
+            raise ScenarioError(
+                f'plant.B: must have {A.shape[0]} rows (the state dimension), got shape {B.shape}')
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ScenarioError('plant.A / plant.B: entries must be finite numbers')
+        if len(self.state_labels) != A.shape[0]:
+            raise ScenarioError(
+                f'plant.state_labels: need {A.shape[0]} labels, got {len(self.state_labels)}')
+        A.setflags(write=False)
+        B.setflags(write=False)
+        object.__setattr__(self, 'A', A)
+        object.__setattr__(self, 'B', B)
+        object.__setattr__(self, 'state_labels', tuple(self.state_labels))
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Input dimension."""
+        return self.B.shape[1]
+
+    def nonlinearity(self, x: np.ndarray) -> np.ndarray:
+        """Evaluate ``f`` on states of shape ``(M, n)`` or ``(n,)``."""
+        x = np.asarray(x, dtype=float)
+        out = np.asarray(self.f(np.atleast_2d(x)), dtype=float)
+        return out.reshape(x.shape)
+
+    def nonlinearity_diff(self, x0: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """Return ``f(x0 + e) - f(x0)`` for a leader state ``x0 (n,)`` and errors ``e (M, n)``."""
+        e = np.asarray(e, dtype=float)
+        if self.f_diff is not None:
+            return np.asarray(self.f_diff(np.asarray(x0, dtype=float), np.atleast_2d(e)),
+                              dtype=float).reshape(e.shape)
+        return self.nonlinearity(x0 + e) - self.nonlinearity(x0)
+
+    def rhs(self, x: np.ndarray, u: Optional[np.ndarray] = None) -> np.ndarray:
+        """Right-hand side ``A x + f(x) + B u`` (``u`` of shape ``(M, m)`` or None)."""
+        x = np.asarray(x, dtype=float)
+        dx = x @ self.A.T + self.nonlinearity(x)
+        if u is not None:
+            dx = dx + np.asarray(u, dtype=float) @ self.B.T
+        return dx
+
+    def error_rhs(self, x0: np.ndarray, e: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Tracking-error dynamics ``e' = A e + f(x0 + e) - f(x0) + B u``."""
+        return e @ self.A.T + self.nonlinearity_diff(x0, e) + u @ self.B.T
+
+
+def _sin_diff(a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``sin(a + d) - sin(a)`` without cancellation."""
+    return 2.0 * np.cos(a + 0.5 * d) * np.sin(0.5 * d)
+
+
+def _cos_diff(a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``cos(a + d) - cos(a)`` without cancellation."""
+    return -2.0 * np.sin(a + 0.5 * d) * np.sin(0.5 * d)
+
+
+# --- Sec. 6.1: one-link manipulator with an elastic shaft --------------------------------
+
+MANIPULATOR_A = ((0.0, 0.0, 1.0, 0.0),
+                 (0.0, 0.0, 0.0, 1.0),
+                 (-1.13, 1.33, -0.10, 0.0),
+                 (3.33, -5.0, 0.0, 0.28))
+MANIPULATOR_B = ((0.0, 0.0), (1.0, 0.0), (0.0, 0.0), (0.0, 1.0))
+#: Constant external torque in f (the term that makes the reference unbounded), [rad/s^2].
+MANIPULATOR_TORQUE = 0.2
+#: Amplitude of the cosine term of f, [rad/s^2].
+MANIPULATOR_COS_GAIN = 0.5
+
+
+def manipulator() -> Plant:
+    """Return the one-link manipulator of Sec. 6.1.
+
+    ``f(x) = [0, 0, 1/5, cos(x_2 / 2) / 2]``; its Lipschitz constant is 1/4.
+    """
+    def f(x: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(x)
+        out[:, 2] = MANIPULATOR_TORQUE
+        out[:, 3] = MANIPULATOR_COS_GAIN * np.cos(0.5 * x[:, 1])
+        return out
+
+    def f_diff(x0: np.ndarray, e: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(e)
+        out[:, 3] = MANIPULATOR_COS_GAIN * _cos_diff(0.5 * x0[1], 0.5 * e[:, 1])
+        return out
+
+    return Plant(
+        name='manipulator', A=np.array(MANIPULATOR_A), B=np.array(MANIPULATOR_B), f=f,
+        f_diff=f_diff, lipschitz=0.5 * MANIPULATOR_COS_GAIN,  # |d/dq2 cos(q2/2)/2| <= 1/4
+        state_labels=('q1 [rad]', 'q2 [rad]', 'dq1 [rad/s]', 'dq2 [rad/s]'),
+        description='one-link manipulator with elastic shaft (paper Sec. 6.1)')
+
+
+# --- Sec. 6.2: Fieldbus multi-motor system ------------------------------------------------
+
+#: The paper's motor parameters (Sec. 6.2).  D = 4 M.
+MOTOR_PARAMS = {'P_W': 0.815, 'M': 0.0147, 'D': 4 * 0.0147, 'varrho': 6.6,
+                'eta1': 2.0, 'eta2': 2.7, 'eta3': 1.7}
+#: 'equation': A[1, 1] = -D/M, as in the motor's differential equation (the default, see
+#: docs/claims.md for why); 'printed': A[1, 1] = +D/M, as in the paper's printed A.
+MOTOR_DAMPING_CONVENTIONS = ('equation', 'printed')
+
+
+def motor(damping: str = 'equation', **overrides: float) -> Plant:
+    """Return the Fieldbus motor of Sec. 6.2, ``x = (delta, d delta/dt, E_q)``.
+
+    Parameters
+    ----------
+    damping : {'equation', 'printed'}
+        Sign of the damping entry ``A[1, 1]``: ``-D/M`` as in the model's equation
+        ``M delta'' = P_W - D delta' - eta1 E_q sin(delta)`` (default) or ``+D/M`` as in the
+        printed matrix, which adds an unstable mode ``e^{(D/M) t} = e^{4 t}``.
+    **overrides : float
+        Replace any of ``MOTOR_PARAMS``.
+    """
+    if damping not in MOTOR_DAMPING_CONVENTIONS:
+        raise ScenarioError(
+            f'plant.params.damping: {damping!r} is not one of {MOTOR_DAMPING_CONVENTIONS}')
+    unknown = set(overrides) - set(MOTOR_PARAMS)
+    if unknown:
+        raise ScenarioError(f'plant.params: unknown motor parameter(s) {sorted(unknown)}; '
+                            f'known: {sorted(MOTOR_PARAMS)}')
+    p = {**MOTOR_PARAMS, **{k: float(v) for k, v in overrides.items()}}
+    if p['M'] <= 0 or p['varrho'] <= 0:
+        raise ScenarioError('plant.params: M and varrho must be positive')
+    sign = -1.0 if damping == 'equation' else 1.0
+    M, vr, e1, e2, e3 = p['M'], p['varrho'], p['eta1'], p['eta2'], p['eta3']
+    A = np.array([[0.0, 1.0, 0.0],
+                  [0.0, sign * p['D'] / M, e1 / M],
+                  [0.0, 0.0, -e2 / vr]])
+    B = np.array([[0.0], [0.0], [1.0 / vr]])
+
+    def f(x: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(x)
+        out[:, 1] = p['P_W'] / M - e1 / M * x[:, 2] - e1 / M * x[:, 2] * np.sin(x[:, 0])
+        out[:, 2] = e3 / vr * np.cos(x[:, 0])
+        return out
+
+    def f_diff(x0: np.ndarray, e: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(e)
+        # x3 sin x1 evaluated at (x0 + e) minus at x0, split so no large term cancels.
+        d_prod = (e[:, 2] * np.sin(x0[0] + e[:, 0])
+                  + x0[2] * _sin_diff(x0[0], e[:, 0]))
+        out[:, 1] = -e1 / M * e[:, 2] - e1 / M * d_prod
+        out[:, 2] = e3 / vr * _cos_diff(x0[0], e[:, 0])
+        return out
+
+    return Plant(
+        name='motor', A=A, B=B, f=f, f_diff=f_diff, lipschitz=None, params=p,
+        state_labels=('delta [rad]', 'ddelta [rad/s]', 'E_q [p.u.]'),
+        description=f'Fieldbus synchronous motor (paper Sec. 6.2), damping={damping}')
+
+
+BUILTIN_PLANTS: Dict[str, Callable[..., Plant]] = {'manipulator': manipulator, 'motor': motor}
+
+
+# --- user plants ---------------------------------------------------------------------------
+
+def _check_expression(expr: str, where: str) -> None:
+    """Reject anything in an ``f`` expression but arithmetic, ``x[k]`` and known functions."""
+    try:
+        tree = ast.parse(expr, mode='eval')
+    except SyntaxError as exc:
+        raise ScenarioError(f'{where}: cannot parse {expr!r}: {exc.msg}') from None
+    allowed = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Call, ast.Name, ast.Load,
+               ast.Constant, ast.Subscript, ast.operator, ast.unaryop)
+    for node in ast.walk(tree):
+        if not isinstance(node, allowed):
+            raise ScenarioError(
+                f'{where}: {expr!r} uses {type(node).__name__}, which is not allowed '
+                '(only arithmetic, x[k] and ' + ', '.join(sorted(EXPRESSION_FUNCTIONS)) + ')')
+        if isinstance(node, ast.Name) and node.id != 'x' and node.id not in EXPRESSION_FUNCTIONS:
+            raise ScenarioError(f'{where}: unknown name {node.id!r} in {expr!r}')
+        if isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
+            raise ScenarioError(f'{where}: only numeric constants are allowed in {expr!r}')
+
+
+def expression_function(exprs: Sequence[str], n: int, where: str = 'plant.f') -> StateFunction:
+    """Build a vectorized ``f`` from one expression per state, in ``x[0] .. x[n-1]``."""
+    if isinstance(exprs, str) or len(exprs) != n:
+        raise ScenarioError(f'{where}: need a list of {n} expressions (one per state)')
+    codes = []
+    for k, expr in enumerate(exprs):
+        expr = str(expr)
+        _check_expression(expr, f'{where}[{k}]')
+        codes.append(compile(expr, f'<{where}[{k}]>', 'eval'))
+
+    def f(x: np.ndarray) -> np.ndarray:
+        cols = x.T
+        env = {'__builtins__': {}, 'x': cols, **EXPRESSION_FUNCTIONS}
+        out = np.empty_like(x)
+        for k, code in enumerate(codes):
+            out[:, k] = eval(code, env)  # noqa: S307 - AST checked above
+        return out
+
+    # Fail now, not mid-run, if an expression indexes past the state.
+    try:
+        probe = f(np.zeros((1, n)))
+    except IndexError:
+        raise ScenarioError(f'{where}: an expression indexes x beyond x[{n - 1}]') from None
+    except Exception as exc:  # noqa: BLE001 - report any evaluation failure clearly
+        raise ScenarioError(f'{where}: evaluating at x = 0 failed: {exc}') from None
+    if probe.shape != (1, n):
+        raise ScenarioError(f'{where}: expressions must give one value per state')
+    return f
+
+
+def imported_function(ref: str, where: str = 'plant.f') -> StateFunction:
+    """Import ``package.module:function`` as ``f`` (it receives ``x`` of shape ``(M, n)``)."""
+    if not isinstance(ref, str) or ':' not in ref:
+        raise ScenarioError(f'{where}: {ref!r} is not of the form module:function')
+    module_name, func_name = ref.split(':', 1)
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ScenarioError(f'{where}: cannot import module {module_name!r}: {exc}') from None
+    func = getattr(module, func_name, None)
+    if not callable(func):
+        raise ScenarioError(f'{where}: {module_name!r} has no function {func_name!r}')
+    return func
+
+
+def plant_from_spec(spec: object) -> Plant:
+    """Build a plant from a scenario's ``plant`` entry.
+
+    ``spec`` is a built-in name (``'manipulator'``, ``'motor'``), a mapping
+    ``{name: motor, params: {...}}``, or a user plant
+    ``{name, A, B, f, state_labels?, lipschitz?}`` where ``f`` is a list of expressions in
+    ``x[k]`` or a ``module:function`` reference.
+    """
+    if isinstance(spec, str):
+        spec = {'name': spec}
+    if not isinstance(spec, Mapping):
+        raise ScenarioError('plant: must be a plant name or a mapping')
+    name = spec.get('name')
+    if 'A' not in spec:
+        if name not in BUILTIN_PLANTS:
+            raise ScenarioError(f'plant.name: unknown plant {name!r}; built-in plants are '
+                                f'{sorted(BUILTIN_PLANTS)}, or give A, B and f')
+        params = spec.get('params') or {}
+        if not isinstance(params, Mapping):
+            raise ScenarioError('plant.params: must be a mapping')
+        if name == 'manipulator' and params:
+            raise ScenarioError('plant.params: the manipulator takes no parameters')
+        return BUILTIN_PLANTS[name](**params)
+    for key in ('A', 'B', 'f'):
+        if key not in spec:
+            raise ScenarioError(f'plant.{key}: required for a user-defined plant')
+    try:
+        A = np.array(spec['A'], dtype=float)
+        B = np.array(spec['B'], dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError('plant.A / plant.B: must be numeric matrices') from None
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ScenarioError(f'plant.A: must be a square matrix, got shape {A.shape}')
+    n = A.shape[0]
+    f_spec = spec['f']
+    if isinstance(f_spec, str):
+        f = imported_function(f_spec)
+    else:
+        f = expression_function(f_spec, n)
+    labels = spec.get('state_labels') or [f'x{k + 1}' for k in range(n)]
+    lip = spec.get('lipschitz')
+    return Plant(name=str(name or 'user'), A=A, B=B, f=f, state_labels=tuple(labels),
+                 lipschitz=None if lip is None else float(lip),
+                 description=str(spec.get('description', 'user-defined plant')))

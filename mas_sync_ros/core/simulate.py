@@ -1,0 +1,365 @@
+"""Centralized reference simulation of the whole network.
+
+Two modes write one trace format (:mod:`mas_sync_ros.core.trace`).
+
+``continuous``
+    The paper's ideal: the links are piecewise constant between switching instants; on each
+    interval reachability is the exact centralized answer and the closed loop (with the
+    adaptive gain as an ODE state) is integrated with ``solve_ivp`` (LSODA) from one
+    switching instant to the next.
+
+``sampled``
+    What the distributed nodes do, tick by tick.  **The sampled contract** (the ROS nodes
+    reproduce it exactly; a lockstep distributed run is checked against it):
+
+    At tick ``k``, time ``t_k = k h`` (``h`` the control period):
+
+    1. the link state is the schedule's state at ``t_k`` (events at ``t <= t_k`` applied);
+    2. every agent samples its state ``x_i(t_k)``; the leader samples ``x0(t_k)``;
+    3. agent ``i`` announces ``a_i[k] = announce(t_k, pin link up at t_k,
+       {a_j[k-1] : arc j -> i up at t_k})`` (:func:`~mas_sync_ros.core.reachability.announce`;
+       ``a_j[-1]`` is "none"), so reachability advances one hop per tick;
+    4. ``l_i[k]`` is "``a_i[k]`` has a stamp"; ``beta_ij[k] = alpha_ij(t_k) l_i[k] l_j[k]``
+       (``ntm``) or ``alpha_ij(t_k)`` (``plain``); ``iota_i[k]`` = pin link up at ``t_k``;
+    5. ``xi_i[k]`` uses the *tick-k* samples of self, neighbours and leader (time-aligned:
+       a difference of same-time samples has no bias from the reference's motion);
+    6. ``gain_i[k] = kappa_i`` (fixed) or ``min(gamma_i[k] + omega_i[k], cap_i)`` (adaptive);
+       ``u_i[k] = gain_i[k] calK xi_i[k]``;
+    7. ``u_i[k]`` is held over ``[t_k, t_{k+1})``; each plant is integrated with ``substeps``
+       classical RK4 steps; ``gamma_i[k+1] = min(gamma_i[k] + h omega_i[k], cap_i)``.
+
+The simulator integrates the leader ``x0`` and the tracking errors ``e_i = x_i - x0``
+(error dynamics with ``f(x0 + e) - f(x0)`` computed without cancellation), never the
+difference of two huge absolute states.  RK4 stages are linear in the right-hand side, so
+this is the same discretization as integrating each ``x_i`` on its own, as a node does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import time
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .control import advance_gamma, control_input, coupling_error, coupling_gain
+from .gains import design_gains, GainDesign, zoh_critical_gain, zoh_gain_cap
+from .graph import mapped_weights, reachable
+from .integrate import rk4_hold
+from .links import LinkSchedule
+from .reachability import announce, is_reachable, NO_STAMP, ReachabilityConfig
+from .reachability import TIME_TOLERANCE_S, UNREACHABLE_HOPS
+from .scenario import Scenario
+
+ProgressCallback = Callable[[float, float], None]
+#: A run whose tracking error exceeds this norm is stopped and reported as diverged
+#: (well below float64's 1.8e308, so the trace stays finite).
+DIVERGENCE_LIMIT = 1e100
+#: How often the progress callback is called, as a fraction of the horizon.
+PROGRESS_FRACTION = 0.1
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """Recorded trajectories of one run (record times ``t``; agents 1..N in index 0..N-1)."""
+
+    scenario: Scenario
+    seed: int
+    mode: str
+    schedule: LinkSchedule
+    design: GainDesign
+    gain_cap: Optional[np.ndarray]
+    t: np.ndarray
+    x0: np.ndarray
+    e: np.ndarray
+    gain: np.ndarray
+    believed: np.ndarray
+    true: np.ndarray
+    final_gamma: np.ndarray
+    true_reachable_time: np.ndarray
+    believed_reachable_time: np.ndarray
+    false_reachable_time: np.ndarray
+    false_unreachable_time: np.ndarray
+    unreachable_time_integral: float
+    wall_time_s: float
+    zoh_critical_gain: Optional[float] = None
+    extra: Dict[str, object] = field(default_factory=dict)
+
+    @property
+    def error_norm(self) -> np.ndarray:
+        """``|x_i - x0|`` at each record time, shape (R, N)."""
+        return np.linalg.norm(self.e, axis=2)
+
+
+class _Recorder:
+    """Collects samples at record times."""
+
+    def __init__(self) -> None:
+        self.t: List[float] = []
+        self.x0: List[np.ndarray] = []
+        self.e: List[np.ndarray] = []
+        self.gain: List[np.ndarray] = []
+        self.believed: List[np.ndarray] = []
+        self.true: List[np.ndarray] = []
+
+    def add(self, t: float, x0: np.ndarray, e: np.ndarray, gain: np.ndarray,
+            believed: np.ndarray, true: np.ndarray) -> None:
+        self.t.append(t)
+        self.x0.append(np.array(x0, dtype=float))
+        self.e.append(np.array(e, dtype=float))
+        self.gain.append(np.array(gain, dtype=float))
+        self.believed.append(np.array(believed, dtype=bool))
+        self.true.append(np.array(true, dtype=bool))
+
+    def arrays(self) -> Dict[str, np.ndarray]:
+        return {'t': np.array(self.t), 'x0': np.array(self.x0), 'e': np.array(self.e),
+                'gain': np.array(self.gain), 'believed': np.array(self.believed),
+                'true': np.array(self.true)}
+
+
+def resolve_gain_cap(scenario: Scenario, design: GainDesign, mode: str):
+    """The cap on the total coupling gain and the ZOH critical gain it derives from."""
+    cap_cfg = scenario.control.gain_cap
+    g_crit = None
+    if mode == 'sampled':
+        g_crit = zoh_critical_gain(scenario.plant, design, scenario.simulation.control_period)
+    if cap_cfg == 'none' or (cap_cfg == 'auto' and mode == 'continuous'):
+        return None, g_crit
+    if cap_cfg == 'auto':
+        if not np.isfinite(g_crit):
+            return None, g_crit
+        return zoh_gain_cap(scenario.topology, g_crit), g_crit
+    return np.full(scenario.n_agents, float(cap_cfg)), g_crit
+
+
+def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule] = None,
+             progress: Optional[ProgressCallback] = None) -> SimulationResult:
+    """Run a scenario in its configured mode.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    seed : int
+        Seeds the link process and the followers' initial states.
+    schedule : LinkSchedule, optional
+        Replay this schedule instead of drawing one.
+    progress : callable, optional
+        Called as ``progress(t, horizon)`` about every tenth of the horizon.
+    """
+    sim = scenario.simulation
+    if schedule is None:
+        schedule = scenario.link_schedule(seed)
+    elif schedule.known_until + TIME_TOLERANCE_S < sim.horizon:
+        raise ValueError(f'the schedule is known until {schedule.known_until} s only')
+    if schedule.n_arcs != scenario.topology.n_arcs or not np.array_equal(
+            schedule.arcs, scenario.topology.arcs):
+        raise ValueError('the schedule was made for another topology')
+    k_star = scenario.control.k_star
+    design = design_gains(scenario.plant, k_star=k_star)
+    cap, g_crit = resolve_gain_cap(scenario, design, sim.mode)
+    start = time.perf_counter()
+    if sim.mode == 'sampled':
+        result = _simulate_sampled(scenario, seed, schedule, design, cap, progress)
+    else:
+        result = _simulate_continuous(scenario, seed, schedule, design, cap, progress)
+    result.wall_time_s = time.perf_counter() - start
+    result.zoh_critical_gain = g_crit
+    return result
+
+
+def _initial(scenario: Scenario, seed: int):
+    x0 = scenario.initial.leader.copy()
+    xs = scenario.initial.follower_states(scenario.n_agents, seed)
+    return x0, xs - x0[None, :]
+
+
+def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
+                      design: GainDesign, cap: Optional[np.ndarray],
+                      progress: Optional[ProgressCallback]) -> SimulationResult:
+    sim, ctl, topo, plant = scenario.simulation, scenario.control, scenario.topology, \
+        scenario.plant
+    n_agents, h = topo.n_agents, sim.control_period
+    n_ticks = int(round(sim.horizon / h))
+    record_every = int(round(sim.record_period / h))
+    max_age = ReachabilityConfig.for_hops(scenario.max_hops(), h).max_age
+    x0, e = _initial(scenario, seed)
+    gamma = np.full(n_agents, ctl.gamma0)
+    if cap is not None:
+        gamma = np.minimum(gamma, cap)
+    kappa = np.full(n_agents, ctl.kappa)
+    stamps = np.full(n_agents, NO_STAMP)
+    hops = np.full(n_agents, UNREACHABLE_HOPS, dtype=np.int64)
+    leader_arc = topo.is_leader_arc
+    agent_src0 = np.maximum(topo.src, 1) - 1  # leader arcs masked out below
+    dst0 = topo.dst - 1
+    a_t, b_t = plant.A.T, plant.B.T
+    zeros_ref = np.zeros(plant.n)
+
+    # Link cursor: apply events in time order instead of re-deriving the state every tick.
+    live = schedule.initial_up.copy()
+    ev = 0
+    n_ev = len(schedule.times)
+    true_l = None
+    rec = _Recorder()
+    acc_true = np.zeros(n_agents)
+    acc_believed = np.zeros(n_agents)
+    acc_false_pos = np.zeros(n_agents)
+    acc_false_neg = np.zeros(n_agents)
+    unreachable_sum = 0.0
+    next_progress = PROGRESS_FRACTION * sim.horizon
+    diverged_at = None
+
+    for k in range(n_ticks + 1):
+        t = k * h
+        changed = true_l is None
+        while ev < n_ev and schedule.times[ev] <= t + TIME_TOLERANCE_S:
+            live[schedule.arc[ev]] = schedule.up[ev]
+            ev += 1
+            changed = True
+        if changed:
+            true_l = reachable(topo, live)
+            pin_live = np.zeros(n_agents, dtype=bool)
+            pin_live[dst0[live & leader_arc]] = True
+            heard = live & ~leader_arc
+            heard_src, heard_dst = agent_src0[heard], dst0[heard]
+        stamps, hops = announce(t, pin_live, heard_dst, stamps[heard_src], hops[heard_src],
+                                max_age)
+        ell = is_reachable(stamps)
+        weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
+        xi = coupling_error(e, e[agent_src0], dst0, weights, zeros_ref, iota)
+        total, rate = coupling_gain(ctl.gain, xi, design.P, kappa, gamma, cap)
+
+        if k % record_every == 0:
+            rec.add(t, x0, e, total, ell, true_l)
+        if k == n_ticks:
+            break
+        acc_true += true_l
+        acc_believed += ell
+        acc_false_pos += ell & ~true_l
+        acc_false_neg += ~ell & true_l
+        unreachable_sum += n_agents - int(true_l.sum())
+
+        u_b = control_input(total, design.calK, xi) @ b_t
+
+        def rhs(y: np.ndarray) -> np.ndarray:
+            dy = y @ a_t
+            dy[0] += plant.nonlinearity(y[0])
+            dy[1:] += plant.nonlinearity_diff(y[0], y[1:]) + u_b
+            return dy
+
+        with np.errstate(over='ignore', invalid='ignore'):
+            y = rk4_hold(rhs, np.vstack([x0[None, :], e]), h, sim.substeps)
+        if not np.all(np.isfinite(y)) or np.abs(y[1:]).max() > DIVERGENCE_LIMIT:
+            diverged_at = t + h
+            break
+        x0, e = y[0], y[1:]
+        if ctl.gain == 'adaptive':
+            gamma = advance_gamma(gamma, rate, h, cap)
+        if progress is not None and t + h >= next_progress - TIME_TOLERANCE_S:
+            progress(t + h, sim.horizon)
+            next_progress += PROGRESS_FRACTION * sim.horizon
+
+    arrays = rec.arrays()
+    dt_total = float(arrays['t'][-1]) if diverged_at is not None else n_ticks * h
+    return SimulationResult(
+        scenario=scenario, seed=seed, mode='sampled', schedule=schedule, design=design,
+        gain_cap=cap, final_gamma=gamma if ctl.gain == 'adaptive' else kappa,
+        true_reachable_time=acc_true * h, believed_reachable_time=acc_believed * h,
+        false_reachable_time=acc_false_pos * h, false_unreachable_time=acc_false_neg * h,
+        unreachable_time_integral=unreachable_sum * h, wall_time_s=0.0,
+        extra={'ticks': n_ticks, 'max_age_s': max_age, 'horizon_s': dt_total,
+               'diverged_at_s': diverged_at}, **arrays)
+
+
+def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
+                         design: GainDesign, cap: Optional[np.ndarray],
+                         progress: Optional[ProgressCallback]) -> SimulationResult:
+    sim, ctl, topo, plant = scenario.simulation, scenario.control, scenario.topology, \
+        scenario.plant
+    n_agents, n = topo.n_agents, plant.n
+    x0, e = _initial(scenario, seed)
+    gamma = np.full(n_agents, ctl.gamma0)
+    kappa = np.full(n_agents, ctl.kappa)
+    agent_src0 = np.maximum(topo.src, 1) - 1
+    dst0 = topo.dst - 1
+    b_t = plant.B.T
+    zeros_ref = np.zeros(n)
+    n_rec = int(round(sim.horizon / sim.record_period))
+    rec_times = np.arange(n_rec + 1) * sim.record_period
+    rec = _Recorder()
+    acc_true = np.zeros(n_agents)
+    unreachable_sum = 0.0
+    y = np.concatenate([x0, e.ravel(), gamma])
+    next_progress = PROGRESS_FRACTION * sim.horizon
+    ri = 0
+    diverged_at = None
+
+    def unpack(yv: np.ndarray):
+        return yv[:n], yv[n:n + n_agents * n].reshape(n_agents, n), yv[n + n_agents * n:]
+
+    for t0, t1, live in schedule.segments(sim.horizon):
+        ell = reachable(topo, live)
+        weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
+        acc_true += ell * (t1 - t0)
+        unreachable_sum += (n_agents - int(ell.sum())) * (t1 - t0)
+
+        def closed_loop(yv: np.ndarray):
+            xr, er, gr = unpack(yv)
+            xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
+            total, rate = coupling_gain(ctl.gain, xi, design.P, kappa, gr, cap)
+            return xr, er, xi, total, rate
+
+        def rhs(_t: float, yv: np.ndarray) -> np.ndarray:
+            xr, er, xi, total, rate = closed_loop(yv)
+            dx0 = plant.A @ xr + plant.nonlinearity(xr)
+            u_b = control_input(total, design.calK, xi) @ b_t
+            de = er @ plant.A.T + plant.nonlinearity_diff(xr, er) + u_b
+            if cap is not None:
+                rate = np.where(gr_at_cap(yv), 0.0, rate)
+            return np.concatenate([dx0, de.ravel(), rate])
+
+        def gr_at_cap(yv: np.ndarray) -> np.ndarray:
+            return unpack(yv)[2] >= cap
+
+        while ri <= n_rec and rec_times[ri] < t0 - TIME_TOLERANCE_S:
+            ri += 1
+        seg_rec = []
+        while ri <= n_rec and rec_times[ri] < t1 - TIME_TOLERANCE_S:
+            seg_rec.append(rec_times[ri])
+            ri += 1
+        with np.errstate(over='ignore', invalid='ignore'):
+            sol = solve_ivp(rhs, (t0, t1), y, method='LSODA', dense_output=True,
+                            rtol=sim.rtol, atol=sim.atol)
+        if not sol.success or np.abs(sol.y[n:n + n_agents * n, -1]).max() > DIVERGENCE_LIMIT:
+            diverged_at = t0
+            break
+        for tr in seg_rec:
+            yr = sol.sol(tr) if tr > t0 else y
+            xr, er, xi, total, _ = closed_loop(yr)
+            rec.add(tr, xr, er, total, ell, ell)
+        # The state at the interval's end is the solver's last step, not a dense evaluation.
+        y = sol.y[:, -1]
+        if progress is not None and t1 >= next_progress - TIME_TOLERANCE_S:
+            progress(t1, sim.horizon)
+            while next_progress <= t1 + TIME_TOLERANCE_S:
+                next_progress += PROGRESS_FRACTION * sim.horizon
+
+    # Final record at the horizon (or where it diverged), with the links as they are then.
+    t_end = sim.horizon if diverged_at is None else diverged_at
+    live = schedule.state_at(t_end)
+    ell = reachable(topo, live)
+    weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
+    xr, er, gr = unpack(y)
+    xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
+    total, _ = coupling_gain(ctl.gain, xi, design.P, kappa, gr, cap)
+    if diverged_at is None and ri <= n_rec:
+        rec.add(rec_times[n_rec], xr, er, total, ell, ell)
+    arrays = rec.arrays()
+    return SimulationResult(
+        scenario=scenario, seed=seed, mode='continuous', schedule=schedule, design=design,
+        gain_cap=cap, final_gamma=gr.copy() if ctl.gain == 'adaptive' else kappa,
+        true_reachable_time=acc_true, believed_reachable_time=acc_true.copy(),
+        false_reachable_time=np.zeros(n_agents), false_unreachable_time=np.zeros(n_agents),
+        unreachable_time_integral=unreachable_sum, wall_time_s=0.0,
+        extra={'horizon_s': t_end, 'diverged_at_s': diverged_at}, **arrays)

@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+
+from mas_sync_ros.core.graph import (has_spanning_tree, hop_distance, laplacian_matrices,
+                                     mapped_weights, reachable, theta_for, Topology)
+from mas_sync_ros.core.scenario import load_scenario
+
+pytestmark = pytest.mark.unit
+
+
+def reachable_by_matrix_powers(topo, live):
+    """The paper's construction: l_i from sum_k A^k over the augmented graph (leader = 0)."""
+    n = topo.n_agents
+    adj = np.zeros((n + 1, n + 1))
+    for (s, d), up in zip(topo.arcs, live):
+        if up:
+            adj[d, s] = 1.0
+    total = np.zeros_like(adj)
+    power = np.eye(n + 1)
+    for _ in range(n + 1):
+        power = np.minimum(power @ adj + power, 1.0)
+        total += power
+    return total[1:, 0] > 0
+
+
+def random_topology(rng, n, p):
+    arcs = [(0, int(i)) for i in rng.choice(np.arange(1, n + 1), size=2, replace=False)]
+    arcs += [(j, i) for i in range(1, n + 1) for j in range(1, n + 1)
+             if i != j and rng.random() < p]
+    return Topology(n, np.array(arcs))
+
+
+def test_bfs_reachability_agrees_with_matrix_powers():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        topo = random_topology(rng, int(rng.integers(2, 12)), 0.2)
+        live = rng.random(topo.n_arcs) < 0.6
+        np.testing.assert_array_equal(reachable(topo, live),
+                                      reachable_by_matrix_powers(topo, live))
+
+
+def test_mapping_splits_the_graph_as_lemma_3_says():
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        topo = random_topology(rng, 10, 0.25)
+        live = rng.random(topo.n_arcs) < 0.6
+        ell = reachable(topo, live)
+        w, iota = mapped_weights(topo, live, ell, 'ntm')
+        agent = ~topo.is_leader_arc
+        src_l = ell[np.maximum(topo.src, 1) - 1]
+        dst_l = ell[topo.dst - 1]
+        kept = agent & live & src_l & dst_l
+        np.testing.assert_array_equal(w > 0, kept)  # arcs inside the reachable part kept
+        assert not np.any(w[agent & ~(src_l & dst_l)])  # all others removed
+        # Every pinned agent with a live leader arc is in the reachable part.
+        assert np.all(ell[iota > 0])
+        _, _, h = laplacian_matrices(topo, w, iota)
+        star = np.nonzero(ell)[0]
+        if len(star):
+            # H restricted to the reachable part is a nonsingular M-matrix (Lemma 1 applies).
+            theta = theta_for(h[np.ix_(star, star)])
+            hs = h[np.ix_(star, star)]
+            assert np.linalg.eigvalsh(theta @ hs + hs.T @ theta).min() > 0
+        plain_w, _ = mapped_weights(topo, live, ell, 'plain')
+        np.testing.assert_array_equal(plain_w > 0, agent & live)
+
+
+def test_hop_distance_and_spanning_tree():
+    topo = Topology(4, np.array([(0, 1), (1, 2), (2, 3), (3, 4), (1, 4)]))
+    np.testing.assert_array_equal(hop_distance(topo), [1, 2, 3, 2])
+    assert has_spanning_tree(topo)
+    live = np.array([True, False, True, True, True])
+    np.testing.assert_array_equal(reachable(topo, live), [True, False, False, True])
+    assert not has_spanning_tree(topo, live)
+
+
+def test_theta_rejects_singular_h():
+    topo = Topology(2, np.array([(0, 1), (1, 2)]))
+    w, iota = mapped_weights(topo, np.array([False, True]), np.zeros(2, bool), 'plain')
+    _, _, h = laplacian_matrices(topo, w, iota)
+    with pytest.raises(ValueError, match='singular'):
+        theta_for(h)
+
+
+def test_packaged_manipulator_graph_follows_the_text():
+    sc = load_scenario('paper_manipulators_30')
+    assert sc.n_agents == 30
+    assert sc.topology.pins.tolist() == [1, 2, 16, 23]
+    assert has_spanning_tree(sc.topology)
+    # Sparse: every agent hears at most 2 agents.
+    assert sc.topology.in_degree().max() <= 2
