@@ -82,9 +82,9 @@ def cmd_design(args: argparse.Namespace) -> int:
     rho = 'none (f is not globally Lipschitz; taken as 0)' if tq.rho is None else f'{tq.rho:g}'
     print(f'Lipschitz constant rho: {rho}')
     print(f'Theorem 1 with kappa = {sc.control.kappa:g} on the healthy graph:')
-    print(f'  Lyapunov bound V1\' <= c |xi|^2, c = {tq.lyapunov_bound:.5g}')
+    print(f"  Lyapunov bound V1' <= c |xi|^2, c = {tq.lyapunov_bound:.5g}")
     print(f'  guaranteed convergence rate wp_star = {tq.convergence_rate:.5g} 1/s '
-          f'(paper\'s printed expression (rela): {tq.paper_rate_printed:.5g})')
+          f"(paper's printed expression (rela): {tq.paper_rate_printed:.5g})")
     print(f'Theorem 2: divergence rate wp_diamond = lmax(sym A)/2 + rho = '
           f'{tq.divergence_rate:.5g} 1/s')
     print(f'  m_c = (mu/(lambda+mu))^N = {tq.m_c_paper:.4g}; required wp_star > '

@@ -1,12 +1,11 @@
 """Shared fixtures of the test suite."""
 
-import pytest
-
 from mas_sync_ros.core.scenario import scenario_from_dict
+import pytest
 
 
 def small_scenario_dict(**sections):
-    """A 3-agent manipulator scenario with a cycle (2 <-> 3) behind pin 1."""
+    """Return a 3-agent manipulator scenario with a cycle (2 <-> 3) behind pin 1."""
     data = {
         'name': 'small', 'plant': 'manipulator', 'agents': 3, 'pins': [1],
         'arcs': [[1, 2], [2, 3], [3, 2]],
@@ -16,8 +15,8 @@ def small_scenario_dict(**sections):
         'initial': {'leader': [0.5, 0.5, 0.0, 0.0], 'spread': 1.0},
     }
     for key, value in sections.items():
-        if isinstance(value, dict):
-            data.setdefault(key, {}).update(value)
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key].update(value)
         else:
             data[key] = value
     return data

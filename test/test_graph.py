@@ -1,15 +1,15 @@
-import numpy as np
-import pytest
-
 from mas_sync_ros.core.graph import (has_spanning_tree, hop_distance, laplacian_matrices,
                                      mapped_weights, reachable, theta_for, Topology)
 from mas_sync_ros.core.scenario import load_scenario
+import numpy as np
+import pytest
+
 
 pytestmark = pytest.mark.unit
 
 
 def reachable_by_matrix_powers(topo, live):
-    """The paper's construction: l_i from sum_k A^k over the augmented graph (leader = 0)."""
+    """Compute l_i by the paper's construction: sum_k A^k of the graph with the leader."""
     n = topo.n_agents
     adj = np.zeros((n + 1, n + 1))
     for (s, d), up in zip(topo.arcs, live):

@@ -1,8 +1,8 @@
+from mas_sync_ros.core.errors import ScenarioError
+from mas_sync_ros.core.plants import manipulator, motor, plant_from_spec
 import numpy as np
 import pytest
 
-from mas_sync_ros.core.errors import ScenarioError
-from mas_sync_ros.core.plants import manipulator, motor, plant_from_spec
 
 pytestmark = pytest.mark.unit
 

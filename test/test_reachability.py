@@ -1,11 +1,11 @@
 """Algorithm 1's announcement rule against the centralized BFS."""
 
-import numpy as np
-import pytest
-
 from mas_sync_ros.core.graph import hop_distance, reachable, Topology
 from mas_sync_ros.core.reachability import (announce, is_reachable, NO_STAMP,
                                             ReachabilityConfig, UNREACHABLE_HOPS)
+import numpy as np
+import pytest
+
 
 pytestmark = pytest.mark.unit
 
@@ -83,7 +83,8 @@ def random_topology(rng, n):
 
 
 def test_agrees_with_bfs_over_thousands_of_random_switches():
-    """After each switch, with links then held, the rule reaches BFS's answer in bounded time.
+    """
+    After each switch, with links then held, the rule reaches BFS's answer in bounded time.
 
     Measured bounds (asserted): a stale 'reachable' clears within max_hops - 1 ticks of the
     break; a repair is learned within (new hop distance - 1) ticks.  With max_hops = N no

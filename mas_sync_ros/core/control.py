@@ -1,4 +1,5 @@
-"""The control laws (u1) and (u2)-(u3), vectorized over agents.
+"""
+The control laws (u1) and (u2)-(u3), vectorized over agents.
 
 The follower node evaluates these for itself (``M = 1``), the simulator for all agents.
 """
@@ -16,7 +17,8 @@ PROTOCOLS = ('ntm', 'plain')
 
 def coupling_error(x_self: np.ndarray, x_src: np.ndarray, edge_dst: np.ndarray,
                    weights: np.ndarray, x_ref: np.ndarray, iota: np.ndarray) -> np.ndarray:
-    """Local coupling error ``xi_i = sum_j beta_ij (x_j - x_i) + iota_i (x0 - x_i)``.
+    """
+    Local coupling error ``xi_i = sum_j beta_ij (x_j - x_i) + iota_i (x0 - x_i)``.
 
     Parameters
     ----------
@@ -36,6 +38,7 @@ def coupling_error(x_self: np.ndarray, x_src: np.ndarray, edge_dst: np.ndarray,
     Returns
     -------
     ndarray, shape (M, n)
+
     """
     x_self = np.asarray(x_self, dtype=float)
     xi = np.zeros_like(x_self)
@@ -66,7 +69,8 @@ def omega(xi: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 def coupling_gain(law: str, xi: np.ndarray, P: np.ndarray, kappa: np.ndarray,
                   gamma: np.ndarray, cap: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
-    """Total coupling gain of each agent and the adaptive rate ``d gamma / dt``.
+    """
+    Total coupling gain of each agent and the adaptive rate ``d gamma / dt``.
 
     ``fixed``: ``kappa_i`` and rate 0 (the cap does not apply: a fixed gain is the user's
     choice, checked against the ZOH limit by the simulator's summary).  ``adaptive``:
@@ -92,7 +96,8 @@ def control_input(total_gain: np.ndarray, calK: np.ndarray, xi: np.ndarray) -> n
 
 def advance_gamma(gamma: np.ndarray, rate: np.ndarray, dt: float,
                   cap: Optional[np.ndarray]) -> np.ndarray:
-    """``gamma`` after one hold period: exact integral of the held rate, clipped at the cap.
+    """
+    ``gamma`` after one hold period: exact integral of the held rate, clipped at the cap.
 
     Clipping is anti-windup: beyond the cap a larger ``gamma`` changes nothing applied and
     would only hide how large the gain really was.

@@ -2,8 +2,8 @@
 
 
 class ScenarioError(ValueError):
-    """A scenario (file, override or plant definition) is invalid.
+    """
+    A scenario (file, override or plant definition) is invalid.
 
     The message starts with the offending key, e.g. ``links.failure_rate: must be > 0``.
     """
-

@@ -1,4 +1,5 @@
-"""Gain design of Theorems 1-3, the sufficient condition's quantities, and the ZOH gain limit.
+"""
+Gain design of Theorems 1-3, the sufficient condition's quantities, and the ZOH gain limit.
 
 ``K`` is an LQR gain scaled so that ``A - k* B K`` is Hurwitz; ``P`` solves
 ``P (A - k* B K) + (A - k* B K)^T P = -k* I``; the coupling matrix is
@@ -13,7 +14,7 @@ from typing import Optional
 import numpy as np
 import scipy.linalg as sla
 
-from .graph import Topology, laplacian_matrices, mapped_weights, theta_for, union_depth
+from .graph import laplacian_matrices, mapped_weights, theta_for, Topology, union_depth
 from .plants import Plant
 
 #: Default design constant ``k*`` (``kappa_*`` of Theorem 1, ``gamma_*`` of Theorem 3, > 1).
@@ -27,7 +28,8 @@ ZOH_GAIN_GRID_POINTS = 600
 
 @dataclass(frozen=True, eq=False)
 class GainDesign:
-    """Result of :func:`design_gains`.
+    """
+    Result of :func:`design_gains`.
 
     Attributes
     ----------
@@ -38,6 +40,7 @@ class GainDesign:
     calK : ndarray, shape (m, n)
         ``K K^T B^T P``.
     k_star : float
+
     """
 
     K: np.ndarray
@@ -46,7 +49,7 @@ class GainDesign:
     k_star: float
 
     def closed_loop(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """``A - k_star B K``."""
+        """Return ``A - k_star B K``."""
         return A - self.k_star * B @ self.K
 
     def lyapunov_residual(self, A: np.ndarray, B: np.ndarray) -> float:
@@ -59,7 +62,8 @@ class GainDesign:
 def design_gains(plant: Plant, k_star: float = DEFAULT_K_STAR,
                  q_weight: Optional[np.ndarray] = None,
                  r_weight: Optional[np.ndarray] = None) -> GainDesign:
-    """Design ``K``, ``P`` and ``calK`` for a plant.
+    """
+    Design ``K``, ``P`` and ``calK`` for a plant.
 
     Parameters
     ----------
@@ -74,6 +78,7 @@ def design_gains(plant: Plant, k_star: float = DEFAULT_K_STAR,
     ------
     ValueError
         If ``k_star <= 0`` or the Riccati equation has no stabilizing solution.
+
     """
     if not k_star > 0:
         raise ValueError(f'k_star must be positive, got {k_star}')
@@ -104,7 +109,8 @@ def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float):
 
 
 def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -> float:
-    """Largest scalar gain ``g`` for which ``x+ = (Ad - g Bd calK) x`` is stable.
+    """
+    Largest scalar gain ``g`` for which ``x+ = (Ad - g Bd calK) x`` is stable.
 
     This is the loop of one agent whose coupling ``g = (gain) x (eigenvalue of H)`` is applied
     with a zero-order hold of period ``control_period``; beyond ``g_crit`` the sampled loop
@@ -115,6 +121,7 @@ def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -
     ------
     ValueError
         If no gain in the search range stabilizes the sampled loop.
+
     """
     ad, bd = zoh_matrices(plant.A, plant.B, control_period)
     bk = bd @ design.calK
@@ -139,7 +146,8 @@ def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -
 
 def zoh_gain_cap(topology: Topology, g_crit: float,
                  margin: float = ZOH_GAIN_MARGIN) -> np.ndarray:
-    """Per-agent cap on the total coupling gain for a sampled run, shape (N,).
+    """
+    Per-agent cap on the total coupling gain for a sampled run, shape (N,).
 
     By Gershgorin, the eigenvalues of ``H`` seen by agent ``i`` lie in a disc of centre
     ``d_i + iota_i`` and radius ``d_i``, so ``|lambda| <= 2 d_i + iota_i`` with the healthy
@@ -178,7 +186,8 @@ class TheoremQuantities:
 def theorem_quantities(plant: Plant, topology: Topology, design: GainDesign, kappa: float,
                        failure_rate: float, repair_rate: float,
                        rho: Optional[float] = None) -> TheoremQuantities:
-    """Evaluate Theorems 1 and 2 on the healthy graph with all gains equal to ``kappa``.
+    """
+    Evaluate Theorems 1 and 2 on the healthy graph with all gains equal to ``kappa``.
 
     ``Theta`` is Lemma 1's construction scaled so that ``sym(Theta H) > k* I`` as the proof
     of Theorem 1 requires.  From eq. (V2) of the proof,

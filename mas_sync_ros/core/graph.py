@@ -1,4 +1,5 @@
-"""Graph conventions, reachability from the leader, the mapping beta, Laplacians.
+"""
+Graph conventions, reachability from the leader, the mapping beta, Laplacians.
 
 Conventions (fixed for the whole project):
 
@@ -25,7 +26,8 @@ LEADER = 0
 
 @dataclass(frozen=True, eq=False)
 class Topology:
-    """The healthy (union) graph: ``N`` agents and an ordered array of arcs.
+    """
+    The healthy (union) graph: ``N`` agents and an ordered array of arcs.
 
     Parameters
     ----------
@@ -33,6 +35,7 @@ class Topology:
         Number of followers ``N``.
     arcs : ndarray of int, shape (E, 2)
         Rows ``(src, dst)``: ``dst`` hears ``src``; ``src = 0`` is the leader.
+
     """
 
     n_agents: int
@@ -59,7 +62,7 @@ class Topology:
 
     @property
     def n_arcs(self) -> int:
-        """Number of arcs ``E`` (leader arcs included)."""
+        """Return the number of arcs ``E`` (leader arcs included)."""
         return self.arcs.shape[0]
 
     @property
@@ -90,7 +93,7 @@ class Topology:
         return int(hit[0])
 
     def in_arcs(self, agent: int) -> np.ndarray:
-        """Indices of the arcs into ``agent`` (its leader arc included)."""
+        """Return the indices of the arcs into ``agent`` (its leader arc included)."""
         return np.nonzero(self.dst == agent)[0]
 
     def in_degree(self) -> np.ndarray:
@@ -103,7 +106,8 @@ class Topology:
 
 
 def reachable(topology: Topology, live: Optional[np.ndarray] = None) -> np.ndarray:
-    """Centralized reachability ``l_i``: is there a live path from the leader to agent ``i``.
+    """
+    Centralized reachability ``l_i``: is there a live path from the leader to agent ``i``.
 
     Breadth-first search over the live arcs.  ``l_i = 1`` exactly when a pinning agent with a
     live leader arc reaches ``i`` (paper eq. b2 and Lemma 3).
@@ -111,18 +115,21 @@ def reachable(topology: Topology, live: Optional[np.ndarray] = None) -> np.ndarr
     Parameters
     ----------
     topology : Topology
+        The healthy graph.
     live : ndarray of bool, shape (E,), optional
         Which arcs are up (all by default).
 
     Returns
     -------
     ndarray of bool, shape (N,)
+
     """
     return hop_distance(topology, live) >= 0
 
 
 def hop_distance(topology: Topology, live: Optional[np.ndarray] = None) -> np.ndarray:
-    """Number of live arcs on a shortest path from the leader, -1 where unreachable.
+    """
+    Count the live arcs on a shortest path from the leader, -1 where unreachable.
 
     A pinned agent with a live leader arc has distance 1.
     """
@@ -157,7 +164,8 @@ def has_spanning_tree(topology: Topology, live: Optional[np.ndarray] = None) -> 
 
 def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
                    protocol: str = 'ntm') -> Tuple[np.ndarray, np.ndarray]:
-    """Weights of the agent arcs and pin indicators after the network transformation mapping.
+    """
+    Weights of the agent arcs and pin indicators after the network transformation mapping.
 
     ``beta_ij = alpha_ij (l_i AND l_j)`` (eqs. b1-b2) for protocol ``'ntm'``;
     ``beta = alpha`` for the ``'plain'`` baseline.  The pin term ``iota_i`` is the live leader
@@ -166,11 +174,13 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
     Parameters
     ----------
     topology : Topology
+        The healthy graph.
     live : ndarray of bool, shape (E,)
         Which arcs are up.
     ell : ndarray of bool, shape (N,)
         Reachability of each agent (centralized or as announced by Algorithm 1).
     protocol : {'ntm', 'plain'}
+        With or without the mapping.
 
     Returns
     -------
@@ -178,6 +188,7 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
         ``beta`` on agent arcs, 0 on leader arcs.
     iota : ndarray of float, shape (N,)
         1 where the agent's leader arc is up.
+
     """
     live = np.asarray(live, dtype=bool)
     ell = np.asarray(ell, dtype=bool)
@@ -206,7 +217,8 @@ def laplacian_matrices(topology: Topology, weights: np.ndarray,
 
 
 def theta_for(h_matrix: np.ndarray) -> np.ndarray:
-    """Diagonal ``Theta`` with ``sym(Theta H) > 0`` for a nonsingular M-matrix ``H`` (Lemma 1).
+    """
+    Diagonal ``Theta`` with ``sym(Theta H) > 0`` for a nonsingular M-matrix ``H`` (Lemma 1).
 
     Uses Qu's construction ``theta_i = q_i / p_i`` with ``p = H^{-1} 1`` and
     ``q = H^{-T} 1`` (both positive for a nonsingular M-matrix).
@@ -215,6 +227,7 @@ def theta_for(h_matrix: np.ndarray) -> np.ndarray:
     ------
     ValueError
         If ``H`` is singular or not an M-matrix (some agent unreachable).
+
     """
     h_matrix = np.asarray(h_matrix, dtype=float)
     ones = np.ones(h_matrix.shape[0])

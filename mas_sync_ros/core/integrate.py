@@ -10,7 +10,8 @@ Rhs = Callable[[np.ndarray], np.ndarray]
 
 
 def rk4_hold(rhs: Rhs, y: np.ndarray, period: float, substeps: int) -> np.ndarray:
-    """Integrate ``y' = rhs(y)`` over ``period`` seconds with ``substeps`` classical RK4 steps.
+    """
+    Integrate ``y' = rhs(y)`` over ``period`` seconds with ``substeps`` classical RK4 steps.
 
     The input is held constant by the caller (it is baked into ``rhs``), which is the
     zero-order hold of a sampled controller.  Fixed steps make a run bit-for-bit repeatable

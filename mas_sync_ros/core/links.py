@@ -1,4 +1,5 @@
-"""Link up/down processes and the schedules they produce.
+"""
+Link up/down processes and the schedules they produce.
 
 A :class:`LinkSchedule` is a value: the topology's arcs, which are up at ``t = 0``, and the
 time-ordered up/down events up to ``known_until``.  It can be saved, loaded and replayed;
@@ -38,7 +39,8 @@ def stream(seed: int, *key: int) -> np.random.Generator:
 
 @dataclass(frozen=True, eq=False)
 class LinkSchedule:
-    """Link states over time.
+    """
+    Link states over time.
 
     Parameters
     ----------
@@ -53,6 +55,7 @@ class LinkSchedule:
         New state of that arc.
     known_until : float
         Events are complete up to this time, [s]; later states are not known.
+
     """
 
     arcs: np.ndarray
@@ -80,7 +83,7 @@ class LinkSchedule:
 
     @property
     def n_arcs(self) -> int:
-        """Number of arcs."""
+        """Return the number of arcs."""
         return self.arcs.shape[0]
 
     def state_at(self, t: float) -> np.ndarray:
@@ -127,7 +130,8 @@ class LinkSchedule:
 
     @staticmethod
     def from_dict(data: dict, topology: Optional[Topology] = None) -> 'LinkSchedule':
-        """Inverse of :meth:`to_dict`; with a ``topology``, arcs are matched to its order.
+        """
+        Inverse of :meth:`to_dict`; with a ``topology``, arcs are matched to its order.
 
         ``initial_up`` may be omitted (all up) and ``known_until`` too (last event time, or
         infinity for a file of scripted events, whose links then stay as last set).
@@ -200,7 +204,8 @@ class LinkSchedule:
 
 @dataclass(frozen=True)
 class ExponentialLinks:
-    """Every arc alternates up/down with exponential up-times and down-times (Assumption 1).
+    """
+    Every arc alternates up/down with exponential up-times and down-times (Assumption 1).
 
     Parameters
     ----------
@@ -212,7 +217,9 @@ class ExponentialLinks:
         Arcs down at ``t = 0``, drawn at random so that the initial graph has no spanning
         tree rooted at the leader (paper Sec. 6.1: 10).
     require_no_spanning_tree : bool
-        Redraw the initially broken arcs until the initial graph has no spanning tree.
+        Redraw the initially broken arcs until the initial graph has no spanning tree
+        (only when ``initially_broken > 0``).
+
     """
 
     failure_rate: float
@@ -226,6 +233,8 @@ class ExponentialLinks:
         k = self.initially_broken
         if not 0 <= k <= e:
             raise ScenarioError(f'links.initially_broken: must be in 0..{e}, got {k}')
+        if k == 0:
+            return np.ones(e, dtype=bool)
         rng = stream(seed, STREAM_INITIAL_BREAKS)
         for _ in range(MAX_INITIAL_BREAK_DRAWS):
             up = np.ones(e, dtype=bool)
@@ -264,7 +273,8 @@ class ExponentialLinks:
 
 @dataclass(frozen=True, eq=False)
 class CyclicLinks:
-    """A fixed sequence of graphs, each held for ``dwell`` seconds, repeated (Sec. 5.1).
+    """
+    A fixed sequence of graphs, each held for ``dwell`` seconds, repeated (Sec. 5.1).
 
     Parameters
     ----------
@@ -272,13 +282,14 @@ class CyclicLinks:
         Which arcs of the topology are up in each graph.
     dwell : float
         Time each graph is held, [s].
+
     """
 
     graphs: np.ndarray
     dwell: float
 
     def initial_up(self, topology: Topology, seed: int) -> np.ndarray:
-        """The first graph's arcs."""
+        """Return the first graph's arcs."""
         return np.asarray(self.graphs[0], dtype=bool).copy()
 
     def schedule(self, topology: Topology, seed: int, horizon: float) -> LinkSchedule:
@@ -310,11 +321,11 @@ class ScriptedLinks:
     recorded: LinkSchedule
 
     def initial_up(self, topology: Topology, seed: int) -> np.ndarray:
-        """The recorded initial state."""
+        """Return the recorded initial state."""
         return self.recorded.initial_up.copy()
 
     def schedule(self, topology: Topology, seed: int, horizon: float) -> LinkSchedule:
-        """The recorded schedule; an error if it stops before ``horizon``."""
+        """Return the recorded schedule; an error if it stops before ``horizon``."""
         if self.recorded.known_until + TIME_TOLERANCE_S < horizon:
             raise ScenarioError(
                 f'links: the scripted schedule is known until {self.recorded.known_until} s, '

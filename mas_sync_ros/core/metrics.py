@@ -10,14 +10,14 @@ import numpy as np
 
 from .gains import zoh_gain_cap
 from .simulate import SimulationResult
-from .trace import LINKS_FILE, SUMMARY_FILE, TRACE_FILE, TraceWriter
+from .tracefile import LINKS_FILE, SUMMARY_FILE, TRACE_FILE, TraceWriter
 
 #: Times at which ``max_error_at`` reports the largest error, [s] (those within the horizon).
 REPORT_TIMES_S = (5.0, 10.0, 20.0, 30.0)
 
 
 def value_at(t: np.ndarray, values: np.ndarray, when: float) -> Optional[np.ndarray]:
-    """The record nearest to time ``when`` (None when ``when`` is past the last record)."""
+    """Return the record nearest to time ``when`` (None when ``when`` is past the last record)."""
     if when > t[-1] + 1e-9:
         return None
     return values[int(np.argmin(np.abs(t - when)))]
@@ -25,7 +25,7 @@ def value_at(t: np.ndarray, values: np.ndarray, when: float) -> Optional[np.ndar
 
 def summarize(result: SimulationResult,
               report_times: Iterable[float] = REPORT_TIMES_S) -> Dict[str, object]:
-    """The summary of a run (the keys of ``summary.json``)."""
+    """Compute the summary of a run (the keys of ``summary.json``)."""
     sc = result.scenario
     err = result.error_norm
     ref = np.linalg.norm(result.x0, axis=1)

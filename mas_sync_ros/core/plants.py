@@ -1,4 +1,5 @@
-"""Agent plants ``x' = A x + f(x) + B u``: the paper's two examples and user-defined ones.
+"""
+Agent plants ``x' = A x + f(x) + B u``: the paper's two examples and user-defined ones.
 
 Every function here is vectorized over agents: a state array has shape ``(M, n)`` for ``M``
 agents of state dimension ``n``; a single state ``(n,)`` is accepted too.
@@ -33,7 +34,8 @@ EXPRESSION_FUNCTIONS: Dict[str, object] = {
 
 @dataclass(frozen=True, eq=False)
 class Plant:
-    """A nonlinear agent model ``x' = A x + f(x) + B u``.
+    """
+    A nonlinear agent model ``x' = A x + f(x) + B u``.
 
     Parameters
     ----------
@@ -54,6 +56,7 @@ class Plant:
         A global Lipschitz constant ``rho`` of ``f`` (Assumption 2), if one exists.
     description : str
         Free text.
+
     """
 
     name: str
@@ -148,7 +151,8 @@ MANIPULATOR_COS_GAIN = 0.5
 
 
 def manipulator() -> Plant:
-    """Return the one-link manipulator of Sec. 6.1.
+    """
+    Return the one-link manipulator of Sec. 6.1.
 
     ``f(x) = [0, 0, 1/5, cos(x_2 / 2) / 2]``; its Lipschitz constant is 1/4.
     """
@@ -181,7 +185,8 @@ MOTOR_DAMPING_CONVENTIONS = ('equation', 'printed')
 
 
 def motor(damping: str = 'equation', **overrides: float) -> Plant:
-    """Return the Fieldbus motor of Sec. 6.2, ``x = (delta, d delta/dt, E_q)``.
+    """
+    Return the Fieldbus motor of Sec. 6.2, ``x = (delta, d delta/dt, E_q)``.
 
     Parameters
     ----------
@@ -191,6 +196,7 @@ def motor(damping: str = 'equation', **overrides: float) -> Plant:
         printed matrix, which adds an unstable mode ``e^{(D/M) t} = e^{4 t}``.
     **overrides : float
         Replace any of ``MOTOR_PARAMS``.
+
     """
     if damping not in MOTOR_DAMPING_CONVENTIONS:
         raise ScenarioError(
@@ -300,7 +306,8 @@ def imported_function(ref: str, where: str = 'plant.f') -> StateFunction:
 
 
 def plant_from_spec(spec: object) -> Plant:
-    """Build a plant from a scenario's ``plant`` entry.
+    """
+    Build a plant from a scenario's ``plant`` entry.
 
     ``spec`` is a built-in name (``'manipulator'``, ``'motor'``), a mapping
     ``{name: motor, params: {...}}``, or a user plant

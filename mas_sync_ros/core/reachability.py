@@ -1,4 +1,5 @@
-"""Algorithm 1 as one agent's update rule, safe under link breaks and asynchrony.
+"""
+Algorithm 1 as one agent's update rule, safe under link breaks and asynchrony.
 
 The paper's Algorithm 1 lets agent ``i`` find ``l_i`` (is some pinning agent's path to me
 up?) by exchanging reachability with its in-neighbours hop by hop.  Taken literally as a
@@ -52,19 +53,22 @@ TIME_TOLERANCE_S = 1e-9
 
 @dataclass(frozen=True)
 class ReachabilityConfig:
-    """Parameters of the announcement rule.
+    """
+    Parameters of the announcement rule.
 
     Parameters
     ----------
     max_age : float
         Oldest leader stamp still accepted, [s].
+
     """
 
     max_age: float
 
     @staticmethod
     def for_hops(max_hops: int, control_period: float) -> 'ReachabilityConfig':
-        """Accept paths of up to ``max_hops`` arcs when announcements move once per tick.
+        """
+        Accept paths of up to ``max_hops`` arcs when announcements move once per tick.
 
         The stamp of an agent ``d`` arcs from the leader is ``(d - 1)`` ticks old; half a tick
         of margin keeps the comparison away from rounding.
@@ -77,7 +81,8 @@ class ReachabilityConfig:
 def announce(now: float, pin_live: np.ndarray, edge_dst: np.ndarray,
              in_stamp: np.ndarray, in_hops: np.ndarray,
              max_age: float) -> Tuple[np.ndarray, np.ndarray]:
-    """One announcement step for ``M`` agents.
+    """
+    One announcement step for ``M`` agents.
 
     Parameters
     ----------
@@ -102,6 +107,7 @@ def announce(now: float, pin_live: np.ndarray, edge_dst: np.ndarray,
     hops : ndarray of int, shape (M,)
         Arcs from the leader on the path the stamp came along (``UNREACHABLE_HOPS`` when not
         reachable; 0 for a live pin).
+
     """
     pin_live = np.asarray(pin_live, dtype=bool)
     m = pin_live.shape[0]

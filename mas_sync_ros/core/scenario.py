@@ -1,4 +1,5 @@
-"""Scenario files (YAML) -> frozen, validated configuration.
+"""
+Scenario files (YAML) -> frozen, validated configuration.
 
 A scenario names a plant, the healthy graph, the link process, the control law and the
 simulation settings.  Every error names the offending key.  See ``docs/scenarios.md`` for
@@ -60,7 +61,8 @@ LINK_KEYS = {
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """Control law settings.
+    """
+    Control law settings.
 
     ``gain_cap``: ``'auto'`` (the zero-order-hold cap in sampled mode, none in continuous
     mode), ``'none'``, or a number.  ``max_hops``: longest path the reachability
@@ -123,7 +125,7 @@ class Scenario:
 
     @property
     def n_agents(self) -> int:
-        """Number of followers."""
+        """Return the number of followers."""
         return self.topology.n_agents
 
     def max_hops(self) -> int:
@@ -131,12 +133,12 @@ class Scenario:
         return self.control.max_hops or self.n_agents
 
     def link_schedule(self, seed: int, horizon: Optional[float] = None) -> LinkSchedule:
-        """The link schedule of this scenario for ``seed`` up to ``horizon``."""
+        """Return the link schedule of this scenario for ``seed`` up to ``horizon``."""
         return self.links.schedule(self.topology, seed,
                                    self.simulation.horizon if horizon is None else horizon)
 
     def with_links(self, schedule: LinkSchedule) -> 'Scenario':
-        """A copy replaying a fixed schedule."""
+        """Return a copy that replays a fixed schedule."""
         return replace(self, links=ScriptedLinks(schedule))
 
 
@@ -265,6 +267,9 @@ def _topology(data: Mapping[str, Any], links: Mapping[str, Any]) -> Topology:
         if not isinstance(a, (list, tuple)) or len(a) != 2 or not all(
                 isinstance(v, int) and not isinstance(v, bool) for v in a):
             raise ScenarioError(f'arcs[{k}]: must be [src, dst] with integer ids, got {a!r}')
+        if not 0 <= a[0] <= n or not 1 <= a[1] <= n:
+            raise ScenarioError(f'arcs[{k}]: {list(a)} has an agent id outside 1..{n} '
+                                '(0, the leader, may only be a source)')
         pairs.append((int(a[0]), int(a[1])))
     topo = Topology(n, arcs_from_pairs(pairs))
     if not has_spanning_tree(topo):

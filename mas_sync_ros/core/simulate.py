@@ -1,4 +1,5 @@
-"""Centralized reference simulation of the whole network.
+"""
+Centralized reference simulation of the whole network.
 
 Two modes write one trace format (:mod:`mas_sync_ros.core.trace`).
 
@@ -119,7 +120,7 @@ class _Recorder:
 
 
 def resolve_gain_cap(scenario: Scenario, design: GainDesign, mode: str):
-    """The cap on the total coupling gain and the ZOH critical gain it derives from."""
+    """Return the cap on the total coupling gain and the ZOH critical gain it derives from."""
     cap_cfg = scenario.control.gain_cap
     g_crit = None
     if mode == 'sampled':
@@ -135,17 +136,20 @@ def resolve_gain_cap(scenario: Scenario, design: GainDesign, mode: str):
 
 def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule] = None,
              progress: Optional[ProgressCallback] = None) -> SimulationResult:
-    """Run a scenario in its configured mode.
+    """
+    Run a scenario in its configured mode.
 
     Parameters
     ----------
     scenario : Scenario
+        What to run (its ``simulation.mode`` selects the mode).
     seed : int
         Seeds the link process and the followers' initial states.
     schedule : LinkSchedule, optional
         Replay this schedule instead of drawing one.
     progress : callable, optional
         Called as ``progress(t, horizon)`` about every tenth of the horizon.
+
     """
     sim = scenario.simulation
     if schedule is None:

@@ -1,4 +1,5 @@
-"""The trace format shared by the simulator and (later) the distributed monitor.
+"""
+The trace format shared by the simulator and (later) the distributed monitor.
 
 A run directory holds:
 
@@ -84,7 +85,8 @@ class TraceWriter:
 
 
 def read_trace(path: Union[str, Path]) -> dict:
-    """Read ``trace.csv`` into arrays indexed ``[time, agent]`` (agent 0 = leader).
+    """
+    Read ``trace.csv`` into arrays indexed ``[time, agent]`` (agent 0 = leader).
 
     Returns
     -------
@@ -92,6 +94,7 @@ def read_trace(path: Union[str, Path]) -> dict:
         ``t (R,)``, ``x (R, N+1, n)``, ``e (R, N+1, n)``, ``error_norm (R, N+1)``,
         ``gain``, ``reachable``, ``reachable_true`` (each ``(R, N+1)``); missing rows (an
         agent that did not report) are NaN.
+
     """
     path = Path(path)
     with open(path, newline='') as fh:
@@ -116,4 +119,3 @@ def read_trace(path: Union[str, Path]) -> dict:
         arr[ti, ai] = data[:, 2 + 2 * n_state + k]
         out[name] = arr
     return out
-
