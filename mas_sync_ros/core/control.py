@@ -41,12 +41,16 @@ def coupling_error(x_self: np.ndarray, x_src: np.ndarray, edge_dst: np.ndarray,
 
     """
     x_self = np.asarray(x_self, dtype=float)
+    m, n = x_self.shape
     xi = np.zeros_like(x_self)
     w = np.asarray(weights, dtype=float)
     used = w != 0.0
     if np.any(used):
         dst = np.asarray(edge_dst)[used]
-        np.add.at(xi, dst, w[used, None] * (np.asarray(x_src, dtype=float)[used] - x_self[dst]))
+        terms = w[used, None] * (np.asarray(x_src, dtype=float)[used] - x_self[dst])
+        # bincount per state component: a scatter-add several times faster than add.at.
+        for c in range(n):
+            xi[:, c] = np.bincount(dst, weights=terms[:, c], minlength=m)
     iota = np.asarray(iota, dtype=float)
     pinned = iota != 0.0
     if np.any(pinned):

@@ -252,3 +252,48 @@ def union_depth(topology: Topology) -> int:
 def arcs_from_pairs(pairs: Iterable[Iterable[int]]) -> np.ndarray:
     """Convert an iterable of ``(src, dst)`` pairs to an ``(E, 2)`` int array."""
     return np.array([tuple(int(v) for v in p) for p in pairs], dtype=np.int64).reshape(-1, 2)
+
+
+def clustered_arcs(n_agents: int, cluster_size: int = 8) -> np.ndarray:
+    """
+    Arcs of a generated graph shaped like ``paper_manipulators_30``'s, for any ``N``.
+
+    Agents are split into consecutive clusters of ``cluster_size``; the first agent of each
+    cluster is pinned (arc from the leader).  Inside a cluster, local agent ``j >= 1`` hears
+    local agent ``(j - 1) // 2`` (a binary tree under the pin), the last agent and its parent
+    hear each other (a 2-cycle) and local agent 2 also hears agent 1; cluster ``k``'s last
+    agent feeds local agent 1 of cluster ``k + 1`` (a ring of clusters).  Deterministic: the
+    graph depends on ``N`` and ``cluster_size`` only.
+
+    Parameters
+    ----------
+    n_agents : int
+        Number of followers ``N`` (>= 1).
+    cluster_size : int
+        Agents per cluster (>= 2); the last cluster takes the remainder.
+
+    Returns
+    -------
+    ndarray of int, shape (E, 2)
+        ``(src, dst)`` rows, leader arcs first.
+
+    """
+    if n_agents < 1 or cluster_size < 2:
+        raise ScenarioError('generate: need agents >= 1 and cluster_size >= 2')
+    starts = list(range(1, n_agents + 1, cluster_size))
+    arcs = [(0, s) for s in starts]
+    clusters = [list(range(s, min(s + cluster_size, n_agents + 1))) for s in starts]
+    for members in clusters:
+        for j in range(1, len(members)):
+            arcs.append((members[(j - 1) // 2], members[j]))
+        if len(members) >= 3:
+            last, parent = members[-1], members[(len(members) - 2) // 2]
+            if parent != members[0]:
+                arcs.append((last, parent))
+            arcs.append((members[1], members[2]))
+    if len(clusters) > 1:
+        for k, members in enumerate(clusters):
+            nxt = clusters[(k + 1) % len(clusters)]
+            if len(nxt) > 1 and (members[-1], nxt[1]) not in arcs:
+                arcs.append((members[-1], nxt[1]))
+    return arcs_from_pairs(dict.fromkeys(arcs))

@@ -18,7 +18,7 @@ import yaml
 
 from .control import GAIN_LAWS, PROTOCOLS
 from .errors import ScenarioError
-from .graph import arcs_from_pairs, has_spanning_tree, Topology
+from .graph import arcs_from_pairs, clustered_arcs, has_spanning_tree, Topology
 from .links import (CyclicLinks, ExponentialLinks, graphs_to_masks, LinkProcess, LinkSchedule,
                     ScriptedLinks, stream, STREAM_INITIAL_STATES)
 from .plants import Plant, plant_from_spec
@@ -45,8 +45,10 @@ OVERRIDE_ALIASES = {
     'initially_broken': 'links.initially_broken', 'dwell': 'links.dwell',
 }
 
-TOP_KEYS = {'name', 'description', 'plant', 'agents', 'pins', 'arcs', 'links', 'control',
-            'simulation', 'initial'}
+TOP_KEYS = {'name', 'description', 'plant', 'agents', 'pins', 'arcs', 'generate', 'links',
+            'control', 'simulation', 'initial'}
+GENERATE_KEYS = {'kind', 'cluster_size'}
+GENERATORS = ('clustered',)
 CONTROL_KEYS = {'protocol', 'gain', 'kappa', 'gamma0', 'k_star', 'gain_cap', 'max_hops'}
 SIMULATION_KEYS = {'mode', 'horizon', 'control_period', 'substeps', 'record_period',
                    'rtol', 'atol'}
@@ -246,6 +248,16 @@ def _section(data: Mapping[str, Any], key: str) -> Dict[str, Any]:
 
 def _topology(data: Mapping[str, Any], links: Mapping[str, Any]) -> Topology:
     n = _number(data, 'agents', 'scenario', integer=True, positive=True)
+    if 'generate' in data:
+        gen = data['generate']
+        if not isinstance(gen, dict):
+            raise ScenarioError('generate: must be a mapping')
+        _check_keys(gen, GENERATE_KEYS, 'generate')
+        if 'arcs' in data or 'pins' in data:
+            raise ScenarioError('generate: give either generate or pins/arcs, not both')
+        _choice(gen, 'kind', GENERATORS, 'clustered', 'generate')
+        size = _number(gen, 'cluster_size', 'generate', default=8, integer=True, positive=True)
+        return Topology(n, clustered_arcs(n, size))
     pairs: List[Tuple[int, int]] = []
     pins = data.get('pins') or []
     if not isinstance(pins, list):

@@ -198,6 +198,9 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     agent_src0 = np.maximum(topo.src, 1) - 1  # leader arcs masked out below
     dst0 = topo.dst - 1
     a_t, b_t = plant.A.T, plant.B.T
+    # The plant's vectorized functions, called directly in the hot loop (shapes are right).
+    f_leader = plant.f
+    f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
     zeros_ref = np.zeros(plant.n)
 
     # Link cursor: apply events in time order instead of re-deriving the state every tick.
@@ -248,8 +251,8 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
 
         def rhs(y: np.ndarray) -> np.ndarray:
             dy = y @ a_t
-            dy[0] += plant.nonlinearity(y[0])
-            dy[1:] += plant.nonlinearity_diff(y[0], y[1:]) + u_b
+            dy[:1] += f_leader(y[:1])
+            dy[1:] += f_error(y[0], y[1:]) + u_b
             return dy
 
         with np.errstate(over='ignore', invalid='ignore'):

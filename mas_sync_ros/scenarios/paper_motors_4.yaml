@@ -24,8 +24,8 @@ links:
 control:
   protocol: ntm
   gain: adaptive
-  kappa: 5.0
-  gamma0: 1.0
+  kappa: 0.02           # the ZOH cap at 10 ms is 0.028-0.040 for this plant (mas-sync design)
+  gamma0: 0.005
   k_star: 2.0
   gain_cap: auto
 simulation:

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# The project's test command: sets up .venv/ if needed, then runs the whole suite.
+#   scripts/run_tests.sh [pytest args...]
+set -euo pipefail
+repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+bash "$repo/scripts/setup_env.sh"
+cd "$repo"
+# Any ROS process a test may start stays on loopback and on its own domain.
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 90) + 5 ))}
+unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS ROS_DISCOVERY_SERVER
+exec "$repo/.venv/bin/python" -m pytest -q "$@"
