@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark of the centralized simulator: prints wall times and throughput.
+"""
+Benchmark of the centralized simulator: prints wall times and throughput.
 
     .venv/bin/python scripts/bench_simulator.py [--repeat 3] [--sizes 100,300,1000]
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Check the paper's claims against real runs of the centralized simulator.
+"""
+Check the paper's claims against real runs of the centralized simulator.
 
 Runs the three packaged scenarios x {ntm, plain} x {fixed, adaptive} over several seeds in
 the sampled mode (and one seed in the continuous mode), measures what the claims are about
@@ -50,6 +51,7 @@ def run_grid(seeds, mode):
                     s['max_error_series'] = {'t': res.t[::20].tolist(),
                                              'max_error': err[::20].tolist()}
                     s['max_false_reachable_s'] = float(max(s['false_reachable_time_s']))
+                    s['final_errors'] = res.error_norm[-1].tolist()
                     rows.append(s)
                     print(f'{mode:10s} {name:22s} {protocol:5s} {gain:8s} seed {seed}: '
                           f'final {s["final_max_error"]}  ({s["wall_time_s"]:.2f} s)',
@@ -143,6 +145,38 @@ def zoh_sweep():
             'adaptive_uncapped_diverged_at_s': unc.get('diverged_at_s')}
 
 
+def rate_limits(name):
+    """
+    Open-loop error growth rate and the best closed-loop decay rate any gain achieves.
+
+    For ``u = g calK e`` the slowest closed-loop mode of ``A - g B calK`` stops improving as
+    ``g`` grows (it tends to the transmission zeros); its best value bounds how fast a
+    reachable agent can converge, whatever the coupling gain.
+    """
+    sc = load_scenario(name)
+    d = design_gains(sc.plant, k_star=sc.control.k_star)
+    a, b = sc.plant.A, sc.plant.B
+    grid = np.geomspace(1e-3, 1e4, 300)
+    slow = [np.max(np.linalg.eigvals(a - g * b @ d.calK).real) for g in grid]
+    growth = float(np.max(np.linalg.eigvals(a).real))
+    best = float(-min(slow))
+    return {'open_loop_growth': growth, 'best_closed_loop_decay': best,
+            'gain_at_best': float(grid[int(np.argmin(slow))]),
+            'break_even_reachable_fraction': growth / (growth + best) if growth > 0 else 0.0}
+
+
+def per_agent(rows, limits):
+    """Split the final errors of agents below and above the break-even reachable fraction (ntm)."""
+    below, above = [], []
+    for r in select(rows, scenario='paper_manipulators_30', protocol='ntm', mode='sampled'):
+        if r['diverged']:
+            continue
+        errs = r['final_errors']
+        for frac, err in zip(r['reachable_fraction'], errs):
+            (below if frac < limits['break_even_reachable_fraction'] else above).append(err)
+    return below, above
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=5)
@@ -155,6 +189,8 @@ def main():
     rows = sampled + continuous
     mref = motor_reference()
     sweep = zoh_sweep()
+    limits = rate_limits('paper_manipulators_30')
+    below, above = per_agent(rows, limits)
     sc = load_scenario('paper_manipulators_30')
     design = design_gains(sc.plant, k_star=sc.control.k_star)
     tq = theorem_quantities(sc.plant, sc.topology, design, sc.control.kappa,
@@ -243,7 +279,7 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     (out / 'claims.json').write_text(json.dumps({
         'runs': [{k: v for k, v in r.items() if k not in ('max_error_series',)} for r in rows],
-        'motor_reference': mref, 'zoh_sweep': sweep}, indent=1))
+        'motor_reference': mref, 'zoh_sweep': sweep, 'rate_limits': limits}, indent=1))
     fp = [r['max_false_reachable_s']
           for r in select(sampled, scenario='paper_manipulators_30', protocol='ntm')]
     lines = [
@@ -262,6 +298,21 @@ def main():
     ]
     for text, verdict, evidence, rule in verdicts:
         lines.append(f'| {text} | **{verdict}** | {evidence} | {rule} |')
+    lines += ['', '## Why the mapping does not win for the manipulators', '',
+              f'Open-loop, the error of an isolated agent grows at most at max Re eig(A) = '
+              f'{limits["open_loop_growth"]:.3g} 1/s.  Reachable, it decays at most at '
+              f'{limits["best_closed_loop_decay"]:.3g} 1/s: the slowest mode of A - g B calK '
+              f'stops improving as g grows (best at g = {limits["gain_at_best"]:.3g}; it '
+              'tends to the zeros of the loop), so Remark 2\'s "larger gains give a larger '
+              'rate" fails for this plant with calK = K K^T B^T P.  Under the mapping an agent '
+              'reachable a fraction m of the time converges only if m x decay > (1 - m) x '
+              f'growth, i.e. m > {limits["break_even_reachable_fraction"]:.3f}.  Over the 5 '
+              'seeds (ntm, sampled), agents below that fraction end with median error '
+              f'{np.median(below) if below else float("nan"):.3g} ({len(below)} agent-runs), '
+              f'those above with {np.median(above):.3g} ({len(above)} agent-runs).  Without '
+              'the mapping the unreachable agents still couple to each other and, through the '
+              'links that come and go, to the reachable ones; with a reference this weakly '
+              'unstable that coupling helps more than the contamination hurts.']
     lines += ['', '## Tracking errors, sampled mode', ''] + error_table(rows, 'sampled')
     lines += ['', "## Tracking errors, continuous mode (the paper's ideal)", ''] \
         + error_table(rows, 'continuous')

@@ -1,0 +1,55 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.unit
+
+
+def run(*args):
+    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_simulate_writes_summary_trace_and_schedule(tmp_path):
+    out = tmp_path / 'run'
+    proc = run('simulate', 'counterexample_3', '--seed', '2', '--set', 'horizon=6',
+               '--set', 'protocol=plain', '--set', 'gain=fixed', '--out', str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert 't =' in proc.stderr  # progress
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['protocol'] == 'plain' and summary['gain'] == 'fixed'
+    assert summary['seed'] == 2 and summary['horizon_s'] == 6.0
+    assert set(summary['max_error_at']) == {'5'}
+    header = (out / 'trace.csv').read_text().splitlines()[0]
+    assert header.startswith('t,agent,x1,x2,x3,x4,e1,e2,e3,e4,error_norm')
+    assert json.loads((out / 'links.json').read_text())['events']
+    # Replaying the saved schedule reproduces the run exactly.
+    again = tmp_path / 'again'
+    proc = run('simulate', 'counterexample_3', '--seed', '2', '--set', 'horizon=6',
+               '--set', 'protocol=plain', '--set', 'gain=fixed', '--schedule',
+               str(out / 'links.json'), '--out', str(again), '--quiet')
+    assert proc.returncode == 0, proc.stderr
+    assert (again / 'trace.csv').read_text() == (out / 'trace.csv').read_text()
+
+
+def test_design_prints_gains_and_theorem_quantities():
+    proc = run('design', 'paper_manipulators_30')
+    assert proc.returncode == 0, proc.stderr
+    for word in ('K (A - k* B K Hurwitz)', 'P (sym', 'calK = K K^T B^T P', 'Theta',
+                 'm_c', 'wp_star', 'wp_diamond', 'ZOH critical'):
+        assert word in proc.stdout
+
+
+def test_scenarios_lists_the_packaged_ones():
+    proc = run('scenarios')
+    assert proc.returncode == 0
+    for name in ('paper_manipulators_30', 'paper_motors_4', 'counterexample_3'):
+        assert name in proc.stdout
+
+
+def test_bad_override_exits_2():
+    proc = run('simulate', 'counterexample_3', '--set', 'protocol=gossip', '--out', '/tmp/x')
+    assert proc.returncode == 2
+    assert 'control.protocol' in proc.stderr and 'Traceback' not in proc.stderr
