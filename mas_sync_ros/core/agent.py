@@ -1,0 +1,337 @@
+"""
+One follower's side of the sampled contract, without ROS: what a follower node runs.
+
+The node only moves messages: it hands every neighbour and leader sample it receives to
+:meth:`AgentCore.offer_sample` / :meth:`AgentCore.offer_leader` (which validate and count
+rejections), and on each tick calls :meth:`AgentCore.announce` (publish the result with the
+own sample) and, once the tick's samples are in, :meth:`AgentCore.control` (which computes
+``u``, integrates the plant over one period and advances to the next tick).  The arithmetic
+is the core's: :func:`~mas_sync_ros.core.reachability.announce`,
+:func:`~mas_sync_ros.core.control.coupling_error`, ``coupling_gain``, ``control_input``,
+``advance_gamma`` and :func:`~mas_sync_ros.core.integrate.rk4_hold`, the functions the
+simulator calls for all agents at once.
+
+Samples are *time-aligned*: the coupling term of neighbour ``j`` is ``x_j(t_m) - x_i(t_m)``
+for the tick ``m`` of ``j``'s newest usable sample, using the agent's own history; in a
+lockstep run ``m`` is the current tick, exactly as in the simulator.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, OrderedDict
+from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+
+from .control import advance_gamma, control_input, coupling_error, coupling_gain
+from .gains import design_gains, GainDesign
+from .integrate import rk4_hold
+from .plants import Plant
+from .reachability import announce, NO_STAMP, ReachabilityConfig, TIME_TOLERANCE_S
+from .reachability import UNREACHABLE_HOPS
+from .scenario import Scenario
+from .simulate import resolve_gain_cap
+
+#: Ticks of own and neighbour samples kept for time alignment.
+HISTORY_TICKS = 50
+#: Reasons a received sample is rejected (each counted).
+REJECT_REASONS = ('unknown_sender', 'wrong_length', 'non_finite', 'bad_announcement',
+                  'stale', 'future')
+
+
+@dataclass(frozen=True)
+class Sample:
+    """A state sample with the announcement made at the same tick."""
+
+    tick: int
+    x: np.ndarray
+    stamp: float = NO_STAMP
+    hops: int = UNREACHABLE_HOPS
+
+
+@dataclass(frozen=True, eq=False)
+class AgentSpec:
+    """Everything one follower needs to know, derived once from the scenario."""
+
+    agent_id: int
+    plant: Plant
+    design: GainDesign
+    gain_law: str
+    protocol: str
+    kappa: float
+    gamma0: float
+    gain_cap: Optional[float]
+    control_period: float
+    substeps: int
+    max_age: float
+    in_arcs: Tuple[int, ...]
+    in_src: Tuple[int, ...]
+    history_ticks: int = HISTORY_TICKS
+
+    @staticmethod
+    def from_scenario(scenario: Scenario, agent_id: int) -> 'AgentSpec':
+        """
+        Build agent ``agent_id``'s spec from a scenario in sampled mode.
+
+        Raises
+        ------
+        ValueError
+            If ``agent_id`` is not in ``1..N``.
+
+        """
+        n = scenario.n_agents
+        if not 1 <= agent_id <= n:
+            raise ValueError(f'agent_id {agent_id} is outside 1..{n}')
+        sim, ctl, topo = scenario.simulation, scenario.control, scenario.topology
+        design = design_gains(scenario.plant, k_star=ctl.k_star)
+        cap, _ = resolve_gain_cap(scenario, design, 'sampled')
+        arcs = topo.in_arcs(agent_id)
+        return AgentSpec(
+            agent_id=agent_id, plant=scenario.plant, design=design, gain_law=ctl.gain,
+            protocol=ctl.protocol, kappa=ctl.kappa, gamma0=ctl.gamma0,
+            gain_cap=None if cap is None else float(cap[agent_id - 1]),
+            control_period=sim.control_period, substeps=sim.substeps,
+            max_age=ReachabilityConfig.for_hops(scenario.max_hops(), sim.control_period).max_age,
+            in_arcs=tuple(int(a) for a in arcs),
+            in_src=tuple(int(topo.src[a]) for a in arcs))
+
+
+@dataclass(frozen=True)
+class TickResult:
+    """What :meth:`AgentCore.control` did at a tick (for logging and the monitor)."""
+
+    tick: int
+    u: np.ndarray
+    gain: float
+    reachable: bool
+    neighbours_used: int
+    neighbours_missing: int
+    pinned: bool
+
+
+class AgentCore:
+    """
+    One follower: its plant state, gain, announcements and received samples.
+
+    Parameters
+    ----------
+    spec : AgentSpec
+        The agent's configuration.
+    x_init : ndarray, shape (n,)
+        State at tick 0.
+
+    """
+
+    def __init__(self, spec: AgentSpec, x_init: np.ndarray) -> None:
+        x_init = np.asarray(x_init, dtype=float)
+        if x_init.shape != (spec.plant.n,) or not np.all(np.isfinite(x_init)):
+            raise ValueError(f'x_init must be {spec.plant.n} finite numbers')
+        self.spec = spec
+        self.tick = 0
+        self.x = x_init.copy()
+        cap = spec.gain_cap
+        self.gamma = min(spec.gamma0, cap) if cap is not None else spec.gamma0
+        self.stamp = NO_STAMP
+        self.hops = UNREACHABLE_HOPS
+        self.rejected: Counter = Counter()
+        self.diverged = False
+        self._history: 'OrderedDict[int, np.ndarray]' = OrderedDict({0: self.x.copy()})
+        self._samples: Dict[int, 'OrderedDict[int, Sample]'] = {
+            src: OrderedDict() for src in set(spec.in_src) if src != 0}
+        self._leader: 'OrderedDict[int, np.ndarray]' = OrderedDict()
+        self._src = np.array(spec.in_src, dtype=np.int64)
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def time_of(self, tick: int) -> float:
+        """Time of a tick, [s]."""
+        return tick * self.spec.control_period
+
+    def _check_values(self, x: np.ndarray) -> Optional[str]:
+        if x.shape != (self.spec.plant.n,):
+            return 'wrong_length'
+        if not np.all(np.isfinite(x)):
+            return 'non_finite'
+        return None
+
+    def _reject(self, reason: str) -> str:
+        self.rejected[reason] += 1
+        return reason
+
+    def offer_sample(self, src: int, sample: Sample) -> Optional[str]:
+        """
+        Take a neighbour's sample; return None if accepted, else the rejection reason.
+
+        Rejected: a sender that is not an in-neighbour, a wrong-sized or non-finite state, a
+        NaN or future announcement stamp, a tick older than the newest one held from that
+        sender, or a tick beyond the next one.
+        """
+        if src not in self._samples:
+            return self._reject('unknown_sender')
+        x = np.asarray(sample.x, dtype=float)
+        bad = self._check_values(x)
+        if bad:
+            return self._reject(bad)
+        stamp = float(sample.stamp)
+        if np.isnan(stamp) or stamp == np.inf or \
+                stamp > self.time_of(sample.tick) + TIME_TOLERANCE_S:
+            return self._reject('bad_announcement')
+        held = self._samples[src]
+        if held and sample.tick < next(reversed(held)):
+            return self._reject('stale')
+        if sample.tick > self.tick + 1:
+            return self._reject('future')
+        held[sample.tick] = Sample(int(sample.tick), x.copy(), stamp, int(sample.hops))
+        while len(held) > self.spec.history_ticks:
+            held.popitem(last=False)
+        return None
+
+    def offer_leader(self, tick: int, x0: np.ndarray) -> Optional[str]:
+        """Take a leader sample (only pinned agents should receive them)."""
+        if 0 not in self.spec.in_src:
+            return self._reject('unknown_sender')
+        x0 = np.asarray(x0, dtype=float)
+        bad = self._check_values(x0)
+        if bad:
+            return self._reject(bad)
+        if self._leader and tick < next(reversed(self._leader)):
+            return self._reject('stale')
+        if tick > self.tick + 1:
+            return self._reject('future')
+        self._leader[int(tick)] = x0.copy()
+        while len(self._leader) > self.spec.history_ticks:
+            self._leader.popitem(last=False)
+        return None
+
+    # --- the tick -----------------------------------------------------------------------
+
+    def _newest(self, held: 'OrderedDict', upto: int):
+        """Newest entry with tick <= upto that the own history can be aligned with."""
+        for tick in reversed(held):
+            if tick <= upto and tick in self._history:
+                return tick, held[tick]
+        return None, None
+
+    def own_sample(self) -> Sample:
+        """Return the sample to publish at the current tick (after :meth:`announce`)."""
+        return Sample(self.tick, self.x.copy(), self.stamp, self.hops)
+
+    def announce(self, live_in: np.ndarray) -> Sample:
+        """
+        Compute this tick's announcement from the neighbours' previous-tick ones.
+
+        Parameters
+        ----------
+        live_in : ndarray of bool, shape (len(spec.in_arcs),)
+            Which of the agent's incoming arcs are up now (from the link state).
+
+        Returns
+        -------
+        Sample
+            The own sample of this tick with its announcement, to publish.
+
+        """
+        live_in = np.asarray(live_in, dtype=bool)
+        k = self.tick
+        now = self.time_of(k)
+        stamps, hops = [], []
+        for up, src in zip(live_in, self.spec.in_src):
+            if not up:
+                continue
+            if src == 0:
+                # The leader as an in-neighbour announcing its own sample time with hops -1:
+                # a pin is then "reachable" only while its leader data is fresh, and in a
+                # lockstep run (sample of this tick) this is exactly the simulator's live pin.
+                tick, _ = self._newest(self._leader, k)
+                if tick is not None:
+                    stamps.append(self.time_of(tick))
+                    hops.append(-1)
+                continue
+            tick, s = self._newest(self._samples[src], k - 1)
+            if s is not None:
+                stamps.append(s.stamp)
+                hops.append(s.hops)
+        st, hp = announce(now, np.array([False]), np.zeros(len(stamps), dtype=np.int64),
+                          np.array(stamps, dtype=float), np.array(hops, dtype=np.int64),
+                          self.spec.max_age)
+        self.stamp, self.hops = float(st[0]), int(hp[0])
+        return self.own_sample()
+
+    def control(self, live_in: np.ndarray) -> TickResult:
+        """
+        Compute ``u`` from this tick's samples, integrate one period, advance the tick.
+
+        Neighbours without a usable sample (none received, link down, or too old to align)
+        are left out: missing data means "not available", never a guess.
+        """
+        spec = self.spec
+        live_in = np.asarray(live_in, dtype=bool)
+        k = self.tick
+        ell = np.isfinite(self.stamp)
+        x_k = self._history[k]
+        src_rows, weights, used, missing = [], [], 0, 0
+        pinned, x_ref = False, np.zeros_like(x_k)
+        for up, src in zip(live_in, spec.in_src):
+            if not up:
+                continue
+            if src == 0:
+                tick, x0 = self._newest(self._leader, k)
+                if tick is not None:
+                    pinned = True
+                    x_ref = x0 if tick == k else x0 - self._history[tick] + x_k
+                continue
+            tick, s = self._newest(self._samples[src], k)
+            if s is None:
+                missing += 1
+                continue
+            w = 1.0 if spec.protocol == 'plain' else float(ell and np.isfinite(s.stamp))
+            row = s.x if tick == k else s.x - self._history[tick] + x_k
+            src_rows.append(row)
+            weights.append(w)
+            used += int(w > 0)
+        x_src = np.array(src_rows, dtype=float).reshape(-1, spec.plant.n)
+        xi = coupling_error(x_k[None, :], x_src, np.zeros(len(src_rows), dtype=np.int64),
+                            np.array(weights), x_ref, np.array([float(pinned)]))
+        cap = None if spec.gain_cap is None else np.array([spec.gain_cap])
+        total, rate = coupling_gain(spec.gain_law, xi, spec.design.P, np.array([spec.kappa]),
+                                    np.array([self.gamma]), cap)
+        u = control_input(total, spec.design.calK, xi)
+
+        def rhs(y: np.ndarray) -> np.ndarray:
+            return spec.plant.rhs(y, u)
+
+        with np.errstate(over='ignore', invalid='ignore'):
+            x_next = rk4_hold(rhs, x_k[None, :], spec.control_period, spec.substeps)[0]
+        if np.all(np.isfinite(x_next)):
+            self.x = x_next
+            if spec.gain_law == 'adaptive':
+                self.gamma = float(advance_gamma(np.array([self.gamma]), rate,
+                                                 spec.control_period, cap)[0])
+        else:
+            self.diverged = True  # keep the last finite state; the node reports it
+        self.tick = k + 1
+        self._history[self.tick] = self.x.copy()
+        while len(self._history) > spec.history_ticks:
+            self._history.popitem(last=False)
+        return TickResult(tick=k, u=u[0], gain=float(total[0]), reachable=bool(ell),
+                          neighbours_used=used, neighbours_missing=missing, pinned=pinned)
+
+
+class LeaderCore:
+    """The leader's reference ``x0' = A x0 + f(x0)`` on the same tick grid as the agents."""
+
+    def __init__(self, plant: Plant, x_init: np.ndarray, control_period: float,
+                 substeps: int) -> None:
+        self.plant = plant
+        self.x = np.asarray(x_init, dtype=float).copy()
+        self.tick = 0
+        self.control_period = control_period
+        self.substeps = substeps
+
+    def step(self) -> np.ndarray:
+        """Advance one period; return the new sample."""
+        self.x = rk4_hold(lambda y: self.plant.rhs(y), self.x[None, :], self.control_period,
+                          self.substeps)[0]
+        self.tick += 1
+        return self.x.copy()
