@@ -32,6 +32,11 @@ setup(
     entry_points={
         'console_scripts': [
             'mas-sync = mas_sync_ros.cli:main',
+            'follower = mas_sync_ros.nodes.follower:main',
+            'leader = mas_sync_ros.nodes.leader:main',
+            'fault_injector = mas_sync_ros.nodes.fault_injector:main',
+            'monitor = mas_sync_ros.nodes.monitor:main',
+            'clock = mas_sync_ros.nodes.clock:main',
         ],
     },
 )

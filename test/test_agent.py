@@ -110,3 +110,15 @@ def test_missing_neighbour_data_means_not_available():
         assert not np.isfinite(s.stamp)
         assert r.neighbours_used == 0 and r.neighbours_missing == 2
     assert np.all(np.isfinite(a.x))
+
+
+def test_join_at_restarts_mid_run():
+    sc = scenario_from_dict(small_scenario_dict())
+    a = AgentCore(AgentSpec.from_scenario(sc, 1), np.ones(4))
+    a.join_at(120)
+    assert a.tick == 120
+    assert a.offer_leader(120, np.zeros(4)) is None
+    s = a.announce(np.ones(len(a.spec.in_arcs), bool))
+    assert s.tick == 120 and s.stamp == pytest.approx(1.2) and s.hops == 0
+    r = a.control(np.ones(len(a.spec.in_arcs), bool))
+    assert r.pinned and a.tick == 121

@@ -204,6 +204,24 @@ class AgentCore:
             self._leader.popitem(last=False)
         return None
 
+    def join_at(self, tick: int) -> None:
+        """
+        Start (or restart) at ``tick`` of a run already under way, keeping the current state.
+
+        A follower that was restarted lost its state; it rejoins with its initial state at
+        the clock's current tick rather than replaying the ticks it missed.
+        """
+        self.tick = int(tick)
+        self._history = OrderedDict({self.tick: self.x.copy()})
+
+    def has_sample(self, src: int, tick: int) -> bool:
+        """Whether neighbour ``src``'s sample of ``tick`` has been received."""
+        return tick in self._samples.get(src, {})
+
+    def has_leader_sample(self, tick: int) -> bool:
+        """Whether the leader's sample of ``tick`` has been received."""
+        return tick in self._leader
+
     # --- the tick -----------------------------------------------------------------------
 
     def _newest(self, held: 'OrderedDict', upto: int):

@@ -1,0 +1,200 @@
+"""
+Clock node: the shared time of a run, published on ``/clock``.
+
+``lockstep``: sim time advances by one control period only when the leader and every live
+agent have published their samples of the current tick (an agent silent for ``tick_timeout``
+wall seconds is skipped until it publishes again), so a run is deterministic and
+reproduces the simulator's sampled mode.  ``realtime``: sim time follows the wall clock times
+``real_time_factor``, tick by tick, whatever the agents do.  The node exits at the horizon.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .common import declare_scenario_parameters, describe
+from ..core.errors import ScenarioError
+from ..ros.interfaces import (agent_id_of, agent_namespace, agent_state_topic, CLOCK_QOS,
+                              LEADER_FRAME, msg_to_sample, STATE_QOS, to_time, TOPIC_CLOCK,
+                              TOPIC_LEADER_STATE, TOPIC_LINKS)
+
+MODES = ('lockstep', 'realtime')
+#: Period of the wall-clock timer that checks start-up and timeouts, [s].
+CHECK_PERIOD_S = 0.02
+
+
+class ClockNode(Node):
+    """Publishes ``/clock`` in lockstep with the agents, or at a fixed real-time factor."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('clock', **kwargs)
+        self.declare_parameter('mode', 'lockstep', describe("'lockstep' or 'realtime'"))
+        self.declare_parameter('real_time_factor', 1.0, describe(
+            'sim seconds per wall second in realtime mode', float_range=(1e-3, 1e3)))
+        self.declare_parameter('tick_timeout', 3.0, describe(
+            "lockstep: wall seconds to wait for a silent agent; keep it above the followers' "
+            'sample_timeout [s]', read_only=False,
+            float_range=(0.01, 600.0)))
+        self.declare_parameter('start_timeout', 60.0, describe(
+            'wall seconds to wait for every node to appear before starting anyway [s]',
+            float_range=(0.0, 3600.0)))
+        self.declare_parameter('settle_time', 1.0, describe(
+            'wall seconds between discovery complete and t = 0 [s]',
+            float_range=(0.0, 60.0)))
+        scenario = declare_scenario_parameters(self)
+        self.mode = self.get_parameter('mode').value
+        if self.mode not in MODES:
+            raise ScenarioError(f'mode: {self.mode!r} is not one of {MODES}')
+        self.h = scenario.simulation.control_period
+        self.last_tick = int(round(scenario.simulation.horizon / self.h))
+        self.n_agents = scenario.n_agents
+        self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.pub = self.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
+        self.tick = -1
+        self.done = False
+        self.started_wall = self._wall()
+        self.discovered_wall = None
+        self.tick_wall = 0.0
+        self.last_seen: Dict[int, int] = {}
+        self.last_heard_wall: Dict[int, float] = {}
+        self.skipped: Dict[int, bool] = {}
+        n = scenario.plant.n
+        self.n_state = n
+        # Expected subscribers of each participant's state topic: its out-neighbours, the
+        # monitor and this node.
+        self.listeners = dict.fromkeys(range(self.n_agents + 1), 2)
+        for s in {(int(a), int(b)) for a, b in scenario.topology.arcs}:
+            self.listeners[s[0]] += 1
+        self.create_subscription(JointState, TOPIC_LEADER_STATE,
+                                 lambda m: self.on_sample(0, m), STATE_QOS)
+        for i in range(1, self.n_agents + 1):
+            self.create_subscription(JointState, agent_state_topic(i),
+                                     lambda m, i=i: self.on_sample(i, m), STATE_QOS)
+        self.create_timer(CHECK_PERIOD_S, self.on_check, clock=self.steady)
+        self.get_logger().info(f'{self.mode} clock for {scenario.name}: {self.n_agents} agents,'
+                               f' h = {self.h} s, {self.last_tick} ticks')
+
+    def _wall(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def _topics_ready(self) -> List[str]:
+        """Topics whose publishers or expected subscribers are not all discovered yet."""
+        # Every follower and the monitor subscribe to the links; each state topic is heard by
+        # the agent's out-neighbours, the monitor and this clock.
+        missing = []
+        if not self._published_by(TOPIC_LINKS, 'fault_injector', '/') or \
+                self.count_subscribers(TOPIC_LINKS) < self.n_agents + 1:
+            missing.append(TOPIC_LINKS)
+        for src, topic, name, ns in [(0, TOPIC_LEADER_STATE, 'leader', '/')] + [
+                (i, agent_state_topic(i), 'follower', agent_namespace(i))
+                for i in range(1, self.n_agents + 1)]:
+            if not self._published_by(topic, name, ns) or \
+                    self.count_subscribers(topic) < self.listeners[src]:
+                missing.append(topic)
+        return missing
+
+    def _published_by(self, topic: str, node_name: str, namespace: str) -> bool:
+        """Whether ``topic`` has a publisher from the expected node (not just anyone)."""
+        return any(info.node_name == node_name and info.node_namespace == namespace
+                   for info in self.get_publishers_info_by_topic(topic))
+
+    def _publish(self, tick: int) -> None:
+        self.tick = tick
+        self.tick_wall = self._wall()
+        msg = Clock()
+        msg.clock = to_time(tick * self.h)
+        self.pub.publish(msg)
+        if tick == self.last_tick:
+            self.done = True
+
+    def on_sample(self, src: int, msg: JointState) -> None:
+        """Note which tick each participant has published; advance if all are in."""
+        try:
+            frame, sample, _ = msg_to_sample(msg, self.n_state)
+        except ValueError:
+            return
+        if (src == 0 and frame != LEADER_FRAME) or (src > 0 and agent_id_of(frame) != src):
+            return
+        if not np.all(np.isfinite(sample.x)):
+            return  # a malformed sample does not count as the agent's
+        self.last_seen[src] = max(self.last_seen.get(src, -1), sample.tick)
+        self.last_heard_wall[src] = self._wall()
+        if self.skipped.pop(src, False):
+            self.get_logger().info(f'participant {src} is back at tick {sample.tick}')
+        if self.mode == 'lockstep':
+            self._try_advance()
+
+    def _try_advance(self) -> None:
+        if self.tick < 0 or self.done:
+            return
+        waiting = [s for s in range(self.n_agents + 1)
+                   if self.last_seen.get(s, -1) < self.tick and not self.skipped.get(s)]
+        if waiting:
+            if self._wall() - self.tick_wall <= self.get_parameter('tick_timeout').value:
+                return
+            for s in waiting:
+                self.skipped[s] = True
+            self.get_logger().warning(f'tick {self.tick}: no sample from {waiting}; going on '
+                                      'without them until they publish again')
+        self._publish(self.tick + 1)
+
+    def on_check(self) -> None:
+        """Start-up barrier, lockstep timeouts, realtime ticking, and exit at the horizon."""
+        now = self._wall()
+        if self.done:
+            if now - self.tick_wall > 0.5:
+                self.get_logger().info(f'horizon reached at tick {self.tick}')
+                raise SystemExit(0)
+            return
+        if self.tick < 0:
+            missing = self._topics_ready()
+            if missing and now - self.started_wall < self.get_parameter('start_timeout').value:
+                return
+            if missing:
+                self.get_logger().warning(f'starting without {missing}')
+            if self.discovered_wall is None:
+                self.discovered_wall = now
+                self.get_logger().info(f'all nodes discovered after '
+                                       f'{now - self.started_wall:.2f} s')
+            if now - self.discovered_wall < self.get_parameter('settle_time').value:
+                return
+            self.realtime_origin = now
+            self._publish(0)
+            return
+        if self.mode == 'lockstep':
+            self._try_advance()
+        else:
+            factor = self.get_parameter('real_time_factor').value
+            due = int((now - self.realtime_origin) * factor / self.h)
+            if due > self.tick:
+                self._publish(min(due, self.last_tick))
+
+
+def main(args=None) -> None:
+    """Run the clock (``ros2 run mas_sync_ros clock --ros-args -p mode:=lockstep``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ClockNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger('clock').fatal(str(exc))
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

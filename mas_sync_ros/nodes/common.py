@@ -1,0 +1,87 @@
+"""Helpers shared by the nodes: parameter declaration, scenario loading, the link table."""
+
+from __future__ import annotations
+
+import bisect
+from typing import List, Optional, Tuple
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+
+from ..core.reachability import TIME_TOLERANCE_S
+from ..core.scenario import load_scenario, Scenario
+
+#: Largest agent id a parameter accepts.
+MAX_AGENT_ID = 100000
+#: Largest seed a parameter accepts.
+MAX_SEED = 2 ** 31 - 1
+
+
+def describe(text: str, read_only: bool = True, int_range: Optional[Tuple[int, int]] = None,
+             float_range: Optional[Tuple[float, float]] = None) -> ParameterDescriptor:
+    """Build a ParameterDescriptor with a description, an optional range, read-only by default."""
+    desc = ParameterDescriptor(description=text, read_only=read_only)
+    if int_range is not None:
+        desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1],
+                                           step=1)]
+    if float_range is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
+                                                        to_value=float(float_range[1]),
+                                                        step=0.0)]
+    return desc
+
+
+def declare_scenario_parameters(node: Node) -> Scenario:
+    """Declare ``scenario``, ``seed`` and the common overrides; load the scenario."""
+    node.declare_parameter('scenario', 'paper_manipulators_30',
+                           describe('packaged scenario name or path of a scenario YAML'))
+    node.declare_parameter('seed', 1, describe('seed of the link process and initial states',
+                                               int_range=(0, MAX_SEED)))
+    node.declare_parameter('control_period', 0.0, describe(
+        'control period [s]; 0 keeps the scenario value', float_range=(0.0, 10.0)))
+    node.declare_parameter('protocol', '', describe("'ntm' or 'plain'; empty keeps the "
+                                                    'scenario value'))
+    node.declare_parameter('gain', '', describe("'fixed' or 'adaptive'; empty keeps the "
+                                                'scenario value'))
+    node.declare_parameter('horizon', 0.0, describe(
+        'run length [s]; 0 keeps the scenario value', float_range=(0.0, 1e6)))
+    sets: List[str] = []
+    for key in ('control_period', 'horizon'):
+        value = node.get_parameter(key).value
+        if value > 0:
+            sets.append(f'{key}={value}')
+    for key in ('protocol', 'gain'):
+        value = node.get_parameter(key).value
+        if value:
+            sets.append(f'{key}={value}')
+    return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
+
+
+class LinkTable:
+    """Link states by effective time, as received from the fault injector."""
+
+    def __init__(self) -> None:
+        self._times: List[float] = []
+        self._states: List[np.ndarray] = []
+
+    def add(self, effective_time: float, live: np.ndarray) -> None:
+        """Insert or replace the state effective from ``effective_time``."""
+        i = bisect.bisect_left(self._times, effective_time - TIME_TOLERANCE_S)
+        if i < len(self._times) and abs(self._times[i] - effective_time) <= TIME_TOLERANCE_S:
+            self._states[i] = live
+            return
+        self._times.insert(i, effective_time)
+        self._states.insert(i, live)
+
+    def state_at(self, t: float) -> Optional[np.ndarray]:
+        """State in effect at ``t`` (None before the first known state)."""
+        i = bisect.bisect_right(self._times, t + TIME_TOLERANCE_S)
+        return None if i == 0 else self._states[i - 1]
+
+    def prune(self, before: float) -> None:
+        """Forget states superseded before ``before`` (keeps the one in effect then)."""
+        i = bisect.bisect_right(self._times, before + TIME_TOLERANCE_S) - 1
+        if i > 0:
+            del self._times[:i]
+            del self._states[:i]

@@ -1,0 +1,109 @@
+"""
+Link-fault injector: runs the scenario's link process and publishes the link state.
+
+Every change is published as the full link state with its effective time as the header
+stamp, ``lookahead`` seconds ahead of the shared clock, so that in a lockstep run every
+follower knows the state of tick ``k`` before it needs it; the injector is never on the data
+path, and if it dies the followers keep the last states they received.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .common import declare_scenario_parameters, describe
+from ..core.errors import ScenarioError
+from ..core.links import LinkSchedule
+from ..core.reachability import TIME_TOLERANCE_S
+from ..ros.interfaces import CLOCK_QOS, from_time, LINKS_QOS, links_to_msg, TOPIC_CLOCK
+from ..ros.interfaces import TOPIC_LINKS
+
+#: Period of the full-state republication, [s of sim time].
+REPUBLISH_PERIOD_S = 1.0
+
+
+class FaultInjector(Node):
+    """Publishes the link state of the scenario's link process on the shared clock."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('fault_injector', **kwargs)
+        self.declare_parameter('lookahead', 1.0, describe(
+            'publish link changes this far ahead of the clock [s]', float_range=(0.0, 60.0)))
+        self.declare_parameter('schedule_file', '', describe(
+            'replay this links.json instead of drawing the link process'))
+        self.declare_parameter('run_dir', '', describe('where links.json is saved'))
+        scenario = declare_scenario_parameters(self)
+        seed = self.get_parameter('seed').value
+        horizon = scenario.simulation.horizon
+        path = self.get_parameter('schedule_file').value
+        if path:
+            self.schedule = LinkSchedule.load(path, scenario.topology)
+        else:
+            self.schedule = scenario.link_schedule(seed, horizon)
+        run_dir = self.get_parameter('run_dir').value
+        if run_dir:
+            Path(run_dir).mkdir(parents=True, exist_ok=True)
+            self.schedule.save(Path(run_dir) / 'links.json')
+        self.lookahead = self.get_parameter('lookahead').value
+        self.next_event = 0
+        self.next_republish = 0.0
+        self.live = self.schedule.initial_up.copy()
+        self.pub = self.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
+        self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        self.pub.publish(links_to_msg(self.schedule, self.live, 0.0))
+        self._apply_until(self.lookahead)
+        self.get_logger().info(
+            f'{len(self.schedule.times)} link events up to {horizon:g} s '
+            f'({scenario.topology.n_arcs} arcs, seed {seed})')
+
+    def _apply_until(self, t_until: float) -> None:
+        times, arcs, ups = self.schedule.times, self.schedule.arc, self.schedule.up
+        while self.next_event < len(times) and times[self.next_event] <= t_until:
+            t = times[self.next_event]
+            changed = []
+            while self.next_event < len(times) and times[self.next_event] <= t + TIME_TOLERANCE_S:
+                a = arcs[self.next_event]
+                self.live[a] = ups[self.next_event]
+                s, d = self.schedule.arcs[a]
+                changed.append(f'{s}->{d} {"up" if ups[self.next_event] else "down"}')
+                self.next_event += 1
+            self.pub.publish(links_to_msg(self.schedule, self.live, float(t)))
+            self.get_logger().info(f't = {t:.3f} s: ' + ', '.join(changed))
+
+    def on_clock(self, msg: Clock) -> None:
+        """Publish the changes up to the clock plus the lookahead; republish periodically."""
+        now = from_time(msg.clock)
+        self._apply_until(now + self.lookahead)
+        if now >= self.next_republish:
+            state = self.schedule.state_at(now)
+            self.pub.publish(links_to_msg(self.schedule, np.asarray(state), now))
+            self.next_republish = now + REPUBLISH_PERIOD_S
+
+
+def main(args=None) -> None:
+    """Run the injector (``ros2 run mas_sync_ros fault_injector``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = FaultInjector()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger('fault_injector').fatal(str(exc))
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,245 @@
+"""
+Follower node: one agent of the network, a thin shell around :class:`AgentCore`.
+
+Per tick ``k`` (ticks come from ``/clock``): once the leader's tick-``k`` sample is in (if the
+agent's pin link is up), it announces and publishes its sample; once every live
+in-neighbour's tick-``k`` sample is in, or ``sample_timeout`` wall seconds have passed, it
+computes ``u_k``, integrates one period and moves to tick ``k + 1``.  That is the sampled
+contract of the simulator; with the lockstep clock the run reproduces ``mas-sync simulate``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import time
+from typing import Dict, Optional
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .common import declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID
+from ..core.agent import AgentCore, AgentSpec
+from ..core.errors import ScenarioError
+from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
+                              LEADER_FRAME, LINKS_QOS, msg_to_links, msg_to_sample,
+                              sample_to_msg, STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
+                              TOPIC_LINKS, TOPIC_STATE)
+
+#: How often deadlines are checked, [s] (wall clock).
+DEADLINE_CHECK_PERIOD_S = 0.05
+#: Minimum interval between two warnings about rejected input, [s].
+REJECT_LOG_PERIOD_S = 5.0
+
+
+class Follower(Node):
+    """One agent: plant, reachability announcements and control law over topics."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('follower', **kwargs)
+        self.declare_parameter('agent_id', 1, describe("this agent's id (1..N)",
+                                                       int_range=(1, MAX_AGENT_ID)))
+        self.declare_parameter('sample_timeout', 1.0, describe(
+            "wall time to wait for a tick's samples before going on without them [s]",
+            read_only=False, float_range=(0.001, 600.0)))
+        self.declare_parameter('run_dir', '', describe("directory for this agent's "
+                                                       'statistics file (empty: none)'))
+        scenario = declare_scenario_parameters(self)
+        agent_id = self.get_parameter('agent_id').value
+        if agent_id > scenario.n_agents:
+            raise ScenarioError(f'agent_id: {agent_id} is outside 1..{scenario.n_agents} of '
+                                f'scenario {scenario.name}')
+        seed = self.get_parameter('seed').value
+        self.spec = AgentSpec.from_scenario(scenario, agent_id)
+        x_init = scenario.initial.follower_states(scenario.n_agents, seed)[agent_id - 1]
+        self.core = AgentCore(self.spec, x_init)
+        self.scenario = scenario
+        self.labels = scenario.plant.state_labels
+        self.arcs = scenario.topology.arcs
+        self.in_arcs = list(self.spec.in_arcs)
+        self.h = scenario.simulation.control_period
+        self.last_tick = int(round(scenario.simulation.horizon / self.h))
+        self.links = LinkTable()
+        self.clock_tick = -1
+        self.announced = False
+        self.announced_at = 0.0
+        self.waiting_since: Optional[float] = None
+        self.last_gain = float('nan')
+        self.rejected_total = 0
+        # Neighbours that missed a deadline: not waited for again until they publish.
+        self.silent = set()
+        self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+
+        self.pub = self.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
+        self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
+        for src in sorted(set(self.spec.in_src)):
+            if src == 0:
+                self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
+                                         STATE_QOS)
+            else:
+                self.create_subscription(
+                    JointState, agent_state_topic(src),
+                    lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS)
+        self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance, clock=self.steady)
+        self.get_logger().info(
+            f'agent {agent_id} of {scenario.name}: hears {sorted(set(self.spec.in_src))}, '
+            f'protocol={self.spec.protocol}, gain={self.spec.gain_law}, h={self.h} s')
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    def _count_reject(self, reason: str, src: object) -> None:
+        self.rejected_total += 1
+        self.get_logger().warning(
+            f'dropped a sample from {src}: {reason} ({self.rejected_total} dropped so far)',
+            throttle_duration_sec=REJECT_LOG_PERIOD_S)
+
+    def on_clock(self, msg: Clock) -> None:
+        """Track the newest tick of the shared clock."""
+        tick = int(round(from_time(msg.clock) / self.h))
+        if self.clock_tick < 0 and tick > 0:
+            self.get_logger().warning(f'joining a run under way at tick {tick} '
+                                      f'(t = {tick * self.h:.2f} s) with the initial state')
+            self.core.join_at(tick)
+        if tick > self.clock_tick:
+            self.clock_tick = tick
+            self.advance()
+
+    def on_links(self, msg: JointState) -> None:
+        """Store a link state (full state, effective from its stamp)."""
+        try:
+            t, live = msg_to_links(msg, self.arcs)
+        except ValueError as exc:
+            self._count_reject(str(exc), 'links')
+            return
+        if self.links.state_at(float('inf')) is None:
+            self.get_logger().info(f'first link state received (effective {t:.3f} s)')
+        self.links.add(t, live)
+        self.advance()
+
+    def on_neighbour(self, src: int, msg: JointState) -> None:
+        """Validate and store a neighbour's sample."""
+        try:
+            frame, sample, _ = msg_to_sample(msg, self.spec.plant.n)
+        except ValueError as exc:
+            self.core.rejected[str(exc)] += 1
+            self._count_reject(str(exc), src)
+            return
+        if agent_id_of(frame) != src:
+            self.core.rejected['unknown_sender'] += 1
+            self._count_reject('unknown_sender', frame)
+            return
+        reason = self.core.offer_sample(src, sample)
+        if reason:
+            self._count_reject(reason, src)
+            return
+        if src in self.silent:
+            self.silent.discard(src)
+            self.get_logger().info(f'agent {src} is back at tick {sample.tick}')
+        self.advance()
+
+    def on_leader(self, msg: JointState) -> None:
+        """Validate and store a leader sample."""
+        try:
+            frame, sample, _ = msg_to_sample(msg, self.spec.plant.n)
+        except ValueError as exc:
+            self.core.rejected[str(exc)] += 1
+            self._count_reject(str(exc), 'leader')
+            return
+        reason = 'unknown_sender' if frame != LEADER_FRAME else \
+            self.core.offer_leader(sample.tick, sample.x)
+        if reason:
+            self._count_reject(reason, 'leader')
+            return
+        self.advance()
+
+    # --- the tick ---------------------------------------------------------------------------
+
+    def _live_in(self, tick: int) -> np.ndarray:
+        live = self.links.state_at(tick * self.h)
+        if live is None:  # no link state yet: every link is down
+            return np.zeros(len(self.in_arcs), dtype=bool)
+        return live[self.in_arcs]
+
+    def _timed_out(self) -> bool:
+        now = self.steady.now().nanoseconds * 1e-9
+        if self.waiting_since is None:
+            self.waiting_since = now
+        return now - self.waiting_since > self.get_parameter('sample_timeout').value
+
+    def advance(self) -> None:
+        """Do every step whose inputs are complete (or whose deadline has passed)."""
+        core = self.core
+        while core.tick <= min(self.clock_tick, self.last_tick):
+            k = core.tick
+            if self.links.state_at(k * self.h) is None and not self._timed_out():
+                return  # the link state of this tick has not arrived yet
+            live = self._live_in(k)
+            srcs = [s for s, up in zip(self.spec.in_src, live) if up]
+            if not self.announced:
+                if 0 in srcs and not core.has_leader_sample(k) and not self._timed_out():
+                    return
+                sample = core.announce(live)
+                self.pub.publish(sample_to_msg(f'agent_{self.spec.agent_id}', sample, k * self.h,
+                                               self.labels, self.last_gain))
+                self.announced = True
+                self.waiting_since = None
+            missing = [s for s in srcs if s != 0 and not core.has_sample(s, k)]
+            if k == self.last_tick:
+                return  # the final sample is published; nothing more to integrate
+            if [s for s in missing if s not in self.silent] and not self._timed_out():
+                return
+            late = [s for s in missing if s not in self.silent]
+            if late:
+                self.silent.update(late)
+                self.get_logger().warning(f'tick {k}: no sample from {late}; going on '
+                                          'without them until they publish again')
+            result = core.control(live)
+            self.last_gain = result.gain
+            self.announced = False
+            self.waiting_since = None
+            self.get_logger().debug(
+                f'tick {k}: gain {result.gain:.4g}, reachable {result.reachable}, pinned '
+                f'{result.pinned}, used {result.neighbours_used}, missing '
+                f'{result.neighbours_missing}, live {live.tolist()}')
+
+    def write_stats(self) -> None:
+        """Write the agent's counters to ``run_dir/agent_<id>.json`` (if set)."""
+        run_dir = self.get_parameter('run_dir').value
+        if not run_dir:
+            return
+        path = Path(run_dir)
+        path.mkdir(parents=True, exist_ok=True)
+        stats: Dict[str, object] = {'agent_id': self.spec.agent_id, 'tick': self.core.tick,
+                                    'rejected': dict(self.core.rejected),
+                                    'diverged': self.core.diverged,
+                                    'written_at_unix_s': time.time()}
+        (path / f'agent_{self.spec.agent_id:02d}.json').write_text(json.dumps(stats))
+
+
+def main(args=None) -> None:
+    """Run one follower (``ros2 run mas_sync_ros follower --ros-args -p agent_id:=3``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Follower()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger('follower').fatal(str(exc))
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            node.write_stats()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

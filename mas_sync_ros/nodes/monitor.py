@@ -1,0 +1,247 @@
+"""
+Monitor node: records a distributed run in the simulator's trace format.
+
+Subscribes to the leader, every agent and the link state; for every recorded tick it writes
+the leader's row and one row per agent that reported (a missing agent leaves a gap, counted
+in the summary) to ``run_dir/trace.csv``, flushing each block, and rewrites
+``run_dir/summary.json`` every few seconds and at exit, so Ctrl-C or a kill loses nothing
+already received.  It logs a progress line every few seconds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from .common import declare_scenario_parameters, describe, LinkTable
+from ..core.errors import ScenarioError
+from ..core.graph import reachable
+from ..core.metrics import REPORT_TIMES_S, value_at
+from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
+from ..ros.interfaces import (agent_id_of, agent_state_topic, LEADER_FRAME, LINKS_QOS,
+                              msg_to_links, msg_to_sample, STATE_QOS, TOPIC_LEADER_STATE,
+                              TOPIC_LINKS)
+
+#: Wall seconds between progress lines and summary rewrites.
+PROGRESS_PERIOD_S = 3.0
+#: A tick is written once the leader is this many ticks further, even if agents are missing.
+GAP_TICKS = 20
+
+
+class Monitor(Node):
+    """Records every agent's tracking error, gain and reachability."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('monitor', **kwargs)
+        self.declare_parameter('run_dir', 'runs/distributed', describe(
+            'directory for trace.csv and summary.json'))
+        self.declare_parameter('mode_label', 'distributed', describe(
+            'value of "mode" in summary.json'))
+        scenario = declare_scenario_parameters(self)
+        self.scenario = scenario
+        self.seed = self.get_parameter('seed').value
+        self.n = scenario.plant.n
+        self.n_agents = scenario.n_agents
+        self.h = scenario.simulation.control_period
+        self.every = int(round(scenario.simulation.record_period / self.h))
+        self.run_dir = Path(self.get_parameter('run_dir').value)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
+        self.links = LinkTable()
+        self.leader: Dict[int, np.ndarray] = {}
+        self.agents: Dict[int, Dict[int, tuple]] = {}
+        self.next_tick = 0
+        self.rec_t: List[float] = []
+        self.rec_err: List[np.ndarray] = []
+        self.rec_ref: List[float] = []
+        self.rec_true: List[np.ndarray] = []
+        self.rec_believed: List[np.ndarray] = []
+        self.rec_gain: List[np.ndarray] = []
+        self.missing = np.zeros(self.n_agents, dtype=np.int64)
+        self.rejected = 0
+        self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.wall0 = self._wall()
+        self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader, STATE_QOS)
+        self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
+        for i in range(1, self.n_agents + 1):
+            self.create_subscription(JointState, agent_state_topic(i),
+                                     lambda m, i=i: self.on_agent(i, m), STATE_QOS)
+        self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
+        self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
+
+    def _wall(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def on_links(self, msg: JointState) -> None:
+        """Keep the link states (for the true reachability column)."""
+        try:
+            t, live = msg_to_links(msg, self.scenario.topology.arcs)
+        except ValueError:
+            self.rejected += 1
+            return
+        self.links.add(t, live)
+
+    def on_leader(self, msg: JointState) -> None:
+        """Store a leader sample and write what is complete."""
+        try:
+            frame, sample, _ = msg_to_sample(msg, self.n)
+        except ValueError:
+            self.rejected += 1
+            return
+        if frame != LEADER_FRAME or not np.all(np.isfinite(sample.x)):
+            self.rejected += 1
+            return
+        if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
+            self.leader[sample.tick] = sample.x
+        self._flush()
+
+    def on_agent(self, agent_id: int, msg: JointState) -> None:
+        """Store an agent's sample (recorded ticks only) and write what is complete."""
+        try:
+            frame, sample, gain = msg_to_sample(msg, self.n)
+        except ValueError:
+            self.rejected += 1
+            return
+        if agent_id_of(frame) != agent_id or not np.all(np.isfinite(sample.x)):
+            self.rejected += 1
+            return
+        if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
+            self.agents.setdefault(sample.tick, {})[agent_id] = (
+                sample.x, gain, bool(np.isfinite(sample.stamp)))
+        self._flush()
+
+    def _flush(self) -> None:
+        newest = max(self.leader) if self.leader else -1
+        while self.next_tick in self.leader:
+            k = self.next_tick
+            got = self.agents.get(k, {})
+            if len(got) < self.n_agents and newest < k + GAP_TICKS * self.every:
+                return
+            self._write(k, self.leader.pop(k), self.agents.pop(k, {}))
+            self.next_tick = k + self.every
+
+    def _write(self, k: int, x0: np.ndarray, got: Dict[int, tuple]) -> None:
+        t = k * self.h
+        live = self.links.state_at(t)
+        true = (reachable(self.scenario.topology, live) if live is not None
+                else np.zeros(self.n_agents, dtype=bool))
+        rows = [[t, 0, *x0, *np.zeros(self.n), 0.0, 0.0, np.nan, 1, 1]]
+        err = np.full(self.n_agents, np.nan)
+        gains = np.full(self.n_agents, np.nan)
+        believed = np.zeros(self.n_agents, dtype=bool)
+        ref = float(np.linalg.norm(x0))
+        for i in range(1, self.n_agents + 1):
+            if i not in got:
+                self.missing[i - 1] += 1
+                continue
+            x, gain, bel = got[i]
+            e = x - x0
+            err[i - 1] = np.linalg.norm(e)
+            gains[i - 1] = gain
+            believed[i - 1] = bel
+            rows.append([t, i, *x, *e, err[i - 1], err[i - 1] / ref if ref > 0 else np.inf,
+                         gain, int(bel), int(true[i - 1])])
+        self.writer.write_rows(np.array(rows, dtype=float))
+        self.rec_t.append(t)
+        self.rec_err.append(err)
+        self.rec_ref.append(ref)
+        self.rec_true.append(true)
+        self.rec_believed.append(believed)
+        self.rec_gain.append(gains)
+
+    def summary(self) -> Optional[dict]:
+        """Summary of what was recorded so far (the keys of the simulator's summary.json)."""
+        if not self.rec_t:
+            return None
+        sc = self.scenario
+        t = np.array(self.rec_t)
+        err = np.array(self.rec_err)
+        max_err = np.nanmax(err, axis=1)
+        true = np.array(self.rec_true)
+        at = {}
+        for when in REPORT_TIMES_S:
+            v = value_at(t, max_err, when)
+            if v is not None:
+                at[f'{when:g}'] = float(v)
+        last_gain = np.array(self.rec_gain)[-1]
+        return {
+            'scenario': sc.name, 'seed': int(self.seed), 'protocol': sc.control.protocol,
+            'gain': sc.control.gain, 'mode': self.get_parameter('mode_label').value,
+            'horizon_s': float(sc.simulation.horizon), 'simulated_s': float(t[-1]),
+            'n_agents': self.n_agents, 'control_period_s': self.h,
+            'final_max_error': float(max_err[-1]),
+            'final_max_relative_error': float(max_err[-1] / self.rec_ref[-1])
+            if self.rec_ref[-1] > 0 else None,
+            'max_error_at': at, 'initial_max_error': float(max_err[0]),
+            'leader_norm_final': float(self.rec_ref[-1]),
+            'mean_unreachable_agents': float(np.mean(self.n_agents - true.sum(axis=1))),
+            'reachable_fraction': [float(v) for v in true.mean(axis=0)],
+            'believed_reachable_fraction': [float(v) for v in
+                                            np.array(self.rec_believed).mean(axis=0)],
+            'final_gains': [None if np.isnan(g) else float(g) for g in last_gain],
+            'missing_records': [int(v) for v in self.missing],
+            'rejected_messages': int(self.rejected),
+            'records': len(t),
+        }
+
+    def write_summary(self) -> None:
+        """Rewrite summary.json atomically (write then rename)."""
+        s = self.summary()
+        if s is None:
+            return
+        tmp = self.run_dir / (SUMMARY_FILE + '.tmp')
+        tmp.write_text(json.dumps(s, indent=1))
+        tmp.replace(self.run_dir / SUMMARY_FILE)
+
+    def on_progress(self) -> None:
+        """Log sim time, real-time factor, max error and unreachable count; save summary."""
+        if not self.rec_t:
+            self.get_logger().info('waiting for the first samples')
+            return
+        t = self.rec_t[-1]
+        wall = self._wall() - self.wall0
+        self.get_logger().info(
+            f't = {t:7.2f} s  rtf {t / wall:5.2f}  max error {np.nanmax(self.rec_err[-1]):.3g}'
+            f'  unreachable {int(self.n_agents - self.rec_true[-1].sum())}'
+            f'  missing {int(self.missing.sum())}')
+        self.write_summary()
+
+    def close(self) -> None:
+        """Write what is still buffered and the final summary."""
+        for k in sorted(self.leader):
+            if k >= self.next_tick:
+                self._write(k, self.leader[k], self.agents.get(k, {}))
+        self.leader.clear()
+        self.writer.close()
+        self.write_summary()
+
+
+def main(args=None) -> None:
+    """Run the monitor (``ros2 run mas_sync_ros monitor --ros-args -p run_dir:=runs/x``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Monitor()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger('monitor').fatal(str(exc))
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

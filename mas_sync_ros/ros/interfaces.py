@@ -1,0 +1,133 @@
+"""Topic names, QoS profiles and message <-> core conversions (standard messages only)."""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence, Tuple
+
+from builtin_interfaces.msg import Time
+import numpy as np
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from ..core.agent import Sample
+from ..core.links import LinkSchedule
+
+#: Global topics (absolute); per-agent topics are relative to the agent's namespace.
+TOPIC_CLOCK = '/clock'
+TOPIC_LINKS = '/links'
+TOPIC_LEADER_STATE = '/leader/state'
+TOPIC_STATE = 'state'
+
+#: Samples: reliable, and transient-local with a short history so a subscriber that matches
+#: a little late (start-up, restart) still gets the recent ticks.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Link states are published ahead of their effective time; late joiners need the recent
+#: and the announced future ones.
+LINKS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+#: Extra named fields of a sample message after the plant's state labels.
+FIELD_STAMP = 'announce.stamp'
+FIELD_HOPS = 'announce.hops'
+FIELD_GAIN = 'gain'
+FIELD_TICK = 'tick'
+EXTRA_FIELDS = (FIELD_STAMP, FIELD_HOPS, FIELD_GAIN, FIELD_TICK)
+LEADER_FRAME = 'leader'
+NANOSECONDS_PER_SECOND = 1_000_000_000
+
+
+def agent_namespace(agent_id: int) -> str:
+    """Namespace of agent ``agent_id``: ``/agent_07`` (two digits at least)."""
+    return f'/agent_{agent_id:02d}'
+
+
+def agent_state_topic(agent_id: int) -> str:
+    """Absolute state topic of agent ``agent_id``."""
+    return f'{agent_namespace(agent_id)}/{TOPIC_STATE}'
+
+
+def to_time(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time (rounded to the nanosecond)."""
+    ns = int(round(t * NANOSECONDS_PER_SECOND))
+    return Time(sec=ns // NANOSECONDS_PER_SECOND, nanosec=ns % NANOSECONDS_PER_SECOND)
+
+
+def from_time(stamp: Time) -> float:
+    """builtin_interfaces/Time -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def sample_to_msg(frame: str, sample: Sample, t: float, labels: Sequence[str],
+                  gain: float = float('nan')) -> JointState:
+    """Convert a sample to a JointState: state labels then the announcement, gain and tick."""
+    msg = JointState()
+    msg.header.stamp = to_time(t)
+    msg.header.frame_id = frame
+    msg.name = list(labels) + list(EXTRA_FIELDS)
+    msg.position = [float(v) for v in sample.x] + [float(sample.stamp), float(sample.hops),
+                                                   float(gain), float(sample.tick)]
+    return msg
+
+
+def msg_to_sample(msg: JointState, n_state: int) -> Tuple[str, Sample, float]:
+    """
+    Parse a sample message; return ``(frame, sample, gain)``.
+
+    Raises
+    ------
+    ValueError
+        With a short reason (``wrong_length``, ``malformed``) if the message does not hold
+        ``n_state`` values and the extra fields.
+
+    """
+    values = np.asarray(msg.position, dtype=float)
+    if len(values) != n_state + len(EXTRA_FIELDS) or len(msg.name) != len(values):
+        raise ValueError('wrong_length')
+    if list(msg.name[n_state:]) != list(EXTRA_FIELDS):
+        raise ValueError('malformed')
+    tick = values[n_state + 3]
+    hops = values[n_state + 1]
+    if not np.isfinite(tick) or tick != int(tick) or not np.isfinite(hops):
+        raise ValueError('malformed')
+    sample = Sample(tick=int(tick), x=values[:n_state], stamp=float(values[n_state]),
+                    hops=int(hops))
+    return msg.header.frame_id, sample, float(values[n_state + 2])
+
+
+def agent_id_of(frame: str) -> Optional[int]:
+    """Agent id from a frame id ``agent_7`` (None if it is not one)."""
+    if not frame.startswith('agent_'):
+        return None
+    try:
+        return int(frame[len('agent_'):])
+    except ValueError:
+        return None
+
+
+def arc_name(src: int, dst: int) -> str:
+    """Name of an arc in a link-state message: ``'3->7'``."""
+    return f'{src}->{dst}'
+
+
+def links_to_msg(schedule: LinkSchedule, live: np.ndarray, effective_time: float) -> JointState:
+    """Full link state effective from ``effective_time``: 1.0 up, 0.0 down, one per arc."""
+    msg = JointState()
+    msg.header.stamp = to_time(effective_time)
+    msg.header.frame_id = 'links'
+    msg.name = [arc_name(int(s), int(d)) for s, d in schedule.arcs]
+    msg.position = [1.0 if up else 0.0 for up in live]
+    return msg
+
+
+def msg_to_links(msg: JointState, arcs: np.ndarray) -> Tuple[float, np.ndarray]:
+    """Parse a link-state message against the topology's arcs; ValueError if it does not fit."""
+    expected = [arc_name(int(s), int(d)) for s, d in arcs]
+    if list(msg.name) != expected or len(msg.position) != len(expected):
+        raise ValueError('link state does not match the topology')
+    return from_time(msg.header.stamp), np.asarray(msg.position, dtype=float) > 0.5

@@ -1,0 +1,205 @@
+"""
+Start a distributed run: clock, leader, fault injector, monitor and N followers.
+
+Each node is its own process, started as ``ros2 run mas_sync_ros <node>`` starts it: the
+installed executable ``<prefix>/lib/mas_sync_ros/<node>`` with ``--ros-args``, in the
+environment that sourcing the install prefix gives, plus the loopback-only DDS environment
+of :mod:`mas_sync_ros.dds`.  Every child gets its own process group and is stopped by PID
+(SIGINT, then SIGTERM, then SIGKILL) when the run ends, fails or is interrupted.
+
+    python -m mas_sync_ros.spawn --prefix install --agents 30 --out runs/demo
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional, Sequence
+
+from .core.scenario import load_scenario
+from .dds import loopback_environment
+
+PACKAGE = 'mas_sync_ros'
+#: Grace periods when stopping children, [s].
+SIGINT_GRACE_S = 5.0
+SIGTERM_GRACE_S = 3.0
+
+
+def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
+    """Return what sourcing ``prefix/setup.bash`` gives an ament_python package, without bash."""
+    env = dict(base)
+    prefix = prefix.resolve()
+    site = prefix / PACKAGE / 'lib' / f'python{sys.version_info[0]}.{sys.version_info[1]}' \
+        / 'site-packages'
+    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(site), env.get('PYTHONPATH')) if p)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        p for p in (str(prefix / PACKAGE), env.get('AMENT_PREFIX_PATH')) if p)
+    return env
+
+
+def executable(prefix: Path, node: str) -> Path:
+    """Return the installed node executable that ``ros2 run`` would start."""
+    return prefix.resolve() / PACKAGE / 'lib' / PACKAGE / node
+
+
+class ProcessGroup:
+    """Children started in their own sessions, stopped by PID."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: Dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: Sequence[str], env: Dict[str, str]) -> subprocess.Popen:
+        """Start one child with stdout and stderr to ``log_dir/name.log``."""
+        log = open(self.log_dir / f'{name}.log', 'w')
+        proc = subprocess.Popen(list(argv), env=env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+        log.close()
+        self.procs[name] = proc
+        return proc
+
+    def stop(self, name: str) -> Optional[int]:
+        """Stop one child (SIGINT, SIGTERM, SIGKILL to its process group); its exit code."""
+        proc = self.procs.get(name)
+        if proc is None:
+            return None
+        for sig, grace in ((signal.SIGINT, SIGINT_GRACE_S), (signal.SIGTERM, SIGTERM_GRACE_S),
+                           (signal.SIGKILL, 5.0)):
+            if proc.poll() is not None:
+                break
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                continue
+        return proc.poll()
+
+    def stop_all(self) -> None:
+        """Stop every child: SIGINT to all first, then wait, then escalate."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + SIGINT_GRACE_S
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for name in list(self.procs):
+            self.stop(name)
+
+    def __enter__(self) -> 'ProcessGroup':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+
+def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str,
+                  out: Path, extra: Sequence[str] = ()) -> List[tuple]:
+    """``(name, argv)`` of every node of a run, in start order."""
+    common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', *extra]
+    cmds = [
+        ('clock', [str(executable(prefix, 'clock')), '--ros-args', '-p', f'mode:={mode}',
+                   *common]),
+        ('monitor', [str(executable(prefix, 'monitor')), '--ros-args', '-p',
+                     f'run_dir:={out}', '-p', f'mode_label:=distributed-{mode}', *common]),
+        ('fault_injector', [str(executable(prefix, 'fault_injector')), '--ros-args', '-p',
+                            f'run_dir:={out}', *common]),
+        ('leader', [str(executable(prefix, 'leader')), '--ros-args', *common]),
+    ]
+    for i in range(1, n_agents + 1):
+        cmds.append((f'agent_{i:02d}', [str(executable(prefix, 'follower')), '--ros-args',
+                                        '-r', f'__ns:=/agent_{i:02d}', '-p', f'agent_id:={i}',
+                                        '-p', f'run_dir:={out / "agents"}', *common]))
+    return cmds
+
+
+def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: Path,
+        duration: Optional[float], domain_id: int, extra: Sequence[str] = ()) -> int:
+    """Start every node, wait for the clock to reach the horizon (or ``duration``), stop all."""
+    out = out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    env = package_environment(prefix, loopback_environment(domain_id, out / 'dds'))
+    interrupted = []
+
+    def on_signal(signum, _frame):
+        interrupted.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    started = time.monotonic()
+    try:
+        with ProcessGroup(out / 'logs') as group:
+            for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra):
+                group.start(name, argv, env)
+            print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id}, logs in '
+                  f'{out / "logs"}', flush=True)
+            clock = group.procs['clock']
+            while not interrupted:
+                if clock.poll() is not None:
+                    break
+                if duration is not None and time.monotonic() - started > duration:
+                    print('[spawn] duration reached', flush=True)
+                    break
+                time.sleep(0.2)
+            code = clock.poll()
+            # Let the last samples reach the monitor before stopping everyone.
+            time.sleep(1.0)
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    print(f'[spawn] stopped after {time.monotonic() - started:.1f} s; run directory {out}',
+          flush=True)
+    if interrupted:
+        return 130
+    return 0 if code in (0, None) else 1
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Command line of the spawner."""
+    p = argparse.ArgumentParser(description='Start a distributed mas_sync_ros run.')
+    p.add_argument('--prefix', default='install', help='colcon install prefix')
+    p.add_argument('--scenario', default='paper_manipulators_30')
+    p.add_argument('--agents', type=int, default=None,
+                   help="number of followers (default: the scenario's)")
+    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    p.add_argument('--duration', type=float, default=None,
+                   help='stop after this many wall seconds (default: at the horizon)')
+    p.add_argument('--horizon', type=float, default=None, help='sim seconds to run')
+    p.add_argument('--out', default='runs/distributed')
+    p.add_argument('--domain-id', type=int, default=None)
+    args = p.parse_args(argv)
+    sets = [] if args.agents is None else [f'agents={args.agents}']
+    sc = load_scenario(args.scenario, sets)
+    fixed = 'generate' not in sc.raw
+    if args.agents is not None and fixed and args.agents != sc.n_agents:
+        print(f'spawn: error: scenario {sc.name} has a fixed graph of {sc.n_agents} agents; '
+              '--agents must be that or omitted', file=sys.stderr)
+        return 2
+    extra = []
+    if args.horizon is not None:
+        extra += ['-p', f'horizon:={args.horizon}']
+    if not fixed:
+        print('spawn: error: generated-graph scenarios need the agents count passed to every '
+              'node, not supported yet', file=sys.stderr)
+        return 2
+    domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
+    return run(Path(args.prefix), args.scenario, sc.n_agents, args.seed, args.mode,
+               Path(args.out), args.duration, domain, extra)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

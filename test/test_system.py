@@ -1,0 +1,182 @@
+"""
+Multi-process tests: the installed executables, started as ``ros2 run`` starts them.
+
+Every process runs on loopback only (the project's Fast DDS profile) and on a domain id of
+its own test run.  The package is built with colcon into a temporary prefix.
+"""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+from mas_sync_ros import spawn
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.dds import loopback_environment
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.system
+
+REPO = Path(__file__).resolve().parents[1]
+#: Lockstep distributed run vs the centralized sampled simulation, on every error norm.
+LOCKSTEP_TOLERANCE = 1e-6
+
+
+def _domain(offset):
+    return (os.getpid() + offset) % 90 + 5
+
+
+@pytest.fixture(scope='module')
+def prefix(tmp_path_factory):
+    pytest.importorskip('rclpy')
+    colcon = Path(sys.executable).parent / 'colcon'
+    if not colcon.exists():
+        pytest.skip('colcon is not installed in this environment')
+    base = tmp_path_factory.mktemp('colcon')
+    proc = subprocess.run([str(colcon), 'build', '--base-paths', str(REPO), '--build-base',
+                           str(base / 'build'), '--install-base', str(base / 'install')],
+                          cwd=base, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return base / 'install'
+
+
+def simulated(name, seed, sets):
+    return simulate(load_scenario(name, sets + ['mode=sampled']), seed=seed)
+
+
+def assert_matches_simulator(run_dir, res):
+    tr = read_trace(run_dir / 'trace.csv')
+    np.testing.assert_allclose(tr['t'], res.t)
+    assert not np.isnan(tr['error_norm']).any(), 'an agent did not report'
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
+                               atol=LOCKSTEP_TOLERANCE)
+    np.testing.assert_array_equal(tr['reachable'][:, 1:].astype(bool), res.believed)
+
+
+def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path):
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'counterexample_3', 3, 4, 'lockstep', out, duration=120,
+                     domain_id=_domain(1), extra=['-p', 'horizon:=4.0'])
+    assert code == 0
+    assert_matches_simulator(out, simulated('counterexample_3', 4, ['horizon=4']))
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mode'] == 'distributed-lockstep' and summary['n_agents'] == 3
+    # The injector saved the schedule it ran; it is the simulator's schedule for that seed.
+    saved = json.loads((out / 'links.json').read_text())
+    assert saved == load_scenario('counterexample_3', ['horizon=4']).link_schedule(4).to_dict()
+
+
+@pytest.mark.slow
+def test_thirty_agents_short_horizon(prefix, tmp_path):
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'paper_manipulators_30', 30, 2, 'lockstep', out, duration=400,
+                     domain_id=_domain(2), extra=['-p', 'horizon:=1.0'])
+    assert code == 0
+    assert_matches_simulator(out, simulated('paper_manipulators_30', 2, ['horizon=1']))
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['missing_records'] == [0] * 30
+
+
+def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
+    out = tmp_path / 'run'
+    domain = _domain(3)
+    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    # A rogue publisher on agent 2's state topic (heard by agent 1): wrong length and NaN.
+    rogue = subprocess.Popen([sys.executable, '-c', ROGUE], env=env, start_new_session=True,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
+                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
+    finally:
+        spawn_group = spawn.ProcessGroup(tmp_path / 'rogue_logs')
+        spawn_group.procs['rogue'] = rogue
+        spawn_group.stop_all()
+    assert code == 0
+    stats = json.loads((out / 'agents' / 'agent_01.json').read_text())
+    assert sum(stats['rejected'].values()) > 0
+    assert {'wrong_length', 'non_finite'} & set(stats['rejected'])
+    tr = read_trace(out / 'trace.csv')
+    assert np.all(np.isfinite(tr['x'][:, 1:]))
+    # The rogue messages changed nothing: the run still equals the simulation.
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=3']))
+
+
+ROGUE = """
+import time, rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from mas_sync_ros.ros.interfaces import STATE_QOS, EXTRA_FIELDS
+rclpy.init()
+node = Node('rogue')
+pub = node.create_publisher(JointState, '/agent_02/state', STATE_QOS)
+names = ['q1', 'q2', 'q3', 'q4'] + list(EXTRA_FIELDS)
+k = 0
+while rclpy.ok():
+    bad = JointState()
+    bad.header.frame_id = 'agent_2'
+    bad.name = names[:3]
+    bad.position = [1.0, 2.0, 3.0]
+    pub.publish(bad)
+    nan = JointState()
+    nan.header.frame_id = 'agent_2'
+    nan.name = names
+    nan.position = [float('nan')] * 4 + [0.0, 0.0, 1.0, 0.0]
+    pub.publish(nan)
+    rclpy.spin_once(node, timeout_sec=0.05)
+"""
+
+
+@pytest.mark.slow
+def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
+    out = tmp_path / 'run'
+    domain = _domain(4)
+    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    cmds = dict(spawn.node_commands(prefix, 'counterexample_3', 3, 1, 'lockstep', out,
+                                    ['-p', 'horizon:=25.0', '-p', 'tick_timeout:=1.5',
+                                     '-p', 'sample_timeout:=0.3']))
+    with spawn.ProcessGroup(out / 'logs') as group:
+        for name, argv in cmds.items():
+            group.start(name, argv, env)
+        trace = out / 'trace.csv'
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            if trace.exists() and len(trace.read_text().splitlines()) > 4 * 40:
+                break
+            time.sleep(0.2)
+        group.stop('agent_02')
+        time.sleep(1.0)
+        group.start('agent_02_restarted', cmds['agent_02'], env)
+        clock = group.procs['clock']
+        clock.wait(timeout=180)
+        time.sleep(1.0)
+    summary = json.loads((out / 'summary.json').read_text())
+    tr = read_trace(trace)
+    records = len(tr['t'])
+    assert summary['missing_records'][1] > 0          # the gap of agent 2 is recorded
+    # The others went on.  Around the rejoin one record of a neighbour was seen missing in
+    # some runs (the rejoining agent's first ticks race its neighbours'); allow 1 %.
+    for i in (0, 2):
+        assert summary['missing_records'][i] <= 0.01 * records
+        assert not np.isnan(tr['error_norm'][-1, i + 1])
+    reported = ~np.isnan(tr['error_norm'][:, 2])
+    assert reported[-1], 'the restarted follower did not rejoin'
+    assert np.all(np.isfinite(tr['x'][reported, 2]))
+    log = (out / 'logs' / 'agent_02_restarted.log').read_text()
+    assert 'joining a run under way' in log
+
+
+def test_processes_are_cleaned_up(tmp_path):
+    # ProcessGroup stops a child that ignores SIGINT.
+    group = spawn.ProcessGroup(tmp_path)
+    proc = group.start('stubborn', [sys.executable, '-c',
+                                    'import signal, time\n'
+                                    'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
+                                    'time.sleep(60)'], dict(os.environ))
+    time.sleep(0.3)
+    group.stop_all()
+    assert proc.poll() is not None
