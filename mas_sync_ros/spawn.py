@@ -193,9 +193,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
     if not fixed:
-        print('spawn: error: generated-graph scenarios need the agents count passed to every '
-              'node, not supported yet', file=sys.stderr)
-        return 2
+        extra += ['-p', f'agents:={sc.n_agents}']
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
     return run(Path(args.prefix), args.scenario, sc.n_agents, args.seed, args.mode,
                Path(args.out), args.duration, domain, extra)

@@ -46,7 +46,12 @@ def declare_scenario_parameters(node: Node) -> Scenario:
                                                 'scenario value'))
     node.declare_parameter('horizon', 0.0, describe(
         'run length [s]; 0 keeps the scenario value', float_range=(0.0, 1e6)))
+    node.declare_parameter('agents', 0, describe(
+        'number of agents of a generated-graph scenario; 0 keeps the scenario value',
+        int_range=(0, MAX_AGENT_ID)))
     sets: List[str] = []
+    if node.get_parameter('agents').value > 0:
+        sets.append(f"agents={node.get_parameter('agents').value}")
     for key in ('control_period', 'horizon'):
         value = node.get_parameter(key).value
         if value > 0:

@@ -1,0 +1,99 @@
+#!/usr/bin/env python3
+"""
+Benchmark of a distributed lockstep run: real-time factor, CPU per process, messages/s.
+
+    .venv/bin/python scripts/bench_distributed.py [--agents 30] [--horizon 5] [--prefix install]
+
+Starts clock, leader, injector, monitor and the agents of ``paper_manipulators_30`` (or of
+``clustered_manipulators`` for another N) at a 10 ms control period, reads every child's CPU
+time from /proc while it runs, and prints the figures.  The real-time factor is the sim time
+run divided by the wall time between t = 0 and the horizon (from the clock's log).
+"""
+
+import argparse
+import os
+from pathlib import Path
+import re
+import sys
+import tempfile
+import time
+
+from mas_sync_ros import spawn
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.dds import loopback_environment
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid):
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def log_time(line):
+    m = re.search(r'\[(\d+\.\d+)\]', line)
+    return float(m.group(1)) if m else None
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    p.add_argument('--agents', type=int, default=30)
+    p.add_argument('--horizon', type=float, default=5.0)
+    p.add_argument('--prefix', default='install')
+    args = p.parse_args()
+    name = 'paper_manipulators_30' if args.agents == 30 else 'clustered_manipulators'
+    sets = [] if args.agents == 30 else [f'agents={args.agents}']
+    sc = load_scenario(name, sets)
+    out = Path(tempfile.mkdtemp(prefix='mas_bench_'))
+    env = spawn.package_environment(Path(args.prefix),
+                                    loopback_environment(os.getpid() % 90 + 5, out / 'dds'))
+    extra = ['-p', f'horizon:={args.horizon}']
+    if args.agents != 30:
+        extra += ['-p', f'agents:={args.agents}']
+    cmds = spawn.node_commands(Path(args.prefix), name, sc.n_agents, 1, 'lockstep', out, extra)
+    cpu = {}
+    started = time.monotonic()
+    with spawn.ProcessGroup(out / 'logs') as group:
+        for n, argv in cmds:
+            group.start(n, argv, env)
+        clock = group.procs['clock']
+        while clock.poll() is None and time.monotonic() - started < 1800:
+            for n, proc in group.procs.items():
+                c = cpu_seconds(proc.pid)
+                if c is not None:
+                    cpu[n] = c
+            time.sleep(0.5)
+        time.sleep(1.0)
+    log = (out / 'logs' / 'clock.log').read_text().splitlines()
+    t_disc = next((log_time(l) for l in log if 'all nodes discovered' in l), None)
+    disc = re.search(r'after ([\d.]+) s', next((l for l in log if 'all nodes discovered' in l),
+                                                ''))
+    t_end = next((log_time(l) for l in log if 'horizon reached' in l), None)
+    ticks = round(args.horizon / sc.simulation.control_period)
+    print(f'processes: {len(cmds)} ({sc.n_agents} agents), control period '
+          f'{sc.simulation.control_period * 1e3:g} ms, horizon {args.horizon:g} s, {ticks} ticks')
+    if disc:
+        print(f'discovery (every publisher and subscriber seen by the clock): {disc.group(1)} s')
+    if t_disc and t_end:
+        settle = 1.0
+        wall = t_end - 0.5 - (t_disc + settle)
+        print(f'wall time t=0 -> horizon: {wall:.2f} s; real-time factor {args.horizon / wall:.3f}')
+        pub = (sc.n_agents + 2) * ticks / wall
+        fan = sum(2 + int((sc.topology.src == s).sum()) for s in range(sc.n_agents + 1))
+        print(f'messages published: {pub:.0f}/s; deliveries: {fan * ticks / wall:.0f}/s')
+    followers = [v for k, v in cpu.items() if k.startswith('agent_')]
+    total_wall = time.monotonic() - started
+    print(f'CPU per follower process: mean {sum(followers) / len(followers):.2f} s over '
+          f'{total_wall:.0f} s wall ({100 * sum(followers) / len(followers) / total_wall:.1f} % '
+          'of a core, start-up included)')
+    for k in ('clock', 'leader', 'monitor', 'fault_injector'):
+        print(f'CPU {k}: {cpu.get(k, float("nan")):.2f} s')
+    print(f'total CPU: {sum(cpu.values()):.1f} s; run directory {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Start a distributed run: clock, leader, fault injector, monitor and N followers, each its
+# own process started as `ros2 run mas_sync_ros <node>` would start it.
+#
+#   scripts/spawn_agents.sh [--agents N] [--scenario NAME|FILE] [--seed N] [--duration S]
+#                           [--mode lockstep|realtime] [--horizon S] [--out DIR]
+#
+# Defaults: the 30 agents of paper_manipulators_30, seed 1, lockstep, the scenario's horizon,
+# out runs/distributed.  Builds the package with colcon into install/ when needed.  All DDS
+# traffic stays on 127.0.0.1 (loopback-only Fast DDS profile) on a domain id of this run.
+# Ctrl-C stops every child; the run directory keeps summary.json, trace.csv and links.json.
+set -euo pipefail
+repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+bash "$repo/scripts/setup_env.sh" >/dev/null
+py="$repo/.venv/bin/python"
+# Rebuild when any source is newer than the install marker.
+stamp="$repo/install/mas_sync_ros/share/mas_sync_ros/package.xml"
+mkdir -p "$repo/log"
+if [ ! -f "$stamp" ] || [ -n "$(find "$repo/mas_sync_ros" "$repo/setup.py" "$repo/package.xml" \
+      -newer "$stamp" -print -quit)" ]; then
+  echo "[spawn] colcon build"
+  if ! (cd "$repo" && "$repo/.venv/bin/colcon" build --base-paths "$repo" \
+        > "$repo/log/colcon_build.txt" 2>&1); then
+    cat "$repo/log/colcon_build.txt" >&2
+    exit 1
+  fi
+  touch "$stamp"
+fi
+cd "$repo"
+exec "$py" -m mas_sync_ros.spawn --prefix "$repo/install" "$@"

@@ -1,0 +1,110 @@
+"""In-process node tests with a private rclpy context and parameter overrides."""
+
+import os
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from mas_sync_ros.core.agent import Sample  # noqa: E402
+from mas_sync_ros.core.errors import ScenarioError  # noqa: E402
+from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
+from mas_sync_ros.nodes.follower import Follower  # noqa: E402
+from mas_sync_ros.ros import interfaces as ri  # noqa: E402
+import numpy as np  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+pytestmark = pytest.mark.node
+
+
+@pytest.fixture
+def context(tmp_path):
+    # This process's own DDS domain, loopback only.
+    os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 5)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_LOG_DIR', str(tmp_path / 'ros_log'))
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def make_follower(ctx, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return Follower(context=ctx, namespace=ri.agent_namespace(params['agent_id']),
+                    parameter_overrides=overrides)
+
+
+def test_parameters_are_declared_described_and_read_only(context):
+    node = make_follower(context, agent_id=2, scenario='counterexample_3')
+    try:
+        for name in ('agent_id', 'scenario', 'seed', 'control_period', 'protocol', 'gain',
+                     'run_dir', 'sample_timeout'):
+            desc = node.describe_parameter(name)
+            assert desc.description, name
+        assert node.describe_parameter('agent_id').read_only
+        assert node.describe_parameter('agent_id').integer_range[0].from_value == 1
+        assert not node.describe_parameter('sample_timeout').read_only
+        result = node.set_parameters([Parameter('agent_id', value=3)])[0]
+        assert not result.successful
+        assert node.get_fully_qualified_name() == '/agent_02/follower'
+    finally:
+        node.destroy_node()
+
+
+def test_bad_agent_id_and_scenario_are_clear_errors(context):
+    with pytest.raises(ScenarioError, match='agent_id: 7 is outside 1..3'):
+        make_follower(context, agent_id=7, scenario='counterexample_3')
+    with pytest.raises(ScenarioError, match='neither a file nor a packaged scenario'):
+        make_follower(context, agent_id=1, scenario='nope')
+
+
+def test_one_tick_in_process_matches_the_core(context):
+    """Drive agent 1 of counterexample_3 by hand: links, leader sample, clock, neighbour."""
+    sc = load_scenario('counterexample_3')
+    node = make_follower(context, agent_id=1, scenario='counterexample_3', seed=1)
+    driver = rclpy.create_node('driver', context=context)
+    got = []
+    driver.create_subscription(JointState, '/agent_01/state', got.append, ri.STATE_QOS)
+    clock = driver.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
+    links = driver.create_publisher(JointState, ri.TOPIC_LINKS, ri.LINKS_QOS)
+    leader = driver.create_publisher(JointState, ri.TOPIC_LEADER_STATE, ri.STATE_QOS)
+    nbr = driver.create_publisher(JointState, '/agent_02/state', ri.STATE_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(driver)
+    try:
+        sched = sc.link_schedule(1, 1.0)
+        links.publish(ri.links_to_msg(sched, sched.state_at(0.0), 0.0))
+        leader.publish(ri.sample_to_msg(ri.LEADER_FRAME, Sample(0, sc.initial.leader, 0.0, -1),
+                                        0.0, sc.plant.state_labels))
+        x2 = sc.initial.follower_states(3, 1)[1]
+        nbr.publish(ri.sample_to_msg('agent_2', Sample(0, x2), 0.0, sc.plant.state_labels))
+        bad = ri.sample_to_msg('agent_2', Sample(0, x2), 0.0, sc.plant.state_labels)
+        bad.position = bad.position[:2]
+        nbr.publish(bad)
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.05)
+            if node.links.state_at(0.0) is not None and node.core.has_leader_sample(0):
+                break
+        msg = Clock()
+        msg.clock = ri.to_time(0.0)
+        clock.publish(msg)
+        for _ in range(100):
+            ex.spin_once(timeout_sec=0.05)
+            if got and node.core.tick == 1:
+                break
+        assert got, 'no sample published'
+        frame, sample, _ = ri.msg_to_sample(got[0], 4)
+        assert frame == 'agent_1' and sample.tick == 0 and sample.hops == 0
+        np.testing.assert_allclose(sample.x, sc.initial.follower_states(3, 1)[0])
+        assert node.core.tick == 1  # it used agent 2's tick-0 sample and integrated
+        assert node.core.rejected['wrong_length'] == 1
+    finally:
+        ex.shutdown()
+        driver.destroy_node()
+        node.destroy_node()
