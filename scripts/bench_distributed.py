@@ -68,19 +68,21 @@ def main():
             time.sleep(0.5)
         time.sleep(1.0)
     log = (out / 'logs' / 'clock.log').read_text().splitlines()
-    t_disc = next((log_time(l) for l in log if 'all nodes discovered' in l), None)
-    disc = re.search(r'after ([\d.]+) s', next((l for l in log if 'all nodes discovered' in l),
-                                                ''))
-    t_end = next((log_time(l) for l in log if 'horizon reached' in l), None)
+    found = [line for line in log if 'all nodes discovered' in line]
+    t_disc = log_time(found[0]) if found else None
+    disc = re.search(r'after ([\d.]+) s', found[0]) if found else None
+    t_end = next((log_time(line) for line in log if 'horizon reached' in line), None)
     ticks = round(args.horizon / sc.simulation.control_period)
     print(f'processes: {len(cmds)} ({sc.n_agents} agents), control period '
-          f'{sc.simulation.control_period * 1e3:g} ms, horizon {args.horizon:g} s, {ticks} ticks')
+          f'{sc.simulation.control_period * 1e3:g} ms, horizon {args.horizon:g} s, '
+          f'{ticks} ticks')
     if disc:
         print(f'discovery (every publisher and subscriber seen by the clock): {disc.group(1)} s')
     if t_disc and t_end:
         settle = 1.0
         wall = t_end - 0.5 - (t_disc + settle)
-        print(f'wall time t=0 -> horizon: {wall:.2f} s; real-time factor {args.horizon / wall:.3f}')
+        print(f'wall time t=0 -> horizon: {wall:.2f} s; '
+              f'real-time factor {args.horizon / wall:.3f}')
         pub = (sc.n_agents + 2) * ticks / wall
         fan = sum(2 + int((sc.topology.src == s).sum()) for s in range(sc.n_agents + 1))
         print(f'messages published: {pub:.0f}/s; deliveries: {fan * ticks / wall:.0f}/s')

@@ -4,9 +4,9 @@ import os
 
 import pytest
 
-rclpy = pytest.importorskip('rclpy')
+rclpy = pytest.importorskip('rclpy')  # noqa: I100 - skip the module where ROS is missing
 
-from mas_sync_ros.core.agent import Sample  # noqa: E402
+from mas_sync_ros.core.agent import Sample  # noqa: E402, I100
 from mas_sync_ros.core.errors import ScenarioError  # noqa: E402
 from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.nodes.follower import Follower  # noqa: E402
