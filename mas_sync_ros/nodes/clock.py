@@ -17,10 +17,11 @@ import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe
+from .common import declare_scenario_parameters, describe, spin
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_namespace, agent_state_topic, CLOCK_QOS,
                               LEADER_FRAME, msg_to_sample, STATE_QOS, to_time, TOPIC_CLOCK,
@@ -60,6 +61,7 @@ class ClockNode(Node):
         self.pub = self.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
         self.tick = -1
         self.done = False
+        self.finished = Future()
         self.started_wall = self._wall()
         self.discovered_wall = None
         self.tick_wall = 0.0
@@ -151,8 +153,9 @@ class ClockNode(Node):
         now = self._wall()
         if self.done:
             if now - self.tick_wall > 0.5:
-                self.get_logger().info(f'horizon reached at tick {self.tick}')
-                raise SystemExit(0)
+                if not self.finished.done():
+                    self.get_logger().info(f'horizon reached at tick {self.tick}')
+                    self.finished.set_result(self.tick)
             return
         if self.tick < 0:
             missing = self._topics_ready()
@@ -184,7 +187,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = ClockNode()
-        rclpy.spin(node)
+        spin(node, node.finished)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:

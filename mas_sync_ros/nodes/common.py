@@ -7,7 +7,9 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from ..core.reachability import TIME_TOLERANCE_S
 from ..core.scenario import load_scenario, Scenario
@@ -90,3 +92,28 @@ class LinkTable:
         if i > 0:
             del self._times[:i]
             del self._states[:i]
+
+
+#: Period of the loop around spin_until_future_complete, [s] (rclpy 7.1's EventsExecutor
+#: never returns from it without a timeout; a timeout keeps the loop safe either way).
+SPIN_UNTIL_TIMEOUT_S = 1.0
+
+
+def spin(node: Node, done: Optional[Future] = None) -> None:
+    """
+    Spin ``node`` until shutdown, or until ``done`` completes.
+
+    The SingleThreadedExecutor.  The EventsExecutor was measured faster here (real-time factor
+    0.31 instead of 0.125 for 30 lockstep processes) but under it the first ``/clock`` tick was
+    not delivered and the clock process did not exit at the horizon; see the project notes.
+    """
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        if done is None:
+            executor.spin()
+        else:
+            while not done.done() and node.context.ok():
+                executor.spin_until_future_complete(done, timeout_sec=SPIN_UNTIL_TIMEOUT_S)
+    finally:
+        executor.shutdown()

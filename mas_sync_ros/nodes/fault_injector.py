@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe
+from .common import declare_scenario_parameters, describe, spin
 from ..core.errors import ScenarioError
 from ..core.links import LinkSchedule
 from ..core.reachability import TIME_TOLERANCE_S
@@ -93,7 +93,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = FaultInjector()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:

@@ -23,7 +23,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID
+from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID,
+                     spin)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
@@ -228,7 +229,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = Follower()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:

@@ -8,7 +8,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters
+from .common import declare_scenario_parameters, spin
 from ..core.agent import LeaderCore, Sample
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (CLOCK_QOS, from_time, LEADER_FRAME, sample_to_msg, STATE_QOS,
@@ -49,7 +49,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = Leader()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:

@@ -21,7 +21,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, LinkTable
+from .common import declare_scenario_parameters, describe, LinkTable, spin
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import REPORT_TIMES_S, value_at
@@ -230,7 +230,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = Monitor()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:
