@@ -33,6 +33,7 @@ setup(
         'console_scripts': [
             'mas-sync = mas_sync_ros.cli:main',
             'follower = mas_sync_ros.nodes.follower:main',
+            'follower_group = mas_sync_ros.nodes.follower_group:main',
             'leader = mas_sync_ros.nodes.leader:main',
             'fault_injector = mas_sync_ros.nodes.fault_injector:main',
             'monitor = mas_sync_ros.nodes.monitor:main',

@@ -108,7 +108,7 @@ class ProcessGroup:
 
 
 def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str,
-                  out: Path, extra: Sequence[str] = ()) -> List[tuple]:
+                  out: Path, extra: Sequence[str] = (), per_process: int = 1) -> List[tuple]:
     """``(name, argv)`` of every node of a run, in start order."""
     common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', *extra]
     cmds = [
@@ -120,6 +120,14 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
                             f'run_dir:={out}', *common]),
         ('leader', [str(executable(prefix, 'leader')), '--ros-args', *common]),
     ]
+    if per_process > 1:
+        for first in range(1, n_agents + 1, per_process):
+            last = min(first + per_process - 1, n_agents)
+            cmds.append((f'agents_{first:03d}_{last:03d}', [
+                str(executable(prefix, 'follower_group')), '--ros-args', '-p',
+                f'first_agent:={first}', '-p', f'last_agent:={last}', '-p',
+                f'run_dir:={out / "agents"}', *common]))
+        return cmds
     for i in range(1, n_agents + 1):
         cmds.append((f'agent_{i:02d}', [str(executable(prefix, 'follower')), '--ros-args',
                                         '-r', f'__ns:=/agent_{i:02d}', '-p', f'agent_id:={i}',
@@ -128,7 +136,8 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
 
 
 def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: Path,
-        duration: Optional[float], domain_id: int, extra: Sequence[str] = ()) -> int:
+        duration: Optional[float], domain_id: int, extra: Sequence[str] = (),
+        per_process: int = 1) -> int:
     """Start every node, wait for the clock to reach the horizon (or ``duration``), stop all."""
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -142,7 +151,8 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     started = time.monotonic()
     try:
         with ProcessGroup(out / 'logs') as group:
-            for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra):
+            for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra,
+                                            per_process):
                 group.start(name, argv, env)
             print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id}, logs in '
                   f'{out / "logs"}', flush=True)
@@ -181,6 +191,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--horizon', type=float, default=None, help='sim seconds to run')
     p.add_argument('--out', default='runs/distributed')
     p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--agents-per-process', type=int, default=1,
+                   help='host this many followers per process (one node each)')
     args = p.parse_args(argv)
     sets = [] if args.agents is None else [f'agents={args.agents}']
     sc = load_scenario(args.scenario, sets)
@@ -196,7 +208,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         extra += ['-p', f'agents:={sc.n_agents}']
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
     return run(Path(args.prefix), args.scenario, sc.n_agents, args.seed, args.mode,
-               Path(args.out), args.duration, domain, extra)
+               Path(args.out), args.duration, domain, extra, args.agents_per_process)
 
 
 if __name__ == '__main__':

@@ -43,6 +43,7 @@ def main():
     p.add_argument('--agents', type=int, default=30)
     p.add_argument('--horizon', type=float, default=5.0)
     p.add_argument('--prefix', default='install')
+    p.add_argument('--agents-per-process', type=int, default=1)
     args = p.parse_args()
     name = 'paper_manipulators_30' if args.agents == 30 else 'clustered_manipulators'
     sets = [] if args.agents == 30 else [f'agents={args.agents}']
@@ -53,7 +54,8 @@ def main():
     extra = ['-p', f'horizon:={args.horizon}']
     if args.agents != 30:
         extra += ['-p', f'agents:={args.agents}']
-    cmds = spawn.node_commands(Path(args.prefix), name, sc.n_agents, 1, 'lockstep', out, extra)
+    cmds = spawn.node_commands(Path(args.prefix), name, sc.n_agents, 1, 'lockstep', out, extra,
+                               args.agents_per_process)
     cpu = {}
     started = time.monotonic()
     with spawn.ProcessGroup(out / 'logs') as group:
@@ -86,8 +88,9 @@ def main():
         pub = (sc.n_agents + 2) * ticks / wall
         fan = sum(2 + int((sc.topology.src == s).sum()) for s in range(sc.n_agents + 1))
         print(f'messages published: {pub:.0f}/s; deliveries: {fan * ticks / wall:.0f}/s')
-    followers = [v for k, v in cpu.items() if k.startswith('agent_')]
+    followers = [v for k, v in cpu.items() if k.startswith('agent')]
     total_wall = time.monotonic() - started
+    print(f'follower processes: {len(followers)} ({args.agents_per_process} agents each)')
     print(f'CPU per follower process: mean {sum(followers) / len(followers):.2f} s over '
           f'{total_wall:.0f} s wall ({100 * sum(followers) / len(followers) / total_wall:.1f} % '
           'of a core, start-up included)')

@@ -44,7 +44,7 @@ class ClockNode(Node):
             "lockstep: wall seconds to wait for a silent agent; keep it above the followers' "
             'sample_timeout [s]', read_only=False,
             float_range=(0.01, 600.0)))
-        self.declare_parameter('start_timeout', 60.0, describe(
+        self.declare_parameter('start_timeout', 300.0, describe(
             'wall seconds to wait for every node to appear before starting anyway [s]',
             float_range=(0.0, 3600.0)))
         self.declare_parameter('settle_time', 1.0, describe(
@@ -161,12 +161,14 @@ class ClockNode(Node):
             missing = self._topics_ready()
             if missing and now - self.started_wall < self.get_parameter('start_timeout').value:
                 return
-            if missing:
-                self.get_logger().warning(f'starting without {missing}')
             if self.discovered_wall is None:
                 self.discovered_wall = now
-                self.get_logger().info(f'all nodes discovered after '
-                                       f'{now - self.started_wall:.2f} s')
+                if missing:
+                    self.get_logger().warning(
+                        f'starting after {now - self.started_wall:.2f} s without {missing}')
+                else:
+                    self.get_logger().info(f'all nodes discovered after '
+                                           f'{now - self.started_wall:.2f} s')
             if now - self.discovered_wall < self.get_parameter('settle_time').value:
                 return
             self.realtime_origin = now

@@ -1,0 +1,63 @@
+"""
+Several followers in one process, one node each, for runs larger than one process per agent.
+
+``--ros-args -p first_agent:=1 -p last_agent:=10 -p scenario:=...``: every ``-p`` parameter
+is given to each follower (``agent_id`` and the namespace are set per follower).  The nodes
+are exactly the :class:`Follower` nodes of the one-agent executable, spun by one executor.
+"""
+
+from __future__ import annotations
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from .common import describe, MAX_AGENT_ID
+from .follower import Follower
+from ..core.errors import ScenarioError
+from ..ros.interfaces import agent_namespace
+
+
+def main(args=None) -> None:
+    """Run followers ``first_agent..last_agent`` in this process."""
+    rclpy.init(args=args)
+    host = None
+    nodes = []
+    executor = None
+    try:
+        host = Node('follower_group')
+        host.declare_parameter('first_agent', 1, describe('first agent id hosted here',
+                                                          int_range=(1, MAX_AGENT_ID)))
+        host.declare_parameter('last_agent', 1, describe('last agent id hosted here',
+                                                         int_range=(1, MAX_AGENT_ID)))
+        first = host.get_parameter('first_agent').value
+        last = host.get_parameter('last_agent').value
+        if last < first:
+            raise ScenarioError(f'last_agent: {last} is below first_agent {first}')
+        for agent_id in range(first, last + 1):
+            nodes.append(Follower(namespace=agent_namespace(agent_id),
+                                  parameter_overrides=[Parameter('agent_id', value=agent_id)]))
+        host.get_logger().info(f'hosting agents {first}..{last}')
+        executor = SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger('follower_group').fatal(str(exc))
+        raise SystemExit(2)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.write_stats()
+            node.destroy_node()
+        if host is not None:
+            host.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
