@@ -111,6 +111,8 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
                   out: Path, extra: Sequence[str] = (), per_process: int = 1) -> List[tuple]:
     """``(name, argv)`` of every node of a run, in start order."""
     common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', *extra]
+    if mode == 'realtime':
+        common += ['-p', 'max_lag_ticks:=1']
     cmds = [
         ('clock', [str(executable(prefix, 'clock')), '--ros-args', '-p', f'mode:={mode}',
                    *common]),

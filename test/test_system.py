@@ -180,3 +180,22 @@ def test_processes_are_cleaned_up(tmp_path):
     time.sleep(0.3)
     group.stop_all()
     assert proc.poll() is not None
+
+
+def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
+    """Realtime clock, asynchronous agents: not equal to the simulation, but close to it."""
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'realtime', out, duration=120,
+                     domain_id=_domain(5), extra=['-p', 'horizon:=4.0'])
+    assert code == 0
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mode'] == 'distributed-realtime'
+    tr = read_trace(out / 'trace.csv')
+    res = simulated('counterexample_3', 1, ['horizon=4'])
+    n = min(len(tr['t']), len(res.t))
+    assert n >= 0.9 * len(res.t)
+    reported = ~np.isnan(tr['error_norm'][:n, 1:])
+    assert reported.mean() > 0.95
+    # Measured here: at most 0.02 apart on errors up to 2 (a lockstep run: 1e-15).
+    gap = np.abs(tr['error_norm'][:n, 1:] - res.error_norm[:n])[reported]
+    assert gap.max() < 0.25 * res.error_norm.max()

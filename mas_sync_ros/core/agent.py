@@ -159,13 +159,15 @@ class AgentCore:
         self.rejected[reason] += 1
         return reason
 
-    def offer_sample(self, src: int, sample: Sample) -> Optional[str]:
+    def offer_sample(self, src: int, sample: Sample,
+                     newest_allowed: Optional[int] = None) -> Optional[str]:
         """
         Take a neighbour's sample; return None if accepted, else the rejection reason.
 
         Rejected: a sender that is not an in-neighbour, a wrong-sized or non-finite state, a
         NaN or future announcement stamp, a tick older than the newest one held from that
-        sender, or a tick beyond the next one.
+        sender, or a tick beyond ``newest_allowed`` (default: the next tick; a node passes the
+        shared clock's tick + 1, since a neighbour may run ahead in a realtime run).
         """
         if src not in self._samples:
             return self._reject('unknown_sender')
@@ -180,14 +182,16 @@ class AgentCore:
         held = self._samples[src]
         if held and sample.tick < next(reversed(held)):
             return self._reject('stale')
-        if sample.tick > self.tick + 1:
+        limit = self.tick + 1 if newest_allowed is None else max(newest_allowed, self.tick + 1)
+        if sample.tick > limit:
             return self._reject('future')
         held[sample.tick] = Sample(int(sample.tick), x.copy(), stamp, int(sample.hops))
         while len(held) > self.spec.history_ticks:
             held.popitem(last=False)
         return None
 
-    def offer_leader(self, tick: int, x0: np.ndarray) -> Optional[str]:
+    def offer_leader(self, tick: int, x0: np.ndarray,
+                     newest_allowed: Optional[int] = None) -> Optional[str]:
         """Take a leader sample (only pinned agents should receive them)."""
         if 0 not in self.spec.in_src:
             return self._reject('unknown_sender')
@@ -197,7 +201,8 @@ class AgentCore:
             return self._reject(bad)
         if self._leader and tick < next(reversed(self._leader)):
             return self._reject('stale')
-        if tick > self.tick + 1:
+        limit = self.tick + 1 if newest_allowed is None else max(newest_allowed, self.tick + 1)
+        if tick > limit:
             return self._reject('future')
         self._leader[int(tick)] = x0.copy()
         while len(self._leader) > self.spec.history_ticks:

@@ -48,6 +48,9 @@ class Follower(Node):
         self.declare_parameter('sample_timeout', 1.0, describe(
             "wall time to wait for a tick's samples before going on without them [s]",
             read_only=False, float_range=(0.001, 600.0)))
+        self.declare_parameter('max_lag_ticks', 0, describe(
+            'go on without waiting for samples once the clock is this many ticks ahead; 0 '
+            'waits (lockstep), 1 or more suits a realtime clock', int_range=(0, 1000)))
         self.declare_parameter('run_dir', '', describe("directory for this agent's "
                                                        'statistics file (empty: none)'))
         scenario = declare_scenario_parameters(self)
@@ -135,7 +138,7 @@ class Follower(Node):
             self.core.rejected['unknown_sender'] += 1
             self._count_reject('unknown_sender', frame)
             return
-        reason = self.core.offer_sample(src, sample)
+        reason = self.core.offer_sample(src, sample, self.clock_tick + 1)
         if reason:
             self._count_reject(reason, src)
             return
@@ -153,7 +156,7 @@ class Follower(Node):
             self._count_reject(str(exc), 'leader')
             return
         reason = 'unknown_sender' if frame != LEADER_FRAME else \
-            self.core.offer_leader(sample.tick, sample.x)
+            self.core.offer_leader(sample.tick, sample.x, self.clock_tick + 1)
         if reason:
             self._count_reject(reason, 'leader')
             return
@@ -168,6 +171,9 @@ class Follower(Node):
         return live[self.in_arcs]
 
     def _timed_out(self) -> bool:
+        lag = self.get_parameter('max_lag_ticks').value
+        if lag > 0 and self.clock_tick - self.core.tick >= lag:
+            return True  # realtime: the clock has moved on; use the newest samples there are
         now = self.steady.now().nanoseconds * 1e-9
         if self.waiting_since is None:
             self.waiting_since = now
@@ -196,7 +202,7 @@ class Follower(Node):
             if [s for s in missing if s not in self.silent] and not self._timed_out():
                 return
             late = [s for s in missing if s not in self.silent]
-            if late:
+            if late and self.get_parameter('max_lag_ticks').value == 0:
                 self.silent.update(late)
                 self.get_logger().warning(f'tick {k}: no sample from {late}; going on '
                                           'without them until they publish again')

@@ -20,6 +20,7 @@ from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt32
 
 from .common import declare_scenario_parameters, describe, LinkTable, spin
 from ..core.errors import ScenarioError
@@ -27,13 +28,18 @@ from ..core.graph import reachable
 from ..core.metrics import REPORT_TIMES_S, value_at
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.interfaces import (agent_id_of, agent_state_topic, LEADER_FRAME, LINKS_QOS,
-                              msg_to_links, msg_to_sample, STATE_QOS, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS)
+                              msg_to_links, msg_to_sample, STATE_QOS, to_time,
+                              TOPIC_LEADER_STATE, TOPIC_LINKS)
 
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
 #: A tick is written once the leader is this many ticks further, even if agents are missing.
 GAP_TICKS = 20
+#: Per record: every agent's error norm (position), gain (velocity), believed reachability
+#: (effort, 1 or 0); NaN for an agent that did not report.
+TOPIC_AGENTS = '/monitor/agents'
+#: Per record: how many agents cannot reach the leader (centralized answer).
+TOPIC_UNREACHABLE = '/monitor/unreachable'
 
 
 class Monitor(Node):
@@ -69,6 +75,9 @@ class Monitor(Node):
         self.rejected = 0
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.wall0 = self._wall()
+        self.pub_agents = self.create_publisher(JointState, TOPIC_AGENTS, STATE_QOS)
+        self.pub_unreachable = self.create_publisher(UInt32, TOPIC_UNREACHABLE, STATE_QOS)
+        self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
         self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader, STATE_QOS)
         self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
         for i in range(1, self.n_agents + 1):
@@ -150,6 +159,16 @@ class Monitor(Node):
             rows.append([t, i, *x, *e, err[i - 1], err[i - 1] / ref if ref > 0 else np.inf,
                          gain, int(bel), int(true[i - 1])])
         self.writer.write_rows(np.array(rows, dtype=float))
+        out = JointState()
+        out.header.stamp = to_time(t)
+        out.header.frame_id = 'monitor'
+        out.name = self.agent_names
+        out.position = [float(v) for v in err]
+        out.velocity = [float(v) for v in gains]
+        out.effort = [1.0 if b else 0.0 for b in believed]
+        if self.context.ok():  # not while closing after shutdown
+            self.pub_agents.publish(out)
+            self.pub_unreachable.publish(UInt32(data=int(self.n_agents - true.sum())))
         self.rec_t.append(t)
         self.rec_err.append(err)
         self.rec_ref.append(ref)
