@@ -13,15 +13,13 @@ from __future__ import annotations
 from typing import Dict, List
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, spin
+from .common import declare_scenario_parameters, describe, run_node
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_namespace, agent_state_topic, CLOCK_QOS,
                               LEADER_FRAME, msg_to_sample, STATE_QOS, to_time, TOPIC_CLOCK,
@@ -185,20 +183,7 @@ class ClockNode(Node):
 
 def main(args=None) -> None:
     """Run the clock (``ros2 run mas_sync_ros clock --ros-args -p mode:=lockstep``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ClockNode()
-        spin(node, node.finished)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger('clock').fatal(str(exc))
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ClockNode, 'clock', args)
 
 
 if __name__ == '__main__':

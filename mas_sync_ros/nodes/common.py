@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import bisect
-from typing import List, Optional, Tuple
+from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import SingleThreadedExecutor
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
+from ..core.errors import ScenarioError
 from ..core.reachability import TIME_TOLERANCE_S
 from ..core.scenario import load_scenario, Scenario
 
@@ -117,3 +119,30 @@ def spin(node: Node, done: Optional[Future] = None) -> None:
                 executor.spin_until_future_complete(done, timeout_sec=SPIN_UNTIL_TIMEOUT_S)
     finally:
         executor.shutdown()
+
+
+def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
+    """
+    Jazzy's ``main()`` idiom for one node: init, spin, clean up whatever happens.
+
+    The node may offer ``finished`` (a Future ending the spin) and ``on_exit()`` (called before
+    ``destroy_node``, to save what it recorded).  A ScenarioError (bad parameters or
+    scenario) is logged as fatal and exits with status 2, without a traceback.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        spin(node, getattr(node, 'finished', None))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ScenarioError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            on_exit = getattr(node, 'on_exit', None)
+            if on_exit is not None:
+                on_exit()
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -12,14 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, spin
-from ..core.errors import ScenarioError
+from .common import declare_scenario_parameters, describe, run_node
 from ..core.links import LinkSchedule
 from ..core.reachability import TIME_TOLERANCE_S
 from ..ros.interfaces import CLOCK_QOS, from_time, LINKS_QOS, links_to_msg, TOPIC_CLOCK
@@ -89,20 +86,7 @@ class FaultInjector(Node):
 
 def main(args=None) -> None:
     """Run the injector (``ros2 run mas_sync_ros fault_injector``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = FaultInjector()
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger('fault_injector').fatal(str(exc))
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(FaultInjector, 'fault_injector', args)
 
 
 if __name__ == '__main__':

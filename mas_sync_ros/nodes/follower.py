@@ -16,15 +16,12 @@ import time
 from typing import Dict, Optional
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID,
-                     spin)
+from .common import declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID, run_node
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
@@ -215,7 +212,7 @@ class Follower(Node):
                 f'{result.pinned}, used {result.neighbours_used}, missing '
                 f'{result.neighbours_missing}, live {live.tolist()}')
 
-    def write_stats(self) -> None:
+    def on_exit(self) -> None:
         """Write the agent's counters to ``run_dir/agent_<id>.json`` (if set)."""
         run_dir = self.get_parameter('run_dir').value
         if not run_dir:
@@ -231,21 +228,7 @@ class Follower(Node):
 
 def main(args=None) -> None:
     """Run one follower (``ros2 run mas_sync_ros follower --ros-args -p agent_id:=3``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Follower()
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger('follower').fatal(str(exc))
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.write_stats()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(Follower, 'follower', args)
 
 
 if __name__ == '__main__':

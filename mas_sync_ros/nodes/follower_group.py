@@ -52,7 +52,7 @@ def main(args=None) -> None:
         if executor is not None:
             executor.shutdown()
         for node in nodes:
-            node.write_stats()
+            node.on_exit()
             node.destroy_node()
         if host is not None:
             host.destroy_node()

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, spin
+from .common import declare_scenario_parameters, run_node
 from ..core.agent import LeaderCore, Sample
-from ..core.errors import ScenarioError
 from ..ros.interfaces import (CLOCK_QOS, from_time, LEADER_FRAME, sample_to_msg, STATE_QOS,
                               TOPIC_CLOCK, TOPIC_LEADER_STATE)
 
@@ -45,20 +42,7 @@ class Leader(Node):
 
 def main(args=None) -> None:
     """Run the leader (``ros2 run mas_sync_ros leader``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Leader()
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger('leader').fatal(str(exc))
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(Leader, 'leader', args)
 
 
 if __name__ == '__main__':

@@ -15,15 +15,12 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
-from .common import declare_scenario_parameters, describe, LinkTable, spin
-from ..core.errors import ScenarioError
+from .common import declare_scenario_parameters, describe, LinkTable, run_node
 from ..core.graph import reachable
 from ..core.metrics import REPORT_TIMES_S, value_at
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
@@ -233,7 +230,7 @@ class Monitor(Node):
             f'  missing {int(self.missing.sum())}')
         self.write_summary()
 
-    def close(self) -> None:
+    def on_exit(self) -> None:
         """Write what is still buffered and the final summary."""
         for k in sorted(self.leader):
             if k >= self.next_tick:
@@ -245,21 +242,7 @@ class Monitor(Node):
 
 def main(args=None) -> None:
     """Run the monitor (``ros2 run mas_sync_ros monitor --ros-args -p run_dir:=runs/x``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Monitor()
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger('monitor').fatal(str(exc))
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(Monitor, 'monitor', args)
 
 
 if __name__ == '__main__':
