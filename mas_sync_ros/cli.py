@@ -104,6 +104,38 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import report
+    try:
+        paths = report(Path(args.run_dir), Path(args.out) if args.out else None, args.agent,
+                       Path(args.against) if args.against else None)
+    except FileNotFoundError as exc:
+        raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
+    for p in paths:
+        print(p)
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .report import compare
+    try:
+        result = compare(Path(args.run_a), Path(args.run_b), args.tol,
+                         Path(args.plot) if args.plot else None)
+    except FileNotFoundError as exc:
+        raise ScenarioError(f'compare: {exc.filename} not found (is it a run directory?)')
+    except ValueError as exc:
+        raise ScenarioError(f'compare: {exc}')
+    worst = int(np.argmax(result['max_difference'])) + 1
+    print(f"compared {result['common_records']} common records over "
+          f"{result['time_span_s'][0]:g}-{result['time_span_s'][1]:g} s "
+          f"({result['missing']} agent-records missing in one run)")
+    print(f"largest |error difference|: {result['overall']:.3g} (agent {worst}); tolerance "
+          f"{result['tolerance']:g}: {'EQUAL' if result['equal'] else 'DIFFERENT'}")
+    if args.json:
+        print(json.dumps(result))
+    return 0 if result['equal'] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='mas-sync', description='Multi-agent synchronization under failing links with '
@@ -123,6 +155,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('scenario')
     p.add_argument('--set', action='append', metavar='KEY=VALUE')
     p.set_defaults(func=cmd_design)
+    p = sub.add_parser('report', help='write the figures of a run directory (PNG)')
+    p.add_argument('run_dir')
+    p.add_argument('--agent', type=int, default=21, help='agent of the reachability figure')
+    p.add_argument('--against', help='second run of the same scenario, drawn beside it')
+    p.add_argument('--out', help='output folder (default RUN_DIR/report)')
+    p.set_defaults(func=cmd_report)
+    p = sub.add_parser('compare', help='largest per-agent error difference of two runs')
+    p.add_argument('run_a')
+    p.add_argument('run_b')
+    p.add_argument('--tol', type=float, default=1e-6, help='tolerance of the verdict')
+    p.add_argument('--plot', help='PNG of the difference over time')
+    p.add_argument('--json', action='store_true', help='also print the result as JSON')
+    p.set_defaults(func=cmd_compare)
     p = sub.add_parser('scenarios', help='list the packaged scenarios')
     p.set_defaults(func=cmd_scenarios)
     return parser

@@ -69,6 +69,21 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path):
     # The injector saved the schedule it ran; it is the simulator's schedule for that seed.
     saved = json.loads((out / 'links.json').read_text())
     assert saved == load_scenario('counterexample_3', ['horizon=4']).link_schedule(4).to_dict()
+    # The rosbag2 recording reads back with every topic and the expected counts.
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out / 'bag']) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        ticks = 401
+        for topic in ('/leader/state', '/agent_01/state', '/agent_02/state', '/agent_03/state'):
+            assert counts[topic] == ticks, topic
+        assert counts['/monitor/agents'] == counts['/monitor/unreachable'] == 81
+        assert counts['/links'] >= 5
+        conn = next(c for c in reader.connections if c.topic == '/agent_02/state')
+        stamps = [ts for _, ts, _ in reader.messages(connections=[conn])]
+        assert stamps[0] == 0 and stamps[-1] == 4_000_000_000  # sim-time stamps
+        _, _, raw = next(reader.messages(connections=[conn]))
+        msg = reader.deserialize(raw, conn.msgtype)
+        assert list(msg.name[-4:]) == ['announce.stamp', 'announce.hops', 'gain', 'tick']
 
 
 @pytest.mark.slow

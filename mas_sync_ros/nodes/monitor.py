@@ -21,15 +21,19 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
 from .common import declare_scenario_parameters, describe, LinkTable, run_node
+from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import REPORT_TIMES_S, value_at
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
+from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_state_topic, LEADER_FRAME, LINKS_QOS,
                               msg_to_links, msg_to_sample, STATE_QOS, to_time,
                               TOPIC_LEADER_STATE, TOPIC_LINKS)
 
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
+#: Folder of the rosbag2 recording inside the run directory.
+BAG_DIR = 'bag'
 #: A tick is written once the leader is this many ticks further, even if agents are missing.
 GAP_TICKS = 20
 #: Per record: every agent's error norm (position), gain (velocity), believed reachability
@@ -58,6 +62,16 @@ class Monitor(Node):
         self.run_dir = Path(self.get_parameter('run_dir').value)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
+        self.declare_parameter('record_bag', True, describe(
+            'record every topic into run_dir/bag (rosbag2, MCAP)'))
+        self.bag = None
+        if self.get_parameter('record_bag').value:
+            bag_dir = self.run_dir / BAG_DIR
+            if bag_dir.exists():
+                raise ScenarioError(f'run_dir: {bag_dir} exists already; use a new run_dir')
+            self.bag = open_recorder(bag_dir)
+            if self.bag is None:
+                self.get_logger().warning('rosbags is not installed: no bag is recorded')
         self.links = LinkTable()
         self.leader: Dict[int, np.ndarray] = {}
         self.agents: Dict[int, Dict[int, tuple]] = {}
@@ -86,8 +100,17 @@ class Monitor(Node):
     def _wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
 
+    def _record(self, topic: str, msg: object, msgtype: str = 'sensor_msgs/msg/JointState',
+                stamp_ns: Optional[int] = None) -> None:
+        if self.bag is None:
+            return
+        if stamp_ns is None:
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.bag.write(topic, msgtype, msg, stamp_ns)
+
     def on_links(self, msg: JointState) -> None:
         """Keep the link states (for the true reachability column)."""
+        self._record(TOPIC_LINKS, msg)
         try:
             t, live = msg_to_links(msg, self.scenario.topology.arcs)
         except ValueError:
@@ -97,6 +120,7 @@ class Monitor(Node):
 
     def on_leader(self, msg: JointState) -> None:
         """Store a leader sample and write what is complete."""
+        self._record(TOPIC_LEADER_STATE, msg)
         try:
             frame, sample, _ = msg_to_sample(msg, self.n)
         except ValueError:
@@ -111,6 +135,7 @@ class Monitor(Node):
 
     def on_agent(self, agent_id: int, msg: JointState) -> None:
         """Store an agent's sample (recorded ticks only) and write what is complete."""
+        self._record(agent_state_topic(agent_id), msg)
         try:
             frame, sample, gain = msg_to_sample(msg, self.n)
         except ValueError:
@@ -163,9 +188,13 @@ class Monitor(Node):
         out.position = [float(v) for v in err]
         out.velocity = [float(v) for v in gains]
         out.effort = [1.0 if b else 0.0 for b in believed]
+        unreachable = UInt32(data=int(self.n_agents - true.sum()))
         if self.context.ok():  # not while closing after shutdown
             self.pub_agents.publish(out)
-            self.pub_unreachable.publish(UInt32(data=int(self.n_agents - true.sum())))
+            self.pub_unreachable.publish(unreachable)
+        self._record(TOPIC_AGENTS, out)
+        self._record(TOPIC_UNREACHABLE, unreachable, 'std_msgs/msg/UInt32',
+                     int(round(t * 1e9)))
         self.rec_t.append(t)
         self.rec_err.append(err)
         self.rec_ref.append(ref)
@@ -238,6 +267,10 @@ class Monitor(Node):
         self.leader.clear()
         self.writer.close()
         self.write_summary()
+        if self.bag is not None:
+            self.bag.close()
+            self.get_logger().info(f'bag: {sum(self.bag.counts.values())} messages on '
+                                   f'{len(self.bag.counts)} topics')
 
 
 def main(args=None) -> None:

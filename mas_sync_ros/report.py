@@ -1,0 +1,196 @@
+"""
+Figures and comparisons of a run directory (simulator or distributed: one trace format).
+
+``mas-sync report RUN_DIR`` writes PNGs answering what the paper's figures answer;
+``mas-sync compare RUN_A RUN_B`` reports the largest per-agent difference in tracking error.
+Plotting is kept here, apart from the computation in :mod:`mas_sync_ros.core`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .core.tracefile import read_trace, SUMMARY_FILE, TRACE_FILE
+
+#: Default agent of the reachability-vs-error figure (the paper's Fig. 8 shows agent 21).
+DEFAULT_AGENT = 21
+#: Default tolerance of ``compare`` (the lockstep-vs-simulator contract).
+DEFAULT_TOLERANCE = 1e-6
+#: Error floor on log axes (an exact zero cannot be drawn).
+LOG_FLOOR = 1e-12
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _title(run_dir: Path) -> str:
+    path = run_dir / SUMMARY_FILE
+    if not path.exists():
+        return run_dir.name
+    s = json.loads(path.read_text())
+    return f"{s.get('scenario')} | {s.get('mode')} | {s.get('protocol')}/{s.get('gain')} | " \
+        f"seed {s.get('seed')}"
+
+
+def grid_shape(n: int) -> tuple:
+    """Rows and columns for ``n`` panels: 5 x 6 for 30, near-square otherwise."""
+    if n == 30:
+        return 5, 6
+    cols = math.ceil(math.sqrt(n))
+    return math.ceil(n / cols), cols
+
+
+def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_AGENT,
+           against: Optional[Path] = None) -> List[Path]:
+    """Write the figures of ``run_dir`` into ``out_dir`` (default ``run_dir/report``)."""
+    plt = _plt()
+    run_dir = Path(run_dir)
+    out = Path(out_dir) if out_dir is not None else run_dir / 'report'
+    out.mkdir(parents=True, exist_ok=True)
+    tr = read_trace(run_dir / TRACE_FILE)
+    t, err = tr['t'], tr['error_norm'][:, 1:]
+    n = err.shape[1]
+    title = _title(run_dir)
+    written = []
+
+    rows, cols = grid_shape(n)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 1.7 * rows), sharex=True,
+                             sharey=True, squeeze=False)
+    for i in range(rows * cols):
+        ax = axes[i // cols][i % cols]
+        if i >= n:
+            ax.axis('off')
+            continue
+        ax.semilogy(t, np.maximum(err[:, i], LOG_FLOOR), lw=0.8)
+        ax.set_title(f'agent {i + 1}', fontsize=8)
+        ax.tick_params(labelsize=7)
+    fig.supxlabel('time [s]')
+    fig.supylabel('tracking error |x_i - x_0|')
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    written.append(_save(fig, out / 'errors_grid.png', plt))
+
+    true = tr['reachable_true'][:, 1:]
+    fig, ax = plt.subplots(figsize=(7, 3))
+    ax.step(t, np.nansum(true == 0, axis=1), where='post', lw=0.8)
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('agents without a path from the leader')
+    ax.set_ylim(0, n)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    written.append(_save(fig, out / 'unreachable.png', plt))
+
+    k = agent if 1 <= agent <= n else 1
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
+    a1.step(t, true[:, k - 1], where='post', label='true (BFS)', lw=1.0)
+    a1.step(t, tr['reachable'][:, k], where='post', label='announced (Algorithm 1)', lw=0.8,
+            ls='--')
+    a1.set_ylabel('reachable')
+    a1.set_yticks([0, 1])
+    a1.legend(fontsize=7, loc='upper right')
+    a2.semilogy(t, np.maximum(err[:, k - 1], LOG_FLOOR), lw=0.8)
+    a2.set_xlabel('time [s]')
+    a2.set_ylabel('tracking error')
+    a1.set_title(f'agent {k}: {title}', fontsize=9)
+    fig.tight_layout()
+    written.append(_save(fig, out / f'agent_{k}.png', plt))
+
+    gains = tr['gain'][:, 1:]
+    fig, ax = plt.subplots(figsize=(7, 3))
+    ax.plot(t, gains, lw=0.6)
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('coupling gain (applied)')
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    written.append(_save(fig, out / 'gains.png', plt))
+
+    x0 = tr['x'][:, 0]
+    labels = tr['columns'][2:2 + x0.shape[1]]
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for c in range(x0.shape[1]):
+        ax.plot(t, x0[:, c], lw=0.8, label=labels[c])
+    ax.plot(t, np.linalg.norm(x0, axis=1), 'k', lw=1.2, label='|x_0|')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('leader state x_0')
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title(f'leader (reference) trajectory: {title}', fontsize=9)
+    fig.tight_layout()
+    written.append(_save(fig, out / 'leader.png', plt))
+
+    if against is not None:
+        other = read_trace(Path(against) / TRACE_FILE)
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        for name, trace, style in ((title, tr, '-'), (_title(Path(against)), other, '--')):
+            ax.semilogy(trace['t'], np.maximum(np.nanmax(trace['error_norm'][:, 1:], axis=1),
+                                               LOG_FLOOR), style, lw=1.0, label=name)
+        ax.set_xlabel('time [s]')
+        ax.set_ylabel('largest tracking error over agents')
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        written.append(_save(fig, out / 'versus.png', plt))
+    return written
+
+
+def _save(fig, path: Path, plt) -> Path:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
+            plot: Optional[Path] = None) -> Dict[str, object]:
+    """
+    Largest per-agent difference of the tracking-error norm over the common time span.
+
+    Records are matched by time (to 1e-9 s); an agent missing in either run at a time is
+    left out there and counted.
+
+    Returns
+    -------
+    dict
+        ``max_difference`` per agent, ``overall``, ``tolerance``, ``equal`` (overall <=
+        tolerance), ``common_records`` and ``missing``.
+
+    """
+    a = read_trace(Path(run_a) / TRACE_FILE)
+    b = read_trace(Path(run_b) / TRACE_FILE)
+    if a['error_norm'].shape[1] != b['error_norm'].shape[1]:
+        raise ValueError('the runs have different numbers of agents')
+    ia, ib = [], []
+    j = 0
+    for i, t in enumerate(a['t']):
+        while j < len(b['t']) and b['t'][j] < t - 1e-9:
+            j += 1
+        if j < len(b['t']) and abs(b['t'][j] - t) <= 1e-9:
+            ia.append(i)
+            ib.append(j)
+    if not ia:
+        raise ValueError('the runs have no record time in common')
+    ea, eb = a['error_norm'][ia, 1:], b['error_norm'][ib, 1:]
+    diff = np.abs(ea - eb)
+    missing = int(np.isnan(diff).sum())
+    per_agent = np.nanmax(np.where(np.isnan(diff), -np.inf, diff), axis=0)
+    overall = float(np.max(per_agent))
+    if plot is not None:
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(7, 3))
+        ax.semilogy(a['t'][ia], np.maximum(np.nanmax(diff, axis=1), LOG_FLOOR), lw=0.8)
+        ax.axhline(tolerance, color='r', ls='--', lw=0.8, label=f'tolerance {tolerance:g}')
+        ax.set_xlabel('time [s]')
+        ax.set_ylabel('largest |error difference| over agents')
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        _save(fig, Path(plot), plt)
+    return {'max_difference': [float(v) for v in per_agent], 'overall': overall,
+            'tolerance': tolerance, 'equal': bool(overall <= tolerance),
+            'common_records': len(ia), 'missing': missing,
+            'time_span_s': [float(a['t'][ia[0]]), float(a['t'][ia[-1]])]}

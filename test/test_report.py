@@ -1,0 +1,79 @@
+"""Figures and comparison of run directories."""
+
+import json
+import subprocess
+import sys
+
+from mas_sync_ros.core.metrics import write_run
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.report import compare, grid_shape, report
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.unit
+
+PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp('runs')
+    out = {}
+    for protocol in ('ntm', 'plain'):
+        sc = load_scenario('counterexample_3', ['horizon=4', f'protocol={protocol}'])
+        write_run(simulate(sc, seed=1), base / protocol)
+        out[protocol] = base / protocol
+    return out
+
+
+def test_report_writes_every_figure(runs, tmp_path):
+    paths = report(runs['ntm'], tmp_path, agent=2, against=runs['plain'])
+    names = sorted(p.name for p in paths)
+    assert names == ['agent_2.png', 'errors_grid.png', 'gains.png', 'leader.png',
+                     'unreachable.png', 'versus.png']
+    for p in paths:
+        data = p.read_bytes()
+        assert data[:8] == PNG_MAGIC and len(data) > 5000
+
+
+def test_grid_shape():
+    assert grid_shape(30) == (5, 6)
+    rows, cols = grid_shape(7)
+    assert rows * cols >= 7 and abs(rows - cols) <= 1
+
+
+def test_compare_identical_equal_perturbed_different(runs, tmp_path):
+    same = compare(runs['ntm'], runs['ntm'])
+    assert same['equal'] and same['overall'] == 0.0
+    # Perturb one agent's error norm by 1e-5 at one record: found, attributed, not equal.
+    perturbed = tmp_path / 'perturbed'
+    perturbed.mkdir()
+    lines = (runs['ntm'] / 'trace.csv').read_text().splitlines()
+    header = lines[0].split(',')
+    col = header.index('error_norm')
+    row = 1 + 4 * 10 + 2  # record 10, agent 2 (each record: leader + 3 agents)
+    cells = lines[row].split(',')
+    assert cells[1] == '2'
+    cells[col] = repr(float(cells[col]) + 1e-5)
+    lines[row] = ','.join(cells)
+    (perturbed / 'trace.csv').write_text('\n'.join(lines) + '\n')
+    diff = compare(runs['ntm'], perturbed, tolerance=1e-6, plot=tmp_path / 'diff.png')
+    assert not diff['equal']
+    assert diff['overall'] == pytest.approx(1e-5, rel=1e-6)
+    assert int(np.argmax(diff['max_difference'])) == 1
+    assert (tmp_path / 'diff.png').read_bytes()[:8] == PNG_MAGIC
+    assert compare(runs['ntm'], perturbed, tolerance=1e-4)['equal']
+
+
+def test_cli_compare_exit_codes(runs):
+    def run(*args):
+        return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *args],
+                              capture_output=True, text=True, timeout=120)
+    same = run('compare', str(runs['ntm']), str(runs['ntm']), '--json')
+    assert same.returncode == 0 and 'EQUAL' in same.stdout
+    assert json.loads(same.stdout.splitlines()[-1])['equal'] is True
+    other = run('compare', str(runs['ntm']), str(runs['plain']))
+    assert other.returncode == 1 and 'DIFFERENT' in other.stdout
+    missing = run('report', '/nonexistent/run')
+    assert missing.returncode == 2 and 'not found' in missing.stderr
