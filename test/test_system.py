@@ -84,6 +84,9 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path):
         _, _, raw = next(reader.messages(connections=[conn]))
         msg = reader.deserialize(raw, conn.msgtype)
         assert list(msg.name[-4:]) == ['announce.stamp', 'announce.hops', 'gain', 'tick']
+    # The report and the comparison work on a distributed run as on a simulated one.
+    from mas_sync_ros.report import report
+    assert len(report(out, tmp_path / 'figures', agent=1)) == 5
 
 
 @pytest.mark.slow

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-import time
 from typing import Dict, Optional
 
 import numpy as np
@@ -222,7 +221,7 @@ class Follower(Node):
         stats: Dict[str, object] = {'agent_id': self.spec.agent_id, 'tick': self.core.tick,
                                     'rejected': dict(self.core.rejected),
                                     'diverged': self.core.diverged,
-                                    'written_at_unix_s': time.time()}
+                                    'written_at_s': self.get_clock().now().nanoseconds * 1e-9}
         (path / f'agent_{self.spec.agent_id:02d}.json').write_text(json.dumps(stats))
 
 
