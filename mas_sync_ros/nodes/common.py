@@ -105,9 +105,10 @@ def spin(node: Node, done: Optional[Future] = None) -> None:
     """
     Spin ``node`` until shutdown, or until ``done`` completes.
 
-    The SingleThreadedExecutor.  The EventsExecutor was measured faster here (real-time factor
-    0.31 instead of 0.125 for 30 lockstep processes) but under it the first ``/clock`` tick was
-    not delivered and the clock process did not exit at the horizon; see the project notes.
+    The SingleThreadedExecutor.  rclpy 7.1's EventsExecutor was measured 2.5 times faster in
+    lockstep here (real-time factor 0.31 against 0.125 for 30 processes), but under it the
+    first ``/clock`` tick went unanswered, SIGINT did not stop the nodes, and a spin waiting
+    on a future did not return; see the project notes.
     """
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)

@@ -28,9 +28,11 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
 LINKS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: The clock: reliable, and transient-local so that a subscriber matching just after a tick
+#: was published (start-up, a restarted follower) still gets the current time.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: Extra named fields of a sample message after the plant's state labels.
 FIELD_STAMP = 'announce.stamp'
