@@ -21,6 +21,7 @@ import sys
 import time
 from typing import Dict, List, Optional, Sequence
 
+from .core.errors import ScenarioError
 from .core.scenario import load_scenario
 from .dds import loopback_environment
 
@@ -159,8 +160,16 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
             print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id}, logs in '
                   f'{out / "logs"}', flush=True)
             clock = group.procs['clock']
+            failed = None
             while not interrupted:
                 if clock.poll() is not None:
+                    break
+                failed = next((n for n, p in group.procs.items()
+                               if n != 'clock' and p.poll() not in (None, 0)), None)
+                if failed:
+                    log = (out / 'logs' / f'{failed}.log').read_text().strip().splitlines()
+                    print(f'[spawn] {failed} exited with status {group.procs[failed].poll()}:'
+                          f'\n  ' + '\n  '.join(log[-5:]), file=sys.stderr, flush=True)
                     break
                 if duration is not None and time.monotonic() - started > duration:
                     print('[spawn] duration reached', flush=True)
@@ -176,6 +185,8 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
           flush=True)
     if interrupted:
         return 130
+    if failed:
+        return 1
     return 0 if code in (0, None) else 1
 
 
@@ -196,12 +207,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     args = p.parse_args(argv)
-    sets = [] if args.agents is None else [f'agents={args.agents}']
-    sc = load_scenario(args.scenario, sets)
-    fixed = 'generate' not in sc.raw
-    if args.agents is not None and fixed and args.agents != sc.n_agents:
-        print(f'spawn: error: scenario {sc.name} has a fixed graph of {sc.n_agents} agents; '
-              '--agents must be that or omitted', file=sys.stderr)
+    try:
+        sc = load_scenario(args.scenario)
+        fixed = 'generate' not in sc.raw
+        if args.agents is not None and fixed and args.agents != sc.n_agents:
+            raise ScenarioError(f'--agents: scenario {sc.name} has a fixed graph of '
+                                f'{sc.n_agents} agents; give that number or none')
+        if args.agents is not None and not fixed:
+            sc = load_scenario(args.scenario, [f'agents={args.agents}'])
+    except ScenarioError as exc:
+        print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
     extra = []
     if args.horizon is not None:

@@ -220,3 +220,14 @@ def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
     gap = np.abs(tr['error_norm'][:n, 1:] - res.error_norm[:n])[reported]
     assert np.median(gap) < 0.1 * res.error_norm.max()
     assert gap.max() < 0.5 * res.error_norm.max()
+
+
+def test_a_node_that_fails_to_start_ends_the_run_with_its_message(prefix, tmp_path, capsys):
+    out = tmp_path / 'run'
+    started = time.monotonic()
+    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
+                     domain_id=_domain(6), extra=['-p', 'agent_id:=99'])
+    assert code == 1
+    assert time.monotonic() - started < 60  # not the clock's 300 s start-up timeout
+    err = capsys.readouterr().err
+    assert 'exited with status 2' in err and 'agent_id: 99 is outside 1..3' in err
