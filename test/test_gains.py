@@ -1,5 +1,5 @@
-from mas_sync_ros.core.gains import (design_gains, theorem_quantities, zoh_critical_gain,
-                                     zoh_gain_cap, zoh_matrices)
+from mas_sync_ros.core.gains import (design_gains, design_observer_gains, theorem_quantities,
+                                     zoh_critical_gain, zoh_gain_cap, zoh_matrices)
 from mas_sync_ros.core.plants import manipulator, motor
 from mas_sync_ros.core.scenario import load_scenario
 import numpy as np
@@ -81,3 +81,31 @@ def test_theorem_quantities_are_consistent():
     # A larger kappa can only help the Lyapunov bound's leading term.
     tq_big = theorem_quantities(sc.plant, sc.topology, d, 5e4, 1.0, 1.5)
     assert tq_big.convergence_rate > tq.convergence_rate
+
+
+@pytest.mark.parametrize('C', [[[1.0, 0.0, 0.0, 0.0]], [[1.0, 0, 0, 0], [0, 1.0, 0, 0]]])
+def test_observer_design_residuals_and_duality(C):
+    p = manipulator()
+    d = design_observer_gains(p, np.array(C), k_star=2.0)
+    C = np.array(C)
+    acl = p.A - 2.0 * d.K @ C
+    assert np.max(np.linalg.eigvals(acl).real) < 0
+    res = d.P @ acl + acl.T @ d.P + 2.0 * np.eye(4)
+    assert np.max(np.abs(res)) < 1e-9 * np.abs(d.P).max()
+    assert np.linalg.eigvalsh(d.P).min() > 0
+    assert d.calK.shape == (4, C.shape[0])
+    sym = d.P @ d.calK @ C
+    np.testing.assert_allclose(sym, sym.T, atol=1e-9 * np.abs(sym).max())
+    assert np.linalg.eigvalsh(0.5 * (sym + sym.T)).min() > -1e-9 * np.abs(sym).max()
+    # High observer gain stabilizes the error dynamics e' = (A - g calK C) e.
+    for g in (1.01, 5.0, 50.0):
+        assert np.max(np.linalg.eigvals(p.A - g * d.calK @ C).real) < 0
+
+
+def test_observer_design_rejects_unobservable_pairs():
+    p = manipulator()
+    # A C that measures nothing leaves (C, A) unobservable.
+    with pytest.raises(ValueError, match='not observable'):
+        design_observer_gains(p, np.zeros((1, 4)))
+    with pytest.raises(ValueError, match='4 columns'):
+        design_observer_gains(p, np.ones((1, 3)))

@@ -234,3 +234,77 @@ def theorem_quantities(plant: Plant, topology: Topology, design: GainDesign, kap
         divergence_rate=float(div),
         condition_paper=bool(conv > (1 - m_c) / m_c * div),
         condition_depth=bool(conv > (1 - m_c_depth) / m_c_depth * div))
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverDesign:
+    """
+    Gains of the distributed observer (Sec. 5.2), the dual of :class:`GainDesign`.
+
+    Attributes
+    ----------
+    K : ndarray, shape (n, p)
+        ``A - k_star K C`` is Hurwitz.
+    P : ndarray, shape (n, n)
+        Symmetric positive definite, ``sym(P (A - k_star K C)) = -k_star I``.
+    calK : ndarray, shape (n, p)
+        ``P^-1 C^T K^T P^2 K``: the observer gain acting on the output error ``zeta``.
+    k_star : float
+
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    calK: np.ndarray
+    k_star: float
+
+
+def observability_matrix(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``[C; C A; ...; C A^(n-1)]``."""
+    n = A.shape[0]
+    blocks, cur = [], np.asarray(C, dtype=float)
+    for _ in range(n):
+        blocks.append(cur)
+        cur = cur @ A
+    return np.vstack(blocks)
+
+
+def design_observer_gains(plant: Plant, C: np.ndarray, k_star: float = DEFAULT_K_STAR,
+                          q_weight: Optional[np.ndarray] = None,
+                          r_weight: Optional[np.ndarray] = None) -> ObserverDesign:
+    """
+    Design the observer gains of Corollary 2 by duality with :func:`design_gains`.
+
+    The paper prints ``calK = P^-1 C^T K^T P^2 K C``, an ``n x n`` matrix, yet applies it to
+    ``zeta`` (``p`` outputs).  We read the trailing ``C`` as belonging to ``zeta``:
+    ``calK = P^-1 C^T K^T P^2 K`` (``n x p``), so that ``P calK C = (P K C)^T (P K C)`` is
+    symmetric positive semi-definite, the exact dual of ``P B K K^T B^T P`` in the control
+    law.  ``K`` is the transposed LQR gain of ``(A^T, C^T)`` divided by ``k_star``.
+
+    Raises
+    ------
+    ValueError
+        If ``(C, A)`` is not observable, ``C`` has the wrong width, or ``k_star <= 0``.
+
+    """
+    A = plant.A
+    C = np.atleast_2d(np.asarray(C, dtype=float))
+    n = plant.n
+    if C.shape[1] != n:
+        raise ValueError(f'observer.C: needs {n} columns (the state dimension), got {C.shape}')
+    if not k_star > 0:
+        raise ValueError(f'k_star must be positive, got {k_star}')
+    rank = np.linalg.matrix_rank(observability_matrix(A, C))
+    if rank < n:
+        raise ValueError(f'observer.C: (C, A) is not observable (observability rank {rank} '
+                         f'< {n}); measure more of the state')
+    p = C.shape[0]
+    q = np.eye(n) if q_weight is None else np.asarray(q_weight, dtype=float)
+    r = np.eye(p) if r_weight is None else np.asarray(r_weight, dtype=float)
+    x = sla.solve_continuous_are(A.T, C.T, q, r)
+    K = np.linalg.solve(r, C @ x).T / k_star
+    acl = A - k_star * K @ C
+    P = sla.solve_continuous_lyapunov(acl.T, -k_star * np.eye(n))
+    P = 0.5 * (P + P.T)
+    calK = np.linalg.solve(P, C.T @ K.T @ P @ P @ K)
+    return ObserverDesign(K=K, P=P, calK=calK, k_star=float(k_star))
