@@ -25,6 +25,7 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from .control import advance_gamma, control_input, coupling_error, coupling_gain
+from .errors import ScenarioError
 from .gains import design_gains, GainDesign
 from .integrate import rk4_hold
 from .plants import Plant
@@ -81,6 +82,9 @@ class AgentSpec:
 
         """
         n = scenario.n_agents
+        if scenario.observer_c is not None:
+            raise ScenarioError('observer: distributed-observer scenarios run in the simulator '
+                                'only; the follower nodes do not support them yet')
         if not 1 <= agent_id <= n:
             raise ValueError(f'agent_id {agent_id} is outside 1..{n}')
         sim, ctl, topo = scenario.simulation, scenario.control, scenario.topology

@@ -52,6 +52,15 @@ class GainDesign:
         """Return ``A - k_star B K``."""
         return A - self.k_star * B @ self.K
 
+    def injection(self, B: np.ndarray) -> np.ndarray:
+        """``B calK`` (n x n): what ``gain x xi`` adds to the error dynamics."""
+        return B @ self.calK
+
+    @property
+    def omega_weight(self) -> np.ndarray:
+        """``P``: ``omega = xi^T P xi`` (eq. u3)."""
+        return self.P
+
     def lyapunov_residual(self, A: np.ndarray, B: np.ndarray) -> float:
         """Max-abs residual of ``sym(P (A - k* B K)) + k* I``."""
         acl = self.closed_loop(A, B)
@@ -123,8 +132,9 @@ def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -
         If no gain in the search range stabilizes the sampled loop.
 
     """
-    ad, bd = zoh_matrices(plant.A, plant.B, control_period)
-    bk = bd @ design.calK
+    n = plant.n
+    ad, integral = zoh_matrices(plant.A, np.eye(n), control_period)
+    bk = integral @ design.injection(plant.B)
 
     def radius(g: float) -> float:
         return float(np.max(np.abs(np.linalg.eigvals(ad - g * bk))))
@@ -257,6 +267,21 @@ class ObserverDesign:
     P: np.ndarray
     calK: np.ndarray
     k_star: float
+    C: np.ndarray = None
+
+    def injection(self, B: Optional[np.ndarray] = None) -> np.ndarray:
+        """``calK C`` (n x n): what ``gain x xi`` adds to the estimation-error dynamics."""
+        return self.calK @ self.C
+
+    @property
+    def omega_weight(self) -> np.ndarray:
+        """
+        ``C^T K^T P K C``: ``omega = ||K zeta||_P^2`` with ``zeta = C xi``.
+
+        The paper writes ``||zeta||_P^2`` with ``zeta`` in output space and ``P`` n x n; we
+        read it through ``K`` (n x p), the dual of ``xi^T P xi``.
+        """
+        return self.C.T @ self.K.T @ self.P @ self.K @ self.C
 
 
 def observability_matrix(A: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -307,4 +332,4 @@ def design_observer_gains(plant: Plant, C: np.ndarray, k_star: float = DEFAULT_K
     P = sla.solve_continuous_lyapunov(acl.T, -k_star * np.eye(n))
     P = 0.5 * (P + P.T)
     calK = np.linalg.solve(P, C.T @ K.T @ P @ P @ K)
-    return ObserverDesign(K=K, P=P, calK=calK, k_star=float(k_star))
+    return ObserverDesign(K=K, P=P, calK=calK, k_star=float(k_star), C=C)

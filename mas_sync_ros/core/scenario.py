@@ -46,7 +46,8 @@ OVERRIDE_ALIASES = {
 }
 
 TOP_KEYS = {'name', 'description', 'plant', 'agents', 'pins', 'arcs', 'generate', 'links',
-            'control', 'simulation', 'initial'}
+            'control', 'simulation', 'initial', 'observer'}
+OBSERVER_KEYS = {'C'}
 GENERATE_KEYS = {'kind', 'cluster_size'}
 GENERATORS = ('clustered',)
 CONTROL_KEYS = {'protocol', 'gain', 'kappa', 'gamma0', 'k_star', 'gain_cap', 'max_hops'}
@@ -124,6 +125,8 @@ class Scenario:
     initial: InitialConfig
     source: str = ''
     raw: Mapping[str, Any] = field(default_factory=dict)
+    #: Output matrix C of a distributed-observer scenario (Sec. 5.2), None for followers.
+    observer_c: Optional[np.ndarray] = None
 
     @property
     def n_agents(self) -> int:
@@ -395,7 +398,20 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = '<dict>') -> Scena
     control = _control(_section(data, 'control'), topo.n_agents)
     simulation = _simulation(_section(data, 'simulation'))
     initial = _initial(_section(data, 'initial'), plant.n, topo.n_agents)
+    observer_c = None
+    if 'observer' in data:
+        obs = _section(data, 'observer')
+        _check_keys(obs, OBSERVER_KEYS, 'observer')
+        try:
+            observer_c = np.atleast_2d(np.array(obs.get('C'), dtype=float))
+        except (TypeError, ValueError):
+            raise ScenarioError('observer.C: must be a numeric matrix') from None
+        if observer_c.ndim != 2 or observer_c.shape[1] != plant.n:
+            raise ScenarioError(f'observer.C: needs {plant.n} columns, got {observer_c.shape}')
+        from .gains import observability_matrix
+        if np.linalg.matrix_rank(observability_matrix(plant.A, observer_c)) < plant.n:
+            raise ScenarioError('observer.C: (C, A) is not observable; measure more of the state')
     return Scenario(name=str(data.get('name') or Path(source).stem),
                     description=str(data.get('description', '')).strip(), plant=plant,
                     topology=topo, links=links, control=control, simulation=simulation,
-                    initial=initial, source=source, raw=dict(data))
+                    initial=initial, source=source, raw=dict(data), observer_c=observer_c)

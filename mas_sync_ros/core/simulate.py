@@ -44,8 +44,9 @@ from typing import Callable, Dict, List, Optional
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .control import advance_gamma, control_input, coupling_error, coupling_gain
-from .gains import design_gains, GainDesign, zoh_critical_gain, zoh_gain_cap
+from .control import advance_gamma, coupling_error, coupling_gain
+from .gains import design_gains, design_observer_gains, GainDesign, zoh_critical_gain
+from .gains import zoh_gain_cap
 from .graph import mapped_weights, reachable
 from .integrate import rk4_hold
 from .links import LinkSchedule
@@ -119,6 +120,14 @@ class _Recorder:
                 'true': np.array(self.true)}
 
 
+def scenario_design(scenario: Scenario):
+    """Return the gains: the control law's, or the observer's when ``observer.C`` is set."""
+    if scenario.observer_c is not None:
+        return design_observer_gains(scenario.plant, scenario.observer_c,
+                                     k_star=scenario.control.k_star)
+    return design_gains(scenario.plant, k_star=scenario.control.k_star)
+
+
 def resolve_gain_cap(scenario: Scenario, design: GainDesign, mode: str):
     """Return the cap on the total coupling gain and the ZOH critical gain it derives from."""
     cap_cfg = scenario.control.gain_cap
@@ -159,8 +168,7 @@ def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule]
     if schedule.n_arcs != scenario.topology.n_arcs or not np.array_equal(
             schedule.arcs, scenario.topology.arcs):
         raise ValueError('the schedule was made for another topology')
-    k_star = scenario.control.k_star
-    design = design_gains(scenario.plant, k_star=k_star)
+    design = scenario_design(scenario)
     cap, g_crit = resolve_gain_cap(scenario, design, sim.mode)
     start = time.perf_counter()
     if sim.mode == 'sampled':
@@ -197,7 +205,9 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     leader_arc = topo.is_leader_arc
     agent_src0 = np.maximum(topo.src, 1) - 1  # leader arcs masked out below
     dst0 = topo.dst - 1
-    a_t, b_t = plant.A.T, plant.B.T
+    a_t = plant.A.T
+    # gain x xi enters the error dynamics through B calK (followers) or calK C (observers).
+    inj_t, w_omega = design.injection(plant.B).T, design.omega_weight
     # The plant's vectorized functions, called directly in the hot loop (shapes are right).
     f_leader = plant.f
     f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
@@ -235,7 +245,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
         ell = is_reachable(stamps)
         weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
         xi = coupling_error(e, e[agent_src0], dst0, weights, zeros_ref, iota)
-        total, rate = coupling_gain(ctl.gain, xi, design.P, kappa, gamma, cap)
+        total, rate = coupling_gain(ctl.gain, xi, w_omega, kappa, gamma, cap)
 
         if k % record_every == 0:
             rec.add(t, x0, e, total, ell, true_l)
@@ -247,7 +257,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
         acc_false_neg += ~ell & true_l
         unreachable_sum += n_agents - int(true_l.sum())
 
-        u_b = control_input(total, design.calK, xi) @ b_t
+        u_b = total[:, None] * (xi @ inj_t)
 
         def rhs(y: np.ndarray) -> np.ndarray:
             dy = y @ a_t
@@ -290,7 +300,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     kappa = np.full(n_agents, ctl.kappa)
     agent_src0 = np.maximum(topo.src, 1) - 1
     dst0 = topo.dst - 1
-    b_t = plant.B.T
+    inj_t, w_omega = design.injection(plant.B).T, design.omega_weight
     zeros_ref = np.zeros(n)
     n_rec = int(round(sim.horizon / sim.record_period))
     rec_times = np.arange(n_rec + 1) * sim.record_period
@@ -314,13 +324,13 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
         def closed_loop(yv: np.ndarray):
             xr, er, gr = unpack(yv)
             xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
-            total, rate = coupling_gain(ctl.gain, xi, design.P, kappa, gr, cap)
+            total, rate = coupling_gain(ctl.gain, xi, w_omega, kappa, gr, cap)
             return xr, er, xi, total, rate
 
         def rhs(_t: float, yv: np.ndarray) -> np.ndarray:
             xr, er, xi, total, rate = closed_loop(yv)
             dx0 = plant.A @ xr + plant.nonlinearity(xr)
-            u_b = control_input(total, design.calK, xi) @ b_t
+            u_b = total[:, None] * (xi @ inj_t)
             de = er @ plant.A.T + plant.nonlinearity_diff(xr, er) + u_b
             if cap is not None:
                 rate = np.where(gr_at_cap(yv), 0.0, rate)
@@ -359,7 +369,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
     xr, er, gr = unpack(y)
     xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
-    total, _ = coupling_gain(ctl.gain, xi, design.P, kappa, gr, cap)
+    total, _ = coupling_gain(ctl.gain, xi, w_omega, kappa, gr, cap)
     if diverged_at is None and ri <= n_rec:
         rec.add(rec_times[n_rec], xr, er, total, ell, ell)
     arrays = rec.arrays()
