@@ -25,7 +25,7 @@ from mas_sync_ros.core.integrate import rk4_hold
 from mas_sync_ros.core.metrics import REPORT_TIMES_S, summarize
 from mas_sync_ros.core.plants import motor
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.simulate import scenario_design, simulate
 import numpy as np
 
 SCENARIOS = ('paper_manipulators_30', 'paper_motors_4', 'counterexample_3')
@@ -145,6 +145,19 @@ def zoh_sweep():
             'adaptive_uncapped_diverged_at_s': unc.get('diverged_at_s')}
 
 
+def observer_runs(seeds):
+    """Run the distributed observer (Sec. 5.2): ntm vs plain, adaptive and fixed, sampled."""
+    rows = []
+    for protocol in PROTOCOLS:
+        for gain in GAINS:
+            for seed in seeds:
+                sc = load_scenario('observer_manipulators_30', [f'protocol={protocol}',
+                                                                f'gain={gain}'])
+                s = summarize(simulate(sc, seed=seed))
+                rows.append(s)
+    return rows
+
+
 def rate_limits(name):
     """
     Open-loop error growth rate and the best closed-loop decay rate any gain achieves.
@@ -154,10 +167,10 @@ def rate_limits(name):
     reachable agent can converge, whatever the coupling gain.
     """
     sc = load_scenario(name)
-    d = design_gains(sc.plant, k_star=sc.control.k_star)
-    a, b = sc.plant.A, sc.plant.B
+    d = scenario_design(sc)
+    a, inj = sc.plant.A, d.injection(sc.plant.B)
     grid = np.geomspace(1e-3, 1e4, 300)
-    slow = [np.max(np.linalg.eigvals(a - g * b @ d.calK).real) for g in grid]
+    slow = [np.max(np.linalg.eigvals(a - g * inj).real) for g in grid]
     growth = float(np.max(np.linalg.eigvals(a).real))
     best = float(-min(slow))
     return {'open_loop_growth': growth, 'best_closed_loop_decay': best,
@@ -191,6 +204,8 @@ def main():
     sweep = zoh_sweep()
     limits = rate_limits('paper_manipulators_30')
     below, above = per_agent(rows, limits)
+    obs_rows = observer_runs(seeds)
+    obs_limits = rate_limits('observer_manipulators_30')
     sc = load_scenario('paper_manipulators_30')
     design = design_gains(sc.plant, k_star=sc.control.k_star)
     tq = theorem_quantities(sc.plant, sc.topology, design, sc.control.kappa,
@@ -313,6 +328,39 @@ def main():
               'the mapping the unreachable agents still couple to each other and, through the '
               'links that come and go, to the reachable ones; with a reference this weakly '
               'unstable that coupling helps more than the contamination hurts.']
+    lines += ['', '## The distributed observer (Sec. 5.2, Corollary 2)', '',
+              'Scenario `observer_manipulators_30`: the manipulator as the external system, '
+              'only the pins measure y0 = q1 (link angle), the network and faults of '
+              'paper_manipulators_30.  Estimation error |x_hat_i - x0|, sampled mode, '
+              f'seeds {seeds[0]}-{seeds[-1]}:', '',
+              '| protocol | gain | ' + ' | '.join(f'max err {t:g} s' for t in REPORT_TIMES_S)
+              + ' | diverged (seeds) |', '|---|---|' + '---|' * len(REPORT_TIMES_S) + '---|']
+    for protocol in PROTOCOLS:
+        for gain in GAINS:
+            sel = select(obs_rows, protocol=protocol, gain=gain)
+            cells = []
+            for t in REPORT_TIMES_S:
+                vals = [r['max_error_at'].get(f'{t:g}') for r in sel]
+                vals = [v for v in vals if v is not None]
+                cells.append(f'{np.median(vals):.3g}' if vals else '-')
+            lines.append(f'| {protocol} | {gain} | ' + ' | '.join(cells)
+                         + f' | {sum(r["diverged"] for r in sel)}/{len(sel)} |')
+    obs_ntm = select(obs_rows, protocol='ntm')
+    obs_ok = all(converged(r) for r in obs_ntm)
+    obs_div = sum(r['diverged'] for r in select(obs_rows, gain='fixed'))
+    median_frac = float(np.median([f for r in obs_ntm for f in r['reachable_fraction']]))
+    lines += ['', f'Verdict: **{"holds" if obs_ok else "does not hold"}** for this C on our '
+              f'graph (rule: ntm converged in every seed; it did in '
+              f'{sum(converged(r) for r in obs_ntm)}/{len(obs_ntm)} runs).  The fixed-gain runs '
+              f'(kappa = {load_scenario("observer_manipulators_30").control.kappa:g}) diverged '
+              f'in {obs_div}/{len(select(obs_rows, gain="fixed"))}: that gain is beyond the ZOH '
+              'limit of the observer loop.  Why: with one measured output the slowest '
+              f'mode of A - g calK C decays at best at {obs_limits["best_closed_loop_decay"]:.3g}'
+              f' 1/s (g = {obs_limits["gain_at_best"]:.3g}) against an open-loop growth of '
+              f'{obs_limits["open_loop_growth"]:.3g} 1/s, so an agent must be reachable more '
+              f'than {obs_limits["break_even_reachable_fraction"]:.0%} of the time; the median '
+              f'agent here is reachable {median_frac:.0%}.  With every link up the same '
+              'observer converges (`test/test_observer.py`).']
     lines += ['', '## Tracking errors, sampled mode', ''] + error_table(rows, 'sampled')
     lines += ['', "## Tracking errors, continuous mode (the paper's ideal)", ''] \
         + error_table(rows, 'continuous')

@@ -27,7 +27,7 @@ from ..core.metrics import REPORT_TIMES_S, value_at
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_state_topic, LEADER_FRAME, LINKS_QOS,
-                              msg_to_links, msg_to_sample, STATE_QOS, to_time,
+                              MONITOR_QOS, msg_to_links, msg_to_sample, STATE_QOS, to_time,
                               TOPIC_LEADER_STATE, TOPIC_LINKS)
 
 #: Wall seconds between progress lines and summary rewrites.
@@ -89,11 +89,11 @@ class Monitor(Node):
         self.pub_agents = self.create_publisher(JointState, TOPIC_AGENTS, STATE_QOS)
         self.pub_unreachable = self.create_publisher(UInt32, TOPIC_UNREACHABLE, STATE_QOS)
         self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
-        self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader, STATE_QOS)
+        self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader, MONITOR_QOS)
         self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
         for i in range(1, self.n_agents + 1):
             self.create_subscription(JointState, agent_state_topic(i),
-                                     lambda m, i=i: self.on_agent(i, m), STATE_QOS)
+                                     lambda m, i=i: self.on_agent(i, m), MONITOR_QOS)
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 

@@ -23,6 +23,11 @@ TOPIC_STATE = 'state'
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: What the monitor hears: the lockstep clock does not wait for the monitor, so under load it
+#: may fall many ticks behind; a deep reader history keeps every sample until it is taken.
+MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones.
 LINKS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,

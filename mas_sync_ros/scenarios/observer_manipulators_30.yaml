@@ -67,8 +67,8 @@ links:
 control:
   protocol: ntm
   gain: adaptive
-  kappa: 5.0
-  gamma0: 1.0
+  kappa: 0.1            # the ZOH cap at 10 ms is 0.14-0.55 for this observer loop
+  gamma0: 0.05
   k_star: 2.0
   gain_cap: auto
 simulation:
