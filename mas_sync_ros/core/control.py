@@ -6,7 +6,6 @@ The follower node evaluates these for itself (``M = 1``), the simulator for all 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
@@ -57,13 +56,6 @@ def coupling_error(x_self: np.ndarray, x_src: np.ndarray, edge_dst: np.ndarray,
         ref = np.broadcast_to(np.asarray(x_ref, dtype=float), x_self.shape)
         xi[pinned] += iota[pinned, None] * (ref[pinned] - x_self[pinned])
     return xi
-
-
-@dataclass(frozen=True)
-class GainState:
-    """What a gain law needs to carry from one tick to the next (``gamma`` of (u3))."""
-
-    gamma: np.ndarray
 
 
 def omega(xi: np.ndarray, P: np.ndarray) -> np.ndarray:

@@ -332,12 +332,9 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
             dx0 = plant.A @ xr + plant.nonlinearity(xr)
             u_b = total[:, None] * (xi @ inj_t)
             de = er @ plant.A.T + plant.nonlinearity_diff(xr, er) + u_b
-            if cap is not None:
-                rate = np.where(gr_at_cap(yv), 0.0, rate)
+            if cap is not None:  # anti-windup, as advance_gamma in sampled mode
+                rate = np.where(unpack(yv)[2] >= cap, 0.0, rate)
             return np.concatenate([dx0, de.ravel(), rate])
-
-        def gr_at_cap(yv: np.ndarray) -> np.ndarray:
-            return unpack(yv)[2] >= cap
 
         while ri <= n_rec and rec_times[ri] < t0 - TIME_TOLERANCE_S:
             ri += 1
