@@ -32,13 +32,28 @@ def _plt():
     return plt
 
 
-def _title(run_dir: Path) -> str:
+def _summary(run_dir: Path) -> dict:
     path = run_dir / SUMMARY_FILE
-    if not path.exists():
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _title(run_dir: Path) -> str:
+    s = _summary(run_dir)
+    if not s:
         return run_dir.name
-    s = json.loads(path.read_text())
-    return f"{s.get('scenario')} | {s.get('mode')} | {s.get('protocol')}/{s.get('gain')} | " \
-        f"seed {s.get('seed')}"
+    kind = ' | observer' if s.get('observer') else ''
+    return f"{s.get('scenario')}{kind} | {s.get('mode')} | {s.get('protocol')}/" \
+        f"{s.get('gain')} | seed {s.get('seed')}"
+
+
+def axis_words(run_dir: Path) -> Dict[str, str]:
+    """Axis words: tracking a leader, or estimating an external system (observers)."""
+    if _summary(run_dir).get('observer'):
+        return {'error': 'estimation error', 'err_sym': '|x_hat_i - x_0|',
+                'leader': 'external system x_0', 'agent_state': 'estimate x_hat',
+                'ref_title': 'external system (observed) trajectory'}
+    return {'error': 'tracking error', 'err_sym': '|x_i - x_0|', 'leader': 'leader state x_0',
+            'agent_state': 'state x', 'ref_title': 'leader (reference) trajectory'}
 
 
 def grid_shape(n: int) -> tuple:
@@ -60,6 +75,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
     t, err = tr['t'], tr['error_norm'][:, 1:]
     n = err.shape[1]
     title = _title(run_dir)
+    words = axis_words(run_dir)
     written = []
 
     rows, cols = grid_shape(n)
@@ -74,7 +90,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
         ax.set_title(f'agent {i + 1}', fontsize=8)
         ax.tick_params(labelsize=7)
     fig.supxlabel('time [s]')
-    fig.supylabel('tracking error |x_i - x_0|')
+    fig.supylabel(f"{words['error']} {words['err_sym']}")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     written.append(_save(fig, out / 'errors_grid.png', plt))
@@ -99,7 +115,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
     a1.legend(fontsize=7, loc='upper right')
     a2.semilogy(t, np.maximum(err[:, k - 1], LOG_FLOOR), lw=0.8)
     a2.set_xlabel('time [s]')
-    a2.set_ylabel('tracking error')
+    a2.set_ylabel(words['error'])
     a1.set_title(f'agent {k}: {title}', fontsize=9)
     fig.tight_layout()
     written.append(_save(fig, out / f'agent_{k}.png', plt))
@@ -120,11 +136,27 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
         ax.plot(t, x0[:, c], lw=0.8, label=labels[c])
     ax.plot(t, np.linalg.norm(x0, axis=1), 'k', lw=1.2, label='|x_0|')
     ax.set_xlabel('time [s]')
-    ax.set_ylabel('leader state x_0')
+    ax.set_ylabel(words['leader'])
     ax.legend(fontsize=7, ncol=3)
-    ax.set_title(f'leader (reference) trajectory: {title}', fontsize=9)
+    ax.set_title(f"{words['ref_title']}: {title}", fontsize=9)
     fig.tight_layout()
     written.append(_save(fig, out / 'leader.png', plt))
+
+    # One agent's state (or estimate) beside the leader's, component by component.
+    xk = tr['x'][:, k]
+    fig, axes = plt.subplots(x0.shape[1], 1, figsize=(7, 1.4 * x0.shape[1] + 0.6),
+                             sharex=True, squeeze=False)
+    for c in range(x0.shape[1]):
+        ax = axes[c][0]
+        ax.plot(t, x0[:, c], 'k', lw=1.0, label='x_0')
+        ax.plot(t, xk[:, c], lw=0.8, ls='--', label=f"agent {k}'s {words['agent_state']}")
+        ax.set_ylabel(labels[c], fontsize=7)
+        ax.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=7, loc='upper left')
+    axes[-1][0].set_xlabel('time [s]')
+    axes[0][0].set_title(f"agent {k}'s {words['agent_state']} and x_0: {title}", fontsize=9)
+    fig.tight_layout()
+    written.append(_save(fig, out / f'states_agent_{k}.png', plt))
 
     if against is not None:
         other = read_trace(Path(against) / TRACE_FILE)
@@ -133,7 +165,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
             ax.semilogy(trace['t'], np.maximum(np.nanmax(trace['error_norm'][:, 1:], axis=1),
                                                LOG_FLOOR), style, lw=1.0, label=name)
         ax.set_xlabel('time [s]')
-        ax.set_ylabel('largest tracking error over agents')
+        ax.set_ylabel(f"largest {words['error']} over agents")
         ax.legend(fontsize=7)
         fig.tight_layout()
         written.append(_save(fig, out / 'versus.png', plt))

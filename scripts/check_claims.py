@@ -168,7 +168,7 @@ def rate_limits(name):
     """
     sc = load_scenario(name)
     d = scenario_design(sc)
-    a, inj = sc.plant.A, d.injection(sc.plant.B)
+    a, inj = sc.plant.A, d.state_injection(sc.plant.B)
     grid = np.geomspace(1e-3, 1e4, 300)
     slow = [np.max(np.linalg.eigvals(a - g * inj).real) for g in grid]
     growth = float(np.max(np.linalg.eigvals(a).real))

@@ -17,7 +17,8 @@ def run_lockstep(sc, seed, schedule, corrupt=None):
     sim = sc.simulation
     xs = sc.initial.follower_states(n, seed)
     agents = [AgentCore(AgentSpec.from_scenario(sc, i + 1), xs[i]) for i in range(n)]
-    leader = LeaderCore(sc.plant, sc.initial.leader, sim.control_period, sim.substeps)
+    leader = LeaderCore(sc.plant, sc.initial.leader, sim.control_period, sim.substeps,
+                        sc.observer_c)
     x0 = leader.x.copy()
     n_ticks = int(round(sim.horizon / sim.control_period))
     every = int(round(sim.record_period / sim.control_period))
@@ -26,7 +27,7 @@ def run_lockstep(sc, seed, schedule, corrupt=None):
         live = schedule.state_at(k * sim.control_period)
         for a in agents:
             if 0 in a.spec.in_src:
-                assert a.offer_leader(k, x0) is None
+                assert a.offer_leader(k, leader.output()) is None
         published = [a.announce(live[list(a.spec.in_arcs)]) for a in agents]
         for (src, dst) in topo.arcs[~topo.is_leader_arc]:
             sample = published[src - 1]
@@ -49,6 +50,10 @@ def run_lockstep(sc, seed, schedule, corrupt=None):
     ('paper_manipulators_30', ['horizon=4', 'protocol=plain', 'gain=fixed']),
     ('paper_motors_4', ['horizon=13']),
     ('counterexample_3', ['horizon=4', 'gain=fixed']),
+    # Local observers: the pins get y0 = C x0 only, the coupling compares outputs.
+    ('observer_counterexample_3', ['horizon=4']),
+    ('observer_counterexample_3', ['horizon=4', 'protocol=plain', 'gain=fixed']),
+    ('observer_manipulators_30', ['horizon=3']),
 ])
 def test_lockstep_agents_reproduce_the_sampled_simulator(name, sets):
     sc = load_scenario(name, sets)

@@ -108,3 +108,42 @@ def test_one_tick_in_process_matches_the_core(context):
         ex.shutdown()
         driver.destroy_node()
         node.destroy_node()
+
+
+def _topics(node, kind):
+    names = (node.get_subscriber_names_and_types_by_node if kind == 'sub' else
+             node.get_publisher_names_and_types_by_node)
+    return {name for name, _ in names(node.get_name(), node.get_namespace())}
+
+
+def test_observer_wiring_y0_goes_only_to_the_measuring_agents(context):
+    from mas_sync_ros.nodes.leader import Leader
+    sc = load_scenario('observer_manipulators_30')
+    leader = Leader(context=context, parameter_overrides=[
+        Parameter('scenario', value='observer_manipulators_30')])
+    pinned = make_follower(context, agent_id=1, scenario='observer_manipulators_30')
+    other = make_follower(context, agent_id=3, scenario='observer_manipulators_30')
+    try:
+        measured = {ri.agent_measurement_topic(int(i)) for i in sc.topology.pins}
+        assert measured == {'/agent_01/measurement', '/agent_02/measurement',
+                            '/agent_16/measurement', '/agent_23/measurement'}
+        # The graph API needs a moment to list a node's own endpoints.
+        for _ in range(40):
+            if measured <= _topics(leader, 'pub') and _topics(pinned, 'sub'):
+                break
+            rclpy.spin_once(leader, timeout_sec=0.05)
+        pubs = _topics(leader, 'pub')
+        assert measured <= pubs and ri.TOPIC_LEADER_STATE in pubs
+        assert not {t for t in pubs if t.endswith('/measurement')} - measured
+        # The measuring agent hears its own y0, never the true state; the other hears neither.
+        assert '/agent_01/measurement' in _topics(pinned, 'sub')
+        assert ri.TOPIC_LEADER_STATE not in _topics(pinned, 'sub')
+        subs3 = _topics(other, 'sub')
+        assert not {t for t in subs3 if t.endswith('/measurement')}
+        assert ri.TOPIC_LEADER_STATE not in subs3
+        # y0 = C x0 is one value (the link angle) named after the state it measures.
+        assert leader.core.output().shape == (1,)
+        assert ri.output_labels(sc.observer_c, sc.plant.state_labels) == ('q1 [rad]',)
+    finally:
+        for node in (other, pinned, leader):
+            node.destroy_node()

@@ -1,10 +1,11 @@
-"""The distributed observer of Sec. 5.2 in the simulator (the nodes do not run it yet)."""
+"""The distributed observer of Sec. 5.2: gains in output space, simulator, one agent's core."""
 
 from conftest import small_scenario_dict
-from mas_sync_ros.core.agent import AgentSpec
+from mas_sync_ros.core.agent import AgentCore, AgentSpec, LeaderCore
+from mas_sync_ros.core.control import omega
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
-from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.simulate import scenario_design, simulate
 import numpy as np
 import pytest
 
@@ -39,13 +40,57 @@ def test_observer_injection_is_calk_c_not_b_calk():
     np.testing.assert_allclose(a.x0, b.x0)  # same external system / leader
 
 
-def test_observer_validation_and_nodes_refuse_it():
+def test_observer_validation():
     with pytest.raises(ScenarioError, match='observer.C: .*not observable'):
         scenario_from_dict(small_scenario_dict(observer={'C': [[0.0, 0.0, 0.0, 0.0]]}))
     with pytest.raises(ScenarioError, match='observer.C: needs 4 columns'):
         scenario_from_dict(small_scenario_dict(observer={'C': [[1.0, 0.0]]}))
+
+
+def test_output_space_quantities_equal_the_state_space_ones():
+    # omega = ||K zeta||_P^2 with zeta = C xi, and calK zeta = (calK C) xi, for random xi.
+    sc = load_scenario('observer_counterexample_3')
+    d = scenario_design(sc)
+    xi = np.random.default_rng(4).normal(size=(50, 4))
+    zeta = d.output(xi)
+    assert zeta.shape == (50, 2)
+    np.testing.assert_allclose(omega(zeta, d.omega_weight),
+                               omega(xi, d.C.T @ d.K.T @ d.P @ d.K @ d.C), rtol=1e-12)
+    np.testing.assert_allclose(zeta @ d.injection().T, xi @ d.state_injection().T,
+                               rtol=1e-12, atol=1e-14)
+
+
+def test_observer_agent_takes_outputs_only_from_the_leader():
     sc = load_scenario('observer_manipulators_30', ['horizon=1'])
-    with pytest.raises(ScenarioError, match='simulator only'):
-        AgentSpec.from_scenario(sc, 1)
-    res = simulate(sc, seed=1)
+    x0 = sc.initial.leader
+    pinned = AgentCore(AgentSpec.from_scenario(sc, 1), np.zeros(4))
+    assert pinned.spec.is_observer and pinned.spec.leader_dim == 1
+    # The full state is not what a measuring agent gets: rejected as wrong-sized.
+    assert pinned.offer_leader(0, x0) == 'wrong_length'
+    assert pinned.offer_leader(0, sc.observer_c @ x0) is None
+    assert pinned.offer_leader(0, np.array([np.nan])) == 'non_finite'
+    # An agent without a pin link does not measure y0 at all.
+    other = AgentCore(AgentSpec.from_scenario(sc, 3), np.zeros(4))
+    assert other.offer_leader(0, sc.observer_c @ x0) == 'unknown_sender'
+    leader = LeaderCore(sc.plant, x0, 0.01, 1, sc.observer_c)
+    np.testing.assert_allclose(leader.output(), [x0[0]])
+    assert LeaderCore(sc.plant, x0, 0.01, 1).output().shape == (4,)
+
+
+@pytest.mark.parametrize('name', ['observer_manipulators_30', 'observer_counterexample_3'])
+def test_packaged_observer_scenarios_run(name):
+    res = simulate(load_scenario(name, ['horizon=1']), seed=1)
     assert np.all(np.isfinite(res.e))
+
+
+def test_small_observer_converges_under_faults_with_the_mapping_only():
+    # The counterexample's cycle: every agent is reachable a third of the time, above this
+    # observer's break-even fraction (decay 0.96 1/s vs growth 0.109 1/s).
+    ends = {}
+    for protocol in ('ntm', 'plain'):
+        res = simulate(load_scenario('observer_counterexample_3', [f'protocol={protocol}']),
+                       seed=1)
+        err = res.error_norm.max(axis=1)
+        ends[protocol] = err[-1] / err[0]
+    assert ends['ntm'] < 1e-2
+    assert ends['plain'] > 10 * ends['ntm']

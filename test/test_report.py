@@ -7,7 +7,7 @@ import sys
 from mas_sync_ros.core.metrics import write_run
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
-from mas_sync_ros.report import compare, grid_shape, report
+from mas_sync_ros.report import axis_words, compare, grid_shape, report
 import numpy as np
 import pytest
 
@@ -31,10 +31,20 @@ def test_report_writes_every_figure(runs, tmp_path):
     paths = report(runs['ntm'], tmp_path, agent=2, against=runs['plain'])
     names = sorted(p.name for p in paths)
     assert names == ['agent_2.png', 'errors_grid.png', 'gains.png', 'leader.png',
-                     'unreachable.png', 'versus.png']
+                     'states_agent_2.png', 'unreachable.png', 'versus.png']
     for p in paths:
         data = p.read_bytes()
         assert data[:8] == PNG_MAGIC and len(data) > 5000
+
+
+def test_observer_run_is_labelled_as_estimation(runs, tmp_path):
+    sc = load_scenario('observer_counterexample_3', ['horizon=2'])
+    summary = write_run(simulate(sc, seed=1), tmp_path / 'obs')
+    assert summary['observer'] and summary['error_quantity'].startswith('estimation error')
+    assert axis_words(tmp_path / 'obs')['error'] == 'estimation error'
+    assert axis_words(runs['ntm'])['error'] == 'tracking error'
+    names = sorted(p.name for p in report(tmp_path / 'obs', agent=3))
+    assert 'states_agent_3.png' in names and 'errors_grid.png' in names
 
 
 def test_grid_shape():

@@ -86,7 +86,31 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path):
         assert list(msg.name[-4:]) == ['announce.stamp', 'announce.hops', 'gain', 'tick']
     # The report and the comparison work on a distributed run as on a simulated one.
     from mas_sync_ros.report import report
-    assert len(report(out, tmp_path / 'figures', agent=1)) == 5
+    assert len(report(out, tmp_path / 'figures', agent=1)) == 6
+
+
+def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_path):
+    """Three local observer nodes (Sec. 5.2): y0 = (q1, q2) to the measuring agents only."""
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'observer_counterexample_3', 3, 5, 'lockstep', out, duration=120,
+                     domain_id=_domain(7), extra=['-p', 'horizon:=4.0'])
+    assert code == 0
+    res = simulated('observer_counterexample_3', 5, ['horizon=4'])
+    assert_matches_simulator(out, res)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['observer'] and summary['error_quantity'].startswith('estimation error')
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out / 'bag']) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for i in (1, 2, 3):  # every agent is pinned in one of the three topologies
+            assert counts[f'/agent_0{i}/measurement'] == 401
+        conn = next(c for c in reader.connections if c.topic == '/agent_02/measurement')
+        _, _, raw = next(reader.messages(connections=[conn]))
+        msg = reader.deserialize(raw, conn.msgtype)
+        assert list(msg.name) == ['q1 [rad]', 'q2 [rad]', 'announce.stamp', 'announce.hops',
+                                  'gain', 'tick']
+        # y0 = C x0 of tick 0: the two angles of the external system's initial state.
+        np.testing.assert_allclose(msg.position[:2], res.x0[0, :2])
 
 
 @pytest.mark.slow

@@ -11,6 +11,12 @@ is the core's: :func:`~mas_sync_ros.core.reachability.announce`,
 ``advance_gamma`` and :func:`~mas_sync_ros.core.integrate.rk4_hold`, the functions the
 simulator calls for all agents at once.
 
+In an observer scenario (``observer.C``, Sec. 5.2) the same core is one local observer: ``x``
+is the estimate of the external system's state, the leader's samples are its outputs
+``y0 = C x0`` (what a measuring agent gets), and the coupling compares outputs
+``zeta = sum beta_ij (C x_j - C x_i) + iota (y0 - C x_i)`` through the design's
+:meth:`output`, exactly as the simulator does.
+
 Samples are *time-aligned*: the coupling term of neighbour ``j`` is ``x_j(t_m) - x_i(t_m)``
 for the tick ``m`` of ``j``'s newest usable sample, using the agent's own history; in a
 lockstep run ``m`` is the current tick, exactly as in the simulator.
@@ -20,19 +26,18 @@ from __future__ import annotations
 
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
-from typing import Dict, Optional, Tuple
+from typing import Dict, Optional, Tuple, Union
 
 import numpy as np
 
 from .control import advance_gamma, control_input, coupling_error, coupling_gain
-from .errors import ScenarioError
-from .gains import design_gains, GainDesign
+from .gains import GainDesign, ObserverDesign
 from .integrate import rk4_hold
 from .plants import Plant
 from .reachability import announce, NO_STAMP, ReachabilityConfig, TIME_TOLERANCE_S
 from .reachability import UNREACHABLE_HOPS
 from .scenario import Scenario
-from .simulate import resolve_gain_cap
+from .simulate import resolve_gain_cap, scenario_design
 
 #: Ticks of own and neighbour samples kept for time alignment.
 HISTORY_TICKS = 50
@@ -57,7 +62,7 @@ class AgentSpec:
 
     agent_id: int
     plant: Plant
-    design: GainDesign
+    design: Union[GainDesign, ObserverDesign]
     gain_law: str
     protocol: str
     kappa: float
@@ -69,6 +74,16 @@ class AgentSpec:
     in_arcs: Tuple[int, ...]
     in_src: Tuple[int, ...]
     history_ticks: int = HISTORY_TICKS
+
+    @property
+    def is_observer(self) -> bool:
+        """Whether this agent is a local observer (its state is an estimate of ``x0``)."""
+        return isinstance(self.design, ObserverDesign)
+
+    @property
+    def leader_dim(self) -> int:
+        """Length of a leader sample: ``n`` (state ``x0``) or ``p`` (output ``y0 = C x0``)."""
+        return self.design.output_dim(self.plant.n)
 
     @staticmethod
     def from_scenario(scenario: Scenario, agent_id: int) -> 'AgentSpec':
@@ -82,13 +97,10 @@ class AgentSpec:
 
         """
         n = scenario.n_agents
-        if scenario.observer_c is not None:
-            raise ScenarioError('observer: distributed-observer scenarios run in the simulator '
-                                'only; the follower nodes do not support them yet')
         if not 1 <= agent_id <= n:
             raise ValueError(f'agent_id {agent_id} is outside 1..{n}')
         sim, ctl, topo = scenario.simulation, scenario.control, scenario.topology
-        design = design_gains(scenario.plant, k_star=ctl.k_star)
+        design = scenario_design(scenario)
         cap, _ = resolve_gain_cap(scenario, design, 'sampled')
         arcs = topo.in_arcs(agent_id)
         return AgentSpec(
@@ -152,8 +164,8 @@ class AgentCore:
         """Time of a tick, [s]."""
         return tick * self.spec.control_period
 
-    def _check_values(self, x: np.ndarray) -> Optional[str]:
-        if x.shape != (self.spec.plant.n,):
+    def _check_values(self, x: np.ndarray, n: Optional[int] = None) -> Optional[str]:
+        if x.shape != (self.spec.plant.n if n is None else n,):
             return 'wrong_length'
         if not np.all(np.isfinite(x)):
             return 'non_finite'
@@ -196,11 +208,16 @@ class AgentCore:
 
     def offer_leader(self, tick: int, x0: np.ndarray,
                      newest_allowed: Optional[int] = None) -> Optional[str]:
-        """Take a leader sample (only pinned agents should receive them)."""
+        """
+        Take a leader sample (only pinned agents should receive them).
+
+        ``x0`` is the leader's state, or its output ``y0 = C x0`` for an observer
+        (:attr:`AgentSpec.leader_dim` values).
+        """
         if 0 not in self.spec.in_src:
             return self._reject('unknown_sender')
         x0 = np.asarray(x0, dtype=float)
-        bad = self._check_values(x0)
+        bad = self._check_values(x0, self.spec.leader_dim)
         if bad:
             return self._reject(bad)
         if self._leader and tick < next(reversed(self._leader)):
@@ -290,23 +307,26 @@ class AgentCore:
         Compute ``u`` from this tick's samples, integrate one period, advance the tick.
 
         Neighbours without a usable sample (none received, link down, or too old to align)
-        are left out: missing data means "not available", never a guess.
+        are left out: missing data means "not available", never a guess.  The coupling
+        compares the design's outputs (the state itself, or ``C x`` for an observer).
         """
         spec = self.spec
+        design = spec.design
         live_in = np.asarray(live_in, dtype=bool)
         k = self.tick
         ell = np.isfinite(self.stamp)
         x_k = self._history[k]
+        y_k = design.output(x_k)
         src_rows, weights, used, missing = [], [], 0, 0
-        pinned, x_ref = False, np.zeros_like(x_k)
+        pinned, y_ref = False, np.zeros_like(y_k)
         for up, src in zip(live_in, spec.in_src):
             if not up:
                 continue
             if src == 0:
-                tick, x0 = self._newest(self._leader, k)
+                tick, y0 = self._newest(self._leader, k)
                 if tick is not None:
                     pinned = True
-                    x_ref = x0 if tick == k else x0 - self._history[tick] + x_k
+                    y_ref = y0 if tick == k else y0 - design.output(self._history[tick]) + y_k
                 continue
             tick, s = self._newest(self._samples[src], k)
             if s is None:
@@ -314,19 +334,21 @@ class AgentCore:
                 continue
             w = 1.0 if spec.protocol == 'plain' else float(ell and np.isfinite(s.stamp))
             row = s.x if tick == k else s.x - self._history[tick] + x_k
-            src_rows.append(row)
+            src_rows.append(design.output(row))
             weights.append(w)
             used += int(w > 0)
-        x_src = np.array(src_rows, dtype=float).reshape(-1, spec.plant.n)
-        xi = coupling_error(x_k[None, :], x_src, np.zeros(len(src_rows), dtype=np.int64),
-                            np.array(weights), x_ref, np.array([float(pinned)]))
+        y_src = np.array(src_rows, dtype=float).reshape(-1, len(y_k))
+        zeta = coupling_error(y_k[None, :], y_src, np.zeros(len(src_rows), dtype=np.int64),
+                              np.array(weights), y_ref, np.array([float(pinned)]))
         cap = None if spec.gain_cap is None else np.array([spec.gain_cap])
-        total, rate = coupling_gain(spec.gain_law, xi, spec.design.P, np.array([spec.kappa]),
-                                    np.array([self.gamma]), cap)
-        u = control_input(total, spec.design.calK, xi)
+        total, rate = coupling_gain(spec.gain_law, zeta, design.omega_weight,
+                                    np.array([spec.kappa]), np.array([self.gamma]), cap)
+        u = control_input(total, design.calK, zeta)
+        # The held input's effect on the derivative, as the simulator applies it.
+        v = total[:, None] * (zeta @ design.injection(spec.plant.B).T)
 
         def rhs(y: np.ndarray) -> np.ndarray:
-            return spec.plant.rhs(y, u)
+            return spec.plant.rhs(y) + v
 
         with np.errstate(over='ignore', invalid='ignore'):
             x_next = rk4_hold(rhs, x_k[None, :], spec.control_period, spec.substeps)[0]
@@ -346,15 +368,28 @@ class AgentCore:
 
 
 class LeaderCore:
-    """The leader's reference ``x0' = A x0 + f(x0)`` on the same tick grid as the agents."""
+    """
+    The leader's reference ``x0' = A x0 + f(x0)`` on the same tick grid as the agents.
+
+    ``output_matrix`` is the observer's ``C`` (None for a leader whose followers receive the
+    whole state): :meth:`output` is what the pinned agents are sent.
+    """
 
     def __init__(self, plant: Plant, x_init: np.ndarray, control_period: float,
-                 substeps: int) -> None:
+                 substeps: int, output_matrix: Optional[np.ndarray] = None) -> None:
         self.plant = plant
         self.x = np.asarray(x_init, dtype=float).copy()
         self.tick = 0
         self.control_period = control_period
         self.substeps = substeps
+        self.output_matrix = None if output_matrix is None else \
+            np.atleast_2d(np.asarray(output_matrix, dtype=float))
+
+    def output(self) -> np.ndarray:
+        """Return what a pinned agent receives now: ``x0``, or ``y0 = C x0`` for observers."""
+        if self.output_matrix is None:
+            return self.x.copy()
+        return self.output_matrix @ self.x
 
     def step(self) -> np.ndarray:
         """Advance one period; return the new sample."""

@@ -52,9 +52,24 @@ class GainDesign:
         """Return ``A - k_star B K``."""
         return A - self.k_star * B @ self.K
 
+    #: What an agent compares with its neighbours: the whole state (``output`` is identity).
+    C = None
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        """Return what the coupling compares: the state itself, ``zeta = xi`` (shape kept)."""
+        return np.asarray(x, dtype=float)
+
+    def output_dim(self, n: int) -> int:
+        """Length of :meth:`output` for a state of length ``n``."""
+        return n
+
     def injection(self, B: np.ndarray) -> np.ndarray:
-        """``B calK`` (n x n): what ``gain x xi`` adds to the error dynamics."""
+        """``B calK`` (n x n): what ``gain x zeta`` adds to the state derivative."""
         return B @ self.calK
+
+    def state_injection(self, B: np.ndarray) -> np.ndarray:
+        """``B calK`` (n x n): the injection as a map of the full coupling error ``xi``."""
+        return self.injection(B)
 
     @property
     def omega_weight(self) -> np.ndarray:
@@ -134,7 +149,7 @@ def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -
     """
     n = plant.n
     ad, integral = zoh_matrices(plant.A, np.eye(n), control_period)
-    bk = integral @ design.injection(plant.B)
+    bk = integral @ design.state_injection(plant.B)
 
     def radius(g: float) -> float:
         return float(np.max(np.abs(np.linalg.eigvals(ad - g * bk))))
@@ -269,19 +284,31 @@ class ObserverDesign:
     k_star: float
     C: np.ndarray = None
 
+    def output(self, x: np.ndarray) -> np.ndarray:
+        """Return what the coupling compares: the outputs ``C x`` (``x`` of shape (..., n))."""
+        return np.asarray(x, dtype=float) @ self.C.T
+
+    def output_dim(self, n: int) -> int:
+        """Return the number of outputs ``p``."""
+        return int(self.C.shape[0])
+
     def injection(self, B: Optional[np.ndarray] = None) -> np.ndarray:
-        """``calK C`` (n x n): what ``gain x xi`` adds to the estimation-error dynamics."""
+        """``calK`` (n x p): what ``gain x zeta`` adds to the estimate's derivative."""
+        return self.calK
+
+    def state_injection(self, B: Optional[np.ndarray] = None) -> np.ndarray:
+        """``calK C`` (n x n): the injection as a map of the full estimation coupling ``xi``."""
         return self.calK @ self.C
 
     @property
     def omega_weight(self) -> np.ndarray:
         """
-        ``C^T K^T P K C``: ``omega = ||K zeta||_P^2`` with ``zeta = C xi``.
+        ``K^T P K`` (p x p): ``omega = ||K zeta||_P^2``, ``zeta`` the output coupling error.
 
         The paper writes ``||zeta||_P^2`` with ``zeta`` in output space and ``P`` n x n; we
         read it through ``K`` (n x p), the dual of ``xi^T P xi``.
         """
-        return self.C.T @ self.K.T @ self.P @ self.K @ self.C
+        return self.K.T @ self.P @ self.K
 
 
 def observability_matrix(A: np.ndarray, C: np.ndarray) -> np.ndarray:

@@ -14,6 +14,14 @@ from .tracefile import LINKS_FILE, SUMMARY_FILE, TRACE_FILE, TraceWriter
 
 #: Times at which ``max_error_at`` reports the largest error, [s] (those within the horizon).
 REPORT_TIMES_S = (5.0, 10.0, 20.0, 30.0)
+#: What the error column of a run is, by kind of agent (``error_quantity`` in summary.json).
+TRACKING_ERROR = 'tracking error |x_i - x0|'
+ESTIMATION_ERROR = 'estimation error |x_hat_i - x0|'
+
+
+def error_quantity(observer: bool) -> str:
+    """Name of the recorded error: tracking (followers) or estimation (observers)."""
+    return ESTIMATION_ERROR if observer else TRACKING_ERROR
 
 
 def value_at(t: np.ndarray, values: np.ndarray, when: float) -> Optional[np.ndarray]:
@@ -47,6 +55,8 @@ def summarize(result: SimulationResult,
         'protocol': sc.control.protocol,
         'gain': sc.control.gain,
         'mode': result.mode,
+        'observer': sc.observer_c is not None,
+        'error_quantity': error_quantity(sc.observer_c is not None),
         'horizon_s': float(sc.simulation.horizon),
         'simulated_s': horizon,
         'n_agents': sc.n_agents,

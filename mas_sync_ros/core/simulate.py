@@ -29,6 +29,12 @@ Two modes write one trace format (:mod:`mas_sync_ros.core.trace`).
     7. ``u_i[k]`` is held over ``[t_k, t_{k+1})``; each plant is integrated with ``substeps``
        classical RK4 steps; ``gamma_i[k+1] = min(gamma_i[k] + h omega_i[k], cap_i)``.
 
+    **Observers** (a scenario with ``observer.C``, Sec. 5.2): ``x_i`` is agent ``i``'s
+    estimate of ``x0``, and the coupling compares outputs: ``zeta_i[k] = C xi_i[k]`` (eq.
+    do22; the pinned agents receive ``y0 = C x0``, never ``x0``), ``omega_i = ||K zeta_i||_P^2``
+    and the estimate moves by ``gain_i[k] calK zeta_i[k]`` held over the period (eq. do21).
+    Everything else, reachability included, is the same contract.
+
 The simulator integrates the leader ``x0`` and the tracking errors ``e_i = x_i - x0``
 (error dynamics with ``f(x0 + e) - f(x0)`` computed without cancellation), never the
 difference of two huge absolute states.  RK4 stages are linear in the right-hand side, so
@@ -206,7 +212,8 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     agent_src0 = np.maximum(topo.src, 1) - 1  # leader arcs masked out below
     dst0 = topo.dst - 1
     a_t = plant.A.T
-    # gain x xi enters the error dynamics through B calK (followers) or calK C (observers).
+    # The coupling compares zeta = xi (followers) or zeta = C xi (observers, eq. do22);
+    # gain x zeta enters the error dynamics through B calK or calK.
     inj_t, w_omega = design.injection(plant.B).T, design.omega_weight
     # The plant's vectorized functions, called directly in the hot loop (shapes are right).
     f_leader = plant.f
@@ -244,8 +251,8 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
                                 max_age)
         ell = is_reachable(stamps)
         weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
-        xi = coupling_error(e, e[agent_src0], dst0, weights, zeros_ref, iota)
-        total, rate = coupling_gain(ctl.gain, xi, w_omega, kappa, gamma, cap)
+        zeta = design.output(coupling_error(e, e[agent_src0], dst0, weights, zeros_ref, iota))
+        total, rate = coupling_gain(ctl.gain, zeta, w_omega, kappa, gamma, cap)
 
         if k % record_every == 0:
             rec.add(t, x0, e, total, ell, true_l)
@@ -257,7 +264,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
         acc_false_neg += ~ell & true_l
         unreachable_sum += n_agents - int(true_l.sum())
 
-        u_b = total[:, None] * (xi @ inj_t)
+        u_b = total[:, None] * (zeta @ inj_t)
 
         def rhs(y: np.ndarray) -> np.ndarray:
             dy = y @ a_t
@@ -300,7 +307,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     kappa = np.full(n_agents, ctl.kappa)
     agent_src0 = np.maximum(topo.src, 1) - 1
     dst0 = topo.dst - 1
-    inj_t, w_omega = design.injection(plant.B).T, design.omega_weight
+    inj_t, w_omega = design.injection(plant.B).T, design.omega_weight  # as in sampled mode
     zeros_ref = np.zeros(n)
     n_rec = int(round(sim.horizon / sim.record_period))
     rec_times = np.arange(n_rec + 1) * sim.record_period
@@ -324,13 +331,14 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
         def closed_loop(yv: np.ndarray):
             xr, er, gr = unpack(yv)
             xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
-            total, rate = coupling_gain(ctl.gain, xi, w_omega, kappa, gr, cap)
-            return xr, er, xi, total, rate
+            zeta = design.output(xi)
+            total, rate = coupling_gain(ctl.gain, zeta, w_omega, kappa, gr, cap)
+            return xr, er, zeta, total, rate
 
         def rhs(_t: float, yv: np.ndarray) -> np.ndarray:
-            xr, er, xi, total, rate = closed_loop(yv)
+            xr, er, zeta, total, rate = closed_loop(yv)
             dx0 = plant.A @ xr + plant.nonlinearity(xr)
-            u_b = total[:, None] * (xi @ inj_t)
+            u_b = total[:, None] * (zeta @ inj_t)
             de = er @ plant.A.T + plant.nonlinearity_diff(xr, er) + u_b
             if cap is not None:  # anti-windup, as advance_gamma in sampled mode
                 rate = np.where(unpack(yv)[2] >= cap, 0.0, rate)
@@ -350,7 +358,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
             break
         for tr in seg_rec:
             yr = sol.sol(tr) if tr > t0 else y
-            xr, er, xi, total, _ = closed_loop(yr)
+            xr, er, _zeta, total, _ = closed_loop(yr)
             rec.add(tr, xr, er, total, ell, ell)
         # The state at the interval's end is the solver's last step, not a dense evaluation.
         y = sol.y[:, -1]
@@ -365,8 +373,8 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     ell = reachable(topo, live)
     weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
     xr, er, gr = unpack(y)
-    xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
-    total, _ = coupling_gain(ctl.gain, xi, w_omega, kappa, gr, cap)
+    zeta = design.output(coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota))
+    total, _ = coupling_gain(ctl.gain, zeta, w_omega, kappa, gr, cap)
     if diverged_at is None and ri <= n_rec:
         rec.add(rec_times[n_rec], xr, er, total, ell, ell)
     arrays = rec.arrays()

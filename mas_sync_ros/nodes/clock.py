@@ -21,9 +21,9 @@ from sensor_msgs.msg import JointState
 
 from .common import declare_scenario_parameters, describe, run_node
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_id_of, agent_namespace, agent_state_topic, CLOCK_QOS,
-                              LEADER_FRAME, msg_to_sample, STATE_QOS, to_time, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS)
+from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
+                              agent_state_topic, CLOCK_QOS, LEADER_FRAME, msg_to_sample,
+                              STATE_QOS, to_time, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS)
 
 MODES = ('lockstep', 'realtime')
 #: Period of the wall-clock timer that checks start-up and timeouts, [s].
@@ -71,8 +71,12 @@ class ClockNode(Node):
         # Expected subscribers of each participant's state topic: its out-neighbours, the
         # monitor and this node.
         self.listeners = dict.fromkeys(range(self.n_agents + 1), 2)
+        self.observer = scenario.observer_c is not None
         for s in {(int(a), int(b)) for a, b in scenario.topology.arcs}:
-            self.listeners[s[0]] += 1
+            if not (self.observer and s[0] == 0):  # observers hear y0, not the leader state
+                self.listeners[s[0]] += 1
+        # Observers: each measuring agent's y0 topic, heard by that agent and the monitor.
+        self.measured = [int(i) for i in scenario.topology.pins] if self.observer else []
         self.create_subscription(JointState, TOPIC_LEADER_STATE,
                                  lambda m: self.on_sample(0, m), STATE_QOS)
         for i in range(1, self.n_agents + 1):
@@ -98,6 +102,11 @@ class ClockNode(Node):
                 for i in range(1, self.n_agents + 1)]:
             if not self._published_by(topic, name, ns) or \
                     self.count_subscribers(topic) < self.listeners[src]:
+                missing.append(topic)
+        for i in self.measured:
+            topic = agent_measurement_topic(i)
+            if not self._published_by(topic, 'leader', '/') or \
+                    self.count_subscribers(topic) < 2:
                 missing.append(topic)
         return missing
 

@@ -6,6 +6,11 @@ agent's pin link is up), it announces and publishes its sample; once every live
 in-neighbour's tick-``k`` sample is in, or ``sample_timeout`` wall seconds have passed, it
 computes ``u_k``, integrates one period and moves to tick ``k + 1``.  That is the sampled
 contract of the simulator; with the lockstep clock the run reproduces ``mas-sync simulate``.
+
+In an observer scenario (``observer.C``) the node is a local observer: its state is the
+estimate of the external system's state, a measuring agent hears ``y0 = C x0`` on its own
+``measurement`` topic instead of ``/leader/state``, and the neighbours' estimates are
+compared through ``C`` (eqs. do21-do22).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
                               LEADER_FRAME, LINKS_QOS, msg_to_links, msg_to_sample,
                               sample_to_msg, STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS, TOPIC_STATE)
+                              TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_STATE)
 
 #: How often deadlines are checked, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
@@ -80,15 +85,18 @@ class Follower(Node):
         self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
         for src in sorted(set(self.spec.in_src)):
             if src == 0:
-                self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
-                                         STATE_QOS)
+                # An observer measures y0 on its own topic; a follower hears the leader state.
+                self.create_subscription(
+                    JointState, TOPIC_MEASUREMENT if self.spec.is_observer else
+                    TOPIC_LEADER_STATE, self.on_leader, STATE_QOS)
             else:
                 self.create_subscription(
                     JointState, agent_state_topic(src),
                     lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS)
         self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance, clock=self.steady)
         self.get_logger().info(
-            f'agent {agent_id} of {scenario.name}: hears {sorted(set(self.spec.in_src))}, '
+            f'{"observer" if self.spec.is_observer else "agent"} {agent_id} of '
+            f'{scenario.name}: hears {sorted(set(self.spec.in_src))}, '
             f'protocol={self.spec.protocol}, gain={self.spec.gain_law}, h={self.h} s')
 
     # --- inputs ---------------------------------------------------------------------------
@@ -144,9 +152,9 @@ class Follower(Node):
         self.advance()
 
     def on_leader(self, msg: JointState) -> None:
-        """Validate and store a leader sample."""
+        """Validate and store a leader sample (its state, or its output for an observer)."""
         try:
-            frame, sample, _ = msg_to_sample(msg, self.spec.plant.n)
+            frame, sample, _ = msg_to_sample(msg, self.spec.leader_dim)
         except ValueError as exc:
             self.core.rejected[str(exc)] += 1
             self._count_reject(str(exc), 'leader')

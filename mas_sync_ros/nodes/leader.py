@@ -1,4 +1,11 @@
-"""Leader node: integrates the reference ``x0' = A x0 + f(x0)`` and publishes each tick."""
+"""
+Leader node: integrates the reference ``x0' = A x0 + f(x0)`` and publishes each tick.
+
+Followers that track it: the state on ``/leader/state``, which the pinned agents hear.  In an
+observer scenario (Sec. 5.2) the leader is the external system: it publishes its output
+``y0 = C x0`` on ``/agent_XX/measurement`` of each measuring (pinned) agent only, and its
+true state on ``/leader/state`` for the monitor and the clock, which no agent hears.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +15,9 @@ from sensor_msgs.msg import JointState
 
 from .common import declare_scenario_parameters, run_node
 from ..core.agent import LeaderCore, Sample
-from ..ros.interfaces import (CLOCK_QOS, from_time, LEADER_FRAME, sample_to_msg, STATE_QOS,
-                              TOPIC_CLOCK, TOPIC_LEADER_STATE)
+from ..ros.interfaces import (agent_measurement_topic, CLOCK_QOS, from_time, LEADER_FRAME,
+                              output_labels, sample_to_msg, STATE_QOS, TOPIC_CLOCK,
+                              TOPIC_LEADER_STATE)
 
 
 class Leader(Node):
@@ -22,16 +30,36 @@ class Leader(Node):
         self.h = sim.control_period
         self.last_tick = int(round(sim.horizon / self.h))
         self.labels = scenario.plant.state_labels
-        self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps)
+        self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps,
+                               scenario.observer_c)
         self.pub = self.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
+        self.measurement_pubs = []
+        if scenario.observer_c is not None:
+            self.output_labels = output_labels(scenario.observer_c, self.labels)
+            self.measurement_pubs = [
+                self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
+                for i in scenario.topology.pins]
         self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
-        self.get_logger().info(f'leader of {scenario.name}: x0(0) = {self.core.x.tolist()}')
+        if self.measurement_pubs:
+            self.get_logger().info(
+                f'external system of {scenario.name}: x0(0) = {self.core.x.tolist()}, '
+                f'{list(self.output_labels)} measured by agents '
+                f'{[int(i) for i in scenario.topology.pins]}')
+        else:
+            self.get_logger().info(f'leader of {scenario.name}: x0(0) = {self.core.x.tolist()}')
 
     def on_clock(self, msg: Clock) -> None:
         """Publish every tick up to the clock's, integrating in between."""
         tick = min(int(round(from_time(msg.clock) / self.h)), self.last_tick)
         while self.core.tick <= tick:
             k = self.core.tick
+            if self.measurement_pubs:
+                # Measurements first: the clock advances on /leader/state.
+                measured = sample_to_msg(LEADER_FRAME, Sample(tick=k, x=self.core.output(),
+                                                              stamp=k * self.h, hops=-1),
+                                         k * self.h, self.output_labels)
+                for pub in self.measurement_pubs:
+                    pub.publish(measured)
             sample = Sample(tick=k, x=self.core.x, stamp=k * self.h, hops=-1)
             self.pub.publish(sample_to_msg(LEADER_FRAME, sample, k * self.h, self.labels))
             if k == self.last_tick:

@@ -1,7 +1,9 @@
 """
 Monitor node: records a distributed run in the simulator's trace format.
 
-Subscribes to the leader, every agent and the link state; for every recorded tick it writes
+Subscribes to the leader, every agent and the link state (and, in an observer scenario, the
+measurements y0 sent to the measuring agents, recorded into the bag); for every recorded tick
+it writes
 the leader's row and one row per agent that reported (a missing agent leaves a gap, counted
 in the summary) to ``run_dir/trace.csv``, flushing each block, and rewrites
 ``run_dir/summary.json`` every few seconds and at exit, so Ctrl-C or a kill loses nothing
@@ -23,12 +25,12 @@ from std_msgs.msg import UInt32
 from .common import declare_scenario_parameters, describe, LinkTable, run_node
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
-from ..core.metrics import REPORT_TIMES_S, value_at
+from ..core.metrics import error_quantity, REPORT_TIMES_S, value_at
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
-from ..ros.interfaces import (agent_id_of, agent_state_topic, LEADER_FRAME, LINKS_QOS,
-                              MONITOR_QOS, msg_to_links, msg_to_sample, STATE_QOS, to_time,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS)
+from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
+                              LEADER_FRAME, LINKS_QOS, MONITOR_QOS, msg_to_links, msg_to_sample,
+                              STATE_QOS, to_time, TOPIC_LEADER_STATE, TOPIC_LINKS)
 
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
@@ -94,6 +96,14 @@ class Monitor(Node):
         for i in range(1, self.n_agents + 1):
             self.create_subscription(JointState, agent_state_topic(i),
                                      lambda m, i=i: self.on_agent(i, m), MONITOR_QOS)
+        self.observer = scenario.observer_c is not None
+        self.error_word = 'estimation' if self.observer else 'tracking'
+        if self.observer:  # only recorded: the error is against the true state x0
+            for i in scenario.topology.pins:
+                topic = agent_measurement_topic(int(i))
+                self.create_subscription(JointState, topic,
+                                         lambda m, topic=topic: self._record(topic, m),
+                                         MONITOR_QOS)
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
@@ -220,6 +230,7 @@ class Monitor(Node):
         return {
             'scenario': sc.name, 'seed': int(self.seed), 'protocol': sc.control.protocol,
             'gain': sc.control.gain, 'mode': self.get_parameter('mode_label').value,
+            'observer': self.observer, 'error_quantity': error_quantity(self.observer),
             'horizon_s': float(sc.simulation.horizon), 'simulated_s': float(t[-1]),
             'n_agents': self.n_agents, 'control_period_s': self.h,
             'final_max_error': float(max_err[-1]),
@@ -254,7 +265,8 @@ class Monitor(Node):
         t = self.rec_t[-1]
         wall = self._wall() - self.wall0
         self.get_logger().info(
-            f't = {t:7.2f} s  rtf {t / wall:5.2f}  max error {np.nanmax(self.rec_err[-1]):.3g}'
+            f't = {t:7.2f} s  rtf {t / wall:5.2f}  max {self.error_word} error '
+            f'{np.nanmax(self.rec_err[-1]):.3g}'
             f'  unreachable {int(self.n_agents - self.rec_true[-1].sum())}'
             f'  missing {int(self.missing.sum())}')
         self.write_summary()

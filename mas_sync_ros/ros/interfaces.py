@@ -17,6 +17,10 @@ TOPIC_CLOCK = '/clock'
 TOPIC_LINKS = '/links'
 TOPIC_LEADER_STATE = '/leader/state'
 TOPIC_STATE = 'state'
+#: Observer scenarios: the leader's output ``y0 = C x0``, published only under the namespace
+#: of each agent that measures it (the pinned agents); ``/leader/state`` then carries the
+#: external system's true state for the monitor and the clock only.
+TOPIC_MEASUREMENT = 'measurement'
 
 #: Samples: reliable, and transient-local with a short history so a subscriber that matches
 #: a little late (start-up, restart) still gets the recent ticks.
@@ -57,6 +61,27 @@ def agent_namespace(agent_id: int) -> str:
 def agent_state_topic(agent_id: int) -> str:
     """Absolute state topic of agent ``agent_id``."""
     return f'{agent_namespace(agent_id)}/{TOPIC_STATE}'
+
+
+def agent_measurement_topic(agent_id: int) -> str:
+    """Absolute measurement topic of agent ``agent_id`` (observer scenarios)."""
+    return f'{agent_namespace(agent_id)}/{TOPIC_MEASUREMENT}'
+
+
+def output_labels(C: np.ndarray, state_labels: Sequence[str]) -> Tuple[str, ...]:
+    """
+    Names of the outputs ``y = C x``: a row picking one state is named after it.
+
+    Any other row is ``y[k]``; the names label the measurement messages.
+    """
+    names = []
+    for k, row in enumerate(np.atleast_2d(np.asarray(C, dtype=float))):
+        hit = np.flatnonzero(row)
+        if len(hit) == 1 and row[hit[0]] == 1.0:
+            names.append(state_labels[int(hit[0])])
+        else:
+            names.append(f'y[{k}]')
+    return tuple(names)
 
 
 def to_time(t: float) -> Time:
