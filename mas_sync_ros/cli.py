@@ -11,11 +11,12 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .core.errors import ScenarioError
-from .core.gains import design_gains, theorem_quantities, zoh_critical_gain, zoh_gain_cap
+from .core.gains import decay_rate_limit, observability_matrix, theorem_quantities
+from .core.gains import zoh_critical_gain, zoh_gain_cap
 from .core.links import ExponentialLinks, LinkSchedule
 from .core.metrics import write_run
 from .core.scenario import load_scenario, packaged_scenarios
-from .core.simulate import simulate
+from .core.simulate import scenario_design, simulate
 
 EXIT_USAGE = 2
 
@@ -51,24 +52,40 @@ def _fmt(mat: np.ndarray) -> str:
 
 def cmd_design(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, args.set or ())
-    design = design_gains(sc.plant, k_star=sc.control.k_star)
+    design = scenario_design(sc)
     plant = sc.plant
     acl = design.closed_loop(plant.A, plant.B)
     print(f'scenario {sc.name}: plant {plant.name} (n={plant.n}, m={plant.m}), '
           f'{sc.n_agents} agents, {sc.topology.n_arcs} arcs, pins {sc.topology.pins.tolist()}')
     print(f'k* = {design.k_star:g}')
-    print('K (A - k* B K Hurwitz) =\n' + _fmt(design.K))
-    print('eig(A - k* B K) =', np.round(np.linalg.eigvals(acl), 5))
-    print('P (sym(P (A - k* B K)) = -k* I) =\n' + _fmt(design.P))
+    loop = 'K C' if sc.observer_c is not None else 'B K'
+    if sc.observer_c is not None:
+        print('distributed observer (Sec. 5.2): C =\n' + _fmt(sc.observer_c))
+        rank = np.linalg.matrix_rank(observability_matrix(plant.A, sc.observer_c))
+        print(f'  observability rank {rank} of {plant.n}')
+    print(f'K (A - k* {loop} Hurwitz) =\n' + _fmt(design.K))
+    print(f'eig(A - k* {loop}) =', np.round(np.linalg.eigvals(acl), 5))
+    print(f'P (sym(P (A - k* {loop})) = -k* I) =\n' + _fmt(design.P))
     print(f'  eig(P) = {np.round(np.linalg.eigvalsh(design.P), 5)}, '
           f'Lyapunov residual = {design.lyapunov_residual(plant.A, plant.B):.2e}')
-    print('calK = K K^T B^T P =\n' + _fmt(design.calK))
+    if sc.observer_c is not None:
+        print('calK = P^-1 C^T K^T P^2 K (n x p, acting on zeta) =\n' + _fmt(design.calK))
+    else:
+        print('calK = K K^T B^T P =\n' + _fmt(design.calK))
     h = sc.simulation.control_period
     g_crit = zoh_critical_gain(plant, design, h)
     print(f'ZOH critical scalar gain at h = {h:g} s: {g_crit:.5g}')
     if np.isfinite(g_crit):
         cap = zoh_gain_cap(sc.topology, g_crit)
         print(f'  automatic gain cap per agent: min {cap.min():.4g}, max {cap.max():.4g}')
+    lim = decay_rate_limit(plant, design)
+    print(f'error growth when cut off {lim.open_loop_growth:.4g} 1/s; best decay when reachable '
+          f'{lim.best_closed_loop_decay:.4g} 1/s (scalar loop gain {lim.gain_at_best:.4g}); '
+          f'break-even reachable fraction {lim.break_even_reachable_fraction:.1%}')
+    if sc.observer_c is not None:
+        print('(Theorems 1-2 are stated for the control law; Corollary 2 is their dual and '
+              'gives no separate numbers)')
+        return 0
     links = sc.links
     if isinstance(links, ExponentialLinks):
         lam, mu = links.failure_rate, links.repair_rate

@@ -130,7 +130,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
     written.append(_save(fig, out / 'gains.png', plt))
 
     x0 = tr['x'][:, 0]
-    labels = tr['columns'][2:2 + x0.shape[1]]
+    labels = _summary(run_dir).get('state_labels') or tr['columns'][2:2 + x0.shape[1]]
     fig, ax = plt.subplots(figsize=(7, 3))
     for c in range(x0.shape[1]):
         ax.plot(t, x0[:, c], lw=0.8, label=labels[c])
@@ -154,7 +154,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
         ax.tick_params(labelsize=7)
     axes[0][0].legend(fontsize=7, loc='upper left')
     axes[-1][0].set_xlabel('time [s]')
-    axes[0][0].set_title(f"agent {k}'s {words['agent_state']} and x_0: {title}", fontsize=9)
+    axes[0][0].set_title(f"agent {k}'s {words['agent_state']} and x_0\n{title}", fontsize=9)
     fig.tight_layout()
     written.append(_save(fig, out / f'states_agent_{k}.png', plt))
 

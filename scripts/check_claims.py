@@ -3,8 +3,9 @@
 Check the paper's claims against real runs of the centralized simulator.
 
 Runs the three packaged scenarios x {ntm, plain} x {fixed, adaptive} over several seeds in
-the sampled mode (and one seed in the continuous mode), measures what the claims are about
-and writes ``docs/claims.md`` (plus the raw numbers in ``docs/claims.json``).
+the sampled mode (and one seed in the continuous mode), and the two observer scenarios the
+same way in the sampled mode, measures what the claims are about and writes
+``docs/claims.md`` (plus the raw numbers in ``docs/claims.json``).
 
     .venv/bin/python scripts/check_claims.py [--seeds 5] [--out docs]
 
@@ -15,12 +16,14 @@ verdict is computed from the numbers by the rule printed beside it.
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 import json
 from pathlib import Path
 import sys
 import time
 
-from mas_sync_ros.core.gains import design_gains, theorem_quantities, zoh_gain_cap
+from mas_sync_ros.core.gains import decay_rate_limit, design_gains, theorem_quantities
+from mas_sync_ros.core.gains import zoh_gain_cap
 from mas_sync_ros.core.integrate import rk4_hold
 from mas_sync_ros.core.metrics import REPORT_TIMES_S, summarize
 from mas_sync_ros.core.plants import motor
@@ -145,37 +148,28 @@ def zoh_sweep():
             'adaptive_uncapped_diverged_at_s': unc.get('diverged_at_s')}
 
 
+OBSERVER_SCENARIOS = ('observer_manipulators_30', 'observer_counterexample_3')
+
+
 def observer_runs(seeds):
-    """Run the distributed observer (Sec. 5.2): ntm vs plain, adaptive and fixed, sampled."""
+    """Run the distributed observers (Sec. 5.2): ntm vs plain, adaptive and fixed, sampled."""
     rows = []
-    for protocol in PROTOCOLS:
-        for gain in GAINS:
-            for seed in seeds:
-                sc = load_scenario('observer_manipulators_30', [f'protocol={protocol}',
-                                                                f'gain={gain}'])
-                s = summarize(simulate(sc, seed=seed))
-                rows.append(s)
+    for name in OBSERVER_SCENARIOS:
+        for protocol in PROTOCOLS:
+            for gain in GAINS:
+                for seed in seeds:
+                    sc = load_scenario(name, [f'protocol={protocol}', f'gain={gain}'])
+                    s = summarize(simulate(sc, seed=seed))
+                    rows.append(s)
+                    print(f'observer   {name:26s} {protocol:5s} {gain:8s} seed {seed}: final '
+                          f'{s["final_max_error"]}', file=sys.stderr, flush=True)
     return rows
 
 
 def rate_limits(name):
-    """
-    Open-loop error growth rate and the best closed-loop decay rate any gain achieves.
-
-    For ``u = g calK e`` the slowest closed-loop mode of ``A - g B calK`` stops improving as
-    ``g`` grows (it tends to the transmission zeros); its best value bounds how fast a
-    reachable agent can converge, whatever the coupling gain.
-    """
+    """Open-loop growth and best closed-loop decay of a scenario's loop (core.gains)."""
     sc = load_scenario(name)
-    d = scenario_design(sc)
-    a, inj = sc.plant.A, d.state_injection(sc.plant.B)
-    grid = np.geomspace(1e-3, 1e4, 300)
-    slow = [np.max(np.linalg.eigvals(a - g * inj).real) for g in grid]
-    growth = float(np.max(np.linalg.eigvals(a).real))
-    best = float(-min(slow))
-    return {'open_loop_growth': growth, 'best_closed_loop_decay': best,
-            'gain_at_best': float(grid[int(np.argmin(slow))]),
-            'break_even_reachable_fraction': growth / (growth + best) if growth > 0 else 0.0}
+    return asdict(decay_rate_limit(sc.plant, scenario_design(sc)))
 
 
 def per_agent(rows, limits):
@@ -205,7 +199,7 @@ def main():
     limits = rate_limits('paper_manipulators_30')
     below, above = per_agent(rows, limits)
     obs_rows = observer_runs(seeds)
-    obs_limits = rate_limits('observer_manipulators_30')
+    obs_limits = {name: rate_limits(name) for name in OBSERVER_SCENARIOS}
     sc = load_scenario('paper_manipulators_30')
     design = design_gains(sc.plant, k_star=sc.control.k_star)
     tq = theorem_quantities(sc.plant, sc.topology, design, sc.control.kappa,
@@ -283,7 +277,20 @@ def main():
           'see evidence',
           f'continuous mode, uncapped: largest final gamma {fmt(max(growth))}; sampled mode '
           'caps the gain (see the ZOH section)', 'reported, no verdict rule')
-    # 7. The sufficient condition.
+    # 7. Corollary 2: the distributed observer with the mapping.
+    oc = {name: (sum(converged(r) for r in select(obs_rows, scenario=name, protocol='ntm')),
+                 sum(converged(r) for r in select(obs_rows, scenario=name, protocol='plain')),
+                 len(select(obs_rows, scenario=name, protocol='ntm')))
+          for name in OBSERVER_SCENARIOS}
+    for name in OBSERVER_SCENARIOS:
+        ntm_ok, plain_ok, total = oc[name]
+        claim(f'Corollary 2 ({name}): the distributed observer with the mapping estimates the '
+              'unbounded external system without a spanning tree at any time, the plain '
+              'protocol does not', ntm_ok == total and plain_ok == 0,
+              f'ntm converged in {ntm_ok}/{total} runs, plain in {plain_ok}/{total} '
+              '(fixed and adaptive x seeds); see the observer section',
+              'holds if ntm converges in every run and plain in none')
+    # 8. The sufficient condition.
     claim('Theorem 2: the sufficient condition wp_star > (1 - m_c)/m_c wp_diamond can be met',
           tq.condition_paper or tq.condition_depth,
           f'kappa = {sc.control.kappa:g}: guaranteed rate wp_star = {tq.convergence_rate:.3g} 1/s,'
@@ -294,7 +301,8 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     (out / 'claims.json').write_text(json.dumps({
         'runs': [{k: v for k, v in r.items() if k not in ('max_error_series',)} for r in rows],
-        'motor_reference': mref, 'zoh_sweep': sweep, 'rate_limits': limits}, indent=1))
+        'motor_reference': mref, 'zoh_sweep': sweep, 'rate_limits': limits,
+        'observer_runs': obs_rows, 'observer_rate_limits': obs_limits}, indent=1))
     fp = [r['max_false_reachable_s']
           for r in select(sampled, scenario='paper_manipulators_30', protocol='ntm')]
     lines = [
@@ -329,38 +337,49 @@ def main():
               'links that come and go, to the reachable ones; with a reference this weakly '
               'unstable that coupling helps more than the contamination hurts.']
     lines += ['', '## The distributed observer (Sec. 5.2, Corollary 2)', '',
-              'Scenario `observer_manipulators_30`: the manipulator as the external system, '
-              'only the pins measure y0 = q1 (link angle), the network and faults of '
-              'paper_manipulators_30.  Estimation error |x_hat_i - x0|, sampled mode, '
-              f'seeds {seeds[0]}-{seeds[-1]}:', '',
-              '| protocol | gain | ' + ' | '.join(f'max err {t:g} s' for t in REPORT_TIMES_S)
-              + ' | diverged (seeds) |', '|---|---|' + '---|' * len(REPORT_TIMES_S) + '---|']
-    for protocol in PROTOCOLS:
-        for gain in GAINS:
-            sel = select(obs_rows, protocol=protocol, gain=gain)
-            cells = []
-            for t in REPORT_TIMES_S:
-                vals = [r['max_error_at'].get(f'{t:g}') for r in sel]
-                vals = [v for v in vals if v is not None]
-                cells.append(f'{np.median(vals):.3g}' if vals else '-')
-            lines.append(f'| {protocol} | {gain} | ' + ' | '.join(cells)
-                         + f' | {sum(r["diverged"] for r in sel)}/{len(sel)} |')
-    obs_ntm = select(obs_rows, protocol='ntm')
-    obs_ok = all(converged(r) for r in obs_ntm)
-    obs_div = sum(r['diverged'] for r in select(obs_rows, gain='fixed'))
-    median_frac = float(np.median([f for r in obs_ntm for f in r['reachable_fraction']]))
-    lines += ['', f'Verdict: **{"holds" if obs_ok else "does not hold"}** for this C on our '
-              f'graph (rule: ntm converged in every seed; it did in '
-              f'{sum(converged(r) for r in obs_ntm)}/{len(obs_ntm)} runs).  Fixed-gain runs '
-              f'(kappa = {load_scenario("observer_manipulators_30").control.kappa:g}) that '
-              f'diverged numerically: {obs_div}/{len(select(obs_rows, gain="fixed"))}.  '
-              'Why: with one measured output the slowest '
-              f'mode of A - g calK C decays at best at {obs_limits["best_closed_loop_decay"]:.3g}'
-              f' 1/s (g = {obs_limits["gain_at_best"]:.3g}) against an open-loop growth of '
-              f'{obs_limits["open_loop_growth"]:.3g} 1/s, so an agent must be reachable more '
-              f'than {obs_limits["break_even_reachable_fraction"]:.0%} of the time; the median '
-              f'agent here is reachable {median_frac:.0%}.  With every link up the same '
-              'observer converges (`test/test_observer.py`).']
+              'Estimation error |x_hat_i - x0| (largest over agents), sampled mode, seeds '
+              f'{seeds[0]}-{seeds[-1]}, median [min, max].  `observer_manipulators_30`: the '
+              'manipulator as the external system, only the pins 1, 2, 16, 23 measure y0 = q1 '
+              '(link angle), the network and faults of paper_manipulators_30.  '
+              "`observer_counterexample_3`: Sec. 3.1's three-topology cycle, the agent the "
+              'leader reaches measures y0 = (q1, q2).  The distributed nodes run the same '
+              'observer and equal this simulation to 1e-6 in lockstep (`test/test_system.py`, '
+              '`test/test_agent.py`).', '',
+              '| scenario | protocol | gain | '
+              + ' | '.join(f'max err {t:g} s' for t in REPORT_TIMES_S)
+              + ' | converged (seeds) | diverged (seeds) |',
+              '|---|---|---|' + '---|' * len(REPORT_TIMES_S) + '---|---|']
+    for name in OBSERVER_SCENARIOS:
+        for protocol in PROTOCOLS:
+            for gain in GAINS:
+                sel = select(obs_rows, scenario=name, protocol=protocol, gain=gain)
+                cells = []
+                for t in REPORT_TIMES_S:
+                    vals = [r['max_error_at'].get(f'{t:g}') for r in sel]
+                    vals = [v for v in vals if v is not None]
+                    cells.append(f'{np.median(vals):.3g} [{min(vals):.2g}, {max(vals):.2g}]'
+                                 if vals else '-')
+                lines.append(f'| {name} | {protocol} | {gain} | ' + ' | '.join(cells)
+                             + f' | {sum(converged(r) for r in sel)}/{len(sel)}'
+                             + f' | {sum(r["diverged"] for r in sel)}/{len(sel)} |')
+    for name in OBSERVER_SCENARIOS:
+        lim = obs_limits[name]
+        obs_ntm = select(obs_rows, scenario=name, protocol='ntm')
+        fracs = [f for r in obs_ntm for f in r['reachable_fraction']]
+        below = sum(f < lim['break_even_reachable_fraction'] for f in fracs)
+        p_out = load_scenario(name).observer_c.shape[0]
+        lines += ['', f'`{name}`: with {p_out} measured output{"s" if p_out > 1 else ""} the '
+                  'slowest mode of A - g calK C decays at best at '
+                  f'{lim["best_closed_loop_decay"]:.3g} 1/s (g = {lim["gain_at_best"]:.3g}) '
+                  f'against an open-loop growth of {lim["open_loop_growth"]:.3g} 1/s, so under '
+                  'the mapping an agent must be reachable more than '
+                  f'{lim["break_even_reachable_fraction"]:.0%} of the time; the median agent is '
+                  f'reachable {np.median(fracs):.0%}, and {below} of {len(fracs)} agent-runs '
+                  f'are below the break-even fraction.  ntm converged in '
+                  f'{oc[name][0]}/{oc[name][2]} runs, plain in {oc[name][1]}/{oc[name][2]}.']
+    lines += ['', 'With every link up, the 1-output observer converges too '
+              '(`test/test_observer.py`): what stops it on the 30-agent network is the '
+              'reachable fraction, not the gain design.']
     lines += ['', '## Tracking errors, sampled mode', ''] + error_table(rows, 'sampled')
     lines += ['', "## Tracking errors, continuous mode (the paper's ideal)", ''] \
         + error_table(rows, 'continuous')

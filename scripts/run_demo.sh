@@ -2,30 +2,34 @@
 # The main job: the paper's 30-agent manipulator network as a distributed system on ROS 2:
 # 34 processes (30 followers, leader, link-fault injector, monitor, lockstep clock), then the
 # centralized simulation of the same link schedule, their comparison, and the figures.
-#   scripts/run_demo.sh [--seed N] [--horizon S] [--out DIR]     (defaults: 1, 30 s, runs/demo)
+#   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
+#   (defaults: paper_manipulators_30, 1, 30 s, runs/demo; observer_manipulators_30 runs the
+#   distributed observer of Sec. 5.2 the same way)
 # About 5 minutes on a 2-core machine (lockstep runs at a real-time factor of ~0.1 there).
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+scenario=paper_manipulators_30
 seed=1
 horizon=30
 out="$repo/runs/demo"
 while [ $# -gt 0 ]; do
   case "$1" in
+    --scenario) scenario=$2; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
     --horizon) horizon=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
-    -h|--help) sed -n 2,6p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,8p "$0"; exit 0 ;;
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
 bash "$repo/scripts/setup_env.sh"
 rm -rf "$out"
-bash "$repo/scripts/spawn_agents.sh" --seed "$seed" --horizon "$horizon" --out "$out/distributed"
+bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" --out "$out/distributed"
 mas="$repo/.venv/bin/mas-sync"
-"$mas" simulate paper_manipulators_30 --seed "$seed" --set "horizon=$horizon" --quiet \
+"$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
   --schedule "$out/distributed/links.json" --out "$out/simulated" > /dev/null
 "$mas" compare "$out/distributed" "$out/simulated" --plot "$out/difference.png" || true
-"$mas" simulate paper_manipulators_30 --seed "$seed" --set "horizon=$horizon" --quiet \
+"$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
   --set protocol=plain --schedule "$out/distributed/links.json" --out "$out/plain" > /dev/null
 "$mas" report "$out/distributed" --against "$out/plain" > /dev/null
 echo "figures: $out/distributed/report/*.png (vs the plain protocol on the same links: versus.png)"

@@ -42,6 +42,15 @@ def test_design_prints_gains_and_theorem_quantities():
         assert word in proc.stdout
 
 
+def test_design_of_an_observer_scenario_prints_the_observer_gains():
+    proc = run('design', 'observer_counterexample_3')
+    assert proc.returncode == 0, proc.stderr
+    for word in ('distributed observer', 'observability rank 4 of 4', 'K (A - k* K C Hurwitz)',
+                 'calK = P^-1 C^T K^T P^2 K', 'break-even reachable fraction 10.1%'):
+        assert word in proc.stdout
+    assert 'wp_star' not in proc.stdout
+
+
 def test_scenarios_lists_the_packaged_ones():
     proc = run('scenarios')
     assert proc.returncode == 0

@@ -109,3 +109,24 @@ def test_observer_design_rejects_unobservable_pairs():
         design_observer_gains(p, np.zeros((1, 4)))
     with pytest.raises(ValueError, match='4 columns'):
         design_observer_gains(p, np.ones((1, 3)))
+
+
+@pytest.mark.parametrize('name', ['paper_manipulators_30', 'observer_manipulators_30',
+                                  'observer_counterexample_3'])
+def test_decay_rate_limit_is_the_slowest_mode_at_the_best_gain(name):
+    from mas_sync_ros.core.gains import decay_rate_limit
+    from mas_sync_ros.core.scenario import load_scenario
+    from mas_sync_ros.core.simulate import scenario_design
+    sc = load_scenario(name)
+    d = scenario_design(sc)
+    lim = decay_rate_limit(sc.plant, d)
+    m = d.state_injection(sc.plant.B)
+    at_best = np.max(np.linalg.eigvals(sc.plant.A - lim.gain_at_best * m).real)
+    assert at_best == pytest.approx(-lim.best_closed_loop_decay, rel=1e-12)
+    # No gain does better: a finer independent scan around and far from the best.
+    for g in np.geomspace(1e-3, 1e4, 1500):
+        assert np.max(np.linalg.eigvals(sc.plant.A - g * m).real) >= at_best - 1e-6
+    g0 = lim.open_loop_growth
+    assert g0 == pytest.approx(np.max(np.linalg.eigvals(sc.plant.A).real))
+    assert lim.break_even_reachable_fraction == pytest.approx(
+        g0 / (g0 + lim.best_closed_loop_decay))

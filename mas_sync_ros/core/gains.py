@@ -13,6 +13,7 @@ from typing import Optional
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.optimize import minimize_scalar
 
 from .graph import laplacian_matrices, mapped_weights, theta_for, Topology, union_depth
 from .plants import Plant
@@ -284,6 +285,16 @@ class ObserverDesign:
     k_star: float
     C: np.ndarray = None
 
+    def closed_loop(self, A: np.ndarray, B: Optional[np.ndarray] = None) -> np.ndarray:
+        """Return ``A - k_star K C``."""
+        return A - self.k_star * self.K @ self.C
+
+    def lyapunov_residual(self, A: np.ndarray, B: Optional[np.ndarray] = None) -> float:
+        """Max-abs residual of ``sym(P (A - k* K C)) + k* I``."""
+        acl = self.closed_loop(A)
+        res = self.P @ acl + acl.T @ self.P + self.k_star * np.eye(A.shape[0])
+        return float(np.max(np.abs(res)))
+
     def output(self, x: np.ndarray) -> np.ndarray:
         """Return what the coupling compares: the outputs ``C x`` (``x`` of shape (..., n))."""
         return np.asarray(x, dtype=float) @ self.C.T
@@ -360,3 +371,66 @@ def design_observer_gains(plant: Plant, C: np.ndarray, k_star: float = DEFAULT_K
     P = 0.5 * (P + P.T)
     calK = np.linalg.solve(P, C.T @ K.T @ P @ P @ K)
     return ObserverDesign(K=K, P=P, calK=calK, k_star=float(k_star), C=C)
+
+
+#: Scalar loop gains scanned by :func:`decay_rate_limit`.
+DECAY_GAIN_GRID = (1e-3, 1e4, 300)
+
+
+@dataclass(frozen=True)
+class DecayLimit:
+    """
+    How fast one agent's error can decay when reachable, against how fast it grows when not.
+
+    Attributes
+    ----------
+    open_loop_growth : float
+        ``max Re eig(A)`` [1/s]: growth of a cut-off agent's error (linear part).
+    best_closed_loop_decay : float
+        ``-min_g max Re eig(A - g M)`` [1/s], ``M`` the design's injection as a map of the
+        full coupling error (``B calK`` or ``calK C``), over the scanned gains ``g``.
+    gain_at_best : float
+        The scalar loop gain ``g`` that attains it.
+    break_even_reachable_fraction : float
+        ``growth / (growth + decay)``: an agent reachable a smaller fraction of the time
+        cannot converge under the mapping, whatever its gain (linear-part estimate).
+
+    """
+
+    open_loop_growth: float
+    best_closed_loop_decay: float
+    gain_at_best: float
+    break_even_reachable_fraction: float
+
+
+def decay_rate_limit(plant: Plant, design) -> DecayLimit:
+    """
+    Best decay rate any scalar loop gain gives, and the reachable fraction it needs.
+
+    The slowest mode of ``A - g M`` stops improving as ``g`` grows (it tends to the loop's
+    transmission zeros), so a larger coupling gain does not buy an arbitrary rate.
+    """
+    inj = design.state_injection(plant.B)
+
+    def slowest(log_g: float) -> float:
+        return float(np.max(np.linalg.eigvals(plant.A - np.exp(log_g) * inj).real))
+
+    grid = np.log(np.geomspace(*DECAY_GAIN_GRID))
+    slow = np.array([slowest(lg) for lg in grid])
+    i = int(np.argmin(slow))
+    # The optimum is often a kink where two modes cross: refine between the grid neighbours.
+    bounds = (grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)])
+    fine = minimize_scalar(slowest, bounds=bounds, method='bounded',
+                           options={'xatol': 1e-10})
+    log_best = float(fine.x) if fine.fun < slow[i] else float(grid[i])
+    growth = float(np.max(np.linalg.eigvals(plant.A).real))
+    best = -slowest(log_best)
+    if growth <= 0:
+        frac = 0.0  # a cut-off agent does not diverge: any reachable fraction will do
+    elif best <= 0:
+        frac = 1.0  # no gain makes the loop decay
+    else:
+        frac = growth / (growth + best)
+    return DecayLimit(open_loop_growth=growth, best_closed_loop_decay=best,
+                      gain_at_best=float(np.exp(log_best)),
+                      break_even_reachable_fraction=frac)

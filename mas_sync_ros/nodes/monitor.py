@@ -231,6 +231,7 @@ class Monitor(Node):
             'scenario': sc.name, 'seed': int(self.seed), 'protocol': sc.control.protocol,
             'gain': sc.control.gain, 'mode': self.get_parameter('mode_label').value,
             'observer': self.observer, 'error_quantity': error_quantity(self.observer),
+            'state_labels': list(sc.plant.state_labels),
             'horizon_s': float(sc.simulation.horizon), 'simulated_s': float(t[-1]),
             'n_agents': self.n_agents, 'control_period_s': self.h,
             'final_max_error': float(max_err[-1]),
