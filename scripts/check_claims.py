@@ -284,12 +284,16 @@ def main():
           for name in OBSERVER_SCENARIOS}
     for name in OBSERVER_SCENARIOS:
         ntm_ok, plain_ok, total = oc[name]
-        claim(f'Corollary 2 ({name}): the distributed observer with the mapping estimates the '
-              'unbounded external system without a spanning tree at any time, the plain '
-              'protocol does not', ntm_ok == total and plain_ok == 0,
-              f'ntm converged in {ntm_ok}/{total} runs, plain in {plain_ok}/{total} '
-              '(fixed and adaptive x seeds); see the observer section',
-              'holds if ntm converges in every run and plain in none')
+        med = {pr: float(np.median([r['final_max_error'] for r in select(
+            obs_rows, scenario=name, protocol=pr) if r['final_max_error'] is not None]))
+            for pr in PROTOCOLS}
+        claim(f'Corollary 2 ({name}): with the mapping, the distributed observer estimates '
+              'the unbounded external system although no topology has a spanning tree',
+              ntm_ok == total,
+              f'ntm converged in {ntm_ok}/{total} runs (fixed and adaptive x seeds), median '
+              f'final max error {med["ntm"]:.3g}; for comparison plain converged in '
+              f'{plain_ok}/{total}, median {med["plain"]:.3g}; see the observer section',
+              'holds if ntm converges in every run (the corollary says nothing of plain)')
     # 8. The sufficient condition.
     claim('Theorem 2: the sufficient condition wp_star > (1 - m_c)/m_c wp_diamond can be met',
           tq.condition_paper or tq.condition_depth,
