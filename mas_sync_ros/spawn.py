@@ -121,7 +121,9 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
                      f'run_dir:={out}', '-p', f'mode_label:=distributed-{mode}', *common]),
         ('fault_injector', [str(executable(prefix, 'fault_injector')), '--ros-args', '-p',
                             f'run_dir:={out}', *common]),
-        ('leader', [str(executable(prefix, 'leader')), '--ros-args', *common]),
+        # In lockstep the leader publishes one tick ahead (a hop less per tick).
+        ('leader', [str(executable(prefix, 'leader')), '--ros-args', '-p',
+                    f'lead_ticks:={1 if mode == "lockstep" else 0}', *common]),
     ]
     if per_process > 1:
         for first in range(1, n_agents + 1, per_process):
@@ -162,10 +164,11 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
             clock = group.procs['clock']
             failed = None
             while not interrupted:
-                if clock.poll() is not None:
+                if clock.poll() == 0:
                     break
+                # Any node (the clock included) that exits with an error ends the run.
                 failed = next((n for n, p in group.procs.items()
-                               if n != 'clock' and p.poll() not in (None, 0)), None)
+                               if p.poll() not in (None, 0)), None)
                 if failed:
                     log = (out / 'logs' / f'{failed}.log').read_text().strip().splitlines()
                     print(f'[spawn] {failed} exited with status {group.procs[failed].poll()}:'

@@ -58,10 +58,14 @@ def assert_matches_simulator(run_dir, res):
     np.testing.assert_array_equal(tr['reachable'][:, 1:].astype(bool), res.believed)
 
 
-def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path):
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch, executor):
+    # Both executors the nodes can run under (MAS_SYNC_EXECUTOR) give the same run.
+    monkeypatch.setenv('MAS_SYNC_EXECUTOR', executor)
     out = tmp_path / 'run'
     code = spawn.run(prefix, 'counterexample_3', 3, 4, 'lockstep', out, duration=120,
-                     domain_id=_domain(1), extra=['-p', 'horizon:=4.0'])
+                     domain_id=_domain(1 if executor == 'events' else 8),
+                     extra=['-p', 'horizon:=4.0'])
     assert code == 0
     assert_matches_simulator(out, simulated('counterexample_3', 4, ['horizon=4']))
     summary = json.loads((out / 'summary.json').read_text())
@@ -255,3 +259,13 @@ def test_a_node_that_fails_to_start_ends_the_run_with_its_message(prefix, tmp_pa
     assert time.monotonic() - started < 60  # not the clock's 300 s start-up timeout
     err = capsys.readouterr().err
     assert 'exited with status 2' in err and 'agent_id: 99 is outside 1..3' in err
+
+
+def test_an_unknown_executor_is_a_clear_error(prefix, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv('MAS_SYNC_EXECUTOR', 'multi')
+    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', tmp_path / 'run',
+                     duration=60, domain_id=_domain(9))
+    assert code == 1
+    err = capsys.readouterr().err
+    assert 'exited with status 2' in err
+    assert "MAS_SYNC_EXECUTOR: 'multi' is not one of ('events', 'single')" in err

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import bisect
-from typing import Callable, List, Optional, Tuple
+import os
+import signal
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from ..core.errors import ScenarioError
@@ -20,6 +23,9 @@ from ..core.scenario import load_scenario, Scenario
 MAX_AGENT_ID = 100000
 #: Largest seed a parameter accepts.
 MAX_SEED = 2 ** 31 - 1
+#: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
+#: samples up to this many ticks beyond the next one.
+MAX_LEAD_TICKS = 1
 
 
 def describe(text: str, read_only: bool = True, int_range: Optional[Tuple[int, int]] = None,
@@ -96,28 +102,87 @@ class LinkTable:
             del self._states[:i]
 
 
-#: Period of the loop around spin_until_future_complete, [s] (rclpy 7.1's EventsExecutor
-#: never returns from it without a timeout; a timeout keeps the loop safe either way).
-SPIN_UNTIL_TIMEOUT_S = 1.0
+#: Longest wait of the loop around spin_until_future_complete, [s]: how late a stop signal
+#: may be noticed (rclpy 7.1's EventsExecutor never returns from it without a timeout, and
+#: its ``spin()`` hangs on a callback's exception; this loop is safe under both executors).
+SPIN_UNTIL_TIMEOUT_S = 0.2
+#: Environment variable choosing the executor of every node process of this package.
+EXECUTOR_ENV = 'MAS_SYNC_EXECUTOR'
+#: ``events``: rclpy's EventsExecutor (rclpy.experimental); ``single``: SingleThreadedExecutor.
+EXECUTORS = ('events', 'single')
+DEFAULT_EXECUTOR = 'events'
+#: Signals that stop a node process cleanly (the spawner sends SIGINT, then SIGTERM).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def spin(node: Node, done: Optional[Future] = None) -> None:
+def executor_kind() -> str:
+    """Return the executor named by ``MAS_SYNC_EXECUTOR`` (ScenarioError if unknown)."""
+    kind = os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR) or DEFAULT_EXECUTOR
+    if kind not in EXECUTORS:
+        raise ScenarioError(f'{EXECUTOR_ENV}: {kind!r} is not one of {EXECUTORS}')
+    return kind
+
+
+def make_executor(context) -> Executor:
     """
-    Spin ``node`` until shutdown, or until ``done`` completes.
+    Create the executor for this process's nodes.
 
-    The SingleThreadedExecutor.  rclpy 7.1's EventsExecutor was measured 2.5 times faster in
-    lockstep here (real-time factor 0.31 against 0.125 for 30 processes), but under it the
-    first ``/clock`` tick went unanswered, SIGINT did not stop the nodes, and a spin waiting
-    on a future did not return; see the project notes.
+    The EventsExecutor by default: measured here at a real-time factor of 0.25 against 0.15
+    for the SingleThreadedExecutor (30 follower processes, lockstep, 10 ms), with identical
+    results; ``MAS_SYNC_EXECUTOR=single`` selects the other.
     """
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
+    if executor_kind() == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+class StopRequest:
+    """
+    SIGINT / SIGTERM as a request to stop spinning, instead of a KeyboardInterrupt.
+
+    rclpy's own handler raises KeyboardInterrupt wherever the main thread is; under the
+    EventsExecutor that is inside a callback, where it is logged as a fatal callback error.
+    Here the handler only sets a flag (safe in a signal handler: no lock, no rcl call), which
+    :func:`spin_nodes` checks between waits of at most ``SPIN_UNTIL_TIMEOUT_S``.  (The
+    EventsExecutor supports no guard condition that could wake it sooner.)  Use with
+    ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.
+    """
+
+    def __init__(self) -> None:
+        self.signum: Optional[int] = None
+        self._previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.signum = signum
+
+    @property
+    def requested(self) -> bool:
+        """Whether a stop signal has arrived."""
+        return self.signum is not None
+
+    def restore(self) -> None:
+        """Put back the previous signal handlers."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def spin_nodes(nodes: Sequence[Node], stop: StopRequest,
+               done: Optional[Future] = None) -> None:
+    """
+    Spin ``nodes`` with one executor until a stop signal, shutdown, or ``done`` completes.
+
+    ``done`` is a node's own end (the clock's ``finished``).  The executor is chosen by
+    :func:`make_executor`.
+    """
+    context = nodes[0].context
+    end = Future() if done is None else done
+    executor = make_executor(context)
+    for node in nodes:
+        executor.add_node(node)
     try:
-        if done is None:
-            executor.spin()
-        else:
-            while not done.done() and node.context.ok():
-                executor.spin_until_future_complete(done, timeout_sec=SPIN_UNTIL_TIMEOUT_S)
+        while not end.done() and not stop.requested and context.ok():
+            executor.spin_until_future_complete(end, timeout_sec=SPIN_UNTIL_TIMEOUT_S)
     finally:
         executor.shutdown()
 
@@ -130,11 +195,13 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     ``destroy_node``, to save what it recorded).  A ScenarioError (bad parameters or
     scenario) is logged as fatal and exits with status 2, without a traceback.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
     node = None
     try:
+        executor_kind()  # an unknown executor is a clear error before anything starts
         node = factory()
-        spin(node, getattr(node, 'finished', None))
+        spin_nodes([node], stop, getattr(node, 'finished', None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:
@@ -146,4 +213,5 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
             if on_exit is not None:
                 on_exit()
             node.destroy_node()
+        stop.restore()
         rclpy.try_shutdown()

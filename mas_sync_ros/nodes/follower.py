@@ -21,11 +21,13 @@ from typing import Dict, Optional
 
 import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID, run_node
+from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID,
+                     MAX_LEAD_TICKS, run_node)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
@@ -93,7 +95,10 @@ class Follower(Node):
                 self.create_subscription(
                     JointState, agent_state_topic(src),
                     lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS)
-        self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance, clock=self.steady)
+        self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance,
+                                                clock=self.steady)
+        # Per-tick debug lines are formatted only when debug logging is on.
+        self.debug = self.get_logger().is_enabled_for(LoggingSeverity.DEBUG)
         self.get_logger().info(
             f'{"observer" if self.spec.is_observer else "agent"} {agent_id} of '
             f'{scenario.name}: hears {sorted(set(self.spec.in_src))}, '
@@ -160,7 +165,8 @@ class Follower(Node):
             self._count_reject(str(exc), 'leader')
             return
         reason = 'unknown_sender' if frame != LEADER_FRAME else \
-            self.core.offer_leader(sample.tick, sample.x, self.clock_tick + 1)
+            self.core.offer_leader(sample.tick, sample.x,
+                                   self.clock_tick + 1 + MAX_LEAD_TICKS)
         if reason:
             self._count_reject(reason, 'leader')
             return
@@ -185,16 +191,26 @@ class Follower(Node):
 
     def advance(self) -> None:
         """Do every step whose inputs are complete (or whose deadline has passed)."""
+        waiting = self._steps()
+        # The deadline timer runs only while inputs are awaited: a follower that is caught
+        # up with the clock is woken by messages alone.
+        if waiting and self.deadline_timer.is_canceled():
+            self.deadline_timer.reset()
+        elif not waiting and not self.deadline_timer.is_canceled():
+            self.deadline_timer.cancel()
+
+    def _steps(self) -> bool:
+        """Advance as far as the inputs allow; return whether inputs are still awaited."""
         core = self.core
         while core.tick <= min(self.clock_tick, self.last_tick):
             k = core.tick
             if self.links.state_at(k * self.h) is None and not self._timed_out():
-                return  # the link state of this tick has not arrived yet
+                return True  # the link state of this tick has not arrived yet
             live = self._live_in(k)
             srcs = [s for s, up in zip(self.spec.in_src, live) if up]
             if not self.announced:
                 if 0 in srcs and not core.has_leader_sample(k) and not self._timed_out():
-                    return
+                    return True
                 sample = core.announce(live)
                 self.pub.publish(sample_to_msg(f'agent_{self.spec.agent_id}', sample, k * self.h,
                                                self.labels, self.last_gain))
@@ -202,9 +218,9 @@ class Follower(Node):
                 self.waiting_since = None
             missing = [s for s in srcs if s != 0 and not core.has_sample(s, k)]
             if k == self.last_tick:
-                return  # the final sample is published; nothing more to integrate
+                return False  # the final sample is published; nothing more to integrate
             if [s for s in missing if s not in self.silent] and not self._timed_out():
-                return
+                return True
             late = [s for s in missing if s not in self.silent]
             if late and self.get_parameter('max_lag_ticks').value == 0:
                 self.silent.update(late)
@@ -214,10 +230,12 @@ class Follower(Node):
             self.last_gain = result.gain
             self.announced = False
             self.waiting_since = None
-            self.get_logger().debug(
-                f'tick {k}: gain {result.gain:.4g}, reachable {result.reachable}, pinned '
-                f'{result.pinned}, used {result.neighbours_used}, missing '
-                f'{result.neighbours_missing}, live {live.tolist()}')
+            if self.debug:
+                self.get_logger().debug(
+                    f'tick {k}: gain {result.gain:.4g}, reachable {result.reachable}, pinned '
+                    f'{result.pinned}, used {result.neighbours_used}, missing '
+                    f'{result.neighbours_missing}, live {live.tolist()}')
+        return False
 
     def on_exit(self) -> None:
         """Write the agent's counters to ``run_dir/agent_<id>.json`` (if set)."""

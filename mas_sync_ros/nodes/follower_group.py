@@ -3,17 +3,19 @@ Several followers in one process, one node each, for runs larger than one proces
 
 ``--ros-args -p first_agent:=1 -p last_agent:=10 -p scenario:=...``: every ``-p`` parameter
 is given to each follower (``agent_id`` and the namespace are set per follower).  The nodes
-are exactly the :class:`Follower` nodes of the one-agent executable, spun by one executor.
+are exactly the :class:`Follower` nodes of the one-agent executable, spun by one executor
+(:func:`~mas_sync_ros.nodes.common.make_executor`).
 """
 
 from __future__ import annotations
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
-from .common import describe, MAX_AGENT_ID
+from .common import describe, executor_kind, MAX_AGENT_ID, spin_nodes, StopRequest
 from .follower import Follower
 from ..core.errors import ScenarioError
 from ..ros.interfaces import agent_namespace
@@ -21,11 +23,12 @@ from ..ros.interfaces import agent_namespace
 
 def main(args=None) -> None:
     """Run followers ``first_agent..last_agent`` in this process."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
     host = None
     nodes = []
-    executor = None
     try:
+        executor_kind()
         host = Node('follower_group')
         host.declare_parameter('first_agent', 1, describe('first agent id hosted here',
                                                           int_range=(1, MAX_AGENT_ID)))
@@ -39,23 +42,19 @@ def main(args=None) -> None:
             nodes.append(Follower(namespace=agent_namespace(agent_id),
                                   parameter_overrides=[Parameter('agent_id', value=agent_id)]))
         host.get_logger().info(f'hosting agents {first}..{last}')
-        executor = SingleThreadedExecutor()
-        for node in nodes:
-            executor.add_node(node)
-        executor.spin()
+        spin_nodes([host] + nodes, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ScenarioError as exc:
         rclpy.logging.get_logger('follower_group').fatal(str(exc))
         raise SystemExit(2)
     finally:
-        if executor is not None:
-            executor.shutdown()
         for node in nodes:
             node.on_exit()
             node.destroy_node()
         if host is not None:
             host.destroy_node()
+        stop.restore()
         rclpy.try_shutdown()
 
 

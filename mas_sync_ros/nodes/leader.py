@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, run_node
+from .common import declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node
 from ..core.agent import LeaderCore, Sample
 from ..ros.interfaces import (agent_measurement_topic, CLOCK_QOS, from_time, LEADER_FRAME,
                               output_labels, sample_to_msg, STATE_QOS, TOPIC_CLOCK,
@@ -25,7 +25,13 @@ class Leader(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('leader', **kwargs)
+        self.declare_parameter('lead_ticks', 0, describe(
+            "publish this many ticks ahead of the clock (0 or 1): in lockstep the reference's "
+            'next sample is then waiting when the clock ticks, which saves one message hop '
+            'per tick; agents still use a sample only at its own tick',
+            int_range=(0, MAX_LEAD_TICKS)))
         scenario = declare_scenario_parameters(self)
+        self.lead = self.get_parameter('lead_ticks').value
         sim = scenario.simulation
         self.h = sim.control_period
         self.last_tick = int(round(sim.horizon / self.h))
@@ -49,8 +55,8 @@ class Leader(Node):
             self.get_logger().info(f'leader of {scenario.name}: x0(0) = {self.core.x.tolist()}')
 
     def on_clock(self, msg: Clock) -> None:
-        """Publish every tick up to the clock's, integrating in between."""
-        tick = min(int(round(from_time(msg.clock) / self.h)), self.last_tick)
+        """Publish every tick up to the clock's (plus the lead), integrating in between."""
+        tick = min(int(round(from_time(msg.clock) / self.h)) + self.lead, self.last_tick)
         while self.core.tick <= tick:
             k = self.core.tick
             if self.measurement_pubs:
