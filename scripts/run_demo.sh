@@ -5,7 +5,7 @@
 #   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
 #   (defaults: paper_manipulators_30, 1, 30 s, runs/demo; observer_manipulators_30 runs the
 #   distributed observer of Sec. 5.2 the same way)
-# About 5 minutes on a 2-core machine (lockstep runs at a real-time factor of ~0.1 there).
+# About 3 minutes on a 2-core machine (lockstep runs at a real-time factor of ~0.27 there).
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 scenario=paper_manipulators_30
