@@ -48,6 +48,46 @@ def executable(prefix: Path, node: str) -> Path:
     return prefix.resolve() / PACKAGE / 'lib' / PACKAGE / node
 
 
+#: Sources whose change makes :func:`ensure_built` rebuild (relative to the repository).
+BUILD_INPUTS = (PACKAGE, 'setup.py', 'setup.cfg', 'package.xml')
+
+
+def _build_inputs(repo: Path):
+    """Source files of the package (byte-code caches left out: importing rewrites them)."""
+    for name in BUILD_INPUTS:
+        path = repo / name
+        for f in [path] if path.is_file() else path.rglob('*'):
+            if f.is_file() and '__pycache__' not in f.parts:
+                yield f
+
+
+def ensure_built(repo: Path, prefix: Path) -> bool:
+    """
+    Build the package with colcon into ``prefix`` when any source is newer than the install.
+
+    Returns whether it built.  Raises RuntimeError with colcon's output if the build fails.
+    """
+    repo, prefix = Path(repo).resolve(), Path(prefix).resolve()
+    stamp = prefix / PACKAGE / 'share' / PACKAGE / 'package.xml'
+    if stamp.exists():
+        newest = stamp.stat().st_mtime
+        stale = any(f.stat().st_mtime > newest for f in _build_inputs(repo))
+        if not stale:
+            return False
+    colcon = Path(sys.executable).parent / 'colcon'
+    log_dir = repo / 'log'
+    log_dir.mkdir(exist_ok=True)
+    proc = subprocess.run([str(colcon if colcon.exists() else 'colcon'), 'build',
+                           '--base-paths', str(repo), '--install-base', str(prefix),
+                           '--build-base', str(prefix.parent / 'build')],
+                          cwd=repo, capture_output=True, text=True)
+    (log_dir / 'colcon_build.txt').write_text(proc.stdout + proc.stderr)
+    if proc.returncode != 0:
+        raise RuntimeError(f'colcon build failed:\n{proc.stdout}{proc.stderr}')
+    stamp.touch()
+    return True
+
+
 class ProcessGroup:
     """Children started in their own sessions, stopped by PID."""
 
@@ -197,6 +237,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Command line of the spawner."""
     p = argparse.ArgumentParser(description='Start a distributed mas_sync_ros run.')
     p.add_argument('--prefix', default='install', help='colcon install prefix')
+    p.add_argument('--build-from', default=None, metavar='REPO',
+                   help='(re)build the package from this source tree into --prefix first, '
+                   'when any source is newer than the install')
     p.add_argument('--scenario', default='paper_manipulators_30')
     p.add_argument('--agents', type=int, default=None,
                    help="number of followers (default: the scenario's)")
@@ -210,6 +253,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     args = p.parse_args(argv)
+    if args.build_from is not None:
+        try:
+            if ensure_built(Path(args.build_from), Path(args.prefix)):
+                print('[spawn] colcon build', flush=True)
+        except RuntimeError as exc:
+            print(f'spawn: error: {exc}', file=sys.stderr)
+            return 1
     try:
         sc = load_scenario(args.scenario)
         fixed = 'generate' not in sc.raw

@@ -23,6 +23,7 @@ from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.dds import loopback_environment
 
 CLK_TCK = os.sysconf('SC_CLK_TCK')
+REPO = Path(__file__).resolve().parents[1]
 
 
 def cpu_seconds(pid):
@@ -42,9 +43,12 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument('--agents', type=int, default=30)
     p.add_argument('--horizon', type=float, default=5.0)
-    p.add_argument('--prefix', default='install')
+    p.add_argument('--prefix', default=str(REPO / 'install'),
+                   help='colcon install prefix (rebuilt from this repository when stale)')
     p.add_argument('--agents-per-process', type=int, default=1)
     args = p.parse_args()
+    if spawn.ensure_built(REPO, Path(args.prefix)):
+        print('colcon build: done', file=sys.stderr)
     name = 'paper_manipulators_30' if args.agents == 30 else 'clustered_manipulators'
     sets = [] if args.agents == 30 else [f'agents={args.agents}']
     sc = load_scenario(name, sets)
@@ -69,6 +73,11 @@ def main():
                     cpu[n] = c
             time.sleep(0.5)
         time.sleep(1.0)
+        failed = {n: p.poll() for n, p in group.procs.items() if p.poll() not in (None, 0)}
+    if failed or clock.returncode != 0:
+        print(f'the run failed (exit status {failed or clock.returncode}); logs in '
+              f'{out / "logs"}', file=sys.stderr)
+        return 1
     log = (out / 'logs' / 'clock.log').read_text().splitlines()
     found = [line for line in log if 'all nodes discovered' in line]
     t_disc = log_time(found[0]) if found else None

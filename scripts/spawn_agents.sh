@@ -13,18 +13,6 @@ set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$repo/scripts/setup_env.sh" >/dev/null
 py="$repo/.venv/bin/python"
-# Rebuild when any source is newer than the install marker.
-stamp="$repo/install/mas_sync_ros/share/mas_sync_ros/package.xml"
-mkdir -p "$repo/log"
-if [ ! -f "$stamp" ] || [ -n "$(find "$repo/mas_sync_ros" "$repo/setup.py" "$repo/package.xml" \
-      -newer "$stamp" -print -quit)" ]; then
-  echo "[spawn] colcon build"
-  if ! (cd "$repo" && "$repo/.venv/bin/colcon" build --base-paths "$repo" \
-        > "$repo/log/colcon_build.txt" 2>&1); then
-    cat "$repo/log/colcon_build.txt" >&2
-    exit 1
-  fi
-  touch "$stamp"
-fi
 cd "$repo"
-exec "$py" -m mas_sync_ros.spawn --prefix "$repo/install" "$@"
+# Rebuilds with colcon into install/ first when any source is newer than the install.
+exec "$py" -m mas_sync_ros.spawn --prefix "$repo/install" --build-from "$repo" "$@"
