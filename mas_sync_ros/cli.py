@@ -1,4 +1,4 @@
-"""The ``mas-sync`` command line: simulate, design, scenarios."""
+"""The ``mas-sync`` command line: simulate, design, report, compare, bag-recover, scenarios."""
 
 from __future__ import annotations
 
@@ -153,6 +153,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0 if result['equal'] else 1
 
 
+def cmd_bag_recover(args: argparse.Namespace) -> int:
+    from .ros.bag import recover
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else bag.with_name(bag.name + '_recovered')
+    try:
+        counts = recover(bag, out)
+    except (ValueError, FileExistsError) as exc:
+        raise ScenarioError(f'bag-recover: {exc}')
+    except ImportError:
+        raise ScenarioError('bag-recover: needs the rosbags library (scripts/setup_env.sh)')
+    print(f'recovered {sum(counts.values())} messages on {len(counts)} topics into {out}')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='mas-sync', description='Multi-agent synchronization under failing links with '
@@ -185,6 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--plot', help='PNG of the difference over time')
     p.add_argument('--json', action='store_true', help='also print the result as JSON')
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser('bag-recover', help="rebuild a killed monitor's bag (RUN_DIR/bag) "
+                       'from its unfinished MCAP file')
+    p.add_argument('bag', help='the bag directory (RUN_DIR/bag)')
+    p.add_argument('--out', help='new bag directory (default BAG_recovered)')
+    p.set_defaults(func=cmd_bag_recover)
     p = sub.add_parser('scenarios', help='list the packaged scenarios')
     p.set_defaults(func=cmd_scenarios)
     return parser

@@ -216,6 +216,44 @@ def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
     assert 'joining a run under way' in log
 
 
+def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp_path):
+    out = tmp_path / 'run'
+    domain = _domain(10)
+    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    cmds = dict(spawn.node_commands(prefix, 'counterexample_3', 3, 1, 'lockstep', out,
+                                    ['-p', 'horizon:=60.0']))
+    with spawn.ProcessGroup(out / 'logs') as group:
+        for name, argv in cmds.items():
+            group.start(name, argv, env)
+        summary_path = out / 'summary.json'
+        deadline = time.monotonic() + 90
+        # Two progress periods: the summary has been rewritten and the bag flushed.
+        while time.monotonic() < deadline:
+            if summary_path.exists() and json.loads(summary_path.read_text())['records'] > 20:
+                time.sleep(2 * 3.0)
+                break
+            time.sleep(0.2)
+        monitor = group.procs['monitor']
+        monitor.kill()  # SIGKILL: no on_exit, no bag finalization
+        monitor.wait(timeout=10)
+        summary = json.loads(summary_path.read_text())
+    assert summary['bag_complete'] is False
+    tr = read_trace(out / 'trace.csv')
+    assert len(tr['t']) >= summary['records']  # every record the summary counted is in
+    assert not np.isnan(tr['error_norm'][:summary['records']]).any()
+    assert not (out / 'bag' / 'metadata.yaml').exists()
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'bag-recover',
+                           str(out / 'bag')], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out / 'bag_recovered']) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    # The flushed part: at least the ticks of the records the summary had counted.
+    per_record = round(0.05 / 0.01)
+    assert counts['/agent_02/state'] >= (summary['records'] - 1) * per_record
+    assert counts['/monitor/agents'] >= summary['records'] - 1
+
+
 def test_processes_are_cleaned_up(tmp_path):
     # ProcessGroup stops a child that ignores SIGINT.
     group = spawn.ProcessGroup(tmp_path)

@@ -67,6 +67,7 @@ class Monitor(Node):
         self.declare_parameter('record_bag', True, describe(
             'record every topic into run_dir/bag (rosbag2, MCAP)'))
         self.bag = None
+        self.bag_closed = False
         if self.get_parameter('record_bag').value:
             bag_dir = self.run_dir / BAG_DIR
             if bag_dir.exists():
@@ -247,6 +248,8 @@ class Monitor(Node):
             'missing_records': [int(v) for v in self.missing],
             'rejected_messages': int(self.rejected),
             'records': len(t),
+            # False until the bag is finalized at exit: after a kill, `mas-sync bag-recover`.
+            'bag_complete': self.bag_closed if self.bag is not None else None,
         }
 
     def write_summary(self) -> None:
@@ -271,6 +274,8 @@ class Monitor(Node):
             f'  unreachable {int(self.n_agents - self.rec_true[-1].sum())}'
             f'  missing {int(self.missing.sum())}')
         self.write_summary()
+        if self.bag is not None:
+            self.bag.flush()  # so that a kill loses at most this period's messages
 
     def on_exit(self) -> None:
         """Write what is still buffered and the final summary."""
@@ -279,9 +284,11 @@ class Monitor(Node):
                 self._write(k, self.leader[k], self.agents.get(k, {}))
         self.leader.clear()
         self.writer.close()
-        self.write_summary()
         if self.bag is not None:
             self.bag.close()
+            self.bag_closed = True
+        self.write_summary()
+        if self.bag is not None:
             self.get_logger().info(f'bag: {sum(self.bag.counts.values())} messages on '
                                    f'{len(self.bag.counts)} topics')
 

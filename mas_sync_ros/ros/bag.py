@@ -1,14 +1,27 @@
-"""Recording topics into a rosbag2 directory (MCAP storage) with the ``rosbags`` library."""
+"""
+Recording topics into a rosbag2 directory (MCAP storage) with the ``rosbags`` library.
+
+A recorder finalizes its bag (MCAP summary and ``metadata.yaml``) only when it is closed.  A
+monitor that is killed leaves an unfinished MCAP file: :meth:`BagRecorder.flush`, called every
+few seconds, writes out what is buffered, and :func:`recover` turns the unfinished file into a
+complete bag with every message that reached the file (``mas-sync bag-recover``).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, Optional
+import struct
+from typing import Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9
+#: MCAP file magic and the record opcodes :func:`recover` reads.
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+OP_HEADER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x03, 0x04, 0x05, 0x06
+#: Bytes of a record's opcode and length prefix.
+RECORD_PREFIX = 9
 
 
 class BagRecorder:
@@ -16,8 +29,8 @@ class BagRecorder:
     Writes received messages, serialized as CDR, stamped with sim time, into ``path``.
 
     ``ros2 bag info``, Foxglove and PlotJuggler open the result as it is.  ``metadata.yaml``
-    is written by :meth:`close`; a run that is killed (SIGKILL) keeps the MCAP file, which
-    ``ros2 bag reindex`` can recover.
+    is written by :meth:`close`; after a SIGKILL, :func:`recover` rebuilds the bag from what
+    :meth:`flush` had written.
     """
 
     def __init__(self, path: Path) -> None:
@@ -55,6 +68,24 @@ class BagRecorder:
                               velocity=np.asarray(msg.velocity, dtype=np.float64),
                               effort=np.asarray(msg.effort, dtype=np.float64))
 
+    def flush(self) -> bool:
+        """
+        Write the messages buffered so far to the file (as one MCAP chunk); return success.
+
+        rosbags keeps up to 1 MiB of messages in memory before it writes a chunk; a kill
+        would lose them.  This reaches into rosbags' MCAP writer (``storage.close_chunk``),
+        so it checks that the writer has what it needs and otherwise does nothing.
+        """
+        storage = getattr(self._writer, 'storage', None)
+        chunk = getattr(storage, 'chunk', None)
+        if storage is None or not hasattr(storage, 'close_chunk') or chunk is None or \
+                not hasattr(storage, 'bio'):
+            return False
+        if getattr(chunk, 'msgs', None):
+            storage.close_chunk()
+        storage.bio.flush()
+        return True
+
     def close(self) -> None:
         """Finish the bag (writes metadata.yaml)."""
         self._writer.close()
@@ -66,3 +97,105 @@ def open_recorder(path: Path) -> Optional[BagRecorder]:
         return BagRecorder(path)
     except ImportError:
         return None
+
+
+def _records(buf: bytes, pos: int) -> Iterator[Tuple[int, bytes]]:
+    """MCAP records ``(opcode, body)`` from ``pos``; stops at a record the kill cut short."""
+    while pos + RECORD_PREFIX <= len(buf):
+        (length,) = struct.unpack_from('<Q', buf, pos + 1)
+        end = pos + RECORD_PREFIX + length
+        if end > len(buf):
+            return
+        yield buf[pos], buf[pos + RECORD_PREFIX:end]
+        pos = end
+
+
+def _string(body: bytes, off: int) -> Tuple[str, int]:
+    (n,) = struct.unpack_from('<I', body, off)
+    return body[off + 4:off + 4 + n].decode(), off + 4 + n
+
+
+def read_unfinished_mcap(path: Path) -> Tuple[Dict[int, Tuple[str, str]],
+                                              List[Tuple[int, int, bytes]]]:
+    """
+    Read the channels and messages of an MCAP file that was never finished.
+
+    Returns ``({channel id: (topic, message type)}, [(channel id, log time [ns], CDR)])``,
+    in file order.  Only uncompressed chunks (what :class:`BagRecorder` writes) are read.
+
+    Raises
+    ------
+    ValueError
+        If the file is not an MCAP file or holds a compressed chunk.
+
+    """
+    buf = Path(path).read_bytes()
+    if not buf.startswith(MCAP_MAGIC):
+        raise ValueError(f'{path}: not an MCAP file')
+    schemas: Dict[int, str] = {}
+    channels: Dict[int, Tuple[str, str]] = {}
+    messages: List[Tuple[int, int, bytes]] = []
+
+    def take(op: int, body: bytes) -> None:
+        if op == OP_SCHEMA:
+            (sid,) = struct.unpack_from('<H', body, 0)
+            schemas[sid], _ = _string(body, 2)
+        elif op == OP_CHANNEL:
+            cid, sid = struct.unpack_from('<HH', body, 0)
+            topic, _ = _string(body, 4)
+            channels[cid] = (topic, schemas.get(sid, ''))
+        elif op == OP_MESSAGE:
+            cid, _seq, log_time, _pub = struct.unpack_from('<HIQQ', body, 0)
+            messages.append((cid, log_time, body[struct.calcsize('<HIQQ'):]))
+        elif op == OP_CHUNK:
+            # start time, end time, uncompressed size, crc, then compression and the records.
+            compression, off = _string(body, 8 + 8 + 8 + 4)
+            if compression:
+                raise ValueError(f'{path}: compressed ({compression}) chunks are not read')
+            (size,) = struct.unpack_from('<Q', body, off)
+            inner = body[off + 8:off + 8 + size]
+            for op2, rec in _records(inner, 0):
+                take(op2, rec)
+
+    for op, body in _records(buf, len(MCAP_MAGIC)):
+        take(op, body)
+    return channels, messages
+
+
+def recover(bag_dir: Path, out_dir: Path) -> Dict[str, int]:
+    """
+    Rebuild a complete bag in ``out_dir`` from the unfinished MCAP file in ``bag_dir``.
+
+    Returns the number of messages recovered per topic.
+
+    Raises
+    ------
+    ValueError
+        If ``bag_dir`` holds no MCAP file, or one with a message type rosbags does not know.
+    FileExistsError
+        If ``out_dir`` exists.
+
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    files = sorted(Path(bag_dir).glob('*.mcap'))
+    if not files:
+        raise ValueError(f'{bag_dir}: no .mcap file')
+    if Path(out_dir).exists():
+        raise FileExistsError(f'{out_dir} exists already')
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts: Dict[str, int] = {}
+    with Writer(Path(out_dir), version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP) as out:
+        conns = {}
+        for path in files:
+            channels, messages = read_unfinished_mcap(path)
+            for cid, (topic, msgtype) in channels.items():
+                if msgtype not in typestore.types:
+                    raise ValueError(f'{path}: message type {msgtype!r} of {topic} is unknown')
+                if topic not in conns:
+                    conns[topic] = out.add_connection(topic, msgtype, typestore=typestore)
+            for cid, stamp, data in messages:
+                topic = channels[cid][0]
+                out.write(conns[topic], stamp, data)
+                counts[topic] = counts.get(topic, 0) + 1
+    return counts
