@@ -29,6 +29,7 @@ PACKAGE = 'mas_sync_ros'
 #: Grace periods when stopping children, [s].
 SIGINT_GRACE_S = 5.0
 SIGTERM_GRACE_S = 3.0
+SIGKILL_WAIT_S = 5.0
 
 
 def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
@@ -111,7 +112,7 @@ class ProcessGroup:
         if proc is None:
             return None
         for sig, grace in ((signal.SIGINT, SIGINT_GRACE_S), (signal.SIGTERM, SIGTERM_GRACE_S),
-                           (signal.SIGKILL, 5.0)):
+                           (signal.SIGKILL, SIGKILL_WAIT_S)):
             if proc.poll() is not None:
                 break
             try:
@@ -125,21 +126,28 @@ class ProcessGroup:
         return proc.poll()
 
     def stop_all(self) -> None:
-        """Stop every child: SIGINT to all first, then wait, then escalate."""
-        for proc in self.procs.values():
-            if proc.poll() is None:
+        """
+        Stop every child: SIGINT to all, wait; SIGTERM to those left, wait; then SIGKILL.
+
+        Each step signals all remaining children at once, so hung children cost one grace
+        period together, not one each.
+        """
+        for sig, grace in ((signal.SIGINT, SIGINT_GRACE_S), (signal.SIGTERM, SIGTERM_GRACE_S),
+                           (signal.SIGKILL, SIGKILL_WAIT_S)):
+            left = [p for p in self.procs.values() if p.poll() is None]
+            if not left:
+                return
+            for proc in left:
                 try:
-                    os.killpg(proc.pid, signal.SIGINT)
+                    os.killpg(proc.pid, sig)
                 except ProcessLookupError:
                     pass
-        deadline = time.monotonic() + SIGINT_GRACE_S
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-        for name in list(self.procs):
-            self.stop(name)
+            deadline = time.monotonic() + grace
+            for proc in left:
+                try:
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
 
     def __enter__(self) -> 'ProcessGroup':
         return self

@@ -8,6 +8,7 @@ its own test run.  The package is built with colcon into a temporary prefix.
 import json
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import time
@@ -261,9 +262,21 @@ def test_processes_are_cleaned_up(tmp_path):
                                     'import signal, time\n'
                                     'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
                                     'time.sleep(60)'], dict(os.environ))
-    time.sleep(0.3)
+    # Three that ignore SIGINT and SIGTERM: signalled together, killed after one grace
+    # period of each signal (sequentially it would be three of each, over 24 s).
+    deaf_code = ('import signal, time\n'
+                 'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
+                 'signal.signal(signal.SIGTERM, signal.SIG_IGN)\n'
+                 'time.sleep(60)')
+    deaf = [group.start(f'deaf_{i}', [sys.executable, '-c', deaf_code], dict(os.environ))
+            for i in range(3)]
+    time.sleep(0.5)
+    started = time.monotonic()
     group.stop_all()
+    took = time.monotonic() - started
     assert proc.poll() is not None
+    assert all(p.poll() == -signal.SIGKILL for p in deaf)
+    assert took < spawn.SIGINT_GRACE_S + spawn.SIGTERM_GRACE_S + 4.0
 
 
 def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
