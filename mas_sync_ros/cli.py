@@ -11,7 +11,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .core.errors import ScenarioError
-from .core.gains import decay_rate_limit, observability_matrix, theorem_quantities
+from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
+from .core.gains import theorem_quantities
 from .core.gains import zoh_critical_gain, zoh_gain_cap
 from .core.links import ExponentialLinks, LinkSchedule
 from .core.metrics import write_run
@@ -79,9 +80,11 @@ def cmd_design(args: argparse.Namespace) -> int:
         cap = zoh_gain_cap(sc.topology, g_crit)
         print(f'  automatic gain cap per agent: min {cap.min():.4g}, max {cap.max():.4g}')
     lim = decay_rate_limit(plant, design)
+    edge = ', the largest scanned: it may improve further' \
+        if lim.gain_at_best >= 0.999 * DECAY_GAIN_GRID[1] else ''
     print(f'error growth when cut off {lim.open_loop_growth:.4g} 1/s; best decay when reachable '
-          f'{lim.best_closed_loop_decay:.4g} 1/s (scalar loop gain {lim.gain_at_best:.4g}); '
-          f'break-even reachable fraction {lim.break_even_reachable_fraction:.1%}')
+          f'{lim.best_closed_loop_decay:.4g} 1/s (scalar loop gain {lim.gain_at_best:.4g}{edge});'
+          f' break-even reachable fraction {lim.break_even_reachable_fraction:.1%}')
     if sc.observer_c is not None:
         print('(Theorems 1-2 are stated for the control law; Corollary 2 is their dual and '
               'gives no separate numbers)')
