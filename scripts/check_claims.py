@@ -151,18 +151,19 @@ def zoh_sweep():
 OBSERVER_SCENARIOS = ('observer_manipulators_30', 'observer_counterexample_3')
 
 
-def observer_runs(seeds):
-    """Run the distributed observers (Sec. 5.2): ntm vs plain, adaptive and fixed, sampled."""
+def observer_runs(seeds, mode='sampled'):
+    """Run the distributed observers (Sec. 5.2): ntm vs plain, adaptive and fixed."""
     rows = []
     for name in OBSERVER_SCENARIOS:
         for protocol in PROTOCOLS:
             for gain in GAINS:
                 for seed in seeds:
-                    sc = load_scenario(name, [f'protocol={protocol}', f'gain={gain}'])
+                    sc = load_scenario(name, [f'protocol={protocol}', f'gain={gain}',
+                                              f'mode={mode}'])
                     s = summarize(simulate(sc, seed=seed))
                     rows.append(s)
-                    print(f'observer   {name:26s} {protocol:5s} {gain:8s} seed {seed}: final '
-                          f'{s["final_max_error"]}', file=sys.stderr, flush=True)
+                    print(f'observer {mode:10s} {name:26s} {protocol:5s} {gain:8s} seed '
+                          f'{seed}: final {s["final_max_error"]}', file=sys.stderr, flush=True)
     return rows
 
 
@@ -199,6 +200,7 @@ def main():
     limits = rate_limits('paper_manipulators_30')
     below, above = per_agent(rows, limits)
     obs_rows = observer_runs(seeds)
+    obs_continuous = observer_runs([1], 'continuous')
     obs_limits = {name: rate_limits(name) for name in OBSERVER_SCENARIOS}
     sc = load_scenario('paper_manipulators_30')
     design = design_gains(sc.plant, k_star=sc.control.k_star)
@@ -306,7 +308,8 @@ def main():
     (out / 'claims.json').write_text(json.dumps({
         'runs': [{k: v for k, v in r.items() if k not in ('max_error_series',)} for r in rows],
         'motor_reference': mref, 'zoh_sweep': sweep, 'rate_limits': limits,
-        'observer_runs': obs_rows, 'observer_rate_limits': obs_limits}, indent=1))
+        'observer_runs': obs_rows + obs_continuous, 'observer_rate_limits': obs_limits},
+        indent=1))
     fp = [r['max_false_reachable_s']
           for r in select(sampled, scenario='paper_manipulators_30', protocol='ntm')]
     lines = [
@@ -381,6 +384,17 @@ def main():
                   f'reachable {np.median(fracs):.0%}, and {below} of {len(fracs)} agent-runs '
                   f'are below the break-even fraction.  ntm converged in '
                   f'{oc[name][0]}/{oc[name][2]} runs, plain in {oc[name][1]}/{oc[name][2]}.']
+    lines += ['', "Continuous mode (the paper's ideal: exact reachability, no hold), seed 1, "
+              'largest estimation error at 30 s:', '',
+              '| scenario | ntm fixed | ntm adaptive | plain fixed | plain adaptive |',
+              '|---|---|---|---|---|']
+    for name in OBSERVER_SCENARIOS:
+        cells = []
+        for protocol in PROTOCOLS:
+            for gain in GAINS:
+                sel = select(obs_continuous, scenario=name, protocol=protocol, gain=gain)
+                cells.append(fmt(sel[0]['final_max_error']) if sel else '-')
+        lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
     lines += ['', 'With every link up, the 1-output observer converges too '
               '(`test/test_observer.py`): what stops it on the 30-agent network is the '
               'reachable fraction, not the gain design.']
