@@ -30,8 +30,11 @@ from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
                               LEADER_FRAME, LINKS_QOS, MONITOR_QOS, msg_to_links, msg_to_sample,
-                              STATE_QOS, to_time, TOPIC_LEADER_STATE, TOPIC_LINKS)
+                              READY_QOS, STATE_QOS, to_time, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                              TOPIC_MONITOR_READY)
 
+#: Wall seconds between checks that every recorded topic's publisher has matched.
+READY_CHECK_PERIOD_S = 0.1
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
 #: Folder of the rosbag2 recording inside the run directory.
@@ -92,24 +95,46 @@ class Monitor(Node):
         self.pub_agents = self.create_publisher(JointState, TOPIC_AGENTS, STATE_QOS)
         self.pub_unreachable = self.create_publisher(UInt32, TOPIC_UNREACHABLE, STATE_QOS)
         self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
-        self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader, MONITOR_QOS)
-        self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
+        subs = [self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
+                                         MONITOR_QOS),
+                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
         for i in range(1, self.n_agents + 1):
-            self.create_subscription(JointState, agent_state_topic(i),
-                                     lambda m, i=i: self.on_agent(i, m), MONITOR_QOS)
+            subs.append(self.create_subscription(JointState, agent_state_topic(i),
+                                                 lambda m, i=i: self.on_agent(i, m),
+                                                 MONITOR_QOS))
         self.observer = scenario.observer_c is not None
         self.error_word = 'estimation' if self.observer else 'tracking'
         if self.observer:  # only recorded: the error is against the true state x0
             for i in scenario.topology.pins:
                 topic = agent_measurement_topic(int(i))
-                self.create_subscription(JointState, topic,
-                                         lambda m, topic=topic: self._record(topic, m),
-                                         MONITOR_QOS)
+                subs.append(self.create_subscription(
+                    JointState, topic, lambda m, topic=topic: self._record(topic, m),
+                    MONITOR_QOS))
+        self.data_subscriptions = subs
+        self.pub_ready = self.create_publisher(UInt32, TOPIC_MONITOR_READY, READY_QOS)
+        self.matched = -1
+        self.ready_timer = self.create_timer(READY_CHECK_PERIOD_S, self.on_ready_check,
+                                             clock=self.steady)
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
     def _wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
+
+    def on_ready_check(self) -> None:
+        """
+        Publish how many of the recorded topics have a matched publisher, until all have.
+
+        The clock's start-up barrier sees endpoints through its own discovery, which says
+        nothing of whether an agent's writer has matched *this* reader; a realtime run that
+        started before it lost that agent's first seconds.  The clock waits for this count.
+        """
+        matched = sum(sub.get_publisher_count() > 0 for sub in self.data_subscriptions)
+        if matched != self.matched:
+            self.matched = matched
+            self.pub_ready.publish(UInt32(data=matched))
+        if matched == len(self.data_subscriptions):
+            self.ready_timer.cancel()
 
     def _record(self, topic: str, msg: object, msgtype: str = 'sensor_msgs/msg/JointState',
                 stamp_ns: Optional[int] = None) -> None:

@@ -21,6 +21,8 @@ TOPIC_STATE = 'state'
 #: of each agent that measures it (the pinned agents); ``/leader/state`` then carries the
 #: external system's true state for the monitor and the clock only.
 TOPIC_MEASUREMENT = 'measurement'
+#: How many of its recorded topics the monitor has matched a publisher on (start-up barrier).
+TOPIC_MONITOR_READY = '/monitor/ready'
 
 #: Samples: reliable, and transient-local with a short history so a subscriber that matches
 #: a little late (start-up, restart) still gets the recent ticks.
@@ -32,6 +34,10 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
 MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The monitor's readiness count: the latest value is what a late subscriber needs.
+READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones.
 LINKS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
