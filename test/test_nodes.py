@@ -147,3 +147,20 @@ def test_observer_wiring_y0_goes_only_to_the_measuring_agents(context):
     finally:
         for node in (other, pinned, leader):
             node.destroy_node()
+
+
+def test_stop_signal_ends_the_spin_loop_without_an_exception(context):
+    import signal
+    import threading
+    from mas_sync_ros.nodes.common import spin_nodes, StopRequest
+    node = make_follower(context, agent_id=2, scenario='counterexample_3')
+    stop = StopRequest()
+    try:
+        # SIGINT a moment after spinning starts: the loop returns, nothing is raised.
+        threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()
+        spin_nodes([node], stop)
+        assert stop.requested and stop.signum == signal.SIGINT
+    finally:
+        stop.restore()
+        node.destroy_node()
+    assert signal.getsignal(signal.SIGINT) != stop._on_signal  # handler restored

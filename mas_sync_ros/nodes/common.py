@@ -127,7 +127,7 @@ def make_executor(context) -> Executor:
     """
     Create the executor for this process's nodes.
 
-    The EventsExecutor by default: measured here at a real-time factor of 0.25 against 0.15
+    The EventsExecutor by default: measured here at a real-time factor of 0.27 against 0.15
     for the SingleThreadedExecutor (30 follower processes, lockstep, 10 ms), with identical
     results; ``MAS_SYNC_EXECUTOR=single`` selects the other.
     """
