@@ -256,6 +256,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--duration', type=float, default=None,
                    help='stop after this many wall seconds (default: at the horizon)')
     p.add_argument('--horizon', type=float, default=None, help='sim seconds to run')
+    p.add_argument('--real-time-factor', type=float, default=None,
+                   help='realtime mode: sim seconds per wall second (default 1; about 0.2 '
+                   'suits 30 processes on 2 cores)')
     p.add_argument('--out', default='runs/distributed')
     p.add_argument('--domain-id', type=int, default=None)
     p.add_argument('--agents-per-process', type=int, default=1,
@@ -280,6 +283,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
     extra = []
+    if args.real_time_factor is not None:
+        if args.mode != 'realtime':
+            print('spawn: error: --real-time-factor needs --mode realtime', file=sys.stderr)
+            return 2
+        extra += ['-p', f'real_time_factor:={args.real_time_factor}']
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
     if not fixed:

@@ -3,7 +3,8 @@
 # own process started as `ros2 run mas_sync_ros <node>` would start it.
 #
 #   scripts/spawn_agents.sh [--agents N] [--scenario NAME|FILE] [--seed N] [--duration S]
-#                           [--mode lockstep|realtime] [--horizon S] [--out DIR]
+#                           [--mode lockstep|realtime] [--real-time-factor F] [--horizon S]
+#                           [--out DIR] [--agents-per-process K]
 #
 # Defaults: the 30 agents of paper_manipulators_30, seed 1, lockstep, the scenario's horizon,
 # out runs/distributed.  Builds the package with colcon into install/ when needed.  All DDS
