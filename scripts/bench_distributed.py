@@ -96,7 +96,10 @@ def main():
               f'real-time factor {args.horizon / wall:.3f}')
         pub = (sc.n_agents + 2) * ticks / wall
         fan = sum(2 + int((sc.topology.src == s).sum()) for s in range(sc.n_agents + 1))
-        print(f'messages published: {pub:.0f}/s; deliveries: {fan * ticks / wall:.0f}/s')
+        # Counted from the protocol (each participant publishes once per tick, to its
+        # out-neighbours, the monitor and the clock), not sniffed from the wire.
+        print(f'messages published: {pub:.0f}/s; deliveries: {fan * ticks / wall:.0f}/s '
+              '(one sample per participant and tick, times its subscribers)')
     followers = [v for k, v in cpu.items() if k.startswith('agent')]
     total_wall = time.monotonic() - started
     print(f'follower processes: {len(followers)} ({args.agents_per_process} agents each)')
