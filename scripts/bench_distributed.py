@@ -14,6 +14,7 @@ import argparse
 import os
 from pathlib import Path
 import re
+import signal
 import sys
 import tempfile
 import time
@@ -39,6 +40,11 @@ def log_time(line):
     return float(m.group(1)) if m else None
 
 
+def _raise_on_signal(signum, _frame):
+    """SIGTERM/SIGINT unwind the stack, so the process group stops every child."""
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument('--agents', type=int, default=30)
@@ -47,6 +53,8 @@ def main():
                    help='colcon install prefix (rebuilt from this repository when stale)')
     p.add_argument('--agents-per-process', type=int, default=1)
     args = p.parse_args()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _raise_on_signal)
     if spawn.ensure_built(REPO, Path(args.prefix)):
         print('colcon build: done', file=sys.stderr)
     name = 'paper_manipulators_30' if args.agents == 30 else 'clustered_manipulators'
@@ -113,4 +121,8 @@ def main():
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt as exc:
+        print(f'interrupted ({exc}); every child was stopped', file=sys.stderr)
+        sys.exit(130)

@@ -24,7 +24,14 @@ while [ $# -gt 0 ]; do
 done
 bash "$repo/scripts/setup_env.sh"
 rm -rf "$out"
-bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" --out "$out/distributed"
+# The run in the background with signals forwarded: a SIGTERM or SIGINT to this script
+# reaches the spawner, which stops every node by PID.
+bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" \
+  --out "$out/distributed" &
+spawner=$!
+trap 'kill -TERM "$spawner" 2>/dev/null; wait "$spawner"; exit 130' TERM INT
+wait "$spawner"
+trap - TERM INT
 mas="$repo/.venv/bin/mas-sync"
 "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
   --schedule "$out/distributed/links.json" --out "$out/simulated" > /dev/null

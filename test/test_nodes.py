@@ -17,6 +17,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 
 pytestmark = pytest.mark.node
 
@@ -164,3 +165,45 @@ def test_stop_signal_ends_the_spin_loop_without_an_exception(context):
         stop.restore()
         node.destroy_node()
     assert signal.getsignal(signal.SIGINT) != stop._on_signal  # handler restored
+
+
+def test_a_follower_reports_ready_only_when_its_endpoints_have_matched(context):
+    node = make_follower(context, agent_id=1, scenario='counterexample_3')
+    driver = rclpy.create_node('driver', context=context)
+    got = []
+    driver.create_subscription(String, ri.TOPIC_READY, got.append, ri.READY_READER_QOS)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(driver)
+
+    def spin_for(seconds):
+        end = node.get_clock().now().nanoseconds + seconds * 1e9
+        while node.get_clock().now().nanoseconds < end:
+            ex.spin_once(timeout_sec=0.05)
+
+    try:
+        spin_for(0.5)
+        # Nothing to match yet: it waits and says for what.
+        assert not node.ready.ready and not got
+        assert any(m.startswith('/clock 0/1') for m in node.ready.missing())
+        # Every input gets a writer; its sample is heard by agent 3, the monitor and the
+        # clock: three readers.  With two of the three it is still not ready.
+        driver.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
+        driver.create_publisher(JointState, ri.TOPIC_LINKS, ri.LINKS_QOS)
+        driver.create_publisher(JointState, ri.TOPIC_LEADER_STATE, ri.STATE_QOS)
+        driver.create_publisher(JointState, '/agent_02/state', ri.STATE_QOS)
+        for _ in range(2):
+            driver.create_subscription(JointState, '/agent_01/state', lambda m: None,
+                                       ri.STATE_QOS)
+        spin_for(1.0)
+        assert not node.ready.ready
+        assert node.ready.missing() == ['/agent_01/state 2/3']
+        driver.create_subscription(JointState, '/agent_01/state', lambda m: None,
+                                   ri.STATE_QOS)
+        spin_for(1.0)
+        assert node.ready.ready and node.ready.missing() == []
+        assert [m.data for m in got] == ['/agent_01/follower']
+    finally:
+        ex.shutdown()
+        driver.destroy_node()
+        node.destroy_node()

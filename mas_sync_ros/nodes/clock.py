@@ -18,16 +18,18 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt32
+from std_msgs.msg import String
 
 from .common import declare_scenario_parameters, describe, run_node
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
                               agent_state_topic, CLOCK_QOS, LEADER_FRAME, msg_to_sample,
-                              READY_QOS, STATE_QOS, to_time, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS, TOPIC_MONITOR_READY)
+                              READY_READER_QOS, STATE_QOS, to_time, TOPIC_CLOCK,
+                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY)
 
 MODES = ('lockstep', 'realtime')
+#: Wall seconds between log lines while the start-up barrier waits.
+WAITING_LOG_PERIOD_S = 5.0
 #: Period of the wall-clock timer that checks start-up and timeouts, [s].
 CHECK_PERIOD_S = 0.02
 
@@ -84,11 +86,11 @@ class ClockNode(Node):
         for i in range(1, self.n_agents + 1):
             self.create_subscription(JointState, agent_state_topic(i),
                                      lambda m, i=i: self.on_sample(i, m), STATE_QOS)
-        # The monitor's count of recorded topics with a matched publisher: leader, links,
-        # every agent and (observers) every measurement topic.
-        self.monitor_expected = self.n_agents + 2 + len(self.measured)
-        self.monitor_matched = 0
-        self.create_subscription(UInt32, TOPIC_MONITOR_READY, self.on_monitor_ready, READY_QOS)
+        # Every node reports on /ready when its own endpoints have matched (ReadyReporter).
+        self.expected_ready = {'/leader', '/fault_injector', '/monitor'} | {
+            f'{agent_namespace(i)}/follower' for i in range(1, self.n_agents + 1)}
+        self.ready_nodes = set()
+        self.create_subscription(String, TOPIC_READY, self.on_ready, READY_READER_QOS)
         self.create_timer(CHECK_PERIOD_S, self.on_check, clock=self.steady)
         self.get_logger().info(f'{self.mode} clock for {scenario.name}: {self.n_agents} agents,'
                                f' h = {self.h} s, {self.last_tick} ticks')
@@ -115,14 +117,15 @@ class ClockNode(Node):
             if not self._published_by(topic, 'leader', '/') or \
                     self.count_subscribers(topic) < 2:
                 missing.append(topic)
-        if self.monitor_matched < self.monitor_expected:
-            missing.append(f'{TOPIC_MONITOR_READY} ({self.monitor_matched} of '
-                           f'{self.monitor_expected} topics matched)')
+        not_ready = self.expected_ready - self.ready_nodes
+        if not_ready:
+            missing.append(f'{TOPIC_READY} ({len(not_ready)} nodes not matched yet, e.g. '
+                           f'{sorted(not_ready)[:3]})')
         return missing
 
-    def on_monitor_ready(self, msg: UInt32) -> None:
-        """Note how many recorded topics the monitor has matched."""
-        self.monitor_matched = int(msg.data)
+    def on_ready(self, msg: String) -> None:
+        """Note a node whose endpoints have all matched."""
+        self.ready_nodes.add(msg.data)
 
     def _published_by(self, topic: str, node_name: str, namespace: str) -> bool:
         """Whether ``topic`` has a publisher from the expected node (not just anyone)."""
@@ -181,6 +184,8 @@ class ClockNode(Node):
         if self.tick < 0:
             missing = self._topics_ready()
             if missing and now - self.started_wall < self.get_parameter('start_timeout').value:
+                self.get_logger().info(f'start-up: waiting for {len(missing)}: {missing[:4]}',
+                                       throttle_duration_sec=WAITING_LOG_PERIOD_S)
                 return
             if self.discovered_wall is None:
                 self.discovered_wall = now

@@ -10,14 +10,17 @@ from typing import Callable, List, Optional, Sequence, Tuple
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from std_msgs.msg import String
 
 from ..core.errors import ScenarioError
 from ..core.reachability import TIME_TOLERANCE_S
 from ..core.scenario import load_scenario, Scenario
+from ..ros.interfaces import READY_QOS, TOPIC_READY
 
 #: Largest agent id a parameter accepts.
 MAX_AGENT_ID = 100000
@@ -113,6 +116,58 @@ EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = 'events'
 #: Signals that stop a node process cleanly (the spawner sends SIGINT, then SIGTERM).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+#: Wall seconds between a node's checks that its endpoints have matched.
+READY_CHECK_PERIOD_S = 0.1
+#: Wall seconds between a waiting node's log lines about what has not matched.
+READY_LOG_PERIOD_S = 5.0
+
+
+class ReadyReporter:
+    """
+    Publish the node's name on ``/ready`` once each endpoint has matched enough peers.
+
+    ``needs`` pairs a subscription with the publishers it must have matched, or a publisher
+    with the subscriptions.  The counts are the node's own DDS matches
+    (``get_publisher_count`` / ``get_subscription_count``), which a graph query from another
+    node cannot tell: a run whose clock started when every endpoint was merely *discovered*
+    lost an agent's first 1.7 s at the monitor.  The clock starts when every node is ready.
+    """
+
+    def __init__(self, node: Node, needs: Sequence[Tuple[object, int]]) -> None:
+        self.node = node
+        self.needs = list(needs)
+        self.ready = False
+        self._msg = String(data=node.get_fully_qualified_name())
+        self._pub = node.create_publisher(String, TOPIC_READY, READY_QOS)
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._timer = node.create_timer(READY_CHECK_PERIOD_S, self.check, clock=steady)
+
+    @staticmethod
+    def matched(endpoint) -> int:
+        """Peers an endpoint has matched."""
+        if hasattr(endpoint, 'get_publisher_count'):
+            return endpoint.get_publisher_count()
+        return endpoint.get_subscription_count()
+
+    def missing(self) -> List[str]:
+        """Topics of the endpoints that lack peers, with ``have/need``."""
+        return [f'{e.topic_name} {self.matched(e)}/{need}' for e, need in self.needs
+                if self.matched(e) < need]
+
+    def check(self) -> None:
+        """Publish once when everything has matched, then stop checking."""
+        if self.ready:
+            return
+        missing = self.missing()
+        if missing:
+            self.node.get_logger().info(f'waiting for matches: {missing}',
+                                        throttle_duration_sec=READY_LOG_PERIOD_S)
+            return
+        self.ready = True
+        self._pub.publish(self._msg)
+        self._timer.cancel()
 
 
 def executor_kind() -> str:

@@ -27,7 +27,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID,
-                     MAX_LEAD_TICKS, run_node)
+                     MAX_LEAD_TICKS, ReadyReporter, run_node)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
@@ -83,18 +83,22 @@ class Follower(Node):
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
 
         self.pub = self.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
-        self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
-        self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)
+        subs = [self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS),
+                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
         for src in sorted(set(self.spec.in_src)):
             if src == 0:
                 # An observer measures y0 on its own topic; a follower hears the leader state.
-                self.create_subscription(
+                subs.append(self.create_subscription(
                     JointState, TOPIC_MEASUREMENT if self.spec.is_observer else
-                    TOPIC_LEADER_STATE, self.on_leader, STATE_QOS)
+                    TOPIC_LEADER_STATE, self.on_leader, STATE_QOS))
             else:
-                self.create_subscription(
+                subs.append(self.create_subscription(
                     JointState, agent_state_topic(src),
-                    lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS)
+                    lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS))
+        # Ready when every input has a writer and the own sample reaches its out-neighbours,
+        # the monitor and the clock.
+        listeners = len({int(d) for s_, d in self.arcs if int(s_) == agent_id}) + 2
+        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [(self.pub, listeners)])
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance,
                                                 clock=self.steady)
         # Per-tick debug lines are formatted only when debug logging is on.

@@ -13,7 +13,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node
+from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, ReadyReporter,
+                     run_node)
 from ..core.agent import LeaderCore, Sample
 from ..ros.interfaces import (agent_measurement_topic, CLOCK_QOS, from_time, LEADER_FRAME,
                               output_labels, sample_to_msg, STATE_QOS, TOPIC_CLOCK,
@@ -45,7 +46,12 @@ class Leader(Node):
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
                 for i in scenario.topology.pins]
-        self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        # Heard by the monitor and the clock, and by the pins unless they are observers (each
+        # measurement topic: its agent and the monitor).
+        state_listeners = 2 + (0 if self.measurement_pubs else len(scenario.topology.pins))
+        self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, state_listeners)]
+                                   + [(pub, 2) for pub in self.measurement_pubs])
         if self.measurement_pubs:
             self.get_logger().info(
                 f'external system of {scenario.name}: x0(0) = {self.core.x.tolist()}, '

@@ -22,7 +22,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
-from .common import declare_scenario_parameters, describe, LinkTable, run_node
+from .common import (declare_scenario_parameters, describe, LinkTable, ReadyReporter,
+                     run_node)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import error_quantity, REPORT_TIMES_S, value_at
@@ -30,11 +31,8 @@ from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
                               LEADER_FRAME, LINKS_QOS, MONITOR_QOS, msg_to_links, msg_to_sample,
-                              READY_QOS, STATE_QOS, to_time, TOPIC_LEADER_STATE, TOPIC_LINKS,
-                              TOPIC_MONITOR_READY)
+                              STATE_QOS, to_time, TOPIC_LEADER_STATE, TOPIC_LINKS)
 
-#: Wall seconds between checks that every recorded topic's publisher has matched.
-READY_CHECK_PERIOD_S = 0.1
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
 #: Folder of the rosbag2 recording inside the run directory.
@@ -110,31 +108,13 @@ class Monitor(Node):
                 subs.append(self.create_subscription(
                     JointState, topic, lambda m, topic=topic: self._record(topic, m),
                     MONITOR_QOS))
-        self.data_subscriptions = subs
-        self.pub_ready = self.create_publisher(UInt32, TOPIC_MONITOR_READY, READY_QOS)
-        self.matched = -1
-        self.ready_timer = self.create_timer(READY_CHECK_PERIOD_S, self.on_ready_check,
-                                             clock=self.steady)
+        # Ready (for the clock's start) once every recorded topic's writer has matched.
+        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
     def _wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
-
-    def on_ready_check(self) -> None:
-        """
-        Publish how many of the recorded topics have a matched publisher, until all have.
-
-        The clock's start-up barrier sees endpoints through its own discovery, which says
-        nothing of whether an agent's writer has matched *this* reader; a realtime run that
-        started before it lost that agent's first seconds.  The clock waits for this count.
-        """
-        matched = sum(sub.get_publisher_count() > 0 for sub in self.data_subscriptions)
-        if matched != self.matched:
-            self.matched = matched
-            self.pub_ready.publish(UInt32(data=matched))
-        if matched == len(self.data_subscriptions):
-            self.ready_timer.cancel()
 
     def _record(self, topic: str, msg: object, msgtype: str = 'sensor_msgs/msg/JointState',
                 stamp_ns: Optional[int] = None) -> None:

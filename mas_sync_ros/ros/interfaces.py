@@ -21,8 +21,9 @@ TOPIC_STATE = 'state'
 #: of each agent that measures it (the pinned agents); ``/leader/state`` then carries the
 #: external system's true state for the monitor and the clock only.
 TOPIC_MEASUREMENT = 'measurement'
-#: How many of its recorded topics the monitor has matched a publisher on (start-up barrier).
-TOPIC_MONITOR_READY = '/monitor/ready'
+#: Start-up barrier: each node publishes its fully qualified name here once its own readers
+#: and writers have matched the endpoints the run needs (std_msgs/String).
+TOPIC_READY = '/ready'
 
 #: Samples: reliable, and transient-local with a short history so a subscriber that matches
 #: a little late (start-up, restart) still gets the recent ticks.
@@ -34,10 +35,15 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
 MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: The monitor's readiness count: the latest value is what a late subscriber needs.
+#: Readiness: one message per node, kept by its writer for a clock that matches late.
 READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The clock's reader of readiness: every node's message must be kept until taken (a
+#: depth-1 reader of a keyless topic keeps one sample for *all* writers and lost 25 of 34).
+READY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones.
 LINKS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
