@@ -32,6 +32,8 @@ from mas_sync_ros.core.simulate import scenario_design, simulate
 import numpy as np
 
 SCENARIOS = ('paper_manipulators_30', 'paper_motors_4', 'counterexample_3')
+#: The distributed observers (Sec. 5.2), run the same way.
+OBSERVER_SCENARIOS = ('observer_manipulators_30', 'observer_counterexample_3')
 PROTOCOLS = ('ntm', 'plain')
 GAINS = ('fixed', 'adaptive')
 #: "Converged": the largest error at the horizon is below this fraction of the initial one.
@@ -40,9 +42,10 @@ CONVERGED_FRACTION = 0.05
 SLIP_ANGLE_RAD = 2 * np.pi
 
 
-def run_grid(seeds, mode):
+def run_grid(seeds, mode, names=SCENARIOS):
+    """Run ``names`` x {ntm, plain} x {fixed, adaptive} x ``seeds`` in ``mode``."""
     rows = []
-    for name in SCENARIOS:
+    for name in names:
         for protocol in PROTOCOLS:
             for gain in GAINS:
                 for seed in seeds:
@@ -56,7 +59,7 @@ def run_grid(seeds, mode):
                     s['max_false_reachable_s'] = float(max(s['false_reachable_time_s']))
                     s['final_errors'] = res.error_norm[-1].tolist()
                     rows.append(s)
-                    print(f'{mode:10s} {name:22s} {protocol:5s} {gain:8s} seed {seed}: '
+                    print(f'{mode:10s} {name:26s} {protocol:5s} {gain:8s} seed {seed}: '
                           f'final {s["final_max_error"]}  ({s["wall_time_s"]:.2f} s)',
                           file=sys.stderr, flush=True)
     return rows
@@ -148,25 +151,6 @@ def zoh_sweep():
             'adaptive_uncapped_diverged_at_s': unc.get('diverged_at_s')}
 
 
-OBSERVER_SCENARIOS = ('observer_manipulators_30', 'observer_counterexample_3')
-
-
-def observer_runs(seeds, mode='sampled'):
-    """Run the distributed observers (Sec. 5.2): ntm vs plain, adaptive and fixed."""
-    rows = []
-    for name in OBSERVER_SCENARIOS:
-        for protocol in PROTOCOLS:
-            for gain in GAINS:
-                for seed in seeds:
-                    sc = load_scenario(name, [f'protocol={protocol}', f'gain={gain}',
-                                              f'mode={mode}'])
-                    s = summarize(simulate(sc, seed=seed))
-                    rows.append(s)
-                    print(f'observer {mode:10s} {name:26s} {protocol:5s} {gain:8s} seed '
-                          f'{seed}: final {s["final_max_error"]}', file=sys.stderr, flush=True)
-    return rows
-
-
 def rate_limits(name):
     """Open-loop growth and best closed-loop decay of a scenario's loop (core.gains)."""
     sc = load_scenario(name)
@@ -199,8 +183,8 @@ def main():
     sweep = zoh_sweep()
     limits = rate_limits('paper_manipulators_30')
     below, above = per_agent(rows, limits)
-    obs_rows = observer_runs(seeds)
-    obs_continuous = observer_runs([1], 'continuous')
+    obs_rows = run_grid(seeds, 'sampled', OBSERVER_SCENARIOS)
+    obs_continuous = run_grid([1], 'continuous', OBSERVER_SCENARIOS)
     obs_limits = {name: rate_limits(name) for name in OBSERVER_SCENARIOS}
     sc = load_scenario('paper_manipulators_30')
     design = design_gains(sc.plant, k_star=sc.control.k_star)
@@ -308,7 +292,9 @@ def main():
     (out / 'claims.json').write_text(json.dumps({
         'runs': [{k: v for k, v in r.items() if k not in ('max_error_series',)} for r in rows],
         'motor_reference': mref, 'zoh_sweep': sweep, 'rate_limits': limits,
-        'observer_runs': obs_rows + obs_continuous, 'observer_rate_limits': obs_limits},
+        'observer_runs': [{k: v for k, v in r.items() if k != 'max_error_series'}
+                          for r in obs_rows + obs_continuous],
+        'observer_rate_limits': obs_limits},
         indent=1))
     fp = [r['max_false_reachable_s']
           for r in select(sampled, scenario='paper_manipulators_30', protocol='ntm')]

@@ -46,6 +46,15 @@ def prefix(tmp_path_factory):
     return base / 'install'
 
 
+def _start_nodes(group, prefix, out, domain, extra):
+    """Start a 3-agent lockstep counterexample_3 run's nodes in ``group``; (commands, env)."""
+    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    cmds = dict(spawn.node_commands(prefix, 'counterexample_3', 3, 1, 'lockstep', out, extra))
+    for name, argv in cmds.items():
+        group.start(name, argv, env)
+    return cmds, env
+
+
 def simulated(name, seed, sets):
     return simulate(load_scenario(name, sets + ['mode=sampled']), seed=seed)
 
@@ -181,14 +190,10 @@ while rclpy.ok():
 @pytest.mark.slow
 def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
     out = tmp_path / 'run'
-    domain = _domain(4)
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    cmds = dict(spawn.node_commands(prefix, 'counterexample_3', 3, 1, 'lockstep', out,
-                                    ['-p', 'horizon:=25.0', '-p', 'tick_timeout:=1.5',
-                                     '-p', 'sample_timeout:=0.3']))
     with spawn.ProcessGroup(out / 'logs') as group:
-        for name, argv in cmds.items():
-            group.start(name, argv, env)
+        cmds, env = _start_nodes(group, prefix, out, _domain(4),
+                                 ['-p', 'horizon:=25.0', '-p', 'tick_timeout:=1.5',
+                                  '-p', 'sample_timeout:=0.3'])
         trace = out / 'trace.csv'
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
@@ -219,13 +224,8 @@ def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
 
 def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp_path):
     out = tmp_path / 'run'
-    domain = _domain(10)
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    cmds = dict(spawn.node_commands(prefix, 'counterexample_3', 3, 1, 'lockstep', out,
-                                    ['-p', 'horizon:=60.0']))
     with spawn.ProcessGroup(out / 'logs') as group:
-        for name, argv in cmds.items():
-            group.start(name, argv, env)
+        _start_nodes(group, prefix, out, _domain(10), ['-p', 'horizon:=60.0'])
         summary_path = out / 'summary.json'
         deadline = time.monotonic() + 90
         # Two progress periods: the summary has been rewritten and the bag flushed.

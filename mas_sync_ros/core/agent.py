@@ -157,6 +157,8 @@ class AgentCore:
             src: OrderedDict() for src in set(spec.in_src) if src != 0}
         self._leader: 'OrderedDict[int, np.ndarray]' = OrderedDict()
         self._src = np.array(spec.in_src, dtype=np.int64)
+        # gain x zeta moves the state through this (B calK, or calK for an observer).
+        self._injection_t = spec.design.injection(spec.plant.B).T
 
     # --- inputs -------------------------------------------------------------------------
 
@@ -345,7 +347,7 @@ class AgentCore:
                                     np.array([spec.kappa]), np.array([self.gamma]), cap)
         u = control_input(total, design.calK, zeta)
         # The held input's effect on the derivative, as the simulator applies it.
-        v = total[:, None] * (zeta @ design.injection(spec.plant.B).T)
+        v = total[:, None] * (zeta @ self._injection_t)
 
         def rhs(y: np.ndarray) -> np.ndarray:
             return spec.plant.rhs(y) + v

@@ -96,6 +96,10 @@ class Topology:
         """Return the indices of the arcs into ``agent`` (its leader arc included)."""
         return np.nonzero(self.dst == agent)[0]
 
+    def out_degree(self, src: int) -> int:
+        """Return how many distinct agents hear ``src`` in the healthy graph (0: the leader)."""
+        return int(len(np.unique(self.dst[self.src == src])))
+
     def in_degree(self) -> np.ndarray:
         """Healthy in-degree from agents (leader arcs excluded), shape (N,)."""
         return np.bincount(self.dst[~self.is_leader_arc] - 1, minlength=self.n_agents)

@@ -74,11 +74,11 @@ class ClockNode(Node):
         self.n_state = n
         # Expected subscribers of each participant's state topic: its out-neighbours, the
         # monitor and this node.
-        self.listeners = dict.fromkeys(range(self.n_agents + 1), 2)
         self.observer = scenario.observer_c is not None
-        for s in {(int(a), int(b)) for a, b in scenario.topology.arcs}:
-            if not (self.observer and s[0] == 0):  # observers hear y0, not the leader state
-                self.listeners[s[0]] += 1
+        topo = scenario.topology
+        self.listeners = {s: 2 + topo.out_degree(s) for s in range(self.n_agents + 1)}
+        if self.observer:  # observers hear y0, not the leader state
+            self.listeners[0] = 2
         # Observers: each measuring agent's y0 topic, heard by that agent and the monitor.
         self.measured = [int(i) for i in scenario.topology.pins] if self.observer else []
         self.create_subscription(JointState, TOPIC_LEADER_STATE,

@@ -97,7 +97,7 @@ class Follower(Node):
                     lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS))
         # Ready when every input has a writer and the own sample reaches its out-neighbours,
         # the monitor and the clock.
-        listeners = len({int(d) for s_, d in self.arcs if int(s_) == agent_id}) + 2
+        listeners = scenario.topology.out_degree(agent_id) + 2
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [(self.pub, listeners)])
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance,
                                                 clock=self.steady)

@@ -49,7 +49,7 @@ class Leader(Node):
         clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
         # Heard by the monitor and the clock, and by the pins unless they are observers (each
         # measurement topic: its agent and the monitor).
-        state_listeners = 2 + (0 if self.measurement_pubs else len(scenario.topology.pins))
+        state_listeners = 2 + (0 if self.measurement_pubs else scenario.topology.out_degree(0))
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, state_listeners)]
                                    + [(pub, 2) for pub in self.measurement_pubs])
         if self.measurement_pubs:

@@ -25,35 +25,32 @@ TOPIC_MEASUREMENT = 'measurement'
 #: and writers have matched the endpoints the run needs (std_msgs/String).
 TOPIC_READY = '/ready'
 
+
+def _latched(depth: Optional[int]) -> QoSProfile:
+    """Reliable, transient-local QoS keeping ``depth`` samples (None: all)."""
+    history = HistoryPolicy.KEEP_ALL if depth is None else HistoryPolicy.KEEP_LAST
+    return QoSProfile(history=history, depth=depth or 0,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 #: Samples: reliable, and transient-local with a short history so a subscriber that matches
 #: a little late (start-up, restart) still gets the recent ticks.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATE_QOS = _latched(20)
 #: What the monitor hears: the lockstep clock does not wait for the monitor, so under load it
 #: may fall many ticks behind; a deep reader history keeps every sample until it is taken.
-MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+MONITOR_QOS = _latched(2000)
 #: Readiness: one message per node, kept by its writer for a clock that matches late.
-READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+READY_QOS = _latched(1)
 #: The clock's reader of readiness: every node's message must be kept until taken (a
 #: depth-1 reader of a keyless topic keeps one sample for *all* writers and lost 25 of 34).
-READY_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+READY_READER_QOS = _latched(None)
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones.
-LINKS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LINKS_QOS = _latched(200)
 #: The clock: reliable, and transient-local so that a subscriber matching just after a tick
 #: was published (start-up, a restarted follower) still gets the current time.
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = _latched(1)
 
 #: Extra named fields of a sample message after the plant's state labels.
 FIELD_STAMP = 'announce.stamp'
