@@ -10,6 +10,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .core.design import scenario_design
 from .core.errors import ScenarioError
 from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
 from .core.gains import theorem_quantities
@@ -17,7 +18,7 @@ from .core.gains import zoh_critical_gain, zoh_gain_cap
 from .core.links import ExponentialLinks, LinkSchedule
 from .core.metrics import write_run
 from .core.scenario import load_scenario, packaged_scenarios
-from .core.simulate import scenario_design, simulate
+from .core.simulate import simulate
 
 EXIT_USAGE = 2
 

@@ -30,6 +30,9 @@ PACKAGE = 'mas_sync_ros'
 SIGINT_GRACE_S = 5.0
 SIGTERM_GRACE_S = 3.0
 SIGKILL_WAIT_S = 5.0
+#: ``simulation.max_delay_ticks`` of a realtime run unless given: a sample one control period
+#: late is still used (the gain cap is computed for that delay), an older one is absent.
+REALTIME_MAX_DELAY_TICKS = 1
 
 
 def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
@@ -259,6 +262,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--real-time-factor', type=float, default=None,
                    help='realtime mode: sim seconds per wall second (default 1; about 0.2 '
                    'suits 30 processes on 2 cores)')
+    p.add_argument('--max-delay-ticks', type=int, default=None,
+                   help='oldest usable sample in control periods (the gain cap is computed '
+                   "for this delay; default: the scenario's in lockstep, "
+                   f'{REALTIME_MAX_DELAY_TICKS} in realtime)')
     p.add_argument('--out', default='runs/distributed')
     p.add_argument('--domain-id', type=int, default=None)
     p.add_argument('--agents-per-process', type=int, default=1,
@@ -282,6 +289,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
+    # Fill the gain design cache once, here, so that no follower computes the design or
+    # imports scipy; the children inherit the cache directory explicitly.
+    from .core.design import CACHE_ENV, cache_dir, warm_cache
+    os.environ.setdefault(CACHE_ENV, str(cache_dir()))
+    delay = args.max_delay_ticks
+    if delay is None and args.mode == 'realtime':
+        delay = REALTIME_MAX_DELAY_TICKS
+    try:
+        if delay is not None:
+            sc = load_scenario(args.scenario, ([f'agents={sc.n_agents}'] if not fixed else [])
+                               + [f'max_delay_ticks={delay}'])
+        warm_cache(sc)
+    except ScenarioError as exc:
+        print(f'spawn: error: {exc}', file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
+        return 2
     extra = []
     if args.real_time_factor is not None:
         if args.mode != 'realtime':
@@ -290,6 +315,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         extra += ['-p', f'real_time_factor:={args.real_time_factor}']
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
+    if delay is not None:
+        extra += ['-p', f'max_delay_ticks:={delay}']
     if not fixed:
         extra += ['-p', f'agents:={sc.n_agents}']
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5

@@ -25,3 +25,11 @@ def small_scenario_dict(**sections):
 @pytest.fixture
 def small_scenario():
     return scenario_from_dict(small_scenario_dict())
+
+
+@pytest.fixture(autouse=True, scope='session')
+def design_cache_dir(tmp_path_factory):
+    """Keep the gain design cache of the whole session out of the user's ~/.cache."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('MAS_SYNC_CACHE_DIR', str(tmp_path_factory.mktemp('design_cache')))
+        yield

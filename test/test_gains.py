@@ -116,7 +116,7 @@ def test_observer_design_rejects_unobservable_pairs():
 def test_decay_rate_limit_is_the_slowest_mode_at_the_best_gain(name):
     from mas_sync_ros.core.gains import decay_rate_limit
     from mas_sync_ros.core.scenario import load_scenario
-    from mas_sync_ros.core.simulate import scenario_design
+    from mas_sync_ros.core.design import scenario_design
     sc = load_scenario(name)
     d = scenario_design(sc)
     lim = decay_rate_limit(sc.plant, d)

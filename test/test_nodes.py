@@ -100,7 +100,7 @@ def test_one_tick_in_process_matches_the_core(context):
             if got and node.core.tick == 1:
                 break
         assert got, 'no sample published'
-        frame, sample, _ = ri.msg_to_sample(got[0], 4)
+        frame, sample, _, _ = ri.msg_to_sample(got[0], 4)
         assert frame == 'agent_1' and sample.tick == 0 and sample.hops == 0
         np.testing.assert_allclose(sample.x, sc.initial.follower_states(3, 1)[0])
         assert node.core.tick == 1  # it used agent 2's tick-0 sample and integrated

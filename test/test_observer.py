@@ -3,9 +3,10 @@
 from conftest import small_scenario_dict
 from mas_sync_ros.core.agent import AgentCore, AgentSpec, LeaderCore
 from mas_sync_ros.core.control import omega
+from mas_sync_ros.core.design import scenario_design
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
-from mas_sync_ros.core.simulate import scenario_design, simulate
+from mas_sync_ros.core.simulate import simulate
 import numpy as np
 import pytest
 

@@ -20,6 +20,19 @@ is the estimate of the external system's state, the leader's samples are its out
 Samples are *time-aligned*: the coupling term of neighbour ``j`` is ``x_j(t_m) - x_i(t_m)``
 for the tick ``m`` of ``j``'s newest usable sample, using the agent's own history; in a
 lockstep run ``m`` is the current tick, exactly as in the simulator.
+
+Late data is safe by construction.  A sample is *usable* at tick ``k`` only if it is at most
+``max_delay_ticks`` (``D``, :class:`~mas_sync_ros.core.scenario.SimulationConfig`) ticks old;
+an older one counts as absent, exactly like a broken link (under the mapping the agent then
+has no coupling from it, and an agent with no usable input at all is unreachable).  The gain
+cap is computed for an input delay of ``D`` periods
+(:func:`~mas_sync_ros.core.gains.zoh_critical_gain`), so no mix of usable samples takes the
+sampled loop past the limit the cap was made for.  An agent that fell more than
+``max(1, D)`` ticks behind the shared clock does not replay the ticks it missed with stale
+data: :meth:`AgentCore.skip_to` moves its plant to the clock's tick with no input (an absent
+controller's actuator command has expired), counted in :attr:`AgentCore.skipped_ticks`.
+Every tick at which a live input was not current (used late, or absent) is counted in
+:attr:`AgentCore.late_ticks`, so a run reports how late it was.
 """
 
 from __future__ import annotations
@@ -31,13 +44,13 @@ from typing import Dict, Optional, Tuple, Union
 import numpy as np
 
 from .control import advance_gamma, control_input, coupling_error, coupling_gain
+from .design import sampled_design
 from .gains import GainDesign, ObserverDesign
 from .integrate import rk4_hold
 from .plants import Plant
 from .reachability import announce, NO_STAMP, ReachabilityConfig, TIME_TOLERANCE_S
 from .reachability import UNREACHABLE_HOPS
 from .scenario import Scenario
-from .simulate import resolve_gain_cap, scenario_design
 
 #: Ticks of own and neighbour samples kept for time alignment.
 HISTORY_TICKS = 50
@@ -74,6 +87,8 @@ class AgentSpec:
     in_arcs: Tuple[int, ...]
     in_src: Tuple[int, ...]
     history_ticks: int = HISTORY_TICKS
+    #: Oldest usable sample, in ticks behind the current one (see the module docstring).
+    max_delay_ticks: int = 0
 
     @property
     def is_observer(self) -> bool:
@@ -100,8 +115,8 @@ class AgentSpec:
         if not 1 <= agent_id <= n:
             raise ValueError(f'agent_id {agent_id} is outside 1..{n}')
         sim, ctl, topo = scenario.simulation, scenario.control, scenario.topology
-        design = scenario_design(scenario)
-        cap, _ = resolve_gain_cap(scenario, design, 'sampled')
+        # From the design cache when it holds this design (no scipy import), else computed.
+        design, cap, _ = sampled_design(scenario)
         arcs = topo.in_arcs(agent_id)
         return AgentSpec(
             agent_id=agent_id, plant=scenario.plant, design=design, gain_law=ctl.gain,
@@ -110,7 +125,8 @@ class AgentSpec:
             control_period=sim.control_period, substeps=sim.substeps,
             max_age=ReachabilityConfig.for_hops(scenario.max_hops(), sim.control_period).max_age,
             in_arcs=tuple(int(a) for a in arcs),
-            in_src=tuple(int(topo.src[a]) for a in arcs))
+            in_src=tuple(int(topo.src[a]) for a in arcs),
+            max_delay_ticks=int(sim.max_delay_ticks))
 
 
 @dataclass(frozen=True)
@@ -124,6 +140,8 @@ class TickResult:
     neighbours_used: int
     neighbours_missing: int
     pinned: bool
+    #: Whether a live input (neighbour or leader) was not current: used late, or absent.
+    late: bool = False
 
 
 class AgentCore:
@@ -152,6 +170,13 @@ class AgentCore:
         self.hops = UNREACHABLE_HOPS
         self.rejected: Counter = Counter()
         self.diverged = False
+        #: Ticks integrated by :meth:`control`, and of them those with a late or absent input.
+        self.controlled_ticks = 0
+        self.late_ticks = 0
+        #: Ticks passed over by :meth:`skip_to` (the agent was too far behind the clock).
+        self.skipped_ticks = 0
+        #: Largest age of a sample the coupling used, [ticks].
+        self.max_used_age = 0
         self._history: 'OrderedDict[int, np.ndarray]' = OrderedDict({0: self.x.copy()})
         self._samples: Dict[int, 'OrderedDict[int, Sample]'] = {
             src: OrderedDict() for src in set(spec.in_src) if src != 0}
@@ -253,8 +278,15 @@ class AgentCore:
     # --- the tick -----------------------------------------------------------------------
 
     def _newest(self, held: 'OrderedDict', upto: int):
-        """Newest entry with tick <= upto that the own history can be aligned with."""
+        """
+        Newest usable entry: tick in ``upto - D .. upto``, alignable with the own history.
+
+        ``D`` is ``spec.max_delay_ticks``; anything older is absent (see the module docstring).
+        """
+        oldest = upto - self.spec.max_delay_ticks
         for tick in reversed(held):
+            if tick < oldest:
+                break
             if tick <= upto and tick in self._history:
                 return tick, held[tick]
         return None, None
@@ -320,20 +352,24 @@ class AgentCore:
         x_k = self._history[k]
         y_k = design.output(x_k)
         src_rows, weights, used, missing = [], [], 0, 0
-        pinned, y_ref = False, np.zeros_like(y_k)
+        pinned, y_ref, late, oldest = False, np.zeros_like(y_k), False, k
         for up, src in zip(live_in, spec.in_src):
             if not up:
                 continue
             if src == 0:
                 tick, y0 = self._newest(self._leader, k)
+                late = late or tick != k
                 if tick is not None:
                     pinned = True
+                    oldest = min(oldest, tick)
                     y_ref = y0 if tick == k else y0 - design.output(self._history[tick]) + y_k
                 continue
             tick, s = self._newest(self._samples[src], k)
+            late = late or tick != k
             if s is None:
                 missing += 1
                 continue
+            oldest = min(oldest, tick)
             w = 1.0 if spec.protocol == 'plain' else float(ell and np.isfinite(s.stamp))
             row = s.x if tick == k else s.x - self._history[tick] + x_k
             src_rows.append(design.output(row))
@@ -361,12 +397,50 @@ class AgentCore:
                                                  spec.control_period, cap)[0])
         else:
             self.diverged = True  # keep the last finite state; the node reports it
-        self.tick = k + 1
-        self._history[self.tick] = self.x.copy()
-        while len(self._history) > spec.history_ticks:
-            self._history.popitem(last=False)
+        self.controlled_ticks += 1
+        self.late_ticks += int(late)
+        self.max_used_age = max(self.max_used_age, k - oldest)
+        self._advance_to(k + 1)
         return TickResult(tick=k, u=u[0], gain=float(total[0]), reachable=bool(ell),
-                          neighbours_used=used, neighbours_missing=missing, pinned=pinned)
+                          neighbours_used=used, neighbours_missing=missing, pinned=pinned,
+                          late=late)
+
+    def _advance_to(self, tick: int) -> None:
+        self.tick = tick
+        self._history[tick] = self.x.copy()
+        while len(self._history) > self.spec.history_ticks:
+            self._history.popitem(last=False)
+
+    def skip_to(self, tick: int) -> int:
+        """
+        Move the plant to ``tick`` with no input; return the number of ticks skipped.
+
+        For an agent that fell behind the shared clock (descheduled, stopped, overloaded):
+        replaying the missed ticks would couple through samples older than the gain cap
+        allows, so the missed interval is integrated open loop (the plant does not wait for
+        its controller, and an expired command is no command), period by period with the
+        arithmetic of :meth:`control`.  The announcement is void until the next
+        :meth:`announce`, and the gain does not adapt while skipped.
+        """
+        tick = int(tick)
+        if tick <= self.tick:
+            return 0
+        spec = self.spec
+        skipped = tick - self.tick
+        x = self.x[None, :]
+        with np.errstate(over='ignore', invalid='ignore'):
+            for _ in range(skipped):
+                x_next = rk4_hold(spec.plant.rhs, x, spec.control_period, spec.substeps)
+                if not np.all(np.isfinite(x_next)):
+                    self.diverged = True
+                    break
+                x = x_next
+        self.x = x[0].copy()
+        self.stamp, self.hops = NO_STAMP, UNREACHABLE_HOPS
+        self.skipped_ticks += skipped
+        self._history = OrderedDict()
+        self._advance_to(tick)
+        return skipped
 
 
 class LeaderCore:

@@ -12,8 +12,6 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-import scipy.linalg as sla
-from scipy.optimize import minimize_scalar
 
 from .graph import laplacian_matrices, mapped_weights, theta_for, Topology, union_depth
 from .plants import Plant
@@ -107,6 +105,7 @@ def design_gains(plant: Plant, k_star: float = DEFAULT_K_STAR,
     """
     if not k_star > 0:
         raise ValueError(f'k_star must be positive, got {k_star}')
+    import scipy.linalg as sla  # lazy: a follower with a cached design never needs scipy
     A, B = plant.A, plant.B
     q = np.eye(plant.n) if q_weight is None else np.asarray(q_weight, dtype=float)
     r = np.eye(plant.m) if r_weight is None else np.asarray(r_weight, dtype=float)
@@ -125,6 +124,7 @@ def design_gains(plant: Plant, k_star: float = DEFAULT_K_STAR,
 
 def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float):
     """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)``."""
+    import scipy.linalg as sla  # lazy, as in design_gains
     n, m = B.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = A
@@ -133,7 +133,34 @@ def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float):
     return ex[:n, :n], ex[:n, n:]
 
 
-def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -> float:
+def delayed_loop_matrix(ad: np.ndarray, bk: np.ndarray, gain: float,
+                        delay_ticks: int) -> np.ndarray:
+    """
+    Transition matrix of ``x_{k+1} = Ad x_k - g Bk x_{k-d}`` on ``(x_k, ..., x_{k-d})``.
+
+    Parameters
+    ----------
+    ad, bk : ndarray, shape (n, n)
+        Zero-order-hold state transition and input-to-state map over one period.
+    gain : float
+        Scalar loop gain ``g``.
+    delay_ticks : int
+        Input delay ``d`` in periods (0: ``Ad - g Bk``).
+
+    """
+    if delay_ticks == 0:
+        return ad - gain * bk
+    n = ad.shape[0]
+    size = n * (delay_ticks + 1)
+    m = np.zeros((size, size))
+    m[:n, :n] = ad
+    m[:n, size - n:] -= gain * bk
+    m[n:, :size - n] = np.eye(size - n)
+    return m
+
+
+def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float,
+                      delay_ticks: int = 0) -> float:
     """
     Largest scalar gain ``g`` for which ``x+ = (Ad - g Bd calK) x`` is stable.
 
@@ -142,18 +169,34 @@ def zoh_critical_gain(plant: Plant, design: GainDesign, control_period: float) -
     diverges although the continuous one would converge.  Returns ``inf`` if no upper limit
     is found in the search range.
 
+    With ``delay_ticks = D > 0`` the coupling may be computed from samples up to ``D``
+    periods old (time-aligned differences ``x_j(t_m) - x_i(t_m)``, as a follower forms them
+    from late samples): the result is the smallest critical gain of the loops
+    ``x_{k+1} = Ad x_k - g Bd calK x_{k-d}`` over ``d = 0..D``, so a gain below it keeps
+    every single-delay loop stable.
+
     Raises
     ------
     ValueError
         If no gain in the search range stabilizes the sampled loop.
 
     """
+    if delay_ticks < 0:
+        raise ValueError(f'delay_ticks must be >= 0, got {delay_ticks}')
+    return min(_critical_gain(plant, design, control_period, d)
+               for d in range(int(delay_ticks) + 1))
+
+
+def _critical_gain(plant: Plant, design: GainDesign, control_period: float,
+                   delay_ticks: int) -> float:
+    """Critical gain of the loop with one fixed input delay (see :func:`zoh_critical_gain`)."""
     n = plant.n
     ad, integral = zoh_matrices(plant.A, np.eye(n), control_period)
     bk = integral @ design.state_injection(plant.B)
 
     def radius(g: float) -> float:
-        return float(np.max(np.abs(np.linalg.eigvals(ad - g * bk))))
+        return float(np.max(np.abs(np.linalg.eigvals(
+            delayed_loop_matrix(ad, bk, g, delay_ticks)))))
 
     grid = np.geomspace(*ZOH_GAIN_SEARCH, ZOH_GAIN_GRID_POINTS)
     stable = np.array([radius(g) < 1.0 for g in grid])
@@ -350,6 +393,7 @@ def design_observer_gains(plant: Plant, C: np.ndarray, k_star: float = DEFAULT_K
         If ``(C, A)`` is not observable, ``C`` has the wrong width, or ``k_star <= 0``.
 
     """
+    import scipy.linalg as sla  # lazy, as in design_gains
     A = plant.A
     C = np.atleast_2d(np.asarray(C, dtype=float))
     n = plant.n
@@ -410,6 +454,7 @@ def decay_rate_limit(plant: Plant, design) -> DecayLimit:
     The slowest mode of ``A - g M`` stops improving as ``g`` grows (it tends to the loop's
     transmission zeros), so a larger coupling gain does not buy an arbitrary rate.
     """
+    from scipy.optimize import minimize_scalar  # lazy, as scipy.linalg in design_gains
     inj = design.state_injection(plant.B)
 
     def slowest(log_g: float) -> float:

@@ -30,6 +30,9 @@ DEFAULT_CONTROL_PERIOD_S = 0.01
 DEFAULT_SUBSTEPS = 2
 #: Default period of the recorded trace, [s].
 DEFAULT_RECORD_PERIOD_S = 0.05
+#: Largest ``simulation.max_delay_ticks`` accepted: beyond a few ticks the delay-aware gain
+#: cap is so low that coupling is pointless.
+MAX_DELAY_TICKS_LIMIT = 20
 #: Default spread of the followers' initial states around the leader's.
 DEFAULT_INITIAL_SPREAD = 1.0
 
@@ -38,6 +41,7 @@ OVERRIDE_ALIASES = {
     'mode': 'simulation.mode', 'horizon': 'simulation.horizon',
     'control_period': 'simulation.control_period', 'substeps': 'simulation.substeps',
     'record_period': 'simulation.record_period',
+    'max_delay_ticks': 'simulation.max_delay_ticks',
     'protocol': 'control.protocol', 'gain': 'control.gain', 'kappa': 'control.kappa',
     'gamma0': 'control.gamma0', 'k_star': 'control.k_star', 'gain_cap': 'control.gain_cap',
     'max_hops': 'control.max_hops',
@@ -52,7 +56,7 @@ GENERATE_KEYS = {'kind', 'cluster_size'}
 GENERATORS = ('clustered',)
 CONTROL_KEYS = {'protocol', 'gain', 'kappa', 'gamma0', 'k_star', 'gain_cap', 'max_hops'}
 SIMULATION_KEYS = {'mode', 'horizon', 'control_period', 'substeps', 'record_period',
-                   'rtol', 'atol'}
+                   'rtol', 'atol', 'max_delay_ticks'}
 INITIAL_KEYS = {'leader', 'spread', 'followers'}
 LINK_KEYS = {
     'exponential': {'model', 'failure_rate', 'repair_rate', 'initially_broken',
@@ -83,7 +87,14 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Simulation settings (times in seconds)."""
+    """
+    Simulation settings (times in seconds).
+
+    ``max_delay_ticks``: the oldest neighbour or leader sample, in control periods behind the
+    current tick, that a follower may use (older ones count as absent); the zero-order-hold
+    gain cap is computed for an input delay of this many periods.  0 (only current samples)
+    is what a lockstep run sees; a realtime run, where samples arrive late, needs 1 or more.
+    """
 
     mode: str = 'sampled'
     horizon: float = 30.0
@@ -92,6 +103,7 @@ class SimulationConfig:
     record_period: float = DEFAULT_RECORD_PERIOD_S
     rtol: float = 1e-8
     atol: float = 1e-10
+    max_delay_ticks: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,7 +369,12 @@ def _simulation(section: Mapping[str, Any]) -> SimulationConfig:
         record_period=_number(section, 'record_period', 'simulation',
                               default=DEFAULT_RECORD_PERIOD_S, positive=True),
         rtol=_number(section, 'rtol', 'simulation', default=1e-8, positive=True),
-        atol=_number(section, 'atol', 'simulation', default=1e-10, positive=True))
+        atol=_number(section, 'atol', 'simulation', default=1e-10, positive=True),
+        max_delay_ticks=_number(section, 'max_delay_ticks', 'simulation', default=0,
+                                integer=True, nonnegative=True))
+    if sim.max_delay_ticks > MAX_DELAY_TICKS_LIMIT:
+        raise ScenarioError(f'simulation.max_delay_ticks: must be <= {MAX_DELAY_TICKS_LIMIT}, '
+                            f'got {sim.max_delay_ticks}')
     ratio = sim.record_period / sim.control_period
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ScenarioError('simulation.record_period: must be a whole multiple of '

@@ -48,11 +48,10 @@ import time
 from typing import Callable, Dict, List, Optional
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .control import advance_gamma, coupling_error, coupling_gain
-from .gains import design_gains, design_observer_gains, GainDesign, zoh_critical_gain
-from .gains import zoh_gain_cap
+from .design import resolve_gain_cap, scenario_design
+from .gains import GainDesign
 from .graph import mapped_weights, reachable
 from .integrate import rk4_hold
 from .links import LinkSchedule
@@ -124,29 +123,6 @@ class _Recorder:
         return {'t': np.array(self.t), 'x0': np.array(self.x0), 'e': np.array(self.e),
                 'gain': np.array(self.gain), 'believed': np.array(self.believed),
                 'true': np.array(self.true)}
-
-
-def scenario_design(scenario: Scenario):
-    """Return the gains: the control law's, or the observer's when ``observer.C`` is set."""
-    if scenario.observer_c is not None:
-        return design_observer_gains(scenario.plant, scenario.observer_c,
-                                     k_star=scenario.control.k_star)
-    return design_gains(scenario.plant, k_star=scenario.control.k_star)
-
-
-def resolve_gain_cap(scenario: Scenario, design: GainDesign, mode: str):
-    """Return the cap on the total coupling gain and the ZOH critical gain it derives from."""
-    cap_cfg = scenario.control.gain_cap
-    g_crit = None
-    if mode == 'sampled':
-        g_crit = zoh_critical_gain(scenario.plant, design, scenario.simulation.control_period)
-    if cap_cfg == 'none' or (cap_cfg == 'auto' and mode == 'continuous'):
-        return None, g_crit
-    if cap_cfg == 'auto':
-        if not np.isfinite(g_crit):
-            return None, g_crit
-        return zoh_gain_cap(scenario.topology, g_crit), g_crit
-    return np.full(scenario.n_agents, float(cap_cfg)), g_crit
 
 
 def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule] = None,
@@ -299,6 +275,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
 def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
                          design: GainDesign, cap: Optional[np.ndarray],
                          progress: Optional[ProgressCallback]) -> SimulationResult:
+    from scipy.integrate import solve_ivp  # lazy: only the continuous mode needs scipy here
     sim, ctl, topo, plant = scenario.simulation, scenario.control, scenario.topology, \
         scenario.plant
     n_agents, n = topo.n_agents, plant.n

@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from .common import declare_scenario_parameters, describe, run_node
+from .common import declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
                               agent_state_topic, CLOCK_QOS, LEADER_FRAME, msg_to_sample,
@@ -70,6 +70,7 @@ class ClockNode(Node):
         self.last_seen: Dict[int, int] = {}
         self.last_heard_wall: Dict[int, float] = {}
         self.skipped: Dict[int, bool] = {}
+        self.future_samples = 0
         n = scenario.plant.n
         self.n_state = n
         # Expected subscribers of each participant's state topic: its out-neighbours, the
@@ -144,16 +145,28 @@ class ClockNode(Node):
     def on_sample(self, src: int, msg: JointState) -> None:
         """Note which tick each participant has published; advance if all are in."""
         try:
-            frame, sample, _ = msg_to_sample(msg, self.n_state)
+            frame, sample, _, _ = msg_to_sample(msg, self.n_state)
         except ValueError:
             return
         if (src == 0 and frame != LEADER_FRAME) or (src > 0 and agent_id_of(frame) != src):
             return
         if not np.all(np.isfinite(sample.x)):
             return  # a malformed sample does not count as the agent's
+        if sample.tick > self.tick + 1 + MAX_LEAD_TICKS:
+            # No participant can be further ahead than the leader's lead: a tick from the
+            # future would make the clock stop waiting for this participant for good.
+            self.future_samples += 1
+            self.get_logger().warning(
+                f'participant {src}: ignored a sample of tick {sample.tick} at clock tick '
+                f'{self.tick} ({self.future_samples} so far)',
+                throttle_duration_sec=WAITING_LOG_PERIOD_S)
+            return
         self.last_seen[src] = max(self.last_seen.get(src, -1), sample.tick)
         self.last_heard_wall[src] = self._wall()
-        if self.skipped.pop(src, False):
+        # A skipped participant is back once it is current, not when an old sample of the
+        # ticks it missed turns up (a process resumed after a stop publishes those first).
+        if self.skipped.get(src) and sample.tick >= self.tick:
+            del self.skipped[src]
             self.get_logger().info(f'participant {src} is back at tick {sample.tick}')
         if self.mode == 'lockstep':
             self._try_advance()

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from ..core.errors import ScenarioError
 from ..core.reachability import TIME_TOLERANCE_S
-from ..core.scenario import load_scenario, Scenario
+from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..ros.interfaces import READY_QOS, TOPIC_READY
 
 #: Largest agent id a parameter accepts.
@@ -62,7 +62,13 @@ def declare_scenario_parameters(node: Node) -> Scenario:
     node.declare_parameter('agents', 0, describe(
         'number of agents of a generated-graph scenario; 0 keeps the scenario value',
         int_range=(0, MAX_AGENT_ID)))
+    node.declare_parameter('max_delay_ticks', -1, describe(
+        'oldest usable sample in control periods behind the current tick; the gain cap is '
+        'computed for this input delay (simulation.max_delay_ticks); -1 keeps the scenario '
+        'value', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
     sets: List[str] = []
+    if node.get_parameter('max_delay_ticks').value >= 0:
+        sets.append(f"max_delay_ticks={node.get_parameter('max_delay_ticks').value}")
     if node.get_parameter('agents').value > 0:
         sets.append(f"agents={node.get_parameter('agents').value}")
     for key in ('control_period', 'horizon'):

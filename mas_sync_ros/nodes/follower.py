@@ -67,6 +67,7 @@ class Follower(Node):
         self.core = AgentCore(self.spec, x_init)
         self.scenario = scenario
         self.labels = scenario.plant.state_labels
+        self.frame = f'agent_{agent_id}'
         self.arcs = scenario.topology.arcs
         self.in_arcs = list(self.spec.in_arcs)
         self.h = scenario.simulation.control_period
@@ -142,7 +143,7 @@ class Follower(Node):
     def on_neighbour(self, src: int, msg: JointState) -> None:
         """Validate and store a neighbour's sample."""
         try:
-            frame, sample, _ = msg_to_sample(msg, self.spec.plant.n)
+            frame, sample, _, _ = msg_to_sample(msg, self.spec.plant.n)
         except ValueError as exc:
             self.core.rejected[str(exc)] += 1
             self._count_reject(str(exc), src)
@@ -163,7 +164,7 @@ class Follower(Node):
     def on_leader(self, msg: JointState) -> None:
         """Validate and store a leader sample (its state, or its output for an observer)."""
         try:
-            frame, sample, _ = msg_to_sample(msg, self.spec.leader_dim)
+            frame, sample, _, _ = msg_to_sample(msg, self.spec.leader_dim)
         except ValueError as exc:
             self.core.rejected[str(exc)] += 1
             self._count_reject(str(exc), 'leader')
@@ -203,9 +204,28 @@ class Follower(Node):
         elif not waiting and not self.deadline_timer.is_canceled():
             self.deadline_timer.cancel()
 
+    def _catch_up(self) -> None:
+        """Skip to the clock's tick when this agent is too far behind it to be of use."""
+        core = self.core
+        target = min(self.clock_tick, self.last_tick)
+        # One tick behind is routine (the clock may tick while this agent waits for its
+        # inputs); more than max(1, D) means the samples it would publish, and the ones it
+        # would use, are older than the gain cap allows.
+        if target - core.tick <= max(1, self.spec.max_delay_ticks):
+            return
+        start = core.tick
+        skipped = core.skip_to(target)
+        self.announced = False
+        self.waiting_since = None
+        self.get_logger().warning(
+            f'{skipped} ticks behind the clock at tick {start}: skipped to tick {target} '
+            f'with no input ({core.skipped_ticks} ticks skipped so far)',
+            throttle_duration_sec=REJECT_LOG_PERIOD_S)
+
     def _steps(self) -> bool:
         """Advance as far as the inputs allow; return whether inputs are still awaited."""
         core = self.core
+        self._catch_up()
         while core.tick <= min(self.clock_tick, self.last_tick):
             k = core.tick
             if self.links.state_at(k * self.h) is None and not self._timed_out():
@@ -216,8 +236,9 @@ class Follower(Node):
                 if 0 in srcs and not core.has_leader_sample(k) and not self._timed_out():
                     return True
                 sample = core.announce(live)
-                self.pub.publish(sample_to_msg(f'agent_{self.spec.agent_id}', sample, k * self.h,
-                                               self.labels, self.last_gain))
+                self.pub.publish(sample_to_msg(self.frame, sample, k * self.h, self.labels,
+                                               self.last_gain,
+                                               core.late_ticks + core.skipped_ticks))
                 self.announced = True
                 self.waiting_since = None
             missing = [s for s in srcs if s != 0 and not core.has_sample(s, k)]
@@ -251,6 +272,10 @@ class Follower(Node):
         stats: Dict[str, object] = {'agent_id': self.spec.agent_id, 'tick': self.core.tick,
                                     'rejected': dict(self.core.rejected),
                                     'diverged': self.core.diverged,
+                                    'controlled_ticks': self.core.controlled_ticks,
+                                    'late_ticks': self.core.late_ticks,
+                                    'skipped_ticks': self.core.skipped_ticks,
+                                    'max_used_age_ticks': self.core.max_used_age,
                                     'written_at_s': self.get_clock().now().nanoseconds * 1e-9}
         (path / f'agent_{self.spec.agent_id:02d}.json').write_text(json.dumps(stats))
 

@@ -87,6 +87,9 @@ class Monitor(Node):
         self.rec_believed: List[np.ndarray] = []
         self.rec_gain: List[np.ndarray] = []
         self.missing = np.zeros(self.n_agents, dtype=np.int64)
+        # Per agent: newest tick heard, and the agent's count of late ticks before it.
+        self.agent_tick = np.zeros(self.n_agents, dtype=np.int64)
+        self.agent_late = np.zeros(self.n_agents, dtype=np.int64)
         self.rejected = 0
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.wall0 = self._wall()
@@ -138,7 +141,7 @@ class Monitor(Node):
         """Store a leader sample and write what is complete."""
         self._record(TOPIC_LEADER_STATE, msg)
         try:
-            frame, sample, _ = msg_to_sample(msg, self.n)
+            frame, sample, _, _ = msg_to_sample(msg, self.n)
         except ValueError:
             self.rejected += 1
             return
@@ -153,13 +156,18 @@ class Monitor(Node):
         """Store an agent's sample (recorded ticks only) and write what is complete."""
         self._record(agent_state_topic(agent_id), msg)
         try:
-            frame, sample, gain = msg_to_sample(msg, self.n)
+            frame, sample, gain, late = msg_to_sample(msg, self.n)
         except ValueError:
             self.rejected += 1
             return
         if agent_id_of(frame) != agent_id or not np.all(np.isfinite(sample.x)):
             self.rejected += 1
             return
+        i = agent_id - 1
+        if sample.tick > self.agent_tick[i]:
+            # The sender's own count through tick - 1 (see FIELD_LATE).
+            self.agent_tick[i] = sample.tick
+            self.agent_late[i] = min(late, sample.tick)
         if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
             self.agents.setdefault(sample.tick, {})[agent_id] = (
                 sample.x, gain, bool(np.isfinite(sample.stamp)))
@@ -239,6 +247,7 @@ class Monitor(Node):
             'observer': self.observer, 'error_quantity': error_quantity(self.observer),
             'state_labels': list(sc.plant.state_labels),
             'horizon_s': float(sc.simulation.horizon), 'simulated_s': float(t[-1]),
+            'max_delay_ticks': int(sc.simulation.max_delay_ticks),
             'n_agents': self.n_agents, 'control_period_s': self.h,
             'final_max_error': float(max_err[-1]),
             'final_max_relative_error': float(max_err[-1] / self.rec_ref[-1])
@@ -253,9 +262,23 @@ class Monitor(Node):
             'missing_records': [int(v) for v in self.missing],
             'rejected_messages': int(self.rejected),
             'records': len(t),
+            'lateness': self.lateness(),
             # False until the bag is finalized at exit: after a kill, `mas-sync bag-recover`.
             'bag_complete': self.bag_closed if self.bag is not None else None,
         }
+
+    def lateness(self) -> dict:
+        """
+        How late the run was: agent-ticks at which a live input was late or absent.
+
+        From the counts the agents publish with their samples (skipped ticks included), so
+        it needs no file from another host.  Over the ticks each agent got through.
+        """
+        ticks = int(self.agent_tick.sum())
+        late = int(self.agent_late.sum())
+        return {'agent_ticks': ticks, 'late_or_missing': late,
+                'fraction': late / ticks if ticks else None,
+                'late_ticks': [int(v) for v in self.agent_late]}
 
     def write_summary(self) -> None:
         """Rewrite summary.json atomically (write then rename)."""
@@ -277,7 +300,8 @@ class Monitor(Node):
             f't = {t:7.2f} s  rtf {t / wall:5.2f}  max {self.error_word} error '
             f'{np.nanmax(self.rec_err[-1]):.3g}'
             f'  unreachable {int(self.n_agents - self.rec_true[-1].sum())}'
-            f'  missing {int(self.missing.sum())}')
+            f'  missing {int(self.missing.sum())}'
+            f'  late {100 * self.agent_late.sum() / max(1, self.agent_tick.sum()):.2f} %')
         self.write_summary()
         if self.bag is not None:
             self.bag.flush()  # so that a kill loses at most this period's messages

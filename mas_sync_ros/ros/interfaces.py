@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from array import array
 from typing import Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
@@ -57,7 +58,17 @@ FIELD_STAMP = 'announce.stamp'
 FIELD_HOPS = 'announce.hops'
 FIELD_GAIN = 'gain'
 FIELD_TICK = 'tick'
-EXTRA_FIELDS = (FIELD_STAMP, FIELD_HOPS, FIELD_GAIN, FIELD_TICK)
+#: The sender's count of ticks so far at which one of its live inputs was late or absent
+#: (skipped ticks included): the monitor sums them into the run's lateness figures.
+FIELD_LATE = 'late_ticks'
+EXTRA_FIELDS = (FIELD_STAMP, FIELD_HOPS, FIELD_GAIN, FIELD_TICK, FIELD_LATE)
+_N_EXTRA = len(EXTRA_FIELDS)
+#: Largest tick, hop count and late count a message may carry: integers carried as floats
+#: stay exact below 2**53, and anything larger would overflow the core's int64 arithmetic.
+MAX_MESSAGE_INT = 2 ** 53
+#: Largest magnitude of a state value accepted, the simulator's divergence limit: a finite
+#: 1e308 would overflow the first arithmetic done with it.
+MAX_STATE_MAGNITUDE = 1e100
 LEADER_FRAME = 'leader'
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
@@ -105,40 +116,56 @@ def from_time(stamp: Time) -> float:
 
 
 def sample_to_msg(frame: str, sample: Sample, t: float, labels: Sequence[str],
-                  gain: float = float('nan')) -> JointState:
-    """Convert a sample to a JointState: state labels then the announcement, gain and tick."""
+                  gain: float = float('nan'), late_ticks: int = 0) -> JointState:
+    """Convert a sample to a JointState: state labels, announcement, gain, tick, late count."""
     msg = JointState()
     msg.header.stamp = to_time(t)
     msg.header.frame_id = frame
     msg.name = list(labels) + list(EXTRA_FIELDS)
-    msg.position = [float(v) for v in sample.x] + [float(sample.stamp), float(sample.hops),
-                                                   float(gain), float(sample.tick)]
+    values = array('d', sample.x.tolist())
+    values.extend((float(sample.stamp), float(sample.hops), float(gain), float(sample.tick),
+                   float(late_ticks)))
+    msg.position = values
     return msg
 
 
-def msg_to_sample(msg: JointState, n_state: int) -> Tuple[str, Sample, float]:
+def _whole(value: float, lo: int) -> bool:
+    """Whether ``value`` is an integer in ``lo .. MAX_MESSAGE_INT``."""
+    return lo <= value <= MAX_MESSAGE_INT and value == int(value)
+
+
+def msg_to_sample(msg: JointState, n_state: int) -> Tuple[str, Sample, float, int]:
     """
-    Parse a sample message; return ``(frame, sample, gain)``.
+    Parse a sample message; return ``(frame, sample, gain, late_ticks)``.
+
+    Every field is range-checked here, before anything reaches the core: the tick, the hop
+    count and the late count are integers (tick >= 0, hops >= -1, late >= 0) below
+    :data:`MAX_MESSAGE_INT`, the state values are finite with magnitude at most
+    :data:`MAX_STATE_MAGNITUDE`.  (The core checks the announcement stamp against the tick.)
 
     Raises
     ------
     ValueError
-        With a short reason (``wrong_length``, ``malformed``) if the message does not hold
-        ``n_state`` values and the extra fields.
+        With a short reason: ``wrong_length`` if the message does not hold ``n_state``
+        values and the extra fields, ``malformed`` if the names or an integer field are
+        wrong, ``non_finite`` or ``out_of_range`` for the state values.
 
     """
-    values = np.asarray(msg.position, dtype=float)
-    if len(values) != n_state + len(EXTRA_FIELDS) or len(msg.name) != len(values):
+    position = msg.position
+    if len(position) != n_state + _N_EXTRA or len(msg.name) != len(position):
         raise ValueError('wrong_length')
     if list(msg.name[n_state:]) != list(EXTRA_FIELDS):
         raise ValueError('malformed')
-    tick = values[n_state + 3]
-    hops = values[n_state + 1]
-    if not np.isfinite(tick) or tick != int(tick) or not np.isfinite(hops):
+    stamp, hops, gain, tick, late = position[n_state:]
+    if not (_whole(tick, 0) and _whole(hops, -1) and _whole(late, 0)):
         raise ValueError('malformed')
-    sample = Sample(tick=int(tick), x=values[:n_state], stamp=float(values[n_state]),
-                    hops=int(hops))
-    return msg.header.frame_id, sample, float(values[n_state + 2])
+    x = np.array(position[:n_state], dtype=float)
+    if not np.all(np.isfinite(x)):
+        raise ValueError('non_finite')
+    if n_state and np.abs(x).max() > MAX_STATE_MAGNITUDE:
+        raise ValueError('out_of_range')
+    sample = Sample(tick=int(tick), x=x, stamp=float(stamp), hops=int(hops))
+    return msg.header.frame_id, sample, float(gain), int(late)
 
 
 def agent_id_of(frame: str) -> Optional[int]:
