@@ -22,13 +22,14 @@ from pathlib import Path
 import sys
 import time
 
+from mas_sync_ros.core.design import scenario_design
 from mas_sync_ros.core.gains import decay_rate_limit, design_gains, theorem_quantities
 from mas_sync_ros.core.gains import zoh_gain_cap
 from mas_sync_ros.core.integrate import rk4_hold
 from mas_sync_ros.core.metrics import REPORT_TIMES_S, summarize
 from mas_sync_ros.core.plants import motor
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.core.simulate import scenario_design, simulate
+from mas_sync_ros.core.simulate import simulate
 import numpy as np
 
 SCENARIOS = ('paper_manipulators_30', 'paper_motors_4', 'counterexample_3')

@@ -54,7 +54,9 @@ class Topology:
             if src == dst:
                 raise ScenarioError(f'arcs[{k}]: self-loop ({src}, {dst})')
         keys = arcs[:, 0] * (n + 1) + arcs[:, 1]
-        if len(np.unique(keys)) != len(keys):
+        # Python sets, not np.unique, here and below: in numpy 2 np.unique imports numpy.ma
+        # (1.7 MB resident in every follower process).
+        if len(set(keys.tolist())) != len(keys):
             raise ScenarioError('arcs: an arc is listed twice')
         arcs.setflags(write=False)
         object.__setattr__(self, 'n_agents', n)
@@ -83,7 +85,7 @@ class Topology:
     @property
     def pins(self) -> np.ndarray:
         """Agents with a leader arc in the healthy graph (sorted)."""
-        return np.unique(self.dst[self.is_leader_arc])
+        return np.array(sorted(set(self.dst[self.is_leader_arc].tolist())), dtype=np.int64)
 
     def arc_index(self, src: int, dst: int) -> int:
         """Index of arc ``src -> dst``; ScenarioError if it is not in the topology."""
@@ -98,7 +100,7 @@ class Topology:
 
     def out_degree(self, src: int) -> int:
         """Return how many distinct agents hear ``src`` in the healthy graph (0: the leader)."""
-        return int(len(np.unique(self.dst[self.src == src])))
+        return len(set(self.dst[self.src == src].tolist()))
 
     def in_degree(self) -> np.ndarray:
         """Healthy in-degree from agents (leader arcs excluded), shape (N,)."""
