@@ -17,6 +17,13 @@ from typing import Dict, Mapping, Optional
 #: Participant-port slots each process tries; above the largest process count we run.
 MUTATION_TRIES = 400
 PROFILE_FILE = 'fastdds_loopback.xml'
+#: Period of a reliable writer's heartbeats, [ns] (Fast DDS default: 3 s), with the heartbeat
+#: piggybacked on every sample disabled.  Measured here: with piggybacks, every sample went
+#: out with a HEARTBEAT and nearly every one drew an ACKNACK back (2,337 DATA+HB and 1,897
+#: ACKNACK packets/s on loopback in a 30-agent lockstep run), so the acknowledgement traffic
+#: doubled the packets per tick.  A periodic heartbeat still repairs a lost sample, within one
+#: period on a link that lost it.
+HEARTBEAT_PERIOD_NS = 50_000_000
 LOOPBACK_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -33,6 +40,14 @@ LOOPBACK_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
       <builtin><mutation_tries>{MUTATION_TRIES}</mutation_tries></builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="reliable_writer" is_default_profile="true">
+    <qos>
+      <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
+    </qos>
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{HEARTBEAT_PERIOD_NS}</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
 """
 #: Variables that would override or defeat the profile; removed from children's environment.

@@ -165,6 +165,8 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
     common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', *extra]
     if mode == 'realtime':
         common += ['-p', 'max_lag_ticks:=1']
+        if 'max_delay_ticks' not in parameter_overrides(extra):
+            common += ['-p', f'max_delay_ticks:={REALTIME_MAX_DELAY_TICKS}']
     cmds = [
         ('clock', [str(executable(prefix, 'clock')), '--ros-args', '-p', f'mode:={mode}',
                    *common]),
@@ -191,12 +193,44 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
     return cmds
 
 
+#: Node parameters that override scenario keys the gain design depends on.
+DESIGN_PARAMETERS = ('agents', 'control_period', 'max_delay_ticks')
+
+
+def parameter_overrides(extra: Sequence[str]) -> Dict[str, str]:
+    """Return the ``-p name:=value`` pairs of an argument list as a dict."""
+    pairs = {}
+    for flag, arg in zip(extra, list(extra)[1:]):
+        if flag == '-p' and ':=' in arg:
+            name, value = arg.split(':=', 1)
+            pairs[name] = value
+    return pairs
+
+
+def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> None:
+    """
+    Fill the gain design cache for the scenario exactly as the nodes will load it.
+
+    Every follower then reads its design from the cache and none imports scipy.  Raises
+    ScenarioError or ValueError for a scenario whose design fails.
+    """
+    from .core.design import CACHE_ENV, cache_dir, warm_cache
+    os.environ.setdefault(CACHE_ENV, str(cache_dir()))
+    given = parameter_overrides(extra)
+    if mode == 'realtime':
+        given.setdefault('max_delay_ticks', str(REALTIME_MAX_DELAY_TICKS))
+    sets = [f'{k}={given[k]}' for k in DESIGN_PARAMETERS
+            if k in given and given[k] not in ('0', '0.0', '-1')]
+    warm_cache(load_scenario(scenario, sets + ['mode=sampled']))
+
+
 def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: Path,
         duration: Optional[float], domain_id: int, extra: Sequence[str] = (),
         per_process: int = 1) -> int:
     """Start every node, wait for the clock to reach the horizon (or ``duration``), stop all."""
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
+    warm_design_cache(scenario, mode, extra)
     env = package_environment(prefix, loopback_environment(domain_id, out / 'dds'))
     interrupted = []
 
@@ -289,24 +323,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
-    # Fill the gain design cache once, here, so that no follower computes the design or
-    # imports scipy; the children inherit the cache directory explicitly.
-    from .core.design import CACHE_ENV, cache_dir, warm_cache
-    os.environ.setdefault(CACHE_ENV, str(cache_dir()))
-    delay = args.max_delay_ticks
-    if delay is None and args.mode == 'realtime':
-        delay = REALTIME_MAX_DELAY_TICKS
-    try:
-        if delay is not None:
-            sc = load_scenario(args.scenario, ([f'agents={sc.n_agents}'] if not fixed else [])
-                               + [f'max_delay_ticks={delay}'])
-        warm_cache(sc)
-    except ScenarioError as exc:
-        print(f'spawn: error: {exc}', file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
-        return 2
     extra = []
     if args.real_time_factor is not None:
         if args.mode != 'realtime':
@@ -315,10 +331,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         extra += ['-p', f'real_time_factor:={args.real_time_factor}']
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
-    if delay is not None:
-        extra += ['-p', f'max_delay_ticks:={delay}']
+    if args.max_delay_ticks is not None:
+        extra += ['-p', f'max_delay_ticks:={args.max_delay_ticks}']
     if not fixed:
         extra += ['-p', f'agents:={sc.n_agents}']
+    # Fill the gain design cache once, here, so that no follower computes the design or
+    # imports scipy (the children inherit the cache directory); a failing design is a
+    # scenario error.
+    try:
+        warm_design_cache(args.scenario, args.mode, extra)
+    except ScenarioError as exc:
+        print(f'spawn: error: {exc}', file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
+        return 2
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
     return run(Path(args.prefix), args.scenario, sc.n_agents, args.seed, args.mode,
                Path(args.out), args.duration, domain, extra, args.agents_per_process)

@@ -96,12 +96,15 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
     """
     name, sets, sc = bench_floor.bench_scenario(n_agents)
     out.mkdir(parents=True, exist_ok=True)
-    warm_design_cache(sc)
     env = spawn.package_environment(prefix, loopback_environment(
         domain_id, out / 'dds'))
     extra = ['-p', f'horizon:={horizon}', *extra]
     if sets:
         extra += ['-p', f'agents:={sc.n_agents}']
+    try:  # what spawn.run does: no follower computes the design or imports scipy
+        spawn.warm_design_cache(name, mode, extra)
+    except ValueError as exc:
+        raise RunFailed(f'project: the gain design of {sc.name} failed: {exc}')
     cmds = spawn.node_commands(prefix, name, sc.n_agents, seed, mode, out, extra, per_process)
     logs = out / 'logs'
     clock_log = logs / 'clock.log'
@@ -165,25 +168,6 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             'cpu_s': dict(sampler.cpu), 'out': str(out)}
 
 
-def warm_design_cache(scenario) -> None:
-    """
-    Do what ``spawn.main`` does before starting nodes, where this tree has it.
-
-    The spawner fills the gain design cache once (``core/design.py``), so that no follower
-    computes the design; this benchmark starts the nodes through ``spawn.node_commands`` and
-    does the same when the module exists.
-    """
-    try:
-        from mas_sync_ros.core.design import CACHE_ENV, cache_dir, warm_cache
-    except ImportError:
-        return
-    os.environ.setdefault(CACHE_ENV, str(cache_dir()))
-    try:
-        warm_cache(scenario)
-    except ValueError as exc:
-        raise RunFailed(f'project: the gain design of {scenario.name} failed: {exc}')
-
-
 def mas_sync() -> List[str]:
     """Return the command line of ``mas-sync`` in this interpreter's environment."""
     exe = Path(sys.executable).parent / 'mas-sync'
@@ -217,8 +201,11 @@ def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
     links = run_dir / 'links.json'
     if not links.exists():
         raise RunFailed(f'realtime: {links} was not written')
+    # The lockstep simulation of the same links, with the gain cap of the run's delay bound.
+    delay = _summary(run_dir).get('max_delay_ticks', 0)
     sim = subprocess.run(mas_sync() + ['simulate', bench_floor.SCENARIO, '--seed', str(seed),
                                        '--set', f'horizon={horizon}', '--set', 'mode=sampled',
+                                       '--set', f'max_delay_ticks={delay}',
                                        '--schedule', str(links), '--out', str(sim_dir),
                                        '--quiet'], capture_output=True, text=True)
     if sim.returncode != 0:

@@ -97,7 +97,9 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch,
         assert stamps[0] == 0 and stamps[-1] == 4_000_000_000  # sim-time stamps
         _, _, raw = next(reader.messages(connections=[conn]))
         msg = reader.deserialize(raw, conn.msgtype)
-        assert list(msg.name[-4:]) == ['announce.stamp', 'announce.hops', 'gain', 'tick']
+        assert list(msg.name[-5:]) == ['announce.stamp', 'announce.hops', 'gain', 'tick',
+                                       'late_ticks']
+        assert msg.position[-1] == 0  # lockstep: no input was ever late
     # The report and the comparison work on a distributed run as on a simulated one.
     from mas_sync_ros.report import report
     assert len(report(out, tmp_path / 'figures', agent=1)) == 6
@@ -122,7 +124,7 @@ def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_pat
         _, _, raw = next(reader.messages(connections=[conn]))
         msg = reader.deserialize(raw, conn.msgtype)
         assert list(msg.name) == ['q1 [rad]', 'q2 [rad]', 'announce.stamp', 'announce.hops',
-                                  'gain', 'tick']
+                                  'gain', 'tick', 'late_ticks']
         # y0 = C x0 of tick 0: the two angles of the external system's initial state.
         np.testing.assert_allclose(msg.position[:2], res.x0[0, :2])
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from array import array
+import struct
 from typing import Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
@@ -156,16 +157,216 @@ def msg_to_sample(msg: JointState, n_state: int) -> Tuple[str, Sample, float, in
         raise ValueError('wrong_length')
     if list(msg.name[n_state:]) != list(EXTRA_FIELDS):
         raise ValueError('malformed')
-    stamp, hops, gain, tick, late = position[n_state:]
+    return (msg.header.frame_id, *_checked(position, n_state))
+
+
+# --- the wire format of sample messages -------------------------------------------------------
+#
+# Nodes publish and take sample messages as serialized CDR (``Publisher.publish(bytes)``,
+# ``create_subscription(..., raw=True)``): building and parsing a JointState object cost more
+# Python time per message than everything else a follower does with it (measured: 44 us to
+# deserialize, 31 us to validate, 15 us to build, 69 us to serialize one message).  The layout
+# is fixed by the message definition and by XCDR1 (OMG DDS-XTypes 7.4.2): a 4-byte
+# encapsulation header, then std_msgs/Header (int32 sec, uint32 nanosec, string frame_id),
+# string[] name, float64[] position, velocity, effort; strings are a uint32 length counting
+# the NUL, sequences a uint32 count, every primitive aligned to its size from the end of the
+# encapsulation header.  test_interfaces.py checks both directions against rclpy's own
+# (de)serialization.
+
+#: Encapsulation headers: plain CDR, little or big endian (the options bytes are zero).
+CDR_LE = b'\x00\x01\x00\x00'
+CDR_BE = b'\x00\x00\x00\x00'
+_HEADER_BYTES = 4
+
+
+def _pad(n: int, align: int) -> int:
+    """Return the padding after ``n`` bytes of payload to the next multiple of ``align``."""
+    return -n % align
+
+
+def _cdr_string(text: str, body: bytearray) -> None:
+    data = text.encode() + b'\x00'
+    body += b'\x00' * _pad(len(body), 4)
+    body += struct.pack('<I', len(data)) + data
+
+
+def encode_names(labels: Sequence[str]) -> bytes:
+    """CDR of the ``name`` field of a sample message, as it follows an aligned header."""
+    body = bytearray(struct.pack('<I', len(labels) + _N_EXTRA))
+    for name in list(labels) + list(EXTRA_FIELDS):
+        _cdr_string(name, body)
+    return bytes(body)
+
+
+def encode_sample(frame: str, sample: Sample, t: float, names: bytes, gain: float = float('nan'),
+                  late_ticks: int = 0) -> bytes:
+    """
+    Serialize a sample message (the :func:`sample_to_msg` message) as little-endian CDR.
+
+    ``names`` is :func:`encode_names` of the state labels, computed once per node.
+    """
+    stamp = to_time(t)
+    body = bytearray(struct.pack('<iI', stamp.sec, stamp.nanosec))
+    _cdr_string(frame, body)
+    body += b'\x00' * _pad(len(body), 4)
+    body += names
+    values = list(map(float, sample.x))
+    values += (float(sample.stamp), float(sample.hops), float(gain), float(sample.tick),
+               float(late_ticks))
+    body += b'\x00' * _pad(len(body), 4)
+    body += struct.pack('<I', len(values))
+    body += b'\x00' * _pad(len(body), 8)
+    body += struct.pack(f'<{len(values)}d', *values)
+    body += b'\x00\x00\x00\x00\x00\x00\x00\x00'  # empty velocity and effort
+    return CDR_LE + bytes(body)
+
+
+class _Reader:
+    """Cursor over a CDR body (after the encapsulation header)."""
+
+    __slots__ = ('buf', 'pos', 'end')
+
+    def __init__(self, buf: bytes) -> None:
+        if len(buf) < _HEADER_BYTES + 8:
+            raise ValueError('malformed')
+        head = buf[:_HEADER_BYTES]
+        if head[:2] == CDR_LE[:2]:
+            self.end = '<'
+        elif head[:2] == CDR_BE[:2]:
+            self.end = '>'
+        else:
+            raise ValueError('malformed')
+        self.buf = buf
+        self.pos = _HEADER_BYTES
+
+    def uint(self, fmt: str = 'I', size: int = 4) -> int:
+        self.pos += _pad(self.pos - _HEADER_BYTES, size)
+        (value,) = struct.unpack_from(self.end + fmt, self.buf, self.pos)
+        self.pos += size
+        return value
+
+    def string(self) -> str:
+        n = self.uint()
+        if n < 1 or self.pos + n > len(self.buf):
+            raise ValueError('malformed')
+        data = self.buf[self.pos:self.pos + n - 1]
+        self.pos += n
+        return data.decode()
+
+    def doubles(self) -> np.ndarray:
+        n = self.uint()
+        self.pos += _pad(self.pos - _HEADER_BYTES, 8)
+        if self.pos + 8 * n > len(self.buf):
+            raise ValueError('malformed')
+        values = np.frombuffer(self.buf, dtype=self.end + 'f8', count=n, offset=self.pos)
+        self.pos += 8 * n
+        return values
+
+
+def peek_header(raw: bytes) -> Tuple[int, str]:
+    """
+    Return ``(stamp [ns], frame_id)`` of a serialized message that starts with a Header.
+
+    Raises
+    ------
+    ValueError
+        ``malformed`` if the bytes do not hold a header.
+
+    """
+    try:
+        r = _Reader(raw)
+        sec = r.uint('i')
+        nanosec = r.uint()
+        frame = r.string()
+    except (struct.error, UnicodeDecodeError, ValueError):
+        raise ValueError('malformed') from None
+    if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
+        raise ValueError('malformed')
+    return sec * NANOSECONDS_PER_SECOND + nanosec, frame
+
+
+def decode_sample(raw: bytes, n_state: int,
+                  names: Optional[bytes] = None) -> Tuple[str, Sample, float, int]:
+    """
+    Parse a serialized sample message: what :func:`msg_to_sample` does for a JointState.
+
+    ``names`` (:func:`encode_names` of the expected labels) checks the labels too: a sample
+    whose state is named differently is ``malformed``.  The same range checks and reasons
+    as :func:`msg_to_sample`.
+    """
+    if names is not None and raw[:2] == CDR_LE[:2]:
+        fast = _decode_le(raw, n_state, names)
+        if fast is not None:
+            return fast
+    try:
+        r = _Reader(raw)
+        r.uint('i')
+        r.uint()
+        frame = r.string()
+        r.pos += _pad(r.pos - _HEADER_BYTES, 4)
+        if names is not None and r.end == '<' and raw.startswith(names, r.pos):
+            # The expected labels, byte for byte: no need to read them one by one.
+            r.pos += len(names)
+            count, extra_ok = n_state + _N_EXTRA, True
+        else:
+            count = r.uint()
+            if count > len(raw):
+                raise ValueError('malformed')
+            labels = [r.string() for _ in range(count)]
+            extra_ok = labels[n_state:] == list(EXTRA_FIELDS)
+        position = r.doubles()
+    except (struct.error, UnicodeDecodeError):
+        raise ValueError('malformed') from None
+    if len(position) != n_state + _N_EXTRA or count != len(position):
+        raise ValueError('wrong_length')
+    if not extra_ok:
+        raise ValueError('malformed')
+    return (frame, *_checked(position, n_state))
+
+
+def _decode_le(raw: bytes, n_state: int, names: bytes):
+    """
+    :func:`decode_sample` for the layout a node of this package writes, or None.
+
+    Little endian, the expected labels byte for byte and ``n_state + 5`` values: fixed
+    offsets and one ``struct`` call, no per-field cursor.  Anything else (None) goes through
+    the general parser, which gives the reason.
+    """
+    try:
+        flen = _U32.unpack_from(raw, 12)[0]
+        pos = 16 + flen
+        pos += _pad(pos - _HEADER_BYTES, 4)
+        if flen < 1 or not raw.startswith(names, pos):
+            return None
+        pos += len(names)
+        pos += _pad(pos - _HEADER_BYTES, 4)
+        count = n_state + _N_EXTRA
+        if _U32.unpack_from(raw, pos)[0] != count:
+            return None
+        pos += 4
+        pos += _pad(pos - _HEADER_BYTES, 8)
+        values = struct.unpack_from(f'<{count}d', raw, pos)
+        frame = raw[16:16 + flen - 1].decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return (frame, *_checked(values, n_state))
+
+
+_U32 = struct.Struct('<I')
+
+
+def _checked(position, n_state: int) -> Tuple[Sample, float, int]:
+    stamp, hops, gain, tick, late = (float(v) for v in position[n_state:])
     if not (_whole(tick, 0) and _whole(hops, -1) and _whole(late, 0)):
         raise ValueError('malformed')
-    x = np.array(position[:n_state], dtype=float)
-    if not np.all(np.isfinite(x)):
-        raise ValueError('non_finite')
-    if n_state and np.abs(x).max() > MAX_STATE_MAGNITUDE:
-        raise ValueError('out_of_range')
-    sample = Sample(tick=int(tick), x=x, stamp=float(stamp), hops=int(hops))
-    return msg.header.frame_id, sample, float(gain), int(late)
+    state = [float(v) for v in position[:n_state]]
+    for v in state:
+        # NaN fails both comparisons; +-inf and overflow-prone magnitudes the second.
+        if not -MAX_STATE_MAGNITUDE <= v <= MAX_STATE_MAGNITUDE:
+            raise ValueError('non_finite' if v != v or abs(v) == float('inf')
+                             else 'out_of_range')
+    x = np.array(state, dtype=float)
+    return Sample(tick=int(tick), x=x, stamp=stamp, hops=int(hops)), gain, int(late)
 
 
 def agent_id_of(frame: str) -> Optional[int]:

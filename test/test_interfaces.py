@@ -1,0 +1,84 @@
+"""The sample messages' wire format against rclpy's own (de)serialization, and range checks."""
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from mas_sync_ros.core.agent import Sample
+from mas_sync_ros.ros import interfaces as ri
+
+pytestmark = pytest.mark.unit
+
+LABELS = ('q1 [rad]', 'q2 [rad]', 'dq1 [rad/s]', 'dq2 [rad/s]')
+
+
+def _sample(tick=7, hops=2, x=(0.5, -1.25, 3.0, 1e-300)):
+    return Sample(tick, np.array(x, dtype=float), stamp=tick * 0.01 - 0.02, hops=hops)
+
+
+def test_encoded_sample_deserializes_to_the_same_message():
+    raw = ri.encode_sample('agent_12', _sample(), 0.07, ri.encode_names(LABELS), 1.5, 3)
+    msg = deserialize_message(raw, JointState)
+    ref = ri.sample_to_msg('agent_12', _sample(), 0.07, LABELS, 1.5, 3)
+    assert msg.header == ref.header
+    assert list(msg.name) == list(ref.name)
+    assert list(msg.position) == list(ref.position)
+    assert len(msg.velocity) == 0 and len(msg.effort) == 0
+
+
+@pytest.mark.parametrize('labels, frame', [(LABELS, 'agent_3'), (('a',), 'leader'),
+                                           (('q1', 'q2', 'q3'), '')])
+def test_decode_reads_rclpy_serialized_messages(labels, frame):
+    sample = _sample(x=np.linspace(-2.0, 2.0, len(labels)))
+    ref = ri.sample_to_msg(frame, sample, 0.07, labels, 2.5, 11)
+    raw = serialize_message(ref)
+    for names in (None, ri.encode_names(labels)):
+        got_frame, got, gain, late = ri.decode_sample(raw, len(labels), names)
+        assert got_frame == frame and gain == 2.5 and late == 11
+        assert got.tick == sample.tick and got.hops == sample.hops and got.stamp == sample.stamp
+        np.testing.assert_array_equal(got.x, sample.x)
+    assert ri.peek_header(raw) == (70_000_000, frame)
+
+
+def test_decode_agrees_with_msg_to_sample_on_bad_messages():
+    good = ri.sample_to_msg('agent_2', _sample(), 0.07, LABELS)
+    cases = {
+        'hops_overflow': lambda m: m.position.__setitem__(5, 1e30),
+        'hops_below': lambda m: m.position.__setitem__(5, -2.0),
+        'tick_negative': lambda m: m.position.__setitem__(7, -1.0),
+        'tick_fraction': lambda m: m.position.__setitem__(7, 1.5),
+        'late_nan': lambda m: m.position.__setitem__(8, float('nan')),
+        'huge_state': lambda m: m.position.__setitem__(0, 1e308),
+        'nan_state': lambda m: m.position.__setitem__(1, float('nan')),
+        'short': lambda m: setattr(m, 'position', list(m.position)[:-1]),
+        'renamed': lambda m: setattr(m, 'name', list(m.name)[:-1] + ['other']),
+    }
+    expected = {'hops_overflow': 'malformed', 'hops_below': 'malformed',
+                'tick_negative': 'malformed', 'tick_fraction': 'malformed',
+                'late_nan': 'malformed', 'huge_state': 'out_of_range',
+                'nan_state': 'non_finite', 'short': 'wrong_length', 'renamed': 'malformed'}
+    for name, spoil in cases.items():
+        msg = ri.sample_to_msg('agent_2', _sample(), 0.07, LABELS)
+        spoil(msg)
+        with pytest.raises(ValueError, match=expected[name]):
+            ri.msg_to_sample(msg, 4)
+        with pytest.raises(ValueError, match=expected[name]):
+            ri.decode_sample(serialize_message(msg), 4, ri.encode_names(LABELS))
+    assert ri.decode_sample(serialize_message(good), 4)[1].tick == 7
+
+
+@pytest.mark.parametrize('raw', [b'', b'\x00\x01\x00\x00', b'\x07\x07\x00\x00' + bytes(40),
+                                 ri.CDR_LE + bytes(8) + b'\xff\xff\xff\x7f'])
+def test_truncated_or_garbage_bytes_are_malformed(raw):
+    with pytest.raises(ValueError, match='malformed'):
+        ri.decode_sample(raw, 4)
+    with pytest.raises(ValueError, match='malformed'):
+        ri.peek_header(raw)
+
+
+def test_every_truncation_of_a_good_message_is_rejected_not_crashing():
+    raw = ri.encode_sample('agent_1', _sample(), 0.07, ri.encode_names(LABELS))
+    for cut in range(len(raw) - 8):  # the last 8 bytes are the empty velocity and effort
+        with pytest.raises(ValueError):
+            ri.decode_sample(raw[:cut], 4)
