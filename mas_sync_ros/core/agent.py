@@ -28,9 +28,10 @@ has no coupling from it, and an agent with no usable input at all is unreachable
 cap is computed for an input delay of ``D`` periods
 (:func:`~mas_sync_ros.core.gains.zoh_critical_gain`), so no mix of usable samples takes the
 sampled loop past the limit the cap was made for.  An agent that fell more than
-``max(1, D)`` ticks behind the shared clock does not replay the ticks it missed with stale
-data: :meth:`AgentCore.skip_to` moves its plant to the clock's tick with no input (an absent
-controller's actuator command has expired), counted in :attr:`AgentCore.skipped_ticks`.
+:meth:`AgentSpec.skip_lag_ticks` ticks behind the shared clock does not replay the ticks it
+missed with stale data: :meth:`AgentCore.skip_to` moves its plant to the clock's tick with no
+input (an absent controller's actuator command has expired), counted in
+:attr:`AgentCore.skipped_ticks`.
 Every tick at which a live input was not current (used late, or absent) is counted in
 :attr:`AgentCore.late_ticks`, so a run reports how late it was.
 """
@@ -54,6 +55,10 @@ from .scenario import Scenario
 
 #: Ticks of own and neighbour samples kept for time alignment.
 HISTORY_TICKS = 50
+#: Backlog beyond the delay bound that an agent behind the clock still replays, [ticks]: a
+#: realtime clock may advance two ticks at once, and replaying a short backlog costs less
+#: than losing its samples; a longer backlog is skipped (:meth:`AgentCore.skip_to`).
+CATCH_UP_TICKS = 2
 #: Reasons a received sample is rejected (each counted).
 REJECT_REASONS = ('unknown_sender', 'wrong_length', 'non_finite', 'bad_announcement',
                   'stale', 'future')
@@ -94,6 +99,11 @@ class AgentSpec:
     def is_observer(self) -> bool:
         """Whether this agent is a local observer (its state is an estimate of ``x0``)."""
         return isinstance(self.design, ObserverDesign)
+
+    @property
+    def skip_lag_ticks(self) -> int:
+        """Largest lag behind the clock that is replayed rather than skipped, [ticks]."""
+        return self.max_delay_ticks + CATCH_UP_TICKS
 
     @property
     def leader_dim(self) -> int:

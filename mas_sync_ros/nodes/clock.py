@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Dict, List
 
-import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
@@ -22,8 +21,8 @@ from std_msgs.msg import String
 
 from .common import declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
-                              agent_state_topic, CLOCK_QOS, LEADER_FRAME, msg_to_sample,
+from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
+                              CLOCK_QOS, LEADER_FRAME, NANOSECONDS_PER_SECOND, peek_header,
                               READY_READER_QOS, STATE_QOS, to_time, TOPIC_CLOCK,
                               TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY)
 
@@ -71,6 +70,7 @@ class ClockNode(Node):
         self.last_heard_wall: Dict[int, float] = {}
         self.skipped: Dict[int, bool] = {}
         self.future_samples = 0
+        self.rejected = 0
         n = scenario.plant.n
         self.n_state = n
         # Expected subscribers of each participant's state topic: its out-neighbours, the
@@ -82,17 +82,25 @@ class ClockNode(Node):
             self.listeners[0] = 2
         # Observers: each measuring agent's y0 topic, heard by that agent and the monitor.
         self.measured = [int(i) for i in scenario.topology.pins] if self.observer else []
+        # Serialized samples (raw): the clock needs a sample's sender and tick only, which
+        # the header holds (frame id; stamp = tick x h), so it never builds a message.
         self.create_subscription(JointState, TOPIC_LEADER_STATE,
-                                 lambda m: self.on_sample(0, m), STATE_QOS)
+                                 lambda m: self.on_sample(0, m), STATE_QOS, raw=True)
         for i in range(1, self.n_agents + 1):
             self.create_subscription(JointState, agent_state_topic(i),
-                                     lambda m, i=i: self.on_sample(i, m), STATE_QOS)
+                                     lambda m, i=i: self.on_sample(i, m), STATE_QOS, raw=True)
+        self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
+        self.frames = {0: LEADER_FRAME, **{i: f'agent_{i}' for i in range(1, self.n_agents + 1)}}
+        # Participants whose sample of the current tick has not come (lockstep barrier).
+        self.awaited = set()
         # Every node reports on /ready when its own endpoints have matched (ReadyReporter).
         self.expected_ready = {'/leader', '/fault_injector', '/monitor'} | {
             f'{agent_namespace(i)}/follower' for i in range(1, self.n_agents + 1)}
         self.ready_nodes = set()
         self.create_subscription(String, TOPIC_READY, self.on_ready, READY_READER_QOS)
-        self.create_timer(CHECK_PERIOD_S, self.on_check, clock=self.steady)
+        # Realtime: check at least twice per tick, so that ticks go out one by one.
+        period = CHECK_PERIOD_S if self.mode == 'lockstep' else min(CHECK_PERIOD_S, self.h / 2)
+        self.create_timer(period, self.on_check, clock=self.steady)
         self.get_logger().info(f'{self.mode} clock for {scenario.name}: {self.n_agents} agents,'
                                f' h = {self.h} s, {self.last_tick} ticks')
 
@@ -136,49 +144,52 @@ class ClockNode(Node):
     def _publish(self, tick: int) -> None:
         self.tick = tick
         self.tick_wall = self._wall()
+        self.awaited = {s for s in range(self.n_agents + 1)
+                        if self.last_seen.get(s, -1) < tick and not self.skipped.get(s)}
         msg = Clock()
         msg.clock = to_time(tick * self.h)
         self.pub.publish(msg)
         if tick == self.last_tick:
             self.done = True
 
-    def on_sample(self, src: int, msg: JointState) -> None:
+    def on_sample(self, src: int, msg: bytes) -> None:
         """Note which tick each participant has published; advance if all are in."""
         try:
-            frame, sample, _, _ = msg_to_sample(msg, self.n_state)
+            stamp_ns, frame = peek_header(msg)
         except ValueError:
+            self.rejected += 1
             return
-        if (src == 0 and frame != LEADER_FRAME) or (src > 0 and agent_id_of(frame) != src):
+        tick = (stamp_ns + self.h_ns // 2) // self.h_ns
+        if frame != self.frames[src] or abs(stamp_ns - tick * self.h_ns) > 1:
+            self.rejected += 1  # not the sender's, or not on the tick grid
             return
-        if not np.all(np.isfinite(sample.x)):
-            return  # a malformed sample does not count as the agent's
-        if sample.tick > self.tick + 1 + MAX_LEAD_TICKS:
+        if tick > self.tick + 1 + MAX_LEAD_TICKS:
             # No participant can be further ahead than the leader's lead: a tick from the
             # future would make the clock stop waiting for this participant for good.
             self.future_samples += 1
             self.get_logger().warning(
-                f'participant {src}: ignored a sample of tick {sample.tick} at clock tick '
+                f'participant {src}: ignored a sample of tick {tick} at clock tick '
                 f'{self.tick} ({self.future_samples} so far)',
                 throttle_duration_sec=WAITING_LOG_PERIOD_S)
             return
-        self.last_seen[src] = max(self.last_seen.get(src, -1), sample.tick)
-        self.last_heard_wall[src] = self._wall()
+        self.last_seen[src] = max(self.last_seen.get(src, -1), tick)
+        if tick >= self.tick:
+            self.awaited.discard(src)
         # A skipped participant is back once it is current, not when an old sample of the
         # ticks it missed turns up (a process resumed after a stop publishes those first).
-        if self.skipped.get(src) and sample.tick >= self.tick:
+        if self.skipped.get(src) and tick >= self.tick:
             del self.skipped[src]
-            self.get_logger().info(f'participant {src} is back at tick {sample.tick}')
-        if self.mode == 'lockstep':
+            self.get_logger().info(f'participant {src} is back at tick {tick}')
+        if self.mode == 'lockstep' and not self.awaited:
             self._try_advance()
 
     def _try_advance(self) -> None:
         if self.tick < 0 or self.done:
             return
-        waiting = [s for s in range(self.n_agents + 1)
-                   if self.last_seen.get(s, -1) < self.tick and not self.skipped.get(s)]
-        if waiting:
+        if self.awaited:
             if self._wall() - self.tick_wall <= self.get_parameter('tick_timeout').value:
                 return
+            waiting = sorted(self.awaited)
             for s in waiting:
                 self.skipped[s] = True
             self.get_logger().warning(f'tick {self.tick}: no sample from {waiting}; going on '
@@ -191,7 +202,11 @@ class ClockNode(Node):
         if self.done:
             if now - self.tick_wall > 0.5:
                 if not self.finished.done():
-                    self.get_logger().info(f'horizon reached at tick {self.tick}')
+                    wall = self.tick_wall - self.realtime_origin
+                    self.get_logger().info(
+                        f'horizon reached at tick {self.tick}: {wall:.3f} s wall from t = 0 '
+                        f'(real-time factor {self.tick * self.h / max(wall, 1e-9):.3f}); '
+                        f'{self.rejected} samples rejected')
                     self.finished.set_result(self.tick)
             return
         if self.tick < 0:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Dict, Optional
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
@@ -30,10 +31,10 @@ from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT
                      MAX_LEAD_TICKS, ReadyReporter, run_node)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, from_time,
-                              LEADER_FRAME, LINKS_QOS, msg_to_links, msg_to_sample,
-                              sample_to_msg, STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_STATE)
+from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, decode_sample,
+                              encode_names, encode_sample, from_time, LEADER_FRAME, LINKS_QOS,
+                              msg_to_links, output_labels, STATE_QOS, TOPIC_CLOCK,
+                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_STATE)
 
 #: How often deadlines are checked, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
@@ -67,6 +68,12 @@ class Follower(Node):
         self.core = AgentCore(self.spec, x_init)
         self.scenario = scenario
         self.labels = scenario.plant.state_labels
+        # Samples travel as CDR bytes (ros/interfaces.py): the name field is the same in
+        # every message, so it is serialized once here and compared as bytes on receipt.
+        self.names = encode_names(self.labels)
+        self.leader_names = encode_names(
+            output_labels(scenario.observer_c, self.labels) if self.spec.is_observer
+            else self.labels)
         self.frame = f'agent_{agent_id}'
         self.arcs = scenario.topology.arcs
         self.in_arcs = list(self.spec.in_arcs)
@@ -91,15 +98,20 @@ class Follower(Node):
                 # An observer measures y0 on its own topic; a follower hears the leader state.
                 subs.append(self.create_subscription(
                     JointState, TOPIC_MEASUREMENT if self.spec.is_observer else
-                    TOPIC_LEADER_STATE, self.on_leader, STATE_QOS))
+                    TOPIC_LEADER_STATE, self.on_leader, STATE_QOS, raw=True))
             else:
                 subs.append(self.create_subscription(
                     JointState, agent_state_topic(src),
-                    lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS))
+                    lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS, raw=True))
         # Ready when every input has a writer and the own sample reaches its out-neighbours,
         # the monitor and the clock.
         listeners = scenario.topology.out_degree(agent_id) + 2
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [(self.pub, listeners)])
+        # Read on the hot path: kept as attributes (get_parameter costs microseconds a call);
+        # sample_timeout may be changed at run time and is updated by the callback.
+        self.max_lag = self.get_parameter('max_lag_ticks').value
+        self.sample_timeout = self.get_parameter('sample_timeout').value
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.advance,
                                                 clock=self.steady)
         # Per-tick debug lines are formatted only when debug logging is on.
@@ -108,6 +120,12 @@ class Follower(Node):
             f'{"observer" if self.spec.is_observer else "agent"} {agent_id} of '
             f'{scenario.name}: hears {sorted(set(self.spec.in_src))}, '
             f'protocol={self.spec.protocol}, gain={self.spec.gain_law}, h={self.h} s')
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for param in params:
+            if param.name == 'sample_timeout':
+                self.sample_timeout = float(param.value)
+        return SetParametersResult(successful=True)
 
     # --- inputs ---------------------------------------------------------------------------
 
@@ -140,10 +158,10 @@ class Follower(Node):
         self.links.add(t, live)
         self.advance()
 
-    def on_neighbour(self, src: int, msg: JointState) -> None:
+    def on_neighbour(self, src: int, msg: bytes) -> None:
         """Validate and store a neighbour's sample."""
         try:
-            frame, sample, _, _ = msg_to_sample(msg, self.spec.plant.n)
+            frame, sample, _, _ = decode_sample(msg, self.spec.plant.n, self.names)
         except ValueError as exc:
             self.core.rejected[str(exc)] += 1
             self._count_reject(str(exc), src)
@@ -161,10 +179,10 @@ class Follower(Node):
             self.get_logger().info(f'agent {src} is back at tick {sample.tick}')
         self.advance()
 
-    def on_leader(self, msg: JointState) -> None:
+    def on_leader(self, msg: bytes) -> None:
         """Validate and store a leader sample (its state, or its output for an observer)."""
         try:
-            frame, sample, _, _ = msg_to_sample(msg, self.spec.leader_dim)
+            frame, sample, _, _ = decode_sample(msg, self.spec.leader_dim, self.leader_names)
         except ValueError as exc:
             self.core.rejected[str(exc)] += 1
             self._count_reject(str(exc), 'leader')
@@ -186,13 +204,13 @@ class Follower(Node):
         return live[self.in_arcs]
 
     def _timed_out(self) -> bool:
-        lag = self.get_parameter('max_lag_ticks').value
+        lag = self.max_lag
         if lag > 0 and self.clock_tick - self.core.tick >= lag:
             return True  # realtime: the clock has moved on; use the newest samples there are
         now = self.steady.now().nanoseconds * 1e-9
         if self.waiting_since is None:
             self.waiting_since = now
-        return now - self.waiting_since > self.get_parameter('sample_timeout').value
+        return now - self.waiting_since > self.sample_timeout
 
     def advance(self) -> None:
         """Do every step whose inputs are complete (or whose deadline has passed)."""
@@ -208,10 +226,10 @@ class Follower(Node):
         """Skip to the clock's tick when this agent is too far behind it to be of use."""
         core = self.core
         target = min(self.clock_tick, self.last_tick)
-        # One tick behind is routine (the clock may tick while this agent waits for its
-        # inputs); more than max(1, D) means the samples it would publish, and the ones it
-        # would use, are older than the gain cap allows.
-        if target - core.tick <= max(1, self.spec.max_delay_ticks):
+        # A short backlog is routine (the clock ticks while this agent waits for its inputs,
+        # a realtime clock may step two ticks); a longer one would be replayed with inputs
+        # older than the gain cap allows, and its samples would be too old for anyone.
+        if target - core.tick <= self.spec.skip_lag_ticks:
             return
         start = core.tick
         skipped = core.skip_to(target)
@@ -236,7 +254,7 @@ class Follower(Node):
                 if 0 in srcs and not core.has_leader_sample(k) and not self._timed_out():
                     return True
                 sample = core.announce(live)
-                self.pub.publish(sample_to_msg(self.frame, sample, k * self.h, self.labels,
+                self.pub.publish(encode_sample(self.frame, sample, k * self.h, self.names,
                                                self.last_gain,
                                                core.late_ticks + core.skipped_ticks))
                 self.announced = True
@@ -247,7 +265,7 @@ class Follower(Node):
             if [s for s in missing if s not in self.silent] and not self._timed_out():
                 return True
             late = [s for s in missing if s not in self.silent]
-            if late and self.get_parameter('max_lag_ticks').value == 0:
+            if late and self.max_lag == 0:
                 self.silent.update(late)
                 self.get_logger().warning(f'tick {k}: no sample from {late}; going on '
                                           'without them until they publish again')

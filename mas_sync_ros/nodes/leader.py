@@ -16,8 +16,8 @@ from sensor_msgs.msg import JointState
 from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, ReadyReporter,
                      run_node)
 from ..core.agent import LeaderCore, Sample
-from ..ros.interfaces import (agent_measurement_topic, CLOCK_QOS, from_time, LEADER_FRAME,
-                              output_labels, sample_to_msg, STATE_QOS, TOPIC_CLOCK,
+from ..ros.interfaces import (agent_measurement_topic, CLOCK_QOS, encode_names, encode_sample,
+                              from_time, LEADER_FRAME, output_labels, STATE_QOS, TOPIC_CLOCK,
                               TOPIC_LEADER_STATE)
 
 
@@ -37,12 +37,15 @@ class Leader(Node):
         self.h = sim.control_period
         self.last_tick = int(round(sim.horizon / self.h))
         self.labels = scenario.plant.state_labels
+        # Samples go out as CDR bytes (ros/interfaces.py); the name field is fixed.
+        self.names = encode_names(self.labels)
         self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps,
                                scenario.observer_c)
         self.pub = self.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
         self.measurement_pubs = []
         if scenario.observer_c is not None:
             self.output_labels = output_labels(scenario.observer_c, self.labels)
+            self.output_names = encode_names(self.output_labels)
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
                 for i in scenario.topology.pins]
@@ -67,13 +70,13 @@ class Leader(Node):
             k = self.core.tick
             if self.measurement_pubs:
                 # Measurements first: the clock advances on /leader/state.
-                measured = sample_to_msg(LEADER_FRAME, Sample(tick=k, x=self.core.output(),
+                measured = encode_sample(LEADER_FRAME, Sample(tick=k, x=self.core.output(),
                                                               stamp=k * self.h, hops=-1),
-                                         k * self.h, self.output_labels)
+                                         k * self.h, self.output_names)
                 for pub in self.measurement_pubs:
                     pub.publish(measured)
             sample = Sample(tick=k, x=self.core.x, stamp=k * self.h, hops=-1)
-            self.pub.publish(sample_to_msg(LEADER_FRAME, sample, k * self.h, self.labels))
+            self.pub.publish(encode_sample(LEADER_FRAME, sample, k * self.h, self.names))
             if k == self.last_tick:
                 self.core.tick += 1
                 break

@@ -30,9 +30,12 @@ from ..core.metrics import error_quantity, REPORT_TIMES_S, value_at
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
-                              LEADER_FRAME, LINKS_QOS, MONITOR_QOS, msg_to_links, msg_to_sample,
-                              STATE_QOS, to_time, TOPIC_LEADER_STATE, TOPIC_LINKS)
+                              decode_sample, encode_names, LEADER_FRAME, LINKS_QOS, MONITOR_QOS,
+                              msg_to_links, peek_header, STATE_QOS, to_time, TOPIC_LEADER_STATE,
+                              TOPIC_LINKS)
 
+#: Type of the sample topics in the bag.
+JOINT_STATE = 'sensor_msgs/msg/JointState'
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
 #: Folder of the rosbag2 recording inside the run directory.
@@ -96,21 +99,26 @@ class Monitor(Node):
         self.pub_agents = self.create_publisher(JointState, TOPIC_AGENTS, STATE_QOS)
         self.pub_unreachable = self.create_publisher(UInt32, TOPIC_UNREACHABLE, STATE_QOS)
         self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
+        # Samples arrive serialized (raw): they go into the bag as they are, and only those
+        # of recorded ticks are parsed (one in record_period / control_period).
+        self.names = encode_names(scenario.plant.state_labels)
+        self.h_ns = int(round(self.h * 1e9))
         subs = [self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
-                                         MONITOR_QOS),
+                                         MONITOR_QOS, raw=True),
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
+        self.agent_topics = [agent_state_topic(i) for i in range(self.n_agents + 1)]
         for i in range(1, self.n_agents + 1):
             subs.append(self.create_subscription(JointState, agent_state_topic(i),
                                                  lambda m, i=i: self.on_agent(i, m),
-                                                 MONITOR_QOS))
+                                                 MONITOR_QOS, raw=True))
         self.observer = scenario.observer_c is not None
         self.error_word = 'estimation' if self.observer else 'tracking'
         if self.observer:  # only recorded: the error is against the true state x0
             for i in scenario.topology.pins:
                 topic = agent_measurement_topic(int(i))
                 subs.append(self.create_subscription(
-                    JointState, topic, lambda m, topic=topic: self._record(topic, m),
-                    MONITOR_QOS))
+                    JointState, topic, lambda m, topic=topic: self._record_raw(topic, m),
+                    MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
@@ -119,13 +127,24 @@ class Monitor(Node):
     def _wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
 
-    def _record(self, topic: str, msg: object, msgtype: str = 'sensor_msgs/msg/JointState',
+    def _record(self, topic: str, msg: object, msgtype: str = JOINT_STATE,
                 stamp_ns: Optional[int] = None) -> None:
         if self.bag is None:
             return
         if stamp_ns is None:
             stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.bag.write(topic, msgtype, msg, stamp_ns)
+
+    def _record_raw(self, topic: str, raw: bytes) -> Optional[int]:
+        """Record a serialized sample into the bag; return its tick (None if malformed)."""
+        try:
+            stamp_ns, _ = peek_header(raw)
+        except ValueError:
+            self.rejected += 1
+            return None
+        if self.bag is not None:
+            self.bag.write_raw(topic, JOINT_STATE, raw, stamp_ns)
+        return (stamp_ns + self.h_ns // 2) // self.h_ns
 
     def on_links(self, msg: JointState) -> None:
         """Keep the link states (for the true reachability column)."""
@@ -137,11 +156,13 @@ class Monitor(Node):
             return
         self.links.add(t, live)
 
-    def on_leader(self, msg: JointState) -> None:
+    def on_leader(self, msg: bytes) -> None:
         """Store a leader sample and write what is complete."""
-        self._record(TOPIC_LEADER_STATE, msg)
+        tick = self._record_raw(TOPIC_LEADER_STATE, msg)
+        if tick is None or tick % self.every or tick < self.next_tick:
+            return
         try:
-            frame, sample, _, _ = msg_to_sample(msg, self.n)
+            frame, sample, _, _ = decode_sample(msg, self.n, self.names)
         except ValueError:
             self.rejected += 1
             return
@@ -152,11 +173,13 @@ class Monitor(Node):
             self.leader[sample.tick] = sample.x
         self._flush()
 
-    def on_agent(self, agent_id: int, msg: JointState) -> None:
+    def on_agent(self, agent_id: int, msg: bytes) -> None:
         """Store an agent's sample (recorded ticks only) and write what is complete."""
-        self._record(agent_state_topic(agent_id), msg)
+        tick = self._record_raw(self.agent_topics[agent_id], msg)
+        if tick is None or tick % self.every or tick < self.next_tick:
+            return
         try:
-            frame, sample, gain, late = msg_to_sample(msg, self.n)
+            frame, sample, gain, late = decode_sample(msg, self.n, self.names)
         except ValueError:
             self.rejected += 1
             return

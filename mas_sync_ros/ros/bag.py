@@ -52,6 +52,15 @@ class BagRecorder:
         self._writer.write(conn, int(stamp_ns), data)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
+    def write_raw(self, topic: str, msgtype: str, data: bytes, stamp_ns: int) -> None:
+        """Record one message already serialized as CDR (as a raw subscription takes it)."""
+        conn = self._connections.get(topic)
+        if conn is None:
+            conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
+            self._connections[topic] = conn
+        self._writer.write(conn, int(stamp_ns), data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
     def _convert(self, msg: object, msgtype: str) -> object:
         """Return the rosbags twin of an rclpy message (the types this project records)."""
         types = self._typestore.types
