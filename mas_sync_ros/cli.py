@@ -16,11 +16,14 @@ from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
 from .core.gains import theorem_quantities
 from .core.gains import zoh_critical_gain, zoh_gain_cap
 from .core.links import ExponentialLinks, LinkSchedule
-from .core.metrics import write_run
+from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
 
 EXIT_USAGE = 2
+#: ``compare``: the runs are equal on their common records, but one misses agent-records or
+#: they cover different time spans (without ``--allow-missing``).
+EXIT_INCOMPLETE = 3
 
 
 def _progress(t: float, horizon: float) -> None:
@@ -146,15 +149,28 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise ScenarioError(f'compare: {exc.filename} not found (is it a run directory?)')
     except ValueError as exc:
         raise ScenarioError(f'compare: {exc}')
+    try:
+        coverage = [run_coverage(Path(run)) for run in (args.run_a, args.run_b)]
+    except ValueError as exc:  # a summary.json that is not JSON
+        raise ScenarioError(f'compare: {exc}')
+    problems = comparison_problems(*coverage, names=(args.run_a, args.run_b))
+    result['coverage'] = coverage
+    result['incomplete'] = problems
     worst = int(np.argmax(result['max_difference'])) + 1
     print(f"compared {result['common_records']} common records over "
           f"{result['time_span_s'][0]:g}-{result['time_span_s'][1]:g} s "
           f"({result['missing']} agent-records missing in one run)")
     print(f"largest |error difference|: {result['overall']:.3g} (agent {worst}); tolerance "
           f"{result['tolerance']:g}: {'EQUAL' if result['equal'] else 'DIFFERENT'}")
-    if args.json:
+    if problems:
+        print(('accepted with --allow-missing: ' if args.allow_missing else
+               'INCOMPLETE (equal only on the common records): ') + '; '.join(problems)
+              + ('' if args.allow_missing else ' (--allow-missing accepts this)'))
+    if args.json:  # the last line, for scripts
         print(json.dumps(result))
-    return 0 if result['equal'] else 1
+    if not result['equal']:
+        return 1
+    return EXIT_INCOMPLETE if problems and not args.allow_missing else 0
 
 
 def cmd_bag_recover(args: argparse.Namespace) -> int:
@@ -196,12 +212,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--against', help='second run of the same scenario, drawn beside it')
     p.add_argument('--out', help='output folder (default RUN_DIR/report)')
     p.set_defaults(func=cmd_report)
-    p = sub.add_parser('compare', help='largest per-agent error difference of two runs')
+    p = sub.add_parser('compare', help='largest per-agent error difference of two runs',
+                       epilog='exit status: 0 equal within the tolerance over the same time '
+                       'span with no agent-record missing; 1 different; 2 bad input (not '
+                       f'a run directory); {EXIT_INCOMPLETE} equal on the common records but '
+                       'a run misses agent-records or the runs cover different time spans '
+                       '(one stopped early), unless --allow-missing')
     p.add_argument('run_a')
     p.add_argument('run_b')
     p.add_argument('--tol', type=float, default=1e-6, help='tolerance of the verdict')
     p.add_argument('--plot', help='PNG of the difference over time')
     p.add_argument('--json', action='store_true', help='also print the result as JSON')
+    p.add_argument('--allow-missing', action='store_true',
+                   help='accept missing agent-records and different time spans (exit 0 if '
+                   'the common records are equal)')
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser('bag-recover', help="rebuild a killed monitor's bag (RUN_DIR/bag) "
                        'from its unfinished MCAP file')

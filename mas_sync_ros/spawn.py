@@ -13,16 +13,20 @@ of :mod:`mas_sync_ros.dds`.  Every child gets its own process group and is stopp
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from .core.errors import ScenarioError
-from .core.scenario import load_scenario
+from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
+from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT
+from .core.tracefile import SUMMARY_FILE
 from .dds import loopback_environment
 
 PACKAGE = 'mas_sync_ros'
@@ -33,6 +37,31 @@ SIGKILL_WAIT_S = 5.0
 #: ``simulation.max_delay_ticks`` of a realtime run unless given: a sample one control period
 #: late is still used (the gain cap is computed for that delay), an older one is absent.
 REALTIME_MAX_DELAY_TICKS = 1
+
+#: Exit statuses of :func:`run` and :func:`main`.
+EXIT_OK = 0
+#: A node the run needs (clock, leader, monitor) died, or a node refused its configuration.
+EXIT_FAILED = 1
+#: Bad command line or scenario (nothing started).
+EXIT_USAGE = 2
+#: The run reached its end but its results are incomplete or suspect (see ``DEGRADED``).
+EXIT_DEGRADED = 3
+EXIT_INTERRUPTED = 130
+#: Exit status of a node that refused its parameters or scenario (nodes/common.py): never a
+#: node failure to ride out or restart.
+NODE_EXIT_CONFIG = 2
+#: Nodes whose death ends the run.
+ESSENTIAL_NODES = ('clock', 'leader', 'monitor')
+INJECTOR_NODE = 'fault_injector'
+#: The spawner's record of node failures in the run directory.
+SPAWN_FILE = 'spawn.json'
+#: ``--restart-followers``: restarts of one follower process at most.
+MAX_RESTARTS = 3
+#: Ranges the command line accepts (those of the nodes' parameters, nodes/common.py).
+DOMAIN_ID_RANGE = (1, 100)
+MAX_SEED = 2 ** 31 - 1
+REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
+MAX_HORIZON_S = 1e6
 
 
 def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
@@ -224,10 +253,95 @@ def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> No
     warm_cache(load_scenario(scenario, sets + ['mode=sampled']))
 
 
+def run_verdict(out: Path, spawn_reasons: Sequence[str] = ()) -> Tuple[int, List[str]]:
+    """
+    Return the exit status and the degradation reasons of a run that reached its end.
+
+    From ``out/summary.json`` (:func:`~mas_sync_ros.core.metrics.degradation`, recomputed so
+    that a monitor of an older install is judged the same) and the spawner's own reasons
+    (dead followers, a dead injector).  A run without a summary recorded nothing.
+    """
+    path = Path(out) / SUMMARY_FILE
+    try:
+        summary = json.loads(path.read_text(encoding='utf-8'))
+    except FileNotFoundError:
+        reasons = [f'no {SUMMARY_FILE}: the monitor recorded nothing']
+    except ValueError:
+        reasons = [f'{SUMMARY_FILE} is not valid JSON']
+    else:
+        reasons = degradation(summary)[1]
+    reasons = reasons + list(spawn_reasons)
+    return (EXIT_DEGRADED if reasons else EXIT_OK), reasons
+
+
+def _merge_into_summary(out: Path, reasons: List[str], failures: List[dict]) -> None:
+    """Put the final verdict (the monitor's reasons and the spawner's) into summary.json."""
+    path = Path(out) / SUMMARY_FILE
+    try:
+        summary = json.loads(path.read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        return
+    summary.update(degraded=bool(reasons), degraded_reasons=list(reasons),
+                   node_failures=failures)
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(path)
+
+
+class _SpawnRecord:
+    """Node failures of a run, kept in ``run_dir/spawn.json`` (rewritten at each change)."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / SPAWN_FILE
+        self.failures: List[Dict[str, Any]] = []
+        self.reasons: List[str] = []
+        self.extra: Dict[str, Any] = {}
+        self.save()
+
+    def fail(self, name: str, role: str, status: int, wall_s: float, reason: str,
+             restarted_as: Optional[str] = None) -> None:
+        self.failures.append({'node': name, 'role': role, 'status': status,
+                              'wall_s': round(wall_s, 3), 'restarted_as': restarted_as})
+        self.reasons.append(reason)
+        self.save()
+
+    def save(self) -> None:
+        data = {'node_failures': self.failures, 'degraded_reasons': self.reasons, **self.extra}
+        tmp = self.path.with_suffix('.json.tmp')
+        tmp.write_text(json.dumps(data, indent=1))
+        tmp.replace(self.path)
+
+
+def _role(name: str) -> str:
+    """``clock``, ``leader``, ``monitor``, ``fault_injector`` or ``follower``."""
+    base = name.split('.restart')[0]
+    return base if base in ESSENTIAL_NODES + (INJECTOR_NODE,) else 'follower'
+
+
+def _log_tail(out: Path, name: str, lines: int = 5) -> str:
+    try:
+        log = (out / 'logs' / f'{name}.log').read_text(errors='replace').strip().splitlines()
+    except OSError:
+        return ''
+    return '\n  ' + '\n  '.join(log[-lines:]) if log else ''
+
+
 def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: Path,
         duration: Optional[float], domain_id: int, extra: Sequence[str] = (),
-        per_process: int = 1) -> int:
-    """Start every node, wait for the clock to reach the horizon (or ``duration``), stop all."""
+        per_process: int = 1, restart_followers: bool = False) -> int:
+    """
+    Start every node, wait for the clock to reach the horizon (or ``duration``), stop all.
+
+    A follower process that dies (any status but a refused configuration, 2) is a node
+    failure the run rides out: the clock skips it, the monitor marks its records missing;
+    with ``restart_followers`` it is started again with the same command line (at most
+    :data:`MAX_RESTARTS` times) and rejoins at the clock's tick.  The injector's death
+    freezes the links; the run goes on.  Both make the run degraded.  The death of the
+    clock, the leader or the monitor, or a node refusing its configuration, ends the run.
+
+    Returns :data:`EXIT_OK`, :data:`EXIT_FAILED`, :data:`EXIT_DEGRADED` (last line
+    ``[spawn] DEGRADED: <reasons>``) or :data:`EXIT_INTERRUPTED`.
+    """
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     warm_design_cache(scenario, mode, extra)
@@ -239,25 +353,64 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     started = time.monotonic()
+    record = _SpawnRecord(out)
+    failed = None
     try:
         with ProcessGroup(out / 'logs') as group:
+            commands = {}
             for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra,
                                             per_process):
                 group.start(name, argv, env)
+                commands[name] = argv
             print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id}, logs in '
                   f'{out / "logs"}', flush=True)
             clock = group.procs['clock']
-            failed = None
+            watched = {n: proc for n, proc in group.procs.items() if n != 'clock'}
+            restarts: Dict[str, int] = {}
             while not interrupted:
                 if clock.poll() == 0:
                     break
-                # Any node (the clock included) that exits with an error ends the run.
-                failed = next((n for n, p in group.procs.items()
-                               if p.poll() not in (None, 0)), None)
+                if clock.poll() is not None:
+                    print(f'[spawn] clock exited with status {clock.poll()} (the run cannot go '
+                          f'on without it):{_log_tail(out, "clock")}', file=sys.stderr,
+                          flush=True)
+                    failed = 'clock'
+                    break
+                for name, proc in list(watched.items()):
+                    status = proc.poll()
+                    if status is None:
+                        continue
+                    del watched[name]
+                    role, wall = _role(name), time.monotonic() - started
+                    if role in ESSENTIAL_NODES or status == NODE_EXIT_CONFIG:
+                        why = ('refused its configuration' if status == NODE_EXIT_CONFIG
+                               else 'died: the run cannot go on without it')
+                        print(f'[spawn] {name} exited with status {status} ({why}):'
+                              f'{_log_tail(out, name)}', file=sys.stderr, flush=True)
+                        failed = name
+                        break
+                    if role == INJECTOR_NODE:
+                        print(f'[spawn] {name} exited with status {status} at {wall:.1f} s: '
+                              'the links stay frozen in their last state; the run goes on, '
+                              f'degraded{_log_tail(out, name, 3)}', file=sys.stderr,
+                              flush=True)
+                        record.fail(name, role, status, wall, f'fault injector died at '
+                                    f'{wall:.1f} s wall (status {status}): links frozen')
+                        continue
+                    base = name.split('.restart')[0]
+                    again = None
+                    if restart_followers and restarts.get(base, 0) < MAX_RESTARTS:
+                        restarts[base] = restarts.get(base, 0) + 1
+                        again = f'{base}.restart{restarts[base]}'
+                        watched[again] = group.start(again, commands[base], env)
+                    print(f'[spawn] {name} exited with status {status} at {wall:.1f} s: the '
+                          'run goes on without it'
+                          + (f'; restarted as {again}' if again else '')
+                          + _log_tail(out, name, 3), file=sys.stderr, flush=True)
+                    record.fail(name, role, status, wall, f'follower process {base} died at '
+                                f'{wall:.1f} s wall (status {status})'
+                                + (', restarted' if again else ''), again)
                 if failed:
-                    log = (out / 'logs' / f'{failed}.log').read_text().strip().splitlines()
-                    print(f'[spawn] {failed} exited with status {group.procs[failed].poll()}:'
-                          f'\n  ' + '\n  '.join(log[-5:]), file=sys.stderr, flush=True)
                     break
                 if duration is not None and time.monotonic() - started > duration:
                     print('[spawn] duration reached', flush=True)
@@ -272,15 +425,68 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     print(f'[spawn] stopped after {time.monotonic() - started:.1f} s; run directory {out}',
           flush=True)
     if interrupted:
-        return 130
-    if failed:
-        return 1
-    return 0 if code in (0, None) else 1
+        status, reasons = EXIT_INTERRUPTED, ['interrupted']
+    elif failed or code not in (0, None):
+        status, reasons = EXIT_FAILED, [f'{failed or "clock"} failed']
+    else:
+        status, reasons = run_verdict(out, record.reasons)
+    record.extra = {'exit_status': status, 'degraded': status == EXIT_DEGRADED,
+                    'verdict_reasons': reasons if status != EXIT_OK else []}
+    record.save()
+    if status in (EXIT_OK, EXIT_DEGRADED):
+        _merge_into_summary(out, reasons, record.failures)
+    if status == EXIT_DEGRADED:
+        print('[spawn] DEGRADED: ' + '; '.join(reasons), flush=True)
+    return status
+
+
+def argument_error(args: argparse.Namespace) -> Optional[str]:
+    """Return the first out-of-range option of the command line as one line, or None."""
+    def bad(value: Optional[float], low: float, high: float) -> bool:
+        return value is not None and not (math.isfinite(value) and low <= value <= high)
+
+    checks = [
+        ('--domain-id', args.domain_id, bad(args.domain_id, *DOMAIN_ID_RANGE),
+         f'{DOMAIN_ID_RANGE[0]}..{DOMAIN_ID_RANGE[1]}'),
+        ('--agents', args.agents, bad(args.agents, 1, math.inf), '1 or more'),
+        ('--agents-per-process', args.agents_per_process,
+         bad(args.agents_per_process, 1, math.inf), '1 or more'),
+        ('--horizon', args.horizon, bad(args.horizon, 0.0, MAX_HORIZON_S)
+         or args.horizon == 0.0, f'above 0 and at most {MAX_HORIZON_S:g} s'),
+        ('--duration', args.duration, bad(args.duration, 0.0, math.inf)
+         or args.duration == 0.0, 'above 0 s'),
+        ('--seed', args.seed, bad(args.seed, 0, MAX_SEED), f'0..{MAX_SEED}'),
+        ('--real-time-factor', args.real_time_factor,
+         bad(args.real_time_factor, *REAL_TIME_FACTOR_RANGE),
+         f'{REAL_TIME_FACTOR_RANGE[0]:g}..{REAL_TIME_FACTOR_RANGE[1]:g}'),
+        ('--max-delay-ticks', args.max_delay_ticks,
+         bad(args.max_delay_ticks, 0, MAX_DELAY_TICKS_LIMIT), f'0..{MAX_DELAY_TICKS_LIMIT}'),
+    ]
+    for option, value, wrong, legal in checks:
+        if wrong:
+            return f'{option}: {value:g} is out of range: give {legal}'
+    return None
+
+
+EPILOG = f"""exit status:
+  {EXIT_OK}    the run reached its horizon complete: not degraded
+  {EXIT_FAILED}    a node the run needs (clock, leader, monitor) died, a node refused its
+       parameters or scenario (its FATAL line is printed), or the build failed
+  {EXIT_USAGE}    bad command line or scenario; nothing was started
+  {EXIT_DEGRADED}    the run ended but is degraded: agent-records missing, late inputs
+       (any in lockstep, over {REALTIME_LATE_FRACTION_LIMIT:.0%} of agent-ticks in realtime),
+       rejected messages, stopped before the horizon, a follower process or the
+       fault injector died.  The last line is "[spawn] DEGRADED: <reasons>";
+       summary.json has "degraded" and "degraded_reasons", RUN_DIR/spawn.json
+       the node failures
+  {EXIT_INTERRUPTED}  interrupted (SIGINT / SIGTERM)"""
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Command line of the spawner."""
-    p = argparse.ArgumentParser(description='Start a distributed mas_sync_ros run.')
+    p = argparse.ArgumentParser(description='Start a distributed mas_sync_ros run.',
+                                epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--prefix', default='install', help='colcon install prefix')
     p.add_argument('--build-from', default=None, metavar='REPO',
                    help='(re)build the package from this source tree into --prefix first, '
@@ -304,7 +510,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--domain-id', type=int, default=None)
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
+    p.add_argument('--restart-followers', action='store_true',
+                   help='start a follower process that died again with the same command line '
+                   f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
     args = p.parse_args(argv)
+    error = argument_error(args)
+    if error is not None:
+        print(f'spawn: error: {error}', file=sys.stderr)
+        return EXIT_USAGE
     if args.build_from is not None:
         try:
             if ensure_built(Path(args.build_from), Path(args.prefix)):
@@ -348,7 +561,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
     return run(Path(args.prefix), args.scenario, sc.n_agents, args.seed, args.mode,
-               Path(args.out), args.duration, domain, extra, args.agents_per_process)
+               Path(args.out), args.duration, domain, extra, args.agents_per_process,
+               args.restart_followers)
 
 
 if __name__ == '__main__':

@@ -154,7 +154,11 @@ def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
         spawn_group = spawn.ProcessGroup(tmp_path / 'rogue_logs')
         spawn_group.procs['rogue'] = rogue
         spawn_group.stop_all()
-    assert code == 0
+    # The run is right but says that it saw rejected messages (issue 12, item 6).
+    assert code == spawn.EXIT_DEGRADED
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['degraded'] and summary['rejected_messages'] > 0
+    assert [r for r in summary['degraded_reasons'] if r.startswith('rejected_messages: ')]
     stats = json.loads((out / 'agents' / 'agent_01.json').read_text())
     assert sum(stats['rejected'].values()) > 0
     assert {'wrong_length', 'non_finite'} & set(stats['rejected'])

@@ -171,16 +171,19 @@ def _read_source(name_or_path: str) -> Tuple[Dict[str, Any], str]:
     path = Path(name_or_path)
     if path.suffix in ('.yaml', '.yml') or path.exists():
         try:
-            text = path.read_text()
+            text = path.read_text(encoding='utf-8')
         except OSError as exc:
             raise ScenarioError(f'scenario: cannot read {path}: {exc.strerror}') from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f'scenario: {path} is not UTF-8 text (byte {exc.start}: '
+                                f'{exc.object[exc.start:exc.start + 1]!r})') from None
         source = str(path)
     else:
         res = resources.files('mas_sync_ros') / 'scenarios' / f'{name_or_path}.yaml'
         if not res.is_file():
             raise ScenarioError(f'scenario: {name_or_path!r} is neither a file nor a packaged '
                                 f'scenario ({", ".join(packaged_scenarios())})')
-        text = res.read_text()
+        text = res.read_text(encoding='utf-8')
         source = f'packaged:{name_or_path}'
     try:
         data = yaml.safe_load(text)

@@ -11,6 +11,8 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterUninitializedException)
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -248,13 +250,28 @@ def spin_nodes(nodes: Sequence[Node], stop: StopRequest,
         executor.shutdown()
 
 
+#: What a user's mistake raises while a node starts (bad scenario, a ``-p`` value out of its
+#: declared range or of the wrong type): logged as one FATAL line, exit status 2.
+CONFIG_ERRORS = (ScenarioError, InvalidParameterValueException, InvalidParameterTypeException,
+                 ParameterUninitializedException)
+#: Exit status of a node that refused its configuration.
+EXIT_CONFIG = 2
+
+
+def config_error_message(exc: Exception) -> str:
+    """One line for a :data:`CONFIG_ERRORS` exception (rclpy's say which parameter)."""
+    text = ' '.join(str(exc).split())
+    return text if isinstance(exc, ScenarioError) else f'invalid parameter: {text}'
+
+
 def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     """
     Jazzy's ``main()`` idiom for one node: init, spin, clean up whatever happens.
 
     The node may offer ``finished`` (a Future ending the spin) and ``on_exit()`` (called before
     ``destroy_node``, to save what it recorded).  A ScenarioError (bad parameters or
-    scenario) is logged as fatal and exits with status 2, without a traceback.
+    scenario) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
+    as one fatal line and exits with status 2, without a traceback.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
@@ -265,9 +282,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
         spin_nodes([node], stop, getattr(node, 'finished', None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger(name).fatal(str(exc))
-        raise SystemExit(2)
+    except CONFIG_ERRORS as exc:
+        rclpy.logging.get_logger(name).fatal(config_error_message(exc))
+        raise SystemExit(EXIT_CONFIG)
     finally:
         if node is not None:
             on_exit = getattr(node, 'on_exit', None)

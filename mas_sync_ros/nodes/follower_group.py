@@ -15,7 +15,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from .common import describe, executor_kind, MAX_AGENT_ID, spin_nodes, StopRequest
+from .common import (config_error_message, CONFIG_ERRORS, describe, executor_kind,
+                     EXIT_CONFIG, MAX_AGENT_ID, spin_nodes, StopRequest)
 from .follower import Follower
 from ..core.errors import ScenarioError
 from ..ros.interfaces import agent_namespace
@@ -45,9 +46,9 @@ def main(args=None) -> None:
         spin_nodes([host] + nodes, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ScenarioError as exc:
-        rclpy.logging.get_logger('follower_group').fatal(str(exc))
-        raise SystemExit(2)
+    except CONFIG_ERRORS as exc:
+        rclpy.logging.get_logger('follower_group').fatal(config_error_message(exc))
+        raise SystemExit(EXIT_CONFIG)
     finally:
         for node in nodes:
             node.on_exit()

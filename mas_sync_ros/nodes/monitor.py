@@ -264,7 +264,8 @@ class Monitor(Node):
             if v is not None:
                 at[f'{when:g}'] = float(v)
         last_gain = np.array(self.rec_gain)[-1]
-        return {
+        from ..core.metrics import with_degradation  # adds degraded, degraded_reasons
+        return with_degradation({
             'scenario': sc.name, 'seed': int(self.seed), 'protocol': sc.control.protocol,
             'gain': sc.control.gain, 'mode': self.get_parameter('mode_label').value,
             'observer': self.observer, 'error_quantity': error_quantity(self.observer),
@@ -288,7 +289,7 @@ class Monitor(Node):
             'lateness': self.lateness(),
             # False until the bag is finalized at exit: after a kill, `mas-sync bag-recover`.
             'bag_complete': self.bag_closed if self.bag is not None else None,
-        }
+        })
 
     def lateness(self) -> dict:
         """
