@@ -1,0 +1,609 @@
+"""
+Several followers of one scenario as one vectorized core, without ROS.
+
+:class:`GroupCore` holds ``M`` agents (any subset of a scenario's agents; one agent is the
+case ``M = 1``) as arrays: states ``(M, n)``, gains ``(M,)``, announcements ``(M,)``.  Per
+tick it makes one :func:`~mas_sync_ros.core.reachability.announce` call for all ``M``
+receivers and one control step (:func:`~mas_sync_ros.core.control.coupling_error`,
+``coupling_gain``, :func:`~mas_sync_ros.core.integrate.rk4_hold` over ``(M, n)``): the
+simulator's arithmetic, and per agent the numbers of :class:`~mas_sync_ros.core.agent.AgentCore`.
+
+Samples between hosted agents are handed over in memory: a hosted agent's announcement of
+tick ``k - 1`` feeds its hosted out-neighbours' announcements of tick ``k``, and its state of
+tick ``k`` their control of tick ``k`` (every hosted agent is always at the group's tick).
+Samples of *outside* agents and of the leader are offered from messages
+(:meth:`GroupCore.offer_sample`, :meth:`GroupCore.offer_leader`) with the validation,
+rejection counting, time alignment and delay bound of ``AgentCore``: a sample is usable at
+tick ``k`` only if it is at most ``max_delay_ticks`` (``D``) ticks old and alignable with the
+group's own history, anything older is absent; every tick at which a live input of an agent
+was used late or was absent is counted for that agent (:attr:`GroupCore.late_ticks`); a group
+that fell behind the clock skips ahead open loop (:meth:`GroupCore.skip_to`).
+
+A rejected outside sample is counted for every hosted agent that hears its sender (each
+would have rejected it on its own), so per-agent counters match separate ``AgentCore`` s.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, OrderedDict
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from .agent import CATCH_UP_TICKS, HISTORY_TICKS, Sample, TickResult
+from .control import advance_gamma, control_input, coupling_error, coupling_gain
+from .design import sampled_design
+from .gains import GainDesign, ObserverDesign
+from .integrate import rk4_hold
+from .plants import Plant
+from .reachability import announce, NO_STAMP, ReachabilityConfig, TIME_TOLERANCE_S
+from .reachability import UNREACHABLE_HOPS
+from .scenario import Scenario
+
+#: The leader's id as a source of arcs.
+LEADER_ID = 0
+
+
+@dataclass(frozen=True, eq=False)
+class GroupSpec:
+    """
+    Everything ``M`` hosted followers need, derived once from the scenario.
+
+    The arcs into the hosted agents are listed agent by agent (in ``agent_ids`` order), each
+    agent's in the topology's order (``Topology.in_arcs``), so a per-agent sum over them runs
+    in the order :class:`~mas_sync_ros.core.agent.AgentCore` uses.
+    """
+
+    agent_ids: Tuple[int, ...]
+    plant: Plant
+    design: Union[GainDesign, ObserverDesign]
+    gain_law: str
+    protocol: str
+    kappa: float
+    gamma0: float
+    #: Per-agent gain cap, shape (M,), or None.
+    gain_cap: Optional[np.ndarray]
+    #: Control period ``h``, [s].
+    control_period: float
+    substeps: int
+    #: Oldest accepted announcement stamp, [s].
+    max_age: float
+    #: Topology index, receiving agent id and source id (0: the leader) of each arc, (E,).
+    arc_index: np.ndarray
+    arc_dst: np.ndarray
+    arc_src: np.ndarray
+    #: Arcs of the whole topology (the length of a link state).
+    n_arcs: int
+    history_ticks: int = HISTORY_TICKS
+    #: Oldest usable sample, [ticks] behind the current one.
+    max_delay_ticks: int = 0
+
+    @property
+    def size(self) -> int:
+        """Return the number of hosted agents ``M``."""
+        return len(self.agent_ids)
+
+    @property
+    def skip_lag_ticks(self) -> int:
+        """Largest lag behind the clock that is replayed rather than skipped, [ticks]."""
+        return self.max_delay_ticks + CATCH_UP_TICKS
+
+    @property
+    def is_observer(self) -> bool:
+        """Whether the agents are local observers (their states are estimates of ``x0``)."""
+        return isinstance(self.design, ObserverDesign)
+
+    @property
+    def leader_dim(self) -> int:
+        """Length of a leader sample: ``n`` (state ``x0``) or ``p`` (output ``y0 = C x0``)."""
+        return self.design.output_dim(self.plant.n)
+
+    @property
+    def pinned_ids(self) -> Tuple[int, ...]:
+        """Hosted agents with a leader arc (sorted)."""
+        return tuple(sorted({int(d) for d, s in zip(self.arc_dst, self.arc_src)
+                             if s == LEADER_ID}))
+
+    @property
+    def outside_sources(self) -> Tuple[int, ...]:
+        """Agents outside the group heard by a hosted agent (sorted)."""
+        hosted = set(self.agent_ids)
+        return tuple(sorted({int(s) for s in self.arc_src
+                             if s != LEADER_ID and int(s) not in hosted}))
+
+    def receivers_of(self, src: int) -> Tuple[int, ...]:
+        """Hosted agents that hear ``src`` (0: the leader), sorted."""
+        return tuple(sorted({int(d) for d, s in zip(self.arc_dst, self.arc_src) if s == src}))
+
+    def sources_of(self, agent_id: int) -> Tuple[int, ...]:
+        """In-neighbours of a hosted agent (0: the leader), sorted."""
+        return tuple(sorted({int(s) for d, s in zip(self.arc_dst, self.arc_src) if d == agent_id}))
+
+    @staticmethod
+    def from_scenario(scenario: Scenario, agent_ids: Sequence[int]) -> 'GroupSpec':
+        """
+        Build the spec of agents ``agent_ids`` of a scenario in sampled mode.
+
+        Raises
+        ------
+        ValueError
+            If ``agent_ids`` is empty, repeats an id, or holds one outside ``1..N``.
+
+        """
+        ids = tuple(int(i) for i in agent_ids)
+        n = scenario.n_agents
+        if not ids:
+            raise ValueError('a group needs at least one agent')
+        if len(set(ids)) != len(ids):
+            raise ValueError(f'agent ids repeat: {ids}')
+        bad = [i for i in ids if not 1 <= i <= n]
+        if bad:
+            raise ValueError(f'agent_id {bad[0]} is outside 1..{n}')
+        sim, ctl, topo = scenario.simulation, scenario.control, scenario.topology
+        design, cap, _ = sampled_design(scenario)
+        arcs = np.concatenate([topo.in_arcs(i) for i in ids]).astype(np.int64)
+        return GroupSpec(
+            agent_ids=ids, plant=scenario.plant, design=design, gain_law=ctl.gain,
+            protocol=ctl.protocol, kappa=ctl.kappa, gamma0=ctl.gamma0,
+            gain_cap=None if cap is None else np.array([float(cap[i - 1]) for i in ids]),
+            control_period=sim.control_period, substeps=sim.substeps,
+            max_age=ReachabilityConfig.for_hops(scenario.max_hops(), sim.control_period).max_age,
+            arc_index=arcs, arc_dst=topo.dst[arcs].astype(np.int64),
+            arc_src=topo.src[arcs].astype(np.int64), n_arcs=int(topo.n_arcs),
+            max_delay_ticks=int(sim.max_delay_ticks))
+
+
+@dataclass(frozen=True, eq=False)
+class GroupTickResult:
+    """What :meth:`GroupCore.control` did at a tick, per hosted agent (arrays of length M)."""
+
+    tick: int
+    u: np.ndarray
+    gain: np.ndarray
+    reachable: np.ndarray
+    neighbours_used: np.ndarray
+    neighbours_missing: np.ndarray
+    pinned: np.ndarray
+    #: Whether a live input (neighbour or leader) was not current: used late, or absent.
+    late: np.ndarray
+
+    def agent(self, index: int) -> TickResult:
+        """Return hosted agent ``index``'s result (0..M-1) as ``AgentCore.control`` gives it."""
+        return TickResult(tick=self.tick, u=self.u[index], gain=float(self.gain[index]),
+                          reachable=bool(self.reachable[index]),
+                          neighbours_used=int(self.neighbours_used[index]),
+                          neighbours_missing=int(self.neighbours_missing[index]),
+                          pinned=bool(self.pinned[index]), late=bool(self.late[index]))
+
+
+class GroupCore:
+    """
+    ``M`` followers: their plant states, gains, announcements and received samples.
+
+    Parameters
+    ----------
+    spec : GroupSpec
+        The group's configuration.
+    x_init : ndarray, shape (M, n)
+        States at tick 0, one row per hosted agent (``spec.agent_ids`` order).
+
+    """
+
+    def __init__(self, spec: GroupSpec, x_init: np.ndarray) -> None:
+        x_init = np.array(x_init, dtype=float, ndmin=2)
+        m, n = spec.size, spec.plant.n
+        if x_init.shape != (m, n) or not np.all(np.isfinite(x_init)):
+            raise ValueError(f'x_init must be {m} x {n} finite numbers')
+        self.spec = spec
+        self.tick = 0
+        self.x = x_init.copy()
+        gamma = np.full(m, float(spec.gamma0))
+        self.gamma = gamma if spec.gain_cap is None else np.minimum(gamma, spec.gain_cap)
+        self.stamp = np.full(m, NO_STAMP)
+        self.hops = np.full(m, UNREACHABLE_HOPS, dtype=np.int64)
+        #: Rejected inputs per hosted agent, and those no hosted agent hears.
+        self.rejected: List[Counter] = [Counter() for _ in range(m)]
+        self.rejected_unattributed: Counter = Counter()
+        self.diverged = np.zeros(m, dtype=bool)
+        #: Ticks integrated by :meth:`control` (all agents alike), and per agent those with a
+        #: late or absent input.
+        self.controlled_ticks = 0
+        self.late_ticks = np.zeros(m, dtype=np.int64)
+        #: Ticks passed over by :meth:`skip_to`.
+        self.skipped_ticks = 0
+        #: Largest age of a sample the coupling used, per agent, [ticks].
+        self.max_used_age = np.zeros(m, dtype=np.int64)
+        self._history: 'OrderedDict[int, np.ndarray]' = OrderedDict({0: self.x.copy()})
+        # Tick of the announcements in self.stamp / self.hops (None: void, e.g. after a skip).
+        self._ann_tick: Optional[int] = None
+        self._local = {a: i for i, a in enumerate(spec.agent_ids)}
+        self._index_arcs()
+        self._samples: Dict[int, 'OrderedDict[int, Sample]'] = {
+            src: OrderedDict() for src in self._outside}
+        self._leader: Dict[int, 'OrderedDict[int, np.ndarray]'] = {
+            i: OrderedDict() for i in self._leader_arcs}
+        # gain x zeta moves the state through this (B calK, or calK for an observer).
+        self._injection_t = spec.design.injection(spec.plant.B).T
+        self._zero_pin = np.zeros(m, dtype=bool)
+
+    @staticmethod
+    def from_scenario(scenario: Scenario, agent_ids: Sequence[int], seed: int) -> 'GroupCore':
+        """Agents ``agent_ids`` of a scenario, at their initial states for ``seed``."""
+        spec = GroupSpec.from_scenario(scenario, agent_ids)
+        xs = scenario.initial.follower_states(scenario.n_agents, seed)
+        return GroupCore(spec, xs[[i - 1 for i in spec.agent_ids]])
+
+    def _index_arcs(self) -> None:
+        spec = self.spec
+        dst = np.array([self._local[int(d)] for d in spec.arc_dst], dtype=np.int64)
+        self._dst = dst
+        src = spec.arc_src
+        self._nbr = src != LEADER_ID
+        hosted = np.array([int(s) in self._local for s in src], dtype=bool)
+        self._hosted_pos = np.flatnonzero(hosted)
+        self._hosted_src = np.array([self._local[int(s)] for s in src[hosted]], dtype=np.int64)
+        self._outside: Dict[int, Tuple[np.ndarray, np.ndarray]] = {}
+        for s in sorted({int(v) for v in src[self._nbr & ~hosted]}):
+            pos = np.flatnonzero(src == s)
+            self._outside[s] = (pos, dst[pos])
+        # Hosted agent (local index) -> positions of its leader arcs.
+        self._leader_arcs: Dict[int, np.ndarray] = {}
+        for p in np.flatnonzero(~self._nbr):
+            self._leader_arcs.setdefault(int(dst[p]), [])
+            self._leader_arcs[int(dst[p])].append(int(p))
+        self._leader_arcs = {i: np.array(p, dtype=np.int64)
+                             for i, p in sorted(self._leader_arcs.items())}
+        self._receivers = {s: sorted(set(d.tolist())) for s, (_, d) in self._outside.items()}
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def time_of(self, tick: int) -> float:
+        """Time of a tick, [s]."""
+        return tick * self.spec.control_period
+
+    def local_index(self, agent_id: int) -> int:
+        """Row of a hosted agent (KeyError if it is not hosted)."""
+        return self._local[agent_id]
+
+    def count_rejection(self, src: int, reason: str) -> str:
+        """
+        Count a rejected input from ``src`` (0: the leader) for every hosted agent hearing it.
+
+        What a node calls for a message it could not even parse; returns ``reason``.
+        """
+        receivers = self._receivers.get(src) if src != LEADER_ID else list(self._leader)
+        if not receivers:
+            self.rejected_unattributed[reason] += 1
+        for i in receivers or ():
+            self.rejected[i][reason] += 1
+        return reason
+
+    def _count_for(self, receivers: Sequence[int], reason: str) -> str:
+        for i in receivers:
+            self.rejected[i][reason] += 1
+        return reason
+
+    @staticmethod
+    def _check_values(x: np.ndarray, n: int) -> Optional[str]:
+        if x.shape != (n,):
+            return 'wrong_length'
+        if not np.all(np.isfinite(x)):
+            return 'non_finite'
+        return None
+
+    def _limit(self, newest_allowed: Optional[int]) -> int:
+        return self.tick + 1 if newest_allowed is None else max(newest_allowed, self.tick + 1)
+
+    def offer_sample(self, src: int, sample: Sample,
+                     newest_allowed: Optional[int] = None) -> Optional[str]:
+        """
+        Take an outside agent's sample; return None if accepted, else the rejection reason.
+
+        The checks of :meth:`AgentCore.offer_sample <mas_sync_ros.core.agent.AgentCore.
+        offer_sample>`: a sender no hosted agent hears from outside (hosted agents' samples
+        never come as messages), a wrong-sized or non-finite state, a NaN or future
+        announcement stamp, a tick older than the newest one held from that sender, or a
+        tick beyond ``newest_allowed`` (default: the next tick).
+        """
+        if src not in self._samples:
+            self.rejected_unattributed['unknown_sender'] += 1
+            return 'unknown_sender'
+        receivers = self._receivers[src]
+        x = np.asarray(sample.x, dtype=float)
+        bad = self._check_values(x, self.spec.plant.n)
+        if bad:
+            return self._count_for(receivers, bad)
+        stamp = float(sample.stamp)
+        if np.isnan(stamp) or stamp == np.inf or \
+                stamp > self.time_of(sample.tick) + TIME_TOLERANCE_S:
+            return self._count_for(receivers, 'bad_announcement')
+        held = self._samples[src]
+        if held and sample.tick < next(reversed(held)):
+            return self._count_for(receivers, 'stale')
+        if sample.tick > self._limit(newest_allowed):
+            return self._count_for(receivers, 'future')
+        held[sample.tick] = Sample(int(sample.tick), x.copy(), stamp, int(sample.hops))
+        while len(held) > self.spec.history_ticks:
+            held.popitem(last=False)
+        return None
+
+    def offer_leader(self, tick: int, x0: np.ndarray, agents: Optional[Sequence[int]] = None,
+                     newest_allowed: Optional[int] = None) -> Optional[str]:
+        """
+        Take a leader sample for the pinned hosted agents among ``agents`` (default: all).
+
+        ``x0`` is the leader's state, or its output ``y0 = C x0`` for observers
+        (:attr:`GroupSpec.leader_dim` values).  Returns None if every receiver accepted it,
+        else the (first) rejection reason; each receiver checks and counts on its own.
+        """
+        if agents is None:
+            receivers = list(self._leader)
+        else:
+            receivers = [self._local[a] for a in agents if self._local.get(a) in self._leader]
+        if not receivers:
+            hosted = [self._local[a] for a in agents or () if a in self._local]
+            if hosted:
+                return self._count_for(hosted, 'unknown_sender')
+            self.rejected_unattributed['unknown_sender'] += 1
+            return 'unknown_sender'
+        x0 = np.asarray(x0, dtype=float)
+        bad = self._check_values(x0, self.spec.leader_dim)
+        if bad:
+            return self._count_for(receivers, bad)
+        tick = int(tick)
+        limit = self._limit(newest_allowed)
+        x0 = x0.copy()
+        reason = None
+        for i in receivers:
+            held = self._leader[i]
+            if held and tick < next(reversed(held)):
+                reason = reason or self._count_for([i], 'stale')
+                continue
+            if tick > limit:
+                reason = reason or self._count_for([i], 'future')
+                continue
+            held[tick] = x0
+            while len(held) > self.spec.history_ticks:
+                held.popitem(last=False)
+        return reason
+
+    def join_at(self, tick: int) -> None:
+        """Start (or restart) at ``tick`` of a run under way, keeping the current states."""
+        self.tick = int(tick)
+        self._history = OrderedDict({self.tick: self.x.copy()})
+        self._ann_tick = None
+
+    def has_sample(self, src: int, tick: int) -> bool:
+        """Whether outside agent ``src``'s sample of ``tick`` has been received."""
+        return tick in self._samples.get(src, {})
+
+    def has_leader_sample(self, tick: int, agent_id: Optional[int] = None) -> bool:
+        """Whether the leader's sample of ``tick`` is in for ``agent_id`` (default: all pins)."""
+        if agent_id is not None:
+            return tick in self._leader.get(self._local.get(agent_id, -1), {})
+        return all(tick in held for held in self._leader.values())
+
+    def missing_leader(self, tick: int, live: np.ndarray) -> bool:
+        """Whether a hosted agent whose leader arc is up in ``live`` lacks the tick's sample."""
+        for i, pos in self._leader_arcs.items():
+            if tick not in self._leader[i] and live[self.spec.arc_index[pos]].any():
+                return True
+        return False
+
+    def missing_sources(self, tick: int, live: np.ndarray) -> List[int]:
+        """Outside agents heard over a link up in ``live`` whose ``tick`` sample is not in."""
+        idx = self.spec.arc_index
+        return [s for s, (pos, _) in self._outside.items()
+                if tick not in self._samples[s] and live[idx[pos]].any()]
+
+    # --- the tick -----------------------------------------------------------------------
+
+    def _newest(self, held: 'OrderedDict', upto: int):
+        """Newest usable entry: tick in ``upto - D .. upto``, alignable with the history."""
+        oldest = upto - self.spec.max_delay_ticks
+        for tick in reversed(held):
+            if tick < oldest:
+                break
+            if tick <= upto and tick in self._history:
+                return tick, held[tick]
+        return None, None
+
+    def own_samples(self) -> List[Sample]:
+        """Return the samples of the current tick, one per hosted agent (after announce)."""
+        k = self.tick
+        return [Sample(k, self.x[i].copy(), float(self.stamp[i]), int(self.hops[i]))
+                for i in range(self.spec.size)]
+
+    def announce(self, live: np.ndarray) -> List[Sample]:
+        """
+        Compute every hosted agent's announcement of this tick from the previous tick's.
+
+        Parameters
+        ----------
+        live : ndarray of bool, shape (n_arcs,)
+            The full link state now (every arc of the topology, in its order).
+
+        Returns
+        -------
+        list of Sample
+            The hosted agents' samples of this tick with their announcements, to publish.
+
+        """
+        k = self.tick
+        live_e = np.asarray(live, dtype=bool)[self.spec.arc_index]
+        e = len(live_e)
+        use = np.zeros(e, dtype=bool)
+        stamps = np.full(e, NO_STAMP)
+        hops = np.zeros(e, dtype=np.int64)
+        if self._ann_tick == k - 1 and (k - 1) in self._history:
+            pos = self._hosted_pos
+            stamps[pos] = self.stamp[self._hosted_src]
+            hops[pos] = self.hops[self._hosted_src]
+            use[pos] = True
+        for src, (pos, _) in self._outside.items():
+            _, s = self._newest(self._samples[src], k - 1)
+            if s is not None:
+                stamps[pos] = s.stamp
+                hops[pos] = s.hops
+                use[pos] = True
+        for i, pos in self._leader_arcs.items():
+            # The leader as an in-neighbour announcing its sample time with hops -1: a pin is
+            # reachable only while its leader data is fresh (AgentCore.announce).
+            tick, _ = self._newest(self._leader[i], k)
+            if tick is not None:
+                stamps[pos] = self.time_of(tick)
+                hops[pos] = -1
+                use[pos] = True
+        use &= live_e
+        self.stamp, self.hops = announce(self.time_of(k), self._zero_pin, self._dst[use],
+                                         stamps[use], hops[use], self.spec.max_age)
+        self._ann_tick = k
+        return self.own_samples()
+
+    def control(self, live: np.ndarray) -> GroupTickResult:
+        """
+        Compute every ``u`` from this tick's samples, integrate one period, advance the tick.
+
+        Hosted in-neighbours contribute their tick-``k`` states and announcements (call
+        :meth:`announce` first); outside ones their newest usable samples, time-aligned;
+        neighbours without a usable sample are left out, never guessed.
+        """
+        spec = self.spec
+        design = spec.design
+        m = spec.size
+        k = self.tick
+        live_e = np.asarray(live, dtype=bool)[spec.arc_index]
+        e = len(live_e)
+        x_k = self._history[k]
+        y_k = design.output(x_k)
+        rows = np.zeros((e, spec.plant.n))
+        avail = np.zeros(e, dtype=bool)
+        src_stamp = np.full(e, NO_STAMP)
+        age = np.zeros(e, dtype=np.int64)
+        pos = self._hosted_pos
+        rows[pos] = x_k[self._hosted_src]
+        avail[pos] = True
+        src_stamp[pos] = self.stamp[self._hosted_src]
+        for src, (pos, dst) in self._outside.items():
+            tick, s = self._newest(self._samples[src], k)
+            if s is None:
+                continue
+            rows[pos] = s.x if tick == k else s.x - self._history[tick][dst] + x_k[dst]
+            avail[pos] = True
+            src_stamp[pos] = s.stamp
+            age[pos] = k - tick
+        y_ref = np.zeros_like(y_k)
+        has_ref = np.zeros(m, dtype=bool)
+        ref_age = np.zeros(m, dtype=np.int64)
+        for i in self._leader_arcs:
+            tick, y0 = self._newest(self._leader[i], k)
+            if tick is None:
+                continue
+            has_ref[i] = True
+            ref_age[i] = k - tick
+            y_ref[i] = y0 if tick == k else y0 - design.output(self._history[tick][i]) + y_k[i]
+        dst = self._dst
+        nbr_live = live_e & self._nbr
+        present = nbr_live & avail
+        if spec.protocol == 'plain':
+            weights = present.astype(float)
+        else:
+            ell = np.isfinite(self.stamp)
+            weights = (present & ell[dst] & np.isfinite(src_stamp)).astype(float)
+        pin_live = live_e & ~self._nbr
+        pinned = np.zeros(m, dtype=bool)
+        pinned[dst[pin_live]] = True
+        lead_late = pinned & (~has_ref | (ref_age > 0))
+        pinned &= has_ref
+        late = np.zeros(m, dtype=bool)
+        late[dst[nbr_live & (~avail | (age > 0))]] = True
+        late |= lead_late
+        oldest = np.where(pinned, ref_age, 0)
+        np.maximum.at(oldest, dst[present], age[present])
+        zeta = coupling_error(y_k, design.output(rows), dst, weights, y_ref,
+                              pinned.astype(float))
+        cap = spec.gain_cap
+        kappa = np.full(m, float(spec.kappa))
+        total, rate = coupling_gain(spec.gain_law, zeta, design.omega_weight, kappa,
+                                    self.gamma, cap)
+        u = control_input(total, design.calK, zeta)
+        # The held input's effect on the derivative, as the simulator applies it.
+        v = total[:, None] * (zeta @ self._injection_t)
+
+        def rhs(y: np.ndarray) -> np.ndarray:
+            return spec.plant.rhs(y) + v
+
+        with np.errstate(over='ignore', invalid='ignore'):
+            x_next = rk4_hold(rhs, x_k, spec.control_period, spec.substeps)
+        finite = np.all(np.isfinite(x_next), axis=1)
+        if finite.all():
+            self.x = x_next
+        else:
+            # Keep a diverged agent's last finite state; the node reports it.
+            self.x = np.where(finite[:, None], x_next, self.x)
+            self.diverged |= ~finite
+        if spec.gain_law == 'adaptive':
+            self.gamma = np.where(finite, advance_gamma(self.gamma, rate, spec.control_period,
+                                                        cap), self.gamma)
+        self.controlled_ticks += 1
+        self.late_ticks += late
+        self.max_used_age = np.maximum(self.max_used_age, oldest)
+        self._advance_to(k + 1)
+        return GroupTickResult(
+            tick=k, u=u, gain=total, reachable=np.isfinite(self.stamp),
+            neighbours_used=np.bincount(dst[weights > 0], minlength=m),
+            neighbours_missing=np.bincount(dst[nbr_live & ~avail], minlength=m),
+            pinned=pinned, late=late)
+
+    def _advance_to(self, tick: int) -> None:
+        self.tick = tick
+        self._history[tick] = self.x.copy()
+        while len(self._history) > self.spec.history_ticks:
+            self._history.popitem(last=False)
+
+    def skip_to(self, tick: int) -> int:
+        """
+        Move every plant to ``tick`` with no input; return the number of ticks skipped.
+
+        :meth:`AgentCore.skip_to <mas_sync_ros.core.agent.AgentCore.skip_to>` for the whole
+        group: the missed interval is integrated open loop period by period (an agent whose
+        state stops being finite keeps its last finite one and is marked diverged), the
+        announcements are void until the next :meth:`announce`, the gains do not adapt.
+        """
+        tick = int(tick)
+        if tick <= self.tick:
+            return 0
+        spec = self.spec
+        skipped = tick - self.tick
+        x = self.x.copy()
+        going = np.ones(spec.size, dtype=bool)
+        with np.errstate(over='ignore', invalid='ignore'):
+            for _ in range(skipped):
+                if not going.any():
+                    break
+                x_next = rk4_hold(spec.plant.rhs, x[going], spec.control_period,
+                                  spec.substeps)
+                ok = np.all(np.isfinite(x_next), axis=1)
+                rows = np.flatnonzero(going)
+                x[rows[ok]] = x_next[ok]
+                self.diverged[rows[~ok]] = True
+                going[rows[~ok]] = False
+        self.x = x
+        self.stamp = np.full(spec.size, NO_STAMP)
+        self.hops = np.full(spec.size, UNREACHABLE_HOPS, dtype=np.int64)
+        self._ann_tick = None
+        self.skipped_ticks += skipped
+        self._history = OrderedDict()
+        self._advance_to(tick)
+        return skipped
+
+    def statistics(self, index: int) -> Dict[str, object]:
+        """Return hosted agent ``index``'s counters, keyed as a follower's statistics file."""
+        return {'agent_id': self.spec.agent_ids[index], 'tick': self.tick,
+                'rejected': dict(self.rejected[index]),
+                'diverged': bool(self.diverged[index]),
+                'controlled_ticks': self.controlled_ticks,
+                'late_ticks': int(self.late_ticks[index]),
+                'skipped_ticks': self.skipped_ticks,
+                'max_used_age_ticks': int(self.max_used_age[index])}

@@ -1,0 +1,288 @@
+"""
+The per-tick state machine of a follower (or of a group of followers), without ROS.
+
+A node only moves messages: it hands :class:`GroupStepper` the shared clock's ticks
+(:meth:`~GroupStepper.on_clock`), link states (:meth:`~GroupStepper.on_links`), samples of
+outside in-neighbours and of the leader (:meth:`~GroupStepper.on_sample`,
+:meth:`~GroupStepper.on_leader`) and its deadline timer's wake-ups
+(:meth:`~GroupStepper.on_deadline`), and publishes what each call returns
+(:class:`StepOutput`).  One agent is the case ``M = 1`` of a
+:class:`~mas_sync_ros.core.group.GroupCore`.
+
+Per tick ``k`` (at most the clock's tick and the horizon's):
+
+1. wait for the link state in effect at ``t_k`` (or the deadline);
+2. if a hosted agent's leader arc is up, wait for the leader's tick-``k`` sample (or the
+   deadline); then announce and publish every hosted agent's sample of tick ``k``;
+3. wait for the tick-``k`` samples of every live outside in-neighbour that is not known to be
+   silent (or the deadline); a neighbour that missed a lockstep deadline is silent, not
+   waited for again until it publishes;
+4. control: ``u_k``, one period of integration, tick ``k + 1``.
+
+The deadline is ``sample_timeout`` wall seconds from the start of a wait, or, with
+``max_lag_ticks > 0`` (a realtime clock), the clock being that many ticks ahead.  A group more
+than :attr:`~mas_sync_ros.core.group.GroupSpec.skip_lag_ticks` behind the clock skips ahead
+open loop (:meth:`~mas_sync_ros.core.group.GroupCore.skip_to`).  With the lockstep clock this
+is the sampled contract of :mod:`mas_sync_ros.core.simulate`.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+import time
+from typing import Callable, List, Optional, Sequence
+
+import numpy as np
+
+from .agent import Sample
+from .group import GroupCore, GroupTickResult
+from .reachability import TIME_TOLERANCE_S
+
+#: Severities of a :class:`Note`.
+INFO = 'info'
+WARNING = 'warning'
+
+
+class LinkTable:
+    """Link states by effective time, as received from the fault injector."""
+
+    def __init__(self) -> None:
+        self._times: List[float] = []
+        self._states: List[np.ndarray] = []
+
+    def __len__(self) -> int:
+        return len(self._times)
+
+    def add(self, effective_time: float, live: np.ndarray) -> None:
+        """Insert or replace the state effective from ``effective_time`` [s]."""
+        i = bisect.bisect_left(self._times, effective_time - TIME_TOLERANCE_S)
+        if i < len(self._times) and abs(self._times[i] - effective_time) <= TIME_TOLERANCE_S:
+            self._states[i] = live
+            return
+        self._times.insert(i, effective_time)
+        self._states.insert(i, live)
+
+    def state_at(self, t: float) -> Optional[np.ndarray]:
+        """State in effect at ``t`` [s] (None before the first known state)."""
+        i = bisect.bisect_right(self._times, t + TIME_TOLERANCE_S)
+        return None if i == 0 else self._states[i - 1]
+
+    def prune(self, before: float) -> None:
+        """Forget states superseded before ``before`` [s] (keeps the one in effect then)."""
+        i = bisect.bisect_right(self._times, before + TIME_TOLERANCE_S) - 1
+        if i > 0:
+            del self._times[:i]
+            del self._states[:i]
+
+
+@dataclass(frozen=True)
+class StepperConfig:
+    """
+    How a stepper waits.
+
+    Parameters
+    ----------
+    last_tick : int
+        The horizon's tick: its samples are published, nothing is integrated beyond it.
+    sample_timeout_s : float
+        Wall time to wait for a tick's inputs before going on without them, [s].
+    max_lag_ticks : int
+        Go on without waiting once the clock is this many ticks ahead; 0 waits (lockstep).
+    leader_lead_ticks : int
+        How far ahead of the clock the leader may publish, [ticks] (accepted beyond the next).
+
+    """
+
+    last_tick: int
+    sample_timeout_s: float = 1.0
+    max_lag_ticks: int = 0
+    leader_lead_ticks: int = 1
+
+
+@dataclass(frozen=True)
+class Published:
+    """A hosted agent's sample to publish, with what its message carries besides."""
+
+    agent_id: int
+    sample: Sample
+    #: The gain applied at the previous tick (NaN before the first control step).
+    gain: float
+    #: Ticks so far with a late or absent live input, skipped ticks included.
+    late_ticks: int
+
+
+@dataclass(frozen=True)
+class Note:
+    """Something the node should log (``throttled``: a repeating warning)."""
+
+    level: str
+    text: str
+    throttled: bool = False
+
+
+@dataclass
+class StepOutput:
+    """What one event led to."""
+
+    published: List[Published] = field(default_factory=list)
+    controlled: List[GroupTickResult] = field(default_factory=list)
+    notes: List[Note] = field(default_factory=list)
+    #: Whether inputs are still awaited (the node runs its deadline timer only then).
+    waiting: bool = False
+    #: Why the offered input was rejected (None: accepted, or not an input event).
+    rejected: Optional[str] = None
+
+
+class GroupStepper:
+    """
+    Drive a :class:`~mas_sync_ros.core.group.GroupCore` from clock, link, sample and timer events.
+
+    Parameters
+    ----------
+    core : GroupCore
+        The hosted agents.
+    config : StepperConfig
+        How to wait; :attr:`config` may be replaced while running (a changed timeout).
+    wall_time : callable, optional
+        Monotonic wall seconds, read only when a deadline matters (default
+        ``time.monotonic``); every event may also pass ``now`` itself.
+
+    """
+
+    def __init__(self, core: GroupCore, config: StepperConfig,
+                 wall_time: Callable[[], float] = time.monotonic) -> None:
+        self.core = core
+        self.config = config
+        self.links = LinkTable()
+        self.clock_tick = -1
+        self.announced = False
+        self.waiting = False
+        self.waiting_since: Optional[float] = None
+        self.last_gain = np.full(core.spec.size, np.nan)
+        #: Outside agents that missed a deadline: not waited for again until they publish.
+        self.silent = set()
+        self._wall = wall_time
+        self._h = core.spec.control_period
+
+    # --- events ---------------------------------------------------------------------------
+
+    def on_clock(self, tick: int, now: Optional[float] = None) -> StepOutput:
+        """Take the shared clock's tick; a first tick beyond 0 joins a run under way."""
+        out = StepOutput()
+        if self.clock_tick < 0 and tick > 0:
+            out.notes.append(Note(WARNING, f'joining a run under way at tick {tick} '
+                                           f'(t = {tick * self._h:.2f} s) with the initial state'))
+            self.core.join_at(tick)
+        if tick > self.clock_tick:
+            self.clock_tick = int(tick)
+            self._steps(out, now)
+        out.waiting = self.waiting
+        return out
+
+    def on_links(self, effective_time: float, live: np.ndarray,
+                 now: Optional[float] = None) -> StepOutput:
+        """Take a full link state effective from ``effective_time`` [s]."""
+        out = StepOutput()
+        if not len(self.links):
+            out.notes.append(Note(INFO, f'first link state received (effective '
+                                        f'{effective_time:.3f} s)'))
+        self.links.add(effective_time, np.asarray(live, dtype=bool))
+        self._steps(out, now)
+        return out
+
+    def on_sample(self, src: int, sample: Sample, now: Optional[float] = None) -> StepOutput:
+        """Offer an outside in-neighbour's sample (validated and counted by the core)."""
+        out = StepOutput(waiting=self.waiting)
+        out.rejected = self.core.offer_sample(src, sample, self.clock_tick + 1)
+        if out.rejected:
+            return out
+        if src in self.silent:
+            self.silent.discard(src)
+            out.notes.append(Note(INFO, f'agent {src} is back at tick {sample.tick}'))
+        self._steps(out, now)
+        return out
+
+    def on_leader(self, tick: int, x0: np.ndarray, agents: Optional[Sequence[int]] = None,
+                  now: Optional[float] = None) -> StepOutput:
+        """Offer a leader sample to the pinned hosted agents among ``agents`` (default all)."""
+        out = StepOutput(waiting=self.waiting)
+        out.rejected = self.core.offer_leader(
+            tick, x0, agents, self.clock_tick + 1 + self.config.leader_lead_ticks)
+        if out.rejected:
+            return out
+        self._steps(out, now)
+        return out
+
+    def on_deadline(self, now: Optional[float] = None) -> StepOutput:
+        """Wake-up of the deadline timer: go on where a wait has timed out."""
+        out = StepOutput()
+        self._steps(out, now)
+        return out
+
+    # --- the tick -------------------------------------------------------------------------
+
+    def _timed_out(self, now: Optional[float]) -> bool:
+        lag = self.config.max_lag_ticks
+        if lag > 0 and self.clock_tick - self.core.tick >= lag:
+            return True  # realtime: the clock has moved on; use the newest samples there are
+        now = self._wall() if now is None else now
+        if self.waiting_since is None:
+            self.waiting_since = now
+        return now - self.waiting_since > self.config.sample_timeout_s
+
+    def _catch_up(self, out: StepOutput) -> None:
+        """Skip to the clock's tick when the group is too far behind it to be of use."""
+        core = self.core
+        target = min(self.clock_tick, self.config.last_tick)
+        if target - core.tick <= core.spec.skip_lag_ticks:
+            return
+        start = core.tick
+        skipped = core.skip_to(target)
+        self.announced = False
+        self.waiting_since = None
+        out.notes.append(Note(WARNING, f'{skipped} ticks behind the clock at tick {start}: '
+                                       f'skipped to tick {target} with no input '
+                                       f'({core.skipped_ticks} ticks skipped so far)',
+                              throttled=True))
+
+    def _steps(self, out: StepOutput, now: Optional[float]) -> None:
+        """Advance as far as the inputs allow; set :attr:`waiting`."""
+        self.waiting = out.waiting = self._advance(out, now)
+
+    def _advance(self, out: StepOutput, now: Optional[float]) -> bool:
+        core = self.core
+        last = self.config.last_tick
+        self._catch_up(out)
+        while core.tick <= min(self.clock_tick, last):
+            k = core.tick
+            live = self.links.state_at(k * self._h)
+            if live is None:
+                if not self._timed_out(now):
+                    return True  # the link state of this tick has not arrived yet
+                live = np.zeros(core.spec.n_arcs, dtype=bool)  # none known: all down
+            if not self.announced:
+                if core.missing_leader(k, live) and not self._timed_out(now):
+                    return True
+                samples = core.announce(live)
+                late = core.late_ticks + core.skipped_ticks
+                out.published.extend(
+                    Published(a, s, float(self.last_gain[i]), int(late[i]))
+                    for i, (a, s) in enumerate(zip(core.spec.agent_ids, samples)))
+                self.announced = True
+                self.waiting_since = None
+            if k == last:
+                return False  # the final samples are published; nothing more to integrate
+            fresh = [s for s in core.missing_sources(k, live) if s not in self.silent]
+            if fresh and not self._timed_out(now):
+                return True
+            if fresh and self.config.max_lag_ticks == 0:
+                self.silent.update(fresh)
+                out.notes.append(Note(WARNING, f'tick {k}: no sample from {fresh}; going on '
+                                               'without them until they publish again'))
+            out.controlled.append(core.control(live))
+            self.last_gain = out.controlled[-1].gain
+            self.announced = False
+            self.waiting_since = None
+            self.links.prune(core.tick * self._h)
+        return False

@@ -1,0 +1,203 @@
+"""The per-tick state machine (GroupStepper) driven by events, without ROS."""
+
+from mas_sync_ros.core.agent import LeaderCore, Sample
+from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.stepping import GroupStepper, LinkTable, StepperConfig, WARNING
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.unit
+
+TOLERANCE = 1e-12
+
+
+class FakeWall:
+    """A wall clock the test moves by hand, [s]."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _link_states(schedule, horizon):
+    times = sorted({0.0, *[float(t) for t in schedule.times if t <= horizon]})
+    return [(t, schedule.state_at(t)) for t in times]
+
+
+def run_events(sc, seed, groups, rng, lead=1):
+    """
+    Run steppers in lockstep: a clock, a leader ``lead`` ticks ahead, random delivery order.
+
+    Returns the error norms and the believed reachability at the record ticks.
+    """
+    sim = sc.simulation
+    h = sim.control_period
+    last = int(round(sim.horizon / h))
+    every = int(round(sim.record_period / h))
+    schedule = sc.link_schedule(seed)
+    steppers = [GroupStepper(GroupCore.from_scenario(sc, g, seed),
+                             StepperConfig(last_tick=last), wall_time=lambda: 0.0)
+                for g in groups]
+    for t, live in _link_states(schedule, sim.horizon):
+        for st in steppers:
+            st.on_links(t, live)
+    leader = LeaderCore(sc.plant, sc.initial.leader, h, sim.substeps, sc.observer_c)
+    leader_out = {0: (leader.x.copy(), leader.output())}
+    for k in range(1, lead + 1):
+        leader.step()
+        leader_out[k] = (leader.x.copy(), leader.output())
+    n = sc.n_agents
+    errs, believed = [], []
+    for k in range(last + 1):
+        queue = [('clock', k)]
+        if k + lead <= last and k > 0:
+            leader.step()
+            leader_out[k + lead] = (leader.x.copy(), leader.output())
+        # One writer's messages arrive in order: the first ticks as one delivery.
+        queue.append(('leader', list(range(lead + 1)) if k == 0 else [k + lead]))
+        states = {}
+        stamps = {}
+        while queue:
+            kind, arg = queue.pop(int(rng.integers(len(queue))))
+            outs = []
+            for st in steppers:
+                if kind == 'clock':
+                    outs.append(st.on_clock(arg))
+                elif kind == 'leader' and st.core.spec.pinned_ids:
+                    outs += [st.on_leader(j, leader_out[j][1]) for j in arg if j in leader_out]
+                elif kind == 'sample' and arg.agent_id in st.core.spec.outside_sources:
+                    outs.append(st.on_sample(arg.agent_id, arg.sample))
+            for out in outs:
+                assert out.rejected is None
+                for p in out.published:
+                    queue.append(('sample', p))
+                    states[p.agent_id] = p.sample.x
+                    stamps[p.agent_id] = p.sample.stamp
+                    assert p.sample.tick == k and p.late_ticks == 0
+        assert sorted(states) == list(range(1, n + 1)), f'tick {k}: not every agent published'
+        for st in steppers:
+            assert st.core.tick == min(k + 1, last) and not st.waiting
+        if k % every == 0:
+            x0 = leader_out[k][0]
+            errs.append([np.linalg.norm(states[i] - x0) for i in range(1, n + 1)])
+            believed.append([np.isfinite(stamps[i]) for i in range(1, n + 1)])
+    return np.array(errs), np.array(believed)
+
+
+@pytest.mark.parametrize('name, sets, groups', [
+    ('counterexample_3', ['horizon=3'], [(1, 2), (3,)]),
+    ('counterexample_3', ['horizon=3'], [(1,), (2,), (3,)]),
+    ('observer_counterexample_3', ['horizon=3'], [(1, 2, 3)]),
+    ('paper_manipulators_30', ['horizon=1'], [range(1, 11), range(11, 21), range(21, 31)]),
+])
+def test_event_driven_lockstep_equals_the_sampled_simulator(name, sets, groups):
+    # Whatever order the clock, leader and neighbour messages arrive in.
+    sc = load_scenario(name, sets + ['mode=sampled'])
+    res = simulate(sc, seed=2)
+    for order in range(2):
+        errs, believed = run_events(sc, 2, groups, np.random.default_rng(order))
+        np.testing.assert_allclose(errs, res.error_norm, rtol=0, atol=TOLERANCE)
+        np.testing.assert_array_equal(believed, res.believed)
+
+
+def _stepper(groups=(2,), name='counterexample_3', sets=(), **config):
+    sc = load_scenario(name, ['horizon=1', *sets])
+    wall = FakeWall()
+    core = GroupCore.from_scenario(sc, list(groups), 1)
+    cfg = StepperConfig(last_tick=100, **config)
+    return sc, GroupStepper(core, cfg, wall_time=wall), wall
+
+
+def _all_up(sc):
+    return np.ones(sc.topology.n_arcs, dtype=bool)
+
+
+def test_waits_for_the_link_state_then_goes_on_after_the_deadline():
+    sc, st, wall = _stepper(sample_timeout_s=0.5)
+    out = st.on_clock(0)
+    assert out.waiting and not out.published
+    wall.t = 0.4
+    assert st.on_deadline().waiting
+    wall.t = 0.6  # past the timeout: every link counts as down
+    out = st.on_deadline()
+    assert [p.agent_id for p in out.published] == [2]
+    assert len(out.controlled) == 1 and out.controlled[0].neighbours_missing[0] == 0
+    assert st.core.tick == 1 and not out.waiting
+
+
+def test_a_pinned_agent_waits_for_its_leader_sample():
+    sc, st, wall = _stepper(groups=(1,), sample_timeout_s=0.5)
+    assert st.core.spec.pinned_ids  # agent 1 of counterexample_3 is pinned
+    st.on_links(0.0, _all_up(sc))
+    out = st.on_clock(0)
+    assert out.waiting and not out.published
+    out = st.on_leader(0, sc.initial.leader)
+    assert [p.sample.tick for p in out.published] == [0]
+    assert out.published[0].sample.hops == 0  # a live pin with fresh leader data
+
+
+def test_a_silent_neighbour_is_waited_for_once_then_not_until_it_is_back():
+    # Agent 3 of paper_manipulators_30 hears agents 1 and 30 and is not pinned.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5)
+    assert st.core.spec.outside_sources == (1, 30) and not st.core.spec.pinned_ids
+    src = 30
+    up = _all_up(sc)
+    st.on_links(0.0, up)
+    others = [s for s in st.core.spec.outside_sources if s != src]
+    out = st.on_clock(0)
+    assert out.published and out.waiting  # announced; waits for the neighbours' samples
+    for o in others:
+        st.on_sample(o, Sample(0, np.zeros(4)))
+    wall.t = 1.0
+    out = st.on_deadline()
+    assert len(out.controlled) == 1 and src in st.silent
+    assert any(n.level == WARNING and f'[{src}]' in n.text for n in out.notes)
+    assert out.controlled[0].neighbours_missing[0] == 1 and out.controlled[0].late[0]
+    # Tick 1: the silent neighbour is not waited for, the others are.
+    for o in others:
+        st.on_sample(o, Sample(1, np.zeros(4)))
+    out = st.on_clock(1)
+    assert len(out.controlled) == 1 and not out.waiting
+    out = st.on_sample(src, Sample(2, np.zeros(4)))
+    assert src not in st.silent and any('is back' in n.text for n in out.notes)
+    assert st.core.late_ticks[0] == 2
+
+
+def test_a_group_far_behind_the_clock_skips_ahead_and_realtime_does_not_wait():
+    sc, st, wall = _stepper(groups=(2, 3), sets=['max_delay_ticks=1'], max_lag_ticks=1)
+    st.on_links(0.0, _all_up(sc))
+    out = st.on_clock(0)
+    # No outside neighbour (2 and 3 hear 1, the pin; 1 is outside): realtime lag 1.
+    assert out.waiting
+    out = st.on_clock(1)  # the clock moved on: go on without agent 1's sample
+    assert len(out.controlled) >= 1
+    jump = st.core.tick + st.core.spec.skip_lag_ticks + 5
+    out = st.on_clock(jump)
+    assert st.core.skipped_ticks > 0 and st.core.tick >= jump - 1
+    assert any('skipped to tick' in n.text and n.throttled for n in out.notes)
+
+
+def test_a_first_clock_tick_beyond_zero_joins_the_run():
+    sc, st, wall = _stepper(groups=(1, 2, 3))
+    st.on_links(0.0, _all_up(sc))
+    out = st.on_clock(40)
+    assert st.core.tick == 40 and any('joining a run' in n.text for n in out.notes)
+    out = st.on_leader(40, sc.initial.leader)
+    assert [p.sample.tick for p in out.published] == [40, 40, 40]
+
+
+def test_link_table_orders_replaces_and_prunes():
+    table = LinkTable()
+    a, b, c = (np.array([v]) for v in (True, False, True))
+    assert table.state_at(5.0) is None
+    table.add(1.0, b)
+    table.add(0.0, a)
+    table.add(2.0, c)
+    table.add(1.0 + 1e-12, a)  # the same effective time: replaced
+    assert table.state_at(0.5) is a and table.state_at(1.0) is a and table.state_at(9) is c
+    table.prune(1.5)
+    assert len(table) == 2 and table.state_at(1.2) is a and table.state_at(0.1) is None
