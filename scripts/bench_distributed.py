@@ -213,8 +213,9 @@ def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
                         f'{sim.stderr}')
     cmp = subprocess.run(mas_sync() + ['compare', str(run_dir), str(sim_dir), '--json'],
                          capture_output=True, text=True)
-    # compare exits 1 when the runs differ beyond its tolerance: expected for realtime.
-    if cmp.returncode not in (0, 1):
+    # compare exits 1 when the runs differ beyond its tolerance (expected for realtime) and 3
+    # when the realtime run misses records (it is then degraded, which the figures show).
+    if cmp.returncode not in (0, 1, 3):
         raise RunFailed(f'mas-sync compare failed ({cmp.returncode}):\n{cmp.stdout}'
                         f'{cmp.stderr}')
     print('[realtime] mas-sync compare: ' + ' / '.join(cmp.stdout.strip().splitlines()[:2]),

@@ -30,8 +30,12 @@ bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --hor
   --out "$out/distributed" &
 spawner=$!
 trap 'kill -TERM "$spawner" 2>/dev/null; wait "$spawner"; exit 130' TERM INT
-wait "$spawner"
+status=0
+wait "$spawner" || status=$?
 trap - TERM INT
+# 3: the run ended but is degraded (its last line said why); compare and plot it anyway, and
+# exit 3 at the end.  Anything else non-zero: nothing worth comparing.
+if [ "$status" -ne 0 ] && [ "$status" -ne 3 ]; then exit "$status"; fi
 mas="$repo/.venv/bin/mas-sync"
 "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
   --schedule "$out/distributed/links.json" --out "$out/simulated" > /dev/null
@@ -42,3 +46,5 @@ mas="$repo/.venv/bin/mas-sync"
 echo "figures: $out/distributed/report/*.png (vs the plain protocol on the same links: versus.png)"
 echo "bag: $out/distributed/bag (rosbag2, MCAP; open it in Foxglove or PlotJuggler)"
 echo "run directories: $out/distributed (the ROS run) and $out/simulated"
+if [ "$status" -eq 3 ]; then echo "the distributed run is DEGRADED (see above)"; fi
+exit "$status"

@@ -1,12 +1,11 @@
 """The sample messages' wire format against rclpy's own (de)serialization, and range checks."""
 
+from mas_sync_ros.core.agent import Sample
+from mas_sync_ros.ros import interfaces as ri
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
-
-from mas_sync_ros.core.agent import Sample
-from mas_sync_ros.ros import interfaces as ri
 
 pytestmark = pytest.mark.unit
 

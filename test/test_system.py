@@ -290,8 +290,13 @@ def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
     out = tmp_path / 'run'
     code = spawn.run(prefix, 'counterexample_3', 3, 1, 'realtime', out, duration=120,
                      domain_id=_domain(5), extra=['-p', 'horizon:=4.0'])
-    assert code == 0
     summary = json.loads((out / 'summary.json').read_text())
+    # A loaded machine may deliver more than 1 % of the inputs late: the run then says it is
+    # degraded by lateness, and by nothing else.
+    assert code == 0 or (code == spawn.EXIT_DEGRADED and all(
+        r.startswith('lateness') for r in summary['degraded_reasons'])), summary
+    assert summary['lateness']['agent_ticks'] > 0
+    assert summary['max_delay_ticks'] == spawn.REALTIME_MAX_DELAY_TICKS
     assert summary['mode'] == 'distributed-realtime'
     tr = read_trace(out / 'trace.csv')
     res = simulated('counterexample_3', 1, ['horizon=4'])
