@@ -253,6 +253,14 @@ class Follower(Node):
             if not self.announced:
                 if 0 in srcs and not core.has_leader_sample(k) and not self._timed_out():
                     return True
+                # The announcement derives from the live in-neighbours' tick k - 1 ones.  A
+                # neighbour whose arc was down at k - 1 was not waited for then, and its
+                # sample may still be on the way (a lockstep run of 30 agents announced one
+                # tick late at 2.4 s and drifted 7e-3 from the simulation).
+                if k > 0 and not self._timed_out() and any(
+                        s != 0 and s not in self.silent and not core.has_sample(s, k - 1)
+                        for s in srcs):
+                    return True
                 sample = core.announce(live)
                 self.pub.publish(encode_sample(self.frame, sample, k * self.h, self.names,
                                                self.last_gain,
