@@ -331,3 +331,34 @@ def test_an_unknown_executor_is_a_clear_error(prefix, tmp_path, capsys, monkeypa
     err = capsys.readouterr().err
     assert 'exited with status 2' in err
     assert "MAS_SYNC_EXECUTOR: 'multi' is not one of ('events', 'single')" in err
+
+
+def test_grouped_lockstep_equals_sampled_simulation(prefix, tmp_path):
+    """Three agents in one follower_group process (one vectorized core, samples in memory)."""
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'counterexample_3', 3, 4, 'lockstep', out, duration=120,
+                     domain_id=_domain(21), extra=['-p', 'horizon:=3.0'], per_process=3)
+    assert code == 0
+    res = simulated('counterexample_3', 4, ['horizon=3'])
+    assert_matches_simulator(out, res)
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
+    for i in (1, 2, 3):  # every hosted agent's statistics, as a one-agent follower writes them
+        stats = json.loads((out / 'agents' / f'agent_{i:02d}.json').read_text())
+        assert stats['agent_id'] == i and stats['tick'] == 300 and stats['late_ticks'] == 0
+        assert stats['controlled_ticks'] == 300 and not stats['diverged']
+    log = (out / 'logs' / 'agents_001_003.log').read_text()
+    assert 'agents 1..3 of counterexample_3 in one core' in log
+
+
+def test_thirty_agents_ten_per_group_process_equal_sampled_simulation(prefix, tmp_path):
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'paper_manipulators_30', 30, 2, 'lockstep', out, duration=300,
+                     domain_id=_domain(22), extra=['-p', 'horizon:=1.0'], per_process=10)
+    assert code == 0
+    res = simulated('paper_manipulators_30', 2, ['horizon=1'])
+    assert_matches_simulator(out, res)
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['missing_records'] == [0] * 30

@@ -266,13 +266,21 @@ class GroupCore:
         """Row of a hosted agent (KeyError if it is not hosted)."""
         return self._local[agent_id]
 
-    def count_rejection(self, src: int, reason: str) -> str:
+    def count_rejection(self, src: int, reason: str,
+                        agents: Optional[Sequence[int]] = None) -> str:
         """
         Count a rejected input from ``src`` (0: the leader) for every hosted agent hearing it.
 
-        What a node calls for a message it could not even parse; returns ``reason``.
+        What a node calls for a message it could not even parse (``agents``: only these
+        receivers, e.g. the one observer whose measurement topic it came on); returns
+        ``reason``.
         """
-        receivers = self._receivers.get(src) if src != LEADER_ID else list(self._leader)
+        if agents is not None:
+            receivers = [self._local[a] for a in agents if a in self._local]
+        elif src == LEADER_ID:
+            receivers = list(self._leader)
+        else:
+            receivers = self._receivers.get(src)
         if not receivers:
             self.rejected_unattributed[reason] += 1
         for i in receivers or ():
