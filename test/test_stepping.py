@@ -201,3 +201,31 @@ def test_link_table_orders_replaces_and_prunes():
     assert table.state_at(0.5) is a and table.state_at(1.0) is a and table.state_at(9) is c
     table.prune(1.5)
     assert len(table) == 2 and table.state_at(1.2) is a and table.state_at(0.1) is None
+
+
+def test_announcement_waits_for_a_newly_live_neighbours_previous_sample():
+    # Agent 3 of paper_manipulators_30 hears agents 1 and 30.  The arc 30 -> 3 is down at
+    # tick 0 and up from tick 1: at tick 1 the announcement derives from agent 30's tick-0
+    # one, which the tick-0 control did not wait for and which may arrive after clock tick 1.
+    sc = load_scenario('paper_manipulators_30', ['horizon=1'])
+    h = sc.simulation.control_period
+    topo = sc.topology
+    arc_30_3 = int(np.flatnonzero((topo.src == 30) & (topo.dst == 3))[0])
+    stepper = GroupStepper(GroupCore.from_scenario(sc, [3], 1),
+                           StepperConfig(last_tick=100), wall_time=lambda: 0.0)
+    up = np.ones(topo.n_arcs, dtype=bool)
+    down = up.copy()
+    down[arc_30_3] = False
+    stepper.on_links(0.0, down)
+    stepper.on_links(h, up)
+    x = sc.initial.leader.copy()
+    assert stepper.on_clock(0).published  # tick 0: no announcement to wait for
+    unreachable = Sample(0, x, stamp=-np.inf, hops=-1)
+    reachable = Sample(0, x, stamp=0.0, hops=1)
+    assert stepper.on_sample(1, unreachable).controlled  # agent 1 was all tick 0 waited for
+    out = stepper.on_clock(1)
+    assert not out.published and out.waiting  # agent 30's tick-0 sample is not in yet
+    out = stepper.on_sample(30, reachable)
+    assert [p.sample.tick for p in out.published] == [1]
+    # Reachable through agent 30: what the simulator's announcement gives at tick 1.
+    assert out.published[0].sample.stamp == 0.0 and out.published[0].sample.hops == 2

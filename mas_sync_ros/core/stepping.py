@@ -264,6 +264,13 @@ class GroupStepper:
             if not self.announced:
                 if core.missing_leader(k, live) and not self._timed_out(now):
                     return True
+                # The announcement derives from the live in-neighbours' tick k - 1 ones.  A
+                # neighbour whose arc was down at k - 1 was not waited for then, and its
+                # sample may still be on the way (a 30-agent lockstep run announced one tick
+                # late at 2.4 s and drifted 7e-3 from the simulation).
+                if k > 0 and not self._timed_out(now) and any(
+                        s not in self.silent for s in core.missing_sources(k - 1, live)):
+                    return True
                 samples = core.announce(live)
                 late = core.late_ticks + core.skipped_ticks
                 out.published.extend(

@@ -19,7 +19,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from .common import declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node
+from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node,
+                     WriterWatch)
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
                               CLOCK_QOS, LEADER_FRAME, NANOSECONDS_PER_SECOND, peek_header,
@@ -27,6 +28,8 @@ from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_st
                               TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY)
 
 MODES = ('lockstep', 'realtime')
+#: Exit status of a clock that refused to start because the run's topics have foreign writers.
+EXIT_FOREIGN_WRITERS = 1
 #: Wall seconds between log lines while the start-up barrier waits.
 WAITING_LOG_PERIOD_S = 5.0
 #: Period of the wall-clock timer that checks start-up and timeouts, [s].
@@ -70,6 +73,10 @@ class ClockNode(Node):
         self.last_heard_wall: Dict[int, float] = {}
         self.skipped: Dict[int, bool] = {}
         self.future_samples = 0
+        self.exit_code = 0
+        self.watch = WriterWatch(self, {
+            TOPIC_CLOCK: 1, TOPIC_LINKS: 1, TOPIC_LEADER_STATE: 1,
+            **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}})
         self.rejected = 0
         n = scenario.plant.n
         self.n_state = n
@@ -224,6 +231,18 @@ class ClockNode(Node):
                     self.get_logger().info(f'all nodes discovered after '
                                            f'{now - self.started_wall:.2f} s')
             if now - self.discovered_wall < self.get_parameter('settle_time').value:
+                return
+            foreign = self.watch.check()
+            if foreign:
+                # Two runs on one domain corrupt each other silently: refuse to start.
+                self.get_logger().fatal(
+                    f'refusing to start: {len(foreign)} topics of this run have writers that '
+                    f"are not the run's (e.g. {next(iter(foreign))}: "
+                    f'{next(iter(foreign.values()))}); another run or a stray node is on '
+                    'this ROS_DOMAIN_ID: choose another one')
+                self.exit_code = EXIT_FOREIGN_WRITERS
+                self.done = True
+                self.finished.set_result(-1)
                 return
             self.realtime_origin = now
             self._publish(0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bisect
 import os
 import signal
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -31,6 +31,23 @@ MAX_SEED = 2 ** 31 - 1
 #: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
 #: samples up to this many ticks beyond the next one.
 MAX_LEAD_TICKS = 1
+#: Largest step of the shared clock a node follows, [s]: a realtime clock descheduled for a
+#: moment steps several ticks, a forged or foreign ``/clock`` message far in the future
+#: must not make the leader publish, and the followers run, every tick up to the horizon.
+MAX_CLOCK_STEP_S = 2.0
+
+
+def clock_step_ok(previous: int, tick: int, control_period: float, last_tick: int) -> bool:
+    """
+    Whether a node at clock tick ``previous`` (-1: none yet) follows the clock to ``tick``.
+
+    Never to a tick outside the run (``0..last_tick``), and never further than
+    :data:`MAX_CLOCK_STEP_S` at once.  (A node's first tick may be any tick of the run: a
+    node that joins a run under way sees the current one.)
+    """
+    if not 0 <= tick <= last_tick:
+        return False
+    return previous < 0 or tick - previous <= round(MAX_CLOCK_STEP_S / control_period)
 
 
 def describe(text: str, read_only: bool = True, int_range: Optional[Tuple[int, int]] = None,
@@ -178,6 +195,55 @@ class ReadyReporter:
         self._timer.cancel()
 
 
+#: Wall seconds between two checks of the writers on a node's topics.
+WRITER_WATCH_PERIOD_S = 2.0
+
+
+class WriterWatch:
+    """
+    Watch that no topic of the run has more writers than the run's own.
+
+    ``expected`` maps each topic the node reads or writes to the number of publishers the run
+    puts on it (1 for every sample, link and clock topic).  A second run on the same
+    ``ROS_DOMAIN_ID``, a stale process of an earlier run or a stray tool shows up here as an
+    extra publisher (from the ROS graph: node names are logged).  rclpy's EventsExecutor
+    hands no message info (publisher GID) to a callback, so a sample cannot be attributed
+    to its writer one by one; what the graph tells is reported instead: an error line,
+    :attr:`foreign` (topic -> writers seen) for the node's summary, and the clock refuses to
+    start.  A node killed and restarted counts twice until its old participant's lease
+    expires (about 20 s).
+    """
+
+    def __init__(self, node: Node, expected: Dict[str, int]) -> None:
+        self.node = node
+        self.expected = dict(expected)
+        self.foreign: Dict[str, List[str]] = {}
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._timer = node.create_timer(WRITER_WATCH_PERIOD_S, self.check, clock=steady)
+
+    def writers(self, topic: str) -> List[str]:
+        """Fully qualified names of the nodes publishing on ``topic``."""
+        names = []
+        for info in self.node.get_publishers_info_by_topic(topic):
+            ns = info.node_namespace.rstrip('/')
+            names.append(f'{ns}/{info.node_name}')
+        return sorted(names)
+
+    def check(self) -> Dict[str, List[str]]:
+        """Look at every topic now; log and remember those with extra writers."""
+        for topic, want in self.expected.items():
+            if self.node.count_publishers(topic) <= want:
+                continue
+            names = self.writers(topic)
+            if len(names) <= want or self.foreign.get(topic) == names:
+                continue
+            self.foreign[topic] = names
+            self.node.get_logger().error(
+                f'{topic} has {len(names)} publishers, the run has {want}: {names}; another '
+                'run on this ROS_DOMAIN_ID or a stray node is writing on it')
+        return self.foreign
+
+
 def executor_kind() -> str:
     """Return the executor named by ``MAS_SYNC_EXECUTOR`` (ScenarioError if unknown)."""
     kind = os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR) or DEFAULT_EXECUTOR
@@ -268,8 +334,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     """
     Jazzy's ``main()`` idiom for one node: init, spin, clean up whatever happens.
 
-    The node may offer ``finished`` (a Future ending the spin) and ``on_exit()`` (called before
-    ``destroy_node``, to save what it recorded).  A ScenarioError (bad parameters or
+    The node may offer ``finished`` (a Future ending the spin), ``on_exit()`` (called before
+    ``destroy_node``, to save what it recorded) and ``exit_code`` (the process's status once
+    it has ended).  A ScenarioError (bad parameters or
     scenario) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
     as one fatal line and exits with status 2, without a traceback.
     """
@@ -293,3 +360,7 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
             node.destroy_node()
         stop.restore()
         rclpy.try_shutdown()
+    # A node that ended its run with a failure (the clock refusing to start) says so.
+    code = getattr(node, 'exit_code', 0)
+    if code:
+        raise SystemExit(code)

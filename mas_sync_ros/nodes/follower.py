@@ -27,8 +27,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID,
-                     MAX_LEAD_TICKS, ReadyReporter, run_node)
+from .common import (clock_step_ok, declare_scenario_parameters, describe, LinkTable,
+                     MAX_AGENT_ID, MAX_LEAD_TICKS, ReadyReporter, run_node, WriterWatch)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, decode_sample,
@@ -107,6 +107,7 @@ class Follower(Node):
         # the monitor and the clock.
         listeners = scenario.topology.out_degree(agent_id) + 2
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [(self.pub, listeners)])
+        self.watch = WriterWatch(self, {e.topic_name: 1 for e in subs + [self.pub]})
         # Read on the hot path: kept as attributes (get_parameter costs microseconds a call);
         # sample_timeout may be changed at run time and is updated by the callback.
         self.max_lag = self.get_parameter('max_lag_ticks').value
@@ -138,6 +139,9 @@ class Follower(Node):
     def on_clock(self, msg: Clock) -> None:
         """Track the newest tick of the shared clock."""
         tick = int(round(from_time(msg.clock) / self.h))
+        if not clock_step_ok(self.clock_tick, tick, self.h, self.last_tick):
+            self._count_reject('clock_step', 'clock')
+            return
         if self.clock_tick < 0 and tick > 0:
             self.get_logger().warning(f'joining a run under way at tick {tick} '
                                       f'(t = {tick * self.h:.2f} s) with the initial state')
@@ -302,6 +306,7 @@ class Follower(Node):
                                     'late_ticks': self.core.late_ticks,
                                     'skipped_ticks': self.core.skipped_ticks,
                                     'max_used_age_ticks': self.core.max_used_age,
+                                    'foreign_writers': self.watch.foreign,
                                     'written_at_s': self.get_clock().now().nanoseconds * 1e-9}
         (path / f'agent_{self.spec.agent_id:02d}.json').write_text(json.dumps(stats))
 

@@ -35,8 +35,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, MAX_AGENT_ID, MAX_LEAD_TICKS,
-                     ReadyReporter, run_node)
+from .common import (clock_step_ok, declare_scenario_parameters, describe, MAX_AGENT_ID,
+                     MAX_LEAD_TICKS, ReadyReporter, run_node, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.group import GroupCore, LEADER_ID
 from ..core.stepping import GroupStepper, StepOutput, StepperConfig, WARNING
@@ -121,6 +121,9 @@ class FollowerGroup(Node):
             (self.pubs[a], topo.out_degree(a) + 2)]) for a in spec.agent_ids}
         self.ready_timer = self.create_timer(READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
+        topics = {e.topic_name for subs in inputs.values() for e in subs}
+        self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1),
+                                        **{p.topic_name: 1 for p in self.pubs.values()}})
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.on_deadline,
                                                 clock=self.steady)
         self.deadline_timer.cancel()
@@ -200,7 +203,12 @@ class FollowerGroup(Node):
 
     def on_clock(self, msg: Clock) -> None:
         """Hand the shared clock's tick to the stepper."""
-        self._handle(self.stepper.on_clock(int(round(from_time(msg.clock) / self.h))))
+        tick = int(round(from_time(msg.clock) / self.h))
+        if not clock_step_ok(self.stepper.clock_tick, tick, self.h,
+                             self.stepper.config.last_tick):
+            self._count_reject('clock_step', 'clock')
+            return
+        self._handle(self.stepper.on_clock(tick))
 
     def on_links(self, msg: JointState) -> None:
         """Hand a link state (full state, effective from its stamp) to the stepper."""
@@ -284,7 +292,8 @@ class FollowerGroup(Node):
         path.mkdir(parents=True, exist_ok=True)
         now = self.get_clock().now().nanoseconds * 1e-9
         for i, a in enumerate(self.spec.agent_ids):
-            stats = {**self.core.statistics(i), 'written_at_s': now}
+            stats = {**self.core.statistics(i), 'written_at_s': now,
+                     'foreign_writers': self.watch.foreign}
             (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))
 
     def destroy_node(self) -> None:

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
 from .common import (declare_scenario_parameters, describe, LinkTable, ReadyReporter,
-                     run_node)
+                     run_node, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import error_quantity, REPORT_TIMES_S, value_at
@@ -121,6 +121,7 @@ class Monitor(Node):
                     MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
+        self.watch = WriterWatch(self, {sub.topic_name: 1 for sub in subs})
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
@@ -286,6 +287,8 @@ class Monitor(Node):
             'missing_records': [int(v) for v in self.missing],
             'rejected_messages': int(self.rejected),
             'records': len(t),
+            # Topics on which the graph showed more publishers than the run's own.
+            'foreign_writers': dict(self.watch.foreign),
             'lateness': self.lateness(),
             # False until the bag is finalized at exit: after a kill, `mas-sync bag-recover`.
             'bag_complete': self.bag_closed if self.bag is not None else None,
