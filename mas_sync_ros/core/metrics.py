@@ -168,6 +168,10 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
         elif fraction > REALTIME_LATE_FRACTION_LIMIT:
             reasons.append(f'lateness: {n_late} of {ticks} agent-ticks ({fraction:.1%}) had a '
                            f'late or missing input (limit {REALTIME_LATE_FRACTION_LIMIT:.0%})')
+    foreign = summary.get('foreign_writers') or {}
+    if foreign:
+        reasons.append(f'foreign_writers: {len(foreign)} topics had writers that are not the '
+                       f'run\'s ({", ".join(sorted(foreign)[:3])})')
     rejected = int(summary.get('rejected_messages') or 0)
     if rejected > 0:
         reasons.append(f'rejected_messages: {rejected} messages rejected')
