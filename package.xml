@@ -8,18 +8,25 @@
     repaired at random, with the network transformation mapping (reachability-filtered
     coupling): a ROS-free numerical core, a centralized simulator and rclpy nodes.
   </description>
+  <!-- No real maintainer address exists yet: this one is a placeholder (.invalid). -->
   <maintainer email="maintainers@mas-sync-ros.invalid">mas_sync_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- What mas_sync_ros imports, and nothing else. -->
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- mas-sync report (optional: the rest runs without it). -->
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- The monitor's bag and mas-sync bag-recover also use the PyPI packages rosbags and mcap
+       (both optional: without rosbags no bag is recorded).  We found no rosdep key for either,
+       so they are not declared here; scripts/setup_env.sh installs them with pip. -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

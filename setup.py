@@ -1,11 +1,45 @@
-"""Build script of mas_sync_ros (ament_python; also installable with pip)."""
+"""
+Build script of mas_sync_ros (ament_python; also installable with pip).
 
-from glob import glob
-import os
+Two installations, two sets of commands:
+
+* ``colcon build`` (ament_python) runs ``setup.py egg_info ... install`` (``develop`` with
+  ``--symlink-install``) and installs the console scripts into ``lib/mas_sync_ros/``
+  (``[install] install_scripts`` and ``[develop] script_dir`` in setup.cfg), where
+  ``ros2 run mas_sync_ros <node>`` finds them: the node executables and ``mas-sync``.
+* ``pip install [-e] .`` builds a wheel (``dist_info``, ``bdist_wheel``, ``editable_wheel``)
+  whose console scripts land on the environment's PATH: there ``mas-sync`` is the only one, so
+  a user who activates the venv gets no commands named ``clock`` or ``monitor``.
+
+The packaged scenarios are installed once, as package data (``mas_sync_ros/scenarios/``),
+where :func:`mas_sync_ros.core.scenario.packaged_scenarios` finds them in both installations
+(``importlib.resources``, no ament index needed).
+"""
+
+import sys
 
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'mas_sync_ros'
+#: The user command, on PATH after a pip install.
+USER_SCRIPTS = ['mas-sync = mas_sync_ros.cli:main']
+#: The node executables, for ``ros2 run``: in ``lib/mas_sync_ros/`` of a colcon install only.
+NODE_SCRIPTS = [
+    'follower = mas_sync_ros.nodes.follower:main',
+    'follower_group = mas_sync_ros.nodes.follower_group:main',
+    'leader = mas_sync_ros.nodes.leader:main',
+    'fault_injector = mas_sync_ros.nodes.fault_injector:main',
+    'monitor = mas_sync_ros.nodes.monitor:main',
+    'clock = mas_sync_ros.nodes.clock:main',
+]
+#: setuptools commands of colcon's ament_python build (pip never runs them: it builds wheels).
+AMENT_COMMANDS = ('install', 'develop')
+
+
+def ament_layout(argv=None) -> bool:
+    """Whether this is colcon's ``setup.py install`` / ``develop`` (scripts go to lib/)."""
+    return any(arg in AMENT_COMMANDS for arg in (sys.argv[1:] if argv is None else argv))
+
 
 setup(
     name=PACKAGE_NAME,
@@ -15,29 +49,21 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
-        (os.path.join('share', PACKAGE_NAME, 'scenarios'),
-         glob(os.path.join(PACKAGE_NAME, 'scenarios', '*.yaml'))),
     ],
     # The ROS 2 wheels (rclpy, message packages) stay out of install_requires on purpose:
     # a system ROS 2 provides them, and scripts/setup_env.sh installs them only where
-    # `import rclpy` fails.
+    # `import rclpy` fails.  matplotlib (mas-sync report) and rosbags (the monitor's bag)
+    # are optional: the code runs without them.
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     zip_safe=True,
+    # No real maintainer address exists yet (see package.xml).
     maintainer='mas_sync_ros maintainers',
     maintainer_email='maintainers@mas-sync-ros.invalid',
     description='Multi-agent synchronization under failing links with the network '
                 'transformation mapping, on ROS 2.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest'], 'report': ['matplotlib'], 'bag': ['rosbags', 'mcap']},
     entry_points={
-        'console_scripts': [
-            'mas-sync = mas_sync_ros.cli:main',
-            'follower = mas_sync_ros.nodes.follower:main',
-            'follower_group = mas_sync_ros.nodes.follower_group:main',
-            'leader = mas_sync_ros.nodes.leader:main',
-            'fault_injector = mas_sync_ros.nodes.fault_injector:main',
-            'monitor = mas_sync_ros.nodes.monitor:main',
-            'clock = mas_sync_ros.nodes.clock:main',
-        ],
+        'console_scripts': USER_SCRIPTS + (NODE_SCRIPTS if ament_layout() else []),
     },
 )

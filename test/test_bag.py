@@ -65,3 +65,31 @@ def test_recover_refuses_what_is_not_a_bag(tmp_path):
     (tmp_path / 'x.mcap').write_bytes(b'not an mcap file')
     with pytest.raises(ValueError, match='not an MCAP file'):
         recover(tmp_path, tmp_path / 'out')
+
+
+def test_a_file_cut_anywhere_yields_the_flushed_messages_and_no_torn_one(tmp_path):
+    from types import SimpleNamespace as NS
+
+    from mas_sync_ros.ros.bag import BagRecorder, read_unfinished_mcap
+    bag = BagRecorder(tmp_path / 'bag')
+    for k in range(1000):
+        msg = NS(header=NS(stamp=NS(sec=k, nanosec=0), frame_id='agent_1'), name=['q1'],
+                 position=[0.5 * k], velocity=[], effort=[])
+        bag.write('/agent_01/state', 'sensor_msgs/msg/JointState', msg, k)
+        if k % 250 == 249:
+            assert bag.flush()
+    buf = next((tmp_path / 'bag').glob('*.mcap')).read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    found = set()
+    for end in range(0, len(buf) + 1, 331):
+        cut.write_bytes(buf[:end])
+        channels, messages = read_unfinished_mcap(cut)
+        # Whole chunks only, in order, each message intact.
+        assert [stamp for _, stamp, _ in messages] == list(range(len(messages)))
+        assert all(len(data) == len(messages[0][2]) for _, _, data in messages)
+        found.add(len(messages))
+        if messages:
+            assert channels == {messages[0][0]: ('/agent_01/state',
+                                                 'sensor_msgs/msg/JointState')}
+    assert found == {0, 250, 500, 750, 1000}
+    bag.close()

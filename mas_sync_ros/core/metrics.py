@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import json
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
@@ -9,7 +10,8 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 import numpy as np
 
 from .gains import zoh_gain_cap
-from .simulate import SimulationResult
+from .scenario import Scenario
+from .simulate import DIVERGENCE_LIMIT, SimulationResult
 from .tracefile import LINKS_FILE, read_trace, SUMMARY_FILE, TRACE_FILE, TraceWriter
 
 #: Times at which ``max_error_at`` reports the largest error, [s] (those within the horizon).
@@ -31,59 +33,245 @@ def value_at(t: np.ndarray, values: np.ndarray, when: float) -> Optional[np.ndar
     return values[int(np.argmin(np.abs(t - when)))]
 
 
-def summarize(result: SimulationResult,
-              report_times: Iterable[float] = REPORT_TIMES_S) -> Dict[str, object]:
-    """Compute the summary of a run (the keys of ``summary.json``)."""
-    sc = result.scenario
-    err = result.error_norm
-    ref = np.linalg.norm(result.x0, axis=1)
-    # Time actually simulated (shorter than the horizon when the run diverged).
-    horizon = float(result.extra.get('horizon_s', result.t[-1]))
-    diverged = result.extra.get('diverged_at_s') is not None
-    max_err = err.max(axis=1)
+@dataclass(frozen=True)
+class RunRecords:
+    """
+    The recorded samples of a run that a summary is computed from.
+
+    Parameters
+    ----------
+    t : ndarray, shape (R,)
+        Record times [s].
+    error_norm : ndarray, shape (R, N)
+        ``|x_i - x0|`` per record and agent (NaN: the agent did not report).
+    leader_norm : ndarray, shape (R,)
+        ``|x0|`` per record.
+    gain : ndarray, shape (R, N)
+        Applied coupling gain per record and agent (NaN: not reported).
+    believed, true : ndarray of bool, shape (R, N)
+        Announced and centralized reachability per record and agent.
+
+    """
+
+    t: np.ndarray
+    error_norm: np.ndarray
+    leader_norm: np.ndarray
+    gain: np.ndarray
+    believed: np.ndarray
+    true: np.ndarray
+
+
+#: Keys only a distributed run (the monitor) measures, with the values a simulation has:
+#: nothing missing, late or rejected, no bag, no foreign writer (``missing_records`` of a
+#: simulation is a list of N zeros).
+DISTRIBUTED_KEYS: Dict[str, Any] = {
+    'missing_records': None, 'rejected_messages': 0, 'lateness': None, 'bag_complete': None,
+    'foreign_writers': {}}
+#: Keys only the simulator knows (None in the monitor's summary).
+SIMULATOR_KEYS: Dict[str, Any] = {
+    'gain_cap': None, 'zoh_critical_gain': None, 'fixed_gain_zoh_ok': None,
+    'link_events': None, 'ticks': None, 'max_age_s': None}
+#: Keys the simulator measures over every integration step (``exact``), the monitor over its
+#: records; the two agree to about one record period per agent.
+TIME_KEYS = ('reachable_fraction', 'believed_reachable_fraction', 'mean_unreachable_agents',
+             'false_reachable_time_s', 'false_unreachable_time_s')
+
+
+def _number(v: float) -> Optional[float]:
+    """Return a float for JSON: None for NaN (an agent that never reported)."""
+    v = float(v)
+    return None if np.isnan(v) else v
+
+
+def _row_max(values: np.ndarray) -> np.ndarray:
+    """Return the largest value per row, ignoring NaN (NaN for a row without any)."""
+    out = np.full(values.shape[0], np.nan)
+    has = ~np.all(np.isnan(values), axis=1)
+    out[has] = np.nanmax(values[has], axis=1)
+    return out
+
+
+def summarize_records(scenario: Scenario, records: RunRecords, *, seed: int, mode: str,
+                      control_period_s: Optional[float], simulated_s: Optional[float] = None,
+                      diverged_at_s: Optional[float] = None,
+                      final_gains: Optional[np.ndarray] = None,
+                      wall_time_s: Optional[float] = None,
+                      exact: Optional[Mapping[str, Any]] = None,
+                      simulator: Optional[Mapping[str, Any]] = None,
+                      distributed: Optional[Mapping[str, Any]] = None,
+                      report_times: Iterable[float] = REPORT_TIMES_S) -> Dict[str, Any]:
+    """
+    Compute the summary of a run, simulated or distributed (the keys of ``summary.json``).
+
+    The simulator (:func:`summarize`) and the monitor node both call this, so both summaries
+    have the same keys, computed the same way, with ``degraded`` and ``degraded_reasons``
+    (:func:`with_degradation`).  Keys one side cannot measure are there with a neutral value:
+    :data:`DISTRIBUTED_KEYS` (``missing_records``, ``rejected_messages``, ``lateness``,
+    ``bag_complete``, ``foreign_writers``) in a simulation, :data:`SIMULATOR_KEYS`
+    (``gain_cap``, ``zoh_critical_gain``, ``fixed_gain_zoh_ok``, ``link_events``, ``ticks``,
+    ``max_age_s``: None) in a distributed run.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario.
+    records : RunRecords
+        The recorded samples.
+    seed : int
+        Seed of the run.
+    mode : str
+        ``mode`` of the summary (``sampled``, ``continuous``, ``distributed-lockstep``, ...).
+    control_period_s : float or None
+        Control period [s] (None for a continuous-time simulation).
+    simulated_s : float, optional
+        Time the run covered [s]; the last record time if not given.
+    diverged_at_s : float, optional
+        When the run diverged [s]; if not given, the first record whose largest error is not
+        finite or exceeds the simulator's divergence limit (None: it did not).
+    final_gains : ndarray, shape (N,), optional
+        Each agent's gain state at the end (the adaptive ``gamma_i``, ``kappa_i`` for a fixed
+        gain): the simulator's.  The nodes publish only the applied gain, so the monitor's
+        ``final_gains`` are None; ``final_applied_gains`` (the last record's applied gain,
+        None for an agent that did not report) is in both.
+    wall_time_s : float, optional
+        Wall-clock time the run took [s].
+    exact : mapping, optional
+        Values of :data:`TIME_KEYS` integrated over every step (the simulator's); otherwise
+        they are computed from the records (fractions of records, record counts times the
+        record period).
+    simulator, distributed : mapping, optional
+        Values of :data:`SIMULATOR_KEYS` and :data:`DISTRIBUTED_KEYS`.
+    report_times : iterable of float
+        Times [s] of ``max_error_at``.
+
+    Returns
+    -------
+    dict
+        The summary.
+
+    Raises
+    ------
+    ValueError
+        If ``exact``, ``simulator`` or ``distributed`` holds a key that is not theirs.
+
+    """
+    for given, allowed, what in ((exact, TIME_KEYS, 'exact'),
+                                 (simulator, SIMULATOR_KEYS, 'simulator'),
+                                 (distributed, DISTRIBUTED_KEYS, 'distributed')):
+        unknown = sorted(set(given or ()) - set(allowed))
+        if unknown:
+            raise ValueError(f'summarize_records: {what} keys {unknown} are not summary keys')
+    sc = scenario
+    n_agents = sc.n_agents
+    t = np.asarray(records.t, dtype=float)
+    err = np.asarray(records.error_norm, dtype=float)
+    ref = np.asarray(records.leader_norm, dtype=float)
+    true = np.asarray(records.true, dtype=bool)
+    believed = np.asarray(records.believed, dtype=bool)
+    gain = np.asarray(records.gain, dtype=float)
+    max_err = _row_max(err)
+    if diverged_at_s is None:
+        # A row without any report is NaN (missing, not diverged); inf or huge is diverged.
+        bad = np.isinf(max_err) | (np.nan_to_num(max_err) > DIVERGENCE_LIMIT)
+        diverged_at_s = float(t[np.argmax(bad)]) if bad.any() else None
+    diverged = diverged_at_s is not None
+    simulated = float(t[-1]) if simulated_s is None else float(simulated_s)
     at = {}
     for when in report_times:
-        v = value_at(result.t, max_err, when)
+        v = value_at(t, max_err, when)
         if v is not None:
-            at[f'{when:g}'] = float(v)
+            at[f'{when:g}'] = _number(v)
     final_ref = float(ref[-1])
-    true_frac = result.true_reachable_time / horizon
-    believed_frac = result.believed_reachable_time / horizon
-    return {
+    final = max_err[-1]
+    record_period = float(sc.simulation.record_period)
+    times = {
+        'reachable_fraction': [float(v) for v in true.mean(axis=0)],
+        'believed_reachable_fraction': [float(v) for v in believed.mean(axis=0)],
+        'mean_unreachable_agents': float(np.mean(n_agents - true.sum(axis=1))),
+        'false_reachable_time_s': [float(v) * record_period
+                                   for v in (believed & ~true).sum(axis=0)],
+        'false_unreachable_time_s': [float(v) * record_period
+                                     for v in (~believed & true).sum(axis=0)],
+    }
+    times.update(exact or {})
+    gains = np.full(n_agents, np.nan) if final_gains is None else np.asarray(final_gains,
+                                                                             dtype=float)
+    summary: Dict[str, Any] = {
         'scenario': sc.name,
-        'seed': int(result.seed),
+        'seed': int(seed),
         'protocol': sc.control.protocol,
         'gain': sc.control.gain,
-        'mode': result.mode,
+        'mode': mode,
         'observer': sc.observer_c is not None,
         'error_quantity': error_quantity(sc.observer_c is not None),
         'state_labels': list(sc.plant.state_labels),
         'horizon_s': float(sc.simulation.horizon),
         'max_delay_ticks': int(sc.simulation.max_delay_ticks),
-        'simulated_s': horizon,
-        'n_agents': sc.n_agents,
-        'control_period_s': sc.simulation.control_period if result.mode == 'sampled' else None,
-        'final_max_error': None if diverged else float(max_err[-1]),
-        'final_max_relative_error': (float(max_err[-1] / final_ref)
+        'simulated_s': simulated,
+        'n_agents': n_agents,
+        'control_period_s': None if control_period_s is None else float(control_period_s),
+        'record_period_s': record_period,
+        'records': int(len(t)),
+        'final_max_error': None if diverged else _number(final),
+        'final_max_relative_error': (_number(final / final_ref)
                                      if final_ref > 0 and not diverged else None),
         'max_error_at': at,
-        'initial_max_error': float(max_err[0]),
+        'initial_max_error': _number(max_err[0]),
         'leader_norm_final': final_ref,
+        'final_unreachable_agents': int(n_agents - true[-1].sum()),
+        **times,
+        'final_gains': [_number(v) for v in gains],
+        'final_applied_gains': [_number(v) for v in gain[-1]],
+        'max_applied_gain': (_number(np.nanmax(gain)) if np.any(np.isfinite(gain))
+                             else None),
+        'wall_time_s': None if wall_time_s is None else float(wall_time_s),
+        'diverged': diverged,
+        'diverged_at_s': diverged_at_s,
+        **SIMULATOR_KEYS,
+        **(simulator or {}),
+        **DISTRIBUTED_KEYS,
+        'missing_records': [0] * n_agents,
+        **(distributed or {}),
+    }
+    return with_degradation(summary)
+
+
+def summarize(result: SimulationResult,
+              report_times: Iterable[float] = REPORT_TIMES_S) -> Dict[str, object]:
+    """
+    Compute the summary of a simulation (the keys of ``summary.json``).
+
+    :func:`summarize_records` of the result's records, with the reachability times integrated
+    over every step, the final adaptive gains and the simulator's own figures.
+    """
+    sc = result.scenario
+    # Time actually simulated (shorter than the horizon when the run diverged).
+    horizon = float(result.extra.get('horizon_s', result.t[-1]))
+    records = RunRecords(t=result.t, error_norm=result.error_norm,
+                         leader_norm=np.linalg.norm(result.x0, axis=1), gain=result.gain,
+                         believed=result.believed, true=result.true)
+    exact = {
+        'reachable_fraction': [float(v) for v in result.true_reachable_time / horizon],
+        'believed_reachable_fraction': [float(v)
+                                        for v in result.believed_reachable_time / horizon],
         'mean_unreachable_agents': float(result.unreachable_time_integral / horizon),
-        'reachable_fraction': [float(v) for v in true_frac],
-        'believed_reachable_fraction': [float(v) for v in believed_frac],
         'false_reachable_time_s': [float(v) for v in result.false_reachable_time],
         'false_unreachable_time_s': [float(v) for v in result.false_unreachable_time],
-        'final_gains': [float(v) for v in result.final_gamma],
-        'max_applied_gain': float(np.nanmax(result.gain)),
+    }
+    simulator = {
         'gain_cap': None if result.gain_cap is None else [float(v) for v in result.gain_cap],
         'zoh_critical_gain': result.zoh_critical_gain,
-        'link_events': int(len(result.schedule.times)),
-        'wall_time_s': float(result.wall_time_s),
-        'diverged': diverged,
         'fixed_gain_zoh_ok': _fixed_gain_ok(result),
-        **{k: v for k, v in result.extra.items() if k != 'horizon_s'},
+        'link_events': int(len(result.schedule.times)),
+        'ticks': result.extra.get('ticks'),
+        'max_age_s': result.extra.get('max_age_s'),
     }
+    return summarize_records(
+        sc, records, seed=result.seed, mode=result.mode,
+        control_period_s=sc.simulation.control_period if result.mode == 'sampled' else None,
+        simulated_s=horizon, diverged_at_s=result.extra.get('diverged_at_s'),
+        final_gains=result.final_gamma, wall_time_s=result.wall_time_s, exact=exact,
+        simulator=simulator, report_times=report_times)
 
 
 def _fixed_gain_ok(result: SimulationResult) -> Optional[bool]:

@@ -4,24 +4,19 @@ Recording topics into a rosbag2 directory (MCAP storage) with the ``rosbags`` li
 A recorder finalizes its bag (MCAP summary and ``metadata.yaml``) only when it is closed.  A
 monitor that is killed leaves an unfinished MCAP file: :meth:`BagRecorder.flush`, called every
 few seconds, writes out what is buffered, and :func:`recover` turns the unfinished file into a
-complete bag with every message that reached the file (``mas-sync bag-recover``).
+complete bag with every message that reached the file (``mas-sync bag-recover``): the ``mcap``
+library reads the unfinished file, rosbags writes the new bag.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-import struct
-from typing import Dict, Iterator, List, Optional, Tuple
+from typing import BinaryIO, Dict, List, Optional, Tuple
 
 import numpy as np
 
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9
-#: MCAP file magic and the record opcodes :func:`recover` reads.
-MCAP_MAGIC = b'\x89MCAP0\r\n'
-OP_HEADER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x03, 0x04, 0x05, 0x06
-#: Bytes of a record's opcode and length prefix.
-RECORD_PREFIX = 9
 
 
 class BagRecorder:
@@ -82,8 +77,12 @@ class BagRecorder:
         Write the messages buffered so far to the file (as one MCAP chunk); return success.
 
         rosbags keeps up to 1 MiB of messages in memory before it writes a chunk; a kill
-        would lose them.  This reaches into rosbags' MCAP writer (``storage.close_chunk``),
-        so it checks that the writer has what it needs and otherwise does nothing.
+        would lose them.  rosbags (0.11) has no public way to write a chunk early: its MCAP
+        writer's chunk size is fixed at 1 MiB and ``Writer`` has no flush.  So this reaches
+        into that writer (``storage.close_chunk``, ``storage.bio``), checks that it has what
+        it needs and otherwise does nothing (returns False: the bag is still finalized at
+        close, a kill loses more).  Writing the MCAP file with the ``mcap`` library's
+        ``Writer`` (public ``chunk_size``) would mean writing rosbag2's metadata ourselves.
         """
         storage = getattr(self._writer, 'storage', None)
         chunk = getattr(storage, 'chunk', None)
@@ -108,66 +107,52 @@ def open_recorder(path: Path) -> Optional[BagRecorder]:
         return None
 
 
-def _records(buf: bytes, pos: int) -> Iterator[Tuple[int, bytes]]:
-    """MCAP records ``(opcode, body)`` from ``pos``; stops at a record the kill cut short."""
-    while pos + RECORD_PREFIX <= len(buf):
-        (length,) = struct.unpack_from('<Q', buf, pos + 1)
-        end = pos + RECORD_PREFIX + length
-        if end > len(buf):
-            return
-        yield buf[pos], buf[pos + RECORD_PREFIX:end]
-        pos = end
-
-
-def _string(body: bytes, off: int) -> Tuple[str, int]:
-    (n,) = struct.unpack_from('<I', body, off)
-    return body[off + 4:off + 4 + n].decode(), off + 4 + n
-
-
 def read_unfinished_mcap(path: Path) -> Tuple[Dict[int, Tuple[str, str]],
                                               List[Tuple[int, int, bytes]]]:
     """
     Read the channels and messages of an MCAP file that was never finished.
 
     Returns ``({channel id: (topic, message type)}, [(channel id, log time [ns], CDR)])``,
-    in file order.  Only uncompressed chunks (what :class:`BagRecorder` writes) are read.
+    in file order.  The ``mcap`` library reads the records linearly (no summary needed,
+    chunks of any compression it supports); a record the kill cut short ends the file.
 
     Raises
     ------
     ValueError
-        If the file is not an MCAP file or holds a compressed chunk.
+        If the file is not an MCAP file.
+    ImportError
+        If the ``mcap`` library is not installed.
 
     """
-    buf = Path(path).read_bytes()
-    if not buf.startswith(MCAP_MAGIC):
-        raise ValueError(f'{path}: not an MCAP file')
-    schemas: Dict[int, str] = {}
+    from mcap.exceptions import EndOfFile, InvalidMagic
+    from mcap.reader import NonSeekingReader
+
+    class WholeReads:
+        """The file, read as mcap reads it; a short read (the cut) is its end of file."""
+
+        def __init__(self, stream: BinaryIO) -> None:
+            self._stream = stream
+
+        def read(self, size: int = -1) -> bytes:
+            data = self._stream.read(size)
+            if size is not None and 0 <= size != len(data):
+                # mcap raises EndOfFile only when nothing is left; a record cut short would
+                # otherwise be parsed from fewer bytes than its length says.
+                raise EndOfFile()
+            return data
+
     channels: Dict[int, Tuple[str, str]] = {}
     messages: List[Tuple[int, int, bytes]] = []
-
-    def take(op: int, body: bytes) -> None:
-        if op == OP_SCHEMA:
-            (sid,) = struct.unpack_from('<H', body, 0)
-            schemas[sid], _ = _string(body, 2)
-        elif op == OP_CHANNEL:
-            cid, sid = struct.unpack_from('<HH', body, 0)
-            topic, _ = _string(body, 4)
-            channels[cid] = (topic, schemas.get(sid, ''))
-        elif op == OP_MESSAGE:
-            cid, _seq, log_time, _pub = struct.unpack_from('<HIQQ', body, 0)
-            messages.append((cid, log_time, body[struct.calcsize('<HIQQ'):]))
-        elif op == OP_CHUNK:
-            # start time, end time, uncompressed size, crc, then compression and the records.
-            compression, off = _string(body, 8 + 8 + 8 + 4)
-            if compression:
-                raise ValueError(f'{path}: compressed ({compression}) chunks are not read')
-            (size,) = struct.unpack_from('<Q', body, off)
-            inner = body[off + 8:off + 8 + size]
-            for op2, rec in _records(inner, 0):
-                take(op2, rec)
-
-    for op, body in _records(buf, len(MCAP_MAGIC)):
-        take(op, body)
+    with open(path, 'rb') as stream:
+        try:
+            reader = NonSeekingReader(WholeReads(stream), validate_crcs=True)
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                channels.setdefault(channel.id, (channel.topic, schema.name if schema else ''))
+                messages.append((channel.id, message.log_time, message.data))
+        except InvalidMagic:
+            raise ValueError(f'{path}: not an MCAP file') from None
+        except EndOfFile:  # the unfinished end: everything before it is complete
+            pass
     return channels, messages
 
 
@@ -183,6 +168,8 @@ def recover(bag_dir: Path, out_dir: Path) -> Dict[str, int]:
         If ``bag_dir`` holds no MCAP file, or one with a message type rosbags does not know.
     FileExistsError
         If ``out_dir`` exists.
+    ImportError
+        If the ``rosbags`` or the ``mcap`` library is not installed.
 
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
