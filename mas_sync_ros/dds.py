@@ -1,22 +1,39 @@
 """
-Environment for every ROS process the project starts: loopback only, own domain.
+Environment for every ROS process the project starts: the network it may use, its own domain.
 
 Fast DDS with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` tries only 32 participant ids, so
-runs of more than ~30 processes do not fully discover.  The profile below (measured here: 100
-processes discover) disables the builtin transports and uses one UDPv4 transport whitelisted
-to 127.0.0.1, with multicast discovery on loopback: no packet leaves the host.  This module
-does not import rclpy: the spawn script and the tests call it before starting processes.
+runs of more than ~30 processes do not fully discover.  The default profile (measured here:
+100 processes discover) disables the builtin transports and uses one UDPv4 transport
+whitelisted to 127.0.0.1, with multicast discovery on loopback: no packet leaves the host.
+
+A run split over several hosts (:func:`profile_xml` with ``interface`` and ``peers``) uses
+the same transport whitelisted to the one local IPv4 address the user names, and unicast
+discovery to the peers the user names (Fast DDS initial peers), plus the host's own address
+so that processes on one host find each other; no multicast.  Nothing else is whitelisted,
+so no socket binds to, and no packet goes out of, any other interface.  This module does not
+import rclpy: the spawn script and the tests call it before starting processes.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import os
 from pathlib import Path
-from typing import Dict, Mapping, Optional
+from typing import Dict, List, Mapping, Optional, Sequence
+from xml.sax.saxutils import escape
 
 #: Participant-port slots each process tries; above the largest process count we run.
 MUTATION_TRIES = 400
 PROFILE_FILE = 'fastdds_loopback.xml'
+#: The address of the default profile's only interface.
+LOOPBACK_ADDRESS = '127.0.0.1'
+#: Participant ids probed at each initial peer (``maxInitialPeersRange``): the unicast
+#: discovery announcements go to this many ports of every peer address, so it must exceed
+#: the number of ROS processes (participants) on any one host of the run, with room for
+#: restarts and tools.  Fast DDS's default is 4.
+DEFAULT_PEER_PARTICIPANTS = 32
+#: Largest ``maxInitialPeersRange`` accepted (each unit is one more announcement per peer).
+MAX_PEER_PARTICIPANTS = MUTATION_TRIES
 #: Period of a reliable writer's heartbeats, [ns] (Fast DDS default: 3 s), with the heartbeat
 #: piggybacked on every sample disabled.  Measured here: with piggybacks, every sample went
 #: out with a HEARTBEAT and nearly every one drew an ACKNACK back (2,337 DATA+HB and 1,897
@@ -24,20 +41,23 @@ PROFILE_FILE = 'fastdds_loopback.xml'
 #: doubled the packets per tick.  A periodic heartbeat still repairs a lost sample, within one
 #: period on a link that lost it.
 HEARTBEAT_PERIOD_NS = 50_000_000
-LOOPBACK_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+
+_PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>
-      <transport_id>udp_loopback</transport_id>
+      <transport_id>{transport_id}</transport_id>
       <type>UDPv4</type>
-      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      <interfaceWhiteList><address>{address}</address></interfaceWhiteList>{peer_range}
     </transport_descriptor>
   </transport_descriptors>
-  <participant profile_name="loopback_only" is_default_profile="true">
+  <participant profile_name="{profile_name}" is_default_profile="true">
     <rtps>
-      <userTransports><transport_id>udp_loopback</transport_id></userTransports>
+      <userTransports><transport_id>{transport_id}</transport_id></userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
-      <builtin><mutation_tries>{MUTATION_TRIES}</mutation_tries></builtin>
+      <builtin>
+        <mutation_tries>{mutation_tries}</mutation_tries>{discovery}
+      </builtin>
     </rtps>
   </participant>
   <data_writer profile_name="reliable_writer" is_default_profile="true">
@@ -45,11 +65,80 @@ LOOPBACK_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
       <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
     </qos>
     <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>{HEARTBEAT_PERIOD_NS}</nanosec></heartbeatPeriod>
+      <heartbeatPeriod><sec>0</sec><nanosec>{heartbeat_ns}</nanosec></heartbeatPeriod>
     </times>
   </data_writer>
 </profiles>
 """
+
+
+def _locator_list(tag: str, addresses: Sequence[str]) -> str:
+    """``<tag>`` with one UDPv4 locator per address (port 0: Fast DDS picks the ports)."""
+    locators = ''.join(f'\n          <locator><udpv4><address>{escape(a)}</address></udpv4>'
+                       '</locator>' for a in addresses)
+    return f'\n        <{tag}>{locators}\n        </{tag}>'
+
+
+def ipv4_address(text: str, what: str = 'address') -> str:
+    """Return ``text`` as a normalized IPv4 address; ValueError naming ``what`` otherwise."""
+    try:
+        return str(ipaddress.IPv4Address(text.strip()))
+    except ValueError:
+        raise ValueError(f'{what}: {text!r} is not an IPv4 address') from None
+
+
+def parse_peers(text: str, what: str = '--peers') -> List[str]:
+    """Split ``ADDR[,ADDR...]`` into normalized IPv4 addresses (ValueError if one is not)."""
+    peers = [ipv4_address(p, what) for p in text.split(',') if p.strip()]
+    if not peers:
+        raise ValueError(f'{what}: {text!r} names no address')
+    return peers
+
+
+def profile_xml(interface: Optional[str] = None, peers: Sequence[str] = (),
+                peer_participants: int = DEFAULT_PEER_PARTICIPANTS) -> str:
+    """
+    Return the Fast DDS profile of a process that may use ``interface`` only.
+
+    Parameters
+    ----------
+    interface : str, optional
+        The local IPv4 address DDS may use, the only one whitelisted (default: 127.0.0.1,
+        with multicast discovery on loopback: the one-host profile).
+    peers : sequence of str
+        Addresses of the other hosts of the run.  When given, discovery is unicast only: the
+        participant announces itself to every peer and to ``interface`` itself (its own
+        host's other processes), and listens for discovery on ``interface`` only.  Without
+        peers, discovery is multicast on ``interface``.
+    peer_participants : int
+        ``maxInitialPeersRange``: participant ids probed at each peer address; at least the
+        number of ROS processes on the busiest host.
+
+    Raises ValueError for an address that is not IPv4 or a range out of 1..400.
+
+    """
+    address = ipv4_address(interface or LOOPBACK_ADDRESS, 'interface')
+    peer_list = [ipv4_address(p, 'peer') for p in peers]
+    if not 1 <= peer_participants <= MAX_PEER_PARTICIPANTS:
+        raise ValueError(f'peer participants: {peer_participants} is outside '
+                         f'1..{MAX_PEER_PARTICIPANTS}')
+    discovery = peer_range = ''
+    if peer_list:
+        own_first = [address] + [p for p in dict.fromkeys(peer_list) if p != address]
+        peer_range = f'\n      <maxInitialPeersRange>{peer_participants}</maxInitialPeersRange>'
+        # A metatraffic unicast locator of its own replaces Fast DDS's default multicast
+        # discovery locator: discovery is unicast to the initial peers only.
+        discovery = (_locator_list('metatrafficUnicastLocatorList', [address])
+                     + _locator_list('initialPeersList', own_first))
+    loopback = address == LOOPBACK_ADDRESS and not peer_list
+    return _PROFILE_TEMPLATE.format(
+        transport_id='udp_loopback' if loopback else 'udp_interface',
+        profile_name='loopback_only' if loopback else 'one_interface',
+        address=escape(address), peer_range=peer_range, mutation_tries=MUTATION_TRIES,
+        discovery=discovery, heartbeat_ns=HEARTBEAT_PERIOD_NS)
+
+
+LOOPBACK_PROFILE = profile_xml()
 #: Variables that would override or defeat the profile; removed from children's environment.
 CONFLICTING = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER',
                'ROS_SUPER_CLIENT')
@@ -57,41 +146,53 @@ CONFLICTING = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER',
 DOMAIN_ID_RANGE = (1, 100)
 
 
-def write_profile(directory: Path) -> Path:
-    """Write the loopback-only Fast DDS profile into ``directory``; return its path."""
+def write_profile(directory: Path, xml: str = LOOPBACK_PROFILE) -> Path:
+    """Write a Fast DDS profile (default: loopback only) into ``directory``; return its path."""
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / PROFILE_FILE
-    path.write_text(LOOPBACK_PROFILE)
+    path.write_text(xml)
     return path
 
 
-def loopback_environment(domain_id: int, profile_dir: Path,
-                         base: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
+def dds_environment(domain_id: int, profile_dir: Path,
+                    base: Optional[Mapping[str, str]] = None, interface: Optional[str] = None,
+                    peers: Sequence[str] = (),
+                    peer_participants: int = DEFAULT_PEER_PARTICIPANTS) -> Dict[str, str]:
     """
-    Environment for a child ROS process: the loopback profile and ``ROS_DOMAIN_ID``.
+    Environment for a child ROS process: the profile of :func:`profile_xml`, ``ROS_DOMAIN_ID``.
 
     Parameters
     ----------
     domain_id : int
-        The run's own domain (1..100), so two runs on one host never hear each other.
+        The run's own domain (1..100), so two runs on one network never hear each other; every
+        host of a split run gives the same.
     profile_dir : Path
         Where the profile file is written.
     base : mapping, optional
         Environment to start from (default: this process's).
+    interface, peers, peer_participants
+        The network (:func:`profile_xml`); loopback only by default.
 
     """
     lo, hi = DOMAIN_ID_RANGE
     if not lo <= domain_id <= hi:
         raise ValueError(f'domain_id must be in {lo}..{hi}, got {domain_id}')
+    xml = profile_xml(interface, peers, peer_participants)
     env = dict(os.environ if base is None else base)
     for key in CONFLICTING:
         env.pop(key, None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     # SUBNET lets the profile's transports stand; LOCALHOST would replace them (and cap
-    # discovery at 32 participants).  The whitelist keeps every socket on 127.0.0.1.
+    # discovery at 32 participants).  The whitelist keeps every socket on its one address.
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(write_profile(Path(profile_dir)))
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(write_profile(Path(profile_dir), xml))
     env.setdefault('HOME', str(Path(profile_dir)))
     env.setdefault('ROS_LOG_DIR', str(Path(profile_dir) / 'ros_log'))
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+def loopback_environment(domain_id: int, profile_dir: Path,
+                         base: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
+    """Environment for a child ROS process on loopback only (:func:`dds_environment`)."""
+    return dds_environment(domain_id, profile_dir, base)

@@ -8,6 +8,17 @@ of :mod:`mas_sync_ros.dds`.  Every child gets its own process group and is stopp
 (SIGINT, then SIGTERM, then SIGKILL) when the run ends, fails or is interrupted.
 
     python -m mas_sync_ros.spawn --prefix install --agents 30 --out runs/demo
+
+A run can be split over several hosts: each host's spawner starts only the part ``--nodes``
+names (``infra`` = clock, leader, fault injector, monitor; ``agents:A-B`` = followers A..B),
+all with the same scenario, seed, mode, horizon and ``--domain-id``, on the network that
+``--interface`` and ``--peers`` name (:func:`mas_sync_ros.dds.profile_xml`).  The host with
+the clock ends when the clock reaches the horizon; a host without it ends at ``--duration``,
+on SIGINT / SIGTERM, or when all its processes have exited.
+
+    # host A (10.0.0.1): infrastructure           host B (10.0.0.2): followers 1..15
+    ... --nodes infra --domain-id 42 --seed 1 --interface 10.0.0.1 --peers 10.0.0.2
+    ... --nodes agents:1-15 --domain-id 42 --seed 1 --interface 10.0.0.2 --peers 10.0.0.1
 """
 
 from __future__ import annotations
@@ -18,16 +29,19 @@ import math
 import os
 from pathlib import Path
 import signal
+import socket
 import subprocess
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT
 from .core.tracefile import SUMMARY_FILE
-from .dds import loopback_environment
+from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
+                  MAX_PEER_PARTICIPANTS, parse_peers)
+from .status import done as end_status, show as show_status
 
 PACKAGE = 'mas_sync_ros'
 #: Grace periods when stopping children, [s].
@@ -53,6 +67,8 @@ NODE_EXIT_CONFIG = 2
 #: Nodes whose death ends the run.
 ESSENTIAL_NODES = ('clock', 'leader', 'monitor')
 INJECTOR_NODE = 'fault_injector'
+#: What ``--nodes infra`` starts: the nodes of a run that are not followers.
+INFRA_NODES = ('clock', 'monitor', 'fault_injector', 'leader')
 #: The spawner's record of node failures in the run directory.
 SPAWN_FILE = 'spawn.json'
 #: ``--restart-followers``: restarts of one follower process at most.
@@ -188,15 +204,85 @@ class ProcessGroup:
         self.stop_all()
 
 
+class NodeSelection(NamedTuple):
+    """The part of a run one host starts: the infrastructure and/or ranges of followers."""
+
+    infra: bool
+    #: Inclusive ``(first, last)`` agent ids, sorted, disjoint; None: every agent.
+    agents: Optional[Tuple[Tuple[int, int], ...]]
+
+    @property
+    def everything(self) -> bool:
+        """Return whether this is the whole run (``--nodes all``)."""
+        return self.infra and self.agents is None
+
+    def agent_ids(self, n_agents: int) -> List[int]:
+        """Return the follower ids selected, in order."""
+        return [i for first, last in self.ranges(n_agents) for i in range(first, last + 1)]
+
+    def ranges(self, n_agents: int) -> List[Tuple[int, int]]:
+        """Return the agent ranges, with ``all`` resolved to ``1..n_agents``."""
+        return [(1, n_agents)] if self.agents is None else list(self.agents)
+
+
+#: The whole run on one host.
+ALL_NODES = NodeSelection(True, None)
+
+
+def parse_nodes(text: str, n_agents: int) -> NodeSelection:
+    """
+    Parse ``--nodes``: ``all``, ``infra``, ``agents:A-B`` (or ``agents:A``), comma-joined.
+
+    Raises ValueError with one line naming the wrong part: an unknown part, an agent outside
+    ``1..n_agents``, an empty or overlapping range, nothing selected.
+    """
+    infra, ranges = False, []
+    parts = [p.strip() for p in text.split(',')]
+    if not text.strip() or '' in parts:
+        raise ValueError(f'--nodes: {text!r}: give all, infra, agents:A-B or a comma-joined '
+                         'list of them')
+    for part in parts:
+        if part == 'all':
+            if len(parts) > 1:
+                raise ValueError('--nodes: all cannot be combined with other parts')
+            return ALL_NODES
+        if part == 'infra':
+            infra = True
+            continue
+        kind, _, span = part.partition(':')
+        first, _, last = span.partition('-')
+        try:
+            if kind != 'agents':
+                raise ValueError
+            a, b = int(first), int(last or first)
+        except ValueError:
+            raise ValueError(f'--nodes: {part!r} is not infra or agents:A-B') from None
+        if not 1 <= a <= b <= n_agents:
+            raise ValueError(f'--nodes: {part!r}: the scenario has agents 1..{n_agents}; give '
+                             'A <= B within them')
+        ranges.append((a, b))
+    ranges.sort()
+    for (a0, b0), (a1, b1) in zip(ranges, ranges[1:]):
+        if a1 <= b0:
+            raise ValueError(f'--nodes: agents {a0}-{b0} and {a1}-{b1} overlap')
+    return NodeSelection(infra, tuple(ranges))
+
+
 def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str,
-                  out: Path, extra: Sequence[str] = (), per_process: int = 1) -> List[tuple]:
-    """``(name, argv)`` of every node of a run, in start order."""
+                  out: Path, extra: Sequence[str] = (), per_process: int = 1,
+                  nodes: NodeSelection = ALL_NODES) -> List[tuple]:
+    """
+    ``(name, argv)`` of the nodes of a run, in start order: all, or those ``nodes`` selects.
+
+    Followers are grouped ``per_process`` at a time within each selected range (a range
+    ``2-3`` at 10 per process is one process of agents 2..3).
+    """
     common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', *extra]
     if mode == 'realtime':
         common += ['-p', 'max_lag_ticks:=1']
         if 'max_delay_ticks' not in parameter_overrides(extra):
             common += ['-p', f'max_delay_ticks:={REALTIME_MAX_DELAY_TICKS}']
-    cmds = [
+    cmds = [] if not nodes.infra else [
         ('clock', [str(executable(prefix, 'clock')), '--ros-args', '-p', f'mode:={mode}',
                    *common]),
         ('monitor', [str(executable(prefix, 'monitor')), '--ros-args', '-p',
@@ -208,18 +294,55 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
                     f'lead_ticks:={1 if mode == "lockstep" else 0}', *common]),
     ]
     if per_process > 1:
-        for first in range(1, n_agents + 1, per_process):
-            last = min(first + per_process - 1, n_agents)
-            cmds.append((f'agents_{first:03d}_{last:03d}', [
-                str(executable(prefix, 'follower_group')), '--ros-args', '-p',
-                f'first_agent:={first}', '-p', f'last_agent:={last}', '-p',
-                f'run_dir:={out / "agents"}', *common]))
+        for low, high in nodes.ranges(n_agents):
+            for first in range(low, high + 1, per_process):
+                last = min(first + per_process - 1, high)
+                cmds.append((f'agents_{first:03d}_{last:03d}', [
+                    str(executable(prefix, 'follower_group')), '--ros-args', '-p',
+                    f'first_agent:={first}', '-p', f'last_agent:={last}', '-p',
+                    f'run_dir:={out / "agents"}', *common]))
         return cmds
-    for i in range(1, n_agents + 1):
+    for i in nodes.agent_ids(n_agents):
         cmds.append((f'agent_{i:02d}', [str(executable(prefix, 'follower')), '--ros-args',
                                         '-r', f'__ns:=/agent_{i:02d}', '-p', f'agent_id:={i}',
                                         '-p', f'run_dir:={out / "agents"}', *common]))
     return cmds
+
+
+class Network(NamedTuple):
+    """The network this host's DDS may use (:func:`mas_sync_ros.dds.profile_xml`)."""
+
+    #: The one local IPv4 address whitelisted; None: 127.0.0.1 (loopback only).
+    interface: Optional[str] = None
+    #: Other hosts' addresses for unicast discovery; empty: multicast on ``interface``.
+    peers: Tuple[str, ...] = ()
+    #: ``maxInitialPeersRange``: participant ids probed at each peer.
+    peer_participants: int = DEFAULT_PEER_PARTICIPANTS
+
+    def describe(self) -> str:
+        """Return one line for the log: which interface, which discovery."""
+        if self.interface is None and not self.peers:
+            return 'loopback only (127.0.0.1)'
+        where = f'interface {self.interface or "127.0.0.1"} only'
+        if not self.peers:
+            return f'{where}, multicast discovery'
+        return (f'{where}, unicast discovery to {",".join(self.peers)} (and itself), '
+                f'{self.peer_participants} participants per host')
+
+
+#: The default: every socket on 127.0.0.1.
+LOOPBACK = Network()
+
+
+def local_address_error(address: str) -> Optional[str]:
+    """Return why ``address`` cannot be used on this host (not one of its own), or None."""
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.bind((address, 0))
+    except OSError as exc:
+        return (f'--interface: {address} is not an address of this host ({exc.strerror}); '
+                'give one that `ip -4 addr` lists')
+    return None
 
 
 #: Node parameters that override scenario keys the gain design depends on.
@@ -328,9 +451,16 @@ def _log_tail(out: Path, name: str, lines: int = 5) -> str:
 
 def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: Path,
         duration: Optional[float], domain_id: int, extra: Sequence[str] = (),
-        per_process: int = 1, restart_followers: bool = False) -> int:
+        per_process: int = 1, restart_followers: bool = False,
+        nodes: NodeSelection = ALL_NODES, network: Network = LOOPBACK) -> int:
     """
     Start every node, wait for the clock to reach the horizon (or ``duration``), stop all.
+
+    With ``nodes`` this host starts only that part of the run, on ``network``.  A host
+    without the clock cannot see the run's end: it stops at ``duration``, on SIGINT /
+    SIGTERM (status :data:`EXIT_INTERRUPTED`), or when every process it started has exited;
+    a host without the monitor judges only its own processes (:data:`EXIT_DEGRADED` when a
+    follower process died).
 
     A follower process that dies (any status but a refused configuration, 2) is a node
     failure the run rides out: the clock skips it, the monitor marks its records missing;
@@ -345,7 +475,9 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     warm_design_cache(scenario, mode, extra)
-    env = package_environment(prefix, loopback_environment(domain_id, out / 'dds'))
+    env = package_environment(prefix, dds_environment(
+        domain_id, out / 'dds', interface=network.interface, peers=network.peers,
+        peer_participants=network.peer_participants))
     interrupted = []
 
     def on_signal(signum, _frame):
@@ -354,23 +486,37 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     started = time.monotonic()
     record = _SpawnRecord(out)
+    host = {'nodes': list(INFRA_NODES if nodes.infra else []) + [
+                f'agents:{a}' if a == b else f'agents:{a}-{b}' for a, b in nodes.ranges(n_agents)],
+            'domain_id': domain_id, 'seed': seed,
+            'interface': network.interface or '127.0.0.1', 'peers': list(network.peers)}
+    record.extra = {'host': host}
+    record.save()
     failed = None
+    code = None
     try:
         with ProcessGroup(out / 'logs') as group:
             commands = {}
             for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra,
-                                            per_process):
+                                            per_process, nodes):
                 group.start(name, argv, env)
                 commands[name] = argv
-            print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id}, logs in '
-                  f'{out / "logs"}', flush=True)
-            clock = group.procs['clock']
+            print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id} '
+                  f'({network.describe()}), logs in {out / "logs"}', flush=True)
+            if not nodes.everything:
+                print(f'[spawn] this host runs {", ".join(host["nodes"])} of the run',
+                      flush=True)
+            clock = group.procs.get('clock')
             watched = {n: proc for n, proc in group.procs.items() if n != 'clock'}
             restarts: Dict[str, int] = {}
             while not interrupted:
-                if clock.poll() == 0:
+                if clock is None:
+                    if not watched:
+                        print('[spawn] every process of this host has exited', flush=True)
+                        break
+                elif clock.poll() == 0:
                     break
-                if clock.poll() is not None:
+                elif clock.poll() is not None:
                     print(f'[spawn] clock exited with status {clock.poll()} (the run cannot go '
                           f'on without it):{_log_tail(out, "clock")}', file=sys.stderr,
                           flush=True)
@@ -416,7 +562,9 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
                     print('[spawn] duration reached', flush=True)
                     break
                 time.sleep(0.2)
-            code = clock.poll()
+                show_status(out)  # the live status line (mas_sync_ros/status.py)
+            end_status(out)
+            code = None if clock is None else clock.poll()
             # Let the last samples reach the monitor before stopping everyone.
             time.sleep(1.0)
     finally:
@@ -428,12 +576,15 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
         status, reasons = EXIT_INTERRUPTED, ['interrupted']
     elif failed or code not in (0, None):
         status, reasons = EXIT_FAILED, [f'{failed or "clock"} failed']
+    elif not nodes.infra:
+        # No monitor here: its host has the run's summary; this host judges its own.
+        status, reasons = (EXIT_DEGRADED if record.reasons else EXIT_OK), list(record.reasons)
     else:
         status, reasons = run_verdict(out, record.reasons)
-    record.extra = {'exit_status': status, 'degraded': status == EXIT_DEGRADED,
-                    'verdict_reasons': reasons if status != EXIT_OK else []}
+    record.extra.update({'exit_status': status, 'degraded': status == EXIT_DEGRADED,
+                         'verdict_reasons': reasons if status != EXIT_OK else []})
     record.save()
-    if status in (EXIT_OK, EXIT_DEGRADED):
+    if status in (EXIT_OK, EXIT_DEGRADED) and nodes.infra:
         _merge_into_summary(out, reasons, record.failures)
     if status == EXIT_DEGRADED:
         print('[spawn] DEGRADED: ' + '; '.join(reasons), flush=True)
@@ -456,6 +607,8 @@ def argument_error(args: argparse.Namespace) -> Optional[str]:
         ('--duration', args.duration, bad(args.duration, 0.0, math.inf)
          or args.duration == 0.0, 'above 0 s'),
         ('--seed', args.seed, bad(args.seed, 0, MAX_SEED), f'0..{MAX_SEED}'),
+        ('--peer-participants', args.peer_participants,
+         bad(args.peer_participants, 1, MAX_PEER_PARTICIPANTS), f'1..{MAX_PEER_PARTICIPANTS}'),
         ('--real-time-factor', args.real_time_factor,
          bad(args.real_time_factor, *REAL_TIME_FACTOR_RANGE),
          f'{REAL_TIME_FACTOR_RANGE[0]:g}..{REAL_TIME_FACTOR_RANGE[1]:g}'),
@@ -466,6 +619,20 @@ def argument_error(args: argparse.Namespace) -> Optional[str]:
         if wrong:
             return f'{option}: {value:g} is out of range: give {legal}'
     return None
+
+
+def network_error(args: argparse.Namespace) -> Optional[str]:
+    """Return what is wrong with ``--interface`` / ``--peers`` as one line, or None."""
+    try:
+        address = args.interface and ipv4_address(args.interface, '--interface')
+        if args.peers is not None:
+            parse_peers(args.peers)
+    except ValueError as exc:
+        return str(exc)
+    if args.peers is not None and address is None:
+        return ('--peers needs --interface: the local address the peers reach this host at '
+                '(on 127.0.0.1 no other host can)')
+    return None if address is None else local_address_error(address)
 
 
 EPILOG = f"""exit status:
@@ -479,7 +646,11 @@ EPILOG = f"""exit status:
        fault injector died.  The last line is "[spawn] DEGRADED: <reasons>";
        summary.json has "degraded" and "degraded_reasons", RUN_DIR/spawn.json
        the node failures
-  {EXIT_INTERRUPTED}  interrupted (SIGINT / SIGTERM)"""
+  {EXIT_INTERRUPTED}  interrupted (SIGINT / SIGTERM)
+
+a host that runs no clock (--nodes agents:A-B) cannot see the run end: it stops at
+--duration, on SIGINT / SIGTERM, or when all its processes have exited; without the
+monitor it judges only its own processes (3 when a follower process died)."""
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -494,7 +665,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--scenario', default='paper_manipulators_30')
     p.add_argument('--agents', type=int, default=None,
                    help="number of followers (default: the scenario's)")
-    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--seed', type=int, default=None,
+                   help='seed of the link process and initial states (default 1; required '
+                   'with --nodes other than all)')
     p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     p.add_argument('--duration', type=float, default=None,
                    help='stop after this many wall seconds (default: at the horizon)')
@@ -507,14 +680,31 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    "for this delay; default: the scenario's in lockstep, "
                    f'{REALTIME_MAX_DELAY_TICKS} in realtime)')
     p.add_argument('--out', default='runs/distributed')
-    p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--domain-id', type=int, default=None,
+                   help=f'ROS_DOMAIN_ID, {DOMAIN_ID_RANGE[0]}..{DOMAIN_ID_RANGE[1]} (default: '
+                   'one of this process; required with --nodes other than all)')
+    p.add_argument('--nodes', default='all', metavar='PARTS',
+                   help='the part of the run this host starts: all (default), infra (clock, '
+                   'leader, fault_injector, monitor), agents:A-B (followers A..B), or a '
+                   'comma-joined list (infra,agents:1-10); every host of a run gives the same '
+                   'scenario, seed, mode, horizon and domain id')
+    p.add_argument('--interface', default=None, metavar='ADDRESS',
+                   help='the local IPv4 address DDS may use, the only one (default: '
+                   '127.0.0.1, loopback only)')
+    p.add_argument('--peers', default=None, metavar='ADDR[,ADDR...]',
+                   help="the other hosts' --interface addresses: unicast discovery to them "
+                   '(and to this host itself), no multicast; needs --interface')
+    p.add_argument('--peer-participants', type=int, default=DEFAULT_PEER_PARTICIPANTS,
+                   metavar='N', help='with --peers: participant ids probed at each peer, at '
+                   'least the ROS processes of the busiest host (default '
+                   f'{DEFAULT_PEER_PARTICIPANTS})')
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     p.add_argument('--restart-followers', action='store_true',
                    help='start a follower process that died again with the same command line '
                    f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
     args = p.parse_args(argv)
-    error = argument_error(args)
+    error = argument_error(args) or network_error(args)
     if error is not None:
         print(f'spawn: error: {error}', file=sys.stderr)
         return EXIT_USAGE
@@ -536,6 +726,22 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
+    try:
+        nodes = parse_nodes(args.nodes, sc.n_agents)
+    except ValueError as exc:
+        print(f'spawn: error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    if not nodes.everything:
+        unset = [o for o, v in (('--domain-id', args.domain_id), ('--seed', args.seed))
+                 if v is None]
+        if unset:
+            print(f'spawn: error: --nodes {args.nodes}: give {" and ".join(unset)} explicitly, '
+                  'the same on every host of the run', file=sys.stderr)
+            return EXIT_USAGE
+    seed = 1 if args.seed is None else args.seed
+    network = Network(args.interface and ipv4_address(args.interface),
+                      tuple(parse_peers(args.peers)) if args.peers else (),
+                      args.peer_participants)
     extra = []
     if args.real_time_factor is not None:
         if args.mode != 'realtime':
@@ -560,9 +766,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
         return 2
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
-    return run(Path(args.prefix), args.scenario, sc.n_agents, args.seed, args.mode,
+    return run(Path(args.prefix), args.scenario, sc.n_agents, seed, args.mode,
                Path(args.out), args.duration, domain, extra, args.agents_per_process,
-               args.restart_followers)
+               args.restart_followers, nodes, network)
 
 
 if __name__ == '__main__':

@@ -5,10 +5,16 @@
 #   scripts/spawn_agents.sh [--agents N] [--scenario NAME|FILE] [--seed N] [--duration S]
 #                           [--mode lockstep|realtime] [--real-time-factor F] [--horizon S]
 #                           [--out DIR] [--agents-per-process K]
+#                           [--nodes all|infra|agents:A-B[,...]] [--domain-id D]
+#                           [--interface ADDRESS] [--peers ADDR[,ADDR...]]
 #
 # Defaults: the 30 agents of paper_manipulators_30, seed 1, lockstep, the scenario's horizon,
 # out runs/distributed.  Builds the package with colcon into install/ when needed.  All DDS
-# traffic stays on 127.0.0.1 (loopback-only Fast DDS profile) on a domain id of this run.
+# traffic stays on 127.0.0.1 (loopback-only Fast DDS profile) on a domain id of this run,
+# unless --interface names another local address (then that one only; --peers: unicast
+# discovery to the other hosts).  A run split over hosts: one spawner per host, each with
+# --nodes for its part and the same --scenario, --seed, --mode, --horizon and --domain-id
+# (python -m mas_sync_ros.spawn --help).  Arguments pass through unchanged.
 # Ctrl-C stops every child; the run directory keeps summary.json, trace.csv and links.json.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
