@@ -1,14 +1,13 @@
 """Peers a run did not start: a second run on the same domain, a forged clock (issue 12)."""
 
 import json
-import subprocess
+import os
 import sys
-import threading
-import time
 
 import pytest
 
-from test_system import _domain, assert_matches_simulator, prefix, simulated  # noqa: F401
+from test_system import (_domain, _spawn_argv, _wait_under_way,  # noqa: F401
+                         assert_matches_simulator, prefix, simulated)
 
 from mas_sync_ros import spawn  # noqa: I100
 from mas_sync_ros.dds import loopback_environment
@@ -34,50 +33,52 @@ while rclpy.ok():
 def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_path):  # noqa: F811
     out = tmp_path / 'run'
     domain = _domain(21)
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    forger = subprocess.Popen([sys.executable, '-c', FORGED_CLOCK], env=env,
-                              start_new_session=True, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
-    group = spawn.ProcessGroup(tmp_path / 'forger_logs')
-    group.procs['forger'] = forger
+    group = spawn.ProcessGroup(tmp_path / 'logs')
     with group:
-        time.sleep(2.0)  # the forged tick is waiting (transient local) when the run starts
-        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
-                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
+        # Long enough that the graph shows the forger (discovery, then a 2 s watch period).
+        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
+        _wait_under_way(out)
+        # Mid-run, a stray node publishes a clock far beyond the horizon.
+        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        group.start('forger', [sys.executable, '-c', FORGED_CLOCK], env)
+        code = run.wait(timeout=180)
     summary = json.loads((out / 'summary.json').read_text())
     # Neither the leader nor a follower followed the jump: the run equals the simulation.
-    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=3']))
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=30']))
     # And it says that something else wrote on its clock.
     assert code == spawn.EXIT_DEGRADED
     assert '/clock' in summary['foreign_writers']
     assert any(r.startswith('foreign_writers') for r in summary['degraded_reasons'])
 
 
+def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):  # noqa: F811
+    out = tmp_path / 'run'
+    domain = _domain(23)
+    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    group = spawn.ProcessGroup(tmp_path / 'forger_logs')
+    with group:
+        group.start('forger', [sys.executable, '-c', FORGED_CLOCK], env)
+        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
+                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
+    assert code == 1
+    log = (out / 'logs' / 'clock.log').read_text()
+    assert 'refusing to start' in log and '/forger' in log
+
+
 def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):  # noqa: F811
     domain = _domain(22)
     first, second = tmp_path / 'first', tmp_path / 'second'
-    codes = {}
-
-    def run_first():
-        codes['first'] = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', first,
-                                   duration=120, domain_id=domain,
-                                   extra=['-p', 'horizon:=12.0'])
-
-    thread = threading.Thread(target=run_first)
-    thread.start()
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (first / 'trace.csv').exists():
-            time.sleep(0.2)
-        codes['second'] = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', second,
-                                    duration=60, domain_id=domain,
-                                    extra=['-p', 'horizon:=3.0'])
-    finally:
-        thread.join(timeout=180)
+    group = spawn.ProcessGroup(tmp_path / 'logs')
+    with group:
+        run = group.start('first', _spawn_argv(prefix, first, domain, 12.0), dict(os.environ))
+        _wait_under_way(first)
+        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', second, duration=60,
+                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
+        first_code = run.wait(timeout=180)
     clock_log = (second / 'logs' / 'clock.log').read_text()
-    assert codes['second'] == 1
+    assert code == 1
     assert 'refusing to start' in clock_log and 'ROS_DOMAIN_ID' in clock_log
     # The first run was disturbed (it heard the second one's writers) and says so.
     summary = json.loads((first / 'summary.json').read_text())
-    assert codes['first'] == spawn.EXIT_DEGRADED
+    assert first_code == spawn.EXIT_DEGRADED
     assert summary['foreign_writers']

@@ -46,6 +46,24 @@ def prefix(tmp_path_factory):
     return base / 'install'
 
 
+def _wait_under_way(run_dir, records=20, timeout_s=90.0):
+    """Wait until the monitor of a run has written ``records`` records (the clock is ticking)."""
+    trace = run_dir / 'trace.csv'
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if trace.exists() and len(trace.read_text().splitlines()) > 4 * records:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f'{run_dir} did not get under way')
+
+
+def _spawn_argv(install, out, domain, horizon):
+    """Command line of a 3-agent lockstep counterexample_3 run in its own spawner process."""
+    return [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(install),
+            '--scenario', 'counterexample_3', '--seed', '1', '--horizon', str(horizon),
+            '--domain-id', str(domain), '--out', str(out)]
+
+
 def _start_nodes(group, prefix, out, domain, extra):
     """Start a 3-agent lockstep counterexample_3 run's nodes in ``group``; (commands, env)."""
     env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
@@ -143,29 +161,28 @@ def test_thirty_agents_short_horizon(prefix, tmp_path):
 def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(3)
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    # A rogue publisher on agent 2's state topic (heard by agent 1): wrong length and NaN.
-    rogue = subprocess.Popen([sys.executable, '-c', ROGUE], env=env, start_new_session=True,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
-                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
-    finally:
-        spawn_group = spawn.ProcessGroup(tmp_path / 'rogue_logs')
-        spawn_group.procs['rogue'] = rogue
-        spawn_group.stop_all()
-    # The run is right but says that it saw rejected messages (issue 12, item 6).
+    group = spawn.ProcessGroup(tmp_path / 'logs')
+    with group:
+        # A rogue publisher on agent 2's state topic (heard by agent 1): wrong length and
+        # NaN.  Started once the run is under way: before it, the clock refuses to start
+        # beside a foreign writer (test_foreign.py).
+        run = group.start('run', _spawn_argv(prefix, out, domain, 20.0), dict(os.environ))
+        _wait_under_way(out)
+        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        group.start('rogue', [sys.executable, '-c', ROGUE], env)
+        code = run.wait(timeout=180)
+    # The run is right but says that a foreign writer was on one of its topics (issue 12).
     assert code == spawn.EXIT_DEGRADED
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['degraded'] and summary['rejected_messages'] > 0
-    assert [r for r in summary['degraded_reasons'] if r.startswith('rejected_messages: ')]
+    assert summary['degraded'] and '/agent_02/state' in summary['foreign_writers']
+    assert [r for r in summary['degraded_reasons'] if r.startswith('foreign_writers: ')]
     stats = json.loads((out / 'agents' / 'agent_01.json').read_text())
     assert sum(stats['rejected'].values()) > 0
     assert {'wrong_length', 'non_finite'} & set(stats['rejected'])
     tr = read_trace(out / 'trace.csv')
     assert np.all(np.isfinite(tr['x'][:, 1:]))
     # The rogue messages changed nothing: the run still equals the simulation.
-    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=3']))
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=20']))
 
 
 ROGUE = """

@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 from .common import declare_scenario_parameters, describe, ReadyReporter, run_node
 from ..core.links import LinkSchedule
 from ..core.reachability import TIME_TOLERANCE_S
-from ..ros.interfaces import CLOCK_QOS, from_time, LINKS_QOS, links_to_msg, TOPIC_CLOCK
+from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_QOS, links_to_msg, TOPIC_CLOCK
 from ..ros.interfaces import TOPIC_LINKS
 
 #: Period of the full-state republication, [s of sim time].
@@ -53,7 +53,8 @@ class FaultInjector(Node):
         self.next_republish = 0.0
         self.live = self.schedule.initial_up.copy()
         self.pub = self.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
-        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
+                                             CLOCK_READER_QOS)
         # Every follower and the monitor hear the link state.
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)])
         self.pub.publish(links_to_msg(self.schedule, self.live, 0.0))

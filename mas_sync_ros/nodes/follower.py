@@ -31,10 +31,11 @@ from .common import (clock_step_ok, declare_scenario_parameters, describe, LinkT
                      MAX_AGENT_ID, MAX_LEAD_TICKS, ReadyReporter, run_node, WriterWatch)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_QOS, decode_sample,
-                              encode_names, encode_sample, from_time, LEADER_FRAME, LINKS_QOS,
-                              msg_to_links, output_labels, STATE_QOS, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_STATE)
+from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_READER_QOS,
+                              decode_sample, encode_names, encode_sample, from_time,
+                              LEADER_FRAME, LINKS_QOS, msg_to_links, output_labels, STATE_QOS,
+                              TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_MEASUREMENT,
+                              TOPIC_STATE)
 
 #: How often deadlines are checked, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
@@ -91,7 +92,8 @@ class Follower(Node):
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
 
         self.pub = self.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
-        subs = [self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS),
+        subs = [self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
+                                         CLOCK_READER_QOS),
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
         for src in sorted(set(self.spec.in_src)):
             if src == 0:

@@ -41,7 +41,7 @@ from ..core.errors import ScenarioError
 from ..core.group import GroupCore, LEADER_ID
 from ..core.stepping import GroupStepper, StepOutput, StepperConfig, WARNING
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
-                              agent_state_topic, CLOCK_QOS, decode_sample, encode_names,
+                              agent_state_topic, CLOCK_READER_QOS, decode_sample, encode_names,
                               encode_sample, from_time, LEADER_FRAME, LINKS_QOS, msg_to_links,
                               output_labels, STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
                               TOPIC_LINKS, TOPIC_STATE)
@@ -137,7 +137,8 @@ class FollowerGroup(Node):
 
     def _subscribe(self, spec) -> Dict[int, List[object]]:
         """Create the shared subscriptions; return each hosted agent's inputs."""
-        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
+                                             CLOCK_READER_QOS)
         links_sub = self.create_subscription(JointState, TOPIC_LINKS, self.on_links,
                                              LINKS_QOS)
         inputs = {a: [clock_sub, links_sub] for a in spec.agent_ids}

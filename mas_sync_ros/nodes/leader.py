@@ -16,9 +16,9 @@ from sensor_msgs.msg import JointState
 from .common import (clock_step_ok, declare_scenario_parameters, describe, MAX_LEAD_TICKS,
                      ReadyReporter, run_node, WriterWatch)
 from ..core.agent import LeaderCore, Sample
-from ..ros.interfaces import (agent_measurement_topic, CLOCK_QOS, encode_names, encode_sample,
-                              from_time, LEADER_FRAME, output_labels, STATE_QOS, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE)
+from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, encode_names,
+                              encode_sample, from_time, LEADER_FRAME, output_labels, STATE_QOS,
+                              TOPIC_CLOCK, TOPIC_LEADER_STATE)
 
 
 class Leader(Node):
@@ -49,7 +49,8 @@ class Leader(Node):
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
                 for i in scenario.topology.pins]
-        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock, CLOCK_QOS)
+        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
+                                             CLOCK_READER_QOS)
         # Heard by the monitor and the clock, and by the pins unless they are observers (each
         # measurement topic: its agent and the monitor).
         state_listeners = 2 + (0 if self.measurement_pubs else scenario.topology.out_degree(0))

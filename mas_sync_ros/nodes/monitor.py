@@ -26,13 +26,13 @@ from .common import (declare_scenario_parameters, describe, LinkTable, ReadyRepo
                      run_node, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
-from ..core.metrics import error_quantity, REPORT_TIMES_S, value_at
+from ..core.metrics import RunRecords, summarize_records
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
                               decode_sample, encode_names, LEADER_FRAME, LINKS_QOS, MONITOR_QOS,
-                              msg_to_links, peek_header, STATE_QOS, to_time, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS)
+                              msg_to_links, peek_header, STATE_QOS, to_time, TOPIC_CLOCK,
+                              TOPIC_LEADER_STATE, TOPIC_LINKS)
 
 #: Type of the sample topics in the bag.
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -121,7 +121,8 @@ class Monitor(Node):
                     MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
-        self.watch = WriterWatch(self, {sub.topic_name: 1 for sub in subs})
+        # The clock too: the monitor does not read it, but a foreign clock drives the agents.
+        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, **{sub.topic_name: 1 for sub in subs}})
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
@@ -251,48 +252,26 @@ class Monitor(Node):
         self.rec_gain.append(gains)
 
     def summary(self) -> Optional[dict]:
-        """Summary of what was recorded so far (the keys of the simulator's summary.json)."""
+        """Summary of what was recorded so far (``core.metrics.summarize_records``)."""
         if not self.rec_t:
             return None
-        sc = self.scenario
-        t = np.array(self.rec_t)
-        err = np.array(self.rec_err)
-        max_err = np.nanmax(err, axis=1)
-        true = np.array(self.rec_true)
-        at = {}
-        for when in REPORT_TIMES_S:
-            v = value_at(t, max_err, when)
-            if v is not None:
-                at[f'{when:g}'] = float(v)
-        last_gain = np.array(self.rec_gain)[-1]
-        from ..core.metrics import with_degradation  # adds degraded, degraded_reasons
-        return with_degradation({
-            'scenario': sc.name, 'seed': int(self.seed), 'protocol': sc.control.protocol,
-            'gain': sc.control.gain, 'mode': self.get_parameter('mode_label').value,
-            'observer': self.observer, 'error_quantity': error_quantity(self.observer),
-            'state_labels': list(sc.plant.state_labels),
-            'horizon_s': float(sc.simulation.horizon), 'simulated_s': float(t[-1]),
-            'max_delay_ticks': int(sc.simulation.max_delay_ticks),
-            'n_agents': self.n_agents, 'control_period_s': self.h,
-            'final_max_error': float(max_err[-1]),
-            'final_max_relative_error': float(max_err[-1] / self.rec_ref[-1])
-            if self.rec_ref[-1] > 0 else None,
-            'max_error_at': at, 'initial_max_error': float(max_err[0]),
-            'leader_norm_final': float(self.rec_ref[-1]),
-            'mean_unreachable_agents': float(np.mean(self.n_agents - true.sum(axis=1))),
-            'reachable_fraction': [float(v) for v in true.mean(axis=0)],
-            'believed_reachable_fraction': [float(v) for v in
-                                            np.array(self.rec_believed).mean(axis=0)],
-            'final_gains': [None if np.isnan(g) else float(g) for g in last_gain],
-            'missing_records': [int(v) for v in self.missing],
-            'rejected_messages': int(self.rejected),
-            'records': len(t),
-            # Topics on which the graph showed more publishers than the run's own.
-            'foreign_writers': dict(self.watch.foreign),
-            'lateness': self.lateness(),
-            # False until the bag is finalized at exit: after a kill, `mas-sync bag-recover`.
-            'bag_complete': self.bag_closed if self.bag is not None else None,
-        })
+        records = RunRecords(t=np.array(self.rec_t), error_norm=np.array(self.rec_err),
+                             leader_norm=np.array(self.rec_ref), gain=np.array(self.rec_gain),
+                             believed=np.array(self.rec_believed), true=np.array(self.rec_true))
+        return summarize_records(
+            self.scenario, records, seed=int(self.seed),
+            mode=self.get_parameter('mode_label').value, control_period_s=self.h,
+            wall_time_s=self._wall() - self.wall0,
+            distributed={
+                'missing_records': [int(v) for v in self.missing],
+                'rejected_messages': int(self.rejected),
+                'lateness': self.lateness(),
+                # Topics on which the graph showed more publishers than the run's own.
+                'foreign_writers': dict(self.watch.foreign),
+                # False until the bag is finalized at exit: after a kill, `mas-sync
+                # bag-recover`.
+                'bag_complete': self.bag_closed if self.bag is not None else None,
+            })
 
     def lateness(self) -> dict:
         """

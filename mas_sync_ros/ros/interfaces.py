@@ -53,6 +53,10 @@ LINKS_QOS = _latched(200)
 #: The clock: reliable, and transient-local so that a subscriber matching just after a tick
 #: was published (start-up, a restarted follower) still gets the current time.
 CLOCK_QOS = _latched(1)
+#: Readers of the clock keep more than one tick: with depth 1 a second message arriving before
+#: the first is taken replaces it, and a stray writer's rejected tick then ate a real one
+#: (a follower waited 3 s for a lockstep tick it had lost).
+CLOCK_READER_QOS = _latched(10)
 
 #: Extra named fields of a sample message after the plant's state labels.
 FIELD_STAMP = 'announce.stamp'

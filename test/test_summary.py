@@ -1,0 +1,124 @@
+"""One summary for the simulator and the monitor: same keys, same values on the same run."""
+
+from types import SimpleNamespace
+
+from mas_sync_ros.core.metrics import (DISTRIBUTED_KEYS, RunRecords, SIMULATOR_KEYS,
+                                       summarize, summarize_records, TIME_KEYS)
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+import numpy as np
+import pytest
+
+#: Keys whose values differ by construction between the two paths of the same run: the
+#: label, the wall time, and the final adaptive gain state (the nodes do not publish it).
+DIFFERENT_BY_DESIGN = {'mode', 'wall_time_s', 'final_gains'}
+
+
+@pytest.fixture(scope='module')
+def result():
+    """Simulate 3 s of counterexample_3 (sampled), recorded every control period."""
+    sc = load_scenario('counterexample_3', ['horizon=3', 'record_period=0.01'])
+    return simulate(sc, seed=3)
+
+
+def monitor_summary(res, mode='distributed-lockstep', missing=None):
+    """Return what the monitor node's ``summary()`` makes of the simulator's records."""
+    pytest.importorskip('rclpy')  # the monitor node imports rclpy; the summary needs no ROS
+    from mas_sync_ros.nodes.monitor import Monitor
+    n_agents = res.scenario.n_agents
+    h = res.scenario.simulation.control_period
+    fake = SimpleNamespace(
+        scenario=res.scenario, seed=res.seed, h=h, wall0=0.0, _wall=lambda: 12.5,
+        get_parameter=lambda name: SimpleNamespace(value=mode),
+        rec_t=list(res.t), rec_err=list(res.error_norm),
+        rec_ref=list(np.linalg.norm(res.x0, axis=1)), rec_gain=list(res.gain),
+        rec_believed=list(res.believed), rec_true=list(res.true),
+        missing=np.zeros(n_agents, dtype=np.int64) if missing is None else missing,
+        rejected=0, agent_tick=np.full(n_agents, len(res.t) - 1),
+        agent_late=np.zeros(n_agents, dtype=np.int64),
+        watch=SimpleNamespace(foreign={}), bag=object(), bag_closed=True)
+    fake.lateness = lambda: Monitor.lateness(fake)
+    return Monitor.summary(fake)
+
+
+@pytest.mark.node
+def test_simulator_and_monitor_summaries_have_the_same_keys_and_values(result):
+    sim = summarize(result)
+    mon = monitor_summary(result)
+    assert set(sim) == set(mon)
+    assert 'diverged' in mon and mon['diverged'] is False
+    for key in set(sim) - set(TIME_KEYS) - DIFFERENT_BY_DESIGN - set(SIMULATOR_KEYS) \
+            - set(DISTRIBUTED_KEYS):
+        assert sim[key] == mon[key], key
+    # Neutral values where one side cannot measure.
+    assert all(mon[k] is None for k in SIMULATOR_KEYS)
+    assert sim['gain_cap'] is not None and sim['link_events'] > 0
+    assert sim['missing_records'] == [0, 0, 0] and sim['rejected_messages'] == 0
+    assert sim['lateness'] is None and sim['bag_complete'] is None
+    assert mon['lateness']['late_or_missing'] == 0 and mon['bag_complete'] is True
+    assert sim['degraded'] is mon['degraded'] is False
+    # Integrated over every step (simulator) vs sampled at every record (monitor).
+    records = sim['records']
+    np.testing.assert_allclose(sim['reachable_fraction'], mon['reachable_fraction'],
+                               atol=2.0 / records)
+    np.testing.assert_allclose(sim['believed_reachable_fraction'],
+                               mon['believed_reachable_fraction'], atol=2.0 / records)
+    assert mon['mean_unreachable_agents'] == pytest.approx(sim['mean_unreachable_agents'],
+                                                           abs=3 * 2.0 / records)
+    period = sim['record_period_s']
+    np.testing.assert_allclose(sim['false_reachable_time_s'], mon['false_reachable_time_s'],
+                               atol=2 * period)
+    assert mon['final_gains'] == [None] * 3 and None not in sim['final_gains']
+    assert None not in mon['final_applied_gains']
+
+
+@pytest.mark.node
+def test_missing_records_degrade_the_monitor_summary_not_the_simulator(result):
+    mon = monitor_summary(result, missing=np.array([0, 4, 0]))
+    assert mon['degraded'] and mon['degraded_reasons'][0].startswith('missing_records: 4')
+    assert not summarize(result)['degraded']
+
+
+def records(err, true=None, believed=None, gain=None):
+    """Return RunRecords of per-agent error rows at t = 0, 0.05, ..."""
+    err = np.array(err, dtype=float)
+    r, n = err.shape
+    true = np.ones((r, n), bool) if true is None else np.array(true, bool)
+    return RunRecords(t=np.arange(r) * 0.05, error_norm=err, leader_norm=np.ones(r),
+                      gain=np.ones((r, n)) if gain is None else np.array(gain, float),
+                      believed=true if believed is None else np.array(believed, bool),
+                      true=true)
+
+
+@pytest.mark.unit
+def test_missing_agents_are_left_out_and_a_row_without_reports_is_not_divergence():
+    sc = load_scenario('counterexample_3')
+    rec = records([[1.0, np.nan, 2.0], [np.nan] * 3, [0.5, 0.25, np.nan]],
+                  gain=[[1, np.nan, 1], [np.nan] * 3, [2, 3, np.nan]])
+    s = summarize_records(sc, rec, seed=1, mode='distributed', control_period_s=0.01)
+    assert s['initial_max_error'] == 2.0 and s['final_max_error'] == 0.5
+    assert s['final_applied_gains'] == [2.0, 3.0, None] and s['max_applied_gain'] == 3.0
+    assert s['diverged'] is False and s['diverged_at_s'] is None and s['records'] == 3
+    assert s['simulated_s'] == pytest.approx(0.1)
+
+
+@pytest.mark.unit
+def test_divergence_and_false_reachability_are_found_in_the_records():
+    sc = load_scenario('counterexample_3')
+    rec = records([[1.0, 1.0, 1.0], [1.0, np.inf, 1.0], [1.0, 1.0, 1.0]],
+                  true=[[1, 0, 0]] * 3, believed=[[1, 1, 0]] * 3)
+    s = summarize_records(sc, rec, seed=1, mode='distributed', control_period_s=0.01)
+    assert s['diverged'] and s['diverged_at_s'] == pytest.approx(0.05)
+    assert s['final_max_error'] is None and s['degraded']
+    period = sc.simulation.record_period
+    assert s['false_reachable_time_s'] == [0.0, 3 * period, 0.0]
+    assert s['reachable_fraction'] == [1.0, 0.0, 0.0]
+    assert s['mean_unreachable_agents'] == 2.0
+
+
+@pytest.mark.unit
+def test_keys_that_are_not_summary_keys_are_refused():
+    sc = load_scenario('counterexample_3')
+    with pytest.raises(ValueError, match="distributed keys \\['bogus'\\]"):
+        summarize_records(sc, records([[1.0, 1.0, 1.0]]), seed=1, mode='x',
+                          control_period_s=0.01, distributed={'bogus': 1})
