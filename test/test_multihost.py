@@ -211,17 +211,10 @@ def test_lockstep_split_over_three_hosts_equals_sampled_simulation(prefix, hosts
     print(f'\n[multihost] split lockstep {SCENARIO} {horizon} s: real-time factor {rtf:.3f}')
 
 
-#: Sim seconds of the longest clock step a node follows (nodes/common.py MAX_CLOCK_STEP_S,
-#: 2 s today): a follower cut off for longer refuses every later tick and never rejoins.
-NODE_CLOCK_STEP_LIMIT_S = 2.0
-
-
 @pytest.mark.parametrize('factor', [
-    0.5,  # the cut is 1.25 s of sim time, within the nodes' clock-step limit
-    pytest.param(1.0, marks=pytest.mark.xfail(
-        reason=f"a cut of {CUT_S} s sim exceeds the nodes' {NODE_CLOCK_STEP_LIMIT_S} s "
-        'clock-step limit: the followers drop every later /clock (clock_step) and never '
-        'rejoin', strict=False))])
+    0.5,  # the cut is 1.25 s of sim time, within the nodes' one-step clock limit
+    1.0,  # 2.5 s: beyond it, the cut followers rejoin once the clock's next tick confirms
+])
 def test_partition_of_host_c_mid_run(prefix, hosts, tmp_path, factor):
     """Realtime run; C's link is down for CUT_S wall seconds; A and B go on, C comes back."""
     out, seed, horizon = tmp_path / 'cut', 2, 8.0 * factor

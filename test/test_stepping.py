@@ -229,3 +229,25 @@ def test_announcement_waits_for_a_newly_live_neighbours_previous_sample():
     assert [p.sample.tick for p in out.published] == [1]
     # Reachable through agent 30: what the simulator's announcement gives at tick 1.
     assert out.published[0].sample.stamp == 0.0 and out.published[0].sample.hops == 2
+
+
+def test_clock_guard_follows_steps_refuses_jumps_and_rejoins_on_confirmation():
+    from mas_sync_ros.core.stepping import ClockGuard, MAX_CLOCK_STEP_S
+    guard = ClockGuard(0.01, last_tick=3000)
+    step = int(round(MAX_CLOCK_STEP_S / 0.01))
+    assert guard.accept(5)  # a first tick may be any tick of the run (a late joiner)
+    assert guard.accept(6) and guard.accept(6 + step)
+    assert not guard.accept(10)  # old: nothing to do, not counted
+    assert guard.refused == 0
+    # Outside the run: never, however often (a forged clock far in the future).
+    assert not guard.accept(10 ** 8) and not guard.accept(10 ** 8 + 1)
+    assert not guard.accept(-1)
+    assert guard.refused == 3 and guard.tick == 6 + step
+    # A long step (this node was cut off from the clock) is followed once confirmed.
+    far = guard.tick + 3 * step
+    assert not guard.accept(far)
+    assert guard.accept(far + 1) and guard.tick == far + 1
+    # An unconfirmed stray step is not.
+    assert not guard.accept(guard.tick + 3 * step)
+    assert not guard.accept(guard.tick + 10 * step)
+    assert guard.tick == far + 1

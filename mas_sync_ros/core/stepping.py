@@ -44,6 +44,60 @@ INFO = 'info'
 WARNING = 'warning'
 
 
+#: Largest step of the shared clock a node follows at once, [s].  A realtime clock that was
+#: descheduled steps several ticks; a stray or forged ``/clock`` message far ahead must not
+#: make the leader publish, and the followers run, every tick up to there at once.  A larger
+#: step is followed once a second tick confirms it (a node cut off from the clock for longer
+#: rejoins at the clock's tick).
+MAX_CLOCK_STEP_S = 2.0
+
+
+class ClockGuard:
+    """
+    Which ticks of ``/clock`` a node follows.
+
+    Never one outside the run (``0..last_tick``); ticks at most :data:`MAX_CLOCK_STEP_S`
+    beyond the newest followed one at once; a larger step only when the next tick confirms it
+    (lies at or after it, within the same step limit).  The first tick may be any tick of the
+    run: a node that joins a run under way sees the current one.
+
+    Parameters
+    ----------
+    control_period : float
+        Period of a tick, [s].
+    last_tick : int
+        The horizon's tick.
+
+    """
+
+    def __init__(self, control_period: float, last_tick: int) -> None:
+        self.max_step = int(round(MAX_CLOCK_STEP_S / control_period))
+        self.last_tick = int(last_tick)
+        self.tick = -1
+        self._candidate: Optional[int] = None
+        #: Ticks refused so far (outside the run, or an unconfirmed step).
+        self.refused = 0
+
+    def accept(self, tick: int) -> bool:
+        """Whether to follow the clock to ``tick`` (False also for an old tick)."""
+        if not 0 <= tick <= self.last_tick:
+            self.refused += 1
+            return False
+        if self.tick < 0 or self.tick <= tick <= self.tick + self.max_step:
+            self.tick = max(self.tick, tick)
+            self._candidate = None
+            return True
+        if tick < self.tick:
+            return False  # an old tick: nothing to do
+        cand = self._candidate
+        if cand is not None and cand <= tick <= cand + self.max_step:
+            self.tick, self._candidate = tick, None
+            return True
+        self._candidate = tick
+        self.refused += 1
+        return False
+
+
 class LinkTable:
     """Link states by effective time, as received from the fault injector."""
 

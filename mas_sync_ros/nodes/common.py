@@ -31,23 +31,6 @@ MAX_SEED = 2 ** 31 - 1
 #: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
 #: samples up to this many ticks beyond the next one.
 MAX_LEAD_TICKS = 1
-#: Largest step of the shared clock a node follows, [s]: a realtime clock descheduled for a
-#: moment steps several ticks, a forged or foreign ``/clock`` message far in the future
-#: must not make the leader publish, and the followers run, every tick up to the horizon.
-MAX_CLOCK_STEP_S = 2.0
-
-
-def clock_step_ok(previous: int, tick: int, control_period: float, last_tick: int) -> bool:
-    """
-    Whether a node at clock tick ``previous`` (-1: none yet) follows the clock to ``tick``.
-
-    Never to a tick outside the run (``0..last_tick``), and never further than
-    :data:`MAX_CLOCK_STEP_S` at once.  (A node's first tick may be any tick of the run: a
-    node that joins a run under way sees the current one.)
-    """
-    if not 0 <= tick <= last_tick:
-        return False
-    return previous < 0 or tick - previous <= round(MAX_CLOCK_STEP_S / control_period)
 
 
 def describe(text: str, read_only: bool = True, int_range: Optional[Tuple[int, int]] = None,

@@ -27,10 +27,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (clock_step_ok, declare_scenario_parameters, describe, LinkTable,
-                     MAX_AGENT_ID, MAX_LEAD_TICKS, ReadyReporter, run_node, WriterWatch)
+from .common import (declare_scenario_parameters, describe, LinkTable, MAX_AGENT_ID,
+                     MAX_LEAD_TICKS, ReadyReporter, run_node, WriterWatch)
 from ..core.agent import AgentCore, AgentSpec
 from ..core.errors import ScenarioError
+from ..core.stepping import ClockGuard
 from ..ros.interfaces import (agent_id_of, agent_state_topic, CLOCK_READER_QOS,
                               decode_sample, encode_names, encode_sample, from_time,
                               LEADER_FRAME, LINKS_QOS, msg_to_links, output_labels, STATE_QOS,
@@ -82,6 +83,7 @@ class Follower(Node):
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
         self.links = LinkTable()
         self.clock_tick = -1
+        self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.announced = False
         self.announced_at = 0.0
         self.waiting_since: Optional[float] = None
@@ -141,8 +143,9 @@ class Follower(Node):
     def on_clock(self, msg: Clock) -> None:
         """Track the newest tick of the shared clock."""
         tick = int(round(from_time(msg.clock) / self.h))
-        if not clock_step_ok(self.clock_tick, tick, self.h, self.last_tick):
-            self._count_reject('clock_step', 'clock')
+        if not self.clock_guard.accept(tick):
+            if tick > self.clock_tick:
+                self._count_reject('clock_step', 'clock')
             return
         if self.clock_tick < 0 and tick > 0:
             self.get_logger().warning(f'joining a run under way at tick {tick} '

@@ -35,11 +35,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (clock_step_ok, declare_scenario_parameters, describe, MAX_AGENT_ID,
-                     MAX_LEAD_TICKS, ReadyReporter, run_node, WriterWatch)
+from .common import (declare_scenario_parameters, describe, MAX_AGENT_ID, MAX_LEAD_TICKS,
+                     ReadyReporter, run_node, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.group import GroupCore, LEADER_ID
-from ..core.stepping import GroupStepper, StepOutput, StepperConfig, WARNING
+from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig, WARNING
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
                               agent_state_topic, CLOCK_READER_QOS, decode_sample, encode_names,
                               encode_sample, from_time, LEADER_FRAME, LINKS_QOS, msg_to_links,
@@ -98,6 +98,7 @@ class FollowerGroup(Node):
             sample_timeout_s=self.get_parameter('sample_timeout').value,
             max_lag_ticks=self.get_parameter('max_lag_ticks').value,
             leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall)
+        self.clock_guard = ClockGuard(self.h, self.stepper.config.last_tick)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         labels = scenario.plant.state_labels
         self.names = encode_names(labels)
@@ -205,9 +206,9 @@ class FollowerGroup(Node):
     def on_clock(self, msg: Clock) -> None:
         """Hand the shared clock's tick to the stepper."""
         tick = int(round(from_time(msg.clock) / self.h))
-        if not clock_step_ok(self.stepper.clock_tick, tick, self.h,
-                             self.stepper.config.last_tick):
-            self._count_reject('clock_step', 'clock')
+        if not self.clock_guard.accept(tick):
+            if tick > self.stepper.clock_tick:
+                self._count_reject('clock_step', 'clock')
             return
         self._handle(self.stepper.on_clock(tick))
 

@@ -13,9 +13,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (clock_step_ok, declare_scenario_parameters, describe, MAX_LEAD_TICKS,
-                     ReadyReporter, run_node, WriterWatch)
+from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, ReadyReporter,
+                     run_node, WriterWatch)
 from ..core.agent import LeaderCore, Sample
+from ..core.stepping import ClockGuard
 from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, encode_names,
                               encode_sample, from_time, LEADER_FRAME, output_labels, STATE_QOS,
                               TOPIC_CLOCK, TOPIC_LEADER_STATE)
@@ -59,7 +60,7 @@ class Leader(Node):
         self.watch = WriterWatch(self, {e.topic_name: 1 for e in
                                         [clock_sub, self.pub] + self.measurement_pubs})
         self.clock_tick = -1
-        self.clock_rejected = 0
+        self.clock_guard = ClockGuard(self.h, self.last_tick)
         if self.measurement_pubs:
             self.get_logger().info(
                 f'external system of {scenario.name}: x0(0) = {self.core.x.tolist()}, '
@@ -71,11 +72,11 @@ class Leader(Node):
     def on_clock(self, msg: Clock) -> None:
         """Publish every tick up to the clock's (plus the lead), integrating in between."""
         clock_tick = int(round(from_time(msg.clock) / self.h))
-        if not clock_step_ok(self.clock_tick, clock_tick, self.h, self.last_tick):
-            self.clock_rejected += 1
-            self.get_logger().warning(
-                f'ignored a clock step from tick {self.clock_tick} to {clock_tick} '
-                f'({self.clock_rejected} so far)', throttle_duration_sec=5.0)
+        if not self.clock_guard.accept(clock_tick):
+            if clock_tick > self.clock_tick:
+                self.get_logger().warning(
+                    f'ignored a clock step from tick {self.clock_tick} to {clock_tick} '
+                    f'({self.clock_guard.refused} so far)', throttle_duration_sec=5.0)
             return
         self.clock_tick = max(self.clock_tick, clock_tick)
         tick = min(clock_tick + self.lead, self.last_tick)
