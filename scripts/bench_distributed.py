@@ -3,7 +3,8 @@
 Benchmark of the distributed system against the lockstep floor of bare rclpy, per layout.
 
     .venv/bin/python scripts/bench_distributed.py [--layouts 1,10,30] [--horizon 5]
-        [--ticks 1500] [--no-realtime] [--realtime-horizon 10] [--prefix install]
+        [--ticks 1500] [--no-realtime] [--realtime-layouts 1,10] [--realtime-horizon 10]
+        [--prefix install]
 
 For each layout (agents per process) it runs the floor (``scripts/bench_floor.py``: a bare
 rclpy barrier with the project's message pattern, environment, QoS, executor and process
@@ -16,8 +17,9 @@ layout it also prints the largest follower-process VmRSS (sampled from /proc whi
 and the mean CPU per follower process over the run.
 
 With ``--realtime`` (the default) it then runs the project with the realtime clock at factor
-1.0, one process per agent, simulates the same links centrally (``mas-sync simulate
---schedule RUN/links.json``, sampled mode) and prints ``mas-sync compare``'s largest error
+1.0 for each of ``--realtime-layouts`` (agents per process; default 1 and 10), simulates
+the same links centrally (``mas-sync simulate --schedule RUN/links.json``, sampled mode, the
+run's delay bound) and prints ``mas-sync compare``'s largest error
 difference, the final largest error of both, and the fraction of agent-ticks late or missing
 when the run's ``summary.json`` reports ``lateness``.
 
@@ -182,9 +184,9 @@ def _summary(run: Path) -> dict:
 
 
 def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
-                       seed: int = 1) -> dict:
+                       seed: int = 1, per_process: int = 1) -> dict:
     """
-    Realtime run at factor 1.0 (30 agents, one process each) against the sampled simulation.
+    Realtime run at factor 1.0 (30 agents, ``per_process`` each) against the simulation.
 
     Returns
     -------
@@ -196,7 +198,7 @@ def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
 
     """
     run_dir, sim_dir = out / 'distributed', out / 'simulated'
-    result = run_project(prefix, 30, 1, 'realtime', horizon, run_dir, domain_id,
+    result = run_project(prefix, 30, per_process, 'realtime', horizon, run_dir, domain_id,
                          ['-p', 'real_time_factor:=1.0'], seed)
     links = run_dir / 'links.json'
     if not links.exists():
@@ -296,8 +298,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help="floor's leader publishes this many ticks ahead (0: pins wait for "
                    "the leader's tick k; the project's lockstep leader uses 1)")
     p.add_argument('--realtime', action=argparse.BooleanOptionalAction, default=True,
-                   help='also run realtime at factor 1.0 (30 agents, one process each) and '
+                   help='also run realtime at factor 1.0 (30 agents, --realtime-layouts) and '
                    'compare it with the sampled simulation of the same links')
+    p.add_argument('--realtime-layouts', default='1,10',
+                   help='agents per process of the realtime runs (comma-separated)')
     p.add_argument('--realtime-horizon', type=float, default=10.0,
                    help='sim seconds of the realtime run')
     p.add_argument('--seed', type=int, default=1)
@@ -323,7 +327,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f'load average before: {load0}; results in {out}', flush=True)
     rows: List[Dict] = []
     errors: List[str] = []
-    realtime = None
     offset = 0
 
     def domain() -> int:
@@ -356,15 +359,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             row['project_failed'] = True
             errors.append(str(exc))
             print(f'bench_distributed: error: {exc}', file=sys.stderr, flush=True)
+    realtime_runs = []
     if args.realtime:
-        try:
-            realtime = run_realtime_check(prefix, args.realtime_horizon, out / 'realtime',
-                                          domain(), args.seed)
-        except RunFailed as exc:
-            errors.append(str(exc))
-            print(f'bench_distributed: error: {exc}', file=sys.stderr, flush=True)
+        for k in [int(v) for v in args.realtime_layouts.split(',') if v.strip()]:
+            try:
+                realtime_runs.append(run_realtime_check(
+                    prefix, args.realtime_horizon, out / f'realtime_{k:02d}', domain(),
+                    args.seed, k))
+            except RunFailed as exc:
+                errors.append(str(exc))
+                print(f'bench_distributed: error: {exc}', file=sys.stderr, flush=True)
     print_table(rows)
-    if realtime is not None:
+    for realtime in realtime_runs:
         late = realtime['late_fraction']
         print(f"\nrealtime, factor 1.0, 30 agents in {realtime['processes']} processes, "
               f'{args.realtime_horizon:g} s: the clock ran at factor '
@@ -380,7 +386,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     tx1 = bench_floor.eth0_tx_packets()
     if tx0 is not None and tx1 is not None:
         print(f'eth0 tx packets: {tx0} -> {tx1} ({tx1 - tx0:+d})')
-    (out / 'bench.json').write_text(json.dumps({'layouts': rows, 'realtime': realtime,
+    (out / 'bench.json').write_text(json.dumps({'layouts': rows, 'realtime': realtime_runs,
                                                 'errors': errors}, indent=1, default=str))
     print(f'figures in {out / "bench.json"}')
     if errors:

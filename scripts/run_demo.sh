@@ -3,22 +3,27 @@
 # 34 processes (30 followers, leader, link-fault injector, monitor, lockstep clock), then the
 # centralized simulation of the same link schedule, their comparison, and the figures.
 #   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
-#   (defaults: paper_manipulators_30, 1, 30 s, runs/demo; observer_manipulators_30 runs the
-#   distributed observer of Sec. 5.2 the same way)
-# About 3 minutes on a 2-core machine (lockstep runs at a real-time factor of ~0.27 there).
+#                       [--agents-per-process K]
+#   (defaults: paper_manipulators_30, 1, 30 s, runs/demo, one process per follower;
+#   observer_manipulators_30 runs the distributed observer of Sec. 5.2 the same way;
+#   --agents-per-process 10 hosts ten followers per process in one vectorized core)
+# About 2 minutes on a 2-core machine (34 lockstep processes run at a real-time factor of
+# ~0.35 there); under a minute with --agents-per-process 10.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 scenario=paper_manipulators_30
 seed=1
 horizon=30
 out="$repo/runs/demo"
+per_process=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
     --horizon) horizon=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
-    -h|--help) sed -n 2,8p "$0"; exit 0 ;;
+    --agents-per-process) per_process=$2; shift 2 ;;
+    -h|--help) sed -n 2,11p "$0"; exit 0 ;;
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -27,7 +32,7 @@ rm -rf "$out"
 # The run in the background with signals forwarded: a SIGTERM or SIGINT to this script
 # reaches the spawner, which stops every node by PID.
 bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" \
-  --out "$out/distributed" &
+  --agents-per-process "$per_process" --out "$out/distributed" &
 spawner=$!
 trap 'kill -TERM "$spawner" 2>/dev/null; wait "$spawner"; exit 130' TERM INT
 status=0

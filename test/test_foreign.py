@@ -2,7 +2,9 @@
 
 import json
 import os
+from pathlib import Path
 import sys
+import time
 
 import pytest
 
@@ -82,3 +84,43 @@ def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):  # noqa: 
     summary = json.loads((first / 'summary.json').read_text())
     assert first_code == spawn.EXIT_DEGRADED
     assert summary['foreign_writers']
+
+
+def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):  # noqa: F811
+    """SIGSTOP one follower for 4 s, then SIGCONT: it skips ahead and the run reaches its end."""
+    import signal
+    out = tmp_path / 'run'
+    domain = _domain(24)
+    group = spawn.ProcessGroup(tmp_path / 'logs')
+    with group:
+        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
+        _wait_under_way(out)
+        pid = _follower_pid(out / 'logs', 2)
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(4.0)
+        os.kill(pid, signal.SIGCONT)
+        code = run.wait(timeout=240)
+    stats = json.loads((out / 'agents' / 'agent_02.json').read_text())
+    assert stats['tick'] == 3000  # it reached the horizon: it caught up
+    assert stats['skipped_ticks'] > 0  # by skipping the ticks it missed, not replaying them
+    summary = json.loads((out / 'summary.json').read_text())
+    assert code == spawn.EXIT_DEGRADED and summary['missing_records'][1] > 0
+    assert summary['missing_records'][0] == summary['missing_records'][2] == 0
+    # Agent 2 reported again after its stop, until the end.
+    assert summary['simulated_s'] == 30.0
+
+
+def _follower_pid(log_dir, agent):
+    """PID of a follower process of a run whose spawner logs to ``log_dir`` (from /proc)."""
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if any(a.endswith(b'/follower') for a in argv) and \
+                f'agent_id:={agent}'.encode() in argv and \
+                f'run_dir:={log_dir.parent / "agents"}'.encode() in argv:
+            return int(proc.name)
+    raise AssertionError(f'no follower {agent} of {log_dir.parent}')
