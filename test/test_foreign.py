@@ -72,7 +72,7 @@ def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):  # noqa: 
     first, second = tmp_path / 'first', tmp_path / 'second'
     group = spawn.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('first', _spawn_argv(prefix, first, domain, 12.0), dict(os.environ))
+        run = group.start('first', _spawn_argv(prefix, first, domain, 40.0), dict(os.environ))
         _wait_under_way(first)
         code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', second, duration=60,
                          domain_id=domain, extra=['-p', 'horizon:=3.0'])

@@ -90,7 +90,8 @@ def test_one_tick_in_process_matches_the_core(context):
         nbr.publish(bad)
         for _ in range(50):
             ex.spin_once(timeout_sec=0.05)
-            if node.links.state_at(0.0) is not None and node.core.has_leader_sample(0):
+            if node.stepper.links.state_at(0.0) is not None and \
+                    node.core.has_leader_sample(0):
                 break
         msg = Clock()
         msg.clock = ri.to_time(0.0)
@@ -104,7 +105,7 @@ def test_one_tick_in_process_matches_the_core(context):
         assert frame == 'agent_1' and sample.tick == 0 and sample.hops == 0
         np.testing.assert_allclose(sample.x, sc.initial.follower_states(3, 1)[0])
         assert node.core.tick == 1  # it used agent 2's tick-0 sample and integrated
-        assert node.core.rejected['wrong_length'] == 1
+        assert node.core.rejected[0]['wrong_length'] == 1
     finally:
         ex.shutdown()
         driver.destroy_node()

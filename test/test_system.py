@@ -379,3 +379,19 @@ def test_thirty_agents_ten_per_group_process_equal_sampled_simulation(prefix, tm
     np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['missing_records'] == [0] * 30
+
+
+def test_nodes_started_by_hand_end_by_themselves(prefix, tmp_path):
+    """As `ros2 run` starts them, one process per node, no spawner: all exit 0 at the end."""
+    out = tmp_path / 'run'
+    with spawn.ProcessGroup(out / 'logs') as group:
+        _start_nodes(group, prefix, out, _domain(11), ['-p', 'horizon:=3.0'])
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and any(p.poll() is None
+                                                  for p in group.procs.values()):
+            time.sleep(0.2)
+        codes = {name: p.poll() for name, p in group.procs.items()}
+    assert codes == dict.fromkeys(codes, 0), codes
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_complete'] is True and summary['missing_records'] == [0, 0, 0]
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=3']))

@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from ..core.errors import ScenarioError
 from ..core.reachability import TIME_TOLERANCE_S
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
+from ..core.stepping import WARNING
 from ..ros.interfaces import READY_QOS, TOPIC_READY
 
 #: Largest agent id a parameter accepts.
@@ -176,6 +177,59 @@ class ReadyReporter:
         self.ready = True
         self._pub.publish(self._msg)
         self._timer.cancel()
+
+
+def log_note(logger, note, throttle_s: float) -> None:
+    """
+    Log a :class:`~mas_sync_ros.core.stepping.Note` at its severity.
+
+    rclpy keys a log call's state by its call site and refuses (ValueError) a call site whose
+    severity changes between calls: each severity, throttled or not, has a line of its own.
+    """
+    if note.level == WARNING:
+        if note.throttled:
+            logger.warning(note.text, throttle_duration_sec=throttle_s)
+        else:
+            logger.warning(note.text)
+    elif note.throttled:
+        logger.info(note.text, throttle_duration_sec=throttle_s)
+    else:
+        logger.info(note.text)
+
+
+#: Wall seconds a node stays up once its part of the run is over: its reliable writers
+#: deliver their last samples, and the monitor takes everyone's.
+END_GRACE_S = 2.0
+
+
+class RunEnd:
+    """
+    A node's own end of the run: :attr:`finished` completes ``grace_s`` after :meth:`begin`.
+
+    A run started by hand, one ``ros2 run`` per node with no spawner, then ends by itself:
+    each node ends once its part is over (the clock at the horizon, the leader and each
+    follower after their final sample, the injector at the horizon, the monitor after the
+    final record), and :func:`run_node` saves what the node recorded.
+    """
+
+    def __init__(self, node: Node, grace_s: float = END_GRACE_S) -> None:
+        self.node = node
+        self.grace_s = grace_s
+        self.finished = Future()
+        self._timer = None
+
+    def begin(self, why: str) -> None:
+        """Start the grace period (once)."""
+        if self._timer is not None or self.finished.done():
+            return
+        self.node.get_logger().info(f'{why}: ending in {self.grace_s:g} s')
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.node.create_timer(self.grace_s, self._end, clock=steady)
+
+    def _end(self) -> None:
+        self._timer.cancel()
+        if not self.finished.done():
+            self.finished.set_result(True)
 
 
 #: Wall seconds between two checks of the writers on a node's topics.

@@ -16,9 +16,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, ReadyReporter, run_node
+from .common import declare_scenario_parameters, describe, ReadyReporter, run_node, RunEnd
 from ..core.links import LinkSchedule
 from ..core.reachability import TIME_TOLERANCE_S
+from ..core.stepping import ClockGuard
 from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_QOS, links_to_msg, TOPIC_CLOCK
 from ..ros.interfaces import TOPIC_LINKS
 
@@ -49,6 +50,11 @@ class FaultInjector(Node):
             Path(run_dir).mkdir(parents=True, exist_ok=True)
             self.schedule.save(Path(run_dir) / 'links.json')
         self.lookahead = self.get_parameter('lookahead').value
+        self.h = scenario.simulation.control_period
+        self.last_tick = int(round(horizon / self.h))
+        self.clock_guard = ClockGuard(self.h, self.last_tick)
+        self.run_end = RunEnd(self)
+        self.finished = self.run_end.finished
         self.next_event = 0
         self.next_republish = 0.0
         self.live = self.schedule.initial_up.copy()
@@ -80,7 +86,12 @@ class FaultInjector(Node):
     def on_clock(self, msg: Clock) -> None:
         """Publish the changes up to the clock plus the lookahead; republish periodically."""
         now = from_time(msg.clock)
+        tick = int(round(now / self.h))
+        if not self.clock_guard.accept(tick):
+            return  # outside the run, or a step no second tick confirmed
         self._apply_until(now + self.lookahead)
+        if tick >= self.last_tick:
+            self.run_end.begin('the run reached its horizon')
         if now >= self.next_republish:
             state = self.schedule.state_at(now)
             self.pub.publish(links_to_msg(self.schedule, np.asarray(state), now))

@@ -35,11 +35,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, MAX_AGENT_ID, MAX_LEAD_TICKS,
-                     ReadyReporter, run_node, WriterWatch)
+from .common import (declare_scenario_parameters, describe, log_note, MAX_AGENT_ID,
+                     MAX_LEAD_TICKS, ReadyReporter, run_node, RunEnd, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.group import GroupCore, LEADER_ID
-from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig, WARNING
+from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_namespace,
                               agent_state_topic, CLOCK_READER_QOS, decode_sample, encode_names,
                               encode_sample, from_time, LEADER_FRAME, LINKS_QOS, msg_to_links,
@@ -99,6 +99,8 @@ class FollowerGroup(Node):
             max_lag_ticks=self.get_parameter('max_lag_ticks').value,
             leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall)
         self.clock_guard = ClockGuard(self.h, self.stepper.config.last_tick)
+        self.run_end = RunEnd(self)
+        self.finished = self.run_end.finished
         self.add_on_set_parameters_callback(self._on_set_parameters)
         labels = scenario.plant.state_labels
         self.names = encode_names(labels)
@@ -265,13 +267,10 @@ class FollowerGroup(Node):
             self.pubs[p.agent_id].publish(encode_sample(
                 self.frames[p.agent_id], p.sample, p.sample.tick * h, self.names, p.gain,
                 p.late_ticks))
+        if out.published and out.published[-1].sample.tick == self.stepper.config.last_tick:
+            self.run_end.begin('published the final samples')
         for note in out.notes:
-            log = self.get_logger()
-            emit = log.warning if note.level == WARNING else log.info
-            if note.throttled:
-                emit(note.text, throttle_duration_sec=REJECT_LOG_PERIOD_S)
-            else:
-                emit(note.text)
+            log_note(self.get_logger(), note, REJECT_LOG_PERIOD_S)
         if self.debug:
             for r in out.controlled:
                 self.get_logger().debug(

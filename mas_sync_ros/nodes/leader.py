@@ -14,7 +14,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, ReadyReporter,
-                     run_node, WriterWatch)
+                     run_node, RunEnd, WriterWatch)
 from ..core.agent import LeaderCore, Sample
 from ..core.stepping import ClockGuard
 from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, encode_names,
@@ -61,6 +61,8 @@ class Leader(Node):
                                         [clock_sub, self.pub] + self.measurement_pubs})
         self.clock_tick = -1
         self.clock_guard = ClockGuard(self.h, self.last_tick)
+        self.run_end = RunEnd(self)
+        self.finished = self.run_end.finished
         if self.measurement_pubs:
             self.get_logger().info(
                 f'external system of {scenario.name}: x0(0) = {self.core.x.tolist()}, '
@@ -93,6 +95,7 @@ class Leader(Node):
             self.pub.publish(encode_sample(LEADER_FRAME, sample, k * self.h, self.names))
             if k == self.last_tick:
                 self.core.tick += 1
+                self.run_end.begin('published the final sample')
                 break
             self.core.step()
 

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
 from .common import (declare_scenario_parameters, describe, LinkTable, ReadyReporter,
-                     run_node, WriterWatch)
+                     run_node, RunEnd, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
@@ -65,6 +65,10 @@ class Monitor(Node):
         self.n_agents = scenario.n_agents
         self.h = scenario.simulation.control_period
         self.every = int(round(scenario.simulation.record_period / self.h))
+        last_tick = int(round(scenario.simulation.horizon / self.h))
+        self.last_record = last_tick - last_tick % self.every
+        self.run_end = RunEnd(self)
+        self.finished = self.run_end.finished
         self.run_dir = Path(self.get_parameter('run_dir').value)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
@@ -173,6 +177,9 @@ class Monitor(Node):
             return
         if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
             self.leader[sample.tick] = sample.x
+        if sample.tick >= self.last_record:
+            # The agents' final samples follow the leader's within a tick or so.
+            self.run_end.begin("the leader's final sample is in")
         self._flush()
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
