@@ -1,13 +1,11 @@
-"""Helpers shared by the nodes: parameter declaration, scenario loading, the link table."""
+"""Helpers shared by the nodes: parameters, scenario, readiness, foreign writers, main idiom."""
 
 from __future__ import annotations
 
-import bisect
 import os
 import signal
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
-import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
@@ -20,7 +18,6 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from ..core.errors import ScenarioError
-from ..core.reachability import TIME_TOLERANCE_S
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import READY_QOS, TOPIC_READY
@@ -83,35 +80,6 @@ def declare_scenario_parameters(node: Node) -> Scenario:
         if value:
             sets.append(f'{key}={value}')
     return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
-
-
-class LinkTable:
-    """Link states by effective time, as received from the fault injector."""
-
-    def __init__(self) -> None:
-        self._times: List[float] = []
-        self._states: List[np.ndarray] = []
-
-    def add(self, effective_time: float, live: np.ndarray) -> None:
-        """Insert or replace the state effective from ``effective_time``."""
-        i = bisect.bisect_left(self._times, effective_time - TIME_TOLERANCE_S)
-        if i < len(self._times) and abs(self._times[i] - effective_time) <= TIME_TOLERANCE_S:
-            self._states[i] = live
-            return
-        self._times.insert(i, effective_time)
-        self._states.insert(i, live)
-
-    def state_at(self, t: float) -> Optional[np.ndarray]:
-        """State in effect at ``t`` (None before the first known state)."""
-        i = bisect.bisect_right(self._times, t + TIME_TOLERANCE_S)
-        return None if i == 0 else self._states[i - 1]
-
-    def prune(self, before: float) -> None:
-        """Forget states superseded before ``before`` (keeps the one in effect then)."""
-        i = bisect.bisect_right(self._times, before + TIME_TOLERANCE_S) - 1
-        if i > 0:
-            del self._times[:i]
-            del self._states[:i]
 
 
 #: Longest wait of the loop around spin_until_future_complete, [s]: how late a stop signal

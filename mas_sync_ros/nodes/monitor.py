@@ -22,11 +22,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
-from .common import (declare_scenario_parameters, describe, LinkTable, ReadyReporter,
+from .common import (declare_scenario_parameters, describe, ReadyReporter,
                      run_node, RunEnd, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
+from ..core.stepping import LinkTable
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
