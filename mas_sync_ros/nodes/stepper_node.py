@@ -1,0 +1,200 @@
+"""
+What a follower node and a follower group share: feeding the core's state machine.
+
+:class:`StepperNode` holds a :class:`~mas_sync_ros.core.group.GroupCore` of the hosted
+agents (one for ``follower``, several for ``follower_group``) and its
+:class:`~mas_sync_ros.core.stepping.GroupStepper`, and moves messages and timer events into it:
+the clock (through :class:`~mas_sync_ros.core.stepping.ClockGuard`), link states, neighbour and
+leader samples (decoded from CDR bytes), the deadline timer; it publishes what the stepper
+returns, logs its notes and writes the hosted agents' statistics at exit.  A subclass creates
+the endpoints, a :class:`~mas_sync_ros.nodes.common.WriterWatch` as ``watch``, and says which
+publisher carries an agent's samples (:meth:`publisher_of`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Optional, Sequence
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.logging import LoggingSeverity
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .common import describe, log_note, MAX_LEAD_TICKS, RunEnd
+from ..core.group import GroupCore, LEADER_ID
+from ..core.scenario import Scenario
+from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig
+from ..ros.interfaces import (agent_id_of, decode_sample, encode_names, encode_sample,
+                              from_time, LEADER_FRAME, msg_to_links, output_labels)
+
+#: How often deadlines are checked while inputs are awaited, [s] (wall clock).
+DEADLINE_CHECK_PERIOD_S = 0.05
+#: Minimum interval between two warnings about rejected input or skipped ticks, [s].
+REJECT_LOG_PERIOD_S = 5.0
+
+
+def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
+    """Declare the parameters every follower process has (besides the scenario's)."""
+    node.declare_parameter('sample_timeout', 1.0, describe(
+        "wall time to wait for a tick's samples before going on without them [s]",
+        read_only=False, float_range=(0.001, 600.0)))
+    node.declare_parameter('max_lag_ticks', 0, describe(
+        'go on without waiting for samples once the clock is this many ticks ahead; 0 '
+        'waits (lockstep), 1 or more suits a realtime clock', int_range=(0, 1000)))
+    node.declare_parameter('run_dir', '', describe(run_dir_text))
+
+
+class StepperNode(Node):
+    """A node that hosts agents ``agent_ids`` of a scenario in one core and steps them."""
+
+    def setup_stepper(self, scenario: Scenario, agent_ids: Sequence[int]) -> None:
+        """Build the core, the stepper and the shared state (after parameters are declared)."""
+        self.core = GroupCore.from_scenario(scenario, agent_ids,
+                                            self.get_parameter('seed').value)
+        self.spec = self.core.spec
+        self.h = scenario.simulation.control_period
+        self.last_tick = int(round(scenario.simulation.horizon / self.h))
+        self.arcs = scenario.topology.arcs
+        self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.stepper = GroupStepper(self.core, StepperConfig(
+            last_tick=self.last_tick,
+            sample_timeout_s=self.get_parameter('sample_timeout').value,
+            max_lag_ticks=self.get_parameter('max_lag_ticks').value,
+            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.clock_guard = ClockGuard(self.h, self.last_tick)
+        self.run_end = RunEnd(self)
+        self.finished = self.run_end.finished
+        labels = scenario.plant.state_labels
+        # Samples travel as CDR bytes (ros/interfaces.py): the name field is the same in
+        # every message, so it is serialized once here and compared as bytes on receipt.
+        self.names = encode_names(labels)
+        self.leader_names = encode_names(
+            output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels)
+        self.frames = {a: f'agent_{a}' for a in self.spec.agent_ids}
+        self.rejected_total = 0
+        # Per-tick debug lines are formatted only when debug logging is on.
+        self.debug = self.get_logger().is_enabled_for(LoggingSeverity.DEBUG)
+        self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.on_deadline,
+                                                clock=self.steady)
+        self.deadline_timer.cancel()
+
+    def publisher_of(self, agent_id: int) -> Publisher:
+        """Return the publisher of hosted agent ``agent_id``'s samples."""
+        raise NotImplementedError
+
+    def _wall(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for param in params:
+            if param.name == 'sample_timeout':
+                self.stepper.config = dataclasses.replace(self.stepper.config,
+                                                          sample_timeout_s=float(param.value))
+        return SetParametersResult(successful=True)
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    def _count_reject(self, reason: str, src: object) -> None:
+        self.rejected_total += 1
+        self.get_logger().warning(
+            f'dropped a sample from {src}: {reason} ({self.rejected_total} dropped so far)',
+            throttle_duration_sec=REJECT_LOG_PERIOD_S)
+
+    def on_clock(self, msg: Clock) -> None:
+        """Hand the shared clock's tick to the stepper (within the run, see ClockGuard)."""
+        tick = int(round(from_time(msg.clock) / self.h))
+        if not self.clock_guard.accept(tick):
+            if tick > self.stepper.clock_tick:
+                self._count_reject('clock_step', 'clock')
+            return
+        self._handle(self.stepper.on_clock(tick))
+
+    def on_links(self, msg: JointState) -> None:
+        """Hand a link state (full state, effective from its stamp) to the stepper."""
+        try:
+            t, live = msg_to_links(msg, self.arcs)
+        except ValueError as exc:
+            self._count_reject(str(exc), 'links')
+            return
+        self._handle(self.stepper.on_links(t, live))
+
+    def on_neighbour(self, src: int, msg: bytes) -> None:
+        """Decode an outside in-neighbour's sample and offer it."""
+        try:
+            frame, sample, _, _ = decode_sample(msg, self.spec.plant.n, self.names)
+        except ValueError as exc:
+            self._count_reject(self.core.count_rejection(src, str(exc)), src)
+            return
+        if agent_id_of(frame) != src:
+            self._count_reject(self.core.count_rejection(src, 'unknown_sender'), frame)
+            return
+        out = self.stepper.on_sample(src, sample)
+        if out.rejected:
+            self._count_reject(out.rejected, src)
+        self._handle(out)
+
+    def on_leader(self, msg: bytes, agents: Optional[Sequence[int]] = None) -> None:
+        """Decode a leader sample (state, or an observer's measurement) and offer it."""
+        try:
+            frame, sample, _, _ = decode_sample(msg, self.spec.leader_dim, self.leader_names)
+        except ValueError as exc:
+            self._count_reject(self.core.count_rejection(LEADER_ID, str(exc), agents), 'leader')
+            return
+        if frame != LEADER_FRAME:
+            self._count_reject(self.core.count_rejection(LEADER_ID, 'unknown_sender', agents),
+                               'leader')
+            return
+        out = self.stepper.on_leader(sample.tick, sample.x, agents)
+        if out.rejected:
+            self._count_reject(out.rejected, 'leader')
+        self._handle(out)
+
+    def on_deadline(self) -> None:
+        """Deadline timer: go on where a wait has timed out."""
+        self._handle(self.stepper.on_deadline())
+
+    # --- outputs --------------------------------------------------------------------------
+
+    def _handle(self, out: StepOutput) -> None:
+        """Publish what the stepper produced, log its notes, run the timer while waiting."""
+        for p in out.published:
+            self.publisher_of(p.agent_id).publish(encode_sample(
+                self.frames[p.agent_id], p.sample, p.sample.tick * self.h, self.names, p.gain,
+                p.late_ticks))
+        if out.published and out.published[-1].sample.tick == self.last_tick:
+            self.run_end.begin('published the final samples')
+        log = self.get_logger()
+        for note in out.notes:
+            log_note(log, note, REJECT_LOG_PERIOD_S)
+        if self.debug:
+            for r in out.controlled:
+                log.debug(f'tick {r.tick}: gains {r.gain.round(4).tolist()}, reachable '
+                          f'{r.reachable.astype(int).tolist()}, pinned '
+                          f'{r.pinned.astype(int).tolist()}, used {r.neighbours_used.tolist()}'
+                          f', missing {r.neighbours_missing.tolist()}')
+        # The deadline timer runs only while inputs are awaited: hosted agents that are
+        # caught up with the clock are woken by messages alone.
+        if out.waiting and self.deadline_timer.is_canceled():
+            self.deadline_timer.reset()
+        elif not out.waiting and not self.deadline_timer.is_canceled():
+            self.deadline_timer.cancel()
+
+    def on_exit(self) -> None:
+        """Write each hosted agent's counters to ``run_dir/agent_<id>.json`` (if set)."""
+        run_dir = self.get_parameter('run_dir').value
+        if not run_dir:
+            return
+        path = Path(run_dir)
+        path.mkdir(parents=True, exist_ok=True)
+        now = self.get_clock().now().nanoseconds * 1e-9
+        for i, a in enumerate(self.spec.agent_ids):
+            stats = {**self.core.statistics(i), 'foreign_writers': self.watch.foreign,
+                     'written_at_s': now}
+            (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))
