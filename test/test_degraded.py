@@ -7,7 +7,7 @@ import sys
 from mas_sync_ros import spawn
 from mas_sync_ros.core.metrics import (comparison_problems, degradation,
                                        REALTIME_LATE_FRACTION_LIMIT, run_coverage)
-from mas_sync_ros.core.tracefile import TraceWriter
+from mas_sync_ros.core.tracefile import TraceRecord, TraceWriter
 import numpy as np
 import pytest
 
@@ -82,13 +82,12 @@ def write_run(run_dir, t_end, missing=(), summary=None):
         for k in range(int(round(t_end / RECORD_PERIOD_S)) + 1):
             t = k * RECORD_PERIOD_S
             x0 = np.array([np.sin(t), np.cos(t)])
-            rows = [[t, 0, *x0, 0.0, 0.0, 0.0, 0.0, np.nan, 1, 1]]
-            for i in range(1, N_AGENTS + 1):
-                if (k, i) in missing:
-                    continue
-                e = np.exp(-t) * np.array([i, -i], dtype=float)
-                rows.append([t, i, *(x0 + e), *e, np.linalg.norm(e), 0.1, 1.0, 1, 1])
-            writer.write_rows(np.array(rows))
+            agents = np.arange(1, N_AGENTS + 1)
+            e = np.exp(-t) * np.stack([agents, -agents], axis=1).astype(float)
+            present = np.array([(k, i) not in missing for i in agents])
+            ones = np.ones(N_AGENTS)
+            writer.write(TraceRecord(t=t, x0=x0, e=e, gain=ones, believed=ones > 0,
+                                     true=ones > 0, present=present))
     if summary is not None:
         (run_dir / 'summary.json').write_text(json.dumps(summary))
     return run_dir

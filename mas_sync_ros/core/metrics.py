@@ -12,7 +12,8 @@ import numpy as np
 from .gains import zoh_gain_cap
 from .scenario import Scenario
 from .simulate import DIVERGENCE_LIMIT, SimulationResult
-from .tracefile import LINKS_FILE, read_trace, SUMMARY_FILE, TRACE_FILE, TraceWriter
+from .tracefile import (LINKS_FILE, read_trace, SUMMARY_FILE, TRACE_FILE, TraceRecord,
+                        TraceWriter)
 
 #: Times at which ``max_error_at`` reports the largest error, [s] (those within the horizon).
 REPORT_TIMES_S = (5.0, 10.0, 20.0, 30.0)
@@ -289,8 +290,9 @@ def write_run(result: SimulationResult, out_dir: Union[str, Path]) -> Dict[str, 
     out.mkdir(parents=True, exist_ok=True)
     with TraceWriter(out / TRACE_FILE, result.scenario.plant.n) as writer:
         for r, t in enumerate(result.t):
-            writer.write_block(float(t), result.x0[r], result.e[r], result.gain[r],
-                               result.believed[r], result.true[r])
+            writer.write(TraceRecord(t=float(t), x0=result.x0[r], e=result.e[r],
+                                     gain=result.gain[r], believed=result.believed[r],
+                                     true=result.true[r]))
     result.schedule.save(out / LINKS_FILE)
     summary = summarize(result)
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))

@@ -1,21 +1,27 @@
 """
-The trace format shared by the simulator and (later) the distributed monitor.
+The trace format shared by the simulator and the distributed monitor.
 
 A run directory holds:
 
 * ``trace.csv``: one row per agent per recorded time, agent 0 being the leader, columns
   ``t, agent, x1..xn, e1..en, error_norm, relative_error, gain, reachable, reachable_true``
-  (``e = x_i - x0``; the leader's ``e`` is 0 and its gain is empty).  Rows are appended as
-  they are produced, so an interrupted run keeps what it wrote.
+  (``e = x_i - x0``; the leader's ``e`` is 0 and its gain is empty; an agent that did not
+  report at a recorded time has no row then).  Rows are appended as they are produced, so an
+  interrupted run keeps what it wrote.
 * ``links.json``: the link schedule that was used (replayable with ``links.model: scripted``).
 * ``summary.json``: the figures of the run (see :mod:`mas_sync_ros.core.metrics`).
+
+Both writers of a trace, the simulator (``core.metrics.write_run``) and the monitor node, build
+a :class:`TraceRecord` per recorded time and hand it to :class:`TraceWriter`: the rows, their
+columns and the formatting of every cell exist once, here.
 """
 
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 from pathlib import Path
-from typing import List, TextIO, Union
+from typing import List, Mapping, Optional, TextIO, Tuple, Union
 
 import numpy as np
 
@@ -31,8 +37,103 @@ def trace_columns(n_state: int) -> List[str]:
             + ['error_norm', 'relative_error', 'gain', 'reachable', 'reachable_true'])
 
 
+@dataclass(frozen=True)
+class TraceRecord:
+    """
+    One recorded time of a run: the leader's state and what every agent reported.
+
+    Parameters
+    ----------
+    t : float
+        Record time [s].
+    x0 : numpy.ndarray
+        Leader state, shape ``(n,)``.
+    e : numpy.ndarray
+        Agent errors ``x_i - x0``, shape ``(N, n)`` (rows of absent agents are not read).
+    gain : numpy.ndarray
+        Coupling gain each agent applied, shape ``(N,)`` (NaN: none, written empty).
+    believed : numpy.ndarray
+        Whether each agent believed itself reachable, bool ``(N,)``.
+    true : numpy.ndarray
+        Whether each agent could reach the leader (centralized answer), bool ``(N,)``.
+    present : numpy.ndarray, optional
+        Which agents reported, bool ``(N,)``; an absent agent gets no row.  None: all did.
+    x : numpy.ndarray, optional
+        Agent states as received, shape ``(N, n)``; None: ``x0 + e`` (the simulator integrates
+        the error, which stays accurate when ``x0`` grows large).
+
+    """
+
+    t: float
+    x0: np.ndarray
+    e: np.ndarray
+    gain: np.ndarray
+    believed: np.ndarray
+    true: np.ndarray
+    present: Optional[np.ndarray] = None
+    x: Optional[np.ndarray] = None
+
+    @classmethod
+    def from_states(cls, t: float, x0: np.ndarray,
+                    reports: Mapping[int, Tuple[np.ndarray, float, bool]],
+                    true: np.ndarray) -> 'TraceRecord':
+        """
+        Build the record of the agents that reported their state (the monitor's view).
+
+        Parameters
+        ----------
+        t : float
+            Record time [s].
+        x0 : numpy.ndarray
+            Leader state, shape ``(n,)``.
+        reports : Mapping[int, tuple]
+            Agent id (1..N) -> ``(state (n,), applied gain, believed reachable)``; an agent
+            not in it did not report.
+        true : numpy.ndarray
+            Centralized reachability, bool ``(N,)`` (its length is N).
+
+        """
+        n_agents = len(true)
+        x = np.full((n_agents, len(x0)), np.nan)
+        gain = np.full(n_agents, np.nan)
+        believed = np.zeros(n_agents, dtype=bool)
+        present = np.zeros(n_agents, dtype=bool)
+        for agent, (state, g, bel) in reports.items():
+            x[agent - 1] = state
+            gain[agent - 1] = g
+            believed[agent - 1] = bel
+            present[agent - 1] = True
+        return cls(t=float(t), x0=np.asarray(x0, dtype=float), e=x - x0, gain=gain,
+                   believed=believed, true=np.asarray(true, dtype=bool), present=present, x=x)
+
+    @property
+    def reported(self) -> np.ndarray:
+        """Which agents reported, bool ``(N,)``."""
+        if self.present is None:
+            return np.ones(self.e.shape[0], dtype=bool)
+        return np.asarray(self.present, dtype=bool)
+
+    @property
+    def states(self) -> np.ndarray:
+        """Agent states ``(N, n)``."""
+        return self.x0[None, :] + self.e if self.x is None else self.x
+
+    @property
+    def error_norm(self) -> np.ndarray:
+        """``|x_i - x0|`` per agent, shape ``(N,)``; NaN for an absent agent."""
+        return np.where(self.reported, np.linalg.norm(self.e, axis=1), np.nan)
+
+    @property
+    def relative_error(self) -> np.ndarray:
+        """``|x_i - x0| / |x0|`` per agent (inf while ``x0 = 0``); NaN for an absent agent."""
+        ref = float(np.linalg.norm(self.x0))
+        with np.errstate(divide='ignore', invalid='ignore'):
+            return self.error_norm / ref if ref > 0 else np.where(
+                self.reported, np.inf, np.nan)
+
+
 class TraceWriter:
-    """Append-only writer of ``trace.csv`` that flushes after every block of rows."""
+    """Append-only writer of ``trace.csv`` that flushes after every record."""
 
     def __init__(self, path: Union[str, Path], n_state: int) -> None:
         self._path = Path(path)
@@ -41,29 +142,21 @@ class TraceWriter:
         self._fh.write(','.join(trace_columns(n_state)) + '\n')
         self._fh.flush()
 
-    def write_block(self, t: float, x0: np.ndarray, e: np.ndarray, gain: np.ndarray,
-                    believed: np.ndarray, true: np.ndarray) -> None:
-        """Write the leader's row and one row per agent for time ``t``."""
-        n_agents = e.shape[0]
-        x = x0[None, :] + e
-        err = np.linalg.norm(e, axis=1)
-        ref = np.linalg.norm(x0)
-        rel = err / ref if ref > 0 else np.full(n_agents, np.inf)
-        block = np.empty((n_agents + 1, 2 + 2 * self._n + 5))
-        block[0] = [t, 0, *x0, *np.zeros(self._n), 0.0, 0.0, np.nan, 1, 1]
-        block[1:, 0] = t
-        block[1:, 1] = np.arange(1, n_agents + 1)
-        block[1:, 2:2 + self._n] = x
-        block[1:, 2 + self._n:2 + 2 * self._n] = e
-        block[1:, -5] = err
-        block[1:, -4] = rel
-        block[1:, -3] = gain
-        block[1:, -2] = believed
-        block[1:, -1] = true
-        self.write_rows(block)
-
-    def write_rows(self, block: np.ndarray) -> None:
-        """Write raw rows (already in column order) and flush."""
+    def write(self, record: TraceRecord) -> None:
+        """Write the leader's row and one row per agent that reported, then flush."""
+        n = self._n
+        agents = np.flatnonzero(record.reported)
+        block = np.empty((len(agents) + 1, 2 + 2 * n + 5))
+        block[0] = [record.t, 0, *record.x0, *np.zeros(n), 0.0, 0.0, np.nan, 1, 1]
+        block[1:, 0] = record.t
+        block[1:, 1] = agents + 1
+        block[1:, 2:2 + n] = record.states[agents]
+        block[1:, 2 + n:2 + 2 * n] = record.e[agents]
+        block[1:, -5] = record.error_norm[agents]
+        block[1:, -4] = record.relative_error[agents]
+        block[1:, -3] = record.gain[agents]
+        block[1:, -2] = record.believed[agents]
+        block[1:, -1] = record.true[agents]
         lines = []
         for row in block:
             cells = [repr(float(row[0])), str(int(row[1]))]

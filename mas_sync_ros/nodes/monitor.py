@@ -28,7 +28,7 @@ from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.stepping import LinkTable
-from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceWriter
+from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
                               decode_sample, encode_names, LEADER_FRAME, LINKS_QOS, MONITOR_QOS,
@@ -221,23 +221,11 @@ class Monitor(Node):
         live = self.links.state_at(t)
         true = (reachable(self.scenario.topology, live) if live is not None
                 else np.zeros(self.n_agents, dtype=bool))
-        rows = [[t, 0, *x0, *np.zeros(self.n), 0.0, 0.0, np.nan, 1, 1]]
-        err = np.full(self.n_agents, np.nan)
-        gains = np.full(self.n_agents, np.nan)
-        believed = np.zeros(self.n_agents, dtype=bool)
+        record = TraceRecord.from_states(t, x0, got, true)
+        self.writer.write(record)
+        self.missing += ~record.reported
+        err, gains, believed = record.error_norm, record.gain, record.believed
         ref = float(np.linalg.norm(x0))
-        for i in range(1, self.n_agents + 1):
-            if i not in got:
-                self.missing[i - 1] += 1
-                continue
-            x, gain, bel = got[i]
-            e = x - x0
-            err[i - 1] = np.linalg.norm(e)
-            gains[i - 1] = gain
-            believed[i - 1] = bel
-            rows.append([t, i, *x, *e, err[i - 1], err[i - 1] / ref if ref > 0 else np.inf,
-                         gain, int(bel), int(true[i - 1])])
-        self.writer.write_rows(np.array(rows, dtype=float))
         out = JointState()
         out.header.stamp = to_time(t)
         out.header.frame_id = 'monitor'
