@@ -24,9 +24,10 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- mas-sync report (optional: the rest runs without it). -->
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- The monitor's bag and mas-sync bag-recover also use the PyPI packages rosbags and mcap
-       (both optional: without rosbags no bag is recorded).  We found no rosdep key for either,
-       so they are not declared here; scripts/setup_env.sh installs them with pip. -->
+  <!-- The monitor's bag and mas-sync bag-recover also use the PyPI packages mcap (>= 1.6: it
+       writes and reads the MCAP file) and rosbags (message definitions, CDR); both optional:
+       without them no bag is recorded.  We found no rosdep key for either, so they are not
+       declared here; scripts/setup_env.sh installs them with pip (setup.py extra "bag"). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

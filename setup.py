@@ -52,8 +52,9 @@ setup(
     ],
     # The ROS 2 wheels (rclpy, message packages) stay out of install_requires on purpose:
     # a system ROS 2 provides them, and scripts/setup_env.sh installs them only where
-    # `import rclpy` fails.  matplotlib (mas-sync report) and rosbags (the monitor's bag)
-    # are optional: the code runs without them.
+    # `import rclpy` fails.  matplotlib (mas-sync report), mcap and rosbags (the monitor's
+    # bag: written with mcap >= 1.6, whose Writer.flush closes a chunk on demand; message
+    # definitions and CDR from rosbags' type store) are optional: the code runs without them.
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     zip_safe=True,
     # No real maintainer address exists yet (see package.xml).
@@ -62,7 +63,8 @@ setup(
     description='Multi-agent synchronization under failing links with the network '
                 'transformation mapping, on ROS 2.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest'], 'report': ['matplotlib'], 'bag': ['rosbags', 'mcap']},
+    extras_require={'test': ['pytest'], 'report': ['matplotlib'],
+                    'bag': ['rosbags>=0.10', 'mcap>=1.6']},
     entry_points={
         'console_scripts': USER_SCRIPTS + (NODE_SCRIPTS if ament_layout() else []),
     },

@@ -182,7 +182,8 @@ def cmd_bag_recover(args: argparse.Namespace) -> int:
     except (ValueError, FileExistsError) as exc:
         raise ScenarioError(f'bag-recover: {exc}')
     except ImportError:
-        raise ScenarioError('bag-recover: needs the rosbags library (scripts/setup_env.sh)')
+        raise ScenarioError('bag-recover: needs the mcap and rosbags libraries '
+                            '(scripts/setup_env.sh)')
     print(f'recovered {sum(counts.values())} messages on {len(counts)} topics into {out}')
     return 0
 

@@ -33,7 +33,7 @@ pip_install() {
 
 pip_install --upgrade pip setuptools wheel
 pip_install 'numpy>=1.24' 'scipy>=1.10' 'pyyaml>=6' 'pytest>=7' 'matplotlib>=3.6' 'rosbags>=0.10' \
-  'mcap>=1.1'
+  'mcap>=1.6'
 pip_install flake8 pydocstyle flake8-builtins flake8-comprehensions \
   flake8-docstrings flake8-import-order flake8-quotes
 

@@ -83,7 +83,8 @@ class Monitor(Node):
                 raise ScenarioError(f'run_dir: {bag_dir} exists already; use a new run_dir')
             self.bag = open_recorder(bag_dir)
             if self.bag is None:
-                self.get_logger().warning('rosbags is not installed: no bag is recorded')
+                self.get_logger().warning(
+                    'mcap (>= 1.6) or rosbags is not installed: no bag is recorded')
         self.links = LinkTable()
         self.leader: Dict[int, np.ndarray] = {}
         self.agents: Dict[int, Dict[int, tuple]] = {}

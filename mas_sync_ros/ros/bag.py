@@ -1,11 +1,24 @@
 """
-Recording topics into a rosbag2 directory (MCAP storage) with the ``rosbags`` library.
+Recording topics into a rosbag2 directory (MCAP storage), and recovering a killed recording.
 
-A recorder finalizes its bag (MCAP summary and ``metadata.yaml``) only when it is closed.  A
-monitor that is killed leaves an unfinished MCAP file: :meth:`BagRecorder.flush`, called every
-few seconds, writes out what is buffered, and :func:`recover` turns the unfinished file into a
-complete bag with every message that reached the file (``mas-sync bag-recover``): the ``mcap``
-library reads the unfinished file, rosbags writes the new bag.
+:class:`BagRecorder` writes the MCAP file with the ``mcap`` library's ``Writer`` (public API
+only) in rosbag2's conventions (those of ``rosbag2_storage_mcap``): profile ``ros2``; one schema
+per message type, encoding ``ros2msg``, holding the type's full message definition; one
+channel per topic with message encoding ``cdr`` and ``offered_qos_profiles`` metadata; log and
+publish time = the sample's sim-time stamp; and, on close, the ``rosbag2`` metadata record and
+the bag directory's ``metadata.yaml`` (rosbag2 format 9).  The message definitions, type
+hashes and the CDR serialization of the messages the monitor builds itself come from the
+``rosbags`` type store.  rosbags' reader, the ``mcap`` library's reader, ``ros2 bag``,
+Foxglove and PlotJuggler open the result as it is.
+
+A killed recorder leaves an MCAP file with no summary and no ``metadata.yaml``.  What it loses
+is bounded by :meth:`BagRecorder.flush` (``mcap.writer.Writer.flush``: the chunk in progress is
+closed and written, and the file flushed): a SIGKILL loses exactly the messages written after
+the last flush and keeps every one before it (the operating system keeps what was written;
+only a power loss before the page cache reaches the disk could lose more).  The monitor
+flushes every progress period (3 s wall), so a killed monitor loses at most its last 3 s of
+messages.  :func:`recover` (``mas-sync bag-recover``) reads the unfinished file with the
+``mcap`` library and writes a complete bag of every message that reached the file.
 """
 
 from __future__ import annotations
@@ -14,47 +27,98 @@ from pathlib import Path
 from typing import BinaryIO, Dict, List, Optional, Tuple
 
 import numpy as np
+import yaml
 
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9
+#: Uncompressed bytes after which a chunk is closed even between flushes (rosbag2: 768 KiB).
+CHUNK_BYTES = 768 * 1024
+#: ``ros_distro`` in metadata.yaml.
+ROS_DISTRO = 'jazzy'
+#: The recorder's name in the MCAP header (``library``).
+LIBRARY = 'mas_sync_ros'
 
 
 class BagRecorder:
     """
-    Writes received messages, serialized as CDR, stamped with sim time, into ``path``.
+    Writes messages, serialized as CDR, stamped with sim time, into the bag ``path``.
 
-    ``ros2 bag info``, Foxglove and PlotJuggler open the result as it is.  ``metadata.yaml``
-    is written by :meth:`close`; after a SIGKILL, :func:`recover` rebuilds the bag from what
-    :meth:`flush` had written.
+    The bag is ``path/<name>_0.mcap`` plus ``path/metadata.yaml``, written by :meth:`close`.
+    After a SIGKILL the file holds every message written before the last :meth:`flush`;
+    :func:`recover` makes a complete bag of it.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The bag directory; it must not exist.
+    chunk_bytes : int
+        Uncompressed chunk size [bytes] beyond which a chunk is closed without a flush.
+
+    Raises
+    ------
+    FileExistsError
+        If ``path`` exists.
+    ImportError
+        If the ``mcap`` or the ``rosbags`` library is not installed.
+
     """
 
-    def __init__(self, path: Path) -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
+    def __init__(self, path: Path, chunk_bytes: int = CHUNK_BYTES) -> None:
+        from mcap.writer import CompressionType, Writer
         from rosbags.typesys import get_typestore, Stores
+        if not hasattr(Writer, 'flush'):
+            raise ImportError('the bag needs mcap >= 1.6 (Writer.flush)')
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
-        self._writer = Writer(Path(path), version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
-        self._connections: Dict[str, object] = {}
+        self.path = Path(path)
+        self.path.mkdir(parents=True)  # FileExistsError if it exists: never overwrite
+        self.file = self.path / f'{self.path.name}_0.mcap'
+        self._fh = open(self.file, 'xb')
+        self._writer = Writer(self._fh, chunk_size=chunk_bytes,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile='ros2', library=LIBRARY)
+        self._fh.flush()  # the header is on file from the start
+        self._schemas: Dict[str, int] = {}
+        self._channels: Dict[str, Tuple[int, str]] = {}
+        self._stamps: List[int] = []  # [first, last] log time [ns]
         self.counts: Dict[str, int] = {}
+        self.flushed = 0
+        self.closed = False
+
+    def _channel(self, topic: str, msgtype: str) -> int:
+        known = self._channels.get(topic)
+        if known is not None:
+            if known[1] != msgtype:
+                raise ValueError(f'{topic}: {msgtype} recorded as {known[1]} before')
+            return known[0]
+        schema = self._schemas.get(msgtype)
+        if schema is None:
+            if msgtype not in self._typestore.types:
+                raise ValueError(f'message type {msgtype!r} of {topic} is unknown')
+            msgdef, _ = self._typestore.generate_msgdef(msgtype, ros_version=2)
+            schema = self._writer.register_schema(msgtype, 'ros2msg', msgdef.encode())
+            self._schemas[msgtype] = schema
+        channel = self._writer.register_channel(
+            topic, 'cdr', schema, metadata={'offered_qos_profiles': '[]'})
+        self._channels[topic] = (channel, msgtype)
+        self.counts[topic] = 0
+        return channel
 
     def write(self, topic: str, msgtype: str, msg: object, stamp_ns: int) -> None:
         """Record one message of ROS type ``msgtype`` (e.g. ``sensor_msgs/msg/JointState``)."""
-        conn = self._connections.get(topic)
-        if conn is None:
-            conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
-            self._connections[topic] = conn
         data = self._typestore.serialize_cdr(self._convert(msg, msgtype), msgtype)
-        self._writer.write(conn, int(stamp_ns), data)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.write_raw(topic, msgtype, bytes(data), stamp_ns)
 
     def write_raw(self, topic: str, msgtype: str, data: bytes, stamp_ns: int) -> None:
         """Record one message already serialized as CDR (as a raw subscription takes it)."""
-        conn = self._connections.get(topic)
-        if conn is None:
-            conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
-            self._connections[topic] = conn
-        self._writer.write(conn, int(stamp_ns), data)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+        channel = self._channel(topic, msgtype)
+        stamp = int(stamp_ns)
+        self._writer.add_message(channel, log_time=stamp, data=data, publish_time=stamp)
+        self.counts[topic] += 1
+        if self._stamps:
+            self._stamps[0] = min(self._stamps[0], stamp)
+            self._stamps[1] = max(self._stamps[1], stamp)
+        else:
+            self._stamps = [stamp, stamp]
 
     def _convert(self, msg: object, msgtype: str) -> object:
         """Return the rosbags twin of an rclpy message (the types this project records)."""
@@ -72,35 +136,62 @@ class BagRecorder:
                               velocity=np.asarray(msg.velocity, dtype=np.float64),
                               effort=np.asarray(msg.effort, dtype=np.float64))
 
-    def flush(self) -> bool:
+    def flush(self) -> int:
         """
-        Write the messages buffered so far to the file (as one MCAP chunk); return success.
+        Close the chunk in progress and write it to the file; return the messages on file.
 
-        rosbags keeps up to 1 MiB of messages in memory before it writes a chunk; a kill
-        would lose them.  rosbags (0.11) has no public way to write a chunk early: its MCAP
-        writer's chunk size is fixed at 1 MiB and ``Writer`` has no flush.  So this reaches
-        into that writer (``storage.close_chunk``, ``storage.bio``), checks that it has what
-        it needs and otherwise does nothing (returns False: the bag is still finalized at
-        close, a kill loses more).  Writing the MCAP file with the ``mcap`` library's
-        ``Writer`` (public ``chunk_size``) would mean writing rosbag2's metadata ourselves.
+        A SIGKILL after this returns keeps every message written so far.
         """
-        storage = getattr(self._writer, 'storage', None)
-        chunk = getattr(storage, 'chunk', None)
-        if storage is None or not hasattr(storage, 'close_chunk') or chunk is None or \
-                not hasattr(storage, 'bio'):
-            return False
-        if getattr(chunk, 'msgs', None):
-            storage.close_chunk()
-        storage.bio.flush()
-        return True
+        self._writer.flush()
+        self.flushed = sum(self.counts.values())
+        return self.flushed
+
+    def metadata(self) -> dict:
+        """Return the rosbag2 ``metadata.yaml`` content (``rosbag2_bagfile_information``)."""
+        first, last = self._stamps if self._stamps else (0, 0)
+        count = sum(self.counts.values())
+        return {
+            'version': BAG_VERSION,
+            'storage_identifier': 'mcap',
+            'relative_file_paths': [self.file.name],
+            'duration': {'nanoseconds': last - first},
+            'starting_time': {'nanoseconds_since_epoch': first},
+            'message_count': count,
+            'topics_with_message_count': [
+                {'topic_metadata': {
+                    'name': topic, 'type': msgtype, 'serialization_format': 'cdr',
+                    'offered_qos_profiles': [],
+                    'type_description_hash': self._typestore.hash_rihs01(msgtype)},
+                 'message_count': self.counts[topic]}
+                for topic, (_, msgtype) in self._channels.items()],
+            'compression_format': '',
+            'compression_mode': '',
+            'files': [{'path': self.file.name,
+                       'starting_time': {'nanoseconds_since_epoch': first},
+                       'duration': {'nanoseconds': last - first},
+                       'message_count': count}],
+            'custom_data': None,
+            'ros_distro': ROS_DISTRO,
+        }
 
     def close(self) -> None:
-        """Finish the bag (writes metadata.yaml)."""
-        self._writer.close()
+        """Finish the MCAP file (summary, indexes) and write ``metadata.yaml``."""
+        if self.closed:
+            return
+        info = self.metadata()
+        self._writer.add_metadata('rosbag2', {
+            'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
+        self._writer.finish()
+        self._fh.close()
+        tmp = self.path / 'metadata.yaml.tmp'
+        tmp.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info},
+                                      sort_keys=False))
+        tmp.replace(self.path / 'metadata.yaml')
+        self.closed = True
 
 
 def open_recorder(path: Path) -> Optional[BagRecorder]:
-    """Return a recorder, or None when the ``rosbags`` library is not installed."""
+    """Return a recorder, or None when the ``mcap`` or ``rosbags`` library is missing."""
     try:
         return BagRecorder(path)
     except ImportError:
@@ -158,7 +249,7 @@ def read_unfinished_mcap(path: Path) -> Tuple[Dict[int, Tuple[str, str]],
 
 def recover(bag_dir: Path, out_dir: Path) -> Dict[str, int]:
     """
-    Rebuild a complete bag in ``out_dir`` from the unfinished MCAP file in ``bag_dir``.
+    Rebuild a complete bag in ``out_dir`` from the unfinished MCAP file(s) in ``bag_dir``.
 
     Returns the number of messages recovered per topic.
 
@@ -172,26 +263,23 @@ def recover(bag_dir: Path, out_dir: Path) -> Dict[str, int]:
         If the ``rosbags`` or the ``mcap`` library is not installed.
 
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
     files = sorted(Path(bag_dir).glob('*.mcap'))
     if not files:
         raise ValueError(f'{bag_dir}: no .mcap file')
     if Path(out_dir).exists():
         raise FileExistsError(f'{out_dir} exists already')
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    counts: Dict[str, int] = {}
-    with Writer(Path(out_dir), version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP) as out:
-        conns = {}
-        for path in files:
-            channels, messages = read_unfinished_mcap(path)
-            for cid, (topic, msgtype) in channels.items():
-                if msgtype not in typestore.types:
-                    raise ValueError(f'{path}: message type {msgtype!r} of {topic} is unknown')
-                if topic not in conns:
-                    conns[topic] = out.add_connection(topic, msgtype, typestore=typestore)
+    from rosbags.typesys import get_typestore, Stores
+    known = get_typestore(Stores.ROS2_JAZZY).types
+    read = [(path, read_unfinished_mcap(path)) for path in files]
+    for path, (channels, _) in read:
+        for topic, msgtype in channels.values():
+            if msgtype not in known:
+                raise ValueError(f'{path}: message type {msgtype!r} of {topic} is unknown')
+    out = BagRecorder(Path(out_dir))
+    try:
+        for _, (channels, messages) in read:
             for cid, stamp, data in messages:
-                topic = channels[cid][0]
-                out.write(conns[topic], stamp, data)
-                counts[topic] = counts.get(topic, 0) + 1
-    return counts
+                out.write_raw(*channels[cid], data, stamp)
+    finally:
+        out.close()
+    return dict(out.counts)
