@@ -1,5 +1,7 @@
 """Shared fixtures of the test suite."""
 
+import os
+
 from mas_sync_ros.core.scenario import scenario_from_dict
 import pytest
 
@@ -33,3 +35,69 @@ def design_cache_dir(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('MAS_SYNC_CACHE_DIR', str(tmp_path_factory.mktemp('design_cache')))
         yield
+
+
+# --- layers: per-layer counts, and no silently skipped layer under CI=true ------------------
+
+#: The suite's layers, by marker, most specific first (a system test may also be slow).
+LAYERS = ('linter', 'system', 'node', 'unit')
+#: Layers whose skip is a failure under CI=true: CI has ROS, colcon and the linters.
+REQUIRED_UNDER_CI = ('linter', 'system', 'node')
+
+
+def _ci() -> bool:
+    return os.environ.get('CI', '').lower() == 'true'
+
+
+def _layer(item) -> str:
+    return next((name for name in LAYERS if item.get_closest_marker(name)), 'unmarked')
+
+
+def _skip_reason(report) -> str:
+    longrepr = report.longrepr
+    return longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Tag each report with its layer; under CI=true a skipped node/system/linter test fails."""
+    outcome = yield
+    report = outcome.get_result()
+    report.layer = _layer(item)
+    if (_ci() and report.skipped and not hasattr(report, 'wasxfail')
+            and report.layer in REQUIRED_UNDER_CI):
+        report.outcome = 'failed'
+        report.longrepr = (f'CI=true: a {report.layer} test may not be skipped '
+                           f'({_skip_reason(report)})')
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    """Under CI=true a test module that skips itself whole (importorskip) fails."""
+    outcome = yield
+    report = outcome.get_result()
+    if _ci() and report.skipped:
+        report.outcome = 'failed'
+        report.longrepr = (f'CI=true: {collector.nodeid} may not be skipped '
+                           f'({_skip_reason(report)})')
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Print how many tests of each layer passed, failed and were skipped."""
+    counts = {}
+    for outcome in ('passed', 'failed', 'skipped', 'error', 'xfailed', 'xpassed'):
+        for report in terminalreporter.stats.get(outcome, []):
+            if getattr(report, 'when', 'call') != 'call' and outcome == 'passed':
+                continue
+            layer = getattr(report, 'layer', None)
+            if layer is None:  # a collection report: a whole module
+                layer = 'module'
+            per = counts.setdefault(layer, {})
+            per[outcome] = per.get(outcome, 0) + 1
+    if not counts:
+        return
+    order = [*reversed(LAYERS), 'unmarked', 'module']
+    parts = [f'{layer} ' + ', '.join(f'{n} {outcome}' for outcome, n in counts[layer].items())
+             for layer in order if layer in counts]
+    terminalreporter.write_line('tests per layer: ' + '; '.join(parts)
+                                + ('  (CI=true: skipped layers fail)' if _ci() else ''))

@@ -79,9 +79,26 @@ def test_observer_agent_takes_outputs_only_from_the_leader():
 
 
 @pytest.mark.parametrize('name', ['observer_manipulators_30', 'observer_counterexample_3'])
-def test_packaged_observer_scenarios_run(name):
-    res = simulate(load_scenario(name, ['horizon=1']), seed=1)
-    assert np.all(np.isfinite(res.e))
+def test_packaged_observer_scenarios_couple_only_the_agents_that_can_reach_the_leader(name):
+    """
+    Under the mapping an observer that never believes itself reachable gets no injection.
+
+    Its estimate then runs open loop, so its error trajectory is the same whatever the gain
+    law (fixed or adaptive, different values) and its adaptive gain does not move; the
+    agents that are coupled do depend on the gain law, and their adaptive gains move.
+    """
+    runs = {gain: simulate(load_scenario(name, ['horizon=1', 'protocol=ntm', f'gain={gain}']),
+                           seed=1) for gain in ('fixed', 'adaptive')}
+    fixed, adaptive = runs['fixed'], runs['adaptive']
+    assert fixed.scenario.observer_c is not None
+    np.testing.assert_array_equal(fixed.x0, adaptive.x0)  # one external system, one seed
+    np.testing.assert_array_equal(fixed.believed, adaptive.believed)
+    never = ~fixed.believed.any(axis=0)
+    assert never.any() and not never.all()
+    np.testing.assert_array_equal(fixed.e[:, never], adaptive.e[:, never])
+    np.testing.assert_array_equal(adaptive.gain[-1, never], adaptive.gain[0, never])
+    assert not np.allclose(fixed.e[:, ~never], adaptive.e[:, ~never])
+    assert np.any(adaptive.gain[:, ~never] != adaptive.gain[0, ~never])
 
 
 def test_small_observer_converges_under_faults_with_the_mapping_only():
