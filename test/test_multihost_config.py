@@ -6,6 +6,8 @@ import xml.etree.ElementTree as ET
 from mas_sync_ros import dds, spawn
 import pytest
 
+pytestmark = pytest.mark.unit
+
 NS = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 
 

@@ -19,6 +19,7 @@ import pytest
 GRID = 2.0 ** -30
 
 
+@pytest.mark.unit
 def test_absent_agents_get_no_row_and_cells_keep_their_format(tmp_path):
     x0 = np.array([1.0, -2.0])
     rec = TraceRecord.from_states(0.25, x0, {1: (np.array([1.5, -2.0]), 3.0, True),
@@ -39,6 +40,7 @@ def test_absent_agents_get_no_row_and_cells_keep_their_format(tmp_path):
     assert np.isnan(tr['error_norm'][0, 2]) and tr['error_norm'][0, 3] == 1.0
 
 
+@pytest.mark.unit
 def test_a_zero_reference_gives_an_infinite_relative_error(tmp_path):
     rec = TraceRecord(t=0.0, x0=np.zeros(2), e=np.ones((2, 2)), gain=np.ones(2),
                       believed=np.ones(2, bool), true=np.ones(2, bool),
