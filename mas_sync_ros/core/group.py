@@ -177,6 +177,23 @@ class GroupTickResult:
                           pinned=bool(self.pinned[index]), late=bool(self.late[index]))
 
 
+@dataclass(frozen=True, eq=False)
+class _LinkView:
+    """What one link state means for the hosted agents' arcs, computed once per state."""
+
+    #: The group's arcs that are up, (E,).
+    live_e: np.ndarray
+    #: Of those, the arcs from agents, and from the leader, (E,).
+    nbr_live: np.ndarray
+    pin_live: np.ndarray
+    #: Hosted agents (local index) with a leader arc up, (M,).
+    pinned: np.ndarray
+    #: Outside agents heard over at least one arc that is up.
+    live_outside: Tuple[int, ...]
+    #: Hosted agents (local index) with a leader arc up.
+    live_pins: Tuple[int, ...]
+
+
 class GroupCore:
     """
     ``M`` followers: their plant states, gains, announcements and received samples.
@@ -226,6 +243,10 @@ class GroupCore:
         # gain x zeta moves the state through this (B calK, or calK for an observer).
         self._injection_t = spec.design.injection(spec.plant.B).T
         self._zero_pin = np.zeros(m, dtype=bool)
+        # Link states change a few times a second, ticks come 100 times: what a state means
+        # for the group's arcs is computed once per state (keyed by its bytes).
+        self._view_key: Optional[bytes] = None
+        self._view_value: Optional[_LinkView] = None
 
     @staticmethod
     def from_scenario(scenario: Scenario, agent_ids: Sequence[int], seed: int) -> 'GroupCore':
@@ -392,18 +413,35 @@ class GroupCore:
             return tick in self._leader.get(self._local.get(agent_id, -1), {})
         return all(tick in held for held in self._leader.values())
 
+    def _view(self, live: np.ndarray) -> _LinkView:
+        """Return the group's view of a full link state (cached for the last state seen)."""
+        live = np.asarray(live, dtype=bool)
+        key = live.tobytes()
+        if key == self._view_key:
+            return self._view_value
+        live_e = live[self.spec.arc_index]
+        nbr_live = live_e & self._nbr
+        pin_live = live_e & ~self._nbr
+        pinned = np.zeros(self.spec.size, dtype=bool)
+        pinned[self._dst[pin_live]] = True
+        view = _LinkView(
+            live_e=live_e, nbr_live=nbr_live, pin_live=pin_live, pinned=pinned,
+            live_outside=tuple(s for s, (pos, _) in self._outside.items() if live_e[pos].any()),
+            live_pins=tuple(i for i, pos in self._leader_arcs.items() if live_e[pos].any()))
+        for a in (live_e, nbr_live, pin_live, pinned):
+            a.flags.writeable = False
+        self._view_key, self._view_value = key, view
+        return view
+
     def missing_leader(self, tick: int, live: np.ndarray) -> bool:
         """Whether a hosted agent whose leader arc is up in ``live`` lacks the tick's sample."""
-        for i, pos in self._leader_arcs.items():
-            if tick not in self._leader[i] and live[self.spec.arc_index[pos]].any():
-                return True
-        return False
+        leader = self._leader
+        return any(tick not in leader[i] for i in self._view(live).live_pins)
 
     def missing_sources(self, tick: int, live: np.ndarray) -> List[int]:
         """Outside agents heard over a link up in ``live`` whose ``tick`` sample is not in."""
-        idx = self.spec.arc_index
-        return [s for s, (pos, _) in self._outside.items()
-                if tick not in self._samples[s] and live[idx[pos]].any()]
+        samples = self._samples
+        return [s for s in self._view(live).live_outside if tick not in samples[s]]
 
     # --- the tick -----------------------------------------------------------------------
 
@@ -439,7 +477,7 @@ class GroupCore:
 
         """
         k = self.tick
-        live_e = np.asarray(live, dtype=bool)[self.spec.arc_index]
+        live_e = self._view(live).live_e
         e = len(live_e)
         use = np.zeros(e, dtype=bool)
         stamps = np.full(e, NO_STAMP)
@@ -463,7 +501,7 @@ class GroupCore:
                 stamps[pos] = self.time_of(tick)
                 hops[pos] = -1
                 use[pos] = True
-        use &= live_e
+        use = use & live_e
         self.stamp, self.hops = announce(self.time_of(k), self._zero_pin, self._dst[use],
                                          stamps[use], hops[use], self.spec.max_age)
         self._ann_tick = k
@@ -481,8 +519,8 @@ class GroupCore:
         design = spec.design
         m = spec.size
         k = self.tick
-        live_e = np.asarray(live, dtype=bool)[spec.arc_index]
-        e = len(live_e)
+        view = self._view(live)
+        e = len(view.live_e)
         x_k = self._history[k]
         y_k = design.output(x_k)
         rows = np.zeros((e, spec.plant.n))
@@ -512,18 +550,16 @@ class GroupCore:
             ref_age[i] = k - tick
             y_ref[i] = y0 if tick == k else y0 - design.output(self._history[tick][i]) + y_k[i]
         dst = self._dst
-        nbr_live = live_e & self._nbr
+        nbr_live = view.nbr_live
         present = nbr_live & avail
         if spec.protocol == 'plain':
             weights = present.astype(float)
         else:
             ell = np.isfinite(self.stamp)
             weights = (present & ell[dst] & np.isfinite(src_stamp)).astype(float)
-        pin_live = live_e & ~self._nbr
-        pinned = np.zeros(m, dtype=bool)
-        pinned[dst[pin_live]] = True
+        pinned = view.pinned
         lead_late = pinned & (~has_ref | (ref_age > 0))
-        pinned &= has_ref
+        pinned = pinned & has_ref
         late = np.zeros(m, dtype=bool)
         late[dst[nbr_live & (~avail | (age > 0))]] = True
         late |= lead_late
