@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 pytestmark = pytest.mark.unit
 
@@ -81,3 +82,15 @@ def test_every_truncation_of_a_good_message_is_rejected_not_crashing():
     for cut in range(len(raw) - 8):  # the last 8 bytes are the empty velocity and effort
         with pytest.raises(ValueError):
             ri.decode_sample(raw[:cut], 4)
+
+
+def test_tick_completion_round_trips_and_bad_frames_are_refused():
+    raw = ri.encode_tick_done(ri.done_frame([3, 4, 5]), 12 * 10_000_000)
+    msg = deserialize_message(raw, Header)  # what rclpy makes of our bytes
+    assert (msg.frame_id, msg.stamp.sec, msg.stamp.nanosec) == ('3,4,5', 0, 120_000_000)
+    assert ri.peek_header(raw) == (120_000_000, '3,4,5')
+    assert ri.parse_done_frame('3,4,5', 30) == (3, 4, 5)
+    for bad in ['', '0', '31', '3,3', '3,,4', '-1', ' 3', '\u00b2', '1' * 7, ','.join(
+            str(i) for i in range(1, 32))]:
+        with pytest.raises(ValueError, match='malformed'):
+            ri.parse_done_frame(bad, 30)

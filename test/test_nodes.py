@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Header, String  # noqa: E402
 
 pytestmark = pytest.mark.node
 
@@ -69,8 +69,11 @@ def test_one_tick_in_process_matches_the_core(context):
     sc = load_scenario('counterexample_3')
     node = make_follower(context, agent_id=1, scenario='counterexample_3', seed=1)
     driver = rclpy.create_node('driver', context=context)
-    got = []
+    got, recorded, done = [], [], []
     driver.create_subscription(JointState, '/agent_01/state', got.append, ri.STATE_QOS)
+    driver.create_subscription(JointState, '/agent_01/record', recorded.append, ri.STATE_QOS)
+    driver.create_subscription(Header, ri.TOPIC_TICK_DONE, done.append,
+                               ri.TICK_DONE_READER_QOS)
     clock = driver.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
     links = driver.create_publisher(JointState, ri.TOPIC_LINKS, ri.LINKS_QOS)
     leader = driver.create_publisher(JointState, ri.TOPIC_LEADER_STATE, ri.STATE_QOS)
@@ -98,9 +101,14 @@ def test_one_tick_in_process_matches_the_core(context):
         clock.publish(msg)
         for _ in range(100):
             ex.spin_once(timeout_sec=0.05)
-            if got and node.core.tick == 1:
+            if got and recorded and done and node.core.tick == 1:
                 break
         assert got, 'no sample published'
+        # Tick 0 is a recorded tick: the same sample goes to the monitor's topic, and the
+        # tick's completion (this process's agents, the tick's time) to the clock's.
+        assert len(recorded) == 1
+        np.testing.assert_array_equal(recorded[0].position, got[0].position)
+        assert [(m.frame_id, m.stamp.sec, m.stamp.nanosec) for m in done] == [('1', 0, 0)]
         frame, sample, _, _ = ri.msg_to_sample(got[0], 4)
         assert frame == 'agent_1' and sample.tick == 0 and sample.hops == 0
         np.testing.assert_allclose(sample.x, sc.initial.follower_states(3, 1)[0])
@@ -187,20 +195,22 @@ def test_a_follower_reports_ready_only_when_its_endpoints_have_matched(context):
         # Nothing to match yet: it waits and says for what.
         assert not node.ready.ready and not got
         assert any(m.startswith('/clock 0/1') for m in node.ready.missing())
-        # Every input gets a writer; its sample is heard by agent 3, the monitor and the
-        # clock: three readers.  With two of the three it is still not ready.
+        # Every input gets a writer; its samples are heard by agent 3, those of recorded
+        # ticks by the monitor, its tick completions by the clock.  Without the clock's
+        # reader it is still not ready.
         driver.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
         driver.create_publisher(JointState, ri.TOPIC_LINKS, ri.LINKS_QOS)
         driver.create_publisher(JointState, ri.TOPIC_LEADER_STATE, ri.STATE_QOS)
         driver.create_publisher(JointState, '/agent_02/state', ri.STATE_QOS)
-        for _ in range(2):
-            driver.create_subscription(JointState, '/agent_01/state', lambda m: None,
-                                       ri.STATE_QOS)
-        spin_for(1.0)
-        assert not node.ready.ready
-        assert node.ready.missing() == ['/agent_01/state 2/3']
         driver.create_subscription(JointState, '/agent_01/state', lambda m: None,
                                    ri.STATE_QOS)
+        driver.create_subscription(JointState, '/agent_01/record', lambda m: None,
+                                   ri.STATE_QOS)
+        spin_for(1.0)
+        assert not node.ready.ready
+        assert node.ready.missing() == [f'{ri.TOPIC_TICK_DONE} 0/1']
+        driver.create_subscription(Header, ri.TOPIC_TICK_DONE, lambda m: None,
+                                   ri.TICK_DONE_READER_QOS)
         spin_for(1.0)
         assert node.ready.ready and node.ready.missing() == []
         assert [m.data for m in got] == ['/agent_01/follower']
@@ -208,3 +218,32 @@ def test_a_follower_reports_ready_only_when_its_endpoints_have_matched(context):
         ex.shutdown()
         driver.destroy_node()
         node.destroy_node()
+
+
+def test_clock_advances_on_tick_completions_and_refuses_a_second_claim(context):
+    from mas_sync_ros.nodes.clock import ClockNode
+    sc = load_scenario('counterexample_3')
+    h_ns = round(sc.simulation.control_period * 1e9)
+    clock = ClockNode(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3')])
+    leader = ri.encode_sample(ri.LEADER_FRAME, Sample(1, sc.initial.leader, 0.0, -1), 0.01,
+                              ri.encode_names(sc.plant.state_labels))
+    try:
+        clock._publish(0)
+        clock.on_leader(leader)  # the leader is one tick ahead in lockstep
+        clock.on_done(ri.encode_tick_done('1,2', 0))
+        assert clock.tick == 0 and clock.awaited == {3}
+        clock.on_done(ri.encode_tick_done('3', 0))
+        assert clock.tick == 1  # all three agents (two processes) and the leader are in
+        # Another writer reporting agent 2 (a stray process, a second run) is refused and
+        # counted; agent 2's own process still counts.
+        clock.on_done(ri.encode_tick_done('2', h_ns))
+        assert clock.foreign_claims == 1 and 2 in clock.awaited
+        for bad in (ri.encode_tick_done('1,9', h_ns), ri.encode_tick_done('1,2', h_ns + 3),
+                    b'\x00\x01\x00\x00\x01'):
+            clock.on_done(bad)
+        assert clock.rejected == 4 and clock.awaited == {1, 2, 3}  # the leader's tick 1 is in
+        clock.on_done(ri.encode_tick_done('1,2', h_ns))
+        assert clock.awaited == {3}
+    finally:
+        clock.destroy_node()

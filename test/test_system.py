@@ -105,12 +105,16 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch,
     from rosbags.highlevel import AnyReader
     with AnyReader([out / 'bag']) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        ticks = 401
-        for topic in ('/leader/state', '/agent_01/state', '/agent_02/state', '/agent_03/state'):
-            assert counts[topic] == ticks, topic
+        # The leader's every tick; the agents' samples of the recorded ticks (every 50 ms),
+        # which is all the monitor is sent.
+        assert counts['/leader/state'] == 401
+        for topic in ('/agent_01/record', '/agent_02/record', '/agent_03/record'):
+            assert counts[topic] == 81, topic
+        assert not any(topic.endswith('/state') and topic != '/leader/state'
+                       for topic in counts)
         assert counts['/monitor/agents'] == counts['/monitor/unreachable'] == 81
         assert counts['/links'] >= 5
-        conn = next(c for c in reader.connections if c.topic == '/agent_02/state')
+        conn = next(c for c in reader.connections if c.topic == '/agent_02/record')
         stamps = [ts for _, ts, _ in reader.messages(connections=[conn])]
         assert stamps[0] == 0 and stamps[-1] == 4_000_000_000  # sim-time stamps
         _, _, raw = next(reader.messages(connections=[conn]))
@@ -272,9 +276,8 @@ def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp
     from rosbags.highlevel import AnyReader
     with AnyReader([out / 'bag_recovered']) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    # The flushed part: at least the ticks of the records the summary had counted.
-    per_record = round(0.05 / 0.01)
-    assert counts['/agent_02/state'] >= (summary['records'] - 1) * per_record
+    # The flushed part: at least the records the summary had counted.
+    assert counts['/agent_02/record'] >= summary['records'] - 1
     assert counts['/monitor/agents'] >= summary['records'] - 1
 
 

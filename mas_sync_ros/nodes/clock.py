@@ -1,11 +1,17 @@
 """
 Clock node: the shared time of a run, published on ``/clock``.
 
-``lockstep``: sim time advances by one control period only when the leader and every live
-agent have published their samples of the current tick (an agent silent for ``tick_timeout``
-wall seconds is skipped until it publishes again), so a run is deterministic and
-reproduces the simulator's sampled mode.  ``realtime``: sim time follows the wall clock times
-``real_time_factor``, tick by tick, whatever the agents do.  The node exits at the horizon.
+``lockstep``: sim time advances by one control period only when the leader has published its
+sample of the current tick and every live agent's process has reported the tick done on
+``/tick_done`` (an agent silent for ``tick_timeout`` wall seconds is skipped until it reports
+again), so a run is deterministic and reproduces the simulator's sampled mode.  The clock
+hears one completion per follower process and tick, not the agents' samples.
+
+Tick 0 is published once every node of the run has reported on ``/ready`` that its own
+endpoints have matched (each counts its own DDS matches, which works across hosts and is what
+a node can actually send to), then ``settle_time`` later.  ``realtime``: sim time follows
+the wall clock times ``real_time_factor``, tick by tick, whatever the agents do.  The node
+exits at the horizon.
 """
 
 from __future__ import annotations
@@ -17,15 +23,16 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node,
                      WriterWatch)
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
-                              CLOCK_QOS, LEADER_FRAME, NANOSECONDS_PER_SECOND, peek_header,
-                              READY_READER_QOS, STATE_QOS, to_time, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY)
+from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_QOS, LEADER_FRAME,
+                              NANOSECONDS_PER_SECOND, parse_done_frame, peek_header,
+                              READY_READER_QOS, STATE_QOS, TICK_DONE_READER_QOS, to_time,
+                              TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY,
+                              TOPIC_TICK_DONE)
 
 MODES = ('lockstep', 'realtime')
 #: Exit status of a clock that refused to start because the run's topics have foreign writers.
@@ -34,6 +41,8 @@ EXIT_FOREIGN_WRITERS = 1
 WAITING_LOG_PERIOD_S = 5.0
 #: Period of the wall-clock timer that checks start-up and timeouts, [s].
 CHECK_PERIOD_S = 0.02
+#: Distinct completion frames remembered (a hostile writer cannot grow the cache further).
+MAX_DONE_FRAMES = 4096
 
 
 class ClockNode(Node):
@@ -78,26 +87,18 @@ class ClockNode(Node):
             TOPIC_CLOCK: 1, TOPIC_LINKS: 1, TOPIC_LEADER_STATE: 1,
             **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}})
         self.rejected = 0
-        n = scenario.plant.n
-        self.n_state = n
-        # Expected subscribers of each participant's state topic: its out-neighbours, the
-        # monitor and this node.
-        self.observer = scenario.observer_c is not None
-        topo = scenario.topology
-        self.listeners = {s: 2 + topo.out_degree(s) for s in range(self.n_agents + 1)}
-        if self.observer:  # observers hear y0, not the leader state
-            self.listeners[0] = 2
-        # Observers: each measuring agent's y0 topic, heard by that agent and the monitor.
-        self.measured = [int(i) for i in scenario.topology.pins] if self.observer else []
-        # Serialized samples (raw): the clock needs a sample's sender and tick only, which
-        # the header holds (frame id; stamp = tick x h), so it never builds a message.
+        # The leader's samples arrive serialized (raw): the clock needs a sample's sender
+        # and tick only, which the header holds (frame id; stamp = tick x h).
         self.create_subscription(JointState, TOPIC_LEADER_STATE,
-                                 lambda m: self.on_sample(0, m), STATE_QOS, raw=True)
-        for i in range(1, self.n_agents + 1):
-            self.create_subscription(JointState, agent_state_topic(i),
-                                     lambda m, i=i: self.on_sample(i, m), STATE_QOS, raw=True)
+                                 self.on_leader, STATE_QOS, raw=True)
+        self.create_subscription(Header, TOPIC_TICK_DONE, self.on_done, TICK_DONE_READER_QOS,
+                                 raw=True)
         self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
-        self.frames = {0: LEADER_FRAME, **{i: f'agent_{i}' for i in range(1, self.n_agents + 1)}}
+        # Completion frames seen (frame -> agent ids) and which frame reports each agent: the
+        # first frame to claim an agent owns it, a different one claiming it is refused.
+        self.done_frames: Dict[str, tuple] = {}
+        self.owner: Dict[int, str] = {}
+        self.foreign_claims = 0
         # Participants whose sample of the current tick has not come (lockstep barrier).
         self.awaited = set()
         # Every node reports on /ready when its own endpoints have matched (ReadyReporter).
@@ -115,38 +116,16 @@ class ClockNode(Node):
         return self.steady.now().nanoseconds * 1e-9
 
     def _topics_ready(self) -> List[str]:
-        """Topics whose publishers or expected subscribers are not all discovered yet."""
-        # Every follower and the monitor subscribe to the links; each state topic is heard by
-        # the agent's out-neighbours, the monitor and this clock.
-        missing = []
-        if not self._published_by(TOPIC_LINKS, 'fault_injector', '/') or \
-                self.count_subscribers(TOPIC_LINKS) < self.n_agents + 1:
-            missing.append(TOPIC_LINKS)
-        for src, topic, name, ns in [(0, TOPIC_LEADER_STATE, 'leader', '/')] + [
-                (i, agent_state_topic(i), 'follower', agent_namespace(i))
-                for i in range(1, self.n_agents + 1)]:
-            if not self._published_by(topic, name, ns) or \
-                    self.count_subscribers(topic) < self.listeners[src]:
-                missing.append(topic)
-        for i in self.measured:
-            topic = agent_measurement_topic(i)
-            if not self._published_by(topic, 'leader', '/') or \
-                    self.count_subscribers(topic) < 2:
-                missing.append(topic)
+        """Return what the start waits for: the nodes that have not reported on /ready."""
         not_ready = self.expected_ready - self.ready_nodes
-        if not_ready:
-            missing.append(f'{TOPIC_READY} ({len(not_ready)} nodes not matched yet, e.g. '
-                           f'{sorted(not_ready)[:3]})')
-        return missing
+        if not not_ready:
+            return []
+        return [f'{TOPIC_READY} ({len(not_ready)} nodes not matched yet, e.g. '
+                f'{sorted(not_ready)[:3]})']
 
     def on_ready(self, msg: String) -> None:
         """Note a node whose endpoints have all matched."""
         self.ready_nodes.add(msg.data)
-
-    def _published_by(self, topic: str, node_name: str, namespace: str) -> bool:
-        """Whether ``topic`` has a publisher from the expected node (not just anyone)."""
-        return any(info.node_name == node_name and info.node_namespace == namespace
-                   for info in self.get_publishers_info_by_topic(topic))
 
     def _publish(self, tick: int) -> None:
         self.tick = tick
@@ -159,17 +138,59 @@ class ClockNode(Node):
         if tick == self.last_tick:
             self.done = True
 
-    def on_sample(self, src: int, msg: bytes) -> None:
-        """Note which tick each participant has published; advance if all are in."""
+    def _tick_of(self, msg: bytes):
+        """``(tick, frame)`` of a serialized message starting with a Header (None: refused)."""
         try:
             stamp_ns, frame = peek_header(msg)
         except ValueError:
             self.rejected += 1
-            return
+            return None, None
         tick = (stamp_ns + self.h_ns // 2) // self.h_ns
-        if frame != self.frames[src] or abs(stamp_ns - tick * self.h_ns) > 1:
-            self.rejected += 1  # not the sender's, or not on the tick grid
+        if abs(stamp_ns - tick * self.h_ns) > 1:
+            self.rejected += 1  # not on the tick grid
+            return None, None
+        return tick, frame
+
+    def on_leader(self, msg: bytes) -> None:
+        """Note the leader's newest tick; advance if all are in."""
+        tick, frame = self._tick_of(msg)
+        if tick is None:
             return
+        if frame != LEADER_FRAME:
+            self.rejected += 1  # not the leader's
+            return
+        self._note(0, tick)
+
+    def on_done(self, msg: bytes) -> None:
+        """Note a follower process's completed tick for each of its agents."""
+        tick, frame = self._tick_of(msg)
+        if tick is None:
+            return
+        ids = self.done_frames.get(frame)
+        if ids is None:
+            try:
+                ids = parse_done_frame(frame, self.n_agents)
+            except ValueError:
+                self.rejected += 1
+                return
+            if len(self.done_frames) < MAX_DONE_FRAMES:
+                self.done_frames[frame] = ids
+        for a in ids:
+            owner = self.owner.setdefault(a, frame)
+            if owner != frame:
+                # Another writer reports this agent (a foreign run, a stray process).
+                self.foreign_claims += 1
+                self.rejected += 1
+                self.get_logger().warning(
+                    f'{TOPIC_TICK_DONE}: {frame!r} reports agent {a}, which {owner!r} reports '
+                    f'({self.foreign_claims} refused so far)',
+                    throttle_duration_sec=WAITING_LOG_PERIOD_S)
+                return
+        for a in ids:
+            self._note(a, tick)
+
+    def _note(self, src: int, tick: int) -> None:
+        """Participant ``src`` (0: the leader) has published ``tick``; advance if all are in."""
         if tick > self.tick + 1 + MAX_LEAD_TICKS:
             # No participant can be further ahead than the leader's lead: a tick from the
             # future would make the clock stop waiting for this participant for good.
@@ -232,6 +253,9 @@ class ClockNode(Node):
                                            f'{now - self.started_wall:.2f} s')
             if now - self.discovered_wall < self.get_parameter('settle_time').value:
                 return
+            # The run's follower processes are writing completions by now (each reported its
+            # writer matched): any further writer is foreign.
+            self.watch.expected[TOPIC_TICK_DONE] = self.count_publishers(TOPIC_TICK_DONE)
             foreign = self.watch.check()
             if foreign:
                 # Two runs on one domain corrupt each other silently: refuse to start.

@@ -29,7 +29,7 @@ from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_state_topic, CLOCK_READER_QOS, LINKS_QOS, STATE_QOS,
                               TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_MEASUREMENT,
-                              TOPIC_STATE)
+                              TOPIC_RECORD, TOPIC_STATE)
 
 
 class Follower(StepperNode):
@@ -51,6 +51,7 @@ class Follower(StepperNode):
         # machine (core/stepping.py): this node only moves messages and timer events into it.
         self.setup_stepper(scenario, [agent_id])
         self.pub = self.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
+        self.record_pub = self.create_publisher(JointState, TOPIC_RECORD, STATE_QOS)
         subs = [self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
                                          CLOCK_READER_QOS),
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
@@ -63,11 +64,13 @@ class Follower(StepperNode):
             subs.append(self.create_subscription(
                 JointState, agent_state_topic(src),
                 lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS, raw=True))
-        # Ready when every input has a writer and the own sample reaches its out-neighbours,
-        # the monitor and the clock.
-        listeners = scenario.topology.out_degree(agent_id) + 2
-        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [(self.pub, listeners)])
-        self.watch = WriterWatch(self, {e.topic_name: 1 for e in subs + [self.pub]})
+        # Ready when every input has a writer, the own samples reach the out-neighbours and
+        # (those of recorded ticks) the monitor, and the tick completions the clock.
+        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [
+            (self.pub, scenario.topology.out_degree(agent_id)), (self.record_pub, 1),
+            (self.done_pub, 1)])
+        self.watch = WriterWatch(self, {e.topic_name: 1
+                                        for e in subs + [self.pub, self.record_pub]})
         hears = sorted({int(s) for s in self.spec.arc_src})
         self.get_logger().info(
             f'{"observer" if self.spec.is_observer else "agent"} {agent_id} of '
@@ -77,6 +80,10 @@ class Follower(StepperNode):
     def publisher_of(self, agent_id: int) -> Publisher:
         """Return the agent's own publisher (this node hosts one agent)."""
         return self.pub
+
+    def record_publisher_of(self, agent_id: int) -> Publisher:
+        """Return the agent's publisher of recorded ticks."""
+        return self.record_pub
 
 
 def main(args=None) -> None:

@@ -11,13 +11,15 @@ pinned (``/leader/state``; observers: each pinned agent's ``/agent_XX/measuremen
 the state topic of each *outside* in-neighbour only.
 
 What the rest of the run sees is what it sees of one-agent followers: each hosted agent's
-samples on ``/agent_XX/state``, published by a node ``/agent_XX/follower`` that reports that
-name on ``/ready`` once its endpoints have matched.  These per-agent nodes are never spun
-(they publish, nothing more).  The start-up barriers of the clock, the leader and the fault
-injector count readers per topic (a follower's own reader of ``/links``, of the leader, of
-each neighbour): for the readers a group does not need (hosted agents hear each other in
-memory and share one reader of each topic) the per-agent nodes hold best-effort, depth-1
-stand-ins, never read, so those counts are today's (:data:`GRAPH_STAND_INS`).
+samples on ``/agent_XX/state`` (and those of recorded ticks on ``/agent_XX/record``),
+published by a node ``/agent_XX/follower`` that reports that name on ``/ready`` once its
+endpoints have matched, and one tick completion per tick on ``/tick_done`` for all of them.
+These per-agent nodes are never spun (they publish, nothing more).  The readiness checks of
+the leader, the fault injector and each agent count readers per topic (a follower's own
+reader of ``/links``, of the leader, of each neighbour): for the readers a group does not
+need (hosted agents hear each other in memory and share one reader of each topic) the
+per-agent nodes hold best-effort, depth-1 stand-ins, never read, so those counts are those
+of one-agent followers whatever the layout (:data:`GRAPH_STAND_INS`).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from ..core.errors import ScenarioError
 from ..core.group import LEADER_ID
 from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
                               CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_STATE)
+                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
 
 #: How often the hosted agents' endpoint matches are checked until all are ready, [s].
 READY_CHECK_PERIOD_S = 0.1
@@ -79,16 +81,22 @@ class FollowerGroup(StepperNode):
                       for a in spec.agent_ids}
         self.pubs = {a: face.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
                      for a, face in self.faces.items()}
+        self.record_pubs = {a: face.create_publisher(JointState, TOPIC_RECORD, STATE_QOS)
+                            for a, face in self.faces.items()}
         inputs = self._subscribe(spec)
         stand_ins = self._stand_ins(spec, scenario.topology) if GRAPH_STAND_INS else 0
         topo = scenario.topology
+        # Each hosted agent is ready once its inputs have writers, its samples reach its
+        # out-neighbours (stand-ins included) and the monitor, and the group's tick
+        # completions the clock.
         self.reporters = {a: ReadyReporter(self.faces[a], [(sub, 1) for sub in inputs[a]] + [
-            (self.pubs[a], topo.out_degree(a) + 2)]) for a in spec.agent_ids}
+            (self.pubs[a], topo.out_degree(a)), (self.record_pubs[a], 1),
+            (self.done_pub, 1)]) for a in spec.agent_ids}
         self.ready_timer = self.create_timer(READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
         topics = {e.topic_name for subs in inputs.values() for e in subs}
-        self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1),
-                                        **{p.topic_name: 1 for p in self.pubs.values()}})
+        self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1), **{
+            p.topic_name: 1 for p in [*self.pubs.values(), *self.record_pubs.values()]}})
         self.get_logger().info(
             f'{"observers" if spec.is_observer else "agents"} {first}..{last} of '
             f'{scenario.name} in one core: outside in-neighbours {list(spec.outside_sources)}, '
@@ -149,6 +157,10 @@ class FollowerGroup(StepperNode):
     def publisher_of(self, agent_id: int) -> Publisher:
         """Return the publisher of hosted agent ``agent_id`` (held by its per-agent node)."""
         return self.pubs[agent_id]
+
+    def record_publisher_of(self, agent_id: int) -> Publisher:
+        """Return the publisher of hosted agent ``agent_id``'s samples of recorded ticks."""
+        return self.record_pubs[agent_id]
 
     def destroy_node(self) -> None:
         """Destroy the per-agent nodes with this one."""

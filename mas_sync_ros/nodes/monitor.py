@@ -1,13 +1,14 @@
 """
 Monitor node: records a distributed run in the simulator's trace format.
 
-Subscribes to the leader, every agent and the link state (and, in an observer scenario, the
-measurements y0 sent to the measuring agents, recorded into the bag); for every recorded tick
-it writes
-the leader's row and one row per agent that reported (a missing agent leaves a gap, counted
-in the summary) to ``run_dir/trace.csv``, flushing each block, and rewrites
-``run_dir/summary.json`` every few seconds and at exit, so Ctrl-C or a kill loses nothing
-already received.  It logs a progress line every few seconds.
+Subscribes to the leader, every agent's samples of the recorded ticks (``/agent_XX/record``:
+one tick in ``record_period / control_period``, the only ones a trace row needs; set
+``record_period`` to the control period to record every tick) and the link state (and, in an
+observer scenario, the measurements y0 sent to the measuring agents, recorded into the bag);
+for every recorded tick it writes the leader's row and one row per agent that reported (a
+missing agent leaves a gap, counted in the summary) to ``run_dir/trace.csv``, flushing each
+block, and rewrites ``run_dir/summary.json`` every few seconds and at exit, so Ctrl-C or a
+kill loses nothing already received.  It logs a progress line every few seconds.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ from ..core.metrics import RunRecords, summarize_records
 from ..core.stepping import LinkTable
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
-from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
+from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
+                              agent_state_topic,
                               decode_sample, encode_names, LEADER_FRAME, LINKS_QOS, MONITOR_QOS,
                               msg_to_links, peek_header, STATE_QOS, to_time, TOPIC_CLOCK,
                               TOPIC_LEADER_STATE, TOPIC_LINKS)
@@ -112,9 +114,9 @@ class Monitor(Node):
         subs = [self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
                                          MONITOR_QOS, raw=True),
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
-        self.agent_topics = [agent_state_topic(i) for i in range(self.n_agents + 1)]
+        self.agent_topics = [agent_record_topic(i) for i in range(self.n_agents + 1)]
         for i in range(1, self.n_agents + 1):
-            subs.append(self.create_subscription(JointState, agent_state_topic(i),
+            subs.append(self.create_subscription(JointState, agent_record_topic(i),
                                                  lambda m, i=i: self.on_agent(i, m),
                                                  MONITOR_QOS, raw=True))
         self.observer = scenario.observer_c is not None
@@ -127,8 +129,11 @@ class Monitor(Node):
                     MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
-        # The clock too: the monitor does not read it, but a foreign clock drives the agents.
-        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, **{sub.topic_name: 1 for sub in subs}})
+        # The clock and the agents' sample topics too: the monitor does not read them, but a
+        # foreign clock drives the agents and foreign samples reach them.
+        self.watch = WriterWatch(self, {
+            TOPIC_CLOCK: 1, **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
+            **{sub.topic_name: 1 for sub in subs}})
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 

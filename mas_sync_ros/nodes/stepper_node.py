@@ -8,7 +8,12 @@ the clock (through :class:`~mas_sync_ros.core.stepping.ClockGuard`), link states
 leader samples (decoded from CDR bytes), the deadline timer; it publishes what the stepper
 returns, logs its notes and writes the hosted agents' statistics at exit.  A subclass creates
 the endpoints, a :class:`~mas_sync_ros.nodes.common.WriterWatch` as ``watch``, and says which
-publisher carries an agent's samples (:meth:`publisher_of`).
+publishers carry an agent's samples (:meth:`publisher_of`, and :meth:`record_publisher_of`
+for the samples of the recorded ticks, which the monitor hears).
+
+Per published tick the process also sends one completion on ``/tick_done`` for all its
+agents: the lockstep clock waits for those, one message per process and tick, and hears no
+sample topic at all.
 """
 
 from __future__ import annotations
@@ -25,13 +30,16 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from .common import describe, log_note, MAX_LEAD_TICKS, RunEnd
 from ..core.group import GroupCore, LEADER_ID
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig
-from ..ros.interfaces import (agent_id_of, decode_sample, encode_names, encode_sample,
-                              from_time, LEADER_FRAME, msg_to_links, output_labels)
+from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_names,
+                              encode_sample, encode_tick_done, from_time, LEADER_FRAME,
+                              msg_to_links, NANOSECONDS_PER_SECOND, output_labels,
+                              TICK_DONE_QOS, TOPIC_TICK_DONE)
 
 #: How often deadlines are checked while inputs are awaited, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
@@ -78,6 +86,10 @@ class StepperNode(Node):
         self.leader_names = encode_names(
             output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels)
         self.frames = {a: f'agent_{a}' for a in self.spec.agent_ids}
+        self.record_every = int(round(scenario.simulation.record_period / self.h))
+        self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
+        self.done_pub = self.create_publisher(Header, TOPIC_TICK_DONE, TICK_DONE_QOS)
+        self.done_frame = done_frame(self.spec.agent_ids)
         self.rejected_total = 0
         # Per-tick debug lines are formatted only when debug logging is on.
         self.debug = self.get_logger().is_enabled_for(LoggingSeverity.DEBUG)
@@ -87,6 +99,10 @@ class StepperNode(Node):
 
     def publisher_of(self, agent_id: int) -> Publisher:
         """Return the publisher of hosted agent ``agent_id``'s samples."""
+        raise NotImplementedError
+
+    def record_publisher_of(self, agent_id: int) -> Publisher:
+        """Return the publisher of hosted agent ``agent_id``'s samples of recorded ticks."""
         raise NotImplementedError
 
     def _wall(self) -> float:
@@ -165,11 +181,17 @@ class StepperNode(Node):
     def _handle(self, out: StepOutput) -> None:
         """Publish what the stepper produced, log its notes, run the timer while waiting."""
         for p in out.published:
-            self.publisher_of(p.agent_id).publish(encode_sample(
-                self.frames[p.agent_id], p.sample, p.sample.tick * self.h, self.names, p.gain,
-                p.late_ticks))
-        if out.published and out.published[-1].sample.tick == self.last_tick:
-            self.run_end.begin('published the final samples')
+            raw = encode_sample(self.frames[p.agent_id], p.sample, p.sample.tick * self.h,
+                                self.names, p.gain, p.late_ticks)
+            self.publisher_of(p.agent_id).publish(raw)
+            if p.sample.tick % self.record_every == 0:
+                self.record_publisher_of(p.agent_id).publish(raw)
+        if out.published:
+            # Every hosted agent is at the group's tick: the newest published tick is done.
+            tick = max(p.sample.tick for p in out.published)
+            self.done_pub.publish(encode_tick_done(self.done_frame, tick * self.h_ns))
+            if tick == self.last_tick:
+                self.run_end.begin('published the final samples')
         log = self.get_logger()
         for note in out.notes:
             log_note(log, note, REJECT_LOG_PERIOD_S)

@@ -19,6 +19,13 @@ TOPIC_CLOCK = '/clock'
 TOPIC_LINKS = '/links'
 TOPIC_LEADER_STATE = '/leader/state'
 TOPIC_STATE = 'state'
+#: An agent's samples of the recorded ticks (every ``record_period``), for the monitor: the
+#: same messages as on ``state``, so the monitor neither takes nor is sent the others.
+TOPIC_RECORD = 'record'
+#: Per tick and follower process, once all its agents have published their samples of the
+#: tick (std_msgs/Header: stamp = the tick's time, frame_id = the agent ids, comma-separated):
+#: what the lockstep clock waits for, one message per process instead of one per agent.
+TOPIC_TICK_DONE = '/tick_done'
 #: Observer scenarios: the leader's output ``y0 = C x0``, published only under the namespace
 #: of each agent that measures it (the pinned agents); ``/leader/state`` then carries the
 #: external system's true state for the monitor and the clock only.
@@ -57,6 +64,15 @@ CLOCK_QOS = _latched(1)
 #: the first is taken replaces it, and a stray writer's rejected tick then ate a real one
 #: (a follower waited 3 s for a lockstep tick it had lost).
 CLOCK_READER_QOS = _latched(10)
+#: Tick completions: reliable; volatile, since only the current tick's matter.  One keyless
+#: topic written by every follower process: the reader's history holds the samples of all
+#: writers together, so it is deep.
+TICK_DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+TICK_DONE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
 
 #: Extra named fields of a sample message after the plant's state labels.
 FIELD_STAMP = 'announce.stamp'
@@ -86,6 +102,11 @@ def agent_namespace(agent_id: int) -> str:
 def agent_state_topic(agent_id: int) -> str:
     """Absolute state topic of agent ``agent_id``."""
     return f'{agent_namespace(agent_id)}/{TOPIC_STATE}'
+
+
+def agent_record_topic(agent_id: int) -> str:
+    """Absolute record topic of an agent (what the monitor subscribes to)."""
+    return f'{agent_namespace(agent_id)}/{TOPIC_RECORD}'
 
 
 def agent_measurement_topic(agent_id: int) -> str:
@@ -223,6 +244,39 @@ def encode_sample(frame: str, sample: Sample, t: float, names: bytes, gain: floa
     body += struct.pack(f'<{len(values)}d', *values)
     body += b'\x00\x00\x00\x00\x00\x00\x00\x00'  # empty velocity and effort
     return CDR_LE + bytes(body)
+
+
+def done_frame(agent_ids: Sequence[int]) -> str:
+    """``frame_id`` of a tick completion: the process's agent ids, comma-separated."""
+    return ','.join(str(int(a)) for a in agent_ids)
+
+
+def encode_tick_done(frame: str, tick_ns: int) -> bytes:
+    """Serialize a tick completion (std_msgs/Header) for the tick at ``tick_ns`` [ns]."""
+    sec, nanosec = divmod(int(tick_ns), NANOSECONDS_PER_SECOND)
+    body = bytearray(struct.pack('<iI', sec, nanosec))
+    _cdr_string(frame, body)
+    return CDR_LE + bytes(body)
+
+
+def parse_done_frame(frame: str, n_agents: int) -> Tuple[int, ...]:
+    """
+    Agent ids of a tick completion's ``frame_id``.
+
+    Raises
+    ------
+    ValueError
+        ``malformed`` unless it is a comma-separated list of distinct ids in 1..n_agents.
+
+    """
+    parts = frame.split(',')
+    if not frame or len(parts) > n_agents or not all(
+            p.isascii() and p.isdigit() and len(p) <= 6 for p in parts):
+        raise ValueError('malformed')
+    ids = tuple(int(p) for p in parts)
+    if len(set(ids)) != len(ids) or not all(1 <= i <= n_agents for i in ids):
+        raise ValueError('malformed')
+    return ids
 
 
 class _Reader:
