@@ -15,11 +15,12 @@ samples on ``/agent_XX/state`` (and those of recorded ticks on ``/agent_XX/recor
 published by a node ``/agent_XX/follower`` that reports that name on ``/ready`` once its
 endpoints have matched, and one tick completion per tick on ``/tick_done`` for all of them.
 These per-agent nodes are never spun (they publish, nothing more).  The readiness checks of
-the leader, the fault injector and each agent count readers per topic (a follower's own
-reader of ``/links``, of the leader, of each neighbour): for the readers a group does not
-need (hosted agents hear each other in memory and share one reader of each topic) the
-per-agent nodes hold best-effort, depth-1 stand-ins, never read, so those counts are those
-of one-agent followers whatever the layout (:data:`GRAPH_STAND_INS`).
+the leader, the fault injector and each outside agent count readers per topic, one per
+agent that hears them (a follower's own reader of ``/links``, of the leader, of each
+neighbour): where the group shares one reader of a topic among several hosted agents, the
+per-agent nodes hold best-effort, depth-1 stand-ins for the others, never read, so those
+counts are those of one-agent followers whatever the layout (:data:`GRAPH_STAND_INS`).
+Hosted agents hear each other in memory: no reader, real or stand-in, is sent their samples.
 """
 
 from __future__ import annotations
@@ -36,7 +37,6 @@ from .common import (declare_scenario_parameters, describe, MAX_AGENT_ID, ReadyR
                      run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
-from ..core.group import LEADER_ID
 from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
                               CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, TOPIC_CLOCK,
                               TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
@@ -87,10 +87,13 @@ class FollowerGroup(StepperNode):
         stand_ins = self._stand_ins(spec, scenario.topology) if GRAPH_STAND_INS else 0
         topo = scenario.topology
         # Each hosted agent is ready once its inputs have writers, its samples reach its
-        # out-neighbours (stand-ins included) and the monitor, and the group's tick
-        # completions the clock.
+        # outside out-neighbours (one reader each, real or stand-in; hosted ones hear it in
+        # memory) and the monitor, and the group's tick completions the clock.
+        hosted = set(spec.agent_ids)
+        outside_out = {a: len({int(d) for d in topo.dst[topo.src == a]} - hosted)
+                       for a in spec.agent_ids}
         self.reporters = {a: ReadyReporter(self.faces[a], [(sub, 1) for sub in inputs[a]] + [
-            (self.pubs[a], topo.out_degree(a)), (self.record_pubs[a], 1),
+            (self.pubs[a], outside_out[a]), (self.record_pubs[a], 1),
             (self.done_pub, 1)]) for a in spec.agent_ids}
         self.ready_timer = self.create_timer(READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
@@ -138,11 +141,10 @@ class FollowerGroup(StepperNode):
         wanted += [(a, TOPIC_LINKS) for a in spec.agent_ids[1:]]
         if not spec.is_observer:
             wanted += [(a, TOPIC_LEADER_STATE) for a in spec.pinned_ids[1:]]
-        hosted = set(spec.agent_ids)
-        for src in sorted({int(s) for s in spec.arc_src if s != LEADER_ID}):
-            receivers = spec.receivers_of(src)
-            keep = receivers if src in hosted else receivers[1:]
-            wanted += [(a, agent_state_topic(src)) for a in keep]
+        # Each outside agent's writer counts one reader per agent hearing it: the group has
+        # one real reader for all its receivers.  Hosted agents' samples need no reader.
+        for src in spec.outside_sources:
+            wanted += [(a, agent_state_topic(src)) for a in spec.receivers_of(src)[1:]]
         self.stand_ins = [self.faces[a].create_subscription(
             JointState, topic, _never_called, STAND_IN_QOS, raw=True) for a, topic in wanted]
         return len(self.stand_ins)
