@@ -103,6 +103,11 @@ class Plant:
     def nonlinearity(self, x: np.ndarray) -> np.ndarray:
         """Evaluate ``f`` on states of shape ``(M, n)`` or ``(n,)``."""
         x = np.asarray(x, dtype=float)
+        if x.ndim == 2:
+            out = self.f(x)
+            if isinstance(out, np.ndarray) and out.shape == x.shape and out.dtype == float:
+                return out  # the common case, called four times per RK4 step
+            return np.asarray(out, dtype=float).reshape(x.shape)
         out = np.asarray(self.f(np.atleast_2d(x)), dtype=float)
         return out.reshape(x.shape)
 

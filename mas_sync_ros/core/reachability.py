@@ -46,6 +46,8 @@ import numpy as np
 NO_STAMP = -np.inf
 #: Hop count of an agent that is not reachable.
 UNREACHABLE_HOPS = -1
+#: Start value of the minimum over hop counts (larger than any real one).
+_NO_HOPS = np.iinfo(np.int64).max
 #: Slack on time comparisons, [s]: sample times are sums of floats, and a stamp exactly
 #: ``max_age`` old must not flip on rounding.
 TIME_TOLERANCE_S = 1e-9
@@ -117,7 +119,7 @@ def announce(now: float, pin_live: np.ndarray, edge_dst: np.ndarray,
     stamp = np.full(m, NO_STAMP)
     if edge_dst.size:
         np.maximum.at(stamp, edge_dst, in_stamp)
-    hops = np.full(m, np.iinfo(np.int64).max, dtype=np.int64)
+    hops = np.full(m, _NO_HOPS, dtype=np.int64)
     best = (in_stamp == stamp[edge_dst]) & np.isfinite(in_stamp)
     if np.any(best):
         np.minimum.at(hops, edge_dst[best], in_hops[best] + 1)
