@@ -13,6 +13,7 @@ from typing import Optional
 
 import numpy as np
 
+from .errors import ScenarioError
 from .graph import laplacian_matrices, mapped_weights, theta_for, Topology, union_depth
 from .plants import Plant
 
@@ -112,7 +113,7 @@ def design_gains(plant: Plant, k_star: float = DEFAULT_K_STAR,
     try:
         x = sla.solve_continuous_are(A, B, q, r)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ValueError(f'LQR design failed for plant {plant.name!r}: {exc}') from None
+        raise ScenarioError(f'plant: LQR design failed for plant {plant.name!r}: {exc}') from None
     k_lqr = np.linalg.solve(r, B.T @ x)
     K = k_lqr / k_star
     acl = A - k_star * B @ K
@@ -201,7 +202,8 @@ def _critical_gain(plant: Plant, design: GainDesign, control_period: float,
     grid = np.geomspace(*ZOH_GAIN_SEARCH, ZOH_GAIN_GRID_POINTS)
     stable = np.array([radius(g) < 1.0 for g in grid])
     if not stable.any():
-        raise ValueError('no coupling gain stabilizes the sampled loop at this control period')
+        raise ScenarioError('simulation.control_period: no coupling gain stabilizes the sampled '
+                            'loop at this control period')
     first = int(np.argmax(stable))
     after = np.nonzero(~stable[first:])[0]
     if len(after) == 0:

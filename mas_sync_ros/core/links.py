@@ -23,6 +23,7 @@ import numpy as np
 from .errors import ScenarioError
 from .graph import has_spanning_tree, Topology
 from .reachability import TIME_TOLERANCE_S
+from .safe_input import load_yaml, MAX_LINKS_FILE_BYTES, read_text_limited
 
 #: Random-stream identifiers under a scenario seed (never change them: they fix results).
 STREAM_INITIAL_BREAKS = 1
@@ -184,21 +185,17 @@ class LinkSchedule:
     def load(path: Union[str, Path], topology: Optional[Topology] = None) -> 'LinkSchedule':
         """Read a schedule saved by :meth:`save` (or written by hand, JSON or YAML)."""
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ScenarioError(f'links.file: cannot read {path}: {exc.strerror}') from None
+        text = read_text_limited(path, MAX_LINKS_FILE_BYTES, 'links.file')
         if path.suffix in ('.yaml', '.yml'):
-            import yaml
-            try:
-                data = yaml.safe_load(text)
-            except yaml.YAMLError as exc:
-                raise ScenarioError(f'links.file: {path} is not valid YAML: {exc}') from None
+            data = load_yaml(text, f'links.file: {path}')
         else:
             try:
                 data = json.loads(text)
             except json.JSONDecodeError as exc:
                 raise ScenarioError(f'links.file: {path} is not valid JSON: {exc}') from None
+            except RecursionError:
+                raise ScenarioError(f'links.file: {path} is nested too deeply to parse; '
+                                    'refusing to load it') from None
         return LinkSchedule.from_dict(data, topology)
 
 

@@ -241,34 +241,113 @@ BUILTIN_PLANTS: Dict[str, Callable[..., Plant]] = {'manipulator': manipulator, '
 
 # --- user plants ---------------------------------------------------------------------------
 
-def _check_expression(expr: str, where: str) -> None:
-    """Reject anything in an ``f`` expression but arithmetic, ``x[k]`` and known functions."""
+#: Longest ``f`` expression accepted, [characters].
+MAX_EXPRESSION_CHARS = 4000
+#: Deepest nesting of operations accepted in an ``f`` expression.
+MAX_EXPRESSION_DEPTH = 64
+#: Largest state dimension of a user plant (the gain design is cubic in it).
+MAX_STATE_DIM = 64
+#: Operators an ``f`` expression may use (all on floats, each O(1) per element).
+_BINARY_OPERATORS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.Mod, ast.FloorDiv)
+_UNARY_OPERATORS = (ast.UAdd, ast.USub)
+_ALLOWED_TEXT = ('only arithmetic (+ - * / ** % //), x[k] and '
+                 + ', '.join(sorted(EXPRESSION_FUNCTIONS)))
+
+
+def _short(expr: str) -> str:
+    """Quote an expression for an error message, cut to 60 characters."""
+    return repr(expr if len(expr) <= 60 else expr[:57] + '...')
+
+
+def _expression_depth(tree: ast.AST) -> int:
+    """Nesting depth of an expression tree, counted without recursion."""
+    deepest = 0
+    stack = [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        deepest = max(deepest, depth)
+        stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+    return deepest
+
+
+class _FloatConstants(ast.NodeTransformer):
+    """Make every numeric constant but an index of ``x`` a float."""
+
+    def visit_Subscript(self, node: ast.Subscript) -> ast.Subscript:  # noqa: N802 - ast API
+        return node  # checked: x[<int literal>], kept as it is
+
+    def visit_Constant(self, node: ast.Constant) -> ast.Constant:  # noqa: N802 - ast API
+        return ast.copy_location(ast.Constant(value=float(node.value)), node)
+
+
+def _parse_expression(expr: str, n: int, where: str) -> ast.Expression:
+    """
+    Parse and check one ``f`` expression, in bounded time and memory.
+
+    Anything but float arithmetic, ``x[k]`` with a literal ``0 <= k < n`` and the functions
+    of :data:`EXPRESSION_FUNCTIONS` is refused; so are expressions longer than
+    :data:`MAX_EXPRESSION_CHARS` or nested deeper than :data:`MAX_EXPRESSION_DEPTH`.  Integer
+    constants become floats, so no operation can build an unbounded Python integer
+    (``9**9**9**9`` overflows at once instead of running for ever).
+    """
+    if len(expr) > MAX_EXPRESSION_CHARS:
+        raise ScenarioError(f'{where}: expression longer than {MAX_EXPRESSION_CHARS} '
+                            'characters; refusing it')
     try:
         tree = ast.parse(expr, mode='eval')
     except SyntaxError as exc:
-        raise ScenarioError(f'{where}: cannot parse {expr!r}: {exc.msg}') from None
+        raise ScenarioError(f'{where}: cannot parse {_short(expr)}: {exc.msg}') from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ScenarioError(f'{where}: expression nested too deeply or too large to parse; '
+                            'refusing it') from None
+    if _expression_depth(tree) > MAX_EXPRESSION_DEPTH:
+        raise ScenarioError(f'{where}: expression nested deeper than {MAX_EXPRESSION_DEPTH} '
+                            'levels; refusing it')
     allowed = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Call, ast.Name, ast.Load,
-               ast.Constant, ast.Subscript, ast.operator, ast.unaryop)
+               ast.Constant, ast.Subscript) + _BINARY_OPERATORS + _UNARY_OPERATORS
     for node in ast.walk(tree):
         if not isinstance(node, allowed):
-            raise ScenarioError(
-                f'{where}: {expr!r} uses {type(node).__name__}, which is not allowed '
-                '(only arithmetic, x[k] and ' + ', '.join(sorted(EXPRESSION_FUNCTIONS)) + ')')
+            raise ScenarioError(f'{where}: {_short(expr)} uses {type(node).__name__}, which is '
+                                f'not allowed ({_ALLOWED_TEXT})')
         if isinstance(node, ast.Name) and node.id != 'x' and node.id not in EXPRESSION_FUNCTIONS:
-            raise ScenarioError(f'{where}: unknown name {node.id!r} in {expr!r}')
-        if isinstance(node, ast.Constant) and not isinstance(node.value, (int, float)):
-            raise ScenarioError(f'{where}: only numeric constants are allowed in {expr!r}')
+            raise ScenarioError(f'{where}: unknown name {node.id!r} in {_short(expr)}')
+        if isinstance(node, ast.Constant) and (
+                isinstance(node.value, bool) or not isinstance(node.value, (int, float))):
+            raise ScenarioError(f'{where}: only numeric constants are allowed in {_short(expr)}')
+        if isinstance(node, ast.Constant) and isinstance(node.value, int):
+            try:
+                float(node.value)
+            except OverflowError:
+                raise ScenarioError(f'{where}: constant too large in {_short(expr)}') from None
+        if isinstance(node, ast.Subscript):
+            index = node.slice
+            if not (isinstance(node.value, ast.Name) and node.value.id == 'x'
+                    and isinstance(index, ast.Constant) and type(index.value) is int):
+                raise ScenarioError(f'{where}: only x[k] with a literal integer k may be '
+                                    f'indexed in {_short(expr)}')
+            if not 0 <= index.value < n:
+                raise ScenarioError(f'{where}: x[{index.value}] indexes x beyond x[0] .. '
+                                    f'x[{n - 1}]')
+        if isinstance(node, ast.Call) and (
+                node.keywords or not isinstance(node.func, ast.Name)
+                or node.func.id in ('x', 'pi')):  # other unknown names: refused as names
+            raise ScenarioError(f'{where}: only calls of '
+                                f'{", ".join(sorted(set(EXPRESSION_FUNCTIONS) - {"pi"}))} '
+                                f'with positional arguments are allowed in {_short(expr)}')
+    return ast.fix_missing_locations(_FloatConstants().visit(tree))
 
 
 def expression_function(exprs: Sequence[str], n: int, where: str = 'plant.f') -> StateFunction:
     """Build a vectorized ``f`` from one expression per state, in ``x[0] .. x[n-1]``."""
-    if isinstance(exprs, str) or len(exprs) != n:
+    if isinstance(exprs, str) or not isinstance(exprs, Sequence) or len(exprs) != n:
         raise ScenarioError(f'{where}: need a list of {n} expressions (one per state)')
     codes = []
     for k, expr in enumerate(exprs):
-        expr = str(expr)
-        _check_expression(expr, f'{where}[{k}]')
-        codes.append(compile(expr, f'<{where}[{k}]>', 'eval'))
+        if isinstance(expr, bool) or not isinstance(expr, (str, int, float)):
+            raise ScenarioError(f'{where}[{k}]: must be an expression (a string), got '
+                                f'{type(expr).__name__}')
+        tree = _parse_expression(str(expr), n, f'{where}[{k}]')
+        codes.append(compile(tree, f'<{where}[{k}]>', 'eval'))
 
     def f(x: np.ndarray) -> np.ndarray:
         cols = x.T
@@ -278,11 +357,14 @@ def expression_function(exprs: Sequence[str], n: int, where: str = 'plant.f') ->
             out[:, k] = eval(code, env)  # noqa: S307 - AST checked above
         return out
 
-    # Fail now, not mid-run, if an expression indexes past the state.
+    # Fail now, not mid-run, if an expression cannot be evaluated (constants are the same at
+    # every state, so an overflowing constant part fails here).
     try:
-        probe = f(np.zeros((1, n)))
-    except IndexError:
-        raise ScenarioError(f'{where}: an expression indexes x beyond x[{n - 1}]') from None
+        with np.errstate(all='ignore'):
+            probe = f(np.zeros((1, n)))
+    except OverflowError:
+        raise ScenarioError(f'{where}: evaluating at x = 0 overflows (a constant part of an '
+                            'expression is too large for a float)') from None
     except Exception as exc:  # noqa: BLE001 - report any evaluation failure clearly
         raise ScenarioError(f'{where}: evaluating at x = 0 failed: {exc}') from None
     if probe.shape != (1, n):
@@ -340,6 +422,8 @@ def plant_from_spec(spec: object) -> Plant:
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ScenarioError(f'plant.A: must be a square matrix, got shape {A.shape}')
     n = A.shape[0]
+    if n > MAX_STATE_DIM:
+        raise ScenarioError(f'plant.A: at most {MAX_STATE_DIM} states, got {n}')
     f_spec = spec['f']
     if isinstance(f_spec, str):
         f = imported_function(f_spec)

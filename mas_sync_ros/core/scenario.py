@@ -8,13 +8,13 @@ the format; the packaged scenarios live in ``mas_sync_ros/scenarios/``.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
-import yaml
 
 from .control import GAIN_LAWS, PROTOCOLS
 from .errors import ScenarioError
@@ -22,6 +22,7 @@ from .graph import arcs_from_pairs, clustered_arcs, has_spanning_tree, Topology
 from .links import (CyclicLinks, ExponentialLinks, graphs_to_masks, LinkProcess, LinkSchedule,
                     ScriptedLinks, stream, STREAM_INITIAL_STATES)
 from .plants import Plant, plant_from_spec
+from .safe_input import load_yaml, MAX_SCENARIO_BYTES, read_text_limited, YamlLimitError
 
 MODES = ('continuous', 'sampled')
 #: Default control period of sampled runs, [s].
@@ -33,6 +34,8 @@ DEFAULT_RECORD_PERIOD_S = 0.05
 #: Largest ``simulation.max_delay_ticks`` accepted: beyond a few ticks the delay-aware gain
 #: cap is so low that coupling is pointless.
 MAX_DELAY_TICKS_LIMIT = 20
+#: Most followers a scenario may have (the simulator's benchmarks go to 1000).
+MAX_AGENTS = 10_000
 #: Default spread of the followers' initial states around the leader's.
 DEFAULT_INITIAL_SPREAD = 1.0
 
@@ -170,13 +173,7 @@ def packaged_scenarios() -> List[str]:
 def _read_source(name_or_path: str) -> Tuple[Dict[str, Any], str]:
     path = Path(name_or_path)
     if path.suffix in ('.yaml', '.yml') or path.exists():
-        try:
-            text = path.read_text(encoding='utf-8')
-        except OSError as exc:
-            raise ScenarioError(f'scenario: cannot read {path}: {exc.strerror}') from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(f'scenario: {path} is not UTF-8 text (byte {exc.start}: '
-                                f'{exc.object[exc.start:exc.start + 1]!r})') from None
+        text = read_text_limited(path, MAX_SCENARIO_BYTES, 'scenario')
         source = str(path)
     else:
         res = resources.files('mas_sync_ros') / 'scenarios' / f'{name_or_path}.yaml'
@@ -185,10 +182,7 @@ def _read_source(name_or_path: str) -> Tuple[Dict[str, Any], str]:
                                 f'scenario ({", ".join(packaged_scenarios())})')
         text = res.read_text(encoding='utf-8')
         source = f'packaged:{name_or_path}'
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'scenario: {source} is not valid YAML: {exc}') from None
+    data = load_yaml(text, f'scenario: {source}')
     if not isinstance(data, dict):
         raise ScenarioError(f'scenario: {source} must hold a mapping at the top level')
     return data, source
@@ -196,16 +190,18 @@ def _read_source(name_or_path: str) -> Tuple[Dict[str, Any], str]:
 
 def apply_overrides(data: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
     """Apply ``key=value`` overrides (short names or dotted keys) to a raw scenario dict."""
-    out = yaml.safe_load(yaml.safe_dump(data))  # deep copy of plain data
+    out = copy.deepcopy(data)
     for item in overrides:
         if '=' not in item:
             raise ScenarioError(f'--set {item!r}: expected key=value')
         key, value = item.split('=', 1)
         key = OVERRIDE_ALIASES.get(key.strip(), key.strip())
         try:
-            parsed = yaml.safe_load(value)
-        except yaml.YAMLError:
-            parsed = value
+            parsed = load_yaml(value, f'--set {key}')
+        except YamlLimitError:
+            raise
+        except ScenarioError:
+            parsed = value  # not YAML: the text itself
         node = out
         parts = key.split('.')
         for part in parts[:-1]:
@@ -264,8 +260,16 @@ def _section(data: Mapping[str, Any], key: str) -> Dict[str, Any]:
     return value
 
 
+def _is_arc(a: Any) -> bool:
+    """Whether ``a`` is ``[src, dst]`` with two integer ids."""
+    return isinstance(a, (list, tuple)) and len(a) == 2 and all(
+        isinstance(v, int) and not isinstance(v, bool) for v in a)
+
+
 def _topology(data: Mapping[str, Any], links: Mapping[str, Any]) -> Topology:
     n = _number(data, 'agents', 'scenario', integer=True, positive=True)
+    if n > MAX_AGENTS:
+        raise ScenarioError(f'agents: at most {MAX_AGENTS}, got {n}')
     if 'generate' in data:
         gen = data['generate']
         if not isinstance(gen, dict):
@@ -287,15 +291,18 @@ def _topology(data: Mapping[str, Any], links: Mapping[str, Any]) -> Topology:
     arcs = data.get('arcs')
     if arcs is None and links.get('model') == 'cyclic':
         seen: Dict[Tuple[int, int], None] = {}
-        for g in links.get('graphs') or []:
-            for a in g:
-                seen.setdefault(tuple(int(v) for v in a), None)
+        graphs = links.get('graphs') or []
+        for g, graph in enumerate(graphs if isinstance(graphs, list) else []):
+            for k, a in enumerate(graph if isinstance(graph, list) else [None]):
+                if not _is_arc(a):
+                    raise ScenarioError(f'links.graphs[{g}][{k}]: must be [src, dst] with '
+                                        f'integer ids, got {a!r}')
+                seen.setdefault((a[0], a[1]), None)
         arcs = [a for a in seen if a not in pairs]
     if not isinstance(arcs, list):
         raise ScenarioError('arcs: must be a list of [src, dst] pairs')
     for k, a in enumerate(arcs):
-        if not isinstance(a, (list, tuple)) or len(a) != 2 or not all(
-                isinstance(v, int) and not isinstance(v, bool) for v in a):
+        if not _is_arc(a):
             raise ScenarioError(f'arcs[{k}]: must be [src, dst] with integer ids, got {a!r}')
         if not 0 <= a[0] <= n or not 1 <= a[1] <= n:
             raise ScenarioError(f'arcs[{k}]: {list(a)} has an agent id outside 1..{n} '
