@@ -34,6 +34,7 @@ import numpy as np
 from .agent import CATCH_UP_TICKS, HISTORY_TICKS, Sample, TickResult
 from .control import advance_gamma, control_input, coupling_error, coupling_gain
 from .design import sampled_design
+from .faults import FaultModel, ReceiverFaults
 from .gains import GainDesign, ObserverDesign
 from .integrate import rk4_hold
 from .plants import Plant
@@ -207,7 +208,8 @@ class GroupCore:
 
     """
 
-    def __init__(self, spec: GroupSpec, x_init: np.ndarray) -> None:
+    def __init__(self, spec: GroupSpec, x_init: np.ndarray,
+                 faults: Optional[FaultModel] = None) -> None:
         x_init = np.array(x_init, dtype=float, ndmin=2)
         m, n = spec.size, spec.plant.n
         if x_init.shape != (m, n) or not np.all(np.isfinite(x_init)):
@@ -247,13 +249,16 @@ class GroupCore:
         # for the group's arcs is computed once per state (keyed by its bytes).
         self._view_key: Optional[bytes] = None
         self._view_value: Optional[_LinkView] = None
+        # Message loss and delay at the receivers (core/faults.py), None when switched off.
+        self._faults = None if faults is None else ReceiverFaults(faults, self)
 
     @staticmethod
     def from_scenario(scenario: Scenario, agent_ids: Sequence[int], seed: int) -> 'GroupCore':
         """Agents ``agent_ids`` of a scenario, at their initial states for ``seed``."""
         spec = GroupSpec.from_scenario(scenario, agent_ids)
         xs = scenario.initial.follower_states(scenario.n_agents, seed)
-        return GroupCore(spec, xs[[i - 1 for i in spec.agent_ids]])
+        return GroupCore(spec, xs[[i - 1 for i in spec.agent_ids]],
+                         FaultModel.for_seed(scenario.faults, seed))
 
     def _index_arcs(self) -> None:
         spec = self.spec
@@ -501,9 +506,13 @@ class GroupCore:
                 stamps[pos] = self.time_of(tick)
                 hops[pos] = -1
                 use[pos] = True
+        if self._faults is not None:
+            self._faults.announce_inputs(k, stamps, hops, use)
         use = use & live_e
         self.stamp, self.hops = announce(self.time_of(k), self._zero_pin, self._dst[use],
                                          stamps[use], hops[use], self.spec.max_age)
+        if self._faults is not None:
+            self._faults.record(k, self.stamp, self.hops)
         self._ann_tick = k
         return self.own_samples()
 
@@ -549,6 +558,9 @@ class GroupCore:
             has_ref[i] = True
             ref_age[i] = k - tick
             y_ref[i] = y0 if tick == k else y0 - design.output(self._history[tick][i]) + y_k[i]
+        if self._faults is not None:
+            self._faults.control_inputs(k, x_k, y_k, rows, avail, src_stamp, age, y_ref,
+                                        has_ref, ref_age)
         dst = self._dst
         nbr_live = view.nbr_live
         present = nbr_live & avail
@@ -563,6 +575,8 @@ class GroupCore:
         late = np.zeros(m, dtype=bool)
         late[dst[nbr_live & (~avail | (age > 0))]] = True
         late |= lead_late
+        if self._faults is not None:  # what the fault model delivers late is on time
+            late = self._faults.late(k, view.live_e)
         oldest = np.where(pinned, ref_age, 0)
         np.maximum.at(oldest, dst[present], age[present])
         zeta = coupling_error(y_k, design.output(rows), dst, weights, y_ref,

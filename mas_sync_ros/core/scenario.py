@@ -18,6 +18,7 @@ import numpy as np
 
 from .control import GAIN_LAWS, PROTOCOLS
 from .errors import ScenarioError
+from .faults import FaultConfig
 from .graph import arcs_from_pairs, clustered_arcs, has_spanning_tree, Topology
 from .links import (CyclicLinks, ExponentialLinks, graphs_to_masks, LinkProcess, LinkSchedule,
                     ScriptedLinks, stream, STREAM_INITIAL_STATES)
@@ -50,10 +51,12 @@ OVERRIDE_ALIASES = {
     'max_hops': 'control.max_hops',
     'failure_rate': 'links.failure_rate', 'repair_rate': 'links.repair_rate',
     'initially_broken': 'links.initially_broken', 'dwell': 'links.dwell',
+    'loss': 'faults.loss', 'delay_ticks': 'faults.delay_ticks',
 }
 
 TOP_KEYS = {'name', 'description', 'plant', 'agents', 'pins', 'arcs', 'generate', 'links',
-            'control', 'simulation', 'initial', 'observer'}
+            'control', 'simulation', 'initial', 'observer', 'faults'}
+FAULT_KEYS = {'loss', 'delay_ticks'}
 OBSERVER_KEYS = {'C'}
 GENERATE_KEYS = {'kind', 'cluster_size'}
 GENERATORS = ('clustered',)
@@ -142,6 +145,8 @@ class Scenario:
     raw: Mapping[str, Any] = field(default_factory=dict)
     #: Output matrix C of a distributed-observer scenario (Sec. 5.2), None for followers.
     observer_c: Optional[np.ndarray] = None
+    #: Message loss and delay at the receivers (core/faults.py); off by default.
+    faults: FaultConfig = FaultConfig()
 
     @property
     def n_agents(self) -> int:
@@ -394,6 +399,21 @@ def _simulation(section: Mapping[str, Any]) -> SimulationConfig:
     return sim
 
 
+def _faults(section: Mapping[str, Any], sim: SimulationConfig) -> FaultConfig:
+    _check_keys(section, FAULT_KEYS, 'faults')
+    loss = _number(section, 'loss', 'faults', default=0.0, nonnegative=True)
+    if loss > 1.0:
+        raise ScenarioError(f'faults.loss: a probability, must be <= 1, got {loss}')
+    delay = _number(section, 'delay_ticks', 'faults', default=0, integer=True,
+                    nonnegative=True)
+    if delay > sim.max_delay_ticks:
+        raise ScenarioError(
+            f'faults.delay_ticks: {delay} is more than simulation.max_delay_ticks '
+            f'({sim.max_delay_ticks}), so every delayed sample would be too old to use; '
+            f'set max_delay_ticks to {delay} or more')
+    return FaultConfig(loss=loss, delay_ticks=delay)
+
+
 def _initial(section: Mapping[str, Any], n_state: int, n_agents: int) -> InitialConfig:
     _check_keys(section, INITIAL_KEYS, 'initial')
     leader = np.array(section.get('leader', [0.0] * n_state), dtype=float)
@@ -441,4 +461,5 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = '<dict>') -> Scena
     return Scenario(name=str(data.get('name') or Path(source).stem),
                     description=str(data.get('description', '')).strip(), plant=plant,
                     topology=topo, links=links, control=control, simulation=simulation,
-                    initial=initial, source=source, raw=dict(data), observer_c=observer_c)
+                    initial=initial, source=source, raw=dict(data), observer_c=observer_c,
+                    faults=_faults(_section(data, 'faults'), simulation))

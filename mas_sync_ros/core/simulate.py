@@ -51,6 +51,7 @@ import numpy as np
 
 from .control import advance_gamma, coupling_error, coupling_gain
 from .design import resolve_gain_cap, scenario_design
+from .errors import ScenarioError
 from .gains import GainDesign
 from .graph import mapped_weights, reachable
 from .integrate import rk4_hold
@@ -153,7 +154,14 @@ def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule]
     design = scenario_design(scenario)
     cap, g_crit = resolve_gain_cap(scenario, design, sim.mode)
     start = time.perf_counter()
-    if sim.mode == 'sampled':
+    if scenario.faults.active:  # message loss and delay: the receivers' code (core/faults.py)
+        if sim.mode != 'sampled':
+            raise ScenarioError('faults: message loss and delay act on samples; '
+                                'simulation.mode continuous has none (use sampled)')
+        from .simulate_faults import simulate_sampled_with_faults
+        result = simulate_sampled_with_faults(scenario, seed, schedule, design, cap,
+                                              progress)
+    elif sim.mode == 'sampled':
         result = _simulate_sampled(scenario, seed, schedule, design, cap, progress)
     else:
         result = _simulate_continuous(scenario, seed, schedule, design, cap, progress)
