@@ -49,6 +49,13 @@ def test_any_lateness_degrades_a_lockstep_run():
     assert degraded and reasons[0].startswith('lateness: 1 of 1200 agent-ticks')
 
 
+def test_a_silent_injector_degrades_the_run():
+    # The links may have been frozen while the fault injector was hung (SIGSTOP) or starved.
+    assert degradation(clean_summary(links_silent_s=0.0)) == (False, [])
+    degraded, reasons = degradation(clean_summary(links_silent_s=1.25))
+    assert degraded and reasons[0].startswith('links_silent: for 1.25 s of the run')
+
+
 def test_realtime_lateness_degrades_above_the_limit_only():
     ticks = 10000
     below = int(REALTIME_LATE_FRACTION_LIMIT * ticks)

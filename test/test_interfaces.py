@@ -94,3 +94,23 @@ def test_tick_completion_round_trips_and_bad_frames_are_refused():
             str(i) for i in range(1, 32))]:
         with pytest.raises(ValueError, match='malformed'):
             ri.parse_done_frame(bad, 30)
+
+
+@pytest.mark.parametrize('position, sec, ok', [
+    ([1.0, 0.0, 1.0], 3, True), ([float('nan'), 1.0, 1.0], 3, False),
+    ([7.0, 1.0, 1.0], 3, False), ([0.5, 1.0, 1.0], 3, False), ([1.0, 1.0, 1.0], -2, False),
+])
+def test_link_states_hold_zeros_and_ones_at_a_time_not_negative(position, sec, ok):
+    # A NaN read as "down" (NaN > 0.5 is False): a malformed message took links down.
+    from mas_sync_ros.ros.interfaces import msg_to_links
+    arcs = np.array([[0, 1], [1, 2], [2, 3]])
+    msg = JointState()
+    msg.name = ['0->1', '1->2', '2->3']
+    msg.position = position
+    msg.header.stamp.sec = sec
+    if ok:
+        t, live = msg_to_links(msg, arcs)
+        assert t == 3.0 and live.tolist() == [True, False, True]
+    else:
+        with pytest.raises(ValueError, match='link state'):
+            msg_to_links(msg, arcs)

@@ -67,7 +67,7 @@ class RunRecords:
 #: simulation is a list of N zeros).
 DISTRIBUTED_KEYS: Dict[str, Any] = {
     'missing_records': None, 'rejected_messages': 0, 'lateness': None, 'bag_complete': None,
-    'foreign_writers': {}}
+    'foreign_writers': {}, 'links_silent_s': 0.0}
 #: Keys only the simulator knows (None in the monitor's summary).
 SIMULATOR_KEYS: Dict[str, Any] = {
     'gain_cap': None, 'zoh_critical_gain': None, 'fixed_gain_zoh_ok': None,
@@ -332,7 +332,8 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
         ``mode`` (a lockstep run has no late input; a realtime one at most
         :data:`REALTIME_LATE_FRACTION_LIMIT`), ``rejected_messages``, ``simulated_s`` and
         ``horizon_s`` [s] (a run that ended more than one record period [s] before its
-        horizon stopped early), ``records``, ``diverged``.
+        horizon stopped early), ``records``, ``diverged``, ``links_silent_s`` (sim seconds
+        of records taken while the injector had been silent too long, [s]).
 
     Returns
     -------
@@ -362,6 +363,11 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
     if foreign:
         reasons.append(f'foreign_writers: {len(foreign)} topics had writers that are not the '
                        f'run\'s ({", ".join(sorted(foreign)[:3])})')
+    silent = float(summary.get('links_silent_s') or 0.0)
+    if silent > 0:
+        reasons.append(f'links_silent: for {silent:g} s of the run no link state had come from '
+                       'the fault injector for longer than it may be late (hung or too slow?): '
+                       'the followers may have used frozen links')
     rejected = int(summary.get('rejected_messages') or 0)
     if rejected > 0:
         reasons.append(f'rejected_messages: {rejected} messages rejected')

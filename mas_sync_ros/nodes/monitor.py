@@ -50,6 +50,11 @@ GAP_TICKS = 20
 TOPIC_AGENTS = '/monitor/agents'
 #: Per record: how many agents cannot reach the leader (centralized answer).
 TOPIC_UNREACHABLE = '/monitor/unreachable'
+#: Longest stretch of sim time without a valid link state from the injector that cannot
+#: have frozen the links, [s]: it republishes the full state every REPUBLISH_PERIOD_S (1 s)
+#: and publishes changes its default lookahead (1 s) ahead, so a longer silence means it
+#: fell further behind the clock than its lookahead (hung, or starved); 0.5 s of margin.
+LINKS_SILENCE_LIMIT_S = 2.5
 
 
 class Monitor(Node):
@@ -88,6 +93,11 @@ class Monitor(Node):
                 self.get_logger().warning(
                     'mcap (>= 1.6) or rosbags is not installed: no bag is recorded')
         self.links = LinkTable()
+        # Sim time (newest leader record tick) when a valid link state last came, and the
+        # records taken while the injector had been silent longer than it may be.
+        self.links_heard_t = 0.0
+        self.newest_leader_t = 0.0
+        self.links_silent_records = 0
         self.leader: Dict[int, np.ndarray] = {}
         self.agents: Dict[int, Dict[int, tuple]] = {}
         self.next_tick = 0
@@ -168,6 +178,7 @@ class Monitor(Node):
             self.rejected += 1
             return
         self.links.add(t, live)
+        self.links_heard_t = self.newest_leader_t
 
     def on_leader(self, msg: bytes) -> None:
         """Store a leader sample and write what is complete."""
@@ -184,6 +195,11 @@ class Monitor(Node):
             return
         if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
             self.leader[sample.tick] = sample.x
+            t = sample.tick * self.h
+            if t > self.newest_leader_t:
+                self.newest_leader_t = t
+                if t - self.links_heard_t > LINKS_SILENCE_LIMIT_S:
+                    self.links_silent_records += 1
         if sample.tick >= self.last_record:
             # The agents' final samples follow the leader's within a tick or so.
             self.run_end.begin("the leader's final sample is in")
@@ -270,6 +286,7 @@ class Monitor(Node):
                 'lateness': self.lateness(),
                 # Topics on which the graph showed more publishers than the run's own.
                 'foreign_writers': dict(self.watch.foreign),
+                'links_silent_s': self.links_silent_records * self.every * self.h,
                 # False until the bag is finalized at exit: after a kill, `mas-sync
                 # bag-recover`.
                 'bag_complete': self.bag_closed if self.bag is not None else None,

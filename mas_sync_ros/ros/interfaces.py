@@ -453,8 +453,18 @@ def links_to_msg(schedule: LinkSchedule, live: np.ndarray, effective_time: float
 
 
 def msg_to_links(msg: JointState, arcs: np.ndarray) -> Tuple[float, np.ndarray]:
-    """Parse a link-state message against the topology's arcs; ValueError if it does not fit."""
+    """
+    Parse a link-state message against the topology's arcs; ValueError if it does not fit.
+
+    Every value must be exactly 1.0 (up) or 0.0 (down) and the effective time not negative:
+    a NaN or 7.0 is no link state (a NaN would otherwise read as "down").
+    """
     expected = [arc_name(int(s), int(d)) for s, d in arcs]
     if list(msg.name) != expected or len(msg.position) != len(expected):
         raise ValueError('link state does not match the topology')
-    return from_time(msg.header.stamp), np.asarray(msg.position, dtype=float) > 0.5
+    values = np.asarray(msg.position, dtype=float)
+    if not np.all((values == 0.0) | (values == 1.0)):
+        raise ValueError('link state values must be 0 or 1')
+    if msg.header.stamp.sec < 0:
+        raise ValueError('link state effective time is negative')
+    return from_time(msg.header.stamp), values == 1.0
