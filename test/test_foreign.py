@@ -1,4 +1,7 @@
-"""Peers a run did not start: a second run on the same domain, a forged clock (issue 12)."""
+"""
+Peers a run did not start (issue 12): a second run on the same domain, a forged clock,
+malformed and out-of-range samples on every topic, a hung fault injector.
+"""
 
 import json
 import os
@@ -124,3 +127,150 @@ def _follower_pid(log_dir, agent):
                 f'run_dir:={log_dir.parent / "agents"}'.encode() in argv:
             return int(proc.name)
     raise AssertionError(f'no follower {agent} of {log_dir.parent}')
+
+
+#: Malformed and out-of-range samples on every topic of a counterexample_3 run, over and over.
+HOSTILE = """
+import math, rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String, UInt32
+from mas_sync_ros.core.plants import manipulator
+from mas_sync_ros.ros.interfaces import (CLOCK_QOS, EXTRA_FIELDS, LINKS_QOS, READY_QOS,
+                                         STATE_QOS, to_time)
+rclpy.init()
+node = Node('hostile')
+labels = list(manipulator().state_labels)
+names = labels + list(EXTRA_FIELDS)
+arcs = ['0->1', '2->1', '0->2', '3->2', '0->3', '1->3']
+samples = {f'/agent_0{i}/state': f'agent_{i}' for i in (1, 2, 3)}
+samples['/leader/state'] = 'leader'
+pubs = {topic: node.create_publisher(JointState, topic, STATE_QOS) for topic in samples}
+clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
+links = node.create_publisher(JointState, '/links', LINKS_QOS)
+ready = node.create_publisher(String, '/ready', READY_QOS)
+mon_agents = node.create_publisher(JointState, '/monitor/agents', STATE_QOS)
+mon_unreachable = node.create_publisher(UInt32, '/monitor/unreachable', STATE_QOS)
+X = [0.1, 0.2, 0.3, 0.4]
+#: (state, stamp, hops, gain, tick, late): each bad in one way.
+BAD = [
+    ([float('nan')] * 4, 0.0, 0, 1.0, 10, 0),           # non-finite state
+    ([1e308] * 4, 0.0, 0, 1.0, 10, 0),                  # a magnitude no state has
+    (X, 0.0, 10 ** 6, 1.0, 10, 0),                      # hop count far beyond N
+    (X, 0.0, -5, 1.0, 10, 0),                           # hop count below -1
+    (X, 0.0, 2.5, 1.0, 10, 0),                          # hop count not an integer
+    (X, 0.0, 0, 1.0, 2.0 ** 60, 0),                     # tick beyond any horizon (int64)
+    (X, 0.0, 0, 1.0, -3, 0),                            # negative tick
+    (X, 0.0, 0, 1.0, 10.5, 0),                          # tick not an integer
+    (X, 1e6, 0, 1.0, 10, 0),                            # announcement stamp in the future
+    (X, 0.0, 0, 1.0, 10, -1),                           # negative late count
+]
+def sample(frame, state, stamp, hops, gain, tick, late, cut=0, name=None):
+    msg = JointState()
+    msg.header.stamp = to_time(0.1)
+    msg.header.frame_id = frame
+    msg.name = (name or names)[cut:]
+    msg.position = [float(v) for v in (*state, stamp, hops, gain, tick, late)][cut:]
+    return msg
+while rclpy.ok():
+    for topic, frame in samples.items():
+        for bad in BAD:
+            pubs[topic].publish(sample(frame, *bad))
+        pubs[topic].publish(sample(frame, X, 0.0, 0, 1.0, 10, 0, cut=1))        # too short
+        pubs[topic].publish(sample(frame, X, 0.0, 0, 1.0, 10, 0,
+                                   name=['a', 'b', 'c', 'd'] + names[4:]))        # names
+    for t in (-3.0, 1e4):                                       # outside the run
+        msg = Clock()
+        msg.clock = to_time(t) if t > 0 else to_time(0.0)
+        if t < 0:
+            msg.clock.sec = -3
+        clock.publish(msg)
+    for position, arc_names, sec in (([float('nan')] * 6, arcs, 1),     # NaN is not "down"
+                                     ([7.0] * 6, arcs, 1),              # neither up nor down
+                                     ([1.0] * 6, arcs, -5),             # before the run
+                                     ([1.0] * 5, arcs[:5], 1),          # too short
+                                     ([1.0] * 6, arcs[::-1], 1)):       # another topology
+        msg = JointState()
+        msg.header.stamp.sec = sec
+        msg.header.frame_id = 'links'
+        msg.name = arc_names
+        msg.position = position
+        links.publish(msg)
+    ready.publish(String(data='/agent_01/follower'))
+    mon_agents.publish(JointState(name=['agent_1'], position=[float('nan')]))
+    mon_unreachable.publish(UInt32(data=99))
+    rclpy.spin_once(node, timeout_sec=0.2)
+"""
+
+
+def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
+        prefix, tmp_path):  # noqa: F811
+    out = tmp_path / 'run'
+    domain = _domain(25)
+    group = spawn.ProcessGroup(tmp_path / 'logs')
+    with group:
+        run = group.start('run', _spawn_argv(prefix, out, domain, 20.0), dict(os.environ))
+        _wait_under_way(out)
+        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        group.start('hostile', [sys.executable, '-c', HOSTILE], env)
+        code = run.wait(timeout=240)
+    # Every sample was refused: the agents' results are the simulation's.
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=20']))
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['simulated_s'] == 20.0 and summary['missing_records'] == [0, 0, 0]
+    # And the run says that foreign writers were on its topics.
+    assert code == spawn.EXIT_DEGRADED
+    assert {'/clock', '/links', '/leader/state', '/agent_01/state', '/agent_02/state',
+            '/agent_03/state'} <= set(summary['foreign_writers'])
+    assert summary['rejected_messages'] > 0  # the monitor refused its share
+    for i in (1, 2, 3):  # each agent refused what came on the topics it reads
+        stats = json.loads((out / 'agents' / f'agent_{i:02d}.json').read_text())
+        assert stats['tick'] == 2000 and sum(stats['rejected'].values()) > 0, stats
+        assert not stats['diverged'] and stats['late_ticks'] == 0
+
+
+def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
+        prefix, tmp_path):  # noqa: F811
+    """SIGSTOP the fault injector for 4 s mid-run, then SIGCONT (issue 12, item 6)."""
+    import signal
+    out = tmp_path / 'run'
+    domain = _domain(26)
+    group = spawn.ProcessGroup(tmp_path / 'logs')
+    with group:
+        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
+        _wait_under_way(out)
+        pid = _node_pid(out, 'fault_injector')
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(4.0)
+        os.kill(pid, signal.SIGCONT)
+        code = run.wait(timeout=240)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['simulated_s'] == 30.0  # the run went on to its end
+    try:
+        assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=30']))
+        untouched = True
+    except AssertionError:
+        untouched = False
+    print(f'hung injector: exit {code}, results untouched: {untouched}, '
+          f'links_silent_s {summary.get("links_silent_s")}, {summary["degraded_reasons"]}')
+    if not untouched:  # the followers used frozen links: the run must say so
+        assert code == spawn.EXIT_DEGRADED, summary['degraded_reasons']
+        assert any(r.startswith('links_silent') for r in summary['degraded_reasons'])
+    else:
+        assert code in (spawn.EXIT_OK, spawn.EXIT_DEGRADED)
+
+
+def _node_pid(run_dir, executable):
+    """PID of a run's node process started from ``executable`` (from /proc)."""
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if any(a.endswith(f'/{executable}'.encode()) for a in argv) and \
+                f'run_dir:={run_dir}'.encode() in argv:
+            return int(proc.name)
+    raise AssertionError(f'no {executable} of {run_dir}')

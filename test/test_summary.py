@@ -123,3 +123,21 @@ def test_keys_that_are_not_summary_keys_are_refused():
     with pytest.raises(ValueError, match="distributed keys \\['bogus'\\]"):
         summarize_records(sc, records([[1.0, 1.0, 1.0]]), seed=1, mode='x',
                           control_period_s=0.01, distributed={'bogus': 1})
+
+
+@pytest.mark.node
+def test_the_monitor_records_no_message_stamped_before_1970():
+    # A forged /links message stamped -5 s made the MCAP writer raise at its next chunk
+    # (times are unsigned) and the monitor die, which ended the run (test_foreign.py).
+    pytest.importorskip('rclpy')
+    from mas_sync_ros.nodes.monitor import Monitor
+    from sensor_msgs.msg import JointState
+    written = []
+    fake = SimpleNamespace(bag=SimpleNamespace(write=lambda *args: written.append(args)))
+    msg = JointState()
+    msg.header.stamp.sec = -5
+    Monitor._record(fake, '/links', msg)
+    assert written == []
+    msg.header.stamp.sec = 5
+    Monitor._record(fake, '/links', msg)
+    assert len(written) == 1 and written[0][-1] == 5_000_000_000

@@ -156,6 +156,10 @@ class Monitor(Node):
             return
         if stamp_ns is None:
             stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp_ns < 0:
+            # A forged message stamped before 1970: MCAP stores unsigned times, and one such
+            # record made the bag writer raise at the next chunk and the monitor die.
+            return
         self.bag.write(topic, msgtype, msg, stamp_ns)
 
     def _record_raw(self, topic: str, raw: bytes) -> Optional[int]:
