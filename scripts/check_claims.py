@@ -408,6 +408,11 @@ def main():
               f'median {np.median(fp):.3g} s, max {max(fp):.3g} s.  The bound of the rule per '
               'break is max_hops - 1 ticks (default max_hops = N = 30: 0.29 s), measured in '
               '`test/test_reachability.py`.']
+    # scripts/check_faults.py's section (message loss and delay) is its own: keep it.
+    previous = (out / 'claims.md').read_text() if (out / 'claims.md').exists() else ''
+    begin, end = '<!-- faults:begin -->', '<!-- faults:end -->'
+    if begin in previous and end in previous:
+        lines += ['', begin + previous.split(begin, 1)[1].split(end, 1)[0] + end]
     (out / 'claims.md').write_text('\n'.join(lines) + '\n')
     print(f'wrote {out / "claims.md"}', file=sys.stderr)
 
