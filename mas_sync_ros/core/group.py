@@ -205,6 +205,9 @@ class GroupCore:
         The group's configuration.
     x_init : ndarray, shape (M, n)
         States at tick 0, one row per hosted agent (``spec.agent_ids`` order).
+    faults : FaultModel, optional
+        Message loss and delay at these receivers (:mod:`~mas_sync_ros.core.faults`); None
+        (the default) switches the model off.
 
     """
 
