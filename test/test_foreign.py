@@ -1,6 +1,8 @@
 """
-Peers a run did not start (issue 12): a second run on the same domain, a forged clock,
-malformed and out-of-range samples on every topic, a hung fault injector.
+Peers a run did not start, each against a real run (issue 12).
+
+A second run on the same domain, a forged clock, malformed and out-of-range messages on
+every topic, a hung fault injector.
 """
 
 import json
@@ -129,27 +131,28 @@ def _follower_pid(log_dir, agent):
     raise AssertionError(f'no follower {agent} of {log_dir.parent}')
 
 
-#: Malformed and out-of-range samples on every topic of a counterexample_3 run, over and over.
+#: Malformed and out-of-range messages on every topic of a counterexample_3 run, over and over.
 HOSTILE = """
 import math, rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String, UInt32
+from std_msgs.msg import Header, String, UInt32
 from mas_sync_ros.core.plants import manipulator
 from mas_sync_ros.ros.interfaces import (CLOCK_QOS, EXTRA_FIELDS, LINKS_QOS, READY_QOS,
-                                         STATE_QOS, to_time)
+                                         STATE_QOS, TICK_DONE_QOS, to_time)
 rclpy.init()
 node = Node('hostile')
 labels = list(manipulator().state_labels)
 names = labels + list(EXTRA_FIELDS)
 arcs = ['0->1', '2->1', '0->2', '3->2', '0->3', '1->3']
-samples = {f'/agent_0{i}/state': f'agent_{i}' for i in (1, 2, 3)}
+samples = {f'/agent_0{i}/{kind}': f'agent_{i}' for i in (1, 2, 3) for kind in ('state', 'record')}
 samples['/leader/state'] = 'leader'
 pubs = {topic: node.create_publisher(JointState, topic, STATE_QOS) for topic in samples}
 clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
 links = node.create_publisher(JointState, '/links', LINKS_QOS)
 ready = node.create_publisher(String, '/ready', READY_QOS)
+done = node.create_publisher(Header, '/tick_done', TICK_DONE_QOS)
 mon_agents = node.create_publisher(JointState, '/monitor/agents', STATE_QOS)
 mon_unreachable = node.create_publisher(UInt32, '/monitor/unreachable', STATE_QOS)
 X = [0.1, 0.2, 0.3, 0.4]
@@ -198,6 +201,11 @@ while rclpy.ok():
         msg.position = position
         links.publish(msg)
     ready.publish(String(data='/agent_01/follower'))
+    for frame, sec in (('garbage', 1), ('0', 1), ('1,1', 1), ('99', 1), ('3,,4', 1),
+                       ('1', -1), ('2', 10 ** 6), ('1,2,3', 10 ** 6)):
+        msg = Header(frame_id=frame)                            # completions nobody made
+        msg.stamp.sec = sec
+        done.publish(msg)
     mon_agents.publish(JointState(name=['agent_1'], position=[float('nan')]))
     mon_unreachable.publish(UInt32(data=99))
     rclpy.spin_once(node, timeout_sec=0.2)
@@ -221,8 +229,9 @@ def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
     assert summary['simulated_s'] == 20.0 and summary['missing_records'] == [0, 0, 0]
     # And the run says that foreign writers were on its topics.
     assert code == spawn.EXIT_DEGRADED
-    assert {'/clock', '/links', '/leader/state', '/agent_01/state', '/agent_02/state',
-            '/agent_03/state'} <= set(summary['foreign_writers'])
+    assert {'/clock', '/links', '/leader/state', *[f'/agent_0{i}/{kind}' for i in (1, 2, 3)
+                                                   for kind in ('state', 'record')]} \
+        <= set(summary['foreign_writers'])
     assert summary['rejected_messages'] > 0  # the monitor refused its share
     for i in (1, 2, 3):  # each agent refused what came on the topics it reads
         stats = json.loads((out / 'agents' / f'agent_{i:02d}.json').read_text())
