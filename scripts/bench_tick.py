@@ -27,14 +27,13 @@ import sys
 import time
 from typing import Dict, List
 
-import numpy as np
-
 from mas_sync_ros.core.agent import LeaderCore, Sample
 from mas_sync_ros.core.group import GroupCore
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig
 from mas_sync_ros.ros.interfaces import decode_sample, encode_names, encode_sample
+import numpy as np
 
 #: Largest difference to the sampled simulation a valid run may show.
 EQUALITY_TOLERANCE = 1e-9
