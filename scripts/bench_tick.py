@@ -122,14 +122,16 @@ class Run:
                              tick * self.h, self.leader_names)
 
     def check(self) -> float:
-        """Largest difference of the final states to the sampled simulation."""
+        """Largest difference of the final states to the sampled simulation (relative above 1)."""
         res = simulate(self.sc, seed=self.seed)
         if len(self.final) != self.sc.n_agents:
             raise RuntimeError(f'only {len(self.final)} agents reached the horizon')
         if abs(res.t[-1] - self.last * self.h) > 1e-9:
             raise RuntimeError('the horizon is not a record time')
         ref = res.e[-1] + res.x0[-1]
-        return max(float(np.max(np.abs(self.final[i] - ref[i - 1]))) for i in self.final)
+        # Relative to the state's size: the leader grows without bound over long horizons.
+        return max(float(np.max(np.abs(self.final[i] - ref[i - 1])))
+                   / max(1.0, float(np.max(np.abs(ref[i - 1])))) for i in self.final)
 
 
 def main(argv=None) -> int:
@@ -162,7 +164,7 @@ def main(argv=None) -> int:
     print(f'  decode         : {1e6 * run.decode_s / agent_ticks:7.1f} us per agent-tick')
     print(f'  total          : {1e6 * wall / agent_ticks:7.1f} us per agent-tick '
           f'({wall:.2f} s)')
-    print(f'  final states vs sampled simulation: largest difference {diff:.2e}')
+    print(f'  final states vs sampled simulation: largest relative difference {diff:.2e}')
     if not diff <= EQUALITY_TOLERANCE:
         print(f'NOT EQUAL to the simulation (> {EQUALITY_TOLERANCE:g})', file=sys.stderr)
         return 1
