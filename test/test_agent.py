@@ -49,6 +49,8 @@ def run_lockstep(sc, seed, schedule, corrupt=None):
     ('paper_manipulators_30', ['horizon=4']),
     ('paper_manipulators_30', ['horizon=4', 'protocol=plain', 'gain=fixed']),
     ('paper_motors_4', ['horizon=13']),
+    ('paper_motors_4', ['horizon=6', 'protocol=hybrid', 'gain=fixed']),
+    ('paper_manipulators_30', ['horizon=3', 'protocol=hybrid']),
     ('counterexample_3', ['horizon=4', 'gain=fixed']),
     # Local observers: the pins get y0 = C x0 only, the coupling compares outputs.
     ('observer_counterexample_3', ['horizon=4']),

@@ -65,6 +65,68 @@ def test_mapping_splits_the_graph_as_lemma_3_says():
         np.testing.assert_array_equal(plain_w > 0, agent & live)
 
 
+def test_hybrid_couples_an_unreachable_pair_on_a_cycle():
+    # Pin 1 -> 2, and the cycle 2 <-> 3 behind it; the arc 1 -> 2 is down, so 2 and 3 are
+    # unreachable and hear only each other.
+    topo = Topology(3, np.array([(0, 1), (1, 2), (2, 3), (3, 2)]))
+    live = np.array([True, False, True, True])
+    ell = reachable(topo, live)
+    np.testing.assert_array_equal(ell, [True, False, False])
+    w, iota = mapped_weights(topo, live, ell, 'hybrid')
+    np.testing.assert_array_equal(w, [0, 0, 1, 1])
+    np.testing.assert_array_equal(iota, [1, 0, 0])
+    lap, _, h = laplacian_matrices(topo, w, iota)
+    np.testing.assert_array_equal(h, [[1, 0, 0], [0, 1, -1], [0, -1, 1]])
+    # The mapping isolates both; plain keeps the same two arcs (nothing else is live).
+    np.testing.assert_array_equal(mapped_weights(topo, live, ell, 'ntm')[0], [0, 0, 0, 0])
+    np.testing.assert_array_equal(mapped_weights(topo, live, ell, 'plain')[0], [0, 0, 1, 1])
+
+
+def test_hybrid_drops_an_unreachable_in_neighbour_of_a_reachable_agent():
+    # 1 is pinned and also hears 2; 2 hears 3; nothing reachable feeds 2 or 3.
+    topo = Topology(3, np.array([(0, 1), (2, 1), (3, 2)]))
+    live = np.ones(3, dtype=bool)
+    ell = reachable(topo, live)
+    np.testing.assert_array_equal(ell, [True, False, False])
+    w, _ = mapped_weights(topo, live, ell, 'hybrid')
+    np.testing.assert_array_equal(w, [0, 0, 1])      # 2 -> 1 dropped, 3 -> 2 kept
+    np.testing.assert_array_equal(mapped_weights(topo, live, ell, 'ntm')[0], [0, 0, 0])
+    np.testing.assert_array_equal(mapped_weights(topo, live, ell, 'plain')[0], [0, 1, 1])
+    # With announced (possibly stale) reachability the rule is per receiver: an agent that
+    # believes itself unreachable keeps every live arc, even from a reachable neighbour.
+    w, _ = mapped_weights(topo, live, np.array([False, True, False]), 'hybrid')
+    np.testing.assert_array_equal(w, [0, 1, 0])
+
+
+def test_hybrid_splits_the_graph_into_the_mapped_reachable_part_and_plain_rest():
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        topo = random_topology(rng, 10, 0.25)
+        live = rng.random(topo.n_arcs) < 0.6
+        ell = reachable(topo, live)
+        w, iota = mapped_weights(topo, live, ell, 'hybrid')
+        w_ntm, _ = mapped_weights(topo, live, ell, 'ntm')
+        w_plain, _ = mapped_weights(topo, live, ell, 'plain')
+        dst_l = ell[topo.dst - 1]
+        # Reachable receivers: the mapping's arcs; unreachable receivers: plain's arcs.
+        np.testing.assert_array_equal(w[dst_l], w_ntm[dst_l])
+        np.testing.assert_array_equal(w[~dst_l], w_plain[~dst_l])
+        _, _, h = laplacian_matrices(topo, w, iota)
+        _, _, h_ntm = laplacian_matrices(topo, w_ntm, iota)
+        star, dia = np.nonzero(ell)[0], np.nonzero(~ell)[0]
+        # Block diagonal: no coupling between the parts in either direction, the reachable
+        # block is the mapping's (Theorem 1's H_star), the other a Laplacian (rows sum to 0).
+        assert not np.any(h[np.ix_(star, dia)]) and not np.any(h[np.ix_(dia, star)])
+        np.testing.assert_array_equal(h[np.ix_(star, star)], h_ntm[np.ix_(star, star)])
+        np.testing.assert_allclose(h[np.ix_(dia, dia)].sum(axis=1), 0.0)
+
+
+def test_unknown_protocol_is_an_error():
+    topo = Topology(2, np.array([(0, 1), (1, 2)]))
+    with pytest.raises(ValueError, match='hybrid'):
+        mapped_weights(topo, np.ones(2, bool), np.ones(2, bool), 'gossip')
+
+
 def test_hop_distance_and_spanning_tree():
     topo = Topology(4, np.array([(0, 1), (1, 2), (2, 3), (3, 4), (1, 4)]))
     np.testing.assert_array_equal(hop_distance(topo), [1, 2, 3, 2])

@@ -105,6 +105,7 @@ def run_both(sc, seed, schedule, groups, delays=None):
 @pytest.mark.parametrize('name, sets, layouts', [
     ('paper_manipulators_30', ['horizon=2'], [THIRDS, ALL_30]),
     ('paper_manipulators_30', ['horizon=2', 'protocol=plain'], [THIRDS]),
+    ('paper_manipulators_30', ['horizon=2', 'protocol=hybrid'], [THIRDS]),
     ('paper_manipulators_30', ['horizon=2', 'gain=fixed'], [THIRDS]),
     ('observer_counterexample_3', ['horizon=3'], [[(1, 2), (3,)], [(1, 2, 3)], [(2,)] + [
         (1,), (3,)]]),

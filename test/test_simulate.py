@@ -75,7 +75,8 @@ def reference_sampled(sc, seed, schedule):
                     continue
                 if s == 0:
                     xi += x0 - x[i - 1]
-                elif ctl.protocol == 'plain' or (ell[i - 1] and ell[s - 1]):
+                elif ctl.protocol == 'plain' or (ell[i - 1] and ell[s - 1]) or (
+                        ctl.protocol == 'hybrid' and not ell[i - 1]):
                     xi += x[s - 1] - x[i - 1]
             if ctl.gain == 'fixed':
                 g = ctl.kappa
@@ -99,7 +100,7 @@ def reference_sampled(sc, seed, schedule):
     return np.array(errs)
 
 
-@pytest.mark.parametrize('protocol', ['ntm', 'plain'])
+@pytest.mark.parametrize('protocol', ['ntm', 'plain', 'hybrid'])
 @pytest.mark.parametrize('gain', ['fixed', 'adaptive'])
 def test_sampled_matches_independent_absolute_state_implementation(protocol, gain):
     sc = scenario_from_dict(small_scenario_dict(
@@ -108,6 +109,26 @@ def test_sampled_matches_independent_absolute_state_implementation(protocol, gai
     res = simulate(sc, seed=5)
     ref = reference_sampled(sc, 5, res.schedule)
     np.testing.assert_allclose(res.error_norm, ref, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize('mode', ['sampled', 'continuous'])
+def test_hybrid_is_its_own_protocol_in_both_modes(mode):
+    # Agents 2 and 3 form a cycle behind the pin's arc 1 -> 2.  While that arc is down the
+    # mapping isolates both and hybrid couples them to each other (as plain does); while
+    # 2 is reachable and 3 is not (3 -> 2 up, 2 -> 3 down), plain lets 3 pull 2 and hybrid
+    # does not (as the mapping).  So hybrid equals neither of the others.
+    runs = {p: simulate(scenario_from_dict(small_scenario_dict(
+        control={'protocol': p, 'gain': 'fixed'},
+        simulation={'mode': mode, 'horizon': 4.0})), seed=5) for p in ('ntm', 'plain', 'hybrid')}
+    assert np.array_equal(runs['ntm'].true, runs['hybrid'].true)  # the same links
+    for other in ('ntm', 'plain'):
+        assert np.abs(runs['hybrid'].error_norm - runs[other].error_norm).max() > 1e-3, other
+    # The pinned agent 1 hears nobody else, so its error is the same under all three (to
+    # rounding in the sampled mode, to the solver's step choices in the continuous one).
+    atol = 1e-12 if mode == 'sampled' else 1e-6
+    for other in ('ntm', 'plain'):
+        np.testing.assert_allclose(runs['hybrid'].error_norm[:, 0], runs[other].error_norm[:, 0],
+                                   rtol=0, atol=atol)
 
 
 def test_sampled_approaches_continuous_as_period_shrinks():

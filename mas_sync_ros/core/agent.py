@@ -380,7 +380,8 @@ class AgentCore:
                 missing += 1
                 continue
             oldest = min(oldest, tick)
-            w = 1.0 if spec.protocol == 'plain' else float(ell and np.isfinite(s.stamp))
+            w = 1.0 if spec.protocol == 'plain' or (spec.protocol == 'hybrid' and not ell) \
+                else float(ell and np.isfinite(s.stamp))
             row = s.x if tick == k else s.x - self._history[tick] + x_k
             src_rows.append(design.output(row))
             weights.append(w)

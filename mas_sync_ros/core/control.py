@@ -11,7 +11,9 @@ from typing import Optional, Tuple
 import numpy as np
 
 GAIN_LAWS = ('fixed', 'adaptive')
-PROTOCOLS = ('ntm', 'plain')
+#: ``ntm``: the paper's mapping; ``plain``: no mapping; ``hybrid``: the mapping for reachable
+#: agents only (see :func:`~mas_sync_ros.core.graph.mapped_weights`).
+PROTOCOLS = ('ntm', 'plain', 'hybrid')
 
 
 def coupling_error(x_self: np.ndarray, x_src: np.ndarray, edge_dst: np.ndarray,

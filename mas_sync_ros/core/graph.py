@@ -174,8 +174,13 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
     Weights of the agent arcs and pin indicators after the network transformation mapping.
 
     ``beta_ij = alpha_ij (l_i AND l_j)`` (eqs. b1-b2) for protocol ``'ntm'``;
-    ``beta = alpha`` for the ``'plain'`` baseline.  The pin term ``iota_i`` is the live leader
-    arc in both (a pinned agent with a live leader arc is reachable by definition).
+    ``beta = alpha`` for the ``'plain'`` baseline; for ``'hybrid'`` (not in the paper)
+    ``beta_ij = alpha_ij`` where agent ``i`` is unreachable and ``alpha_ij l_j`` where it is
+    reachable: a reachable agent drops its unreachable in-neighbours as under the mapping,
+    unreachable agents keep plain consensus among themselves (with exact reachability a live
+    in-neighbour of an unreachable agent is itself unreachable).  The pin term ``iota_i`` is
+    the live leader arc in all three (a pinned agent with a live leader arc is reachable by
+    definition).
 
     Parameters
     ----------
@@ -185,8 +190,8 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
         Which arcs are up.
     ell : ndarray of bool, shape (N,)
         Reachability of each agent (centralized or as announced by Algorithm 1).
-    protocol : {'ntm', 'plain'}
-        With or without the mapping.
+    protocol : {'ntm', 'plain', 'hybrid'}
+        With the mapping, without it, or with it for reachable receivers only.
 
     Returns
     -------
@@ -200,11 +205,15 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
     ell = np.asarray(ell, dtype=bool)
     leader = topology.is_leader_arc
     agent_live = live & ~leader
-    if protocol == 'ntm':
+    if protocol in ('ntm', 'hybrid'):
         src_ok = np.where(leader, False, ell[np.maximum(topology.src, 1) - 1])
-        agent_live = agent_live & src_ok & ell[topology.dst - 1]
+        dst_ok = ell[topology.dst - 1]
+        if protocol == 'ntm':
+            agent_live = agent_live & src_ok & dst_ok
+        else:
+            agent_live = agent_live & (src_ok | ~dst_ok)
     elif protocol != 'plain':
-        raise ValueError(f'protocol must be ntm or plain, got {protocol!r}')
+        raise ValueError(f'protocol must be ntm, plain or hybrid, got {protocol!r}')
     iota = np.zeros(topology.n_agents)
     np.add.at(iota, topology.dst[live & leader] - 1, 1.0)
     return agent_live.astype(float), np.minimum(iota, 1.0)

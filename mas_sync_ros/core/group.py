@@ -517,8 +517,10 @@ class GroupCore:
         if spec.protocol == 'plain':
             weights = present.astype(float)
         else:
-            ell = np.isfinite(self.stamp)
-            weights = (present & ell[dst] & np.isfinite(src_stamp)).astype(float)
+            ell = np.isfinite(self.stamp)[dst]
+            # ntm: both ends reachable; hybrid: an unreachable receiver keeps every arc.
+            keep = ~ell if spec.protocol == 'hybrid' else np.zeros(e, dtype=bool)
+            weights = (present & (keep | (ell & np.isfinite(src_stamp)))).astype(float)
         pin_live = live_e & ~self._nbr
         pinned = np.zeros(m, dtype=bool)
         pinned[dst[pin_live]] = True

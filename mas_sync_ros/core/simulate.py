@@ -21,7 +21,9 @@ Two modes write one trace format (:mod:`mas_sync_ros.core.trace`).
        {a_j[k-1] : arc j -> i up at t_k})`` (:func:`~mas_sync_ros.core.reachability.announce`;
        ``a_j[-1]`` is "none"), so reachability advances one hop per tick;
     4. ``l_i[k]`` is "``a_i[k]`` has a stamp"; ``beta_ij[k] = alpha_ij(t_k) l_i[k] l_j[k]``
-       (``ntm``) or ``alpha_ij(t_k)`` (``plain``); ``iota_i[k]`` = pin link up at ``t_k``;
+       (``ntm``), ``alpha_ij(t_k)`` (``plain``), or ``alpha_ij(t_k)`` where ``l_i[k] = 0``
+       and ``alpha_ij(t_k) l_j[k]`` where ``l_i[k] = 1`` (``hybrid``); ``iota_i[k]`` = pin
+       link up at ``t_k``;
     5. ``xi_i[k]`` uses the *tick-k* samples of self, neighbours and leader (time-aligned:
        a difference of same-time samples has no bias from the reference's motion);
     6. ``gain_i[k] = kappa_i`` (fixed) or ``min(gamma_i[k] + omega_i[k], cap_i)`` (adaptive);

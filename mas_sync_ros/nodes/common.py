@@ -53,8 +53,8 @@ def declare_scenario_parameters(node: Node) -> Scenario:
                                                int_range=(0, MAX_SEED)))
     node.declare_parameter('control_period', 0.0, describe(
         'control period [s]; 0 keeps the scenario value', float_range=(0.0, 10.0)))
-    node.declare_parameter('protocol', '', describe("'ntm' or 'plain'; empty keeps the "
-                                                    'scenario value'))
+    node.declare_parameter('protocol', '', describe(
+        "'ntm', 'plain' or 'hybrid'; empty keeps the scenario value"))
     node.declare_parameter('gain', '', describe("'fixed' or 'adaptive'; empty keeps the "
                                                 'scenario value'))
     node.declare_parameter('horizon', 0.0, describe(
