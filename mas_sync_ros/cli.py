@@ -15,7 +15,8 @@ from .core.errors import ScenarioError
 from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
 from .core.gains import theorem_quantities
 from .core.gains import zoh_critical_gain, zoh_gain_cap
-from .core.links import ExponentialLinks, LinkSchedule
+from .core.graph import unreachable_parts_strongly_connected
+from .core.links import CyclicLinks, ExponentialLinks, LinkSchedule
 from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
@@ -89,6 +90,7 @@ def cmd_design(args: argparse.Namespace) -> int:
     print(f'error growth when cut off {lim.open_loop_growth:.4g} 1/s; best decay when reachable '
           f'{lim.best_closed_loop_decay:.4g} 1/s (scalar loop gain {lim.gain_at_best:.4g}{edge});'
           f' break-even reachable fraction {lim.break_even_reachable_fraction:.1%}')
+    _print_protocol(sc)
     if sc.observer_c is not None:
         print('(Theorems 1-2 are stated for the control law; Corollary 2 is their dual and '
               'gives no separate numbers)')
@@ -120,6 +122,35 @@ def cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What each protocol's weights are and which of the paper's results speak for it.
+PROTOCOL_NOTES = {
+    'ntm': 'beta_ij = alpha_ij (l_i AND l_j) (eqs. b1-b2): Theorem 1 holds on the reachable '
+           'part, Theorem 2 below bounds the isolated rest',
+    'plain': 'beta_ij = alpha_ij: no result of the paper covers it (Sec. 3.1 is its '
+             'counterexample)',
+    'hybrid': 'beta_ij = alpha_ij if l_i = 0, alpha_ij l_j if l_i = 1 (not in the paper): the '
+              "reachable part is the mapping's (Theorem 1 holds as printed); the unreachable "
+              'agents run plain consensus among themselves, so wp_diamond below bounds them '
+              'only for a fixed, equal gain and where every connected part of their graph is '
+              'strongly connected (docs/claims.md)',
+}
+
+
+def _print_protocol(sc) -> None:
+    protocol = sc.control.protocol
+    print(f'protocol {protocol}: {PROTOCOL_NOTES[protocol]}')
+    if protocol != 'hybrid':
+        return
+    if isinstance(sc.links, CyclicLinks):
+        ok = [unreachable_parts_strongly_connected(sc.topology, g) for g in sc.links.graphs]
+        bad = [k + 1 for k, good in enumerate(ok) if not good]
+        print(f'  unreachable parts strongly connected in {sum(ok)} of {len(ok)} graphs'
+              + (f' (not in graph {", ".join(map(str, bad))})' if bad else ''))
+    elif np.any(~sc.topology.is_leader_arc):
+        print('  independent link faults can leave one agent arc up and the leader arcs down: a '
+              'directed chain of unreachable agents, not strongly connected')
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     for name in packaged_scenarios():
         sc = load_scenario(name)
@@ -132,7 +163,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .report import report
     try:
         paths = report(Path(args.run_dir), Path(args.out) if args.out else None, args.agent,
-                       Path(args.against) if args.against else None)
+                       [Path(a) for a in args.against] if args.against else None)
     except FileNotFoundError as exc:
         raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
     for p in paths:
@@ -157,6 +188,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     result['coverage'] = coverage
     result['incomplete'] = problems
     worst = int(np.argmax(result['max_difference'])) + 1
+    for tag, title in zip('AB', result['runs']):
+        print(f'{tag}: {title}')
     print(f"compared {result['common_records']} common records over "
           f"{result['time_span_s'][0]:g}-{result['time_span_s'][1]:g} s "
           f"({result['missing']} agent-records missing in one run)")
@@ -209,7 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('report', help='write the figures of a run directory (PNG)')
     p.add_argument('run_dir')
     p.add_argument('--agent', type=int, default=21, help='agent of the reachability figure')
-    p.add_argument('--against', help='second run of the same scenario, drawn beside it')
+    p.add_argument('--against', action='append', metavar='RUN_DIR',
+                   help='another run of the same scenario (e.g. another protocol on the same '
+                   'links), drawn with it in versus.png; repeat for three or more runs')
     p.add_argument('--out', help='output folder (default RUN_DIR/report)')
     p.set_defaults(func=cmd_report)
     p = sub.add_parser('compare', help='largest per-agent error difference of two runs',

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
@@ -65,8 +65,13 @@ def grid_shape(n: int) -> tuple:
 
 
 def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_AGENT,
-           against: Optional[Path] = None) -> List[Path]:
-    """Write the figures of ``run_dir`` into ``out_dir`` (default ``run_dir/report``)."""
+           against: Union[None, Path, Sequence[Path]] = None) -> List[Path]:
+    """
+    Write the figures of ``run_dir`` into ``out_dir`` (default ``run_dir/report``).
+
+    ``against``: one run directory or several (e.g. the same links under the other
+    protocols), drawn with ``run_dir`` in one figure, ``versus.png``.
+    """
     plt = _plt()
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
@@ -159,17 +164,42 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
     written.append(_save(fig, out / f'states_agent_{k}.png', plt))
 
     if against is not None:
-        other = read_trace(Path(against) / TRACE_FILE)
-        fig, ax = plt.subplots(figsize=(7, 3.2))
-        for name, trace, style in ((title, tr, '-'), (_title(Path(against)), other, '--')):
-            ax.semilogy(trace['t'], np.maximum(np.nanmax(trace['error_norm'][:, 1:], axis=1),
-                                               LOG_FLOOR), style, lw=1.0, label=name)
-        ax.set_xlabel('time [s]')
-        ax.set_ylabel(f"largest {words['error']} over agents")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        written.append(_save(fig, out / 'versus.png', plt))
+        others = [Path(against)] if isinstance(against, (str, Path)) else \
+            [Path(a) for a in against]
+        written.append(versus([run_dir] + others, out / 'versus.png')[0])
     return written
+
+
+#: Line styles of the runs of one versus figure, in order (cycled beyond four).
+VERSUS_STYLES = ('-', '--', ':', '-.')
+
+
+def versus(run_dirs: Sequence[Path], path: Path) -> tuple:
+    """
+    Draw the largest error over agents of several runs in one figure (log axis).
+
+    Returns
+    -------
+    tuple
+        The PNG's path and the legend labels, one per run (scenario, mode, protocol/gain,
+        seed), in ``run_dirs`` order.
+
+    """
+    plt = _plt()
+    words = axis_words(Path(run_dirs[0]))
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    labels = []
+    for k, run in enumerate(run_dirs):
+        trace = read_trace(Path(run) / TRACE_FILE)
+        labels.append(_title(Path(run)))
+        ax.semilogy(trace['t'], np.maximum(np.nanmax(trace['error_norm'][:, 1:], axis=1),
+                                           LOG_FLOOR), VERSUS_STYLES[k % len(VERSUS_STYLES)],
+                    lw=1.0, label=labels[-1])
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel(f"largest {words['error']} over agents")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, Path(path), plt), labels
 
 
 def _save(fig, path: Path, plt) -> Path:
@@ -189,8 +219,9 @@ def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
     Returns
     -------
     dict
-        ``max_difference`` per agent, ``overall``, ``tolerance``, ``equal`` (overall <=
-        tolerance), ``common_records`` and ``missing``.
+        ``runs`` (each run's scenario, mode, protocol/gain and seed), ``max_difference``
+        per agent, ``overall``, ``tolerance``, ``equal`` (overall <= tolerance),
+        ``common_records`` and ``missing``.
 
     """
     a = read_trace(Path(run_a) / TRACE_FILE)
@@ -222,7 +253,8 @@ def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
         ax.legend(fontsize=7)
         fig.tight_layout()
         _save(fig, Path(plot), plt)
-    return {'max_difference': [float(v) for v in per_agent], 'overall': overall,
+    return {'runs': [_title(Path(run_a)), _title(Path(run_b))],
+            'max_difference': [float(v) for v in per_agent], 'overall': overall,
             'tolerance': tolerance, 'equal': bool(overall <= tolerance),
             'common_records': len(ia), 'missing': missing,
             'time_span_s': [float(a['t'][ia[0]]), float(a['t'][ia[-1]])]}

@@ -51,6 +51,21 @@ def test_design_of_an_observer_scenario_prints_the_observer_gains():
     assert 'wp_star' not in proc.stdout
 
 
+def test_design_names_the_protocol_and_what_covers_it():
+    proc = run('design', 'paper_motors_4', '--set', 'protocol=hybrid')
+    assert proc.returncode == 0, proc.stderr
+    assert 'protocol hybrid: beta_ij = alpha_ij if l_i = 0, alpha_ij l_j if l_i = 1' in \
+        proc.stdout
+    # The motors' graph 3 (2 -> 1 while neither is reachable) and 2 (no leader: 2 -> 3 -> 4
+    # -> 1) leave directed chains; graphs 1, 4, 5 and 6 have no arc among unreachable agents.
+    assert 'unreachable parts strongly connected in 4 of 6 graphs (not in graph 2, 3)' in \
+        proc.stdout
+    assert 'protocol ntm: beta_ij = alpha_ij (l_i AND l_j)' in run(
+        'design', 'paper_motors_4').stdout
+    assert 'directed chain' in run('design', 'paper_manipulators_30', '--set',
+                                   'protocol=hybrid').stdout
+
+
 def test_scenarios_lists_the_packaged_ones():
     proc = run('scenarios')
     assert proc.returncode == 0

@@ -1,5 +1,6 @@
 from mas_sync_ros.core.graph import (has_spanning_tree, hop_distance, laplacian_matrices,
-                                     mapped_weights, reachable, theta_for, Topology)
+                                     mapped_weights, reachable, theta_for, Topology,
+                                     unreachable_parts_strongly_connected)
 from mas_sync_ros.core.scenario import load_scenario
 import numpy as np
 import pytest
@@ -119,6 +120,24 @@ def test_hybrid_splits_the_graph_into_the_mapped_reachable_part_and_plain_rest()
         assert not np.any(h[np.ix_(star, dia)]) and not np.any(h[np.ix_(dia, star)])
         np.testing.assert_array_equal(h[np.ix_(star, star)], h_ntm[np.ix_(star, star)])
         np.testing.assert_allclose(h[np.ix_(dia, dia)].sum(axis=1), 0.0)
+
+
+def test_unreachable_parts_strong_for_a_cycle_not_for_a_chain():
+    topo = Topology(3, np.array([(0, 1), (1, 2), (2, 3), (3, 2)]))
+    cycle = np.array([True, False, True, True])     # 2 <-> 3 cut off: strongly connected
+    chain = np.array([True, False, True, False])    # only 2 -> 3: a chain
+    assert unreachable_parts_strongly_connected(topo, cycle)
+    assert not unreachable_parts_strongly_connected(topo, chain)
+    assert unreachable_parts_strongly_connected(topo, np.ones(4, bool))  # all reachable
+    # For the cycle the left null vector of L_diamond gives sym(Theta L) >= 0; for the chain
+    # no positive diagonal Theta does (det of sym(Theta L) = -theta_3^2 / 4 < 0).
+    for live, ok in ((cycle, True), (chain, False)):
+        w, iota = mapped_weights(topo, live, reachable(topo, live), 'hybrid')
+        lap = laplacian_matrices(topo, w, iota)[0][1:, 1:]
+        thetas = np.vstack([np.ones(2), np.random.default_rng(0).uniform(0.01, 1, (500, 2))])
+        best = max(np.linalg.eigvalsh(np.diag(th) @ lap + lap.T @ np.diag(th)).min()
+                   for th in thetas)
+        assert (best > -1e-12) == ok
 
 
 def test_unknown_protocol_is_an_error():

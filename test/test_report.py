@@ -7,7 +7,7 @@ import sys
 from mas_sync_ros.core.metrics import write_run
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
-from mas_sync_ros.report import axis_words, compare, grid_shape, report
+from mas_sync_ros.report import axis_words, compare, grid_shape, report, versus
 import numpy as np
 import pytest
 
@@ -20,7 +20,7 @@ PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp('runs')
     out = {}
-    for protocol in ('ntm', 'plain'):
+    for protocol in ('ntm', 'plain', 'hybrid'):
         sc = load_scenario('counterexample_3', ['horizon=4', f'protocol={protocol}'])
         write_run(simulate(sc, seed=1), base / protocol)
         out[protocol] = base / protocol
@@ -87,3 +87,32 @@ def test_cli_compare_exit_codes(runs):
     assert other.returncode == 1 and 'DIFFERENT' in other.stdout
     missing = run('report', '/nonexistent/run')
     assert missing.returncode == 2 and 'not found' in missing.stderr
+
+
+def test_versus_draws_three_protocols_in_one_figure(runs, tmp_path):
+    order = [runs['ntm'], runs['plain'], runs['hybrid']]
+    path, labels = versus(order, tmp_path / 'three.png')
+    assert path.read_bytes()[:8] == PNG_MAGIC
+    assert [lab.split(' | ')[2] for lab in labels] == ['ntm/adaptive', 'plain/adaptive',
+                                                       'hybrid/adaptive']
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'report', str(runs['ntm']),
+                           '--agent', '1', '--against', str(runs['plain']), '--against',
+                           str(runs['hybrid']), '--out', str(tmp_path / 'fig')],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / 'fig' / 'versus.png').read_bytes()[:8] == PNG_MAGIC
+
+
+def test_compare_names_the_runs_and_hybrid_equals_ntm_on_the_counterexample(runs):
+    # In Sec. 3.1's cycle an unreachable agent never has a live in-arc, so the hybrid
+    # protocol's extra arcs (unreachable -> unreachable) never exist: it is the mapping,
+    # exactly, and differs from plain.
+    same = compare(runs['hybrid'], runs['ntm'], tolerance=0.0)
+    assert same['equal'] and same['overall'] == 0.0
+    assert [r.split(' | ')[2] for r in same['runs']] == ['hybrid/adaptive', 'ntm/adaptive']
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'compare',
+                           str(runs['hybrid']), str(runs['plain'])],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and 'DIFFERENT' in proc.stdout
+    assert 'A: counterexample_3 | sampled | hybrid/adaptive' in proc.stdout
+    assert 'B: counterexample_3 | sampled | plain/adaptive' in proc.stdout

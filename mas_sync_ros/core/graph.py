@@ -219,6 +219,45 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
     return agent_live.astype(float), np.minimum(iota, 1.0)
 
 
+def unreachable_parts_strongly_connected(topology: Topology, live: np.ndarray) -> bool:
+    """
+    Whether every connected part of the unreachable agents' graph under hybrid is strong.
+
+    Under protocol ``'hybrid'`` (exact reachability) the unreachable agents keep their live
+    arcs among themselves, a Laplacian ``L_diamond``.  A positive diagonal ``Theta`` with
+    ``sym(Theta L_diamond) >= 0`` exists when every weakly connected part of that graph is
+    strongly connected (``Theta`` = the left null vectors of the parts), and for no directed
+    chain: this is the check behind the divergence bound of the unreachable agents under
+    hybrid (docs/claims.md).
+
+    Parameters
+    ----------
+    topology : Topology
+        The healthy graph.
+    live : ndarray of bool, shape (E,)
+        Which arcs are up.
+
+    Returns
+    -------
+    bool
+        True also when the unreachable agents have no arc among them (nothing couples).
+
+    """
+    ell = reachable(topology, live)
+    weights, _ = mapped_weights(topology, live, ell, 'hybrid')
+    agent = ~topology.is_leader_arc & (weights > 0) & ~ell[topology.dst - 1]
+    n = topology.n_agents
+    adj = np.zeros((n, n), dtype=bool)
+    adj[topology.dst[agent] - 1, topology.src[agent] - 1] = True
+    # Transitive closure (N is small): reach[i, j] = j reaches i over the live hybrid arcs.
+    reach = adj | np.eye(n, dtype=bool)
+    for k in range(n):
+        reach |= reach[:, [k]] & reach[[k], :]
+    both = reach & reach.T
+    weak = adj | adj.T
+    return bool(np.all(both[weak]))
+
+
 def laplacian_matrices(topology: Topology, weights: np.ndarray,
                        iota: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Adjacency-derived ``L = D - A``, ``S = diag(iota)`` and ``H = L + S`` (N x N)."""
