@@ -368,6 +368,31 @@ def test_grouped_lockstep_equals_sampled_simulation(prefix, tmp_path):
     assert 'agents 1..3 of counterexample_3 in one core' in log
 
 
+def test_lockstep_hybrid_protocol_equals_sampled_simulation(prefix, tmp_path):
+    """
+    The hybrid protocol as distributed nodes: four motors, two per follower_group process.
+
+    Within 4 s the motors' graphs 3 (2 -> 1 while neither is reachable: coupled) and 4
+    (4 -> 1 into the reachable pin 1: dropped) both occur, and agents 1-2 hear 3-4 over
+    messages, so the run differs from the mapping's and from plain's; it equals the
+    simulator's hybrid run to 1e-9.
+    """
+    out = tmp_path / 'run'
+    code = spawn.run(prefix, 'paper_motors_4', 4, 2, 'lockstep', out, duration=120,
+                     domain_id=_domain(23), extra=['-p', 'horizon:=4.0', '-p',
+                                                   'protocol:=hybrid', '-p', 'gain:=fixed'],
+                     per_process=2)
+    assert code == 0
+    res = simulated('paper_motors_4', 2, ['horizon=4', 'protocol=hybrid', 'gain=fixed'])
+    assert_matches_simulator(out, res)
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
+    assert json.loads((out / 'summary.json').read_text())['protocol'] == 'hybrid'
+    for other in ('ntm', 'plain'):
+        alt = simulated('paper_motors_4', 2, ['horizon=4', f'protocol={other}', 'gain=fixed'])
+        assert np.abs(alt.error_norm - tr['error_norm'][:, 1:]).max() > 1e-6, other
+
+
 def test_thirty_agents_ten_per_group_process_equal_sampled_simulation(prefix, tmp_path):
     out = tmp_path / 'run'
     code = spawn.run(prefix, 'paper_manipulators_30', 30, 2, 'lockstep', out, duration=300,
