@@ -35,6 +35,7 @@ import sys
 import time
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
+from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT
@@ -672,6 +673,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--duration', type=float, default=None,
                    help='stop after this many wall seconds (default: at the horizon)')
     p.add_argument('--horizon', type=float, default=None, help='sim seconds to run')
+    p.add_argument('--protocol', choices=PROTOCOLS, default=None,
+                   help="the followers' protocol (default: the scenario's)")
     p.add_argument('--real-time-factor', type=float, default=None,
                    help='realtime mode: sim seconds per wall second (default 1; about 0.2 '
                    'suits 30 processes on 2 cores)')
@@ -750,6 +753,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         extra += ['-p', f'real_time_factor:={args.real_time_factor}']
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
+    if args.protocol is not None:
+        extra += ['-p', f'protocol:={args.protocol}']
     if args.max_delay_ticks is not None:
         extra += ['-p', f'max_delay_ticks:={args.max_delay_ticks}']
     if not fixed:

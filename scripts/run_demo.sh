@@ -3,8 +3,9 @@
 # 34 processes (30 followers, leader, link-fault injector, monitor, lockstep clock), then the
 # centralized simulation of the same link schedule, their comparison, and the figures.
 #   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
-#                       [--agents-per-process K]
-#   (defaults: paper_manipulators_30, 1, 30 s, runs/demo, one process per follower;
+#                       [--agents-per-process K] [--protocol ntm|plain|hybrid]
+#   (defaults: paper_manipulators_30, 1, 30 s, runs/demo, one process per follower, the
+#   scenario's protocol; the other two protocols are simulated on the same links for versus.png;
 #   observer_manipulators_30 runs the distributed observer of Sec. 5.2 the same way;
 #   --agents-per-process 10 hosts ten followers per process in one vectorized core)
 # About 2 minutes on a 2-core machine (34 lockstep processes run at a real-time factor of
@@ -16,6 +17,7 @@ seed=1
 horizon=30
 out="$repo/runs/demo"
 per_process=1
+protocol=
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -23,7 +25,8 @@ while [ $# -gt 0 ]; do
     --horizon) horizon=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
     --agents-per-process) per_process=$2; shift 2 ;;
-    -h|--help) sed -n 2,11p "$0"; exit 0 ;;
+    --protocol) protocol=$2; shift 2 ;;
+    -h|--help) sed -n 2,12p "$0"; exit 0 ;;
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -32,7 +35,8 @@ rm -rf "$out"
 # The run in the background with signals forwarded: a SIGTERM or SIGINT to this script
 # reaches the spawner, which stops every node by PID.
 bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" \
-  --agents-per-process "$per_process" --out "$out/distributed" &
+  --agents-per-process "$per_process" ${protocol:+--protocol "$protocol"} \
+  --out "$out/distributed" &
 spawner=$!
 trap 'kill -TERM "$spawner" 2>/dev/null; wait "$spawner"; exit 130' TERM INT
 status=0
@@ -42,13 +46,26 @@ trap - TERM INT
 # exit 3 at the end.  Anything else non-zero: nothing worth comparing.
 if [ "$status" -ne 0 ] && [ "$status" -ne 3 ]; then exit "$status"; fi
 mas="$repo/.venv/bin/mas-sync"
+ran=$("$repo/.venv/bin/python" -c \
+  'import json, sys; print(json.load(open(sys.argv[1]))["protocol"])' \
+  "$out/distributed/summary.json")
 "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
-  --schedule "$out/distributed/links.json" --out "$out/simulated" > /dev/null
+  --set "protocol=$ran" --schedule "$out/distributed/links.json" --out "$out/simulated" \
+  > /dev/null
 "$mas" compare "$out/distributed" "$out/simulated" --plot "$out/difference.png" || true
-"$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
-  --set protocol=plain --schedule "$out/distributed/links.json" --out "$out/plain" > /dev/null
-"$mas" report "$out/distributed" --against "$out/plain" > /dev/null
-echo "figures: $out/distributed/report/*.png (vs the plain protocol on the same links: versus.png)"
+# The other two protocols on the same links, drawn with the distributed run in versus.png.
+against=()
+for other in ntm plain hybrid; do
+  if [ "$other" != "$ran" ]; then
+    "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
+      --set "protocol=$other" --schedule "$out/distributed/links.json" --out "$out/$other" \
+      > /dev/null
+    against+=(--against "$out/$other")
+  fi
+done
+"$mas" report "$out/distributed" "${against[@]}" > /dev/null
+echo "figures: $out/distributed/report/*.png (versus.png: the $ran run and the other two" \
+  "protocols simulated on the same links)"
 echo "bag: $out/distributed/bag (rosbag2, MCAP; open it in Foxglove or PlotJuggler)"
 echo "run directories: $out/distributed (the ROS run) and $out/simulated"
 if [ "$status" -eq 3 ]; then echo "the distributed run is DEGRADED (see above)"; fi

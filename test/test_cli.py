@@ -77,3 +77,16 @@ def test_bad_override_exits_2():
     proc = run('simulate', 'counterexample_3', '--set', 'protocol=gossip', '--out', '/tmp/x')
     assert proc.returncode == 2
     assert 'control.protocol' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
+    from mas_sync_ros import spawn
+    started = []
+    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    assert spawn.main(['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'),
+                       '--protocol', 'hybrid']) == 0
+    extra = started[0][8]
+    assert extra[extra.index('protocol:=hybrid') - 1] == '-p'
+    with pytest.raises(SystemExit):
+        spawn.main(['--scenario', 'counterexample_3', '--protocol', 'gossip'])
