@@ -2,12 +2,13 @@
 """
 Check the paper's claims against real runs of the centralized simulator.
 
-Runs the three packaged scenarios x {ntm, plain} x {fixed, adaptive} over several seeds in
-the sampled mode (and one seed in the continuous mode), and the two observer scenarios the
-same way in the sampled mode, measures what the claims are about and writes
-``docs/claims.md`` (plus the raw numbers in ``docs/claims.json``).
+Runs the four tracking scenarios x {ntm, plain, hybrid} x {fixed, adaptive} over several
+seeds in the sampled and the continuous mode, and the two observer scenarios the same way,
+measures what the paper's claims are about, sets the hybrid protocol (issue 10, not in the
+paper) against the other two, varies the failure/repair rates and the cyclic dwell time, and
+writes ``docs/claims.md`` (plus the raw numbers in ``docs/claims.json``).
 
-    .venv/bin/python scripts/check_claims.py [--seeds 5] [--out docs]
+    .venv/bin/python scripts/check_claims.py [--seeds 5] [--continuous-seeds 5] [--out docs]
 
 Nothing here is tuned to make a claim hold: the scenarios are the packaged ones, and every
 verdict is computed from the numbers by the rule printed beside it.
@@ -25,6 +26,7 @@ import time
 from mas_sync_ros.core.design import scenario_design
 from mas_sync_ros.core.gains import decay_rate_limit, design_gains, theorem_quantities
 from mas_sync_ros.core.gains import zoh_gain_cap
+from mas_sync_ros.core.graph import unreachable_parts_strongly_connected
 from mas_sync_ros.core.integrate import rk4_hold
 from mas_sync_ros.core.metrics import REPORT_TIMES_S, summarize
 from mas_sync_ros.core.plants import motor
@@ -32,10 +34,17 @@ from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 import numpy as np
 
-SCENARIOS = ('paper_manipulators_30', 'paper_motors_4', 'counterexample_3')
+SCENARIOS = ('paper_manipulators_30', 'paper_motors_4', 'counterexample_3',
+             'clustered_manipulators')
 #: The distributed observers (Sec. 5.2), run the same way.
 OBSERVER_SCENARIOS = ('observer_manipulators_30', 'observer_counterexample_3')
-PROTOCOLS = ('ntm', 'plain')
+PROTOCOLS = ('ntm', 'plain', 'hybrid')
+#: Sensitivity: failure/repair-rate ratios lambda/mu, at each scenario's repair rate mu.
+RATE_RATIOS = (0.5, 1.0, 2.0)
+RATE_SCENARIOS = ('paper_manipulators_30', 'clustered_manipulators')
+#: Sensitivity: dwell times of the cyclic scenarios, [s].
+DWELLS_S = (1.0, 4.0)
+DWELL_SCENARIOS = ('counterexample_3', 'paper_motors_4')
 GAINS = ('fixed', 'adaptive')
 #: "Converged": the largest error at the horizon is below this fraction of the initial one.
 CONVERGED_FRACTION = 0.05
@@ -43,15 +52,15 @@ CONVERGED_FRACTION = 0.05
 SLIP_ANGLE_RAD = 2 * np.pi
 
 
-def run_grid(seeds, mode, names=SCENARIOS):
-    """Run ``names`` x {ntm, plain} x {fixed, adaptive} x ``seeds`` in ``mode``."""
+def run_grid(seeds, mode, names=SCENARIOS, sets=(), setting='default'):
+    """Run ``names`` x protocols x {fixed, adaptive} x ``seeds`` in ``mode`` (``sets`` too)."""
     rows = []
     for name in names:
         for protocol in PROTOCOLS:
             for gain in GAINS:
                 for seed in seeds:
                     sc = load_scenario(name, [f'mode={mode}', f'protocol={protocol}',
-                                              f'gain={gain}'])
+                                              f'gain={gain}', *sets])
                     res = simulate(sc, seed=seed)
                     s = summarize(res)
                     err = res.error_norm.max(axis=1)
@@ -59,9 +68,10 @@ def run_grid(seeds, mode, names=SCENARIOS):
                                              'max_error': err[::20].tolist()}
                     s['max_false_reachable_s'] = float(max(s['false_reachable_time_s']))
                     s['final_errors'] = res.error_norm[-1].tolist()
+                    s['setting'] = setting
                     rows.append(s)
-                    print(f'{mode:10s} {name:26s} {protocol:5s} {gain:8s} seed {seed}: '
-                          f'final {s["final_max_error"]}  ({s["wall_time_s"]:.2f} s)',
+                    print(f'{mode:10s} {name:26s} {setting:14s} {protocol:6s} {gain:8s} seed '
+                          f'{seed}: final {s["final_max_error"]}  ({s["wall_time_s"]:.2f} s)',
                           file=sys.stderr, flush=True)
     return rows
 
@@ -170,22 +180,282 @@ def per_agent(rows, limits):
     return below, above
 
 
+def finals(rows, **kw):
+    """Return the final largest errors by seed (a diverged run counts as infinite)."""
+    return {r['seed']: (np.inf if r['final_max_error'] is None else r['final_max_error'])
+            for r in select(rows, **kw)}
+
+
+def med_worst(vals):
+    """Median and worst (largest) of a seed -> value map, as one cell."""
+    v = list(vals.values())
+    return f'{fmt_inf(np.median(v))} / {fmt_inf(max(v))}'
+
+
+def fmt_inf(v):
+    return 'diverged' if not np.isfinite(v) else f'{v:.3g}'
+
+
+#: Relative difference below which two final errors count as equal: the continuous mode's
+#: solver takes different steps under different protocols (rtol 1e-8 per step), so runs that
+#: are the same dynamics (hybrid and ntm on the counterexample) differ in the last digits.
+TIE_RTOL = 1e-5
+
+
+def lt(a, b):
+    """Return whether ``a`` is below ``b`` by more than the tie tolerance."""
+    return bool(a < b * (1 - TIE_RTOL))
+
+
+def le(a, b):
+    """Return whether ``a`` is at most ``b`` up to the tie tolerance."""
+    return not lt(b, a)
+
+
+def winner(med):
+    """Protocol(s) with the lowest median, ties (TIE_RTOL) joined with '='."""
+    best = min(med.values())
+    return '='.join(p for p in PROTOCOLS if le(med[p], best))
+
+
+def three_way(rows, name, mode, gain, setting='default'):
+    """
+    Hybrid against ntm and plain on one scenario, mode and gain, seed by seed.
+
+    Rules (fixed before the runs; a diverged run is an infinite error): *converges where
+    ntm does*: every seed in which ntm converged, hybrid converged too.  *At least as good
+    as plain where plain beats ntm* (only where plain's median is below ntm's): hybrid's
+    median and worst seed are both at most plain's.  *Beats both*: hybrid's median and
+    worst seed are both below the other two protocols'.
+    """
+    kw = {'scenario': name, 'mode': mode, 'gain': gain, 'setting': setting}
+    f = {p: finals(rows, protocol=p, **kw) for p in PROTOCOLS}
+    conv = {p: {r['seed'] for r in select(rows, protocol=p, **kw) if converged(r)}
+            for p in PROTOCOLS}
+    med = {p: float(np.median(list(f[p].values()))) for p in PROTOCOLS}
+    worst = {p: float(max(f[p].values())) for p in PROTOCOLS}
+    plain_better = lt(med['plain'], med['ntm'])
+    return {
+        'scenario': name, 'mode': mode, 'gain': gain, 'setting': setting,
+        'seeds': len(f['hybrid']), 'finals': f, 'median': med, 'worst': worst,
+        'converged': {p: len(conv[p]) for p in PROTOCOLS},
+        'converges_where_ntm_does': conv['ntm'] <= conv['hybrid'],
+        'plain_beats_ntm': plain_better,
+        'as_good_as_plain': (le(med['hybrid'], med['plain']) and
+                             le(worst['hybrid'], worst['plain'])) if plain_better else None,
+        'beats_both': all(lt(med['hybrid'], med[p]) and lt(worst['hybrid'], worst[p])
+                          for p in ('ntm', 'plain')),
+        'seeds_below': {p: sum(lt(f['hybrid'][k], f[p][k]) for k in f['hybrid'])
+                        for p in ('ntm', 'plain')},
+        'winner': winner(med),
+    }
+
+
+def yes_no(v):
+    return '-' if v is None else ('yes' if v else '**no**')
+
+
+def three_way_table(cmps):
+    lines = ['| scenario | mode | gain | ntm median / worst | plain median / worst | '
+             'hybrid median / worst | converged ntm/plain/hybrid | hybrid below ntm, plain '
+             '(seeds) | converges where ntm does | as good as plain where plain beats ntm | '
+             'beats both |', '|---|---|---|---|---|---|---|---|---|---|---|']
+    for c in cmps:
+        cells = [med_worst(c['finals'][p]) for p in PROTOCOLS]
+        conv = '/'.join(str(c['converged'][p]) for p in PROTOCOLS)
+        lines.append(f"| {c['scenario']} | {c['mode']} | {c['gain']} | " + ' | '.join(cells)
+                     + f" | {conv} of {c['seeds']} | {c['seeds_below']['ntm']}, "
+                     f"{c['seeds_below']['plain']} of {c['seeds']} | "
+                     f"{yes_no(c['converges_where_ntm_does'])} | {yes_no(c['as_good_as_plain'])}"
+                     f" | {yes_no(c['beats_both'])} |")
+    return lines
+
+
+def sensitivity_table(cmps, label):
+    lines = [f'| scenario | {label} | gain | ntm median / worst | plain median / worst | '
+             'hybrid median / worst | converged ntm/plain/hybrid | best (median) | '
+             'hybrid beats both |', '|---|---|---|---|---|---|---|---|---|']
+    for c in cmps:
+        cells = [med_worst(c['finals'][p]) for p in PROTOCOLS]
+        conv = '/'.join(str(c['converged'][p]) for p in PROTOCOLS)
+        lines.append(f"| {c['scenario']} | {c['setting']} | {c['gain']} | "
+                     + ' | '.join(cells) + f" | {conv} of {c['seeds']} | {c['winner']} | "
+                     f"{yes_no(c['beats_both'])} |")
+    return lines
+
+
+def chain_time_fraction(name, seeds, horizon):
+    """Fraction of time the unreachable agents' hybrid graph has a part not strongly connected."""
+    sc = load_scenario(name)
+    bad = total = 0.0
+    for seed in seeds:
+        for t0, t1, live in sc.link_schedule(seed).segments(horizon):
+            total += t1 - t0
+            bad += (t1 - t0) * (not unreachable_parts_strongly_connected(sc.topology, live))
+    return bad / total
+
+
+def _where(cmps):
+    return ', '.join(f"{c['scenario']} {c['mode']} {c['gain']}"
+                     + ('' if c['setting'] == 'default' else f" ({c['setting']})")
+                     for c in cmps) or 'none'
+
+
+def hybrid_section(cmps, obs_cmps, rate_cmps, dwell_cmps, chains, seeds, limits):
+    """Write the hybrid protocol's section of claims.md: verdicts, tables, what carries over."""
+    every = cmps + obs_cmps
+    no_conv = [c for c in every if not c['converges_where_ntm_does']]
+    plain_rows = [c for c in every if c['plain_beats_ntm']]
+    not_plain = [c for c in plain_rows if not c['as_good_as_plain']]
+    both = [c for c in every if c['beats_both']]
+    wins = {p: sum(p in c['winner'].split('=') for c in every) for p in PROTOCOLS}
+    sens = rate_cmps + dwell_cmps
+    sens_wins = {p: sum(p in c['winner'].split('=') for c in sens) for p in PROTOCOLS}
+    overall = 'beats both' if len(both) == len(every) else 'does not beat both'
+    lines = ['', '## Beyond the paper: the hybrid protocol (issue 10)', '',
+             'beta_ij = alpha_ij where agent i is unreachable, alpha_ij l_j where it is '
+             'reachable: a reachable agent drops its unreachable in-neighbours as under the '
+             'mapping, and the unreachable agents keep plain consensus among themselves (a '
+             'live in-neighbour of an unreachable agent is itself unreachable).  Each agent '
+             "decides from its own announcement and its neighbours', so the distributed rule "
+             'needs no new message; a lockstep distributed run equals the sampled simulation '
+             'to 1e-9 (`test/test_system.py`).  Every run below uses the same links and '
+             'initial states for the three protocols (same seed).', '',
+             '### Verdict', '',
+             f'Over {len(every)} settings (4 tracking and 2 observer scenarios x sampled and '
+             f'continuous x fixed and adaptive gain, {len(seeds)} seeds each), the hybrid '
+             f'protocol **{overall}** other protocols:', '',
+             f'- it beats both (median and worst seed below both) in {len(both)} of '
+             f'{len(every)}: {_where(both)};',
+             f'- it converges in every seed in which the mapping converges in '
+             f'{len(every) - len(no_conv)} of {len(every)} settings; not in: {_where(no_conv)};',
+             f'- plain beats the mapping (median) in {len(plain_rows)} settings; there hybrid '
+             f'is at least as good as plain (median and worst seed) in '
+             f'{len(plain_rows) - len(not_plain)} of them; not in: {_where(not_plain)};',
+             '- lowest median (ties counted for each): '
+             + ', '.join(f'{p} in {wins[p]}' for p in PROTOCOLS)
+             + f' of {len(every)} settings; in the sensitivity runs below '
+             + ', '.join(f'{p} in {sens_wins[p]}' for p in PROTOCOLS) + f' of {len(sens)}.',
+             '', 'Rules (fixed before the runs; a diverged run counts as an infinite error): '
+             '*converges where ntm does*: every seed in which ntm converged (largest error at '
+             f'the horizon below {CONVERGED_FRACTION:g} x the initial one), hybrid converged '
+             "too.  *As good as plain where plain beats ntm*: only where plain's median final "
+             "error is below ntm's; hybrid's median and worst seed are both at most plain's.  "
+             "*Beats both*: hybrid's median and worst seed are both below the other two's.  "
+             f'Values within {TIE_RTOL:g} relative count as equal (solver noise).  '
+             'Cells: final largest error over agents at the horizon, median / worst seed.', '',
+             '### All packaged scenarios', ''] + three_way_table(every)
+    lines += ['', '### Sensitivity: failure and repair rates', '',
+              'Sampled mode, seeds as above, the failure rate lambda set to 0.5, 1 and 2 times '
+              'the repair rate mu of the scenario (mu = 1.5 1/s; the packaged value is lambda '
+              '= 1, i.e. 0.67).', ''] + sensitivity_table(rate_cmps, 'lambda / mu')
+    lines += ['', '### Sensitivity: dwell time of the cyclic scenarios', '',
+              'Sampled mode, each topology held 1 s (packaged) or 4 s.  In counterexample_3 no '
+              'unreachable agent ever has a live in-arc, so hybrid is the mapping exactly '
+              '(`test/test_report.py` compares them: difference 0).', ''] \
+        + sensitivity_table(dwell_cmps, 'dwell')
+    pct = {k: f'{100 * v:.0f} %' for k, v in chains.items()}
+    lines += ['', "### What of the paper's argument carries over", '',
+              "No theorem is claimed for the hybrid protocol here.  What the paper's proofs "
+              'give, read for it:', '',
+              '- **The split (Lemma 3).**  With exact reachability no live arc runs from a '
+              'reachable agent to an unreachable one (it would make it reachable), and hybrid '
+              'removes the arcs from unreachable agents into reachable ones, so H = L + S is '
+              "block diagonal: the reachable block is the mapping's H_star exactly, the other "
+              'block a pin-free Laplacian L_diamond of the unreachable agents '
+              '(`test/test_graph.py`, 200 random graphs).  With announced reachability '
+              '(Algorithm 1, one hop per tick) the blocks are those of the announcements, as '
+              'for the mapping.',
+              '- **Theorem 1 carries over unchanged**: its proof uses only xi_star = (H_star x '
+              "I) e_star and the reachable agents' dynamics, which are the same under both "
+              'protocols.  So does its adaptive counterpart on the reachable part, but not the '
+              "boundedness of every gain: under hybrid an unreachable agent's xi_i is not "
+              'zero, so its adaptive gain keeps growing while it disagrees with its unreachable '
+              'neighbours (under the mapping it is frozen).',
+              '- **Theorem 2, step 1 (the divergence rate of the unreachable agents) does not '
+              'carry over in general.**  The paper writes that step with a coupling term '
+              '-(Upsilon L_diamond x B calK) e_diamond and a Theta_diamond with sym(Theta '
+              'L_diamond) >= 0; under the mapping L_diamond = 0 and the bound is the open-loop '
+              'one.  Under hybrid, with V = e^T (Theta x P) e, the coupling adds -2 e^T '
+              '(sym(Theta Upsilon L_diamond) x P B K K^T B^T P) e, which is <= 0 if sym(Theta '
+              'Upsilon L_diamond) >= 0.  For one equal fixed gain that needs a positive '
+              'diagonal Theta with sym(Theta L_diamond) >= 0: it exists when every connected '
+              'part of the unreachable graph is strongly connected (Theta = its left null '
+              'vector) and never for a directed chain (`test/test_graph.py`).  Measured over '
+              'the links of these runs (seeds as above), the unreachable graph has a part '
+              f"that is not strongly connected {pct['paper_manipulators_30']} of the time on "
+              "the manipulators, "
+              f"{pct['clustered_manipulators']} on the clustered graph, "
+              f"{pct['paper_motors_4']} on the motors and {pct['counterexample_3']} on the "
+              'counterexample.  There, and for the adaptive gain (unequal gains), we have no '
+              'bound on the divergence rate and claim none.',
+              '- **Theorem 2, step 2 does not carry over as written**: it multiplies bounds '
+              'agent by agent.  Under the mapping an unreachable agent evolves alone; under '
+              'hybrid it is pulled towards its unreachable neighbours, so an agent that has '
+              'just converged can be pulled back by one that has not.  At best a bound on the '
+              'unreachable block as a whole survives.',
+              '- **Remark 2** (synchronization is decided by the reachable agents; larger gains '
+              'help) holds for hybrid exactly as far as for the mapping, since the reachable '
+              'part is the same; for these plants it is limited by the saturating decay rate '
+              f'({limits["best_closed_loop_decay"]:.3g} 1/s at best on the manipulator, see '
+              'above).  In the unreachable part a larger gain only speeds up agreement: in the '
+              'linear part of the dynamics the weighted mean error of a strongly connected '
+              'unreachable part (weights: the left null vector of L_diamond) grows at the '
+              'open-loop rate whatever the gain.  What hybrid changes is *which* error an '
+              'agent carries into its next reachable interval: an average over its unreachable '
+              'neighbours instead of its own.']
+    return lines
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=5)
+    parser.add_argument('--horizon', type=float, default=None,
+                        help="override every grid run's horizon [s] (a quick smoke test only)")
+    parser.add_argument('--continuous-seeds', type=int, default=None,
+                        help='seeds of the continuous mode (default: --seeds)')
     parser.add_argument('--out', default='docs')
     args = parser.parse_args()
     started = time.time()
     seeds = list(range(1, args.seeds + 1))
-    sampled = run_grid(seeds, 'sampled')
-    continuous = run_grid([1], 'continuous')
+    c_seeds = list(range(1, (args.seeds if args.continuous_seeds is None
+                             else args.continuous_seeds) + 1))
+    quick = [] if args.horizon is None else [f'horizon={args.horizon}']
+
+    def grid(seeds_, mode, names=SCENARIOS, sets=(), setting='default'):
+        return run_grid(seeds_, mode, names, [*sets, *quick], setting)
+
+    sampled = grid(seeds, 'sampled')
+    continuous = grid(c_seeds, 'continuous')
     rows = sampled + continuous
     mref = motor_reference()
     sweep = zoh_sweep()
     limits = rate_limits('paper_manipulators_30')
     below, above = per_agent(rows, limits)
-    obs_rows = run_grid(seeds, 'sampled', OBSERVER_SCENARIOS)
-    obs_continuous = run_grid([1], 'continuous', OBSERVER_SCENARIOS)
+    obs_rows = grid(seeds, 'sampled', OBSERVER_SCENARIOS)
+    obs_continuous = grid(c_seeds, 'continuous', OBSERVER_SCENARIOS)
+    rate_rows, rate_cmps = [], []
+    for name in RATE_SCENARIOS:
+        mu = load_scenario(name).links.repair_rate
+        for ratio in RATE_RATIOS:
+            setting = f'{ratio:g}'
+            rate_rows += grid(seeds, 'sampled', [name], [
+                f'links.failure_rate={ratio * mu}', f'links.repair_rate={mu}'], setting)
+            rate_cmps += [three_way(rate_rows, name, 'sampled', g, setting) for g in GAINS]
+    dwell_rows, dwell_cmps = [], []
+    for name in DWELL_SCENARIOS:
+        for dwell in DWELLS_S:
+            setting = f'{dwell:g} s'
+            dwell_rows += grid(seeds, 'sampled', [name], [f'links.dwell={dwell}'], setting)
+            dwell_cmps += [three_way(dwell_rows, name, 'sampled', g, setting) for g in GAINS]
+    cmps = [three_way(sampled + continuous, name, mode, g)
+            for mode in ('sampled', 'continuous') for name in SCENARIOS for g in GAINS]
+    obs_cmps = [three_way(obs_rows + obs_continuous, name, mode, g)
+                for mode in ('sampled', 'continuous') for name in OBSERVER_SCENARIOS
+                for g in GAINS]
+    chains = {name: chain_time_fraction(name, seeds, load_scenario(name).simulation.horizon)
+              for name in ('paper_manipulators_30', 'clustered_manipulators', 'paper_motors_4',
+                           'counterexample_3')}
     obs_limits = {name: rate_limits(name) for name in OBSERVER_SCENARIOS}
     sc = load_scenario('paper_manipulators_30')
     design = design_gains(sc.plant, k_star=sc.control.k_star)
@@ -290,7 +560,23 @@ def main():
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+
+    def finite(v):
+        return v if np.isfinite(v) else None
+
+    def plain_cmp(c):
+        out = {k: v for k, v in c.items() if k not in ('finals', 'median', 'worst')}
+        for key in ('median', 'worst'):
+            out[key] = {p: finite(v) for p, v in c[key].items()}
+        out['finals'] = {p: {str(k): finite(v) for k, v in f.items()}
+                         for p, f in c['finals'].items()}
+        return out
+
     (out / 'claims.json').write_text(json.dumps({
+        'hybrid': {'comparisons': [plain_cmp(c) for c in cmps + obs_cmps],
+                   'rate_sensitivity': [plain_cmp(c) for c in rate_cmps],
+                   'dwell_sensitivity': [plain_cmp(c) for c in dwell_cmps],
+                   'chain_time_fraction': chains},
         'runs': [{k: v for k, v in r.items() if k not in ('max_error_series',)} for r in rows],
         'motor_reference': mref, 'zoh_sweep': sweep, 'rate_limits': limits,
         'observer_runs': [{k: v for k, v in r.items() if k != 'max_error_series'}
@@ -305,8 +591,12 @@ def main():
         f'Generated by `scripts/check_claims.py --seeds {args.seeds}` in '
         f'{time.time() - started:.0f} s (numbers: `docs/claims.json`).  Sampled mode: 10 ms '
         'control period, zero-order hold, the sampled contract of `core/simulate.py`, '
-        f'seeds {seeds[0]}-{seeds[-1]}; continuous mode: seed 1.  Cells: median '
-        '[min, max] over seeds of the largest tracking error |x_i - x0| over agents.',
+        f'seeds {seeds[0]}-{seeds[-1]}; continuous mode: seeds {c_seeds[0]}-{c_seeds[-1]}.  '
+        'Cells: median [min, max] over seeds of the largest tracking error |x_i - x0| over '
+        'agents.  Protocols: `ntm` (the mapping, beta_ij = alpha_ij l_i l_j), `plain` '
+        '(beta = alpha) and `hybrid` (issue 10, not in the paper: beta_ij = alpha_ij where i '
+        "is unreachable, alpha_ij l_j where it is reachable).  The paper's claims are about "
+        'the first two; the hybrid protocol has its own section.',
         '',
         '## Verdicts',
         '',
@@ -330,6 +620,7 @@ def main():
               'the mapping the unreachable agents still couple to each other and, through the '
               'links that come and go, to the reachable ones; with a reference this weakly '
               'unstable that coupling helps more than the contamination hurts.']
+    lines += hybrid_section(cmps, obs_cmps, rate_cmps, dwell_cmps, chains, seeds, limits)
     lines += ['', '## The distributed observer (Sec. 5.2, Corollary 2)', '',
               'Estimation error |x_hat_i - x0| (largest over agents), sampled mode, seeds '
               f'{seeds[0]}-{seeds[-1]}, median [min, max].  `observer_manipulators_30`: the '
@@ -371,16 +662,17 @@ def main():
                   f'reachable {np.median(fracs):.0%}, and {below} of {len(fracs)} agent-runs '
                   f'are below the break-even fraction.  ntm converged in '
                   f'{oc[name][0]}/{oc[name][2]} runs, plain in {oc[name][1]}/{oc[name][2]}.']
-    lines += ['', "Continuous mode (the paper's ideal: exact reachability, no hold), seed 1, "
-              'largest estimation error at 30 s:', '',
-              '| scenario | ntm fixed | ntm adaptive | plain fixed | plain adaptive |',
-              '|---|---|---|---|---|']
+    lines += ['', "Continuous mode (the paper's ideal: exact reachability, no hold), seeds "
+              f'{c_seeds[0]}-{c_seeds[-1]}, largest estimation error at 30 s, median / worst '
+              'seed:', '',
+              '| scenario | ' + ' | '.join(f'{p} {g}' for p in PROTOCOLS for g in GAINS)
+              + ' |', '|---|' + '---|' * (len(PROTOCOLS) * len(GAINS))]
     for name in OBSERVER_SCENARIOS:
         cells = []
         for protocol in PROTOCOLS:
             for gain in GAINS:
-                sel = select(obs_continuous, scenario=name, protocol=protocol, gain=gain)
-                cells.append(fmt(sel[0]['final_max_error']) if sel else '-')
+                f = finals(obs_continuous, scenario=name, protocol=protocol, gain=gain)
+                cells.append(med_worst(f) if f else '-')
         lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
     lines += ['', 'With every link up, the 1-output observer converges too '
               '(`test/test_observer.py`): what stops it on the 30-agent network is the '
