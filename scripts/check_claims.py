@@ -384,7 +384,7 @@ def hybrid_section(cmps, obs_cmps, rate_cmps, dwell_cmps, chains, seeds, limits)
               'vector) and never for a directed chain (`test/test_graph.py`).  Measured over '
               'the links of these runs (seeds as above), the unreachable graph has a part '
               f"that is not strongly connected {pct['paper_manipulators_30']} of the time on "
-              "the manipulators, "
+              'the manipulators, '
               f"{pct['clustered_manipulators']} on the clustered graph, "
               f"{pct['paper_motors_4']} on the motors and {pct['counterexample_3']} on the "
               'counterexample.  There, and for the adaptive gain (unequal gains), we have no '
