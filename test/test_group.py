@@ -110,6 +110,7 @@ def run_both(sc, seed, schedule, groups, delays=None):
     ('observer_counterexample_3', ['horizon=3'], [[(1, 2), (3,)], [(1, 2, 3)], [(2,)] + [
         (1,), (3,)]]),
     ('observer_manipulators_30', ['horizon=1'], [THIRDS]),
+    ('observer_manipulators_30', ['horizon=1', 'protocol=hybrid'], [THIRDS]),
 ])
 def test_groups_equal_agent_cores_and_the_sampled_simulator(name, sets, layouts):
     sc = load_scenario(name, sets + ['mode=sampled'])
