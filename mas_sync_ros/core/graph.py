@@ -174,8 +174,13 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
     Weights of the agent arcs and pin indicators after the network transformation mapping.
 
     ``beta_ij = alpha_ij (l_i AND l_j)`` (eqs. b1-b2) for protocol ``'ntm'``;
-    ``beta = alpha`` for the ``'plain'`` baseline.  The pin term ``iota_i`` is the live leader
-    arc in both (a pinned agent with a live leader arc is reachable by definition).
+    ``beta = alpha`` for the ``'plain'`` baseline; for ``'hybrid'`` (not in the paper)
+    ``beta_ij = alpha_ij`` where agent ``i`` is unreachable and ``alpha_ij l_j`` where it is
+    reachable: a reachable agent drops its unreachable in-neighbours as under the mapping,
+    unreachable agents keep plain consensus among themselves (with exact reachability a live
+    in-neighbour of an unreachable agent is itself unreachable).  The pin term ``iota_i`` is
+    the live leader arc in all three (a pinned agent with a live leader arc is reachable by
+    definition).
 
     Parameters
     ----------
@@ -185,8 +190,8 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
         Which arcs are up.
     ell : ndarray of bool, shape (N,)
         Reachability of each agent (centralized or as announced by Algorithm 1).
-    protocol : {'ntm', 'plain'}
-        With or without the mapping.
+    protocol : {'ntm', 'plain', 'hybrid'}
+        With the mapping, without it, or with it for reachable receivers only.
 
     Returns
     -------
@@ -200,14 +205,57 @@ def mapped_weights(topology: Topology, live: np.ndarray, ell: np.ndarray,
     ell = np.asarray(ell, dtype=bool)
     leader = topology.is_leader_arc
     agent_live = live & ~leader
-    if protocol == 'ntm':
+    if protocol in ('ntm', 'hybrid'):
         src_ok = np.where(leader, False, ell[np.maximum(topology.src, 1) - 1])
-        agent_live = agent_live & src_ok & ell[topology.dst - 1]
+        dst_ok = ell[topology.dst - 1]
+        if protocol == 'ntm':
+            agent_live = agent_live & src_ok & dst_ok
+        else:
+            agent_live = agent_live & (src_ok | ~dst_ok)
     elif protocol != 'plain':
-        raise ValueError(f'protocol must be ntm or plain, got {protocol!r}')
+        raise ValueError(f'protocol must be ntm, plain or hybrid, got {protocol!r}')
     iota = np.zeros(topology.n_agents)
     np.add.at(iota, topology.dst[live & leader] - 1, 1.0)
     return agent_live.astype(float), np.minimum(iota, 1.0)
+
+
+def unreachable_parts_strongly_connected(topology: Topology, live: np.ndarray) -> bool:
+    """
+    Whether every connected part of the unreachable agents' graph under hybrid is strong.
+
+    Under protocol ``'hybrid'`` (exact reachability) the unreachable agents keep their live
+    arcs among themselves, a Laplacian ``L_diamond``.  A positive diagonal ``Theta`` with
+    ``sym(Theta L_diamond) >= 0`` exists when every weakly connected part of that graph is
+    strongly connected (``Theta`` = the left null vectors of the parts), and for no directed
+    chain: this is the check behind the divergence bound of the unreachable agents under
+    hybrid (docs/claims.md).
+
+    Parameters
+    ----------
+    topology : Topology
+        The healthy graph.
+    live : ndarray of bool, shape (E,)
+        Which arcs are up.
+
+    Returns
+    -------
+    bool
+        True also when the unreachable agents have no arc among them (nothing couples).
+
+    """
+    ell = reachable(topology, live)
+    weights, _ = mapped_weights(topology, live, ell, 'hybrid')
+    agent = ~topology.is_leader_arc & (weights > 0) & ~ell[topology.dst - 1]
+    n = topology.n_agents
+    adj = np.zeros((n, n), dtype=bool)
+    adj[topology.dst[agent] - 1, topology.src[agent] - 1] = True
+    # Transitive closure (N is small): reach[i, j] = j reaches i over the live hybrid arcs.
+    reach = adj | np.eye(n, dtype=bool)
+    for k in range(n):
+        reach |= reach[:, [k]] & reach[[k], :]
+    both = reach & reach.T
+    weak = adj | adj.T
+    return bool(np.all(both[weak]))
 
 
 def laplacian_matrices(topology: Topology, weights: np.ndarray,

@@ -570,8 +570,10 @@ class GroupCore:
         if spec.protocol == 'plain':
             weights = present.astype(float)
         else:
-            ell = np.isfinite(self.stamp)
-            weights = (present & ell[dst] & np.isfinite(src_stamp)).astype(float)
+            ell = np.isfinite(self.stamp)[dst]
+            # ntm: both ends reachable; hybrid: an unreachable receiver keeps every arc.
+            keep = ~ell if spec.protocol == 'hybrid' else np.zeros(e, dtype=bool)
+            weights = (present & (keep | (ell & np.isfinite(src_stamp)))).astype(float)
         pinned = view.pinned
         lead_late = pinned & (~has_ref | (ref_age > 0))
         pinned = pinned & has_ref
