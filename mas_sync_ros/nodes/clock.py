@@ -41,6 +41,11 @@ EXIT_FOREIGN_WRITERS = 1
 WAITING_LOG_PERIOD_S = 5.0
 #: Period of the wall-clock timer that checks start-up and timeouts, [s].
 CHECK_PERIOD_S = 0.02
+#: Wall seconds from the clock's start before it looks for another run's writers and may
+#: publish t = 0: a participant of another run on the domain can take up to Fast DDS's 3 s
+#: announcement period to be discovered (a second run seen 2.7 s after its start had been
+#: let through when the check came 1 s after its own nodes were found).
+FOREIGN_WINDOW_S = 3.5
 #: Distinct completion frames remembered (a hostile writer cannot grow the cache further).
 MAX_DONE_FRAMES = 4096
 
@@ -251,7 +256,8 @@ class ClockNode(Node):
                 else:
                     self.get_logger().info(f'all nodes discovered after '
                                            f'{now - self.started_wall:.2f} s')
-            if now - self.discovered_wall < self.get_parameter('settle_time').value:
+            if now - self.discovered_wall < self.get_parameter('settle_time').value or \
+                    now - self.started_wall < FOREIGN_WINDOW_S:
                 return
             # The run's follower processes are writing completions by now (each reported its
             # writer matched): any further writer is foreign.
