@@ -153,7 +153,11 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
         raise RunFailed(f'project: no discovery or horizon line in the clock log:\n    '
                         f'{_tail(clock_log)}')
     ticks = round(horizon / sc.simulation.control_period)
-    wall = t_end - HORIZON_LINGER_S - (t_disc + SETTLE_S)
+    # The clock says how long t = 0 to the horizon took (t = 0 may come later than the
+    # settle time after discovery: the clock also waits for its foreign-writer window).
+    told = next((re.search(r': ([\d.]+) s wall from t = 0', line) for line in lines
+                 if MARK_HORIZON in line), None)
+    wall = float(told.group(1)) if told else t_end - HORIZON_LINGER_S - (t_disc + SETTLE_S)
     records = len(_read(out / 'trace.csv').splitlines()) - 1
     if records < 1 or not (out / 'summary.json').exists():
         summary = '' if (out / 'summary.json').exists() else ' and no summary.json'
