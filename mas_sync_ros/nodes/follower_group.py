@@ -11,7 +11,8 @@ pinned (``/leader/state``; observers: each pinned agent's ``/agent_XX/measuremen
 the state topic of each *outside* in-neighbour only.
 
 What the rest of the run sees is what it sees of one-agent followers: each hosted agent's
-samples on ``/agent_XX/state`` (and those of recorded ticks on ``/agent_XX/record``),
+samples on ``/agent_XX/state`` once that topic has a reader (no write for agents only hosted
+agents hear) and those of recorded ticks on ``/agent_XX/record``,
 published by a node ``/agent_XX/follower`` that reports that name on ``/ready`` once its
 endpoints have matched, and one tick completion per tick on ``/tick_done`` for all of them.
 These per-agent nodes are never spun (they publish, nothing more).  The readiness checks of

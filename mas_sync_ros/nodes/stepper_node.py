@@ -90,6 +90,8 @@ class StepperNode(Node):
         self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
         self.done_pub = self.create_publisher(Header, TOPIC_TICK_DONE, TICK_DONE_QOS)
         self.done_frame = done_frame(self.spec.agent_ids)
+        # Hosted agents whose sample topic has had a reader (see _handle).
+        self.read_agents = set()
         self.rejected_total = 0
         # Per-tick debug lines are formatted only when debug logging is on.
         self.debug = self.get_logger().is_enabled_for(LoggingSeverity.DEBUG)
@@ -181,10 +183,23 @@ class StepperNode(Node):
     def _handle(self, out: StepOutput) -> None:
         """Publish what the stepper produced, log its notes, run the timer while waiting."""
         for p in out.published:
+            # A sample is written once its topic has had a reader: a group's hosted agents
+            # that only hosted agents hear (in memory) are read by no one, and writing their
+            # samples anyway cost 30 agents in one process 15 % of their rate.  Once a
+            # reader has matched, every sample is written (the transient-local history then
+            # serves a reader that comes back after a restart).
+            pub = self.publisher_of(p.agent_id)
+            to_state = p.agent_id in self.read_agents or pub.get_subscription_count() > 0
+            if to_state:
+                self.read_agents.add(p.agent_id)
+            to_record = p.sample.tick % self.record_every == 0
+            if not (to_state or to_record):
+                continue
             raw = encode_sample(self.frames[p.agent_id], p.sample, p.sample.tick * self.h,
                                 self.names, p.gain, p.late_ticks)
-            self.publisher_of(p.agent_id).publish(raw)
-            if p.sample.tick % self.record_every == 0:
+            if to_state:
+                pub.publish(raw)
+            if to_record:
                 self.record_publisher_of(p.agent_id).publish(raw)
         if out.published:
             # Every hosted agent is at the group's tick: the newest published tick is done.
