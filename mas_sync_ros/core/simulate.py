@@ -128,6 +128,34 @@ class _Recorder:
                 'true': np.array(self.true)}
 
 
+class _ReachabilityTimes:
+    """Per-tick sums of true, believed, falsely and missed reachability (sampled modes)."""
+
+    def __init__(self, n_agents: int) -> None:
+        self.n_agents = n_agents
+        self.true = np.zeros(n_agents)
+        self.believed = np.zeros(n_agents)
+        self.false_pos = np.zeros(n_agents)
+        self.false_neg = np.zeros(n_agents)
+        self.unreachable = 0.0
+
+    def add(self, true_l: np.ndarray, ell: np.ndarray) -> None:
+        """Count one tick of centralized (``true_l``) and announced (``ell``) reachability."""
+        self.true += true_l
+        self.believed += ell
+        self.false_pos += ell & ~true_l
+        self.false_neg += ~ell & true_l
+        self.unreachable += self.n_agents - int(true_l.sum())
+
+    def result_fields(self, h: float) -> Dict[str, object]:
+        """Return the :class:`SimulationResult` fields, in seconds for a tick of ``h`` [s]."""
+        return {'true_reachable_time': self.true * h,
+                'believed_reachable_time': self.believed * h,
+                'false_reachable_time': self.false_pos * h,
+                'false_unreachable_time': self.false_neg * h,
+                'unreachable_time_integral': self.unreachable * h}
+
+
 def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule] = None,
              progress: Optional[ProgressCallback] = None) -> SimulationResult:
     """
@@ -212,11 +240,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     n_ev = len(schedule.times)
     true_l = None
     rec = _Recorder()
-    acc_true = np.zeros(n_agents)
-    acc_believed = np.zeros(n_agents)
-    acc_false_pos = np.zeros(n_agents)
-    acc_false_neg = np.zeros(n_agents)
-    unreachable_sum = 0.0
+    reach = _ReachabilityTimes(n_agents)
     next_progress = PROGRESS_FRACTION * sim.horizon
     diverged_at = None
 
@@ -244,11 +268,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
             rec.add(t, x0, e, total, ell, true_l)
         if k == n_ticks:
             break
-        acc_true += true_l
-        acc_believed += ell
-        acc_false_pos += ell & ~true_l
-        acc_false_neg += ~ell & true_l
-        unreachable_sum += n_agents - int(true_l.sum())
+        reach.add(true_l, ell)
 
         u_b = total[:, None] * (zeta @ inj_t)
 
@@ -275,9 +295,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     return SimulationResult(
         scenario=scenario, seed=seed, mode='sampled', schedule=schedule, design=design,
         gain_cap=cap, final_gamma=gamma if ctl.gain == 'adaptive' else kappa,
-        true_reachable_time=acc_true * h, believed_reachable_time=acc_believed * h,
-        false_reachable_time=acc_false_pos * h, false_unreachable_time=acc_false_neg * h,
-        unreachable_time_integral=unreachable_sum * h, wall_time_s=0.0,
+        **reach.result_fields(h), wall_time_s=0.0,
         extra={'ticks': n_ticks, 'max_age_s': max_age, 'horizon_s': dt_total,
                'diverged_at_s': diverged_at}, **arrays)
 

@@ -24,8 +24,8 @@ from .group import GroupCore
 from .links import LinkSchedule
 from .reachability import TIME_TOLERANCE_S
 from .scenario import Scenario
-from .simulate import (_Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION, ProgressCallback,
-                       SimulationResult)
+from .simulate import (_ReachabilityTimes, _Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION,
+                       ProgressCallback, SimulationResult)
 
 
 def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSchedule,
@@ -63,11 +63,7 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
     leader = LeaderCore(scenario.plant, scenario.initial.leader, h, sim.substeps,
                         scenario.observer_c)
     rec = _Recorder()
-    acc_true = np.zeros(n_agents)
-    acc_believed = np.zeros(n_agents)
-    acc_false_pos = np.zeros(n_agents)
-    acc_false_neg = np.zeros(n_agents)
-    unreachable_sum = 0.0
+    reach = _ReachabilityTimes(n_agents)
     next_progress = PROGRESS_FRACTION * sim.horizon
     diverged_at = None
     for k in range(n_ticks + 1):
@@ -86,11 +82,7 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
         if k % record_every == 0:
             # The tick-k state (control has moved core.x to tick k + 1).
             rec.add(t, leader.x, core._history[k] - leader.x, res.gain, ell, true_l)
-        acc_true += true_l
-        acc_believed += ell
-        acc_false_pos += ell & ~true_l
-        acc_false_neg += ~ell & true_l
-        unreachable_sum += n_agents - int(true_l.sum())
+        reach.add(true_l, ell)
         leader.step()
         if core.diverged.any() or not np.all(np.isfinite(leader.x)) or \
                 np.abs(core.x - leader.x).max() > DIVERGENCE_LIMIT:
@@ -106,9 +98,7 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
         design=design, gain_cap=cap,
         final_gamma=core.gamma.copy() if scenario.control.gain == 'adaptive'
         else np.full(n_agents, scenario.control.kappa),
-        true_reachable_time=acc_true * h, believed_reachable_time=acc_believed * h,
-        false_reachable_time=acc_false_pos * h, false_unreachable_time=acc_false_neg * h,
-        unreachable_time_integral=unreachable_sum * h, wall_time_s=0.0,
+        **reach.result_fields(h), wall_time_s=0.0,
         extra={'ticks': n_ticks, 'max_age_s': core.spec.max_age,
                'horizon_s': float(arrays['t'][-1]) if diverged_at is not None else n_ticks * h,
                'diverged_at_s': diverged_at,
