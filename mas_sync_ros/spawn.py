@@ -528,6 +528,8 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
                     if status is None:
                         continue
                     del watched[name]
+                    if status == 0:
+                        continue  # it ended its part of the run by itself (nodes' RunEnd)
                     role, wall = _role(name), time.monotonic() - started
                     if role in ESSENTIAL_NODES or status == NODE_EXIT_CONFIG:
                         why = ('refused its configuration' if status == NODE_EXIT_CONFIG

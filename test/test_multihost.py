@@ -150,12 +150,13 @@ def _run_split(net, prefix, out, seed, horizon, mode, extra=(), during=None):
     except subprocess.TimeoutExpired:
         pytest.fail('host A did not finish:\n' + _tail(out / 'spawn_a.log'))
     codes = {'a': procs['a'].returncode}
-    # B and C run no clock: they end on SIGINT, stopping their nodes (which save their
-    # statistics on the way out).
+    # B and C run no clock: their nodes end by themselves after their final samples, or on
+    # SIGINT, stopping their nodes (which save their statistics on the way out).
     for h in ('b', 'c'):
-        assert procs[h].poll() is None, f'host {h} ended early:\n' + _tail(
+        ended = procs[h].poll()
+        assert ended in (None, 0), f'host {h} ended with {ended}:\n' + _tail(
             out / f'spawn_{h}.log')
-        codes[h] = net.stop(procs[h], signal.SIGINT)
+        codes[h] = 0 if ended == 0 else net.stop(procs[h], signal.SIGINT)
     return codes
 
 
