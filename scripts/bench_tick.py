@@ -32,7 +32,7 @@ from mas_sync_ros.core.group import GroupCore
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig
-from mas_sync_ros.ros.interfaces import decode_sample, encode_names, encode_sample
+from mas_sync_ros.ros.interfaces import decode_sample, encode_names, encode_sample, SampleEncoder
 import numpy as np
 
 #: Largest difference to the sampled simulation a valid run may show.
@@ -56,6 +56,7 @@ class Run:
                                       StepperConfig(last_tick=self.last), wall_time=lambda: 0.0)
                          for g in self.groups]
         self.names = encode_names(sc.plant.state_labels)
+        self.encoders = {a: SampleEncoder(f'agent_{a}', self.names, sc.plant.n) for a in ids}
         self.leader_names = encode_names(sc.plant.state_labels)
         self.leader = LeaderCore(sc.plant, sc.initial.leader, self.h, sc.simulation.substeps,
                                  sc.observer_c)
@@ -109,8 +110,8 @@ class Run:
                         raise RuntimeError(f'tick {k}: rejected {o.rejected}')
                     for p in o.published:
                         t0 = time.thread_time()
-                        raw = encode_sample(f'agent_{p.agent_id}', p.sample, k * self.h,
-                                            self.names, p.gain, p.late_ticks)
+                        raw = self.encoders[p.agent_id].encode(p.sample, k * self.h, p.gain,
+                                                               p.late_ticks)
                         self.encode_s += time.thread_time() - t0
                         queue.append(('sample', (p.agent_id, raw)))
                         if k == self.last:

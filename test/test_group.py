@@ -239,3 +239,21 @@ def test_group_spec_rejects_bad_agent_lists():
     for ids in ([], [1, 1], [0], [4]):
         with pytest.raises(ValueError):
             GroupSpec.from_scenario(sc, ids)
+
+
+def test_a_link_state_changed_in_place_is_seen_and_a_read_only_one_is_reused():
+    # The core caches what a link state means; a writeable array the caller changes in place
+    # (as the faults simulator does) must not be taken for the state seen before.
+    sc = load_scenario('paper_manipulators_30')
+    spec = AgentSpec.from_scenario(sc, 3)
+    group = GroupCore(GroupSpec.from_scenario(sc, [3]), (sc.initial.leader + 0.1)[None, :])
+    live = np.ones(sc.topology.n_arcs, dtype=bool)
+    assert group.missing_sources(0, live) == [1, 30]
+    live[spec.in_arcs[list(spec.in_src).index(30)]] = False
+    assert group.missing_sources(0, live) == [1]
+    frozen = live.copy()
+    frozen.flags.writeable = False
+    assert group.missing_sources(0, frozen) == [1]
+    assert group.missing_sources(0, frozen) == [1]
+    live[:] = False
+    assert group.missing_sources(0, live) == []

@@ -43,18 +43,26 @@ def coupling_error(x_self: np.ndarray, x_src: np.ndarray, edge_dst: np.ndarray,
     """
     x_self = np.asarray(x_self, dtype=float)
     m, n = x_self.shape
-    xi = np.zeros_like(x_self)
     w = np.asarray(weights, dtype=float)
     used = w != 0.0
-    if np.any(used):
+    # count_nonzero, not np.any / np.zeros_like: these arrays are tiny (one follower: M = 1,
+    # two or three arcs) and numpy's Python-level wrappers cost more than the arithmetic.
+    if np.count_nonzero(used):
         dst = np.asarray(edge_dst)[used]
         terms = w[used, None] * (np.asarray(x_src, dtype=float)[used] - x_self[dst])
-        # bincount per state component: a scatter-add several times faster than add.at.
-        for c in range(n):
-            xi[:, c] = np.bincount(dst, weights=terms[:, c], minlength=m)
+        if m == 1:
+            # One receiver: summing the rows in arc order is what bincount does.
+            xi = terms.sum(axis=0, keepdims=True)
+        else:
+            xi = np.empty((m, n))
+            # bincount per state component: a scatter-add several times faster than add.at.
+            for c in range(n):
+                xi[:, c] = np.bincount(dst, weights=terms[:, c], minlength=m)
+    else:
+        xi = np.zeros((m, n))
     iota = np.asarray(iota, dtype=float)
     pinned = iota != 0.0
-    if np.any(pinned):
+    if np.count_nonzero(pinned):
         ref = np.broadcast_to(np.asarray(x_ref, dtype=float), x_self.shape)
         xi[pinned] += iota[pinned, None] * (ref[pinned] - x_self[pinned])
     return xi

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -163,11 +164,25 @@ class GroupTickResult:
     u: np.ndarray
     gain: np.ndarray
     reachable: np.ndarray
-    neighbours_used: np.ndarray
-    neighbours_missing: np.ndarray
     pinned: np.ndarray
     #: Whether a live input (neighbour or leader) was not current: used late, or absent.
     late: np.ndarray
+    #: Receiving agent (local index) of each arc, and which arcs the coupling used and which
+    #: were up but had no usable sample, (E,).
+    arc_dst: np.ndarray
+    arc_used: np.ndarray
+    arc_missing: np.ndarray
+
+    # The counts are for logs and tests: computed when asked, not on every tick.
+    @cached_property
+    def neighbours_used(self) -> np.ndarray:
+        """In-neighbours whose sample the coupling used, per agent."""
+        return np.bincount(self.arc_dst[self.arc_used], minlength=len(self.gain))
+
+    @cached_property
+    def neighbours_missing(self) -> np.ndarray:
+        """In-neighbours heard over a live arc that had no usable sample, per agent."""
+        return np.bincount(self.arc_dst[self.arc_missing], minlength=len(self.gain))
 
     def agent(self, index: int) -> TickResult:
         """Return hosted agent ``index``'s result (0..M-1) as ``AgentCore.control`` gives it."""
@@ -251,9 +266,17 @@ class GroupCore:
         # Link states change a few times a second, ticks come 100 times: what a state means
         # for the group's arcs is computed once per state (keyed by its bytes).
         self._view_key: Optional[bytes] = None
+        self._view_live: Optional[np.ndarray] = None
         self._view_value: Optional[_LinkView] = None
         # Message loss and delay at the receivers (core/faults.py), None when switched off.
         self._faults = None if faults is None else ReceiverFaults(faults, self)
+        # Per-tick arrays start as copies of these (a copy costs less than np.full).
+        e = len(spec.arc_index)
+        self._stamps0 = np.full(e, NO_STAMP)
+        self._hops0 = np.zeros(e, dtype=np.int64)
+        self._bool0 = np.zeros(e, dtype=bool)
+        self._rows0 = np.zeros((e, n))
+        self._kappa = np.full(m, float(spec.kappa))
 
     @staticmethod
     def from_scenario(scenario: Scenario, agent_ids: Sequence[int], seed: int) -> 'GroupCore':
@@ -284,6 +307,10 @@ class GroupCore:
         self._leader_arcs = {i: np.array(p, dtype=np.int64)
                              for i, p in sorted(self._leader_arcs.items())}
         self._receivers = {s: sorted(set(d.tolist())) for s, (_, d) in self._outside.items()}
+        # A one-agent follower hears each outside source over one arc: an int position
+        # indexes a numpy array several times faster than a one-element index array.
+        self._outside_pos = {s: int(pos[0]) if len(pos) == 1 else pos
+                             for s, (pos, _) in self._outside.items()}
 
     # --- inputs -------------------------------------------------------------------------
 
@@ -325,7 +352,7 @@ class GroupCore:
     def _check_values(x: np.ndarray, n: int) -> Optional[str]:
         if x.shape != (n,):
             return 'wrong_length'
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             return 'non_finite'
         return None
 
@@ -352,8 +379,8 @@ class GroupCore:
         if bad:
             return self._count_for(receivers, bad)
         stamp = float(sample.stamp)
-        if np.isnan(stamp) or stamp == np.inf or \
-                stamp > self.time_of(sample.tick) + TIME_TOLERANCE_S:
+        # Not below the limit (NaN compares false), and +inf is above any limit.
+        if not stamp <= self.time_of(sample.tick) + TIME_TOLERANCE_S:
             return self._count_for(receivers, 'bad_announcement')
         held = self._samples[src]
         if held and sample.tick < next(reversed(held)):
@@ -423,9 +450,14 @@ class GroupCore:
 
     def _view(self, live: np.ndarray) -> _LinkView:
         """Return the group's view of a full link state (cached for the last state seen)."""
+        if live is self._view_live:
+            # The same read-only array as last time (a stepper's link table hands out
+            # read-only states): it cannot have changed, so no bytes to compare.
+            return self._view_value
         live = np.asarray(live, dtype=bool)
         key = live.tobytes()
         if key == self._view_key:
+            self._view_live = None if live.flags.writeable else live
             return self._view_value
         live_e = live[self.spec.arc_index]
         nbr_live = live_e & self._nbr
@@ -439,6 +471,7 @@ class GroupCore:
         for a in (live_e, nbr_live, pin_live, pinned):
             a.flags.writeable = False
         self._view_key, self._view_value = key, view
+        self._view_live = None if live.flags.writeable else live
         return view
 
     def missing_leader(self, tick: int, live: np.ndarray) -> bool:
@@ -486,17 +519,17 @@ class GroupCore:
         """
         k = self.tick
         live_e = self._view(live).live_e
-        e = len(live_e)
-        use = np.zeros(e, dtype=bool)
-        stamps = np.full(e, NO_STAMP)
-        hops = np.zeros(e, dtype=np.int64)
-        if self._ann_tick == k - 1 and (k - 1) in self._history:
+        stamps = self._stamps0.copy()
+        hops = self._hops0.copy()
+        use = self._bool0.copy()
+        if self._hosted_pos.size and self._ann_tick == k - 1 and (k - 1) in self._history:
             pos = self._hosted_pos
             stamps[pos] = self.stamp[self._hosted_src]
             hops[pos] = self.hops[self._hosted_src]
             use[pos] = True
-        for src, (pos, _) in self._outside.items():
-            _, s = self._newest(self._samples[src], k - 1)
+        samples = self._samples
+        for src, pos in self._outside_pos.items():
+            _, s = self._newest(samples[src], k - 1)
             if s is not None:
                 stamps[pos] = s.stamp
                 hops[pos] = s.hops
@@ -511,7 +544,7 @@ class GroupCore:
                 use[pos] = True
         if self._faults is not None:
             self._faults.announce_inputs(k, stamps, hops, use)
-        use = use & live_e
+        use &= live_e
         self.stamp, self.hops = announce(self.time_of(k), self._zero_pin, self._dst[use],
                                          stamps[use], hops[use], self.spec.max_age)
         if self._faults is not None:
@@ -532,26 +565,32 @@ class GroupCore:
         m = spec.size
         k = self.tick
         view = self._view(live)
-        e = len(view.live_e)
-        x_k = self._history[k]
+        history = self._history
+        x_k = history[k]
         y_k = design.output(x_k)
-        rows = np.zeros((e, spec.plant.n))
-        avail = np.zeros(e, dtype=bool)
-        src_stamp = np.full(e, NO_STAMP)
-        age = np.zeros(e, dtype=np.int64)
-        pos = self._hosted_pos
-        rows[pos] = x_k[self._hosted_src]
-        avail[pos] = True
-        src_stamp[pos] = self.stamp[self._hosted_src]
-        for src, (pos, dst) in self._outside.items():
-            tick, s = self._newest(self._samples[src], k)
+        rows = self._rows0.copy()
+        avail = self._bool0.copy()
+        src_stamp = self._stamps0.copy()
+        age = self._hops0.copy()
+        if self._hosted_pos.size:
+            pos = self._hosted_pos
+            rows[pos] = x_k[self._hosted_src]
+            avail[pos] = True
+            src_stamp[pos] = self.stamp[self._hosted_src]
+        samples = self._samples
+        for src, pos in self._outside_pos.items():
+            tick, s = self._newest(samples[src], k)
             if s is None:
                 continue
-            rows[pos] = s.x if tick == k else s.x - self._history[tick][dst] + x_k[dst]
+            if tick == k:
+                rows[pos] = s.x
+            else:
+                dst = self._outside[src][1]
+                rows[pos] = s.x - history[tick][dst] + x_k[dst]
+                age[pos] = k - tick
             avail[pos] = True
             src_stamp[pos] = s.stamp
-            age[pos] = k - tick
-        y_ref = np.zeros_like(y_k)
+        y_ref = np.zeros(y_k.shape)
         has_ref = np.zeros(m, dtype=bool)
         ref_age = np.zeros(m, dtype=np.int64)
         for i in self._leader_arcs:
@@ -559,65 +598,75 @@ class GroupCore:
             if tick is None:
                 continue
             has_ref[i] = True
-            ref_age[i] = k - tick
-            y_ref[i] = y0 if tick == k else y0 - design.output(self._history[tick][i]) + y_k[i]
+            if tick == k:
+                y_ref[i] = y0
+            else:
+                ref_age[i] = k - tick
+                y_ref[i] = y0 - design.output(history[tick][i]) + y_k[i]
         if self._faults is not None:
             self._faults.control_inputs(k, x_k, y_k, rows, avail, src_stamp, age, y_ref,
                                         has_ref, ref_age)
         dst = self._dst
         nbr_live = view.nbr_live
         present = nbr_live & avail
+        reachable = np.isfinite(self.stamp)
         if spec.protocol == 'plain':
-            weights = present.astype(float)
-        else:
-            ell = np.isfinite(self.stamp)[dst]
-            # ntm: both ends reachable; hybrid: an unreachable receiver keeps every arc.
-            keep = ~ell if spec.protocol == 'hybrid' else np.zeros(e, dtype=bool)
-            weights = (present & (keep | (ell & np.isfinite(src_stamp)))).astype(float)
-        pinned = view.pinned
-        lead_late = pinned & (~has_ref | (ref_age > 0))
-        pinned = pinned & has_ref
-        late = np.zeros(m, dtype=bool)
-        late[dst[nbr_live & (~avail | (age > 0))]] = True
-        late |= lead_late
+            used = present
+        elif spec.protocol == 'hybrid':
+            # An unreachable receiver keeps every arc, a reachable one those from reachable.
+            used = present & (~reachable[dst] | np.isfinite(src_stamp))
+        else:  # ntm: both ends reachable
+            used = present & reachable[dst] & np.isfinite(src_stamp)
+        pin_view = view.pinned
+        pinned = pin_view & has_ref
+        missing = nbr_live & ~avail
+        aged = bool(np.count_nonzero(age) or np.count_nonzero(ref_age))
         if self._faults is not None:  # what the fault model delivers late is on time
             late = self._faults.late(k, view.live_e)
-        oldest = np.where(pinned, ref_age, 0)
-        np.maximum.at(oldest, dst[present], age[present])
-        zeta = coupling_error(y_k, design.output(rows), dst, weights, y_ref,
+        elif aged:
+            late = pin_view & (~has_ref | (ref_age > 0))
+            late[dst[missing | (nbr_live & (age > 0))]] = True
+        else:
+            late = pin_view & ~has_ref
+            if np.count_nonzero(missing):
+                late[dst[missing]] = True
+        zeta = coupling_error(y_k, design.output(rows), dst, used.astype(float), y_ref,
                               pinned.astype(float))
         cap = spec.gain_cap
-        kappa = np.full(m, float(spec.kappa))
-        total, rate = coupling_gain(spec.gain_law, zeta, design.omega_weight, kappa,
+        total, rate = coupling_gain(spec.gain_law, zeta, design.omega_weight, self._kappa,
                                     self.gamma, cap)
         u = control_input(total, design.calK, zeta)
         # The held input's effect on the derivative, as the simulator applies it.
         v = total[:, None] * (zeta @ self._injection_t)
+        plant_rhs = spec.plant.rhs
 
         def rhs(y: np.ndarray) -> np.ndarray:
-            return spec.plant.rhs(y) + v
+            return plant_rhs(y) + v
 
         with np.errstate(over='ignore', invalid='ignore'):
             x_next = rk4_hold(rhs, x_k, spec.control_period, spec.substeps)
-        finite = np.all(np.isfinite(x_next), axis=1)
-        if finite.all():
+        finite = np.isfinite(x_next).all(axis=1)
+        if np.count_nonzero(finite) == m:
             self.x = x_next
+            if spec.gain_law == 'adaptive':
+                self.gamma = advance_gamma(self.gamma, rate, spec.control_period, cap)
         else:
             # Keep a diverged agent's last finite state; the node reports it.
             self.x = np.where(finite[:, None], x_next, self.x)
             self.diverged |= ~finite
-        if spec.gain_law == 'adaptive':
-            self.gamma = np.where(finite, advance_gamma(self.gamma, rate, spec.control_period,
-                                                        cap), self.gamma)
+            if spec.gain_law == 'adaptive':
+                self.gamma = np.where(finite, advance_gamma(
+                    self.gamma, rate, spec.control_period, cap), self.gamma)
         self.controlled_ticks += 1
         self.late_ticks += late
-        self.max_used_age = np.maximum(self.max_used_age, oldest)
+        if aged:
+            # Ages are 0 in a tick where every input was current (lockstep): nothing to do.
+            oldest = np.where(pinned, ref_age, 0)
+            np.maximum.at(oldest, dst[present], age[present])
+            self.max_used_age = np.maximum(self.max_used_age, oldest)
         self._advance_to(k + 1)
-        return GroupTickResult(
-            tick=k, u=u, gain=total, reachable=np.isfinite(self.stamp),
-            neighbours_used=np.bincount(dst[weights > 0], minlength=m),
-            neighbours_missing=np.bincount(dst[nbr_live & ~avail], minlength=m),
-            pinned=pinned, late=late)
+        return GroupTickResult(tick=k, u=u, gain=total, reachable=reachable, pinned=pinned,
+                               late=late, arc_dst=dst, arc_used=used, arc_missing=missing)
 
     def _advance_to(self, tick: int) -> None:
         self.tick = tick

@@ -162,13 +162,13 @@ def manipulator() -> Plant:
     ``f(x) = [0, 0, 1/5, cos(x_2 / 2) / 2]``; its Lipschitz constant is 1/4.
     """
     def f(x: np.ndarray) -> np.ndarray:
-        out = np.zeros_like(x)
+        out = np.zeros(x.shape)
         out[:, 2] = MANIPULATOR_TORQUE
         out[:, 3] = MANIPULATOR_COS_GAIN * np.cos(0.5 * x[:, 1])
         return out
 
     def f_diff(x0: np.ndarray, e: np.ndarray) -> np.ndarray:
-        out = np.zeros_like(e)
+        out = np.zeros(e.shape)
         out[:, 3] = MANIPULATOR_COS_GAIN * _cos_diff(0.5 * x0[1], 0.5 * e[:, 1])
         return out
 
@@ -221,13 +221,13 @@ def motor(damping: str = 'equation', **overrides: float) -> Plant:
     B = np.array([[0.0], [0.0], [1.0 / vr]])
 
     def f(x: np.ndarray) -> np.ndarray:
-        out = np.zeros_like(x)
+        out = np.zeros(x.shape)
         out[:, 1] = p['P_W'] / M - e1 / M * x[:, 2] - e1 / M * x[:, 2] * np.sin(x[:, 0])
         out[:, 2] = e3 / vr * np.cos(x[:, 0])
         return out
 
     def f_diff(x0: np.ndarray, e: np.ndarray) -> np.ndarray:
-        out = np.zeros_like(e)
+        out = np.zeros(e.shape)
         # x3 sin x1 evaluated at (x0 + e) minus at x0, split so no large term cancels.
         d_prod = (e[:, 2] * np.sin(x0[0] + e[:, 0])
                   + x0[2] * _sin_diff(x0[0], e[:, 0]))

@@ -116,18 +116,21 @@ def announce(now: float, pin_live: np.ndarray, edge_dst: np.ndarray,
     edge_dst = np.asarray(edge_dst, dtype=np.int64)
     in_stamp = np.asarray(in_stamp, dtype=float)
     in_hops = np.asarray(in_hops, dtype=np.int64)
-    stamp = np.full(m, NO_STAMP)
+    stamp = np.empty(m)
+    stamp.fill(NO_STAMP)
+    hops = np.empty(m, dtype=np.int64)
+    hops.fill(_NO_HOPS)
     if edge_dst.size:
         np.maximum.at(stamp, edge_dst, in_stamp)
-    hops = np.full(m, _NO_HOPS, dtype=np.int64)
-    best = (in_stamp == stamp[edge_dst]) & np.isfinite(in_stamp)
-    if np.any(best):
-        np.minimum.at(hops, edge_dst[best], in_hops[best] + 1)
-    fresh = np.isfinite(stamp) & (now - stamp <= max_age + TIME_TOLERANCE_S)
-    stamp = np.where(fresh, stamp, NO_STAMP)
-    hops = np.where(fresh, hops, UNREACHABLE_HOPS)
-    stamp = np.where(pin_live, now, stamp)
-    hops = np.where(pin_live, 0, hops)
+        best = (in_stamp == stamp[edge_dst]) & np.isfinite(in_stamp)
+        if np.count_nonzero(best):
+            np.minimum.at(hops, edge_dst[best], in_hops[best] + 1)
+    # A live pin announces now with 0 hops; otherwise a fresh stamp, or unreachable.
+    void = ~(pin_live | (np.isfinite(stamp) & (now - stamp <= max_age + TIME_TOLERANCE_S)))
+    stamp[void] = NO_STAMP
+    hops[void] = UNREACHABLE_HOPS
+    stamp[pin_live] = now
+    hops[pin_live] = 0
     return stamp, hops
 
 

@@ -241,7 +241,9 @@ class GroupStepper:
         if not len(self.links):
             out.notes.append(Note(INFO, f'first link state received (effective '
                                         f'{effective_time:.3f} s)'))
-        self.links.add(effective_time, np.asarray(live, dtype=bool))
+        live = np.array(live, dtype=bool)
+        live.flags.writeable = False  # the core may then recognise it by identity
+        self.links.add(effective_time, live)
         self._steps(out, now)
         return out
 

@@ -18,7 +18,7 @@ from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, Read
 from ..core.agent import LeaderCore, Sample
 from ..core.stepping import ClockGuard
 from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, encode_names,
-                              encode_sample, from_time, LEADER_FRAME, output_labels, STATE_QOS,
+                              from_time, LEADER_FRAME, output_labels, SampleEncoder, STATE_QOS,
                               TOPIC_CLOCK, TOPIC_LEADER_STATE)
 
 
@@ -39,14 +39,15 @@ class Leader(Node):
         self.last_tick = int(round(sim.horizon / self.h))
         self.labels = scenario.plant.state_labels
         # Samples go out as CDR bytes (ros/interfaces.py); the name field is fixed.
-        self.names = encode_names(self.labels)
+        self.encoder = SampleEncoder(LEADER_FRAME, encode_names(self.labels), len(self.labels))
         self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps,
                                scenario.observer_c)
         self.pub = self.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
         self.measurement_pubs = []
         if scenario.observer_c is not None:
             self.output_labels = output_labels(scenario.observer_c, self.labels)
-            self.output_names = encode_names(self.output_labels)
+            self.output_encoder = SampleEncoder(LEADER_FRAME, encode_names(self.output_labels),
+                                                len(self.output_labels))
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
                 for i in scenario.topology.pins]
@@ -86,13 +87,12 @@ class Leader(Node):
             k = self.core.tick
             if self.measurement_pubs:
                 # Measurements first: the clock advances on /leader/state.
-                measured = encode_sample(LEADER_FRAME, Sample(tick=k, x=self.core.output(),
-                                                              stamp=k * self.h, hops=-1),
-                                         k * self.h, self.output_names)
+                measured = self.output_encoder.encode(
+                    Sample(tick=k, x=self.core.output(), stamp=k * self.h, hops=-1), k * self.h)
                 for pub in self.measurement_pubs:
                     pub.publish(measured)
             sample = Sample(tick=k, x=self.core.x, stamp=k * self.h, hops=-1)
-            self.pub.publish(encode_sample(LEADER_FRAME, sample, k * self.h, self.names))
+            self.pub.publish(self.encoder.encode(sample, k * self.h))
             if k == self.last_tick:
                 self.core.tick += 1
                 self.run_end.begin('published the final sample')

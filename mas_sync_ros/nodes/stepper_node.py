@@ -37,8 +37,8 @@ from ..core.group import GroupCore, LEADER_ID
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig
 from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_names,
-                              encode_sample, encode_tick_done, from_time, LEADER_FRAME,
-                              msg_to_links, NANOSECONDS_PER_SECOND, output_labels,
+                              encode_tick_done, from_time, LEADER_FRAME, msg_to_links,
+                              NANOSECONDS_PER_SECOND, output_labels, SampleEncoder,
                               TICK_DONE_QOS, TOPIC_TICK_DONE)
 
 #: How often deadlines are checked while inputs are awaited, [s] (wall clock).
@@ -85,7 +85,8 @@ class StepperNode(Node):
         self.names = encode_names(labels)
         self.leader_names = encode_names(
             output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels)
-        self.frames = {a: f'agent_{a}' for a in self.spec.agent_ids}
+        self.encoders = {a: SampleEncoder(f'agent_{a}', self.names, self.spec.plant.n)
+                         for a in self.spec.agent_ids}
         self.record_every = int(round(scenario.simulation.record_period / self.h))
         self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
         self.done_pub = self.create_publisher(Header, TOPIC_TICK_DONE, TICK_DONE_QOS)
@@ -195,8 +196,8 @@ class StepperNode(Node):
             to_record = p.sample.tick % self.record_every == 0
             if not (to_state or to_record):
                 continue
-            raw = encode_sample(self.frames[p.agent_id], p.sample, p.sample.tick * self.h,
-                                self.names, p.gain, p.late_ticks)
+            raw = self.encoders[p.agent_id].encode(p.sample, p.sample.tick * self.h, p.gain,
+                                                   p.late_ticks)
             if to_state:
                 pub.publish(raw)
             if to_record:

@@ -202,6 +202,11 @@ def msg_to_sample(msg: JointState, n_state: int) -> Tuple[str, Sample, float, in
 CDR_LE = b'\x00\x01\x00\x00'
 CDR_BE = b'\x00\x00\x00\x00'
 _HEADER_BYTES = 4
+_U32 = struct.Struct('<I')
+#: std_msgs/Header's stamp: int32 sec, uint32 nanosec.
+_STAMP = struct.Struct('<iI')
+#: JointState's velocity and effort, always empty: two zero counts.
+_EMPTY_SEQUENCES = bytes(8)
 
 
 def _pad(n: int, align: int) -> int:
@@ -223,27 +228,48 @@ def encode_names(labels: Sequence[str]) -> bytes:
     return bytes(body)
 
 
+class SampleEncoder:
+    """
+    Serializer of one sender's sample messages (the :func:`sample_to_msg` message) as CDR.
+
+    Between the stamp and the values everything is the same in every message of a sender
+    (its frame, the names, the paddings, the count): those bytes are laid out once here.
+    ``names`` is :func:`encode_names` of the state labels.
+    """
+
+    def __init__(self, frame: str, names: bytes, n_state: int) -> None:
+        count = n_state + _N_EXTRA
+        body = bytearray(_STAMP.pack(0, 0))
+        _cdr_string(frame, body)
+        body += b'\x00' * _pad(len(body), 4)
+        body += names
+        body += b'\x00' * _pad(len(body), 4)
+        body += _U32.pack(count)
+        body += b'\x00' * _pad(len(body), 8)
+        self._middle = bytes(body[_STAMP.size:])
+        self._values = struct.Struct(f'<{count}d')
+        self._n = n_state
+
+    def encode(self, sample: Sample, t: float, gain: float = float('nan'),
+               late_ticks: int = 0) -> bytes:
+        """Return the serialized message of ``sample`` stamped ``t`` [s]."""
+        x = np.asarray(sample.x, dtype=float)
+        if x.shape != (self._n,):
+            raise ValueError(f'a sample of this sender has {self._n} values, not {len(x)}')
+        sec, nanosec = divmod(int(round(t * NANOSECONDS_PER_SECOND)), NANOSECONDS_PER_SECOND)
+        return b''.join((CDR_LE, _STAMP.pack(sec, nanosec), self._middle, self._values.pack(
+            *x.tolist(), float(sample.stamp), float(sample.hops), float(gain),
+            float(sample.tick), float(late_ticks)), _EMPTY_SEQUENCES))
+
+
 def encode_sample(frame: str, sample: Sample, t: float, names: bytes, gain: float = float('nan'),
                   late_ticks: int = 0) -> bytes:
     """
     Serialize a sample message (the :func:`sample_to_msg` message) as little-endian CDR.
 
-    ``names`` is :func:`encode_names` of the state labels, computed once per node.
+    One message; a node that sends many holds a :class:`SampleEncoder` per sender.
     """
-    stamp = to_time(t)
-    body = bytearray(struct.pack('<iI', stamp.sec, stamp.nanosec))
-    _cdr_string(frame, body)
-    body += b'\x00' * _pad(len(body), 4)
-    body += names
-    values = list(map(float, sample.x))
-    values += (float(sample.stamp), float(sample.hops), float(gain), float(sample.tick),
-               float(late_ticks))
-    body += b'\x00' * _pad(len(body), 4)
-    body += struct.pack('<I', len(values))
-    body += b'\x00' * _pad(len(body), 8)
-    body += struct.pack(f'<{len(values)}d', *values)
-    body += b'\x00\x00\x00\x00\x00\x00\x00\x00'  # empty velocity and effort
-    return CDR_LE + bytes(body)
+    return SampleEncoder(frame, names, len(sample.x)).encode(sample, t, gain, late_ticks)
 
 
 def done_frame(agent_ids: Sequence[int]) -> str:
@@ -408,9 +434,6 @@ def _decode_le(raw: bytes, n_state: int, names: bytes):
     except (struct.error, UnicodeDecodeError):
         return None
     return (frame, *_checked(values, n_state))
-
-
-_U32 = struct.Struct('<I')
 
 
 def _checked(position, n_state: int) -> Tuple[Sample, float, int]:
