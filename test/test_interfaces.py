@@ -114,3 +114,69 @@ def test_link_states_hold_zeros_and_ones_at_a_time_not_negative(position, sec, o
     else:
         with pytest.raises(ValueError, match='link state'):
             msg_to_links(msg, arcs)
+
+
+@pytest.mark.parametrize('position, sec, ok', [
+    ([1.0, 0.0, 1.0], 3, True), ([float('nan'), 1.0, 1.0], 3, False),
+    ([7.0, 1.0, 1.0], 3, False), ([0.5, 1.0, 1.0], 3, False), ([1.0, 1.0, 1.0], -2, False),
+])
+def test_link_state_bytes_decode_as_the_message_does(position, sec, ok):
+    # The followers read /links as bytes: the same state and the same refusals as
+    # msg_to_links on the deserialized message, for the injector's layout and another frame.
+    arcs = np.array([[0, 1], [1, 2], [2, 3]])
+    decoder = ri.LinkStateCodec(arcs)
+    for frame in (ri.LINKS_FRAME, 'elsewhere'):
+        msg = JointState()
+        msg.header.frame_id = frame
+        msg.name = ['0->1', '1->2', '2->3']
+        msg.position = position
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, 250_000_000
+        raw = serialize_message(msg)
+        if ok:
+            t, live = decoder.decode(raw)
+            assert (t, live.tolist()) == (3.25, [True, False, True])
+            want_t, want = ri.msg_to_links(msg, arcs)
+            assert t == want_t and np.array_equal(live, want)
+        else:
+            with pytest.raises(ValueError, match='link state'):
+                decoder.decode(raw)
+
+
+def test_link_state_bytes_of_another_topology_or_garbage_are_refused():
+    decoder = ri.LinkStateCodec(np.array([[0, 1], [1, 2]]))
+    msg = ri.links_to_msg(type('S', (), {'arcs': np.array([[0, 1], [2, 1]])})(),
+                          np.array([True, True]), 1.0)
+    with pytest.raises(ValueError, match='does not match the topology'):
+        decoder.decode(serialize_message(msg))
+    for raw in (b'', b'\x00\x01\x00\x00', bytes(range(40))):
+        with pytest.raises(ValueError, match='link state'):
+            decoder.decode(raw)
+
+
+def test_the_injectors_link_states_are_the_message_and_read_without_deserializing(
+        monkeypatch):
+    arcs = np.array([[0, 1], [1, 2], [2, 3]])
+    schedule = type('S', (), {'arcs': arcs})()
+    raw = ri.LinkStateCodec(arcs).encode(np.array([False, True, True]), 0.5)
+    want = ri.links_to_msg(schedule, np.array([False, True, True]), 0.5)
+    assert deserialize_message(raw, JointState) == want
+
+    def refuse(*_):
+        raise AssertionError('took the slow path')
+    monkeypatch.setattr(ri, 'deserialize_message', refuse)
+    t, live = ri.LinkStateCodec(arcs).decode(raw)
+    assert t == 0.5 and live.tolist() == [False, True, True]
+
+
+@pytest.mark.parametrize('value, sec, reason', [
+    (float('nan'), 1, 'values must be 0 or 1'), (7.0, 1, 'values must be 0 or 1'),
+    (1.0, -1, 'effective time is negative')])
+def test_link_state_bytes_in_the_injectors_layout_are_range_checked(value, sec, reason):
+    import struct
+    arcs = np.array([[0, 1], [1, 2], [2, 3]])
+    codec = ri.LinkStateCodec(arcs)
+    raw = bytearray(codec.encode(np.array([True, True, True]), 1.0))
+    struct.pack_into('<d', raw, len(raw) - 8 - 8 * len(arcs), value)  # the first arc
+    struct.pack_into('<i', raw, 4, sec)
+    with pytest.raises(ValueError, match=reason):
+        codec.decode(bytes(raw))

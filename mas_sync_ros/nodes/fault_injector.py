@@ -20,7 +20,7 @@ from .common import declare_scenario_parameters, describe, ReadyReporter, run_no
 from ..core.links import LinkSchedule
 from ..core.reachability import TIME_TOLERANCE_S
 from ..core.stepping import ClockGuard
-from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_QOS, links_to_msg, TOPIC_CLOCK
+from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_QOS, LinkStateCodec, TOPIC_CLOCK
 from ..ros.interfaces import TOPIC_LINKS
 
 #: Period of the full-state republication, [s of sim time].
@@ -58,12 +58,14 @@ class FaultInjector(Node):
         self.next_event = 0
         self.next_republish = 0.0
         self.live = self.schedule.initial_up.copy()
+        # Link states go out as CDR bytes laid out once (ros/interfaces.py LinkStateCodec).
+        self.codec = LinkStateCodec(self.schedule.arcs)
         self.pub = self.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
         clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
                                              CLOCK_READER_QOS)
         # Every follower and the monitor hear the link state.
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)])
-        self.pub.publish(links_to_msg(self.schedule, self.live, 0.0))
+        self.pub.publish(self.codec.encode(self.live, 0.0))
         self._apply_until(self.lookahead)
         self.get_logger().info(
             f'{len(self.schedule.times)} link events up to {horizon:g} s '
@@ -80,7 +82,7 @@ class FaultInjector(Node):
                 s, d = self.schedule.arcs[a]
                 changed.append(f'{s}->{d} {"up" if ups[self.next_event] else "down"}')
                 self.next_event += 1
-            self.pub.publish(links_to_msg(self.schedule, self.live, float(t)))
+            self.pub.publish(self.codec.encode(self.live, float(t)))
             self.get_logger().info(f't = {t:.3f} s: ' + ', '.join(changed))
 
     def on_clock(self, msg: Clock) -> None:
@@ -94,7 +96,7 @@ class FaultInjector(Node):
             self.run_end.begin('the run reached its horizon')
         if now >= self.next_republish:
             state = self.schedule.state_at(now)
-            self.pub.publish(links_to_msg(self.schedule, np.asarray(state), now))
+            self.pub.publish(self.codec.encode(np.asarray(state), now))
             self.next_republish = now + REPUBLISH_PERIOD_S
 
 

@@ -54,7 +54,8 @@ class Follower(StepperNode):
         self.record_pub = self.create_publisher(JointState, TOPIC_RECORD, STATE_QOS)
         subs = [self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
                                          CLOCK_READER_QOS),
-                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
+                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS,
+                                         raw=True)]
         if self.spec.pinned_ids:
             # An observer measures y0 on its own topic; a follower hears the leader state.
             subs.append(self.create_subscription(

@@ -114,7 +114,7 @@ class FollowerGroup(StepperNode):
         clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
                                              CLOCK_READER_QOS)
         links_sub = self.create_subscription(JointState, TOPIC_LINKS, self.on_links,
-                                             LINKS_QOS)
+                                             LINKS_QOS, raw=True)
         inputs = {a: [clock_sub, links_sub] for a in spec.agent_ids}
         pinned = spec.pinned_ids
         if pinned and spec.is_observer:

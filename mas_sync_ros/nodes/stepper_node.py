@@ -29,7 +29,6 @@ from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from .common import describe, log_note, MAX_LEAD_TICKS, RunEnd
@@ -37,7 +36,7 @@ from ..core.group import GroupCore, LEADER_ID
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig
 from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_names,
-                              encode_tick_done, from_time, LEADER_FRAME, msg_to_links,
+                              encode_tick_done, from_time, LEADER_FRAME, LinkStateCodec,
                               NANOSECONDS_PER_SECOND, output_labels, SampleEncoder,
                               TICK_DONE_QOS, TOPIC_TICK_DONE)
 
@@ -68,7 +67,7 @@ class StepperNode(Node):
         self.spec = self.core.spec
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
-        self.arcs = scenario.topology.arcs
+        self.link_codec = LinkStateCodec(scenario.topology.arcs)
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.stepper = GroupStepper(self.core, StepperConfig(
             last_tick=self.last_tick,
@@ -135,10 +134,10 @@ class StepperNode(Node):
             return
         self._handle(self.stepper.on_clock(tick))
 
-    def on_links(self, msg: JointState) -> None:
+    def on_links(self, msg: bytes) -> None:
         """Hand a link state (full state, effective from its stamp) to the stepper."""
         try:
-            t, live = msg_to_links(msg, self.arcs)
+            t, live = self.link_codec.decode(msg)
         except ValueError as exc:
             self._count_reject(str(exc), 'links')
             return

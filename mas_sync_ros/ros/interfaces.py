@@ -9,6 +9,7 @@ from typing import Optional, Sequence, Tuple
 from builtin_interfaces.msg import Time
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ..core.agent import Sample
@@ -91,6 +92,8 @@ MAX_MESSAGE_INT = 2 ** 53
 #: 1e308 would overflow the first arithmetic done with it.
 MAX_STATE_MAGNITUDE = 1e100
 LEADER_FRAME = 'leader'
+#: Frame of the fault injector's link-state messages.
+LINKS_FRAME = 'links'
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
 
@@ -469,10 +472,15 @@ def links_to_msg(schedule: LinkSchedule, live: np.ndarray, effective_time: float
     """Full link state effective from ``effective_time``: 1.0 up, 0.0 down, one per arc."""
     msg = JointState()
     msg.header.stamp = to_time(effective_time)
-    msg.header.frame_id = 'links'
+    msg.header.frame_id = LINKS_FRAME
     msg.name = [arc_name(int(s), int(d)) for s, d in schedule.arcs]
     msg.position = [1.0 if up else 0.0 for up in live]
     return msg
+
+
+def link_names(arcs: np.ndarray) -> list:
+    """Names of the arcs in a link-state message, in the topology's order."""
+    return [arc_name(int(s), int(d)) for s, d in arcs]
 
 
 def msg_to_links(msg: JointState, arcs: np.ndarray) -> Tuple[float, np.ndarray]:
@@ -482,7 +490,7 @@ def msg_to_links(msg: JointState, arcs: np.ndarray) -> Tuple[float, np.ndarray]:
     Every value must be exactly 1.0 (up) or 0.0 (down) and the effective time not negative:
     a NaN or 7.0 is no link state (a NaN would otherwise read as "down").
     """
-    expected = [arc_name(int(s), int(d)) for s, d in arcs]
+    expected = link_names(arcs)
     if list(msg.name) != expected or len(msg.position) != len(expected):
         raise ValueError('link state does not match the topology')
     values = np.asarray(msg.position, dtype=float)
@@ -491,3 +499,61 @@ def msg_to_links(msg: JointState, arcs: np.ndarray) -> Tuple[float, np.ndarray]:
     if msg.header.stamp.sec < 0:
         raise ValueError('link state effective time is negative')
     return from_time(msg.header.stamp), values == 1.0
+
+
+class LinkStateCodec:
+    """
+    Link-state messages of one topology as CDR bytes, without building a JointState.
+
+    What :func:`links_to_msg` and :func:`msg_to_links` do, on bytes.  Every follower hears
+    every link state of the run (about one every other tick in the paper's scenario);
+    building and parsing a JointState of ~100 named arcs cost it more than anything else it
+    did with the message.  The fault injector writes with :meth:`encode`;
+    :meth:`decode` reads that layout (little endian, frame ``links``, the topology's names
+    byte for byte, zero padding) at fixed offsets, and deserializes anything else and checks
+    it with :func:`msg_to_links`, with its reasons.
+    """
+
+    def __init__(self, arcs: np.ndarray) -> None:
+        self._arcs = np.asarray(arcs)
+        names = link_names(self._arcs)
+        body = bytearray(_STAMP.pack(0, 0))
+        _cdr_string(LINKS_FRAME, body)
+        body += b'\x00' * _pad(len(body), 4)
+        body += _U32.pack(len(names))
+        for name in names:
+            _cdr_string(name, body)
+        body += b'\x00' * _pad(len(body), 4)
+        body += _U32.pack(len(names))
+        body += b'\x00' * _pad(len(body), 8)
+        self._middle = bytes(body[_STAMP.size:])
+        self._values_at = _HEADER_BYTES + len(body)
+        self._n = len(names)
+
+    def encode(self, live: np.ndarray, effective_time: float) -> bytes:
+        """Serialize the full link state ``live`` effective from ``effective_time`` [s]."""
+        live = np.asarray(live, dtype=bool)
+        if live.shape != (self._n,):
+            raise ValueError(f'a link state of this topology has {self._n} arcs')
+        sec, nanosec = divmod(int(round(effective_time * NANOSECONDS_PER_SECOND)),
+                              NANOSECONDS_PER_SECOND)
+        return b''.join((CDR_LE, _STAMP.pack(sec, nanosec), self._middle,
+                         live.astype('<f8').tobytes(), _EMPTY_SEQUENCES))
+
+    def decode(self, raw: bytes) -> Tuple[float, np.ndarray]:
+        """Return ``(effective time [s], live per arc)``; ValueError if it is no link state."""
+        start = _HEADER_BYTES + _STAMP.size
+        if raw[:2] == CDR_LE[:2] and raw.startswith(self._middle, start) and \
+                len(raw) >= self._values_at + 8 * self._n:
+            sec, nanosec = _STAMP.unpack_from(raw, _HEADER_BYTES)
+            values = np.frombuffer(raw, dtype='<f8', count=self._n, offset=self._values_at)
+            if np.count_nonzero((values == 0.0) | (values == 1.0)) != self._n:
+                raise ValueError('link state values must be 0 or 1')
+            if sec < 0:
+                raise ValueError('link state effective time is negative')
+            return sec + nanosec * 1e-9, values == 1.0
+        try:
+            msg = deserialize_message(bytes(raw), JointState)
+        except Exception:  # rclpy raises several types for bytes that are no JointState
+            raise ValueError('link state does not deserialize as a JointState') from None
+        return msg_to_links(msg, self._arcs)
