@@ -262,6 +262,7 @@ class GroupCore:
             i: OrderedDict() for i in self._leader_arcs}
         # gain x zeta moves the state through this (B calK, or calK for an observer).
         self._injection_t = spec.design.injection(spec.plant.B).T
+        self._a_t = spec.plant.A.T
         self._zero_pin = np.zeros(m, dtype=bool)
         # Link states change a few times a second, ticks come 100 times: what a state means
         # for the group's arcs is computed once per state (keyed by its bytes).
@@ -638,10 +639,11 @@ class GroupCore:
         u = control_input(total, design.calK, zeta)
         # The held input's effect on the derivative, as the simulator applies it.
         v = total[:, None] * (zeta @ self._injection_t)
-        plant_rhs = spec.plant.rhs
+        a_t, f = self._a_t, spec.plant.nonlinearity
 
         def rhs(y: np.ndarray) -> np.ndarray:
-            return plant_rhs(y) + v
+            # Plant.rhs (A y + f(y)) with the input's term, four times per RK4 step.
+            return y @ a_t + f(y) + v
 
         with np.errstate(over='ignore', invalid='ignore'):
             x_next = rk4_hold(rhs, x_k, spec.control_period, spec.substeps)
