@@ -507,7 +507,7 @@ class LinkStateCodec:
 
     What :func:`links_to_msg` and :func:`msg_to_links` do, on bytes.  Every follower hears
     every link state of the run (about one every other tick in the paper's scenario);
-    building and parsing a JointState of ~100 named arcs cost it more than anything else it
+    building and parsing a JointState of dozens of named arcs cost it more than anything it
     did with the message.  The fault injector writes with :meth:`encode`;
     :meth:`decode` reads that layout (little endian, frame ``links``, the topology's names
     byte for byte, zero padding) at fixed offsets, and deserializes anything else and checks
