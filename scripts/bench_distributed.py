@@ -339,13 +339,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         offset += 1
         return bench_floor.default_domain_id(offset)
 
-    for k in layouts:
+    for i, k in enumerate(layouts):
         row = {'layout': k}
         rows.append(row)
+        # A layout given twice (another sample of it) runs in directories of its own.
+        tag = f'{k:02d}' if k not in layouts[:i] else f'{k:02d}_{i}'
         if not args.no_floor:
             try:
                 row['floor'] = bench_floor.run_floor(
-                    k, args.ticks, args.warmup, domain(), out / f'floor_{k:02d}',
+                    k, args.ticks, args.warmup, domain(), out / f'floor_{tag}',
                     leader_lead=args.floor_leader_lead, n_agents=args.agents)
             except RunFailed as exc:
                 row['floor_failed'] = True
@@ -353,7 +355,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 print(f'bench_distributed: error: {exc}', file=sys.stderr, flush=True)
         try:
             pr = run_project(prefix, args.agents, k, 'lockstep', args.horizon,
-                             out / f'project_{k:02d}', domain(), seed=args.seed)
+                             out / f'project_{tag}', domain(), seed=args.seed)
             row['project'] = pr
             print(f"[project] {pr['ticks']} ticks in {pr['wall_s']:.2f} s: "
                   f"{pr['ticks_per_s']:.1f} ticks/s, real-time factor "
