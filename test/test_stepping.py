@@ -28,20 +28,29 @@ def _link_states(schedule, horizon):
     return [(t, schedule.state_at(t)) for t in times]
 
 
-def run_events(sc, seed, groups, rng, lead=1):
+def run_events(sc, seed, groups, rng, lead=1, send=False):
     """
     Run steppers in lockstep: a clock, a leader ``lead`` ticks ahead, random delivery order.
 
-    Returns the error norms and the believed reachability at the record ticks.
+    ``send``: the steppers hand their samples to a ``send`` callable as they announce them
+    (checked to come before that tick is integrated), as nodes run them.  Returns the error
+    norms and the believed reachability at the record ticks.
     """
     sim = sc.simulation
     h = sim.control_period
     last = int(round(sim.horizon / h))
     every = int(round(sim.record_period / h))
     schedule = sc.link_schedule(seed)
-    steppers = [GroupStepper(GroupCore.from_scenario(sc, g, seed),
-                             StepperConfig(last_tick=last), wall_time=lambda: 0.0)
-                for g in groups]
+    sent = []
+    cores = [GroupCore.from_scenario(sc, g, seed) for g in groups]
+
+    def sender(core):
+        def take(published):
+            assert all(p.sample.tick == core.tick for p in published)  # not integrated yet
+            sent.extend(published)
+        return take if send else None
+    steppers = [GroupStepper(core, StepperConfig(last_tick=last), wall_time=lambda: 0.0,
+                             send=sender(core)) for core in cores]
     for t, live in _link_states(schedule, sim.horizon):
         for st in steppers:
             st.on_links(t, live)
@@ -73,11 +82,14 @@ def run_events(sc, seed, groups, rng, lead=1):
                     outs.append(st.on_sample(arg.agent_id, arg.sample))
             for out in outs:
                 assert out.rejected is None
-                for p in out.published:
-                    queue.append(('sample', p))
-                    states[p.agent_id] = p.sample.x
-                    stamps[p.agent_id] = p.sample.stamp
-                    assert p.sample.tick == k and p.late_ticks == 0
+                assert not (send and out.published)
+            published = [p for out in outs for p in out.published] + sent
+            sent.clear()
+            for p in published:
+                queue.append(('sample', p))
+                states[p.agent_id] = p.sample.x
+                stamps[p.agent_id] = p.sample.stamp
+                assert p.sample.tick == k and p.late_ticks == 0
         assert sorted(states) == list(range(1, n + 1)), f'tick {k}: not every agent published'
         for st in steppers:
             assert st.core.tick == min(k + 1, last) and not st.waiting
@@ -99,7 +111,8 @@ def test_event_driven_lockstep_equals_the_sampled_simulator(name, sets, groups):
     sc = load_scenario(name, sets + ['mode=sampled'])
     res = simulate(sc, seed=2)
     for order in range(2):
-        errs, believed = run_events(sc, 2, groups, np.random.default_rng(order))
+        errs, believed = run_events(sc, 2, groups, np.random.default_rng(order),
+                                    send=order == 1)
         np.testing.assert_allclose(errs, res.error_norm, rtol=0, atol=TOLERANCE)
         np.testing.assert_array_equal(believed, res.believed)
 

@@ -201,12 +201,19 @@ class GroupStepper:
     wall_time : callable, optional
         Monotonic wall seconds, read only when a deadline matters (default
         ``time.monotonic``); every event may also pass ``now`` itself.
+    send : callable, optional
+        Takes a tick's samples the moment they are announced, before the same event goes on
+        to integrate the tick (a node sends them, and its tick completion, at once: the
+        others and the lockstep clock need not wait for this agent's control step).  Without
+        it (the default) they are returned in :attr:`StepOutput.published`.
 
     """
 
     def __init__(self, core: GroupCore, config: StepperConfig,
-                 wall_time: Callable[[], float] = time.monotonic) -> None:
+                 wall_time: Callable[[], float] = time.monotonic,
+                 send: Optional[Callable[[List[Published]], None]] = None) -> None:
         self.core = core
+        self._send = send
         self.config = config
         self.links = LinkTable()
         self.clock_tick = -1
@@ -329,9 +336,12 @@ class GroupStepper:
                     return True
                 samples = core.announce(live)
                 late = core.late_ticks + core.skipped_ticks
-                out.published.extend(
-                    Published(a, s, float(self.last_gain[i]), int(late[i]))
-                    for i, (a, s) in enumerate(zip(core.spec.agent_ids, samples)))
+                published = [Published(a, s, float(self.last_gain[i]), int(late[i]))
+                             for i, (a, s) in enumerate(zip(core.spec.agent_ids, samples))]
+                if self._send is None:
+                    out.published.extend(published)
+                else:
+                    self._send(published)
                 self.announced = True
                 self.waiting_since = None
             if k == last:

@@ -34,7 +34,7 @@ from std_msgs.msg import Header
 from .common import describe, log_note, MAX_LEAD_TICKS, RunEnd
 from ..core.group import GroupCore, LEADER_ID
 from ..core.scenario import Scenario
-from ..core.stepping import ClockGuard, GroupStepper, StepOutput, StepperConfig
+from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_names,
                               encode_tick_done, from_time, LEADER_FRAME, LinkStateCodec,
                               NANOSECONDS_PER_SECOND, output_labels, SampleEncoder,
@@ -73,7 +73,7 @@ class StepperNode(Node):
             last_tick=self.last_tick,
             sample_timeout_s=self.get_parameter('sample_timeout').value,
             max_lag_ticks=self.get_parameter('max_lag_ticks').value,
-            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall)
+            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall, send=self._send)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
@@ -180,9 +180,9 @@ class StepperNode(Node):
 
     # --- outputs --------------------------------------------------------------------------
 
-    def _handle(self, out: StepOutput) -> None:
-        """Publish what the stepper produced, log its notes, run the timer while waiting."""
-        for p in out.published:
+    def _send(self, published: Sequence[Published]) -> None:
+        """Publish a tick's samples and the process's tick completion, as they are announced."""
+        for p in published:
             # A sample is written once its topic has had a reader: a group's hosted agents
             # that only hosted agents hear (in memory) are read by no one, and writing their
             # samples anyway cost 30 agents in one process 15 % of their rate.  Once a
@@ -201,12 +201,15 @@ class StepperNode(Node):
                 pub.publish(raw)
             if to_record:
                 self.record_publisher_of(p.agent_id).publish(raw)
-        if out.published:
+        if published:
             # Every hosted agent is at the group's tick: the newest published tick is done.
-            tick = max(p.sample.tick for p in out.published)
+            tick = max(p.sample.tick for p in published)
             self.done_pub.publish(encode_tick_done(self.done_frame, tick * self.h_ns))
             if tick == self.last_tick:
                 self.run_end.begin('published the final samples')
+
+    def _handle(self, out: StepOutput) -> None:
+        """Log what the stepper noted, run the deadline timer while inputs are awaited."""
         log = self.get_logger()
         for note in out.notes:
             log_note(log, note, REJECT_LOG_PERIOD_S)
