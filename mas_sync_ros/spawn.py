@@ -33,7 +33,7 @@ import socket
 import subprocess
 import sys
 import time
-from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
@@ -68,6 +68,12 @@ NODE_EXIT_CONFIG = 2
 #: Nodes whose death ends the run.
 ESSENTIAL_NODES = ('clock', 'leader', 'monitor')
 INJECTOR_NODE = 'fault_injector'
+MONITOR_NODE = 'monitor'
+#: After the clock's end: the longest wait for the monitor to end by itself, how often it is
+#: looked at, and the wait on a host without a monitor, [s].
+MONITOR_END_WAIT_S = 10.0
+END_POLL_S = 0.1
+NO_MONITOR_WAIT_S = 1.0
 #: What ``--nodes infra`` starts: the nodes of a run that are not followers.
 INFRA_NODES = ('clock', 'monitor', 'fault_injector', 'leader')
 #: The spawner's record of node failures in the run directory.
@@ -267,6 +273,24 @@ def parse_nodes(text: str, n_agents: int) -> NodeSelection:
         if a1 <= b0:
             raise ValueError(f'--nodes: agents {a0}-{b0} and {a1}-{b1} overlap')
     return NodeSelection(infra, tuple(ranges))
+
+
+def _await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool]) -> None:
+    """
+    Let the last samples reach the monitor before everyone is stopped.
+
+    The monitor ends by itself once the final record is complete (or
+    :data:`~mas_sync_ros.nodes.common.END_GRACE_S` after the leader's final sample); under
+    load that came after a fixed 1 s wait, and 100 processes ended "early", their last record
+    cut off.  Waits for that exit, at most :data:`MONITOR_END_WAIT_S`; without a monitor on
+    this host, 1 s.
+    """
+    if monitor is None:
+        time.sleep(NO_MONITOR_WAIT_S)
+        return
+    deadline = time.monotonic() + MONITOR_END_WAIT_S
+    while monitor.poll() is None and time.monotonic() < deadline and not stop():
+        time.sleep(END_POLL_S)
 
 
 def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str,
@@ -568,8 +592,7 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
                 show_status(out)  # the live status line (mas_sync_ros/status.py)
             end_status(out)
             code = None if clock is None else clock.poll()
-            # Let the last samples reach the monitor before stopping everyone.
-            time.sleep(1.0)
+            _await_monitor(group.procs.get(MONITOR_NODE), lambda: interrupted)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

@@ -90,3 +90,25 @@ def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
     assert extra[extra.index('protocol:=hybrid') - 1] == '-p'
     with pytest.raises(SystemExit):
         spawn.main(['--scenario', 'counterexample_3', '--protocol', 'gossip'])
+
+
+def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
+    from mas_sync_ros import spawn
+
+    class Monitor:
+        """A monitor process that ends by itself after a few looks."""
+
+        def __init__(self, looks):
+            self.looks, self.seen = looks, 0
+
+        def poll(self):
+            self.seen += 1
+            return 0 if self.seen > self.looks else None
+    # Longer than the old fixed 1 s wait: it is waited for until it has ended.
+    late = Monitor(looks=int(1.5 / spawn.END_POLL_S))
+    spawn._await_monitor(late, lambda: False)
+    assert late.poll() == 0 and late.seen > late.looks
+    # Interrupted (Ctrl-C): no more waiting.
+    hung = Monitor(looks=10 ** 9)
+    spawn._await_monitor(hung, lambda: True)
+    assert hung.seen == 1

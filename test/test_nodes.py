@@ -247,3 +247,29 @@ def test_clock_advances_on_tick_completions_and_refuses_a_second_claim(context):
         assert clock.awaited == {3}
     finally:
         clock.destroy_node()
+
+
+def test_the_monitor_ends_as_soon_as_the_final_record_is_complete(context, tmp_path):
+    # The spawner waits for the monitor's own end before stopping the rest; a monitor that
+    # only ended END_GRACE_S after the leader's final sample was stopped first under load,
+    # its last record cut off (100 processes "stopped early").
+    from mas_sync_ros.nodes.monitor import Monitor
+    sc = load_scenario('counterexample_3', ['horizon=0.1'])
+    node = Monitor(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3'), Parameter('horizon', value=0.1),
+        Parameter('run_dir', value=str(tmp_path / 'mon')), Parameter('record_bag', value=False)])
+    try:
+        h, n = sc.simulation.control_period, sc.plant.n
+        names = ri.encode_names(sc.plant.state_labels)
+        leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
+        agents = {i: ri.SampleEncoder(f'agent_{i}', names, n)
+                  for i in range(1, sc.n_agents + 1)}
+        last = int(round(0.1 / h))
+        for k in range(0, last + 1, node.every):
+            node.on_leader(leader.encode(Sample(k, np.zeros(n), k * h, -1), k * h))
+            for i, enc in agents.items():
+                assert not node.finished.done()
+                node.on_agent(i, enc.encode(Sample(k, np.ones(n), k * h, 0), k * h))
+        assert node.finished.done()
+    finally:
+        node.destroy_node()

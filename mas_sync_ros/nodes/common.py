@@ -194,6 +194,15 @@ class RunEnd:
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.node.create_timer(self.grace_s, self._end, clock=steady)
 
+    def end_now(self, why: str) -> None:
+        """End at once (the node's part is complete; no grace period needed)."""
+        if self.finished.done():
+            return
+        self.node.get_logger().info(f'{why}: ending now')
+        if self._timer is not None:
+            self._timer.cancel()
+        self.finished.set_result(True)
+
     def _end(self) -> None:
         self._timer.cancel()
         if not self.finished.done():

@@ -241,6 +241,9 @@ class Monitor(Node):
                 return
             self._write(k, self.leader.pop(k), self.agents.pop(k, {}))
             self.next_tick = k + self.every
+            if k >= self.last_record and len(got) == self.n_agents:
+                # Nothing more to record: a spawner waiting for this exit may stop the rest.
+                self.run_end.end_now('the final record is complete')
 
     def _write(self, k: int, x0: np.ndarray, got: Dict[int, tuple]) -> None:
         t = k * self.h
