@@ -120,8 +120,10 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
         sampler = ProcSampler({n: p.pid for n, p in group.procs.items()})
         clock = group.procs['clock']
         while clock.poll() is None:
+            # Status 0: a node that ended its part by itself (the monitor once its final
+            # record is complete), as the spawner counts it.
             failed = {n: p.poll() for n, p in group.procs.items()
-                      if n != 'clock' and p.poll() is not None}
+                      if n != 'clock' and p.poll() not in (None, 0)}
             if failed:
                 n = next(iter(failed))
                 raise RunFailed(f'project: {n} exited with status {failed[n]} before the '
@@ -139,7 +141,7 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             time.sleep(bench_floor.SAMPLE_PERIOD_S)
         sampler.end_window()
         # Let the last samples reach the monitor before everyone is stopped.
-        time.sleep(1.0)
+        spawn._await_monitor(group.procs.get(spawn.MONITOR_NODE), lambda: False)
         failed = {n: p.poll() for n, p in group.procs.items() if p.poll() not in (None, 0)}
         if failed:
             raise RunFailed(f'project: exit status {failed}; clock log:\n    '
