@@ -243,6 +243,13 @@ class WriterWatch:
             names.append(f'{ns}/{info.node_name}')
         return sorted(names)
 
+    def final_check(self) -> None:
+        """Look once more at the end of the node, so what it reports is as of its end."""
+        try:
+            self.check()
+        except Exception as exc:  # noqa: B902 - the graph may be gone; the record is not
+            self.node.get_logger().warning(f'final check of the writers failed: {exc}')
+
     def check(self) -> Dict[str, List[str]]:
         """Look at every topic now; log and remember those with extra writers."""
         for topic, want in self.expected.items():

@@ -340,6 +340,8 @@ class Monitor(Node):
 
     def on_exit(self) -> None:
         """Write what is still buffered and the final summary."""
+        # It may end the moment its final record is complete: the writers as of now.
+        self.watch.final_check()
         for k in sorted(self.leader):
             if k >= self.next_tick:
                 self._write(k, self.leader[k], self.agents.get(k, {}))

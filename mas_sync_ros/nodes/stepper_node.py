@@ -231,6 +231,7 @@ class StepperNode(Node):
         run_dir = self.get_parameter('run_dir').value
         if not run_dir:
             return
+        self.watch.final_check()
         path = Path(run_dir)
         path.mkdir(parents=True, exist_ok=True)
         now = self.get_clock().now().nanoseconds * 1e-9
