@@ -1,5 +1,6 @@
 """In-process node tests with a private rclpy context and parameter overrides."""
 
+import json
 import os
 
 import pytest
@@ -273,3 +274,29 @@ def test_the_monitor_ends_as_soon_as_the_final_record_is_complete(context, tmp_p
         assert node.finished.done()
     finally:
         node.destroy_node()
+
+
+def test_callback_profile_counts_calls_and_cpu_from_the_first_clock_tick():
+    from mas_sync_ros.nodes.common import CallbackProfile
+    prof = CallbackProfile(start_on='on_clock')
+    links = prof.wrap('on_links', lambda x: x + 1)
+    clock = prof.wrap('on_clock', lambda: sum(range(20000)))
+    assert links(1) == 2 and prof.report()['process_cpu_s'] is None  # not started yet
+    for _ in range(3):
+        clock()
+    rep = prof.report()
+    assert rep['calls']['on_clock']['count'] == 3 and rep['calls']['on_links']['count'] == 1
+    assert 0.0 < rep['calls']['on_clock']['cpu_s'] <= rep['process_cpu_s']
+
+
+def test_a_profiled_follower_writes_its_profile_with_its_statistics(context, tmp_path):
+    node = make_follower(context, agent_id=2, scenario='counterexample_3',
+                         run_dir=str(tmp_path), profile_callbacks=True)
+    try:
+        node.on_clock(Clock())  # tick 0; no link state yet, so nothing is stepped
+        node.on_exit()
+    finally:
+        node.destroy_node()
+    stats = json.loads((tmp_path / 'agent_02.json').read_text())
+    assert stats['profile']['calls']['on_clock']['count'] == 1
+    assert stats['profile']['agents'] == 1 and stats['profile']['process_cpu_s'] >= 0.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -207,6 +208,44 @@ class RunEnd:
         self._timer.cancel()
         if not self.finished.done():
             self.finished.set_result(True)
+
+
+class CallbackProfile:
+    """
+    CPU time of a node's callbacks and of chosen calls inside them (``profile_callbacks``).
+
+    Each wrapped callable adds its calls and the thread CPU time they took
+    (``time.thread_time``) under its name; :meth:`report` gives those and the process CPU
+    time since the first call of ``start_on`` (the run window, start-up left out).  The
+    numbers ``scripts/profile_followers.py`` prints; off (nothing wrapped) by default.
+    """
+
+    def __init__(self, start_on: str) -> None:
+        self.calls: Dict[str, List[float]] = {}
+        self._start_on = start_on
+        self._process_start: Optional[float] = None
+
+    def wrap(self, name: str, fn: Callable) -> Callable:
+        """Return ``fn`` timed under ``name``."""
+        entry = self.calls.setdefault(name, [0, 0.0])
+
+        def timed(*args, **kwargs):
+            if self._process_start is None and name == self._start_on:
+                self._process_start = time.process_time()
+            t0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                entry[0] += 1
+                entry[1] += time.thread_time() - t0
+        return timed
+
+    def report(self) -> Dict[str, object]:
+        """Return calls and CPU seconds per name, and process CPU seconds since the start."""
+        window = (None if self._process_start is None
+                  else time.process_time() - self._process_start)
+        return {'process_cpu_s': window,
+                'calls': {n: {'count': int(c), 'cpu_s': t} for n, (c, t) in self.calls.items()}}
 
 
 #: Wall seconds between two checks of the writers on a node's topics.

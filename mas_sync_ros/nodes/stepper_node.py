@@ -31,7 +31,7 @@ from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
-from .common import describe, log_note, MAX_LEAD_TICKS, RunEnd
+from .common import CallbackProfile, describe, log_note, MAX_LEAD_TICKS, RunEnd
 from ..core.group import GroupCore, LEADER_ID
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
@@ -55,6 +55,9 @@ def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
         'go on without waiting for samples once the clock is this many ticks ahead; 0 '
         'waits (lockstep), 1 or more suits a realtime clock', int_range=(0, 1000)))
     node.declare_parameter('run_dir', '', describe(run_dir_text))
+    node.declare_parameter('profile_callbacks', False, describe(
+        "time each callback's thread CPU and write it to the statistics files "
+        '(scripts/profile_followers.py)'))
 
 
 class StepperNode(Node):
@@ -69,11 +72,18 @@ class StepperNode(Node):
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
         self.link_codec = LinkStateCodec(scenario.topology.arcs)
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.profile = None
+        if self.get_parameter('profile_callbacks').value:
+            self._profile_callbacks()
         self.stepper = GroupStepper(self.core, StepperConfig(
             last_tick=self.last_tick,
             sample_timeout_s=self.get_parameter('sample_timeout').value,
             max_lag_ticks=self.get_parameter('max_lag_ticks').value,
             leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall, send=self._send)
+        if self.profile is not None:
+            for name in ('on_clock', 'on_links', 'on_sample', 'on_leader', 'on_deadline'):
+                setattr(self.stepper, name,
+                        self.profile.wrap(f'stepper.{name}', getattr(self.stepper, name)))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
@@ -98,6 +108,13 @@ class StepperNode(Node):
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.on_deadline,
                                                 clock=self.steady)
         self.deadline_timer.cancel()
+
+    def _profile_callbacks(self) -> None:
+        """Time the callbacks (instance attributes shadow the methods the endpoints call)."""
+        self.profile = CallbackProfile(start_on='on_clock')
+        for name in ('on_clock', 'on_links', 'on_neighbour', 'on_leader', 'on_deadline',
+                     '_send', '_handle'):
+            setattr(self, name, self.profile.wrap(name, getattr(self, name)))
 
     def publisher_of(self, agent_id: int) -> Publisher:
         """Return the publisher of hosted agent ``agent_id``'s samples."""
@@ -235,7 +252,12 @@ class StepperNode(Node):
         path = Path(run_dir)
         path.mkdir(parents=True, exist_ok=True)
         now = self.get_clock().now().nanoseconds * 1e-9
+        # The process's figures, the same in every hosted agent's file (agents: their count).
+        profile = (None if self.profile is None
+                   else {**self.profile.report(), 'agents': len(self.spec.agent_ids)})
         for i, a in enumerate(self.spec.agent_ids):
             stats = {**self.core.statistics(i), 'foreign_writers': self.watch.foreign,
                      'written_at_s': now}
+            if profile is not None:
+                stats['profile'] = profile
             (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))
