@@ -5,8 +5,9 @@ What a follower node and a follower group share: feeding the core's state machin
 agents (one for ``follower``, several for ``follower_group``) and its
 :class:`~mas_sync_ros.core.stepping.GroupStepper`, and moves messages and timer events into it:
 the clock (through :class:`~mas_sync_ros.core.stepping.ClockGuard`), link states, neighbour and
-leader samples (decoded from CDR bytes), the deadline timer; it publishes what the stepper
-returns, logs its notes and writes the hosted agents' statistics at exit.  A subclass creates
+leader samples (decoded from CDR bytes), the deadline timer; it publishes the samples the
+stepper hands over the moment they are announced (before the tick is integrated), logs the
+stepper's notes and writes the hosted agents' statistics at exit.  A subclass creates
 the endpoints, a :class:`~mas_sync_ros.nodes.common.WriterWatch` as ``watch``, and says which
 publishers carry an agent's samples (:meth:`publisher_of`, and :meth:`record_publisher_of`
 for the samples of the recorded ticks, which the monitor hears).
