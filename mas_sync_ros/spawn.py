@@ -275,7 +275,7 @@ def parse_nodes(text: str, n_agents: int) -> NodeSelection:
     return NodeSelection(infra, tuple(ranges))
 
 
-def _await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool]) -> None:
+def await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool]) -> None:
     """
     Let the last samples reach the monitor before everyone is stopped.
 
@@ -592,7 +592,7 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
                 show_status(out)  # the live status line (mas_sync_ros/status.py)
             end_status(out)
             code = None if clock is None else clock.poll()
-            _await_monitor(group.procs.get(MONITOR_NODE), lambda: interrupted)
+            await_monitor(group.procs.get(MONITOR_NODE), lambda: interrupted)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

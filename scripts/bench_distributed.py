@@ -141,7 +141,7 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             time.sleep(bench_floor.SAMPLE_PERIOD_S)
         sampler.end_window()
         # Let the last samples reach the monitor before everyone is stopped.
-        spawn._await_monitor(group.procs.get(spawn.MONITOR_NODE), lambda: False)
+        spawn.await_monitor(group.procs.get(spawn.MONITOR_NODE), lambda: False)
         failed = {n: p.poll() for n, p in group.procs.items() if p.poll() not in (None, 0)}
         if failed:
             raise RunFailed(f'project: exit status {failed}; clock log:\n    '

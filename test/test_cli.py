@@ -106,9 +106,9 @@ def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
             return 0 if self.seen > self.looks else None
     # Longer than the old fixed 1 s wait: it is waited for until it has ended.
     late = Monitor(looks=int(1.5 / spawn.END_POLL_S))
-    spawn._await_monitor(late, lambda: False)
+    spawn.await_monitor(late, lambda: False)
     assert late.poll() == 0 and late.seen > late.looks
     # Interrupted (Ctrl-C): no more waiting.
     hung = Monitor(looks=10 ** 9)
-    spawn._await_monitor(hung, lambda: True)
+    spawn.await_monitor(hung, lambda: True)
     assert hung.seen == 1
