@@ -41,6 +41,11 @@ MAX_PEER_PARTICIPANTS = MUTATION_TRIES
 #: doubled the packets per tick.  A periodic heartbeat still repairs a lost sample, within one
 #: period on a link that lost it.
 HEARTBEAT_PERIOD_NS = 50_000_000
+# The UDP transport sends without blocking (``non_blocking_send``): a datagram that finds the
+# socket's buffer full is dropped, and reliable delivery repairs it like a lost one.  With
+# blocking sends a follower whose reader on another host missed a partition stalled in
+# ``publish`` for 0.1-0.2 s about 0.45 s after the link came back (5 of 5 runs of the
+# partition test, test_multihost.py), fell ten ticks behind the realtime clock and skipped them.
 
 _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -48,6 +53,7 @@ _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
     <transport_descriptor>
       <transport_id>{transport_id}</transport_id>
       <type>UDPv4</type>
+      <non_blocking_send>true</non_blocking_send>
       <interfaceWhiteList><address>{address}</address></interfaceWhiteList>{peer_range}
     </transport_descriptor>
   </transport_descriptors>

@@ -46,10 +46,15 @@ UPLINK_SHARE_LIMIT = 0.05
 #: Partition test: wall seconds host C's link is down, and sim seconds run before the cut.
 CUT_S = 2.5
 CUT_AFTER_SIM_S = 1.5
-#: Wall seconds after the link is back within which C's agents report again.
-REJOIN_WALL_S = 2.0
-#: Share of the records after that which C's agents report at least (realtime lateness).
-REJOINED_SHARE = 0.8
+#: Wall seconds after the link is back within which C's agents report again (measured:
+#: within 0.1 s).
+REJOIN_WALL_S = 0.4
+#: Share of the records after that which each agent reports at least: realtime lateness on
+#: a loaded machine may still make a follower skip a few ticks (agent 1, never cut, too).
+REPORTED_SHARE = 0.97
+#: Longest a follower's publishing of one tick may take, [s] (wall; it was 0.1-0.2 s for
+#: agent 2 after the rejoin with blocking sends, ~1e-4 s otherwise).
+LONGEST_SEND_S = 0.05
 #: Figures of these tests, printed at the end of each (run pytest with -s to see them).
 FIGURES = {}
 
@@ -257,21 +262,23 @@ def test_partition_of_host_c_mid_run(prefix, hosts, tmp_path, factor):
     assert list((~seen[:, 1:]).sum(axis=0)) == summary['missing_records']
     # A and B went on through the cut: the leader and agent 1 reported (almost) every record.
     assert seen[:, 0].all()
-    assert seen[:, 1].mean() > 0.97, summary['missing_records']
+    assert seen[:, 1].mean() >= REPORTED_SHARE, summary['missing_records']
     # C's agents are missing while cut (the monitor on A cannot hear them) ...
     during = (t > cut['down_t'] + 0.5 * factor) & (t < cut['up_t'] - 0.2)
     rejoin = REJOIN_WALL_S * factor
     assert during.sum() >= 10, cut
     for i in (2, 3):
         assert (~seen[during, i]).mean() > 0.9, (i, cut, seen[during, i])
-        # ... not before it, and report again after it, to the horizon.  A realtime follower
-        # more than a few ticks behind the clock skips ahead and counts it, so after the rejoin
-        # a short gap is lateness on this loaded machine, not the cut (CI saw agent 2 miss 3
-        # records 2.2 s after it; locally it skips about 10 ticks 0.45 s after it).
+        # ... not before it, and report again after it, to the horizon.  Agent 2's sample
+        # writer has a reader on B that missed the cut: with blocking UDP sends it stalled
+        # 0.1-0.2 s about 0.45 s after the rejoin, skipped ~10 ticks and lost 2-5 records
+        # (5 of 5 runs here, and in CI); dds.py's profile sends without blocking.
         gone = t[~seen[:, i]]
         assert gone.min() >= cut['down_t'] - 0.25, (i, cut, gone)
         after = t > cut['up_t'] + rejoin
-        assert seen[after, i].mean() >= REJOINED_SHARE and seen[-1, i], (i, cut, gone)
+        assert seen[after, i].mean() >= REPORTED_SHARE and seen[-1, i], (i, cut, gone)
+        stats = json.loads((out / 'c' / 'agents' / f'agent_{i:02d}.json').read_text())
+        assert stats['longest_send_s'] < LONGEST_SEND_S, (i, stats)
     assert t[-1] == pytest.approx(horizon)
     _assert_hosts_kept_their_own(out, {'a': [], 'b': [1], 'c': [2, 3]})
     FIGURES[f'partition_{factor}'] = {'cut_sim_s': [cut['down_t'], cut['up_t']],

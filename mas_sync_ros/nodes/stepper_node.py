@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+import time
 from typing import Optional, Sequence
 
 from rcl_interfaces.msg import SetParametersResult
@@ -104,6 +105,8 @@ class StepperNode(Node):
         # Hosted agents whose sample topic has had a reader (see _handle).
         self.read_agents = set()
         self.rejected_total = 0
+        #: Longest wall time one tick's publishing took, [s] (see _send).
+        self.longest_send_s = 0.0
         # Per-tick debug lines are formatted only when debug logging is on.
         self.debug = self.get_logger().is_enabled_for(LoggingSeverity.DEBUG)
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.on_deadline,
@@ -200,6 +203,20 @@ class StepperNode(Node):
 
     def _send(self, published: Sequence[Published]) -> None:
         """Publish a tick's samples and the process's tick completion, as they are announced."""
+        # A publish that blocks (DDS waiting on a full socket buffer) stalls the control loop:
+        # measured, so a run can tell (statistics), and a stall of a period or more is logged.
+        start = time.monotonic()
+        self._publish(published)
+        took = time.monotonic() - start
+        if took > self.longest_send_s:
+            self.longest_send_s = took
+        if took >= self.h and published:
+            self.get_logger().warning(
+                f'publishing tick {published[-1].sample.tick} took {took * 1e3:.0f} ms, '
+                f'longer than a period (longest so far {self.longest_send_s * 1e3:.0f} ms)',
+                throttle_duration_sec=REJECT_LOG_PERIOD_S)
+
+    def _publish(self, published: Sequence[Published]) -> None:
         for p in published:
             # A sample is written once its topic has had a reader: a group's hosted agents
             # that only hosted agents hear (in memory) are read by no one, and writing their
@@ -258,7 +275,7 @@ class StepperNode(Node):
                    else {**self.profile.report(), 'agents': len(self.spec.agent_ids)})
         for i, a in enumerate(self.spec.agent_ids):
             stats = {**self.core.statistics(i), 'foreign_writers': self.watch.foreign,
-                     'written_at_s': now}
+                     'longest_send_s': self.longest_send_s, 'written_at_s': now}
             if profile is not None:
                 stats['profile'] = profile
             (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))
