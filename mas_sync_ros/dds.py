@@ -46,6 +46,13 @@ HEARTBEAT_PERIOD_NS = 50_000_000
 # blocking sends a follower whose reader on another host missed a partition stalled in
 # ``publish`` for 0.1-0.2 s about 0.45 s after the link came back (5 of 5 runs of the
 # partition test, test_multihost.py), fell ten ticks behind the realtime clock and skipped them.
+#: Receive buffer of every UDP socket, [bytes] (the kernel caps it at ``net.core.rmem_max``;
+#: Linux's default buffer is 208 KiB).  Discovery of many participants at once overflows
+#: small buffers, and every lost discovery datagram is sent again later: measured here at
+#: 100 processes, 11.7 million datagrams dropped at the metatraffic sockets and 131-133 s
+#: from spawn to "all nodes discovered"; with 4 MiB, 1.1-1.8 million and 108-110 s.  A
+#: 34-process lockstep run dropped 6,000-7,000 at start-up and end, now none.
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 
 _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -54,6 +61,7 @@ _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
       <transport_id>{transport_id}</transport_id>
       <type>UDPv4</type>
       <non_blocking_send>true</non_blocking_send>
+      <receiveBufferSize>{receive_buffer}</receiveBufferSize>
       <interfaceWhiteList><address>{address}</address></interfaceWhiteList>{peer_range}
     </transport_descriptor>
   </transport_descriptors>
@@ -141,7 +149,8 @@ def profile_xml(interface: Optional[str] = None, peers: Sequence[str] = (),
         transport_id='udp_loopback' if loopback else 'udp_interface',
         profile_name='loopback_only' if loopback else 'one_interface',
         address=escape(address), peer_range=peer_range, mutation_tries=MUTATION_TRIES,
-        discovery=discovery, heartbeat_ns=HEARTBEAT_PERIOD_NS)
+        discovery=discovery, heartbeat_ns=HEARTBEAT_PERIOD_NS,
+        receive_buffer=RECEIVE_BUFFER_BYTES)
 
 
 LOOPBACK_PROFILE = profile_xml()
