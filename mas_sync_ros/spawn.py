@@ -35,10 +35,12 @@ import sys
 import time
 from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
+import yaml
+
 from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
-from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT
+from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
                   MAX_PEER_PARTICIPANTS, parse_peers)
@@ -78,6 +80,8 @@ NO_MONITOR_WAIT_S = 1.0
 INFRA_NODES = ('clock', 'monitor', 'fault_injector', 'leader')
 #: The spawner's record of node failures in the run directory.
 SPAWN_FILE = 'spawn.json'
+#: The scenario with the run's ``--set`` overrides, in the run directory (the nodes read it).
+SCENARIO_FILE = 'scenario.yaml'
 #: ``--restart-followers``: restarts of one follower process at most.
 MAX_RESTARTS = 3
 #: Ranges the command line accepts (those of the nodes' parameters, nodes/common.py).
@@ -401,6 +405,25 @@ def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> No
     warm_cache(load_scenario(scenario, sets + ['mode=sampled']))
 
 
+def write_scenario(sc: Scenario, out: Path) -> Path:
+    """
+    Write the scenario ``sc`` (as loaded, overrides applied) to ``out/scenario.yaml``.
+
+    The file keeps the scenario's name, so the run reports the same one; loaded again it
+    gives the same scenario (``mas-sync simulate OUT/scenario.yaml`` reproduces the run).
+    """
+    data = {**sc.raw, 'name': sc.name}
+    links = data.get('links')
+    if isinstance(links, dict) and 'file' in links and not sc.source.startswith('packaged:'):
+        # A link schedule named relative to the scenario file stays the same file.
+        data['links'] = {**links, 'file': str((Path(sc.source).parent / str(links['file']))
+                                              .resolve())}
+    out.mkdir(parents=True, exist_ok=True)
+    path = (out / SCENARIO_FILE).resolve()
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
 def run_verdict(out: Path, spawn_reasons: Sequence[str] = ()) -> Tuple[int, List[str]]:
     """
     Return the exit status and the degradation reasons of a run that reached its end.
@@ -689,6 +712,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help='(re)build the package from this source tree into --prefix first, '
                    'when any source is newer than the install')
     p.add_argument('--scenario', default='paper_manipulators_30')
+    p.add_argument('--set', action='append', default=None, metavar='KEY=VALUE',
+                   help='override a scenario key, as `mas-sync simulate --set` does '
+                   '(links.failure_rate=2, gain=fixed, ...); repeatable.  The scenario with '
+                   f'the overrides is written to OUT/{SCENARIO_FILE} and every node reads it; '
+                   'every host of a run gives the same overrides')
     p.add_argument('--agents', type=int, default=None,
                    help="number of followers (default: the scenario's)")
     p.add_argument('--seed', type=int, default=None,
@@ -743,14 +771,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except RuntimeError as exc:
             print(f'spawn: error: {exc}', file=sys.stderr)
             return 1
+    scenario = args.scenario
     try:
-        sc = load_scenario(args.scenario)
+        sc = load_scenario(scenario)
         fixed = 'generate' not in sc.raw
         if args.agents is not None and fixed and args.agents != sc.n_agents:
             raise ScenarioError(f'--agents: scenario {sc.name} has a fixed graph of '
                                 f'{sc.n_agents} agents; give that number or none')
-        if args.agents is not None and not fixed:
-            sc = load_scenario(args.scenario, [f'agents={args.agents}'])
+        overrides = ([f'agents={args.agents}'] if args.agents is not None and not fixed
+                     else []) + list(args.set or ())
+        if overrides:
+            sc = load_scenario(scenario, overrides)
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
@@ -784,11 +815,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         extra += ['-p', f'max_delay_ticks:={args.max_delay_ticks}']
     if not fixed:
         extra += ['-p', f'agents:={sc.n_agents}']
+    if args.set:
+        try:
+            scenario = str(write_scenario(sc, Path(args.out)))
+        except OSError as exc:
+            print(f'spawn: error: --out {args.out}: cannot write the scenario: '
+                  f'{exc.strerror}', file=sys.stderr)
+            return 2
     # Fill the gain design cache once, here, so that no follower computes the design or
     # imports scipy (the children inherit the cache directory); a failing design is a
     # scenario error.
     try:
-        warm_design_cache(args.scenario, args.mode, extra)
+        warm_design_cache(scenario, args.mode, extra)
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
         return 2
@@ -796,7 +834,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
         return 2
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
-    return run(Path(args.prefix), args.scenario, sc.n_agents, seed, args.mode,
+    return run(Path(args.prefix), scenario, sc.n_agents, seed, args.mode,
                Path(args.out), args.duration, domain, extra, args.agents_per_process,
                args.restart_followers, nodes, network)
 

@@ -1,5 +1,6 @@
 """Command-line and parameter mistakes: one clear line and exit 2, never a traceback."""
 
+import json
 import os
 from pathlib import Path
 import subprocess
@@ -10,6 +11,7 @@ from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.dds import loopback_environment
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -98,3 +100,59 @@ def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node,
     assert 'Traceback' not in out
     fatal = [line for line in out.splitlines() if 'FATAL' in line]
     assert len(fatal) == 1 and words in fatal[0], out
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('override, says', [
+    ('gain', "--set 'gain': expected key=value"),
+    ('links.bogus=1', "unknown key(s) ['bogus']"),
+    ('gain=sometimes', 'control.gain'),
+])
+def test_spawn_refuses_a_bad_set_before_starting(override, says, tmp_path, monkeypatch,
+                                                 capsys):
+    started = []
+    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    argv = ['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'), '--set', override]
+    assert spawn.main(argv) == spawn.EXIT_USAGE
+    assert not started and not (tmp_path / 'run').exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith('spawn: error: ') and says in err[0], err
+
+
+@pytest.mark.unit
+def test_spawn_set_hands_every_node_the_scenario_with_the_overrides(tmp_path, monkeypatch):
+    started = []
+    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    out = tmp_path / 'run'
+    assert spawn.main(['--scenario', 'counterexample_3', '--out', str(out),
+                       '--set', 'links.dwell=0.5', '--set', 'gain=fixed']) == 0
+    scenario = started[0][1]
+    assert Path(scenario) == (out / spawn.SCENARIO_FILE).resolve()
+    written = load_scenario(scenario)
+    expected = load_scenario('counterexample_3', ['links.dwell=0.5', 'gain=fixed'])
+    assert written.name == 'counterexample_3'
+    assert written.raw == {**expected.raw, 'name': 'counterexample_3'}
+    assert written.links.dwell == 0.5 and written.control.gain == 'fixed'
+    # The link process is the overridden one: its schedule differs from the packaged one's.
+    assert (written.link_schedule(1).to_dict()
+            != load_scenario('counterexample_3').link_schedule(1).to_dict())
+    assert written.link_schedule(1).to_dict() == expected.link_schedule(1).to_dict()
+
+
+@pytest.mark.unit
+def test_a_written_scenario_keeps_a_relative_link_file(tmp_path):
+    src = tmp_path / 'mine'
+    src.mkdir()
+    schedule = load_scenario('counterexample_3', ['horizon=2']).link_schedule(3)
+    (src / 'links.json').write_text(json.dumps(schedule.to_dict()))
+    text = (REPO / 'mas_sync_ros' / 'scenarios' / 'counterexample_3.yaml').read_text()
+    data = yaml.safe_load(text)
+    data['arcs'] = [[int(i), int(j)] for i, j in load_scenario('counterexample_3').topology.arcs]
+    data['links'] = {'model': 'scripted', 'file': 'links.json'}
+    (src / 'run.yaml').write_text(yaml.safe_dump(data))
+    sc = load_scenario(str(src / 'run.yaml'), ['gain=fixed', 'horizon=2'])
+    path = spawn.write_scenario(sc, tmp_path / 'out')
+    again = load_scenario(str(path))
+    assert again.link_schedule(3).to_dict() == sc.link_schedule(3).to_dict()

@@ -371,6 +371,27 @@ def test_grouped_lockstep_equals_sampled_simulation(prefix, tmp_path):
     assert 'agents 1..3 of counterexample_3 in one core' in log
 
 
+def test_spawn_set_runs_the_overridden_scenario(prefix, tmp_path, capsys):
+    """``--set`` reaches every node: the run equals the simulation of the overridden scenario."""
+    out = tmp_path / 'run'
+    sets = ['links.dwell=0.5', 'gain=fixed', 'kappa=2.5']
+    code = spawn.main(['--prefix', str(prefix), '--scenario', 'counterexample_3', '--seed', '2',
+                       '--horizon', '3', '--domain-id', str(_domain(24)), '--out', str(out),
+                       *[a for s in sets for a in ('--set', s)]])
+    assert code == spawn.EXIT_OK, capsys.readouterr().out[-2000:]
+    res = simulated(str(out / spawn.SCENARIO_FILE), 2, ['horizon=3'])
+    assert_matches_simulator(out, res)
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
+    # ... and not the packaged scenario (other link switching, adaptive gains).
+    plain = simulated('counterexample_3', 2, ['horizon=3'])
+    assert np.abs(plain.error_norm - tr['error_norm'][:, 1:]).max() > 1e-3
+    saved = json.loads((out / 'links.json').read_text())
+    assert saved == load_scenario('counterexample_3', sets + ['horizon=3']).link_schedule(
+        2).to_dict()
+    assert json.loads((out / 'summary.json').read_text())['scenario'] == 'counterexample_3'
+
+
 def test_lockstep_hybrid_protocol_equals_sampled_simulation(prefix, tmp_path):
     """
     The hybrid protocol as distributed nodes: four motors, two per follower_group process.
