@@ -1,5 +1,6 @@
 """The centralized simulator against independent computations."""
 
+import gc
 import json
 
 from conftest import small_scenario_dict
@@ -13,6 +14,7 @@ from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+import tracemalloc
 
 
 pytestmark = pytest.mark.unit
@@ -239,3 +241,24 @@ def test_packaged_scenarios_run_in_both_modes(name, mode):
     s = summarize(res)
     assert s['mode'] == mode and not s['diverged']
     assert np.all(np.isfinite(res.e))
+
+
+@pytest.mark.unit
+def test_continuous_runs_keep_no_memory():
+    """A continuous run frees what it allocated: a study of many runs stays flat."""
+    # scipy 1.17's LSODA kept every solve_ivp call's work arrays (one call per link
+    # segment): 235 MB per paper_manipulators_30 run, ~11 GB over check_claims.py --seeds 5;
+    # three counterexample_3 runs kept 400 KiB here.
+    sc = load_scenario('counterexample_3', ['mode=continuous', 'horizon=10'])
+    simulate(sc, seed=1)  # imports, caches
+    gc.collect()
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for seed in (1, 2, 3):
+            simulate(sc, seed=seed)
+        gc.collect()
+        kept = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert kept < 64 * 1024, f'{kept} bytes kept by three continuous runs'

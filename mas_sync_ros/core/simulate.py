@@ -6,8 +6,8 @@ Two modes write one trace format (:mod:`mas_sync_ros.core.trace`).
 ``continuous``
     The paper's ideal: the links are piecewise constant between switching instants; on each
     interval reachability is the exact centralized answer and the closed loop (with the
-    adaptive gain as an ODE state) is integrated with ``solve_ivp`` (LSODA) from one
-    switching instant to the next.
+    adaptive gain as an ODE state) is integrated with ``solve_ivp``
+    (:data:`CONTINUOUS_METHOD`) from one switching instant to the next.
 
 ``sampled``
     What the distributed nodes do, tick by tick.  **The sampled contract** (the ROS nodes
@@ -66,6 +66,12 @@ ProgressCallback = Callable[[float, float], None]
 #: A run whose tracking error exceeds this norm is stopped and reported as diverged
 #: (well below float64's 1.8e308, so the trace stays finite).
 DIVERGENCE_LIMIT = 1e100
+#: ``solve_ivp`` method of the continuous mode.  Not LSODA: scipy 1.17.1's LSODA keeps each
+#: call's work arrays for good (one call per link segment), 235 MB per paper_manipulators_30
+#: run, so a study of many runs in one process grew to ~11 GB (check_claims.py).  DOP853
+#: agrees with it to 1.8e-6 relative over the packaged scenarios x {ntm, plain} x {fixed,
+#: adaptive} and ran them in 57 s against 75 s.
+CONTINUOUS_METHOD = 'DOP853'
 #: How often the progress callback is called, as a fraction of the horizon.
 PROGRESS_FRACTION = 0.1
 
@@ -356,7 +362,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
             seg_rec.append(rec_times[ri])
             ri += 1
         with np.errstate(over='ignore', invalid='ignore'):
-            sol = solve_ivp(rhs, (t0, t1), y, method='LSODA', dense_output=True,
+            sol = solve_ivp(rhs, (t0, t1), y, method=CONTINUOUS_METHOD, dense_output=True,
                             rtol=sim.rtol, atol=sim.atol)
         if not sol.success or np.abs(sol.y[n:n + n_agents * n, -1]).max() > DIVERGENCE_LIMIT:
             diverged_at = t0
