@@ -2,6 +2,7 @@
 
 import gc
 import json
+import tracemalloc
 
 from conftest import small_scenario_dict
 from mas_sync_ros.core.gains import design_gains
@@ -14,7 +15,6 @@ from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-import tracemalloc
 
 
 pytestmark = pytest.mark.unit
