@@ -39,8 +39,13 @@ MAX_PEER_PARTICIPANTS = MUTATION_TRIES
 #: out with a HEARTBEAT and nearly every one drew an ACKNACK back (2,337 DATA+HB and 1,897
 #: ACKNACK packets/s on loopback in a 30-agent lockstep run), so the acknowledgement traffic
 #: doubled the packets per tick.  A periodic heartbeat still repairs a lost sample, within one
-#: period on a link that lost it.
-HEARTBEAT_PERIOD_NS = 50_000_000
+#: period on a link that lost it.  200 ms rather than 50: each heartbeat draws ACKNACKs, and at
+#: 50 ms a follower's DDS event thread woke ~10 times per tick (0.16-0.21 ms CPU), its receive
+#: thread ~5 (34-process lockstep run, per-thread counts from /proc); at 200 ms 6-8 and 3, and
+#: the floor and the project each ran ~10 % faster (interleaved bench_distributed pairs).  No
+#: datagram is lost on loopback in a steady run (the kernel's drop counters stay 0), so repair
+#: speed matters only across a cut link (test_multihost: C's agents report again within 0.1 s).
+HEARTBEAT_PERIOD_NS = 200_000_000
 # The UDP transport sends without blocking (``non_blocking_send``): a datagram that finds the
 # socket's buffer full is dropped, and reliable delivery repairs it like a lost one.  With
 # blocking sends a follower whose reader on another host missed a partition stalled in
