@@ -9,7 +9,7 @@
 #   observer_manipulators_30 runs the distributed observer of Sec. 5.2 the same way;
 #   --agents-per-process 10 hosts ten followers per process in one vectorized core)
 # About 2 minutes on a 2-core machine (34 lockstep processes run at a real-time factor of
-# ~0.3-0.4 there; 122 s measured); under a minute with --agents-per-process 10.
+# ~0.3-0.4 there; 112 s measured); under a minute with --agents-per-process 10.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 scenario=paper_manipulators_30
