@@ -46,11 +46,6 @@ MAX_PEER_PARTICIPANTS = MUTATION_TRIES
 #: datagram is lost on loopback in a steady run (the kernel's drop counters stay 0), so repair
 #: speed matters only across a cut link (test_multihost: C's agents report again within 0.1 s).
 HEARTBEAT_PERIOD_NS = 200_000_000
-# The UDP transport sends without blocking (``non_blocking_send``): a datagram that finds the
-# socket's buffer full is dropped, and reliable delivery repairs it like a lost one.  With
-# blocking sends a follower whose reader on another host missed a partition stalled in
-# ``publish`` for 0.1-0.2 s about 0.45 s after the link came back (5 of 5 runs of the
-# partition test, test_multihost.py), fell ten ticks behind the realtime clock and skipped them.
 #: Receive buffer of every UDP socket, [bytes] (the kernel caps it at ``net.core.rmem_max``;
 #: Linux's default buffer is 208 KiB).  Discovery of many participants at once overflows
 #: small buffers, and every lost discovery datagram is sent again later: measured here at
@@ -59,6 +54,11 @@ HEARTBEAT_PERIOD_NS = 200_000_000
 #: 34-process lockstep run dropped 6,000-7,000 at start-up and end, now none.
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 
+# The UDP transport sends without blocking (``non_blocking_send``): a datagram that finds the
+# socket's buffer full is dropped, and reliable delivery repairs it like a lost one.  With
+# blocking sends a follower whose reader on another host missed a partition stalled in
+# ``publish`` for 0.1-0.2 s about 0.45 s after the link came back (5 of 5 runs of the
+# partition test, test_multihost.py), fell ten ticks behind the realtime clock and skipped them.
 _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
