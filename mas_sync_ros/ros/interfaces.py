@@ -133,15 +133,25 @@ def output_labels(C: np.ndarray, state_labels: Sequence[str]) -> Tuple[str, ...]
     return tuple(names)
 
 
+def _split_time(t: float) -> Tuple[int, int]:
+    """Seconds -> ``(sec, nanosec)``, rounded to the nanosecond."""
+    return divmod(int(round(t * NANOSECONDS_PER_SECOND)), NANOSECONDS_PER_SECOND)
+
+
+def _join_time(sec: int, nanosec: int) -> float:
+    """``(sec, nanosec)`` -> seconds."""
+    return sec + nanosec * 1e-9
+
+
 def to_time(t: float) -> Time:
     """Seconds -> builtin_interfaces/Time (rounded to the nanosecond)."""
-    ns = int(round(t * NANOSECONDS_PER_SECOND))
-    return Time(sec=ns // NANOSECONDS_PER_SECOND, nanosec=ns % NANOSECONDS_PER_SECOND)
+    sec, nanosec = _split_time(t)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def from_time(stamp: Time) -> float:
     """builtin_interfaces/Time -> seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    return _join_time(stamp.sec, stamp.nanosec)
 
 
 def sample_to_msg(frame: str, sample: Sample, t: float, labels: Sequence[str],
@@ -259,8 +269,7 @@ class SampleEncoder:
         x = np.asarray(sample.x, dtype=float)
         if x.shape != (self._n,):
             raise ValueError(f'a sample of this sender has {self._n} values, not {len(x)}')
-        sec, nanosec = divmod(int(round(t * NANOSECONDS_PER_SECOND)), NANOSECONDS_PER_SECOND)
-        return b''.join((CDR_LE, _STAMP.pack(sec, nanosec), self._middle, self._values.pack(
+        return b''.join((CDR_LE, _STAMP.pack(*_split_time(t)), self._middle, self._values.pack(
             *x.tolist(), float(sample.stamp), float(sample.hops), float(gain),
             float(sample.tick), float(late_ticks)), _EMPTY_SEQUENCES))
 
@@ -473,7 +482,7 @@ def links_to_msg(schedule: LinkSchedule, live: np.ndarray, effective_time: float
     msg = JointState()
     msg.header.stamp = to_time(effective_time)
     msg.header.frame_id = LINKS_FRAME
-    msg.name = [arc_name(int(s), int(d)) for s, d in schedule.arcs]
+    msg.name = link_names(schedule.arcs)
     msg.position = [1.0 if up else 0.0 for up in live]
     return msg
 
@@ -535,9 +544,7 @@ class LinkStateCodec:
         live = np.asarray(live, dtype=bool)
         if live.shape != (self._n,):
             raise ValueError(f'a link state of this topology has {self._n} arcs')
-        sec, nanosec = divmod(int(round(effective_time * NANOSECONDS_PER_SECOND)),
-                              NANOSECONDS_PER_SECOND)
-        return b''.join((CDR_LE, _STAMP.pack(sec, nanosec), self._middle,
+        return b''.join((CDR_LE, _STAMP.pack(*_split_time(effective_time)), self._middle,
                          live.astype('<f8').tobytes(), _EMPTY_SEQUENCES))
 
     def decode(self, raw: bytes) -> Tuple[float, np.ndarray]:
@@ -551,7 +558,7 @@ class LinkStateCodec:
                 raise ValueError('link state values must be 0 or 1')
             if sec < 0:
                 raise ValueError('link state effective time is negative')
-            return sec + nanosec * 1e-9, values == 1.0
+            return _join_time(sec, nanosec), values == 1.0
         try:
             msg = deserialize_message(bytes(raw), JointState)
         except Exception:  # rclpy raises several types for bytes that are no JointState
