@@ -16,6 +16,7 @@ where :func:`mas_sync_ros.core.scenario.packaged_scenarios` finds them in both i
 (``importlib.resources``, no ament index needed).
 """
 
+from glob import glob
 import sys
 
 from setuptools import find_packages, setup
@@ -49,6 +50,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
+        # Params files of runs started by hand (``--ros-args --params-file``).
+        ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
     ],
     # The ROS 2 wheels (rclpy, message packages) stay out of install_requires on purpose:
     # a system ROS 2 provides them, and scripts/setup_env.sh installs them only where

@@ -40,6 +40,7 @@ import yaml
 from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
+from .core.runconfig import mode_max_delay_ticks, REALTIME_MAX_DELAY_TICKS
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
@@ -51,9 +52,6 @@ PACKAGE = 'mas_sync_ros'
 SIGINT_GRACE_S = 5.0
 SIGTERM_GRACE_S = 3.0
 SIGKILL_WAIT_S = 5.0
-#: ``simulation.max_delay_ticks`` of a realtime run unless given: a sample one control period
-#: late is still used (the gain cap is computed for that delay), an older one is absent.
-REALTIME_MAX_DELAY_TICKS = 1
 
 #: Exit statuses of :func:`run` and :func:`main`.
 EXIT_OK = 0
@@ -109,7 +107,7 @@ def executable(prefix: Path, node: str) -> Path:
 
 
 #: Sources whose change makes :func:`ensure_built` rebuild (relative to the repository).
-BUILD_INPUTS = (PACKAGE, 'setup.py', 'setup.cfg', 'package.xml')
+BUILD_INPUTS = (PACKAGE, 'config', 'setup.py', 'setup.cfg', 'package.xml')
 
 
 def _build_inputs(repo: Path):
@@ -306,21 +304,17 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
     Followers are grouped ``per_process`` at a time within each selected range (a range
     ``2-3`` at 10 per process is one process of agents 2..3).
     """
-    common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', *extra]
-    if mode == 'realtime':
-        common += ['-p', 'max_lag_ticks:=1']
-        if 'max_delay_ticks' not in parameter_overrides(extra):
-            common += ['-p', f'max_delay_ticks:={REALTIME_MAX_DELAY_TICKS}']
+    # Every node gets the same run parameters: the mode-dependent defaults (the leader's lead,
+    # the followers' lag and input delay) follow ``mode`` in each node (core/runconfig.py).
+    common = ['-p', f'scenario:={scenario}', '-p', f'seed:={seed}', '-p', f'mode:={mode}',
+              *extra]
     cmds = [] if not nodes.infra else [
-        ('clock', [str(executable(prefix, 'clock')), '--ros-args', '-p', f'mode:={mode}',
-                   *common]),
+        ('clock', [str(executable(prefix, 'clock')), '--ros-args', *common]),
         ('monitor', [str(executable(prefix, 'monitor')), '--ros-args', '-p',
                      f'run_dir:={out}', '-p', f'mode_label:=distributed-{mode}', *common]),
         ('fault_injector', [str(executable(prefix, 'fault_injector')), '--ros-args', '-p',
                             f'run_dir:={out}', *common]),
-        # In lockstep the leader publishes one tick ahead (a hop less per tick).
-        ('leader', [str(executable(prefix, 'leader')), '--ros-args', '-p',
-                    f'lead_ticks:={1 if mode == "lockstep" else 0}', *common]),
+        ('leader', [str(executable(prefix, 'leader')), '--ros-args', *common]),
     ]
     if per_process > 1:
         for low, high in nodes.ranges(n_agents):
@@ -329,12 +323,12 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
                 cmds.append((f'agents_{first:03d}_{last:03d}', [
                     str(executable(prefix, 'follower_group')), '--ros-args', '-p',
                     f'first_agent:={first}', '-p', f'last_agent:={last}', '-p',
-                    f'run_dir:={out / "agents"}', *common]))
+                    f'run_dir:={out}', *common]))
         return cmds
     for i in nodes.agent_ids(n_agents):
         cmds.append((f'agent_{i:02d}', [str(executable(prefix, 'follower')), '--ros-args',
                                         '-r', f'__ns:=/agent_{i:02d}', '-p', f'agent_id:={i}',
-                                        '-p', f'run_dir:={out / "agents"}', *common]))
+                                        '-p', f'run_dir:={out}', *common]))
     return cmds
 
 
@@ -398,8 +392,9 @@ def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> No
     from .core.design import CACHE_ENV, cache_dir, warm_cache
     os.environ.setdefault(CACHE_ENV, str(cache_dir()))
     given = parameter_overrides(extra)
-    if mode == 'realtime':
-        given.setdefault('max_delay_ticks', str(REALTIME_MAX_DELAY_TICKS))
+    delay = mode_max_delay_ticks(mode, int(given.get('max_delay_ticks', -1)))
+    if delay is not None:
+        given['max_delay_ticks'] = str(delay)
     sets = [f'{k}={given[k]}' for k in DESIGN_PARAMETERS
             if k in given and given[k] not in ('0', '0.0', '-1')]
     warm_cache(load_scenario(scenario, sets + ['mode=sampled']))

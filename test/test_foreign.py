@@ -126,7 +126,7 @@ def _follower_pid(log_dir, agent):
             continue
         if any(a.endswith(b'/follower') for a in argv) and \
                 f'agent_id:={agent}'.encode() in argv and \
-                f'run_dir:={log_dir.parent / "agents"}'.encode() in argv:
+                f'run_dir:={log_dir.parent}'.encode() in argv:
             return int(proc.name)
     raise AssertionError(f'no follower {agent} of {log_dir.parent}')
 

@@ -86,7 +86,7 @@ def test_a_killed_follower_degrades_the_run_and_the_others_go_on(
         prefix, tmp_path, capsys, restart):
     out = tmp_path / 'run'
     code = run_with_kill(prefix, out, _domain(21 + restart),
-                         ['agent_id:=2', f'run_dir:={out / "agents"}'],
+                         ['agent_id:=2', f'run_dir:={out}'],
                          horizon=12.0 if restart else 5.0, restart=restart)
     printed = capsys.readouterr()
     assert code == spawn.EXIT_DEGRADED, printed.out + printed.err

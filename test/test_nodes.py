@@ -2,6 +2,7 @@
 
 import json
 import os
+import time
 
 import pytest
 
@@ -209,9 +210,13 @@ def test_a_follower_reports_ready_only_when_its_endpoints_have_matched(context):
                                    ri.STATE_QOS)
         spin_for(1.0)
         assert not node.ready.ready
-        assert node.ready.missing() == [f'{ri.TOPIC_TICK_DONE} 0/1']
+        # ... nor before the clock hears its configuration (nodes/configcheck.py).
+        assert node.ready.missing() == [f'{ri.TOPIC_TICK_DONE} 0/1',
+                                        f'{ri.TOPIC_NODE_CONFIG} 0/1']
         driver.create_subscription(Header, ri.TOPIC_TICK_DONE, lambda m: None,
                                    ri.TICK_DONE_READER_QOS)
+        driver.create_subscription(String, ri.TOPIC_NODE_CONFIG, lambda m: None,
+                                   ri.NODE_CONFIG_READER_QOS)
         spin_for(1.0)
         assert node.ready.ready and node.ready.missing() == []
         assert [m.data for m in got] == ['/agent_01/follower']
@@ -297,6 +302,71 @@ def test_a_profiled_follower_writes_its_profile_with_its_statistics(context, tmp
         node.on_exit()
     finally:
         node.destroy_node()
-    stats = json.loads((tmp_path / 'agent_02.json').read_text())
+    stats = json.loads((tmp_path / 'agents' / 'agent_02.json').read_text())
     assert stats['profile']['calls']['on_clock']['count'] == 1
     assert stats['profile']['agents'] == 1 and stats['profile']['process_cpu_s'] >= 0.0
+
+
+def test_a_follower_started_in_the_global_namespace_takes_its_agents(context):
+    """REP 135: ``-p agent_id:=3`` alone runs as /agent_03; ``-r __ns:=`` still wins."""
+    params = [Parameter('agent_id', value=3), Parameter('scenario', value='counterexample_3')]
+    node = Follower(context=context, parameter_overrides=params)
+    try:
+        assert node.get_fully_qualified_name() == '/agent_03/follower'
+        assert node.pub.topic_name == '/agent_03/state'
+    finally:
+        node.destroy_node()
+    node = Follower(context=context, parameter_overrides=params,
+                    cli_args=['--ros-args', '-r', '__ns:=/robots/arm_3'])
+    try:
+        assert node.get_fully_qualified_name() == '/robots/arm_3/follower'
+    finally:
+        node.destroy_node()
+
+
+def _spin_until(nodes, done, timeout_s):
+    ex = SingleThreadedExecutor(context=nodes[0].context)
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not done():
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+
+
+def test_a_follower_with_another_horizon_than_its_clock_refuses_and_so_does_the_clock(context):
+    from mas_sync_ros.nodes.clock import ClockNode
+    clock = ClockNode(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3'), Parameter('horizon', value=5.0)])
+    follower = make_follower(context, agent_id=1, scenario='counterexample_3')
+    try:
+        _spin_until([clock, follower],
+                    lambda: clock.exit_code and follower.finished.done(), 15.0)
+        assert follower.finished.done() and follower.exit_code == 2
+        # The clock refused without starting; it stays up until the run's other nodes (not
+        # started here) have been heard, so that they end too.
+        assert clock.exit_code == 2 and clock.tick == -1 and clock.config.refused
+        assert clock.config.others == {
+            '/agent_01/follower': 'horizon: clock 5.0, /agent_01/follower 30.0'}
+    finally:
+        follower.destroy_node()
+        clock.destroy_node()
+
+
+def test_a_follower_with_its_clocks_configuration_runs_on(context):
+    from mas_sync_ros.nodes.clock import ClockNode
+    clock = ClockNode(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3'), Parameter('horizon', value=30.0)])
+    follower = make_follower(context, agent_id=1, scenario='counterexample_3')
+    try:
+        _spin_until([clock, follower],
+                    lambda: follower.config_check.clock_instance is not None, 10.0)
+        assert follower.config_check.clock_instance == clock.config.mine.instance
+        _spin_until([clock, follower], lambda: False, 4.0)  # past the grace period
+        assert not follower.finished.done() and not clock.finished.done()
+        assert clock.config.others == {}
+    finally:
+        follower.destroy_node()
+        clock.destroy_node()

@@ -27,14 +27,13 @@ from std_msgs.msg import Header, String
 
 from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node,
                      WriterWatch)
-from ..core.errors import ScenarioError
+from .configcheck import ConfigAuthority
 from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_QOS, LEADER_FRAME,
                               NANOSECONDS_PER_SECOND, parse_done_frame, peek_header,
                               READY_READER_QOS, STATE_QOS, TICK_DONE_READER_QOS, to_time,
                               TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY,
                               TOPIC_TICK_DONE)
 
-MODES = ('lockstep', 'realtime')
 #: Exit status of a clock that refused to start because the run's topics have foreign writers.
 EXIT_FOREIGN_WRITERS = 1
 #: Wall seconds between log lines while the start-up barrier waits.
@@ -46,6 +45,11 @@ CHECK_PERIOD_S = 0.02
 #: announcement period to be discovered (a second run seen 2.7 s after its start had been
 #: let through when the check came 1 s after its own nodes were found).
 FOREIGN_WINDOW_S = 3.5
+#: After refusing a run the clock stays up until every node of the run has announced itself
+#: and ``REFUSAL_GRACE_S`` more (for the refusal to reach it), or ``REFUSAL_LINGER_S`` at
+#: most, [s]: nodes started by hand come up over many seconds.
+REFUSAL_GRACE_S = 1.0
+REFUSAL_LINGER_S = 60.0
 #: Distinct completion frames remembered (a hostile writer cannot grow the cache further).
 MAX_DONE_FRAMES = 4096
 
@@ -55,7 +59,6 @@ class ClockNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('clock', **kwargs)
-        self.declare_parameter('mode', 'lockstep', describe("'lockstep' or 'realtime'"))
         self.declare_parameter('real_time_factor', 1.0, describe(
             'sim seconds per wall second in realtime mode', float_range=(1e-3, 1e3)))
         self.declare_parameter('tick_timeout', 3.0, describe(
@@ -70,8 +73,6 @@ class ClockNode(Node):
             float_range=(0.0, 60.0)))
         scenario = declare_scenario_parameters(self)
         self.mode = self.get_parameter('mode').value
-        if self.mode not in MODES:
-            raise ScenarioError(f'mode: {self.mode!r} is not one of {MODES}')
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
         self.n_agents = scenario.n_agents
@@ -88,6 +89,7 @@ class ClockNode(Node):
         self.skipped: Dict[int, bool] = {}
         self.future_samples = 0
         self.exit_code = 0
+        self.refused_wall = None
         self.watch = WriterWatch(self, {
             TOPIC_CLOCK: 1, TOPIC_LINKS: 1, TOPIC_LEADER_STATE: 1,
             **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}})
@@ -114,8 +116,19 @@ class ClockNode(Node):
         # Realtime: check at least twice per tick, so that ticks go out one by one.
         period = CHECK_PERIOD_S if self.mode == 'lockstep' else min(CHECK_PERIOD_S, self.h / 2)
         self.create_timer(period, self.on_check, clock=self.steady)
+        # Every node of the run compares its configuration with this one (configcheck.py).
+        self.config = ConfigAuthority(self, scenario, self.get_parameter('seed').value,
+                                      self.mode, started=lambda: self.tick >= 0,
+                                      on_refused=self._refuse)
         self.get_logger().info(f'{self.mode} clock for {scenario.name}: {self.n_agents} agents,'
                                f' h = {self.h} s, {self.last_tick} ticks')
+
+    def _refuse(self, status: int, why: str) -> None:
+        """End without starting: a node of the run has another configuration."""
+        self.exit_code = status
+        self.done = True
+        # The refusal is announced (latched): a moment for it to reach every node.
+        self.refused_wall = self._wall()
 
     def _wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
@@ -232,6 +245,15 @@ class ClockNode(Node):
     def on_check(self) -> None:
         """Start-up barrier, lockstep timeouts, realtime ticking, and exit at the horizon."""
         now = self._wall()
+        if self.refused_wall is not None:
+            # Up until every node of the run has been heard (then it has the refusal too),
+            # so that none started later waits for a clock that is gone.
+            heard_all = (self.expected_ready <= self.config.heard
+                         and now - self.config.last_new_wall > REFUSAL_GRACE_S)
+            if (heard_all or now - self.refused_wall > REFUSAL_LINGER_S) \
+                    and not self.finished.done():
+                self.finished.set_result(-1)
+            return
         if self.done:
             if now - self.tick_wall > 0.5:
                 if not self.finished.done():

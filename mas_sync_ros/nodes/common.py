@@ -18,7 +18,9 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from std_msgs.msg import String
 
+from .configcheck import ConfigCheck
 from ..core.errors import ScenarioError
+from ..core.runconfig import check_run_mode, DEFAULT_RUN_MODE, mode_max_delay_ticks, RUN_MODES
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import READY_QOS, TOPIC_READY
@@ -47,11 +49,19 @@ def describe(text: str, read_only: bool = True, int_range: Optional[Tuple[int, i
 
 
 def declare_scenario_parameters(node: Node) -> Scenario:
-    """Declare ``scenario``, ``seed`` and the common overrides; load the scenario."""
+    """
+    Declare the run's parameters (``scenario``, ``seed``, ``mode`` and overrides); load it.
+
+    Every node of a run declares the same ones, so that one params file (``/**:``) configures
+    them all and each can tell whether it agrees with its clock (:func:`check_configuration`).
+    """
     node.declare_parameter('scenario', 'paper_manipulators_30',
                            describe('packaged scenario name or path of a scenario YAML'))
     node.declare_parameter('seed', 1, describe('seed of the link process and initial states',
                                                int_range=(0, MAX_SEED)))
+    node.declare_parameter('mode', DEFAULT_RUN_MODE, describe(
+        f"how the clock advances: one of {', '.join(RUN_MODES)} (the same on every node: "
+        'the defaults of lead_ticks, max_lag_ticks and max_delay_ticks follow it)'))
     node.declare_parameter('control_period', 0.0, describe(
         'control period [s]; 0 keeps the scenario value', float_range=(0.0, 10.0)))
     node.declare_parameter('protocol', '', describe(
@@ -65,11 +75,13 @@ def declare_scenario_parameters(node: Node) -> Scenario:
         int_range=(0, MAX_AGENT_ID)))
     node.declare_parameter('max_delay_ticks', -1, describe(
         'oldest usable sample in control periods behind the current tick; the gain cap is '
-        'computed for this input delay (simulation.max_delay_ticks); -1 keeps the scenario '
-        'value', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
+        'computed for this input delay (simulation.max_delay_ticks); -1: the scenario value '
+        'in lockstep, 1 in realtime', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
+    mode = check_run_mode(node.get_parameter('mode').value)
     sets: List[str] = []
-    if node.get_parameter('max_delay_ticks').value >= 0:
-        sets.append(f"max_delay_ticks={node.get_parameter('max_delay_ticks').value}")
+    delay = mode_max_delay_ticks(mode, node.get_parameter('max_delay_ticks').value)
+    if delay is not None:
+        sets.append(f'max_delay_ticks={delay}')
     if node.get_parameter('agents').value > 0:
         sets.append(f"agents={node.get_parameter('agents').value}")
     for key in ('control_period', 'horizon'):
@@ -81,6 +93,30 @@ def declare_scenario_parameters(node: Node) -> Scenario:
         if value:
             sets.append(f'{key}={value}')
     return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
+
+
+def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:
+    """
+    Announce the node's configuration and compare it with its clock's (nodes/configcheck.py).
+
+    On a difference the node ends (its ``run_end``) with ``exit_code`` set: 2 when its own
+    configuration differs, 1 when the clock refused the run for another node's.
+    """
+    def refused(status: int, why: str) -> None:
+        node.exit_code = status
+        node.run_end.end_now('configuration refused')
+
+    spec = getattr(node, 'spec', None)
+    check = ConfigCheck(node, scenario, node.get_parameter('seed').value,
+                        node.get_parameter('mode').value, refused,
+                        agents=() if spec is None else spec.agent_ids)
+    # Ready only once the clock hears this node's configuration: the clock then knows every
+    # node's before it starts the run.
+    ready = getattr(node, 'ready', None)
+    reporters = [ready] if ready is not None else list(getattr(node, 'reporters', {}).values())
+    for reporter in reporters:
+        reporter.needs.append((check.publisher, 1))
+    return check
 
 
 #: Longest wait of the loop around spin_until_future_complete, [s]: how late a stop signal

@@ -16,7 +16,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import declare_scenario_parameters, describe, ReadyReporter, run_node, RunEnd
+from .common import (check_configuration, declare_scenario_parameters, describe, ReadyReporter,
+                     run_node, RunEnd)
 from ..core.links import LinkSchedule
 from ..core.reachability import TIME_TOLERANCE_S
 from ..core.stepping import ClockGuard
@@ -65,6 +66,7 @@ class FaultInjector(Node):
                                              CLOCK_READER_QOS)
         # Every follower and the monitor hear the link state.
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)])
+        self.config_check = check_configuration(self, scenario)
         self.pub.publish(self.codec.encode(self.live, 0.0))
         self._apply_until(self.lookahead)
         self.get_logger().info(

@@ -19,34 +19,76 @@ compared through ``C`` (eqs. do21-do22).
 
 from __future__ import annotations
 
+from typing import Any, Dict, Tuple
+
+from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, MAX_AGENT_ID, ReadyReporter,
-                     run_node, WriterWatch)
+from .common import (check_configuration, declare_scenario_parameters, describe, MAX_AGENT_ID,
+                     ReadyReporter, run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_state_topic, CLOCK_READER_QOS, LINKS_QOS, STATE_QOS,
-                              TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_MEASUREMENT,
-                              TOPIC_RECORD, TOPIC_STATE)
+from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
+                              STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                              TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
+
+#: The ``agent_id`` parameter's description.
+AGENT_ID_TEXT = "this agent's id (1..N); it names the namespace /agent_XX when none is given"
+#: Node options a probe node shares with the follower it is made for (the rest are its own).
+PROBE_OPTIONS = ('context', 'cli_args', 'use_global_arguments', 'parameter_overrides')
+
+
+def probe_agent(options: Dict[str, Any]) -> Tuple[int, str]:
+    """
+    ``(agent_id, namespace)`` that a follower with these node options would get.
+
+    A node's namespace is fixed when it is created, its parameters only afterwards: a
+    short-lived probe node (no parameter services, no rosout) reads both as the command line
+    and the params files give them.
+    """
+    probe = Node('follower', start_parameter_services=False, enable_rosout=False,
+                 **{k: v for k, v in options.items() if k in PROBE_OPTIONS})
+    try:
+        probe.declare_parameter('agent_id', 1, describe(AGENT_ID_TEXT,
+                                                        int_range=(1, MAX_AGENT_ID)))
+        return probe.get_parameter('agent_id').value, probe.get_namespace()
+    finally:
+        probe.destroy_node()
 
 
 class Follower(StepperNode):
     """One agent: plant, reachability announcements and control law over topics."""
 
     def __init__(self, **kwargs) -> None:
+        # REP 135: a node of a run lives in a namespace; started in '/' (``ros2 run ... -p
+        # agent_id:=3`` as written), a follower takes /agent_03.  ``-r __ns:=`` still wins.
+        chosen = None
+        if 'namespace' not in kwargs:
+            agent_id, namespace = probe_agent(kwargs)
+            if namespace == '/':
+                chosen = kwargs['namespace'] = agent_namespace(agent_id)
         super().__init__('follower', **kwargs)
-        self.declare_parameter('agent_id', 1, describe("this agent's id (1..N)",
+        self.declare_parameter('agent_id', 1, describe(AGENT_ID_TEXT,
                                                        int_range=(1, MAX_AGENT_ID)))
-        declare_follower_parameters(self, "directory for this agent's statistics file "
-                                          '(empty: none)')
+        declare_follower_parameters(self, "the run's directory: this agent's statistics "
+                                          'go to run_dir/agents/ (empty: none)')
         scenario = declare_scenario_parameters(self)
         agent_id = self.get_parameter('agent_id').value
         if agent_id > scenario.n_agents:
             raise ScenarioError(f'agent_id: {agent_id} is outside 1..{scenario.n_agents} of '
                                 f'scenario {scenario.name}')
         self.agent_id = agent_id
+        if chosen is not None:
+            self.get_logger().warning(
+                f'started in the global namespace: running in {chosen}, the namespace of '
+                f'agent {agent_id} (REP 135)')
+        elif self.get_namespace() != agent_namespace(agent_id):
+            self.get_logger().warning(
+                f'namespace {self.get_namespace()} is not {agent_namespace(agent_id)}: the '
+                f"run's other nodes hear agent {agent_id} on {agent_state_topic(agent_id)} "
+                'and wait for its report as that namespace')
         # One agent is the case M = 1 of the grouped core; the stepper is the per-tick state
         # machine (core/stepping.py): this node only moves messages and timer events into it.
         self.setup_stepper(scenario, [agent_id])
@@ -72,6 +114,7 @@ class Follower(StepperNode):
             (self.done_pub, 1)])
         self.watch = WriterWatch(self, {e.topic_name: 1
                                         for e in subs + [self.pub, self.record_pub]})
+        self.config_check = check_configuration(self, scenario)
         hears = sorted({int(s) for s in self.spec.arc_src})
         self.get_logger().info(
             f'{"observer" if self.spec.is_observer else "agent"} {agent_id} of '

@@ -34,8 +34,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, MAX_AGENT_ID, ReadyReporter,
-                     run_node, WriterWatch)
+from .common import (check_configuration, declare_scenario_parameters, describe, MAX_AGENT_ID,
+                     ReadyReporter, run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
@@ -62,8 +62,8 @@ class FollowerGroup(StepperNode):
                                                           int_range=(1, MAX_AGENT_ID)))
         self.declare_parameter('last_agent', 1, describe('last agent id hosted here',
                                                          int_range=(1, MAX_AGENT_ID)))
-        declare_follower_parameters(self, "directory for the hosted agents' statistics "
-                                          'files (empty: none)')
+        declare_follower_parameters(self, "the run's directory: the hosted agents' "
+                                          'statistics go to run_dir/agents/ (empty: none)')
         scenario = declare_scenario_parameters(self)
         first = self.get_parameter('first_agent').value
         last = self.get_parameter('last_agent').value
@@ -77,8 +77,11 @@ class FollowerGroup(StepperNode):
 
         # One node per hosted agent, never spun: the publisher of its samples under its
         # name, its /ready report, and its stand-in readers.
+        # A process-wide ``-r __ns:=`` would put every face in one namespace: they ignore
+        # the command line (they have no parameters of their own).
         self.faces = {a: Node('follower', namespace=agent_namespace(a), context=self.context,
-                              start_parameter_services=False, enable_rosout=False)
+                              start_parameter_services=False, enable_rosout=False,
+                              use_global_arguments=False)
                       for a in spec.agent_ids}
         self.pubs = {a: face.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
                      for a, face in self.faces.items()}
@@ -101,6 +104,7 @@ class FollowerGroup(StepperNode):
         topics = {e.topic_name for subs in inputs.values() for e in subs}
         self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1), **{
             p.topic_name: 1 for p in [*self.pubs.values(), *self.record_pubs.values()]}})
+        self.config_check = check_configuration(self, scenario)
         self.get_logger().info(
             f'{"observers" if spec.is_observer else "agents"} {first}..{last} of '
             f'{scenario.name} in one core: outside in-neighbours {list(spec.outside_sources)}, '

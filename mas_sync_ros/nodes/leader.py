@@ -13,9 +13,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, ReadyReporter,
-                     run_node, RunEnd, WriterWatch)
+from .common import (check_configuration, declare_scenario_parameters, describe,
+                     MAX_LEAD_TICKS, ReadyReporter, run_node, RunEnd, WriterWatch)
 from ..core.agent import LeaderCore, Sample
+from ..core.runconfig import leader_lead_ticks
 from ..core.stepping import ClockGuard
 from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, encode_names,
                               from_time, LEADER_FRAME, output_labels, SampleEncoder, STATE_QOS,
@@ -27,13 +28,15 @@ class Leader(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('leader', **kwargs)
-        self.declare_parameter('lead_ticks', 0, describe(
+        self.declare_parameter('lead_ticks', -1, describe(
             "publish this many ticks ahead of the clock (0 or 1): in lockstep the reference's "
             'next sample is then waiting when the clock ticks, which saves one message hop '
-            'per tick; agents still use a sample only at its own tick',
-            int_range=(0, MAX_LEAD_TICKS)))
+            'per tick; agents still use a sample only at its own tick; -1: 1 in lockstep, 0 '
+            'in realtime', int_range=(-1, MAX_LEAD_TICKS)))
         scenario = declare_scenario_parameters(self)
         self.lead = self.get_parameter('lead_ticks').value
+        if self.lead < 0:
+            self.lead = leader_lead_ticks(self.get_parameter('mode').value)
         sim = scenario.simulation
         self.h = sim.control_period
         self.last_tick = int(round(sim.horizon / self.h))
@@ -64,6 +67,7 @@ class Leader(Node):
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
         self.finished = self.run_end.finished
+        self.config_check = check_configuration(self, scenario)
         if self.measurement_pubs:
             self.get_logger().info(
                 f'external system of {scenario.name}: x0(0) = {self.core.x.tolist()}, '

@@ -23,8 +23,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
 
-from .common import (declare_scenario_parameters, describe, ReadyReporter,
-                     run_node, RunEnd, WriterWatch)
+from .common import (check_configuration, declare_scenario_parameters, describe,
+                     ReadyReporter, run_node, RunEnd, WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
@@ -139,6 +139,7 @@ class Monitor(Node):
                     MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
+        self.config_check = check_configuration(self, scenario)
         # The clock and the agents' sample topics too: the monitor does not read them, but a
         # foreign clock drives the agents and foreign samples reach them.
         self.watch = WriterWatch(self, {

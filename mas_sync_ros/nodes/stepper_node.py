@@ -35,6 +35,7 @@ from std_msgs.msg import Header
 
 from .common import CallbackProfile, describe, log_note, MAX_LEAD_TICKS, RunEnd
 from ..core.group import GroupCore, LEADER_ID
+from ..core.runconfig import follower_max_lag_ticks
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_names,
@@ -42,6 +43,8 @@ from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_nam
                               NANOSECONDS_PER_SECOND, output_labels, SampleEncoder,
                               TICK_DONE_QOS, TOPIC_TICK_DONE)
 
+#: Subdirectory of the run directory that holds the agents' statistics files.
+AGENTS_DIR = 'agents'
 #: How often deadlines are checked while inputs are awaited, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
 #: Minimum interval between two warnings about rejected input or skipped ticks, [s].
@@ -53,9 +56,10 @@ def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
     node.declare_parameter('sample_timeout', 1.0, describe(
         "wall time to wait for a tick's samples before going on without them [s]",
         read_only=False, float_range=(0.001, 600.0)))
-    node.declare_parameter('max_lag_ticks', 0, describe(
+    node.declare_parameter('max_lag_ticks', -1, describe(
         'go on without waiting for samples once the clock is this many ticks ahead; 0 '
-        'waits (lockstep), 1 or more suits a realtime clock', int_range=(0, 1000)))
+        'waits (lockstep), 1 or more suits a realtime clock; -1: 0 in lockstep, 1 in '
+        'realtime', int_range=(-1, 1000)))
     node.declare_parameter('run_dir', '', describe(run_dir_text))
     node.declare_parameter('profile_callbacks', False, describe(
         "time each callback's thread CPU and write it to the statistics files "
@@ -80,7 +84,7 @@ class StepperNode(Node):
         self.stepper = GroupStepper(self.core, StepperConfig(
             last_tick=self.last_tick,
             sample_timeout_s=self.get_parameter('sample_timeout').value,
-            max_lag_ticks=self.get_parameter('max_lag_ticks').value,
+            max_lag_ticks=self._max_lag_ticks(),
             leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall, send=self._send)
         if self.profile is not None:
             for name in ('on_clock', 'on_links', 'on_sample', 'on_leader', 'on_deadline'):
@@ -112,6 +116,10 @@ class StepperNode(Node):
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.on_deadline,
                                                 clock=self.steady)
         self.deadline_timer.cancel()
+
+    def _max_lag_ticks(self) -> int:
+        given = self.get_parameter('max_lag_ticks').value
+        return given if given >= 0 else follower_max_lag_ticks(self.get_parameter('mode').value)
 
     def _profile_callbacks(self) -> None:
         """Time the callbacks (instance attributes shadow the methods the endpoints call)."""
@@ -262,12 +270,12 @@ class StepperNode(Node):
             self.deadline_timer.cancel()
 
     def on_exit(self) -> None:
-        """Write each hosted agent's counters to ``run_dir/agent_<id>.json`` (if set)."""
+        """Write each hosted agent's counters to ``run_dir/agents/agent_<id>.json`` (if set)."""
         run_dir = self.get_parameter('run_dir').value
         if not run_dir:
             return
         self.watch.final_check()
-        path = Path(run_dir)
+        path = Path(run_dir) / AGENTS_DIR
         path.mkdir(parents=True, exist_ok=True)
         now = self.get_clock().now().nanoseconds * 1e-9
         # The process's figures, the same in every hosted agent's file (agents: their count).

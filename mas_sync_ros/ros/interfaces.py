@@ -34,6 +34,12 @@ TOPIC_MEASUREMENT = 'measurement'
 #: Start-up barrier: each node publishes its fully qualified name here once its own readers
 #: and writers have matched the endpoints the run needs (std_msgs/String).
 TOPIC_READY = '/ready'
+#: The run's configuration as the clock loaded it (std_msgs/String, JSON,
+#: :func:`~mas_sync_ros.core.runconfig.encode_announcement`): every other node compares its
+#: own with it and refuses to run on another one.
+TOPIC_RUN_CONFIG = '/run_config'
+#: Every other node's configuration, for the clock (same format).
+TOPIC_NODE_CONFIG = '/run_config/nodes'
 
 
 def _latched(depth: Optional[int]) -> QoSProfile:
@@ -55,6 +61,10 @@ READY_QOS = _latched(1)
 #: The clock's reader of readiness: every node's message must be kept until taken (a
 #: depth-1 reader of a keyless topic keeps one sample for *all* writers and lost 25 of 34).
 READY_READER_QOS = _latched(None)
+#: Configurations: the clock's announcement is kept for nodes that start later; the clock's
+#: reader of the nodes' keeps every node's (one keyless topic, many writers).
+RUN_CONFIG_QOS = _latched(1)
+NODE_CONFIG_READER_QOS = _latched(None)
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones.
 LINKS_QOS = _latched(200)

@@ -1,0 +1,248 @@
+"""
+A run's configuration, as every node of the run must agree on it, and its digest.
+
+A distributed run is right only when every node loaded the same scenario with the same
+overrides, seed and mode: a follower given another horizon runs on after the clock has ended,
+one given another seed or failure rate computes another link schedule.  Each node flattens
+what it loaded with :func:`run_configuration` into ``key -> text`` pairs, and the clock
+announces its own; :func:`config_differences` names what differs, so the refusal says which
+keys and values (``horizon: clock 5.0, /agent_01/follower 30.0``) instead of a hang.
+
+The mode-dependent defaults of the nodes live here too (one place, used by the nodes and the
+spawner), so that ``mode`` alone in a params file configures every node of the run alike.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import ScenarioError
+from .scenario import MAX_AGENTS, OVERRIDE_ALIASES, Scenario
+
+#: How the clock advances sim time: in lockstep with the agents, or with the wall clock.
+RUN_MODES = ('lockstep', 'realtime')
+DEFAULT_RUN_MODE = 'lockstep'
+#: Input delay, [control periods], a realtime run's gain cap is computed for (the nodes'
+#: ``max_delay_ticks`` default in realtime mode): samples arrive up to a tick late there.
+REALTIME_MAX_DELAY_TICKS = 1
+#: Value text longer than this is carried as a digest of the value (arcs, initial states).
+MAX_VALUE_CHARS = 48
+#: Hex digits of a digest (of the configuration or of one long value).
+DIGEST_CHARS = 16
+
+#: Dotted scenario keys -> the short names ``--set`` and the node parameters use.
+_SHORT_NAMES = {dotted: short for short, dotted in OVERRIDE_ALIASES.items()}
+
+
+def check_run_mode(mode: str) -> str:
+    """Return ``mode`` if it is one of :data:`RUN_MODES` (ScenarioError otherwise)."""
+    if mode not in RUN_MODES:
+        raise ScenarioError(f'mode: {mode!r} is not one of {RUN_MODES}')
+    return mode
+
+
+def leader_lead_ticks(mode: str) -> int:
+    """Ticks the leader publishes ahead of the clock: 1 in lockstep (a hop less per tick)."""
+    return 1 if check_run_mode(mode) == 'lockstep' else 0
+
+
+def follower_max_lag_ticks(mode: str) -> int:
+    """Clock lead, [ticks], beyond which followers stop waiting: 0 waits (lockstep)."""
+    return 0 if check_run_mode(mode) == 'lockstep' else 1
+
+
+def mode_max_delay_ticks(mode: str, given: int) -> Optional[int]:
+    """
+    Return a run's ``max_delay_ticks`` override: ``given`` when >= 0, else the mode's.
+
+    Returns None where the scenario's own value stands (lockstep, nothing given).
+    """
+    if given >= 0:
+        return given
+    return REALTIME_MAX_DELAY_TICKS if check_run_mode(mode) == 'realtime' else None
+
+
+def _plain(value: Any) -> Any:
+    """Return a JSON-able, deterministic form of a configuration value (no callables)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if not callable(getattr(value, f.name))}
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return repr(value)
+
+
+def _text(value: Any) -> str:
+    """Short text of a value: itself, or ``sha256:<digest> (<n> chars)`` when long."""
+    if isinstance(value, str):
+        text = value
+    elif isinstance(value, float):
+        text = repr(value)
+    else:
+        text = json.dumps(value, sort_keys=True, separators=(',', ':'))
+    if len(text) <= MAX_VALUE_CHARS:
+        return text
+    digest = hashlib.sha256(text.encode()).hexdigest()[:DIGEST_CHARS]
+    return f'sha256:{digest} ({len(text)} chars)'
+
+
+def run_configuration(scenario: Scenario, seed: int, mode: str) -> Dict[str, str]:
+    """
+    Flatten what a node of a run loaded into ``key -> text``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario as the node loaded it, overrides applied (resolved values: a key left at
+        its default and the same value given explicitly are the same configuration).
+    seed : int
+        The run's seed (link schedule, initial states).
+    mode : str
+        ``'lockstep'`` or ``'realtime'``.
+
+    Returns
+    -------
+    dict of str to str
+        Scalar settings under their short names (``horizon``, ``failure_rate``, ...) or dotted
+        keys; long values (arcs, initial states, a plant's matrices) as digests.
+
+    """
+    sections = {
+        'simulation': scenario.simulation, 'control': scenario.control,
+        'initial': scenario.initial, 'faults': scenario.faults, 'links': scenario.links,
+        'plant': scenario.plant,
+    }
+    config = {'scenario': scenario.name, 'seed': str(int(seed)), 'mode': check_run_mode(mode),
+              'agents': str(scenario.n_agents),
+              'arcs': _text(_plain(scenario.topology.arcs)),
+              'observer.C': _text(_plain(scenario.observer_c))}
+    for section, value in sections.items():
+        plain = _plain(value)
+        if section == 'links':
+            config['links.model'] = type(value).__name__
+        if not isinstance(plain, dict):
+            config[section] = _text(plain)
+            continue
+        for key, item in plain.items():
+            dotted = f'{section}.{key}'
+            short = _SHORT_NAMES.get(dotted, dotted)
+            # The run's own keys win (``mode`` is the clock's; simulation.mode stays dotted).
+            config[dotted if short in config else short] = _text(item)
+    # A user plant's expression lives in the scenario file, not in the Plant's fields.
+    config['plant.definition'] = _text(_plain(scenario.raw.get('plant')))
+    return config
+
+
+def config_digest(config: Mapping[str, str]) -> str:
+    """Digest of a :func:`run_configuration` (equal configurations, equal digests)."""
+    text = json.dumps(dict(config), sort_keys=True, separators=(',', ':'))
+    return hashlib.sha256(text.encode()).hexdigest()[:DIGEST_CHARS]
+
+
+def config_differences(mine: Mapping[str, str],
+                       theirs: Mapping[str, str]) -> List[Tuple[str, str, str]]:
+    """``(key, mine, theirs)`` for every key whose value differs (``<absent>`` if missing)."""
+    keys = sorted(set(mine) | set(theirs))
+    return [(k, mine.get(k, '<absent>'), theirs.get(k, '<absent>')) for k in keys
+            if mine.get(k) != theirs.get(k)]
+
+
+def describe_differences(differences: Sequence[Tuple[str, str, str]], mine_name: str,
+                         theirs_name: str) -> str:
+    """One line: ``horizon: clock 5.0, /agent_01/follower 30.0; seed: clock 1, ... 2``."""
+    return '; '.join(f'{key}: {mine_name} {a}, {theirs_name} {b}'
+                     for key, a, b in differences)
+
+
+# --- announcements: what nodes and the clock tell each other ------------------------------
+
+#: Longest announcement accepted, [characters] (a hostile writer cannot make a node parse
+#: more); a 10,000-agent scenario's is about 2 kB, its long values being digests.
+MAX_ANNOUNCEMENT_CHARS = 65536
+#: Most keys a configuration in an announcement may have.
+MAX_CONFIG_KEYS = 512
+#: Largest agent id an announcement may name (the scenarios' largest agent count).
+MAX_CONFIG_AGENT = MAX_AGENTS
+
+
+@dataclasses.dataclass(frozen=True)
+class Announcement:
+    """
+    One node's configuration as it tells the run (the clock's is the run's).
+
+    ``instance`` is drawn at random by each process, so a node tells its own clock's
+    announcements from those of another clock on the domain; ``refused`` is the clock's
+    reason for refusing the run (empty while it is not refused), ``refused_nodes`` the
+    nodes it refused; ``agents`` the agent ids a follower process hosts.
+    """
+
+    node: str
+    instance: str
+    config: Mapping[str, str]
+    refused: str = ''
+    refused_nodes: Tuple[str, ...] = ()
+    agents: Tuple[int, ...] = ()
+
+    @property
+    def digest(self) -> str:
+        """Digest of the announced configuration."""
+        return config_digest(self.config)
+
+
+def encode_announcement(ann: Announcement) -> str:
+    """JSON text of an announcement (what travels in a std_msgs/String)."""
+    return json.dumps({'node': ann.node, 'instance': ann.instance, 'digest': ann.digest,
+                       'config': dict(ann.config), 'refused': ann.refused,
+                       'refused_nodes': list(ann.refused_nodes),
+                       'agents': [int(a) for a in ann.agents]}, sort_keys=True)
+
+
+def decode_announcement(text: str) -> Announcement:
+    """
+    Parse and check an announcement; ValueError (one line) for anything malformed.
+
+    The digest carried must be that of the configuration carried.
+    """
+    if len(text) > MAX_ANNOUNCEMENT_CHARS:
+        raise ValueError(f'announcement of {len(text)} characters (at most '
+                         f'{MAX_ANNOUNCEMENT_CHARS})')
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise ValueError(f'announcement is not JSON: {exc}') from None
+    if not isinstance(data, dict):
+        raise ValueError('announcement is not a JSON object')
+    config = data.get('config')
+    if (not isinstance(config, dict) or len(config) > MAX_CONFIG_KEYS
+            or not all(isinstance(k, str) and isinstance(v, str) for k, v in config.items())):
+        raise ValueError('announcement: config is not a mapping of text to text')
+    fields = {k: data.get(k, '') for k in ('node', 'instance', 'refused', 'digest')}
+    if not all(isinstance(v, str) for v in fields.values()) or not fields['node']:
+        raise ValueError('announcement: node, instance, refused and digest must be text')
+    refused_nodes = data.get('refused_nodes', [])
+    if not isinstance(refused_nodes, list) or not all(isinstance(n, str)
+                                                      for n in refused_nodes):
+        raise ValueError('announcement: refused_nodes is not a list of names')
+    agents = data.get('agents', [])
+    if not isinstance(agents, list) or not all(
+            isinstance(a, int) and not isinstance(a, bool) and 0 < a <= MAX_CONFIG_AGENT
+            for a in agents):
+        raise ValueError('announcement: agents is not a list of agent ids')
+    ann = Announcement(fields['node'], fields['instance'], config, fields['refused'],
+                       tuple(refused_nodes), tuple(agents))
+    if fields['digest'] != ann.digest:
+        raise ValueError('announcement: its digest is not that of its configuration')
+    return ann

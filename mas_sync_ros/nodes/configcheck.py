@@ -1,0 +1,214 @@
+"""
+Every node of a run agrees on the run's configuration, or the run ends with a clear line.
+
+The clock announces what it loaded on ``/run_config`` (:class:`ConfigAuthority`); every other
+node announces its own on ``/run_config/nodes`` and compares it with the clock's
+(:class:`ConfigCheck`).  A node whose configuration differs exits with one FATAL line naming
+the keys and values (status 2), and the clock, hearing such a node before the start, refuses
+the run the same way and tells every node, which then ends too: a run started by hand with
+``-p horizon:=5.0`` on one node only ends within seconds instead of hanging.
+
+Another run on the same ``ROS_DOMAIN_ID`` has another clock: a node takes the first clock
+whose configuration equals its own as its run's (each announcement carries its process's
+random ``instance``) and only reports the others; a node that hears no equal configuration
+for :data:`CONFIG_GRACE_S` refuses.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Dict, Optional, Sequence, Set
+import uuid
+
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from ..core.runconfig import (Announcement, config_differences, decode_announcement,
+                              describe_differences, encode_announcement, run_configuration)
+from ..core.scenario import Scenario
+from ..ros.interfaces import (agent_namespace, NODE_CONFIG_READER_QOS, RUN_CONFIG_QOS,
+                              TOPIC_NODE_CONFIG, TOPIC_RUN_CONFIG)
+
+#: Exit status of a node whose configuration differs from its clock's (that of a refused
+#: configuration: the spawner ends the run on it).
+EXIT_CONFIG_DRIFT = 2
+#: Exit status of a node whose configuration was right but whose clock refused the run.
+EXIT_RUN_REFUSED = 1
+#: Wall seconds a node waits, after hearing a clock with another configuration, for one with
+#: its own (another run's clock may be heard first) before it refuses.
+CONFIG_GRACE_S = 3.0
+#: Wall seconds between two checks of the grace period.
+CONFIG_CHECK_PERIOD_S = 0.25
+#: Wall seconds between two log lines about the same kind of foreign announcement.
+FOREIGN_LOG_PERIOD_S = 10.0
+
+
+def _instance() -> str:
+    return uuid.uuid4().hex[:16]
+
+
+class ConfigCheck:
+    """
+    A node's side: announce the node's configuration, compare it with its clock's.
+
+    ``on_refused(status, why)`` ends the node (its ``run_end``) with that exit status; it is
+    called once.
+    """
+
+    def __init__(self, node: Node, scenario: Scenario, seed: int, mode: str,
+                 on_refused: Callable[[int, str], None], agents: Sequence[int] = ()) -> None:
+        self.node = node
+        self.name = node.get_fully_qualified_name()
+        self.config = run_configuration(scenario, seed, mode)
+        self.mine = Announcement(self.name, _instance(), self.config,
+                                 agents=tuple(int(a) for a in agents))
+        self.on_refused = on_refused
+        #: The instance of the clock whose configuration equals this node's (None: not yet).
+        self.clock_instance: Optional[str] = None
+        #: A clock heard with another configuration: (its announcement, wall time heard).
+        self.other: Optional[Announcement] = None
+        self._other_wall = 0.0
+        self.rejected = 0
+        self.foreign_clocks = 0
+        self.refused = False
+        self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.publisher = node.create_publisher(String, TOPIC_NODE_CONFIG, RUN_CONFIG_QOS)
+        self.publisher.publish(String(data=encode_announcement(self.mine)))
+        node.create_subscription(String, TOPIC_RUN_CONFIG, self.on_announcement,
+                                 RUN_CONFIG_QOS)
+        self._timer = node.create_timer(CONFIG_CHECK_PERIOD_S, self.check, clock=self._steady)
+
+    def _wall(self) -> float:
+        return self._steady.now().nanoseconds * 1e-9
+
+    def on_announcement(self, msg: String) -> None:
+        """Take the clock's announcement: the run's configuration, or its refusal."""
+        if self.refused:
+            return
+        try:
+            ann = decode_announcement(msg.data)
+        except ValueError as exc:
+            self.rejected += 1
+            self.node.get_logger().warning(f'{TOPIC_RUN_CONFIG}: dropped: {exc}',
+                                           throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+            return
+        if self.name in ann.refused_nodes:
+            self._refuse(EXIT_CONFIG_DRIFT, self._drift_line(ann))
+            return
+        if ann.digest == self.mine.digest:
+            if self.clock_instance is None:
+                self.clock_instance = ann.instance
+            if ann.instance == self.clock_instance:
+                if ann.refused:
+                    self._refuse(EXIT_RUN_REFUSED, f'the clock {ann.node} refused the run: '
+                                                   f'{ann.refused}')
+                return
+        if self.clock_instance is not None:
+            # This node has its clock: another is another run's (the writer watch says so).
+            self.foreign_clocks += 1
+            self.node.get_logger().warning(
+                f'{TOPIC_RUN_CONFIG}: ignoring {ann.node} ({ann.instance}), not the clock of '
+                'this run', throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+            return
+        if self.other is None:
+            self._other_wall = self._wall()
+        self.other = ann
+
+    def _drift_line(self, ann: Announcement) -> str:
+        diffs = config_differences(ann.config, self.config)
+        return ("configuration differs from the clock's: "
+                + describe_differences(diffs, ann.node.lstrip('/') or ann.node, self.name)
+                + '; give every node of the run the same parameters (one --params-file)')
+
+    def check(self) -> None:
+        """Refuse once a clock with another configuration was the only one for the grace."""
+        if self.refused or self.clock_instance is not None:
+            if self.clock_instance is not None:
+                self._timer.cancel()
+            return
+        if self.other is not None and self._wall() - self._other_wall >= CONFIG_GRACE_S:
+            self._refuse(EXIT_CONFIG_DRIFT, self._drift_line(self.other))
+
+    def _refuse(self, status: int, why: str) -> None:
+        if self.refused:
+            return
+        self.refused = True
+        self._timer.cancel()
+        if status == EXIT_CONFIG_DRIFT:
+            self.node.get_logger().fatal(why)
+        else:
+            self.node.get_logger().error(why)
+        self.on_refused(status, why)
+
+    def statistics(self) -> Dict[str, object]:
+        """Return what the node reports about configurations (statistics, summary)."""
+        return {'config_digest': self.mine.digest, 'clock_instance': self.clock_instance,
+                'foreign_clocks': self.foreign_clocks, 'config_rejected': self.rejected}
+
+
+class ConfigAuthority:
+    """
+    The clock's side: announce the run's configuration; refuse nodes with another one.
+
+    Before the start (``started()`` False) a node with another configuration refuses the
+    run: one FATAL line, the refusal announced, ``on_refused(status, why)`` called once.
+    Afterwards such a node is reported (it is not of this run, or it refuses by itself).
+    """
+
+    def __init__(self, node: Node, scenario: Scenario, seed: int, mode: str,
+                 started: Callable[[], bool],
+                 on_refused: Callable[[int, str], None]) -> None:
+        self.node = node
+        self.name = node.get_fully_qualified_name()
+        self.config = run_configuration(scenario, seed, mode)
+        self.mine = Announcement(self.name, _instance(), self.config)
+        self.started = started
+        self.on_refused = on_refused
+        self.refused = ''
+        self.rejected = 0
+        #: Nodes heard with another configuration: name -> the differences, one line.
+        self.others: Dict[str, str] = {}
+        #: Every node heard (a follower process also as its agents' follower names), and the
+        #: wall time the last new one was heard, [s].
+        self.heard: Set[str] = set()
+        self.last_new_wall = 0.0
+        self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.publisher = node.create_publisher(String, TOPIC_RUN_CONFIG, RUN_CONFIG_QOS)
+        self.publisher.publish(String(data=encode_announcement(self.mine)))
+        node.create_subscription(String, TOPIC_NODE_CONFIG, self.on_node,
+                                 NODE_CONFIG_READER_QOS)
+
+    def on_node(self, msg: String) -> None:
+        """Compare one node's configuration with the run's."""
+        try:
+            ann = decode_announcement(msg.data)
+        except ValueError as exc:
+            self.rejected += 1
+            self.node.get_logger().warning(f'{TOPIC_NODE_CONFIG}: dropped: {exc}',
+                                           throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+            return
+        names = {ann.node} | {f'{agent_namespace(a)}/follower' for a in ann.agents}
+        if not names <= self.heard:
+            self.heard |= names
+            self.last_new_wall = self._steady.now().nanoseconds * 1e-9
+        if ann.digest == self.mine.digest or ann.node in self.others:
+            return
+        diffs = describe_differences(config_differences(self.config, ann.config),
+                                     self.name.lstrip('/') or self.name, ann.node)
+        self.others[ann.node] = diffs
+        if self.refused:
+            return
+        if self.started():
+            self.node.get_logger().error(
+                f'{ann.node} has another configuration than this run ({diffs}): it is not '
+                "of this run's configuration and refuses by itself, or belongs to another run "
+                'on this ROS_DOMAIN_ID')
+            return
+        self.refused = (f'refusing to start: {ann.node} has another configuration: {diffs} '
+                        '(give every node of the run the same parameters, or choose another '
+                        'ROS_DOMAIN_ID if another run is on this one)')
+        self.node.get_logger().fatal(self.refused)
+        self.publisher.publish(String(data=encode_announcement(Announcement(
+            self.name, self.mine.instance, self.config, self.refused,
+            tuple(sorted(self.others))))))
+        self.on_refused(EXIT_CONFIG_DRIFT, self.refused)
