@@ -10,7 +10,7 @@ from std_msgs.msg import Header
 
 pytestmark = pytest.mark.unit
 
-LABELS = ('q1 [rad]', 'q2 [rad]', 'dq1 [rad/s]', 'dq2 [rad/s]')
+LABELS = ('q1_rad', 'q2_rad', 'dq1_rad_s', 'dq2_rad_s')
 
 
 def _sample(tick=7, hops=2, x=(0.5, -1.25, 3.0, 1e-300)):

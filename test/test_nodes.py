@@ -154,7 +154,7 @@ def test_observer_wiring_y0_goes_only_to_the_measuring_agents(context):
         assert ri.TOPIC_LEADER_STATE not in subs3
         # y0 = C x0 is one value (the link angle) named after the state it measures.
         assert leader.core.output().shape == (1,)
-        assert ri.output_labels(sc.observer_c, sc.plant.state_labels) == ('q1 [rad]',)
+        assert ri.output_labels(sc.observer_c, sc.plant.state_labels) == ('q1_rad',)
     finally:
         for node in (other, pinned, leader):
             node.destroy_node()

@@ -83,3 +83,29 @@ def test_user_plant_from_module_reference():
 def test_bad_plants_are_rejected_with_the_key(spec, match):
     with pytest.raises(ScenarioError, match=match):
         plant_from_spec(spec)
+
+
+@pytest.mark.parametrize('plant', [manipulator(), motor()])
+def test_builtin_state_labels_are_single_names_with_units(plant):
+    # A '/' splits PlotJuggler's tree of a JointState's names; the unit follows an underscore.
+    assert all('/' not in label and ' ' not in label for label in plant.state_labels)
+    assert len(set(plant.state_labels)) == plant.n
+    assert manipulator().state_labels == ('q1_rad', 'q2_rad', 'dq1_rad_s', 'dq2_rad_s')
+
+
+@pytest.mark.parametrize('labels, match', [
+    (['theta_rad', 'omega [rad/s]'], r"state_labels\[1\]: 'omega \[rad/s\]' contains '/'"),
+    (['theta_rad', 'theta_rad'], r"state_labels\[1\]: 'theta_rad' is given twice"),
+    (['theta_rad', ''], r'state_labels\[1\]: must be a non-empty string'),
+    (['theta_rad', 3], r'state_labels\[1\]: must be a non-empty string'),
+])
+def test_bad_state_labels_are_rejected_with_the_label(labels, match):
+    spec = {'A': [[0, 1], [0, 0]], 'B': [[0], [1]], 'f': ['0', '0'], 'state_labels': labels}
+    with pytest.raises(ScenarioError, match=match):
+        plant_from_spec(spec)
+
+
+def test_user_state_labels_with_spaces_are_kept():
+    spec = {'A': [[0, 1], [0, 0]], 'B': [[0], [1]], 'f': ['0', '0'],
+            'state_labels': ['theta [rad]', 'omega [rad per s]']}
+    assert plant_from_spec(spec).state_labels == ('theta [rad]', 'omega [rad per s]')

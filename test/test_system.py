@@ -145,7 +145,7 @@ def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_pat
         conn = next(c for c in reader.connections if c.topic == '/agent_02/measurement')
         _, _, raw = next(reader.messages(connections=[conn]))
         msg = reader.deserialize(raw, conn.msgtype)
-        assert list(msg.name) == ['q1 [rad]', 'q2 [rad]', 'announce.stamp', 'announce.hops',
+        assert list(msg.name) == ['q1_rad', 'q2_rad', 'announce.stamp', 'announce.hops',
                                   'gain', 'tick', 'late_ticks']
         # y0 = C x0 of tick 0: the two angles of the external system's initial state.
         np.testing.assert_allclose(msg.position[:2], res.x0[0, :2])

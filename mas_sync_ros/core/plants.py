@@ -32,6 +32,38 @@ EXPRESSION_FUNCTIONS: Dict[str, object] = {
 }
 
 
+#: Character a state label may not contain: ROS tools read it as a name separator
+#: (PlotJuggler splits a series at every ``/`` of a JointState name into a tree).
+LABEL_SEPARATOR = '/'
+
+
+def check_state_labels(labels: Sequence[object]) -> None:
+    """
+    Check state labels: non-empty strings, distinct, without :data:`LABEL_SEPARATOR`.
+
+    The labels name the state values of every sample message (``sensor_msgs/JointState``
+    ``name``), ``summary.json``'s ``state_labels`` and the report's plots.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first offending label.
+
+    """
+    seen = set()
+    for k, label in enumerate(labels):
+        if not isinstance(label, str) or not label.strip():
+            raise ScenarioError(f'plant.state_labels[{k}]: must be a non-empty string, '
+                                f'got {label!r}')
+        if LABEL_SEPARATOR in label:
+            raise ScenarioError(
+                f'plant.state_labels[{k}]: {label!r} contains {LABEL_SEPARATOR!r}, which ROS '
+                "tools read as a name separator; write the unit with underscores ('v_m_s')")
+        if label in seen:
+            raise ScenarioError(f'plant.state_labels[{k}]: {label!r} is given twice')
+        seen.add(label)
+
+
 @dataclass(frozen=True, eq=False)
 class Plant:
     """
@@ -48,7 +80,8 @@ class Plant:
     f : callable
         ``f(x)`` for ``x`` of shape ``(M, n)``, returning ``(M, n)``.
     state_labels : tuple of str
-        One label per state, with units, e.g. ``'delta [rad]'``.
+        One label per state, with its unit after an underscore, e.g. ``'ddelta_rad_s'``
+        (rad/s); distinct, and without ``/`` (see :func:`check_state_labels`).
     f_diff : callable, optional
         ``f_diff(x0, e) = f(x0 + e) - f(x0)`` computed without cancellation; by default the
         plain difference.
@@ -84,6 +117,7 @@ class Plant:
         if len(self.state_labels) != A.shape[0]:
             raise ScenarioError(
                 f'plant.state_labels: need {A.shape[0]} labels, got {len(self.state_labels)}')
+        check_state_labels(self.state_labels)
         A.setflags(write=False)
         B.setflags(write=False)
         object.__setattr__(self, 'A', A)
@@ -175,7 +209,7 @@ def manipulator() -> Plant:
     return Plant(
         name='manipulator', A=np.array(MANIPULATOR_A), B=np.array(MANIPULATOR_B), f=f,
         f_diff=f_diff, lipschitz=0.5 * MANIPULATOR_COS_GAIN,  # |d/dq2 cos(q2/2)/2| <= 1/4
-        state_labels=('q1 [rad]', 'q2 [rad]', 'dq1 [rad/s]', 'dq2 [rad/s]'),
+        state_labels=('q1_rad', 'q2_rad', 'dq1_rad_s', 'dq2_rad_s'),
         description='one-link manipulator with elastic shaft (paper Sec. 6.1)')
 
 
@@ -237,7 +271,7 @@ def motor(damping: str = 'equation', **overrides: float) -> Plant:
 
     return Plant(
         name='motor', A=A, B=B, f=f, f_diff=f_diff, lipschitz=None, params=p,
-        state_labels=('delta [rad]', 'ddelta [rad/s]', 'E_q [p.u.]'),
+        state_labels=('delta_rad', 'ddelta_rad_s', 'E_q_pu'),
         description=f'Fieldbus synchronous motor (paper Sec. 6.2), damping={damping}')
 
 
