@@ -111,3 +111,114 @@ def test_show_and_done_follow_a_run_directory(tmp_path, capsys):
     printed = capsys.readouterr().out  # not a terminal: one plain line
     assert printed.startswith('[status] discovery: 0/4 ready, waiting for 4 (')
     assert printed.count('\n') == 1 and printed.endswith('s)\n')
+
+
+# --- /diagnostics ---------------------------------------------------------------------------
+
+def run_summary(**more):
+    """Return a monitor's summary of a 3-agent lockstep run, mid-way and clean."""
+    data = {'mode': 'distributed-lockstep', 'simulated_s': 2.0, 'horizon_s': 4.0,
+            'record_period_s': 0.05, 'records': 41, 'wall_time_s': 8.5, 'n_agents': 3,
+            'final_max_error': 0.25, 'final_unreachable_agents': 1,
+            'final_applied_gains': [1.5, 2.0, None], 'missing_records': [0, 0, 0],
+            'rejected_messages': 0, 'foreign_writers': {}, 'links_silent_s': 0.0,
+            'diverged': False,
+            'lateness': {'agent_ticks': 600, 'late_or_missing': 0, 'fraction': 0.0,
+                         'late_ticks': [0, 0, 0]}}
+    data.update(more)
+    return data
+
+
+def values(diag):
+    return dict(diag.values)
+
+
+def test_a_clean_run_is_ok_while_short_of_its_horizon_and_error_once_it_stopped_early():
+    assert status.run_level(run_summary(), finished=False) == (status.OK, 'running, clean')
+    level, message = status.run_level(run_summary(), finished=True)
+    assert level == status.ERROR and 'stopped early: 2 of 4 s' in message
+    done = run_summary(simulated_s=4.0, records=81)
+    assert status.run_level(done, finished=True) == (status.OK, 'finished, clean')
+    assert status.run_level(None, finished=False) == (status.OK, 'waiting for the first record')
+
+
+@pytest.mark.parametrize('more, reason', [
+    ({'missing_records': [0, 2, 0]}, 'missing_records: 2 agent-records missing'),
+    ({'rejected_messages': 3}, 'rejected_messages: 3 messages rejected'),
+    ({'foreign_writers': {'/agent_02/state': 2}}, 'foreign_writers: 1 topics'),
+    ({'links_silent_s': 0.5}, 'links_silent'),
+    ({'diverged': True}, 'diverged'),
+    # Lockstep allows no late input at all.
+    ({'lateness': {'agent_ticks': 600, 'late_or_missing': 1, 'fraction': 1 / 600}},
+     'lateness: 1 of 600 agent-ticks'),
+    # Realtime: above 1 % of agent-ticks.
+    ({'mode': 'distributed-realtime',
+      'lateness': {'agent_ticks': 600, 'late_or_missing': 7, 'fraction': 7 / 600}},
+     'lateness: 7 of 600 agent-ticks (1.2%)'),
+])
+def test_a_degraded_run_is_error_with_its_reason(more, reason):
+    level, message = status.run_level(run_summary(**more), finished=False)
+    assert level == status.ERROR
+    assert message.startswith('running, degraded: ') and reason in message
+
+
+def test_a_realtime_run_with_late_inputs_within_the_limit_is_warn():
+    late = {'agent_ticks': 600, 'late_or_missing': 3, 'fraction': 3 / 600,
+            'late_ticks': [0, 3, 0]}
+    level, message = status.run_level(
+        run_summary(mode='distributed-realtime', lateness=late), finished=False)
+    assert level == status.WARN
+    assert message == ('running, late: 3 of 600 agent-ticks (0.50 %) had a late or missing '
+                       'input')
+
+
+def test_diagnostics_carry_the_summary_figures_and_one_status_per_agent():
+    s = run_summary(mode='distributed-realtime',
+                    lateness={'agent_ticks': 600, 'late_or_missing': 3, 'fraction': 0.005,
+                              'late_ticks': [0, 3, 0]})
+    diags = status.run_diagnostics(s, hardware_id='counterexample_3 seed 1', rtf=0.75,
+                                   error_norm=[0.125, 0.25, float('nan')],
+                                   believed=[True, False, False], true=[True, True, False])
+    assert [d.name for d in diags] == ['mas_sync_ros: run', 'mas_sync_ros: agent_01',
+                                       'mas_sync_ros: agent_02', 'mas_sync_ros: agent_03']
+    assert {d.hardware_id for d in diags} == {'counterexample_3 seed 1'}
+    run = values(diags[0])
+    assert run['sim_time_s'] == '2.0' and run['horizon_s'] == '4.0'
+    assert run['real_time_factor'] == '0.75' and run['wall_time_s'] == '8.5'
+    assert run['late_percent'] == '0.5' and run['late_agent_ticks'] == '3'
+    assert run['missing_records'] == '0' and run['rejected_messages'] == '0'
+    assert run['foreign_writers'] == '0' and run['foreign_writer_topics'] == ''
+    assert run['max_error'] == '0.25' and run['unreachable_agents'] == '1'
+    assert diags[0].level == status.WARN
+    # Agent 1: clean and reachable; 2: late ticks; 3: no sample at the last record.
+    assert (diags[1].level, diags[1].message) == (status.OK, 'reachable')
+    assert values(diags[1]) == {'error_norm': '0.125', 'reachable': '1', 'reachable_true': '1',
+                                'gain': '1.5', 'missing_records': '0', 'late_ticks': '0'}
+    assert diags[2].level == status.WARN and diags[2].message.startswith('not reachable')
+    assert values(diags[2])['late_ticks'] == '3' and values(diags[2])['reachable'] == '0'
+    assert (diags[3].level, diags[3].message) == (status.ERROR, 'no sample at the last record')
+    assert values(diags[3])['error_norm'] == 'nan' and values(diags[3])['gain'] == 'nan'
+    # Names, keys and the run id hold no '/', so tools do not split them into trees.
+    assert not any('/' in d.name + d.hardware_id + ''.join(k for k, _ in d.values)
+                   for d in diags)
+
+
+def test_a_diverged_agent_is_error_and_before_the_first_record_only_the_run_is_shown():
+    diags = status.run_diagnostics(run_summary(), hardware_id='x', error_norm=[float('inf')],
+                                   believed=[True], true=[True])
+    assert (diags[1].level, diags[1].message) == (status.ERROR, 'reachable, diverged')
+    only = status.run_diagnostics(None, hardware_id='x')
+    assert len(only) == 1 and only[0].level == status.OK
+    assert values(only[0]) == {'real_time_factor': 'nan'}
+
+
+def test_rate_window_measures_over_the_last_window():
+    rate = status.RateWindow(window_s=10.0)
+    assert rate.rate() is None
+    rate.add(0.0, 0.0)
+    assert rate.rate() is None
+    rate.add(5.0, 1.0)
+    assert rate.rate() == pytest.approx(0.2)
+    rate.add(20.0, 31.0)   # the first sample is older than the window: dropped
+    rate.add(21.0, 33.0)
+    assert rate.rate() == pytest.approx((33.0 - 1.0) / (21.0 - 5.0))
