@@ -2,6 +2,7 @@
 
 import json
 import os
+import time
 
 import pytest
 
@@ -300,3 +301,58 @@ def test_a_profiled_follower_writes_its_profile_with_its_statistics(context, tmp
     stats = json.loads((tmp_path / 'agent_02.json').read_text())
     assert stats['profile']['calls']['on_clock']['count'] == 1
     assert stats['profile']['agents'] == 1 and stats['profile']['process_cpu_s'] >= 0.0
+
+
+def test_the_monitor_publishes_diagnostics_with_its_summary_figures(context, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from mas_sync_ros.nodes.monitor import Monitor
+    sc = load_scenario('counterexample_3', ['horizon=2'])
+    node = Monitor(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3'), Parameter('horizon', value=2.0),
+        Parameter('run_dir', value=str(tmp_path / 'mon')), Parameter('record_bag', value=False),
+        Parameter('diagnostics_period', value=0.0)])
+    listener = rclpy.create_node('listener', context=context)
+    heard = []
+    listener.create_subscription(DiagnosticArray, ri.TOPIC_DIAGNOSTICS, heard.append,
+                                 ri.DIAGNOSTICS_QOS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(listener)
+    try:
+        h, n = sc.simulation.control_period, sc.plant.n
+        names = ri.encode_names(sc.plant.state_labels)
+        leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
+        agents = {i: ri.SampleEncoder(f'agent_{i}', names, n) for i in (1, 2)}
+        # Agents 1 and 2 report 26 records, agent 3 none: the first six are written without
+        # it (the leader is GAP_TICKS records further), the rest wait for it.
+        for k in range(0, 26 * node.every, node.every):
+            node.on_leader(leader.encode(Sample(k, np.zeros(n), k * h, -1), k * h))
+            for i, enc in agents.items():
+                node.on_agent(i, enc.encode(Sample(k, np.full(n, 0.5 * i), k * h, 0), k * h,
+                                            gain=1.25))
+        summary = node.summary()
+        assert summary['records'] == 6 and summary['missing_records'] == [0, 0, 6]
+        deadline = time.monotonic() + 10
+        while not heard and time.monotonic() < deadline:
+            node.on_diagnostics()
+            executor.spin_once(timeout_sec=0.2)
+        assert heard, 'no DiagnosticArray on /diagnostics'
+        msg = heard[-1]
+        now = node.get_clock().now().nanoseconds
+        assert abs(msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec - now) < 10 ** 10
+        run, *per_agent = msg.status
+        values = {kv.key: kv.value for kv in run.values}
+        assert run.name == 'mas_sync_ros: run' and run.hardware_id == 'counterexample_3 seed 1'
+        assert run.level == DiagnosticStatus.ERROR and 'missing_records: 6' in run.message
+        assert float(values['sim_time_s']) == summary['simulated_s'] == 0.25
+        assert values['missing_records'] == '6' and values['rejected_messages'] == '0'
+        assert [s.name for s in per_agent] == [f'mas_sync_ros: agent_0{i}' for i in (1, 2, 3)]
+        assert [s.level for s in per_agent] == [DiagnosticStatus.OK, DiagnosticStatus.OK,
+                                                DiagnosticStatus.ERROR]
+        a2 = {kv.key: kv.value for kv in per_agent[1].values}
+        assert float(a2['error_norm']) == pytest.approx(np.linalg.norm(np.full(n, 1.0)))
+        assert float(a2['gain']) == summary['final_applied_gains'][1] == 1.25
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
+        node.destroy_node()

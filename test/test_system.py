@@ -444,3 +444,80 @@ def test_nodes_started_by_hand_end_by_themselves(prefix, tmp_path):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['bag_complete'] is True and summary['missing_records'] == [0, 0, 0]
     assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=3']))
+
+
+#: Writes every DiagnosticArray heard on /diagnostics to argv[1], one JSON line each.
+DIAGNOSTICS_LISTENER = """
+import json, sys, rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from mas_sync_ros.ros.interfaces import DIAGNOSTICS_QOS, TOPIC_DIAGNOSTICS
+rclpy.init()
+node = rclpy.create_node('diagnostics_listener')
+out = open(sys.argv[1], 'w')
+def heard(msg):
+    out.write(json.dumps({
+        'stamp': msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+        'status': [{'level': s.level[0], 'name': s.name, 'message': s.message,
+                    'hardware_id': s.hardware_id,
+                    'values': {kv.key: kv.value for kv in s.values}} for s in msg.status]}))
+    out.write('\\n')
+    out.flush()
+node.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, heard, DIAGNOSTICS_QOS)
+try:
+    rclpy.spin(node)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(prefix, tmp_path):
+    """A /diagnostics subscriber, as rqt_runtime_monitor or Foxglove: the run and each agent."""
+    out = tmp_path / 'run'
+    domain = _domain(41)
+    heard_file = tmp_path / 'diagnostics.jsonl'
+    started = time.time()
+    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        group.start('listener', [sys.executable, '-c', DIAGNOSTICS_LISTENER, str(heard_file)],
+                    env)
+        run = group.start('run', _spawn_argv(prefix, out, domain, 6.0), dict(os.environ))
+        code = run.wait(timeout=180)
+        group.stop('listener')
+    assert code == spawn.EXIT_OK
+    heard = [json.loads(line) for line in heard_file.read_text().splitlines()]
+    summary = json.loads((out / 'summary.json').read_text())
+    runs = [msg['status'][0] for msg in heard]
+    assert all(r['name'] == 'mas_sync_ros: run' for r in runs)
+    assert {r['hardware_id'] for r in runs} == {'counterexample_3 seed 1'}
+    # Heard while the run went on (about once a second), not only at its end.
+    during = [r for r in runs if 'sim_time_s' in r['values']
+              and float(r['values']['sim_time_s']) < summary['horizon_s']]
+    assert during and all(r['level'] == 0 and r['message'] == 'running, clean' for r in during)
+    # Stamped with the monitor's clock (wall time: the nodes do not use /clock time).
+    assert all(started - 1 < msg['stamp'] < time.time() + 1 for msg in heard)
+    # The last one is the monitor's final status: the figures of the final summary.json.
+    final = heard[-1]['status']
+    run_values = final[0]['values']
+    assert (final[0]['level'], final[0]['message']) == (0, 'finished, clean')
+    assert float(run_values['sim_time_s']) == summary['simulated_s'] == 6.0
+    assert float(run_values['wall_time_s']) == summary['wall_time_s']
+    assert int(run_values['records']) == summary['records'] == 121
+    assert int(run_values['missing_records']) == sum(summary['missing_records']) == 0
+    assert int(run_values['rejected_messages']) == summary['rejected_messages'] == 0
+    assert int(run_values['foreign_writers']) == len(summary['foreign_writers']) == 0
+    assert float(run_values['late_percent']) == 100 * summary['lateness']['fraction'] == 0
+    assert int(run_values['agent_ticks']) == summary['lateness']['agent_ticks'] > 0
+    assert float(run_values['max_error']) == summary['final_max_error']
+    assert int(run_values['unreachable_agents']) == summary['final_unreachable_agents']
+    assert float(run_values['real_time_factor']) > 0
+    # One status per agent, with the last record's error norm and reachability (trace.csv)
+    # and the summary's applied gain.
+    tr = read_trace(out / 'trace.csv')
+    assert [s['name'] for s in final[1:]] == [f'mas_sync_ros: agent_0{i}' for i in (1, 2, 3)]
+    for i, agent in enumerate(final[1:], start=1):
+        v = agent['values']
+        assert agent['level'] == 0 and int(v['missing_records']) == 0, agent
+        assert float(v['error_norm']) == tr['error_norm'][-1, i]
+        assert int(v['reachable']) == tr['reachable'][-1, i]
+        assert int(v['reachable_true']) == tr['reachable_true'][-1, i]
+        assert float(v['gain']) == summary['final_applied_gains'][i - 1]

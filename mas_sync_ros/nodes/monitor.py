@@ -8,7 +8,9 @@ observer scenario, the measurements y0 sent to the measuring agents, recorded in
 for every recorded tick it writes the leader's row and one row per agent that reported (a
 missing agent leaves a gap, counted in the summary) to ``run_dir/trace.csv``, flushing each
 block, and rewrites ``run_dir/summary.json`` every few seconds and at exit, so Ctrl-C or a
-kill loses nothing already received.  It logs a progress line every few seconds.
+kill loses nothing already received.  It logs a progress line every few seconds, and publishes
+the run's and every agent's status on ``/diagnostics`` every ``diagnostics_period`` (1 s) and
+once more at exit (``status.run_diagnostics``: the summary's figures).
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ import json
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import UInt32
@@ -32,10 +36,12 @@ from ..core.stepping import LinkTable
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
-                              agent_state_topic,
-                              decode_sample, encode_names, LEADER_FRAME, LINKS_QOS, MONITOR_QOS,
-                              msg_to_links, peek_header, STATE_QOS, to_time, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS)
+                              agent_state_topic, decode_sample, DIAGNOSTICS_QOS,
+                              diagnostics_to_msg, encode_names, LEADER_FRAME, LINKS_QOS,
+                              MONITOR_QOS, msg_to_links, peek_header, STATE_QOS, to_time,
+                              TOPIC_CLOCK,
+                              TOPIC_DIAGNOSTICS, TOPIC_LEADER_STATE, TOPIC_LINKS)
+from ..status import RateWindow, run_diagnostics
 
 #: Type of the sample topics in the bag.
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -55,6 +61,9 @@ TOPIC_UNREACHABLE = '/monitor/unreachable'
 #: and publishes changes its default lookahead (1 s) ahead, so a longer silence means it
 #: fell further behind the clock than its lookahead (hung, or starved); 0.5 s of margin.
 LINKS_SILENCE_LIMIT_S = 2.5
+#: Longest wait at exit for the subscribers of /diagnostics to acknowledge the final status
+#: (wall seconds): a reader that does not answer delays the end by no more than this.
+DIAGNOSTICS_ACK_TIMEOUT_S = 0.5
 
 
 class Monitor(Node):
@@ -81,7 +90,7 @@ class Monitor(Node):
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
         self.declare_parameter('record_bag', True, describe(
-            'record every topic into run_dir/bag (rosbag2, MCAP)'))
+            'record what the monitor hears and publishes into run_dir/bag (rosbag2, MCAP)'))
         self.bag = None
         self.bag_closed = False
         if self.get_parameter('record_bag').value:
@@ -145,6 +154,16 @@ class Monitor(Node):
             TOPIC_CLOCK: 1, **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
             **{sub.topic_name: 1 for sub in subs}})
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
+        self.declare_parameter('diagnostics_period', 1.0, describe(
+            'wall seconds between statuses on /diagnostics (0: none)',
+            float_range=(0.0, 3600.0)))
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS,
+                                                     DIAGNOSTICS_QOS)
+        self.rate = RateWindow()
+        self.hardware_id = f'{scenario.name} seed {int(self.seed)}'
+        period = float(self.get_parameter('diagnostics_period').value)
+        if period > 0:
+            self.create_timer(period, self.on_diagnostics, clock=self.steady)
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
     def _wall(self) -> float:
@@ -312,14 +331,33 @@ class Monitor(Node):
                 'fraction': late / ticks if ticks else None,
                 'late_ticks': [int(v) for v in self.agent_late]}
 
-    def write_summary(self) -> None:
-        """Rewrite summary.json atomically (write then rename)."""
+    def write_summary(self) -> Optional[dict]:
+        """Rewrite summary.json atomically (write then rename); return what it wrote."""
         s = self.summary()
         if s is None:
-            return
+            return None
         tmp = self.run_dir / (SUMMARY_FILE + '.tmp')
         tmp.write_text(json.dumps(s, indent=1))
         tmp.replace(self.run_dir / SUMMARY_FILE)
+        return s
+
+    def on_diagnostics(self) -> None:
+        """Publish the run's and each agent's status on /diagnostics."""
+        self.publish_diagnostics(self.summary(), finished=False)
+
+    def publish_diagnostics(self, summary: Optional[dict], finished: bool) -> None:
+        """Publish ``status.run_diagnostics`` of ``summary`` and the last record."""
+        if summary is not None:
+            self.rate.add(self._wall(), summary['simulated_s'])
+        last = bool(self.rec_t)
+        statuses = run_diagnostics(
+            summary, hardware_id=self.hardware_id, finished=finished, rtf=self.rate.rate(),
+            error_norm=self.rec_err[-1] if last else (),
+            believed=self.rec_believed[-1] if last else (),
+            true=self.rec_true[-1] if last else ())
+        if self.context.ok():  # not while closing after shutdown
+            self.pub_diagnostics.publish(
+                diagnostics_to_msg(statuses, self.get_clock().now().to_msg()))
 
     def on_progress(self) -> None:
         """Log sim time, real-time factor, max error and unreachable count; save summary."""
@@ -350,7 +388,11 @@ class Monitor(Node):
         if self.bag is not None:
             self.bag.close()
             self.bag_closed = True
-        self.write_summary()
+        # The final status carries the figures of the final summary.json.
+        self.publish_diagnostics(self.write_summary(), finished=True)
+        if self.context.ok():
+            self.pub_diagnostics.wait_for_all_acked(
+                Duration(nanoseconds=int(DIAGNOSTICS_ACK_TIMEOUT_S * 1e9)))
         if self.bag is not None:
             self.get_logger().info(f'bag: {sum(self.bag.counts.values())} messages on '
                                    f'{len(self.bag.counts)} topics')

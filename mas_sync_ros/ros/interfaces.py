@@ -7,6 +7,7 @@ import struct
 from typing import Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -14,6 +15,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.agent import Sample
 from ..core.links import LinkSchedule
+from ..status import Diagnostic
 
 #: Global topics (absolute); per-agent topics are relative to the agent's namespace.
 TOPIC_CLOCK = '/clock'
@@ -34,6 +36,9 @@ TOPIC_MEASUREMENT = 'measurement'
 #: Start-up barrier: each node publishes its fully qualified name here once its own readers
 #: and writers have matched the endpoints the run needs (std_msgs/String).
 TOPIC_READY = '/ready'
+#: The monitor's statuses of the run and of each agent (diagnostic_msgs/DiagnosticArray),
+#: what rqt_runtime_monitor and Foxglove's diagnostics panel read.
+TOPIC_DIAGNOSTICS = '/diagnostics'
 
 
 def _latched(depth: Optional[int]) -> QoSProfile:
@@ -65,6 +70,11 @@ CLOCK_QOS = _latched(1)
 #: the first is taken replaces it, and a stray writer's rejected tick then ate a real one
 #: (a follower waited 3 s for a lockstep tick it had lost).
 CLOCK_READER_QOS = _latched(10)
+#: Diagnostics: reliable and volatile, a short history, as ``diagnostic_updater`` publishes
+#: (a reliable writer also serves best-effort readers).
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 #: Tick completions: reliable; volatile, since only the current tick's matter.  One keyless
 #: topic written by every follower process: the reader's history holds the samples of all
 #: writers together, so it is deep.
@@ -152,6 +162,17 @@ def to_time(t: float) -> Time:
 def from_time(stamp: Time) -> float:
     """builtin_interfaces/Time -> seconds."""
     return _join_time(stamp.sec, stamp.nanosec)
+
+
+def diagnostics_to_msg(statuses: Sequence[Diagnostic], stamp: Time) -> DiagnosticArray:
+    """Convert the statuses of :func:`mas_sync_ros.status.run_diagnostics` to a message."""
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    msg.status = [DiagnosticStatus(level=bytes([d.level]), name=d.name, message=d.message,
+                                   hardware_id=d.hardware_id,
+                                   values=[KeyValue(key=k, value=v) for k, v in d.values])
+                  for d in statuses]
+    return msg
 
 
 def sample_to_msg(frame: str, sample: Sample, t: float, labels: Sequence[str],
