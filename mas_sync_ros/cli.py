@@ -18,6 +18,7 @@ from .core.gains import zoh_critical_gain, zoh_gain_cap
 from .core.graph import unreachable_parts_strongly_connected
 from .core.links import CyclicLinks, ExponentialLinks, LinkSchedule
 from .core.metrics import comparison_problems, run_coverage, write_run
+from .core.runconfig import check_seed
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
 
@@ -32,6 +33,7 @@ def _progress(t: float, horizon: float) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    check_seed(args.seed)
     scenario = load_scenario(args.scenario, args.set or ())
     schedule = None
     if args.schedule:

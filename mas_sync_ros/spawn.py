@@ -40,7 +40,7 @@ import yaml
 from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
-from .core.runconfig import mode_max_delay_ticks, REALTIME_MAX_DELAY_TICKS
+from .core.runconfig import MAX_SEED, mode_max_delay_ticks, REALTIME_MAX_DELAY_TICKS
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
@@ -84,7 +84,6 @@ SCENARIO_FILE = 'scenario.yaml'
 MAX_RESTARTS = 3
 #: Ranges the command line accepts (those of the nodes' parameters, nodes/common.py).
 DOMAIN_ID_RANGE = (1, 100)
-MAX_SEED = 2 ** 31 - 1
 REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
 MAX_HORIZON_S = 1e6
 

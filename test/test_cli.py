@@ -79,6 +79,15 @@ def test_bad_override_exits_2():
     assert 'control.protocol' in proc.stderr and 'Traceback' not in proc.stderr
 
 
+@pytest.mark.parametrize('seed', ['-5', str(2 ** 31)])
+def test_a_seed_out_of_range_is_one_line_and_exit_2(seed, tmp_path):
+    proc = run('simulate', 'counterexample_3', '--seed', seed, '--out', str(tmp_path / 'x'))
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f'mas-sync: error: --seed: {seed} is outside 0..2147483647']
+    assert not (tmp_path / 'x').exists()
+
+
 def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
     from mas_sync_ros import spawn
     started = []

@@ -30,6 +30,9 @@ DEFAULT_RUN_MODE = 'lockstep'
 #: Input delay, [control periods], a realtime run's gain cap is computed for (the nodes'
 #: ``max_delay_ticks`` default in realtime mode): samples arrive up to a tick late there.
 REALTIME_MAX_DELAY_TICKS = 1
+#: Seeds a run accepts (the nodes' ``seed`` parameter, ``--seed`` of the command lines):
+#: numpy's SeedSequence refuses negative ones.
+MAX_SEED = 2 ** 31 - 1
 #: Value text longer than this is carried as a digest of the value (arcs, initial states).
 MAX_VALUE_CHARS = 48
 #: Hex digits of a digest (of the configuration or of one long value).
@@ -37,6 +40,13 @@ DIGEST_CHARS = 16
 
 #: Dotted scenario keys -> the short names ``--set`` and the node parameters use.
 _SHORT_NAMES = {dotted: short for short, dotted in OVERRIDE_ALIASES.items()}
+
+
+def check_seed(seed: int, where: str = '--seed') -> int:
+    """Return ``seed`` if it is in ``0..MAX_SEED`` (ScenarioError naming ``where`` otherwise)."""
+    if not 0 <= seed <= MAX_SEED:
+        raise ScenarioError(f'{where}: {seed} is outside 0..{MAX_SEED}')
+    return seed
 
 
 def check_run_mode(mode: str) -> str:

@@ -20,15 +20,14 @@ from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
 from ..core.errors import ScenarioError
-from ..core.runconfig import check_run_mode, DEFAULT_RUN_MODE, mode_max_delay_ticks, RUN_MODES
+from ..core.runconfig import (check_run_mode, DEFAULT_RUN_MODE, MAX_SEED, mode_max_delay_ticks,
+                              RUN_MODES)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import READY_QOS, TOPIC_READY
 
 #: Largest agent id a parameter accepts.
 MAX_AGENT_ID = 100000
-#: Largest seed a parameter accepts.
-MAX_SEED = 2 ** 31 - 1
 #: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
 #: samples up to this many ticks beyond the next one.
 MAX_LEAD_TICKS = 1
