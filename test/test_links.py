@@ -1,7 +1,8 @@
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.graph import has_spanning_tree
-from mas_sync_ros.core.links import CyclicLinks, ExponentialLinks, LinkSchedule
+from mas_sync_ros.core.links import CyclicLinks, ExponentialLinks, LinkFeed, LinkSchedule
 from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.stepping import LinkTable
 import numpy as np
 import pytest
 
@@ -100,3 +101,58 @@ def test_bad_schedule_files(tmp_path, topo):
         LinkSchedule.load(bad, topo)
     with pytest.raises(ScenarioError, match='initially_broken'):
         ExponentialLinks(1.0, 1.5, initially_broken=999).initial_up(topo, 0)
+
+
+def _history_reader(published, depth):
+    """Return what a reader matching now gets from a transient-local writer keeping ``depth``."""
+    table = LinkTable()
+    for t, live in published[-depth:]:
+        table.add(t, live)
+    return table
+
+
+@pytest.mark.parametrize('agents', [30, 150, 1000])
+def test_link_feed_keeps_what_a_late_reader_needs_in_a_short_history(agents):
+    # 150 agents: 226 changes in the first second, all published at start-up 1 s ahead; a
+    # writer history of 200 lost the first 26, and followers that matched later used the
+    # state of t = 0 until 0.178 s.
+    sc = load_scenario('clustered_manipulators', [f'agents={agents}', 'horizon=3'])
+    schedule = sc.link_schedule(1)
+    h, depth = sc.simulation.control_period, 200
+    feed = LinkFeed(schedule, lookahead=1.0, max_ahead=depth // 2, control_period=h)
+    published = [(0.0, schedule.initial_up.copy())]
+    published += [(c.t, c.live) for c in feed.due(0.0)]  # before the clock runs
+    assert feed.ahead <= depth // 2
+    for k in range(int(round(3.0 / h)) + 1):
+        # A reader matching now (at start-up, or restarted) has the state of every tick
+        # up to the next one.
+        late = _history_reader(published, depth)
+        for j in (k, k + 1):
+            np.testing.assert_array_equal(late.state_at(j * h), schedule.state_at(j * h))
+        if k % 100 == 0:
+            published.append((k * h, schedule.state_at(k * h)))  # the republication
+        published += [(c.t, c.live) for c in feed.due(k * h)]
+        assert feed.ahead <= depth // 2
+    assert feed.done
+    everything = _history_reader(published, len(published))
+    for t in schedule.times:
+        np.testing.assert_array_equal(everything.state_at(t), schedule.state_at(t))
+
+
+def test_link_feed_publishes_the_next_tick_beyond_its_bound_and_applies_events_once():
+    arcs = np.array([[0, 1], [1, 2], [2, 3]])
+    schedule = LinkSchedule(arcs=arcs, initial_up=np.ones(3, dtype=bool),
+                            times=[0.001, 0.002, 0.002, 0.5, 0.6], arc=[0, 1, 2, 0, 1],
+                            up=[False, False, False, True, True], known_until=1.0)
+    feed = LinkFeed(schedule, lookahead=1.0, max_ahead=1, control_period=0.01)
+    first = feed.due(0.0)
+    # 0.001 and 0.002 belong to tick 1: both go out although only one may be ahead.
+    assert [c.t for c in first] == [0.001, 0.002]
+    assert first[1].events == ((1, False), (2, False))
+    np.testing.assert_array_equal(first[1].live, [False, False, False])
+    assert feed.ahead == 2 and feed.due(0.0) == []
+    assert [c.t for c in feed.due(0.01)] == [0.5]  # the tick passed: one more may go
+    assert feed.due(0.2) == [] and not feed.done
+    assert [c.t for c in feed.due(0.5)] == [0.6] and feed.done
+    with pytest.raises(ValueError, match='max_ahead'):
+        LinkFeed(schedule, 1.0, 0, 0.01)

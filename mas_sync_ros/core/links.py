@@ -200,6 +200,98 @@ class LinkSchedule:
 
 
 @dataclass(frozen=True)
+class LinkChange:
+    """A link state to publish: its effective time, the full state, the events it applies."""
+
+    #: Effective time, [s].
+    t: float
+    #: Which arcs are up from ``t`` on, (E,).
+    live: np.ndarray
+    #: ``(arc index, up)`` of each event at ``t``.
+    events: Tuple[Tuple[int, bool], ...]
+
+
+class LinkFeed:
+    """
+    The link states a fault injector publishes: ahead of the clock, but never too many.
+
+    Each change of a schedule is one full state with its effective time, published
+    ``lookahead`` seconds ahead of the clock so that every follower holds the state of a tick
+    before it needs it.  The states travel on a transient-local topic whose writer keeps
+    only its newest ``history`` states for the readers that match later (every follower
+    does: the clock starts once all have matched).  So at most ``max_ahead`` states (keep it
+    below ``history``) are ever out beyond the clock's time: a reader that matches, or a
+    restarted one, finds the state in effect at the clock's tick and every later one in that
+    history.  Unbounded, 150 agents' first second (226 states, published at once at start-up)
+    overflowed a history of 200, and followers ran their first 0.178 s on the state of
+    ``t = 0``.  The states of the clock's next tick always go out, beyond ``max_ahead`` too.
+
+    Parameters
+    ----------
+    schedule : LinkSchedule
+        What to publish.
+    lookahead : float
+        Publish changes up to this far ahead of the clock, [s].
+    max_ahead : int
+        Most states out beyond the clock's time (the next tick's excepted).
+    control_period : float
+        Period of a tick, [s].
+
+    """
+
+    def __init__(self, schedule: LinkSchedule, lookahead: float, max_ahead: int,
+                 control_period: float) -> None:
+        if max_ahead < 1:
+            raise ValueError('max_ahead must be >= 1')
+        self.schedule = schedule
+        self.lookahead = float(lookahead)
+        self.max_ahead = int(max_ahead)
+        self.control_period = float(control_period)
+        self._next = 0
+        self._live = schedule.initial_up.copy()
+        # Effective times of the published states beyond the clock, oldest first.
+        self._ahead: List[float] = []
+
+    @property
+    def ahead(self) -> int:
+        """Return how many published states lie beyond the clock's time given last."""
+        return len(self._ahead)
+
+    @property
+    def done(self) -> bool:
+        """Whether every change of the schedule has been handed out."""
+        return self._next >= len(self.schedule.times)
+
+    def due(self, now: float) -> List[LinkChange]:
+        """
+        Return the states to publish now that the clock is at ``now`` [s], in time order.
+
+        Those up to ``now + lookahead`` while fewer than ``max_ahead`` are beyond ``now``, and
+        those up to the next tick (``now + control_period``) in any case.
+        """
+        tol = TIME_TOLERANCE_S
+        self._ahead = [t for t in self._ahead if t > now + tol]
+        times, arcs, ups = self.schedule.times, self.schedule.arc, self.schedule.up
+        out = []
+        while self._next < len(times):
+            t = float(times[self._next])
+            if t > now + self.lookahead + tol:
+                break
+            if t > now + self.control_period + tol and len(self._ahead) >= self.max_ahead:
+                break
+            events = []
+            while self._next < len(times) and times[self._next] <= t + tol:
+                a, up = int(arcs[self._next]), bool(ups[self._next])
+                self._live[a] = up
+                events.append((a, up))
+                self._next += 1
+            out.append(LinkChange(t, self._live.copy(), tuple(events)))
+            if t > now + tol:
+                self._ahead.append(t)
+        return out
+
+
+@dataclass(frozen=True)
 class ExponentialLinks:
     """
     Every arc alternates up/down with exponential up-times and down-times (Assumption 1).

@@ -4,12 +4,15 @@ Link-fault injector: runs the scenario's link process and publishes the link sta
 Every change is published as the full link state with its effective time as the header
 stamp, ``lookahead`` seconds ahead of the shared clock, so that in a lockstep run every
 follower knows the state of tick ``k`` before it needs it; the injector is never on the data
-path, and if it dies the followers keep the last states they received.
+path, and if it dies the followers keep the last states they received.  At most
+:data:`MAX_STATES_AHEAD` states are out beyond the clock (:class:`~mas_sync_ros.core.links.
+LinkFeed`), so the topic's history holds every state a follower that matches late needs.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import List
 
 import numpy as np
 from rclpy.node import Node
@@ -17,14 +20,16 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import declare_scenario_parameters, describe, ReadyReporter, run_node, RunEnd
-from ..core.links import LinkSchedule
-from ..core.reachability import TIME_TOLERANCE_S
+from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.stepping import ClockGuard
-from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_QOS, LinkStateCodec, TOPIC_CLOCK
-from ..ros.interfaces import TOPIC_LINKS
+from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_DEPTH, LINKS_QOS, LinkStateCodec
+from ..ros.interfaces import TOPIC_CLOCK, TOPIC_LINKS
 
 #: Period of the full-state republication, [s of sim time].
 REPUBLISH_PERIOD_S = 1.0
+#: Most link states out beyond the clock's time (those of its next tick excepted): half the
+#: topic's history, the rest for the states in effect and the republications.
+MAX_STATES_AHEAD = LINKS_DEPTH // 2
 
 
 class FaultInjector(Node):
@@ -55,9 +60,8 @@ class FaultInjector(Node):
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
         self.finished = self.run_end.finished
-        self.next_event = 0
         self.next_republish = 0.0
-        self.live = self.schedule.initial_up.copy()
+        self.feed = LinkFeed(self.schedule, self.lookahead, MAX_STATES_AHEAD, self.h)
         # Link states go out as CDR bytes laid out once (ros/interfaces.py LinkStateCodec).
         self.codec = LinkStateCodec(self.schedule.arcs)
         self.pub = self.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
@@ -65,33 +69,27 @@ class FaultInjector(Node):
                                              CLOCK_READER_QOS)
         # Every follower and the monitor hear the link state.
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)])
-        self.pub.publish(self.codec.encode(self.live, 0.0))
-        self._apply_until(self.lookahead)
+        self.pub.publish(self.codec.encode(self.schedule.initial_up, 0.0))
+        self._publish(self.feed.due(0.0))
         self.get_logger().info(
             f'{len(self.schedule.times)} link events up to {horizon:g} s '
             f'({scenario.topology.n_arcs} arcs, seed {seed})')
 
-    def _apply_until(self, t_until: float) -> None:
-        times, arcs, ups = self.schedule.times, self.schedule.arc, self.schedule.up
-        while self.next_event < len(times) and times[self.next_event] <= t_until:
-            t = times[self.next_event]
-            changed = []
-            while self.next_event < len(times) and times[self.next_event] <= t + TIME_TOLERANCE_S:
-                a = arcs[self.next_event]
-                self.live[a] = ups[self.next_event]
-                s, d = self.schedule.arcs[a]
-                changed.append(f'{s}->{d} {"up" if ups[self.next_event] else "down"}')
-                self.next_event += 1
-            self.pub.publish(self.codec.encode(self.live, float(t)))
-            self.get_logger().info(f't = {t:.3f} s: ' + ', '.join(changed))
+    def _publish(self, changes: List[LinkChange]) -> None:
+        arcs = self.schedule.arcs
+        for change in changes:
+            self.pub.publish(self.codec.encode(change.live, change.t))
+            self.get_logger().info(f't = {change.t:.3f} s: ' + ', '.join(
+                f'{arcs[a][0]}->{arcs[a][1]} {"up" if up else "down"}'
+                for a, up in change.events))
 
     def on_clock(self, msg: Clock) -> None:
-        """Publish the changes up to the clock plus the lookahead; republish periodically."""
+        """Publish the changes up to the clock plus the lookahead (LinkFeed); republish."""
         now = from_time(msg.clock)
         tick = int(round(now / self.h))
         if not self.clock_guard.accept(tick):
             return  # outside the run, or a step no second tick confirmed
-        self._apply_until(now + self.lookahead)
+        self._publish(self.feed.due(now))
         if tick >= self.last_tick:
             self.run_end.begin('the run reached its horizon')
         if now >= self.next_republish:

@@ -55,9 +55,11 @@ READY_QOS = _latched(1)
 #: The clock's reader of readiness: every node's message must be kept until taken (a
 #: depth-1 reader of a keyless topic keeps one sample for *all* writers and lost 25 of 34).
 READY_READER_QOS = _latched(None)
+#: Link states kept by the writer (and each reader) of ``/links``.
+LINKS_DEPTH = 200
 #: Link states are published ahead of their effective time; late joiners need the recent
-#: and the announced future ones.
-LINKS_QOS = _latched(200)
+#: and the announced future ones (the injector keeps fewer than LINKS_DEPTH ahead).
+LINKS_QOS = _latched(LINKS_DEPTH)
 #: The clock: reliable, and transient-local so that a subscriber matching just after a tick
 #: was published (start-up, a restarted follower) still gets the current time.
 CLOCK_QOS = _latched(1)
