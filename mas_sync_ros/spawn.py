@@ -39,7 +39,8 @@ import yaml
 
 from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
-from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
+from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT, reference_reason
+from .core.reference import reference_check
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
@@ -405,6 +406,56 @@ def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> No
     warm_cache(load_scenario(scenario, sets + ['mode=sampled']))
 
 
+#: Node parameters that override scenario keys, in the order the nodes apply them, with
+#: whether a value keeps the scenario's (nodes/common.py declare_scenario_parameters).
+SCENARIO_PARAMETERS = (
+    ('max_delay_ticks', lambda v: int(v) < 0), ('agents', lambda v: int(v) <= 0),
+    ('control_period', lambda v: float(v) <= 0), ('horizon', lambda v: float(v) <= 0),
+    ('protocol', lambda v: not v), ('gain', lambda v: not v))
+
+
+def node_scenario(scenario: str, extra: Sequence[str] = ()) -> Scenario:
+    """Return the scenario as the nodes of a run load it, in sampled mode."""
+    given = parameter_overrides(extra)
+    sets = [f'{key}={given[key]}' for key, keeps in SCENARIO_PARAMETERS
+            if key in given and not keeps(given[key])]
+    return load_scenario(scenario, sets + ['mode=sampled'])
+
+
+def check_reference(out: Path, scenario: str, seed: int,
+                    extra: Sequence[str] = ()) -> Optional[Dict[str, Any]]:
+    """
+    Compare a lockstep run with the sampled simulation of its links; put it in the summary.
+
+    :func:`~mas_sync_ros.core.reference.reference_check` of ``out`` as its nodes loaded the
+    scenario, stored as ``reference_check`` in ``out/summary.json`` (a difference, or a
+    check that could not be made, is then a degradation reason).  Returns the check, None
+    for a run without a summary (:func:`run_verdict` says so).
+    """
+    path = Path(out) / SUMMARY_FILE
+    try:
+        summary = json.loads(path.read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        return None
+    started = time.monotonic()
+    try:
+        check = reference_check(out, node_scenario(scenario, extra), seed)
+    except ValueError as exc:  # ScenarioError included
+        check = {'equal': False, 'error': str(exc)}
+    check['wall_time_s'] = round(time.monotonic() - started, 3)
+    summary['reference_check'] = check
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(path)
+    if check['equal']:
+        print(f'[spawn] equal to the sampled simulation of its links: largest difference '
+              f'{check["max_difference"]:.3g} over {check["agent_records"]} agent-records '
+              f'({check["wall_time_s"]:.1f} s to check)', flush=True)
+    else:
+        print(f'[spawn] {reference_reason(check)}', file=sys.stderr, flush=True)
+    return check
+
+
 def write_scenario(sc: Scenario, out: Path) -> Path:
     """
     Write the scenario ``sc`` (as loaded, overrides applied) to ``out/scenario.yaml``.
@@ -516,6 +567,8 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     :data:`MAX_RESTARTS` times) and rejoins at the clock's tick.  The injector's death
     freezes the links; the run goes on.  Both make the run degraded.  The death of the
     clock, the leader or the monitor, or a node refusing its configuration, ends the run.
+    A lockstep run's records are compared with the sampled simulation of its links
+    (:func:`check_reference`): a difference makes it degraded.
 
     Returns :data:`EXIT_OK`, :data:`EXIT_FAILED`, :data:`EXIT_DEGRADED` (last line
     ``[spawn] DEGRADED: <reasons>``) or :data:`EXIT_INTERRUPTED`.
@@ -629,6 +682,9 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
         # No monitor here: its host has the run's summary; this host judges its own.
         status, reasons = (EXIT_DEGRADED if record.reasons else EXIT_OK), list(record.reasons)
     else:
+        if mode == 'lockstep':
+            # Equal to what the core computes for the same links, or degraded with the reason.
+            check_reference(out, scenario, seed, extra)
         status, reasons = run_verdict(out, record.reasons)
     record.extra.update({'exit_status': status, 'degraded': status == EXIT_DEGRADED,
                          'verdict_reasons': reasons if status != EXIT_OK else []})

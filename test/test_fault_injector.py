@@ -1,4 +1,9 @@
-"""The fault injector node in-process: what a follower that matches after its start gets."""
+"""
+Node parameters in-process: the fault injector's link states, and the scenario nodes load.
+
+What a follower that matches after the injector's start gets, and that the spawner's check
+of a run loads the scenario exactly as the nodes do.
+"""
 
 import os
 import time
@@ -7,8 +12,10 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')  # noqa: I100 - skip the module where ROS is missing
 
-from mas_sync_ros.core.scenario import load_scenario  # noqa: E402, I100
+from mas_sync_ros import spawn  # noqa: E402, I100
+from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.core.stepping import LinkTable  # noqa: E402
+from mas_sync_ros.nodes.common import declare_scenario_parameters  # noqa: E402
 from mas_sync_ros.nodes.fault_injector import FaultInjector  # noqa: E402
 from mas_sync_ros.ros import interfaces as ri  # noqa: E402
 import numpy as np  # noqa: E402
@@ -102,3 +109,29 @@ def test_a_late_reader_gets_every_link_state_of_the_ticks_to_come(context, agent
         executor.shutdown()
         reader.destroy_node()
         injector.destroy_node()
+
+
+@pytest.mark.parametrize('scenario, extra', [
+    ('clustered_manipulators', ['-p', 'agents:=150', '-p', 'horizon:=2.0']),
+    ('paper_motors_4', ['-p', 'protocol:=hybrid', '-p', 'gain:=fixed', '-p',
+                        'max_delay_ticks:=1', '-p', 'control_period:=0.025']),
+    ('counterexample_3', ['-p', 'horizon:=0.0', '-p', 'max_delay_ticks:=-1', '-p',
+                          'protocol:=', '-p', 'seed:=4']),
+])
+def test_the_spawner_loads_the_scenario_as_the_nodes_do(context, scenario, extra):
+    # The spawner checks a lockstep run against the simulation of spawn.node_scenario.
+    overrides = [Parameter('scenario', value=scenario)]
+    for name, value in spawn.parameter_overrides(extra).items():
+        typed = {'agents': int, 'max_delay_ticks': int, 'seed': int, 'horizon': float,
+                 'control_period': float}.get(name, str)(value)
+        overrides.append(Parameter(name, value=typed))
+    node = rclpy.create_node('loads', context=context, parameter_overrides=overrides)
+    try:
+        by_node = declare_scenario_parameters(node)
+    finally:
+        node.destroy_node()
+    by_spawner = spawn.node_scenario(scenario, extra)
+    assert by_spawner.raw == by_node.raw
+    assert by_spawner.simulation == by_node.simulation
+    assert by_spawner.control == by_node.control
+    assert by_spawner.n_agents == by_node.n_agents

@@ -333,7 +333,9 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
         :data:`REALTIME_LATE_FRACTION_LIMIT`), ``rejected_messages``, ``simulated_s`` and
         ``horizon_s`` [s] (a run that ended more than one record period [s] before its
         horizon stopped early), ``records``, ``diverged``, ``links_silent_s`` (sim seconds
-        of records taken while the injector had been silent too long, [s]).
+        of records taken while the injector had been silent too long, [s]),
+        ``reference_check`` (a lockstep run against the sampled simulation of its links,
+        :mod:`~mas_sync_ros.core.reference`).
 
     Returns
     -------
@@ -379,7 +381,25 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
                            f'simulated ({summary.get("records", "?")} records)')
     if summary.get('diverged'):
         reasons.append('diverged: the error exceeded the divergence bound')
+    check = summary.get('reference_check')
+    if check and not check.get('equal'):
+        reasons.append(reference_reason(check))
     return bool(reasons), reasons
+
+
+def reference_reason(check: Mapping[str, Any]) -> str:
+    """Return the degradation reason of a failed :mod:`~mas_sync_ros.core.reference` check."""
+    if check.get('error'):
+        return f'reference_check: not made ({check["error"]})'
+    largest = 'none compared'
+    if check.get('max_difference') is not None:
+        who = 'the leader' if check.get('agent') == 0 else f'agent {check.get("agent")}'
+        largest = (f'{check["max_difference"]:.3g} relative to max(1, |x0|) ({who} at '
+                   f'{check.get("t_s"):g} s), {check.get("differing_agents")} agents beyond '
+                   f'{check.get("tolerance"):g}')
+    return (f'reference_check: the records differ from the sampled simulation of the same '
+            f'links: largest difference {largest}; {check.get("believed_mismatches")} '
+            'believed reachabilities differ')
 
 
 def with_degradation(summary: Dict[str, Any]) -> Dict[str, Any]:
