@@ -77,6 +77,45 @@ def mode_max_delay_ticks(mode: str, given: int) -> Optional[int]:
     return REALTIME_MAX_DELAY_TICKS if check_run_mode(mode) == 'realtime' else None
 
 
+#: Node parameters that override scenario keys: name -> (type, the value that keeps the
+#: scenario's).  Every node declares them (nodes/common.py); the spawner reads them back from
+#: the command lines it builds, so both load the scenario through :func:`scenario_sets`.
+SCENARIO_PARAMETERS = {
+    'max_delay_ticks': (int, -1), 'agents': (int, 0), 'control_period': (float, 0.0),
+    'horizon': (float, 0.0), 'protocol': (str, ''), 'gain': (str, ''),
+}
+
+
+def scenario_sets(params: Mapping[str, Any], mode: str) -> List[str]:
+    """
+    Return the scenario overrides (``key=value``) that a node's parameters make.
+
+    Parameters
+    ----------
+    params : mapping
+        Values of :data:`SCENARIO_PARAMETERS` (typed, or as the text of ``-p name:=value``);
+        a missing one keeps the scenario's value.
+    mode : str
+        The run's mode: ``max_delay_ticks`` -1 means 1 in realtime.
+
+    """
+    value = {k: kind(params[k]) if k in params else keep
+             for k, (kind, keep) in SCENARIO_PARAMETERS.items()}
+    sets = []
+    delay = mode_max_delay_ticks(mode, value['max_delay_ticks'])
+    if delay is not None:
+        sets.append(f'max_delay_ticks={delay}')
+    if value['agents'] > 0:
+        sets.append(f"agents={value['agents']}")
+    for key in ('control_period', 'horizon'):
+        if value[key] > 0:
+            sets.append(f'{key}={value[key]}')
+    for key in ('protocol', 'gain'):
+        if value[key]:
+            sets.append(f'{key}={value[key]}')
+    return sets
+
+
 def _plain(value: Any) -> Any:
     """Return a JSON-able, deterministic form of a configuration value (no callables)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):

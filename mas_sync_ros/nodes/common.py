@@ -20,8 +20,8 @@ from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
 from ..core.errors import ScenarioError
-from ..core.runconfig import (check_run_mode, DEFAULT_RUN_MODE, MAX_SEED, mode_max_delay_ticks,
-                              RUN_MODES)
+from ..core.runconfig import (check_run_mode, DEFAULT_RUN_MODE, MAX_SEED, RUN_MODES,
+                              SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import READY_QOS, TOPIC_READY
@@ -77,20 +77,7 @@ def declare_scenario_parameters(node: Node) -> Scenario:
         'computed for this input delay (simulation.max_delay_ticks); -1: the scenario value '
         'in lockstep, 1 in realtime', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
     mode = check_run_mode(node.get_parameter('mode').value)
-    sets: List[str] = []
-    delay = mode_max_delay_ticks(mode, node.get_parameter('max_delay_ticks').value)
-    if delay is not None:
-        sets.append(f'max_delay_ticks={delay}')
-    if node.get_parameter('agents').value > 0:
-        sets.append(f"agents={node.get_parameter('agents').value}")
-    for key in ('control_period', 'horizon'):
-        value = node.get_parameter(key).value
-        if value > 0:
-            sets.append(f'{key}={value}')
-    for key in ('protocol', 'gain'):
-        value = node.get_parameter(key).value
-        if value:
-            sets.append(f'{key}={value}')
+    sets = scenario_sets({k: node.get_parameter(k).value for k in SCENARIO_PARAMETERS}, mode)
     return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
 
 
