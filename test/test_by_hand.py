@@ -16,6 +16,7 @@ import time
 from test_system import _domain, prefix  # noqa: F401
 
 from mas_sync_ros import spawn  # noqa: I100
+from mas_sync_ros.dds import LOOPBACK_PROFILE
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
@@ -116,6 +117,9 @@ def test_the_readme_params_files_are_the_installed_ones(prefix):  # noqa: F811
         load_scenario(params['scenario'])  # a packaged scenario
     block = readme_blocks()[0]
     assert any('three_agents.yaml' in line for line in block)
+    # The profile the README has every terminal use is the spawner's.
+    assert (config / 'fastdds_loopback.xml').read_text() == LOOPBACK_PROFILE
+    assert any('fastdds_loopback.xml' in line for line in block)
 
 
 def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):  # noqa: F811
@@ -178,3 +182,32 @@ def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_p
     assert all(codes[n] == 1 for n in others), codes
     assert all('refused the run' in logs[n] for n in others)
     assert ending is not None and ending <= REFUSAL_END_S, ending
+
+
+@pytest.mark.slow
+def test_the_readme_thirty_agent_loop(prefix, tmp_path):  # noqa: F811
+    """The README's 30-agent block as written, with demo.yaml's horizon cut to 1 s."""
+    config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
+    data = yaml.safe_load((config / 'demo.yaml').read_text())
+    data['/**']['ros__parameters']['horizon'] = 1.0
+    short = tmp_path / 'demo_1s.yaml'
+    short.write_text(yaml.safe_dump(data))
+    setup, _, loop = readme_blocks()[:3]
+    lines = [f'P={short}' if line.startswith('P=') else line for line in loop]
+    assert sum(line.startswith('P=') for line in loop) == 1 and lines[-1] == 'wait'
+    work = tmp_path / 'work'
+    work.mkdir()
+    script = '\n'.join([f'cd {work}', *_setup_lines(setup, _domain(34)), *lines])
+    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+        group.start('terminal', ['bash', '-c', script], _environment(prefix, tmp_path))
+        codes, _ = wait_all(group, 300)
+    log = (tmp_path / 'logs' / 'terminal.log').read_text()
+    assert codes == {'terminal': 0}, log[-3000:]
+    assert log.count('running in /agent_') == 30
+    out = work / 'runs' / 'demo_by_hand'
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_complete'] is True and summary['missing_records'] == [0] * 30
+    sc = load_scenario('paper_manipulators_30', ['horizon=1', 'mode=sampled'])
+    res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)

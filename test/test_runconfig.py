@@ -81,7 +81,7 @@ def test_announcements_round_trip():
     (json.dumps({'node': '', 'config': {}, 'digest': config_digest({})}), 'must be text'),
     (json.dumps({'node': '/x', 'config': {'seed': '1'}, 'digest': 'forged'}), 'its digest'),
     (json.dumps({'node': '/x', 'config': {}, 'digest': config_digest({}),
-                 'refused_nodes': 'all'}), 'refused_nodes'),
+                 'refused_instances': 'all'}), 'refused_instances'),
     ('[' * 100000, 'characters'),
     ('[' * 5000 + ']' * 5000, 'not JSON'),
 ])

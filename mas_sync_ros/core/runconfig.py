@@ -234,15 +234,15 @@ class Announcement:
 
     ``instance`` is drawn at random by each process, so a node tells its own clock's
     announcements from those of another clock on the domain; ``refused`` is the clock's
-    reason for refusing the run (empty while it is not refused), ``refused_nodes`` the
-    nodes it refused; ``agents`` the agent ids a follower process hosts.
+    reason for refusing the run (empty while it is not refused), ``refused_instances`` the
+    instances of the nodes it refused (names are the same in two runs, instances are not); ``agents`` the agent ids a follower process hosts.
     """
 
     node: str
     instance: str
     config: Mapping[str, str]
     refused: str = ''
-    refused_nodes: Tuple[str, ...] = ()
+    refused_instances: Tuple[str, ...] = ()
     agents: Tuple[int, ...] = ()
 
     @property
@@ -255,7 +255,7 @@ def encode_announcement(ann: Announcement) -> str:
     """JSON text of an announcement (what travels in a std_msgs/String)."""
     return json.dumps({'node': ann.node, 'instance': ann.instance, 'digest': ann.digest,
                        'config': dict(ann.config), 'refused': ann.refused,
-                       'refused_nodes': list(ann.refused_nodes),
+                       'refused_instances': list(ann.refused_instances),
                        'agents': [int(a) for a in ann.agents]}, sort_keys=True)
 
 
@@ -281,17 +281,17 @@ def decode_announcement(text: str) -> Announcement:
     fields = {k: data.get(k, '') for k in ('node', 'instance', 'refused', 'digest')}
     if not all(isinstance(v, str) for v in fields.values()) or not fields['node']:
         raise ValueError('announcement: node, instance, refused and digest must be text')
-    refused_nodes = data.get('refused_nodes', [])
-    if not isinstance(refused_nodes, list) or not all(isinstance(n, str)
-                                                      for n in refused_nodes):
-        raise ValueError('announcement: refused_nodes is not a list of names')
+    refused_instances = data.get('refused_instances', [])
+    if not isinstance(refused_instances, list) or not all(isinstance(n, str)
+                                                      for n in refused_instances):
+        raise ValueError('announcement: refused_instances is not a list of text')
     agents = data.get('agents', [])
     if not isinstance(agents, list) or not all(
             isinstance(a, int) and not isinstance(a, bool) and 0 < a <= MAX_CONFIG_AGENT
             for a in agents):
         raise ValueError('announcement: agents is not a list of agent ids')
     ann = Announcement(fields['node'], fields['instance'], config, fields['refused'],
-                       tuple(refused_nodes), tuple(agents))
+                       tuple(refused_instances), tuple(agents))
     if fields['digest'] != ann.digest:
         raise ValueError('announcement: its digest is not that of its configuration')
     return ann

@@ -92,7 +92,7 @@ class ConfigCheck:
             self.node.get_logger().warning(f'{TOPIC_RUN_CONFIG}: dropped: {exc}',
                                            throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
             return
-        if self.name in ann.refused_nodes:
+        if self.mine.instance in ann.refused_instances:
             self._refuse(EXIT_CONFIG_DRIFT, self._drift_line(ann))
             return
         if ann.digest == self.mine.digest:
@@ -166,8 +166,10 @@ class ConfigAuthority:
         self.on_refused = on_refused
         self.refused = ''
         self.rejected = 0
-        #: Nodes heard with another configuration: name -> the differences, one line.
+        #: Nodes heard with another configuration: name -> the differences, one line; and
+        #: their instances.
         self.others: Dict[str, str] = {}
+        self._other_instances: Set[str] = set()
         #: Every node heard (a follower process also as its agents' follower names), and the
         #: wall time the last new one was heard, [s].
         self.heard: Set[str] = set()
@@ -191,8 +193,9 @@ class ConfigAuthority:
         if not names <= self.heard:
             self.heard |= names
             self.last_new_wall = self._steady.now().nanoseconds * 1e-9
-        if ann.digest == self.mine.digest or ann.node in self.others:
+        if ann.digest == self.mine.digest or ann.instance in self._other_instances:
             return
+        self._other_instances.add(ann.instance)
         diffs = describe_differences(config_differences(self.config, ann.config),
                                      self.name.lstrip('/') or self.name, ann.node)
         self.others[ann.node] = diffs
@@ -210,5 +213,5 @@ class ConfigAuthority:
         self.node.get_logger().fatal(self.refused)
         self.publisher.publish(String(data=encode_announcement(Announcement(
             self.name, self.mine.instance, self.config, self.refused,
-            tuple(sorted(self.others))))))
+            tuple(sorted(self._other_instances))))))
         self.on_refused(EXIT_CONFIG_DRIFT, self.refused)
