@@ -11,7 +11,12 @@ the same transport whitelisted to the one local IPv4 address the user names, and
 discovery to the peers the user names (Fast DDS initial peers), plus the host's own address
 so that processes on one host find each other; no multicast.  Nothing else is whitelisted,
 so no socket binds to, and no packet goes out of, any other interface.  This module does not
-import rclpy: the spawn script and the tests call it before starting processes.
+import rclpy: the spawn script and the tests call it before starting processes, and a node
+process calls :func:`middleware_error` before it loads rclpy.
+
+The profile is Fast DDS's: every environment built here names ``rmw_fastrtps_cpp``
+(:data:`RMW_IMPLEMENTATION`), whatever the caller's shell has.  Under another middleware the
+profile would be ignored, and with it the whitelist that keeps every socket on loopback.
 """
 
 from __future__ import annotations
@@ -164,6 +169,24 @@ CONFLICTING = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER',
                'ROS_SUPER_CLIENT')
 #: Domain ids the project uses (0-100 keeps Fast DDS ports out of the ephemeral range).
 DOMAIN_ID_RANGE = (1, 100)
+#: The environment variable that chooses the ROS middleware, and the one the profile is for.
+RMW_ENV = 'RMW_IMPLEMENTATION'
+RMW_IMPLEMENTATION = 'rmw_fastrtps_cpp'
+
+
+def middleware_error(env: Optional[Mapping[str, str]] = None) -> Optional[str]:
+    """
+    Return one line if ``env`` (default: this process's) chooses another middleware than Fast DDS.
+
+    Unset or empty means ROS 2 Jazzy's default, Fast DDS.  Read from the environment only, so
+    it can be called before rclpy is imported: loading rcl under a middleware that is not
+    installed ends the process at once (status 102, measured with the PyPI wheels).
+    """
+    chosen = (os.environ if env is None else env).get(RMW_ENV, '')
+    if chosen in ('', RMW_IMPLEMENTATION):
+        return None
+    return (f'{RMW_ENV}={chosen}: this package runs on Fast DDS only (its loopback DDS profile '
+            f'is a Fast DDS profile); unset {RMW_ENV} or set {RMW_ENV}={RMW_IMPLEMENTATION}')
 
 
 def write_profile(directory: Path, xml: str = LOOPBACK_PROFILE) -> Path:
@@ -179,7 +202,7 @@ def dds_environment(domain_id: int, profile_dir: Path,
                     peers: Sequence[str] = (),
                     peer_participants: int = DEFAULT_PEER_PARTICIPANTS) -> Dict[str, str]:
     """
-    Environment for a child ROS process: the profile of :func:`profile_xml`, ``ROS_DOMAIN_ID``.
+    Environment for a child ROS process: Fast DDS, the profile of :func:`profile_xml`, the domain.
 
     Parameters
     ----------
@@ -202,6 +225,7 @@ def dds_environment(domain_id: int, profile_dir: Path,
     for key in CONFLICTING:
         env.pop(key, None)
     env['ROS_DOMAIN_ID'] = str(domain_id)
+    env[RMW_ENV] = RMW_IMPLEMENTATION
     # SUBNET lets the profile's transports stand; LOCALHOST would replace them (and cap
     # discovery at 32 participants).  The whitelist keeps every socket on its one address.
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'

@@ -102,6 +102,41 @@ def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node,
     assert len(fatal) == 1 and words in fatal[0], out
 
 
+#: Every node executable of the package (setup.py's NODE_SCRIPTS).
+NODES = ('clock', 'monitor', 'leader', 'follower', 'follower_group', 'fault_injector')
+
+
+@pytest.mark.system
+@pytest.mark.parametrize('node', NODES)
+def test_a_node_under_another_middleware_is_one_fatal_line(prefix, tmp_path, node):
+    # Cyclone DDS is not installed here: without the check rcl ends the process while rclpy
+    # is imported (status 102, an rcl error line); with one installed the node would run
+    # without the loopback profile.
+    env = spawn.package_environment(prefix, loopback_environment(
+        (os.getpid() % 90) + 5, tmp_path / 'dds'))
+    env['RMW_IMPLEMENTATION'] = 'rmw_cyclonedds_cpp'
+    proc = subprocess.run([str(spawn.executable(prefix, node)), '--ros-args', '-p',
+                           'scenario:=counterexample_3'], env=env, capture_output=True,
+                          text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out
+    lines = out.strip().splitlines()
+    assert len(lines) == 1 and 'FATAL' in lines[0], out
+    assert 'RMW_IMPLEMENTATION=rmw_cyclonedds_cpp' in lines[0] and 'Fast DDS' in lines[0]
+    assert 'RMW_IMPLEMENTATION=rmw_fastrtps_cpp' in lines[0]  # what to do instead
+
+
+@pytest.mark.unit
+def test_the_child_environment_pins_fast_dds(tmp_path):
+    from mas_sync_ros.dds import middleware_error
+    env = loopback_environment(7, tmp_path / 'dds',
+                               base={'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'})
+    assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+    assert middleware_error(env) is None
+    assert middleware_error({}) is None and middleware_error({'RMW_IMPLEMENTATION': ''}) is None
+    assert 'rmw_zenoh_cpp' in middleware_error({'RMW_IMPLEMENTATION': 'rmw_zenoh_cpp'})
+
+
 @pytest.mark.unit
 @pytest.mark.parametrize('override, says', [
     ('gain', "--set 'gain': expected key=value"),

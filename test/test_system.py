@@ -353,6 +353,33 @@ def test_an_unknown_executor_is_a_clear_error(prefix, tmp_path, capsys, monkeypa
     assert "MAS_SYNC_EXECUTOR: 'multi' is not one of ('events', 'single')" in err
 
 
+def _running_with(marker):
+    """Return the PIDs of the processes whose environment contains ``marker``."""
+    pids = []
+    for entry in Path('/proc').iterdir():
+        try:
+            if entry.name.isdigit() and marker.encode() in (entry / 'environ').read_bytes():
+                pids.append(int(entry.name))
+        except OSError:  # gone meanwhile, or not ours
+            continue
+    return pids
+
+
+def test_spawn_runs_on_fast_dds_whatever_rmw_the_caller_has(prefix, tmp_path):
+    # A user whose shell chooses Cyclone DDS (not installed here: rcl would end every node at
+    # import, status 102): the spawner pins rmw_fastrtps_cpp for its children.
+    out = tmp_path / 'run'
+    env = dict(os.environ, RMW_IMPLEMENTATION='rmw_cyclonedds_cpp')
+    proc = subprocess.run(_spawn_argv(prefix, out, _domain(10), 2.0), env=env,
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'Traceback' not in proc.stdout + proc.stderr
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=2']))
+    assert not _running_with(str(out / 'dds')), 'a child of the run is still running'
+    for log in (out / 'logs').glob('*.log'):
+        assert 'rmw_cyclonedds_cpp' not in log.read_text(), log
+
+
 def test_grouped_lockstep_equals_sampled_simulation(prefix, tmp_path):
     """Three agents in one follower_group process (one vectorized core, samples in memory)."""
     out = tmp_path / 'run'

@@ -398,7 +398,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     ``destroy_node``, to save what it recorded) and ``exit_code`` (the process's status once
     it has ended).  A ScenarioError (bad parameters or
     scenario) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
-    as one fatal line and exits with status 2, without a traceback.
+    as one fatal line and exits with status 2, without a traceback.  A middleware other than
+    Fast DDS is refused the same way, earlier: when this package is imported, before rclpy
+    is (``mas_sync_ros/nodes/__init__.py``).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
