@@ -121,15 +121,36 @@ def _build_inputs(repo: Path):
                 yield f
 
 
+def built_for_this_python(prefix: Path) -> bool:
+    """
+    Whether the install's node executables start this process's environment's Python.
+
+    colcon writes the building interpreter into their shebang (``#!<venv>/bin/python``) and
+    installs into ``lib/pythonX.Y/``; an install made from another venv (``VENV=``, another
+    Python) would start that one, or nothing if it is gone.
+    """
+    try:
+        with open(executable(prefix, 'clock'), 'rb') as f:
+            first = f.readline()
+    except OSError:
+        return False
+    if not first.startswith(b'#!'):
+        return False
+    interpreter = Path(first[2:].decode(errors='replace').split()[0])
+    return interpreter.parent.parent.resolve() == Path(sys.prefix).resolve()
+
+
 def ensure_built(repo: Path, prefix: Path) -> bool:
     """
     Build the package with colcon into ``prefix`` when any source is newer than the install.
 
-    Returns whether it built.  Raises RuntimeError with colcon's output if the build fails.
+    Also when the install was made by another environment's Python
+    (:func:`built_for_this_python`).  Returns whether it built.  Raises RuntimeError with
+    colcon's output if the build fails.
     """
     repo, prefix = Path(repo).resolve(), Path(prefix).resolve()
     stamp = prefix / PACKAGE / 'share' / PACKAGE / 'package.xml'
-    if stamp.exists():
+    if stamp.exists() and built_for_this_python(prefix):
         newest = stamp.stat().st_mtime
         stale = any(f.stat().st_mtime > newest for f in _build_inputs(repo))
         if not stale:

@@ -30,6 +30,9 @@ while [ $# -gt 0 ]; do
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
+# VENV= (default .venv/) and PYTHON= as for scripts/setup_env.sh.
+VENV=$(realpath -m "${VENV:-$repo/.venv}")
+export VENV
 bash "$repo/scripts/setup_env.sh"
 rm -rf "$out"
 # The run in the background with signals forwarded: a SIGTERM or SIGINT to this script
@@ -45,8 +48,8 @@ trap - TERM INT
 # 3: the run ended but is degraded (its last line said why); compare and plot it anyway, and
 # exit 3 at the end.  Anything else non-zero: nothing worth comparing.
 if [ "$status" -ne 0 ] && [ "$status" -ne 3 ]; then exit "$status"; fi
-mas="$repo/.venv/bin/mas-sync"
-ran=$("$repo/.venv/bin/python" -c \
+mas="$VENV/bin/mas-sync"
+ran=$("$VENV/bin/python" -c \
   'import json, sys; print(json.load(open(sys.argv[1]))["protocol"])' \
   "$out/distributed/summary.json")
 "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \

@@ -3,6 +3,9 @@
 #   scripts/run_tests.sh [pytest args...]
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+# VENV= (default .venv/) and PYTHON= as for scripts/setup_env.sh.
+VENV=$(realpath -m "${VENV:-$repo/.venv}")
+export VENV
 bash "$repo/scripts/setup_env.sh"
 cd "$repo"
 # Any ROS process a test may start stays on loopback and on its own domain.
@@ -11,4 +14,4 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 90) + 5 ))}
 unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS ROS_DISCOVERY_SERVER
 # The package runs on Fast DDS only (mas_sync_ros/dds.py): so do the tests' own processes.
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
-exec "$repo/.venv/bin/python" -m pytest -q "$@"
+exec "$VENV/bin/python" -m pytest -q "$@"

@@ -18,8 +18,11 @@
 # Ctrl-C stops every child; the run directory keeps summary.json, trace.csv and links.json.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+# VENV= (default .venv/) and PYTHON= as for scripts/setup_env.sh.
+VENV=$(realpath -m "${VENV:-$repo/.venv}")
+export VENV
 bash "$repo/scripts/setup_env.sh" >/dev/null
-py="$repo/.venv/bin/python"
+py="$VENV/bin/python"
 cd "$repo"
 # Rebuilds with colcon into install/ first when any source is newer than the install.
 exec "$py" -m mas_sync_ros.spawn --prefix "$repo/install" --build-from "$repo" "$@"
