@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The project's test command: sets up .venv/ if needed, then runs the whole suite.
+# The project's test command: sets up the venv (.venv/, or VENV=) if needed, then runs the suite.
 #   scripts/run_tests.sh [pytest args...]
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
