@@ -44,7 +44,7 @@ from .core.reference import reference_check
 from .core.runconfig import MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
-from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
+from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DOMAIN_ID_RANGE, ipv4_address,
                   MAX_PEER_PARTICIPANTS, parse_peers)
 from .status import done as end_status, show as show_status
 
@@ -84,7 +84,6 @@ SCENARIO_FILE = 'scenario.yaml'
 #: ``--restart-followers``: restarts of one follower process at most.
 MAX_RESTARTS = 3
 #: Ranges the command line accepts (those of the nodes' parameters, nodes/common.py).
-DOMAIN_ID_RANGE = (1, 100)
 REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
 MAX_HORIZON_S = 1e6
 
@@ -835,7 +834,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             sc = load_scenario(scenario, overrides)
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     try:
         nodes = parse_nodes(args.nodes, sc.n_agents)
     except ValueError as exc:
@@ -856,7 +855,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.real_time_factor is not None:
         if args.mode != 'realtime':
             print('spawn: error: --real-time-factor needs --mode realtime', file=sys.stderr)
-            return 2
+            return EXIT_USAGE
         extra += ['-p', f'real_time_factor:={args.real_time_factor}']
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
@@ -872,7 +871,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except OSError as exc:
             print(f'spawn: error: --out {args.out}: cannot write the scenario: '
                   f'{exc.strerror}', file=sys.stderr)
-            return 2
+            return EXIT_USAGE
     # Fill the gain design cache once, here, so that no follower computes the design or
     # imports scipy (the children inherit the cache directory); a failing design is a
     # scenario error.
@@ -880,10 +879,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         warm_design_cache(scenario, args.mode, extra)
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except ValueError as exc:
         print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
     return run(Path(args.prefix), scenario, sc.n_agents, seed, args.mode,
                Path(args.out), args.duration, domain, extra, args.agents_per_process,

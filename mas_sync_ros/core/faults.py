@@ -38,12 +38,11 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
+from .graph import LEADER as LEADER_ID
 from .reachability import NO_STAMP
 
 #: Random-stream identifier of the fault model under a scenario seed (as in core/links.py).
 STREAM_FAULTS = 4
-#: The leader's id as a source of arcs.
-LEADER_ID = 0
 _MASK = (1 << 64) - 1
 
 

@@ -37,14 +37,12 @@ from .control import advance_gamma, control_input, coupling_error, coupling_gain
 from .design import sampled_design
 from .faults import FaultModel, ReceiverFaults
 from .gains import GainDesign, ObserverDesign
+from .graph import LEADER as LEADER_ID
 from .integrate import rk4_hold
 from .plants import Plant
 from .reachability import announce, NO_STAMP, ReachabilityConfig, TIME_TOLERANCE_S
 from .reachability import UNREACHABLE_HOPS
 from .scenario import Scenario
-
-#: The leader's id as a source of arcs.
-LEADER_ID = 0
 
 
 @dataclass(frozen=True, eq=False)

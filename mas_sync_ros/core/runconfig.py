@@ -235,7 +235,8 @@ class Announcement:
     ``instance`` is drawn at random by each process, so a node tells its own clock's
     announcements from those of another clock on the domain; ``refused`` is the clock's
     reason for refusing the run (empty while it is not refused), ``refused_instances`` the
-    instances of the nodes it refused (names are the same in two runs, instances are not); ``agents`` the agent ids a follower process hosts.
+    instances of the nodes it refused (names are the same in two runs, instances are not);
+    ``agents`` the agent ids a follower process hosts.
     """
 
     node: str
@@ -282,8 +283,8 @@ def decode_announcement(text: str) -> Announcement:
     if not all(isinstance(v, str) for v in fields.values()) or not fields['node']:
         raise ValueError('announcement: node, instance, refused and digest must be text')
     refused_instances = data.get('refused_instances', [])
-    if not isinstance(refused_instances, list) or not all(isinstance(n, str)
-                                                      for n in refused_instances):
+    if not isinstance(refused_instances, list) or not all(
+            isinstance(n, str) for n in refused_instances):
         raise ValueError('announcement: refused_instances is not a list of text')
     agents = data.get('agents', [])
     if not isinstance(agents, list) or not all(

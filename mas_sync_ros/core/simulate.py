@@ -1,7 +1,7 @@
 """
 Centralized reference simulation of the whole network.
 
-Two modes write one trace format (:mod:`mas_sync_ros.core.trace`).
+Two modes write one trace format (:mod:`mas_sync_ros.core.tracefile`).
 
 ``continuous``
     The paper's ideal: the links are piecewise constant between switching instants; on each

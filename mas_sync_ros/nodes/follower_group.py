@@ -20,7 +20,7 @@ the leader, the fault injector and each outside agent count readers per topic, o
 agent that hears them (a follower's own reader of ``/links``, of the leader, of each
 neighbour): where the group shares one reader of a topic among several hosted agents, the
 per-agent nodes hold best-effort, depth-1 stand-ins for the others, never read, so those
-counts are those of one-agent followers whatever the layout (:data:`GRAPH_STAND_INS`).
+counts are those of one-agent followers whatever the layout.
 Hosted agents hear each other in memory: no reader, real or stand-in, is sent their samples.
 """
 
@@ -35,18 +35,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (check_configuration, declare_scenario_parameters, describe, MAX_AGENT_ID,
-                     ReadyReporter, run_node, WriterWatch)
+                     READY_CHECK_PERIOD_S, ReadyReporter, run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
                               CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, TOPIC_CLOCK,
                               TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
 
-#: How often the hosted agents' endpoint matches are checked until all are ready, [s].
-READY_CHECK_PERIOD_S = 0.1
-#: Hold stand-in readers so that per-topic reader counts are those of one-agent followers
-#: (the clock's, leader's and injector's start-up barriers count them).
-GRAPH_STAND_INS = True
 #: The stand-ins: never read, so keep one sample and ask for no acknowledgements.
 STAND_IN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -88,7 +83,9 @@ class FollowerGroup(StepperNode):
         self.record_pubs = {a: face.create_publisher(JointState, TOPIC_RECORD, STATE_QOS)
                             for a, face in self.faces.items()}
         inputs = self._subscribe(spec)
-        stand_ins = self._stand_ins(spec, scenario.topology) if GRAPH_STAND_INS else 0
+        # Stand-in readers: per-topic reader counts are those of one-agent followers (the
+        # clock's, leader's and injector's start-up barriers count them).
+        stand_ins = self._stand_ins(spec, scenario.topology)
         topo = scenario.topology
         # Each hosted agent is ready once its inputs have writers, its samples reach its
         # outside out-neighbours (one reader each, real or stand-in; hosted ones hear it in
