@@ -50,8 +50,10 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
-        # Params files of runs started by hand (``--ros-args --params-file``).
-        ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
+        # Params files of runs started by hand (``--ros-args --params-file``) and the Fast DDS
+        # profile their terminals use.
+        ('share/' + PACKAGE_NAME + '/config',
+         sorted(glob('config/*.yaml') + glob('config/*.xml') + glob('config/*.json'))),
     ],
     # The ROS 2 wheels (rclpy, message packages) stay out of install_requires on purpose:
     # a system ROS 2 provides them, and scripts/setup_env.sh installs them only where

@@ -71,12 +71,20 @@ def _environment(prefix, tmp_path):  # noqa: F811
     return env
 
 
+def _assert_loopback_profile_installed(prefix):  # noqa: F811
+    """Without the profile the README's terminals would run Fast DDS on every interface."""
+    profile = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config' / \
+        'fastdds_loopback.xml'
+    assert profile.read_text() == LOOPBACK_PROFILE
+
+
 def start_terminals(group, prefix, tmp_path, domain, edit=None):  # noqa: F811
     """Start each README node line as its own terminal (bash) in ``tmp_path/work``."""
     setup, nodes = readme_blocks()[:2]
     work = tmp_path / 'work'
     work.mkdir()
     env = _environment(prefix, tmp_path)
+    _assert_loopback_profile_installed(prefix)
     names = []
     for k, line in enumerate(nodes):
         if edit is not None:
@@ -197,6 +205,7 @@ def test_the_readme_thirty_agent_loop(prefix, tmp_path):  # noqa: F811
     assert sum(line.startswith('P=') for line in loop) == 1 and lines[-1] == 'wait'
     work = tmp_path / 'work'
     work.mkdir()
+    _assert_loopback_profile_installed(prefix)
     script = '\n'.join([f'cd {work}', *_setup_lines(setup, _domain(34)), *lines])
     with spawn.ProcessGroup(tmp_path / 'logs') as group:
         group.start('terminal', ['bash', '-c', script], _environment(prefix, tmp_path))
