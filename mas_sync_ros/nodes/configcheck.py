@@ -92,23 +92,22 @@ class ConfigCheck:
             self.node.get_logger().warning(f'{TOPIC_RUN_CONFIG}: dropped: {exc}',
                                            throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
             return
-        if self.mine.instance in ann.refused_instances:
-            self._refuse(EXIT_CONFIG_DRIFT, self._drift_line(ann))
-            return
-        if ann.digest == self.mine.digest:
-            if self.clock_instance is None:
-                self.clock_instance = ann.instance
-            if ann.instance == self.clock_instance:
-                if ann.refused:
-                    self._refuse(EXIT_RUN_REFUSED, f'the clock {ann.node} refused the run: '
-                                                   f'{ann.refused}')
-                return
-        if self.clock_instance is not None:
-            # This node has its clock: another is another run's (the writer watch says so).
+        if self.clock_instance is not None and ann.instance != self.clock_instance:
+            # This node has its clock: another is another run's (the writer watch says so),
+            # whatever it says, a refusal of this node included.
             self.foreign_clocks += 1
             self.node.get_logger().warning(
                 f'{TOPIC_RUN_CONFIG}: ignoring {ann.node} ({ann.instance}), not the clock of '
                 'this run', throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+            return
+        if ann.digest == self.mine.digest:
+            self.clock_instance = ann.instance
+            if ann.refused:
+                self._refuse(EXIT_RUN_REFUSED, f'the clock {ann.node} refused the run: '
+                                               f'{ann.refused}')
+            return
+        if self.mine.instance in ann.refused_instances:
+            self._refuse(EXIT_CONFIG_DRIFT, self._drift_line(ann))
             return
         if self.other is None:
             self._other_wall = self._wall()
