@@ -16,11 +16,11 @@ import time
 from test_system import _domain, prefix  # noqa: F401
 
 from mas_sync_ros import spawn  # noqa: I100
-from mas_sync_ros.dds import LOOPBACK_PROFILE
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.dds import LOOPBACK_PROFILE
 import numpy as np
 import pytest
 import yaml

@@ -90,7 +90,10 @@ def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:
     """
     def refused(status: int, why: str) -> None:
         node.exit_code = status
-        node.run_end.end_now('configuration refused')
+        # Not at once: the clock stays up until it has heard every node of the run, so this
+        # node's own announcement must have time to reach it (a node ended at once by the
+        # clock's refusal had not been heard yet, and the clock waited its longest).
+        node.run_end.begin('configuration refused')
 
     spec = getattr(node, 'spec', None)
     check = ConfigCheck(node, scenario, node.get_parameter('seed').value,
