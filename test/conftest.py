@@ -1,9 +1,14 @@
 """Shared fixtures of the test suite."""
 
 import os
+from pathlib import Path
+import subprocess
+import sys
 
 from mas_sync_ros.core.scenario import scenario_from_dict
 import pytest
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def small_scenario_dict(**sections):
@@ -27,6 +32,21 @@ def small_scenario_dict(**sections):
 @pytest.fixture
 def small_scenario():
     return scenario_from_dict(small_scenario_dict())
+
+
+@pytest.fixture(scope='session')
+def prefix(tmp_path_factory):
+    """Build the package with colcon once per session; return its install prefix."""
+    pytest.importorskip('rclpy')
+    colcon = Path(sys.executable).parent / 'colcon'
+    if not colcon.exists():
+        pytest.skip('colcon is not installed in this environment')
+    base = tmp_path_factory.mktemp('colcon')
+    proc = subprocess.run([str(colcon), 'build', '--base-paths', str(REPO), '--build-base',
+                           str(base / 'build'), '--install-base', str(base / 'install')],
+                          cwd=base, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return base / 'install'
 
 
 @pytest.fixture(autouse=True, scope='session')

@@ -13,7 +13,7 @@ from pathlib import Path
 import re
 import time
 
-from test_system import _domain, prefix  # noqa: F401
+from test_system import _domain
 
 from mas_sync_ros import spawn  # noqa: I100
 from mas_sync_ros.core.links import LinkSchedule
@@ -59,7 +59,7 @@ def _setup_lines(block, domain):
     return [re.sub(r'ROS_DOMAIN_ID=\d+', f'ROS_DOMAIN_ID={domain}', line) for line in lines]
 
 
-def _environment(prefix, tmp_path):  # noqa: F811
+def _environment(prefix, tmp_path):
     shim_dir = tmp_path / 'bin'
     shim_dir.mkdir(exist_ok=True)
     shim = shim_dir / 'ros2'
@@ -71,14 +71,14 @@ def _environment(prefix, tmp_path):  # noqa: F811
     return env
 
 
-def _assert_loopback_profile_installed(prefix):  # noqa: F811
+def _assert_loopback_profile_installed(prefix):
     """Without the profile the README's terminals would run Fast DDS on every interface."""
     profile = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config' / \
         'fastdds_loopback.xml'
     assert profile.read_text() == LOOPBACK_PROFILE
 
 
-def start_terminals(group, prefix, tmp_path, domain, edit=None):  # noqa: F811
+def start_terminals(group, prefix, tmp_path, domain, edit=None):
     """Start each README node line as its own terminal (bash) in ``tmp_path/work``."""
     setup, nodes = readme_blocks()[:2]
     work = tmp_path / 'work'
@@ -115,7 +115,7 @@ def wait_all(group, timeout_s):
     return codes, None if fatal_at is None else time.monotonic() - fatal_at
 
 
-def test_the_readme_params_files_are_the_installed_ones(prefix):  # noqa: F811
+def test_the_readme_params_files_are_the_installed_ones(prefix):
     """The README's params files exist in the install, one ``/**`` section each."""
     config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
     for name in ('three_agents.yaml', 'demo.yaml'):
@@ -130,7 +130,7 @@ def test_the_readme_params_files_are_the_installed_ones(prefix):  # noqa: F811
     assert any('fastdds_loopback.xml' in line for line in block)
 
 
-def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):  # noqa: F811
+def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):
     """Seven terminals as the README writes them: every node exits 0, equal to the simulation."""
     with spawn.ProcessGroup(tmp_path / 'logs') as group:
         work, names = start_terminals(group, prefix, tmp_path, _domain(31))
@@ -154,7 +154,7 @@ def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):  # noqa: F811
         'agent_01.json', 'agent_02.json', 'agent_03.json']
 
 
-def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):  # noqa: F811
+def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):
     """``-p horizon:=5.0`` on the clock only: every node ends within seconds, naming the key."""
     def clock_horizon(line):
         return line + ' -p horizon:=5.0' if 'mas_sync_ros clock' in line else line
@@ -173,7 +173,7 @@ def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):  
     assert ending is not None and ending <= REFUSAL_END_S, ending
 
 
-def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_path):  # noqa: F811
+def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_path):
     """One follower with ``-p seed:=2``: it and the clock say so, the rest end with status 1."""
     def other_seed(line):
         return line + ' -p seed:=2' if line.endswith('agent_id:=2') else line
@@ -193,7 +193,7 @@ def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_p
 
 
 @pytest.mark.slow
-def test_the_readme_thirty_agent_loop(prefix, tmp_path):  # noqa: F811
+def test_the_readme_thirty_agent_loop(prefix, tmp_path):
     """The README's 30-agent block as written, with demo.yaml's horizon cut to 1 s."""
     config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
     data = yaml.safe_load((config / 'demo.yaml').read_text())

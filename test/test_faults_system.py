@@ -9,13 +9,13 @@ from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
-from test_system import _domain, assert_matches_simulator, prefix  # noqa: F401 - fixture
+from test_system import _domain, assert_matches_simulator
 import yaml
 
 pytestmark = pytest.mark.system
 
 
-def test_lossy_delayed_lockstep_run_equals_the_simulation(prefix, tmp_path):  # noqa: F811
+def test_lossy_delayed_lockstep_run_equals_the_simulation(prefix, tmp_path):
     # Agents 1 and 2 in one follower_group (the arc 2 -> 1 in memory), 3 on its own: the
     # model drops and delays on hosted and outside arcs alike, as the simulator does.
     text = (resources.files('mas_sync_ros') / 'scenarios' / 'counterexample_3.yaml').read_text()

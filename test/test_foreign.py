@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from test_system import (_domain, _spawn_argv, _wait_under_way,  # noqa: F401
-                         assert_matches_simulator, prefix, simulated)
+from test_system import (_domain, _spawn_argv, _wait_under_way, assert_matches_simulator,
+                         simulated)
 
 from mas_sync_ros import spawn  # noqa: I100
 from mas_sync_ros.dds import loopback_environment
@@ -37,7 +37,7 @@ while rclpy.ok():
 """
 
 
-def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_path):  # noqa: F811
+def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(21)
     group = spawn.ProcessGroup(tmp_path / 'logs')
@@ -58,7 +58,7 @@ def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_pa
     assert any(r.startswith('foreign_writers') for r in summary['degraded_reasons'])
 
 
-def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):  # noqa: F811
+def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(23)
     env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
@@ -72,7 +72,7 @@ def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):  # n
     assert 'refusing to start' in log and '/forger' in log
 
 
-def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):  # noqa: F811
+def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):
     domain = _domain(22)
     first, second = tmp_path / 'first', tmp_path / 'second'
     group = spawn.ProcessGroup(tmp_path / 'logs')
@@ -91,7 +91,7 @@ def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):  # noqa: 
     assert summary['foreign_writers']
 
 
-def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):  # noqa: F811
+def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
     """SIGSTOP one follower for 4 s, then SIGCONT: it skips ahead and the run reaches its end."""
     import signal
     out = tmp_path / 'run'
@@ -213,7 +213,7 @@ while rclpy.ok():
 
 
 def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
-        prefix, tmp_path):  # noqa: F811
+        prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(25)
     group = spawn.ProcessGroup(tmp_path / 'logs')
@@ -240,7 +240,7 @@ def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
 
 
 def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
-        prefix, tmp_path):  # noqa: F811
+        prefix, tmp_path):
     """SIGSTOP the fault injector for 4 s mid-run, then SIGCONT (issue 12, item 6)."""
     import signal
     out = tmp_path / 'run'

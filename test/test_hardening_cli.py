@@ -69,16 +69,6 @@ def test_a_scenario_file_that_is_not_utf8_is_a_clear_error(tmp_path):
     assert 'is not UTF-8 text' in proc.stderr and 'Traceback' not in proc.stderr
 
 
-@pytest.fixture(scope='module')
-def prefix(tmp_path_factory):
-    pytest.importorskip('rclpy')
-    if not (Path(sys.executable).parent / 'colcon').exists():
-        pytest.skip('colcon is not installed in this environment')
-    install = tmp_path_factory.mktemp('colcon') / 'install'
-    spawn.ensure_built(REPO, install)
-    return install
-
-
 @pytest.mark.system
 @pytest.mark.parametrize('node, parameter, words', [
     ('follower', 'agent_id:=0', 'agent_id out of range'),

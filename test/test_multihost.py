@@ -77,19 +77,11 @@ def _require_namespaces():
         subprocess.run(['ip', 'netns', 'del', probe], capture_output=True)
 
 
-@pytest.fixture(scope='module')
-def prefix(tmp_path_factory):
+@pytest.fixture
+def prefix(prefix):
+    """Return the session's build, once network namespaces are known to work here."""
     _require_namespaces()
-    pytest.importorskip('rclpy')
-    colcon = Path(sys.executable).parent / 'colcon'
-    if not colcon.exists():
-        pytest.skip('colcon is not installed in this environment')
-    base = tmp_path_factory.mktemp('colcon')
-    proc = subprocess.run([str(colcon), 'build', '--base-paths', str(REPO), '--build-base',
-                           str(base / 'build'), '--install-base', str(base / 'install')],
-                          cwd=base, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return base / 'install'
+    return prefix
 
 
 @pytest.fixture

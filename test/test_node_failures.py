@@ -9,7 +9,6 @@ import json
 import os
 from pathlib import Path
 import signal
-import sys
 import threading
 import time
 
@@ -23,16 +22,6 @@ pytestmark = pytest.mark.system
 REPO = Path(__file__).resolve().parents[1]
 #: Short timeouts, so that the clock and the neighbours give up on a dead agent quickly.
 FAST_TIMEOUTS = ['-p', 'tick_timeout:=1.0', '-p', 'sample_timeout:=0.3']
-
-
-@pytest.fixture(scope='module')
-def prefix(tmp_path_factory):
-    pytest.importorskip('rclpy')
-    if not (Path(sys.executable).parent / 'colcon').exists():
-        pytest.skip('colcon is not installed in this environment')
-    install = tmp_path_factory.mktemp('colcon') / 'install'
-    spawn.ensure_built(REPO, install)
-    return install
 
 
 def pid_of(*needles):

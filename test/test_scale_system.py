@@ -8,8 +8,6 @@ the package is built with colcon into a temporary prefix.
 import json
 import os
 from pathlib import Path
-import subprocess
-import sys
 
 from mas_sync_ros import spawn
 from mas_sync_ros.core.scenario import load_scenario
@@ -23,20 +21,6 @@ pytestmark = pytest.mark.system
 REPO = Path(__file__).resolve().parents[1]
 #: Lockstep run vs the sampled simulation of its links, on every error norm.
 LOCKSTEP_TOLERANCE = 1e-9
-
-
-@pytest.fixture(scope='module')
-def prefix(tmp_path_factory):
-    pytest.importorskip('rclpy')
-    colcon = Path(sys.executable).parent / 'colcon'
-    if not colcon.exists():
-        pytest.skip('colcon is not installed in this environment')
-    base = tmp_path_factory.mktemp('colcon')
-    proc = subprocess.run([str(colcon), 'build', '--base-paths', str(REPO), '--build-base',
-                           str(base / 'build'), '--install-base', str(base / 'install')],
-                          cwd=base, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return base / 'install'
 
 
 @pytest.mark.parametrize('agents, per_process, domain_offset', [

@@ -32,20 +32,6 @@ def _domain(offset):
     return (os.getpid() + offset) % 90 + 5
 
 
-@pytest.fixture(scope='module')
-def prefix(tmp_path_factory):
-    pytest.importorskip('rclpy')
-    colcon = Path(sys.executable).parent / 'colcon'
-    if not colcon.exists():
-        pytest.skip('colcon is not installed in this environment')
-    base = tmp_path_factory.mktemp('colcon')
-    proc = subprocess.run([str(colcon), 'build', '--base-paths', str(REPO), '--build-base',
-                           str(base / 'build'), '--install-base', str(base / 'install')],
-                          cwd=base, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return base / 'install'
-
-
 def _wait_under_way(run_dir, records=20, timeout_s=90.0):
     """Wait until the monitor of a run has written ``records`` records (the clock is ticking)."""
     trace = run_dir / 'trace.csv'
