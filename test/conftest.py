@@ -49,6 +49,21 @@ def prefix(tmp_path_factory):
     return base / 'install'
 
 
+@pytest.fixture
+def context(tmp_path, monkeypatch):
+    """Return a private rclpy context on this process's own DDS domain, loopback only."""
+    rclpy = pytest.importorskip('rclpy')
+    from rclpy.context import Context
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(os.getpid() % 90 + 5))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if 'ROS_LOG_DIR' not in os.environ:
+        monkeypatch.setenv('ROS_LOG_DIR', str(tmp_path / 'ros_log'))
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
 @pytest.fixture(autouse=True, scope='session')
 def design_cache_dir(tmp_path_factory):
     """Keep the gain design cache of the whole session out of the user's ~/.cache."""

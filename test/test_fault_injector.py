@@ -5,7 +5,6 @@ What a follower that matches after the injector's start gets, and that the spawn
 of a run loads the scenario exactly as the nodes do.
 """
 
-import os
 import time
 
 import pytest
@@ -19,7 +18,6 @@ from mas_sync_ros.nodes.common import declare_scenario_parameters  # noqa: E402
 from mas_sync_ros.nodes.fault_injector import FaultInjector  # noqa: E402
 from mas_sync_ros.ros import interfaces as ri  # noqa: E402
 import numpy as np  # noqa: E402
-from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -31,18 +29,6 @@ pytestmark = pytest.mark.node
 QUIET_S = 0.15
 #: Ticks between the clock messages of the test (the injector follows steps up to 2 s).
 CLOCK_STEP_TICKS = 10
-
-
-@pytest.fixture
-def context(tmp_path):
-    # This process's own DDS domain, loopback only.
-    os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 5)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_LOG_DIR', str(tmp_path / 'ros_log'))
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def _spin_until_quiet(executor, got, quiet_s=QUIET_S, timeout_s=20.0):

@@ -14,7 +14,6 @@ from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.nodes.follower import Follower  # noqa: E402
 from mas_sync_ros.ros import interfaces as ri  # noqa: E402
 import numpy as np  # noqa: E402
-from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -22,18 +21,6 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 
 pytestmark = pytest.mark.node
-
-
-@pytest.fixture
-def context(tmp_path):
-    # This process's own DDS domain, loopback only.
-    os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 5)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_LOG_DIR', str(tmp_path / 'ros_log'))
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def make_follower(ctx, **params):

@@ -47,6 +47,17 @@ def _instance() -> str:
     return uuid.uuid4().hex[:16]
 
 
+def _decode(side, msg: String, topic: str) -> Optional[Announcement]:
+    """Return the announcement in ``msg``, or None (logged, counted in ``side.rejected``)."""
+    try:
+        return decode_announcement(msg.data)
+    except ValueError as exc:
+        side.rejected += 1
+        side.node.get_logger().warning(f'{topic}: dropped: {exc}',
+                                       throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+        return None
+
+
 class ConfigCheck:
     """
     A node's side: announce the node's configuration, compare it with its clock's.
@@ -85,12 +96,8 @@ class ConfigCheck:
         """Take the clock's announcement: the run's configuration, or its refusal."""
         if self.refused:
             return
-        try:
-            ann = decode_announcement(msg.data)
-        except ValueError as exc:
-            self.rejected += 1
-            self.node.get_logger().warning(f'{TOPIC_RUN_CONFIG}: dropped: {exc}',
-                                           throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+        ann = _decode(self, msg, TOPIC_RUN_CONFIG)
+        if ann is None:
             return
         if self.clock_instance is not None and ann.instance != self.clock_instance:
             # This node has its clock: another is another run's (the writer watch says so),
@@ -181,12 +188,8 @@ class ConfigAuthority:
 
     def on_node(self, msg: String) -> None:
         """Compare one node's configuration with the run's."""
-        try:
-            ann = decode_announcement(msg.data)
-        except ValueError as exc:
-            self.rejected += 1
-            self.node.get_logger().warning(f'{TOPIC_NODE_CONFIG}: dropped: {exc}',
-                                           throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+        ann = _decode(self, msg, TOPIC_NODE_CONFIG)
+        if ann is None:
             return
         names = {ann.node} | {f'{agent_namespace(a)}/follower' for a in ann.agents}
         if not names <= self.heard:
