@@ -182,13 +182,13 @@ def test_link_state_bytes_in_the_injectors_layout_are_range_checked(value, sec, 
         codec.decode(bytes(raw))
 
 
-def test_the_readme_tables_name_every_topic_and_every_field():
+def test_the_topic_tables_name_every_topic_and_every_field():
     from pathlib import Path
 
     from mas_sync_ros.core.plants import manipulator, motor
     from mas_sync_ros.nodes import monitor
-    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
-    section = readme.split('### Topics and their fields', 1)[1].split('\n### ', 1)[0]
+    doc = (Path(__file__).resolve().parents[1] / 'docs' / 'distributed.md').read_text()
+    section = doc.split('## Topics and their fields', 1)[1].split('\n## ', 1)[0]
     topics = [v for k, v in vars(ri).items() if k.startswith('TOPIC_')]
     topics += [monitor.TOPIC_AGENTS, monitor.TOPIC_UNREACHABLE]
     for topic in topics:
