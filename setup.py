@@ -50,14 +50,17 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
-        # Params files of runs started by hand (``--ros-args --params-file``).
-        ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
+        # Params files of runs started by hand (``--ros-args --params-file``) and the
+        # Foxglove layout of the live view.
+        ('share/' + PACKAGE_NAME + '/config',
+         sorted(glob('config/*.yaml')) + sorted(glob('config/*.json'))),
     ],
     # The ROS 2 wheels (rclpy, message packages) stay out of install_requires on purpose:
     # a system ROS 2 provides them, and scripts/setup_env.sh installs them only where
     # `import rclpy` fails.  matplotlib (mas-sync report), mcap and rosbags (the monitor's
     # bag: written with mcap >= 1.6, whose Writer.flush closes a chunk on demand; message
-    # definitions and CDR from rosbags' type store) are optional: the code runs without them.
+    # definitions and CDR from rosbags' type store), foxglove-sdk (the monitor's live view)
+    # and imageio (report --animate) are optional: the code runs without them.
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     zip_safe=True,
     # No real maintainer address exists yet (see package.xml).
@@ -67,7 +70,8 @@ setup(
                 'transformation mapping, on ROS 2.',
     license='Apache-2.0',
     extras_require={'test': ['pytest'], 'report': ['matplotlib'],
-                    'bag': ['rosbags>=0.10', 'mcap>=1.6']},
+                    'bag': ['rosbags>=0.10', 'mcap>=1.6'],
+                    'live': ['foxglove-sdk>=0.30,<0.31'], 'animate': ['matplotlib', 'imageio']},
     entry_points={
         'console_scripts': USER_SCRIPTS + (NODE_SCRIPTS if ament_layout() else []),
     },

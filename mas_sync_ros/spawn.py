@@ -45,6 +45,7 @@ from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
                   MAX_PEER_PARTICIPANTS, parse_peers)
+from .ros.live import DEFAULT_ADDRESS as LIVE_ADDRESS, DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .status import done as end_status, show as show_status
 
 PACKAGE = 'mas_sync_ros'
@@ -297,9 +298,12 @@ def await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool])
 
 def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str,
                   out: Path, extra: Sequence[str] = (), per_process: int = 1,
-                  nodes: NodeSelection = ALL_NODES) -> List[tuple]:
+                  nodes: NodeSelection = ALL_NODES,
+                  monitor_extra: Sequence[str] = ()) -> List[tuple]:
     """
     ``(name, argv)`` of the nodes of a run, in start order: all, or those ``nodes`` selects.
+
+    ``monitor_extra``: arguments for the monitor only (its live view's port and address).
 
     Followers are grouped ``per_process`` at a time within each selected range (a range
     ``2-3`` at 10 per process is one process of agents 2..3).
@@ -311,7 +315,8 @@ def node_commands(prefix: Path, scenario: str, n_agents: int, seed: int, mode: s
     cmds = [] if not nodes.infra else [
         ('clock', [str(executable(prefix, 'clock')), '--ros-args', *common]),
         ('monitor', [str(executable(prefix, 'monitor')), '--ros-args', '-p',
-                     f'run_dir:={out}', '-p', f'mode_label:=distributed-{mode}', *common]),
+                     f'run_dir:={out}', '-p', f'mode_label:=distributed-{mode}', *common,
+                     *monitor_extra]),
         ('fault_injector', [str(executable(prefix, 'fault_injector')), '--ros-args', '-p',
                             f'run_dir:={out}', *common]),
         ('leader', [str(executable(prefix, 'leader')), '--ros-args', *common]),
@@ -357,13 +362,13 @@ class Network(NamedTuple):
 LOOPBACK = Network()
 
 
-def local_address_error(address: str) -> Optional[str]:
+def local_address_error(address: str, what: str = '--interface') -> Optional[str]:
     """Return why ``address`` cannot be used on this host (not one of its own), or None."""
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             sock.bind((address, 0))
     except OSError as exc:
-        return (f'--interface: {address} is not an address of this host ({exc.strerror}); '
+        return (f'{what}: {address} is not an address of this host ({exc.strerror}); '
                 'give one that `ip -4 addr` lists')
     return None
 
@@ -495,7 +500,8 @@ def _log_tail(out: Path, name: str, lines: int = 5) -> str:
 def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: Path,
         duration: Optional[float], domain_id: int, extra: Sequence[str] = (),
         per_process: int = 1, restart_followers: bool = False,
-        nodes: NodeSelection = ALL_NODES, network: Network = LOOPBACK) -> int:
+        nodes: NodeSelection = ALL_NODES, network: Network = LOOPBACK,
+        monitor_extra: Sequence[str] = ()) -> int:
     """
     Start every node, wait for the clock to reach the horizon (or ``duration``), stop all.
 
@@ -541,7 +547,7 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
         with ProcessGroup(out / 'logs') as group:
             commands = {}
             for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra,
-                                            per_process, nodes):
+                                            per_process, nodes, monitor_extra):
                 group.start(name, argv, env)
                 commands[name] = argv
             print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id} '
@@ -679,6 +685,27 @@ def network_error(args: argparse.Namespace) -> Optional[str]:
     return None if address is None else local_address_error(address)
 
 
+def live_error(args: argparse.Namespace) -> Optional[str]:
+    """Return what is wrong with ``--live`` / ``--live-address`` as one line, or None."""
+    if args.live is None:
+        return None
+    if not 1 <= args.live <= 65535:
+        return f'--live: port {args.live} is out of range: give 1..65535'
+    try:
+        address = ipv4_address(args.live_address, '--live-address')
+    except ValueError as exc:
+        return str(exc)
+    return local_address_error(address, '--live-address')
+
+
+def live_arguments(args: argparse.Namespace) -> List[str]:
+    """Return the monitor's live view parameters of ``--live`` (none without it)."""
+    if args.live is None:
+        return []
+    return ['-p', f'live_port:={args.live}', '-p',
+            f'live_address:={ipv4_address(args.live_address)}']
+
+
 EPILOG = f"""exit status:
   {EXIT_OK}    the run reached its horizon complete: not degraded
   {EXIT_FAILED}    a node the run needs (clock, leader, monitor) died, a node refused its
@@ -749,13 +776,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    metavar='N', help='with --peers: participant ids probed at each peer, at '
                    'least the ROS processes of the busiest host (default '
                    f'{DEFAULT_PEER_PARTICIPANTS})')
+    p.add_argument('--live', type=int, nargs='?', const=LIVE_PORT, default=None,
+                   metavar='PORT', help='serve the run live to Foxglove (WebSocket protocol) '
+                   f'on PORT (default {LIVE_PORT}); the monitor must run on this host')
+    p.add_argument('--live-address', default=LIVE_ADDRESS, metavar='ADDRESS',
+                   help=f'address of the live view (default {LIVE_ADDRESS}: this host only; '
+                   'another local address for a split run whose monitor is elsewhere)')
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     p.add_argument('--restart-followers', action='store_true',
                    help='start a follower process that died again with the same command line '
                    f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
     args = p.parse_args(argv)
-    error = argument_error(args) or network_error(args)
+    error = argument_error(args) or network_error(args) or live_error(args)
     if error is not None:
         print(f'spawn: error: {error}', file=sys.stderr)
         return EXIT_USAGE
@@ -792,6 +825,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(f'spawn: error: --nodes {args.nodes}: give {" and ".join(unset)} explicitly, '
                   'the same on every host of the run', file=sys.stderr)
             return EXIT_USAGE
+    if args.live is not None and not nodes.infra:
+        print(f'spawn: error: --live: the monitor runs on another host (--nodes {args.nodes}); '
+              'give --live on the spawner that runs it', file=sys.stderr)
+        return EXIT_USAGE
     seed = 1 if args.seed is None else args.seed
     network = Network(args.interface and ipv4_address(args.interface),
                       tuple(parse_peers(args.peers)) if args.peers else (),
@@ -829,9 +866,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
         return 2
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
+    if args.live is not None:
+        layout = Path(args.prefix) / 'share' / 'mas_sync_ros' / 'config' / LAYOUT_FILE
+        print(f'[spawn] live view: ws://{ipv4_address(args.live_address)}:{args.live} '
+              f'(Foxglove: Open connection -> Foxglove WebSocket; layout {layout})',
+              flush=True)
     return run(Path(args.prefix), scenario, sc.n_agents, seed, args.mode,
                Path(args.out), args.duration, domain, extra, args.agents_per_process,
-               args.restart_followers, nodes, network)
+               args.restart_followers, nodes, network, live_arguments(args))
 
 
 if __name__ == '__main__':

@@ -10,7 +10,8 @@ missing agent leaves a gap, counted in the summary) to ``run_dir/trace.csv``, fl
 block, and rewrites ``run_dir/summary.json`` every few seconds and at exit, so Ctrl-C or a
 kill loses nothing already received.  It logs a progress line every few seconds, and publishes
 the run's and every agent's status on ``/diagnostics`` every ``diagnostics_period`` (1 s) and
-once more at exit (``status.run_diagnostics``: the summary's figures).
+once more at exit (``status.run_diagnostics``: the summary's figures).  With ``live_port``
+set it also serves each record and status to Foxglove clients (``ros.live``).
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
                               agent_state_topic, decode_sample, DIAGNOSTICS_QOS,
-                              diagnostics_to_msg, encode_names, LEADER_FRAME, LINKS_QOS,
-                              MONITOR_QOS, msg_to_links, peek_header, STATE_QOS, to_time,
-                              TOPIC_CLOCK,
+                              diagnostics_to_msg, encode_names, LEADER_FRAME, link_names,
+                              LINKS_QOS, MONITOR_QOS, msg_to_links, peek_header, STATE_QOS,
+                              to_time, TOPIC_CLOCK,
                               TOPIC_DIAGNOSTICS, TOPIC_LEADER_STATE, TOPIC_LINKS)
+from ..ros.live import DEFAULT_ADDRESS, open_live_view
 from ..status import RateWindow, run_diagnostics
 
 #: Type of the sample topics in the bag.
@@ -165,6 +167,21 @@ class Monitor(Node):
         period = float(self.get_parameter('diagnostics_period').value)
         if period > 0:
             self.create_timer(period, self.on_diagnostics, clock=self.steady)
+        self.declare_parameter('live_port', 0, describe(
+            'port of the live view (Foxglove WebSocket protocol); 0: no live view',
+            int_range=(0, 65535)))
+        self.declare_parameter('live_address', DEFAULT_ADDRESS, describe(
+            'address the live view listens on (loopback unless a split run needs another)'))
+        self.live = None
+        port = int(self.get_parameter('live_port').value)
+        if port:
+            address = str(self.get_parameter('live_address').value)
+            self.live = open_live_view(address, port, self.n_agents, scenario.topology.arcs,
+                                       scenario.plant.state_labels,
+                                       link_names(scenario.topology.arcs),
+                                       self.get_logger().warning)
+            if self.live is not None:
+                self.get_logger().info(f'live view: ws://{address}:{self.live.port}')
         self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
     def _wall(self) -> float:
@@ -295,6 +312,11 @@ class Monitor(Node):
         self.rec_true.append(true)
         self.rec_believed.append(believed)
         self.rec_gain.append(gains)
+        if self.live is not None:
+            ticks = int(self.agent_tick.sum())
+            self.live.record(t, x0, err, gains, believed, true, live,
+                             self.agent_late.sum() / ticks if ticks else None,
+                             int(self.missing.sum()))
 
     def summary(self) -> Optional[dict]:
         """Summary of what was recorded so far (``core.metrics.summarize_records``)."""
@@ -359,6 +381,8 @@ class Monitor(Node):
         if self.context.ok():  # not while closing after shutdown
             self.pub_diagnostics.publish(
                 diagnostics_to_msg(statuses, self.get_clock().now().to_msg()))
+        if self.live is not None:
+            self.live.diagnostics(self.rec_t[-1] if last else 0.0, statuses)
 
     def on_progress(self) -> None:
         """Log sim time, real-time factor, max error and unreachable count; save summary."""
@@ -397,6 +421,8 @@ class Monitor(Node):
         if self.bag is not None:
             self.get_logger().info(f'bag: {sum(self.bag.counts.values())} messages on '
                                    f'{len(self.bag.counts)} topics')
+        if self.live is not None:
+            self.live.close()
 
 
 def main(args=None) -> None:
