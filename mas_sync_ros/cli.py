@@ -160,10 +160,13 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report import report
+    from .report import animate, report
+    out = Path(args.out) if args.out else None
     try:
-        paths = report(Path(args.run_dir), Path(args.out) if args.out else None, args.agent,
+        paths = report(Path(args.run_dir), out, args.agent,
                        [Path(a) for a in args.against] if args.against else None)
+        if args.animate:
+            paths.append(animate(Path(args.run_dir), out))
     except FileNotFoundError as exc:
         raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
     for p in paths:
@@ -247,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='another run of the same scenario (e.g. another protocol on the same '
                    'links), drawn with it in versus.png; repeat for three or more runs')
     p.add_argument('--out', help='output folder (default RUN_DIR/report)')
+    p.add_argument('--animate', action='store_true',
+                   help='also network.gif: the network at each record (needs links.json), '
+                   'as the live view draws it')
     p.set_defaults(func=cmd_report)
     p = sub.add_parser('compare', help='largest per-agent error difference of two runs',
                        epilog='exit status: 0 equal within the tolerance over the same time '

@@ -258,3 +258,155 @@ def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
             'tolerance': tolerance, 'equal': bool(overall <= tolerance),
             'common_records': len(ia), 'missing': missing,
             'time_span_s': [float(a['t'][ia[0]]), float(a['t'][ia[-1]])]}
+
+
+#: Most frames of an animation: a longer run is drawn every few records.
+MAX_FRAMES = 300
+#: Frames per second of the animation.
+ANIMATION_FPS = 10
+#: Size of the animation [inches] and its resolution [dots per inch].
+ANIMATION_SIZE = (6.4, 4.8)
+ANIMATION_DPI = 80
+#: Colours of one GIF frame's palette (adaptive, no dithering: the same run gives the same file).
+GIF_COLOURS = 64
+#: Points per scene unit of line width (the scene's widths are in scene units).
+WIDTH_POINTS = 40.0
+#: The animation's file name in the report folder.
+ANIMATION_FILE = 'network.gif'
+
+
+class NetworkFigure:
+    """
+    The animation's figure: the live scene's picture (``core.netview``) drawn by matplotlib.
+
+    :meth:`draw` updates the artists to a :class:`~mas_sync_ros.core.netview.NetworkFrame`:
+    ``arcs`` (a LineCollection, ``SEGMENTS_PER_ARC`` segments per arc, in the arcs' order),
+    ``nodes`` (the discs, leader first), ``rings`` (unreachable agents) and ``caption``.
+    """
+
+    def __init__(self, view, title: str) -> None:
+        from matplotlib.collections import LineCollection
+        from .core import netview
+        self.netview = netview
+        plt = _plt()
+        self.plt = plt
+        self.fig, ax = plt.subplots(figsize=ANIMATION_SIZE, dpi=ANIMATION_DPI)
+        self.ax = ax
+        pos = view.positions
+        self.arcs = LineCollection(view.segments, zorder=1)
+        ax.add_collection(self.arcs)
+        self.rings = ax.scatter([], [], s=1, facecolors='none', edgecolors='k', zorder=2)
+        self.nodes = ax.scatter(pos[:, 0], pos[:, 1], zorder=3, edgecolors='none')
+        self.pos = pos
+        for i, (x, y) in enumerate(pos):
+            ax.text(x, y, 'L' if i == 0 else str(i), ha='center', va='center', fontsize=6,
+                    zorder=4, color='black')
+        self.caption = ax.text(0.01, 0.99, '', transform=ax.transAxes, ha='left', va='top',
+                               fontsize=8, family='monospace')
+        ax.set_title(title, fontsize=8)
+        ax.set_aspect('equal')
+        margin = netview.RING_RADIUS + 0.3
+        ax.set_xlim(pos[:, 0].min() - margin, pos[:, 0].max() + margin)
+        ax.set_ylim(pos[:, 1].min() - margin, pos[:, 1].max() + margin + 0.8)
+        ax.axis('off')
+        self.fig.tight_layout()
+        # Disc and ring sizes in points^2 from the scene's radii.
+        scale = (ax.transData.transform((1.0, 0.0))[0] - ax.transData.transform((0.0, 0.0))[0])
+        points = scale * 72.0 / ANIMATION_DPI
+        self.nodes.set_sizes([(2 * netview.NODE_RADIUS * points) ** 2])
+        self.rings.set_sizes([(2 * netview.RING_RADIUS * points) ** 2])
+        self.width_points = points
+
+    def draw(self, frame) -> None:
+        """Show ``frame``: node colours, arc colours and widths, rings, caption."""
+        nv = self.netview
+        colours, widths = [], []
+        for e, up in enumerate(frame.links_up):
+            colour = frame.arc_colour(e)
+            width = (nv.ARC_UP_WIDTH if up else nv.ARC_DOWN_WIDTH) * self.width_points
+            colours += [colour] * nv.SEGMENTS_PER_ARC
+            widths += [max(width, 0.5)] * nv.SEGMENTS_PER_ARC
+        self.arcs.set_colors(colours)
+        self.arcs.set_linewidths(widths)
+        self.nodes.set_facecolors(frame.node_colours)
+        marked = [i + 1 for i, flag in enumerate(frame.unreachable) if flag]
+        self.rings.set_offsets(self.pos[marked] if marked else np.empty((0, 2)))
+        self.caption.set_text(frame.caption())
+
+    def image(self):
+        """Render the figure; return the picture as an RGB PIL image."""
+        from PIL import Image
+        self.fig.canvas.draw()
+        rgba = np.asarray(self.fig.canvas.buffer_rgba())
+        return Image.fromarray(rgba[:, :, :3].copy())
+
+    def close(self) -> None:
+        """Close the figure."""
+        self.plt.close(self.fig)
+
+
+def animation_frames(n_records: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
+    """Record indices drawn: every record, or every k-th so that at most ``max_frames``."""
+    step = max(1, math.ceil(n_records / max_frames))
+    return np.arange(0, n_records, step)
+
+
+def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX_FRAMES,
+            fps: float = ANIMATION_FPS, on_frame=None) -> Path:
+    """
+    Write ``network.gif``: the network at the run's records, as the live view's scene.
+
+    Agents at the layout's fixed positions coloured by ``log10`` of their error norm,
+    unreachable agents (trace.csv's centralized reachability) ringed, every arc in the
+    colour of its link state in ``links.json`` at the frame's time, the time and the largest
+    error in the corner.  One frame per record, or per few records
+    (:func:`animation_frames`); deterministic.
+
+    Parameters
+    ----------
+    run_dir : pathlib.Path
+        A run directory (distributed or simulated): trace.csv and links.json.
+    out_dir : pathlib.Path, optional
+        Default ``run_dir/report``.
+    max_frames : int
+        Most frames.
+    fps : float
+        Frames per second of the GIF.
+    on_frame : callable, optional
+        ``(record index, NetworkFrame, NetworkFigure)`` after each frame is drawn.
+
+    Returns
+    -------
+    pathlib.Path
+        The GIF.
+
+    """
+    from PIL import Image
+    from .core.links import LinkSchedule
+    from .core.netview import NetworkView
+    from .core.tracefile import LINKS_FILE
+    run_dir = Path(run_dir)
+    out = Path(out_dir) if out_dir is not None else run_dir / 'report'
+    out.mkdir(parents=True, exist_ok=True)
+    tr = read_trace(run_dir / TRACE_FILE)
+    schedule = LinkSchedule.load(run_dir / LINKS_FILE)
+    n = tr['error_norm'].shape[1] - 1
+    view = NetworkView(n, schedule.arcs)
+    figure = NetworkFigure(view, _title(run_dir))
+    images = []
+    try:
+        for k in animation_frames(len(tr['t']), max_frames):
+            t = float(tr['t'][k])
+            true = tr['reachable_true'][k, 1:]
+            frame = view.frame(t, tr['error_norm'][k, 1:], np.nan_to_num(true) > 0,
+                               schedule.state_at(t))
+            figure.draw(frame)
+            images.append(figure.image().quantize(GIF_COLOURS, dither=Image.Dither.NONE))
+            if on_frame is not None:
+                on_frame(int(k), frame, figure)
+    finally:
+        figure.close()
+    path = out / ANIMATION_FILE
+    images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+                   duration=int(round(1000 / fps)), optimize=False)
+    return path

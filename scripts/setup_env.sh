@@ -34,9 +34,9 @@ pip_install() {
 pip_install --upgrade pip setuptools wheel
 pip_install 'numpy>=1.24' 'scipy>=1.10' 'pyyaml>=6' 'pytest>=7' 'matplotlib>=3.6' 'rosbags>=0.10' \
   'mcap>=1.6'
-# The live view (foxglove-sdk, tested with a websockets client) and the report's animation
-# (imageio): optional at run time, installed here so the tests run them.
-pip_install 'foxglove-sdk>=0.30,<0.31' 'websockets>=12' 'imageio>=2.30'
+# The live view (foxglove-sdk, tested with a websockets client): optional at run time,
+# installed here so the tests run it.  The report's animation needs matplotlib's pillow only.
+pip_install 'foxglove-sdk>=0.30,<0.31' 'websockets>=12'
 pip_install flake8 pydocstyle flake8-builtins flake8-comprehensions \
   flake8-docstrings flake8-import-order flake8-quotes
 

@@ -4,6 +4,8 @@ import json
 import struct
 import time
 
+from websockets.exceptions import ConnectionClosed
+
 #: The protocol the foxglove-sdk server speaks.
 SUBPROTOCOL = 'foxglove.sdk.v1'
 #: Opcode of a binary message-data frame.
@@ -26,6 +28,7 @@ class FoxgloveClient:
         self.channels = {}  # topic -> advertised channel
         self.by_sub = {}  # subscription id -> topic
         self.messages = {}  # topic -> [(log_time_ns, decoded JSON)]
+        self.closed = False
 
     def _handle(self, frame):
         if isinstance(frame, str):
@@ -48,9 +51,14 @@ class FoxgloveClient:
             left = deadline - time.monotonic()
             if left <= 0:
                 return
+            if self.closed:
+                return
             try:
                 self._handle(self.ws.recv(timeout=left))
             except TimeoutError:
+                return
+            except ConnectionClosed:  # the server stopped (the run ended)
+                self.closed = True
                 return
 
     def wait_for(self, predicate, timeout):

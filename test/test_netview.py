@@ -16,7 +16,7 @@ def paper():
     return sc, netview.NetworkView(sc.n_agents, sc.topology.arcs)
 
 
-def test_layout_puts_the_leader_left_and_agents_in_hop_columns(paper):
+def test_layout_puts_the_leader_in_the_centre_and_agents_on_hop_rings(paper):
     sc, view = paper
     hops = netview.hop_layers(sc.n_agents, sc.topology.arcs)
     pins = [int(i) for i in sc.topology.pins]
@@ -24,15 +24,16 @@ def test_layout_puts_the_leader_left_and_agents_in_hop_columns(paper):
     assert sorted(i for i in range(1, 31) if hops[i] == 1) == sorted(pins)
     pos = view.positions
     assert tuple(pos[0]) == (0.0, 0.0)
-    np.testing.assert_array_equal(pos[1:, 0], hops[1:] * netview.LAYER_DX)
+    np.testing.assert_allclose(np.hypot(pos[1:, 0], pos[1:, 1]),
+                               hops[1:] * netview.RING_SPACING, atol=1e-8)
     # No two nodes share a position, and the layout is the same every time.
     assert len({tuple(p) for p in pos}) == 31
     np.testing.assert_array_equal(netview.graph_layout(30, sc.topology.arcs), pos)
 
 
-def test_an_agent_no_path_reaches_gets_a_last_column():
+def test_an_agent_no_path_reaches_gets_a_last_ring():
     pos = netview.graph_layout(3, np.array([[0, 1], [1, 2]]))
-    assert pos[3, 0] == 3 * netview.LAYER_DX
+    assert np.hypot(*pos[3]) == pytest.approx(3 * netview.RING_SPACING)
 
 
 def test_error_colours_run_from_green_to_red_on_a_log_scale():

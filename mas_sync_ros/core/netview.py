@@ -18,9 +18,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-#: Horizontal and vertical spacing of the layout (scene units).
-LAYER_DX = 2.0
-NODE_DY = 1.2
+#: Distance between the layout's rings (scene units).
+RING_SPACING = 2.0
 #: Radius of an agent's disc, and of the ring marking an unreachable agent.
 NODE_RADIUS = 0.3
 RING_RADIUS = 0.45
@@ -84,12 +83,12 @@ def hop_layers(n_agents: int, arcs: np.ndarray) -> np.ndarray:
 
 def graph_layout(n_agents: int, arcs: np.ndarray) -> np.ndarray:
     """
-    Place the leader and the agents at fixed positions: layers by hop distance.
+    Place the leader and the agents at fixed positions: rings by hop distance.
 
-    The leader sits at the left, the pinned agents in the first column, every agent in the
-    column of its hop distance over the healthy graph (agents no path reaches in a last
-    column); within a column agents are ordered by the mean height of their in-neighbours
-    in the columns before (then by id) and centred on the leader's height.  Deterministic.
+    The leader sits at the centre, the pinned agents on the first ring, every agent on the
+    ring of its hop distance over the healthy graph (agents no path reaches on a last ring);
+    on a ring agents are evenly spaced, in the order of the mean angle of their in-neighbours
+    on the rings inside (then by id), turned to sit near those neighbours.  Deterministic.
 
     Returns
     -------
@@ -99,26 +98,32 @@ def graph_layout(n_agents: int, arcs: np.ndarray) -> np.ndarray:
     """
     arcs = np.asarray(arcs, dtype=np.int64).reshape(-1, 2)
     hops = hop_layers(n_agents, arcs)
-    last = int(hops.max()) + 1
-    column = np.where(hops < 0, last, hops)
+    ring = np.where(hops < 0, int(hops.max()) + 1, hops)
     pos = np.zeros((n_agents + 1, 2))
+    angle = np.zeros(n_agents + 1)
     inn: Dict[int, List[int]] = {}
     for src, dst in arcs:
         inn.setdefault(int(dst), []).append(int(src))
-    for c in range(1, int(column.max()) + 1):
-        members = [i for i in range(1, n_agents + 1) if column[i] == c]
+    for c in range(1, int(ring.max()) + 1):
+        members = [i for i in range(1, n_agents + 1) if ring[i] == c]
         if not members:
             continue
-
-        def key(i: int) -> tuple:
-            before = [pos[j, 1] for j in inn.get(i, ()) if column[j] < c]
-            return (float(np.mean(before)) if before else 0.0, i)
-
-        members.sort(key=key)
+        wanted = {}
+        for i in members:
+            inside = [j for j in inn.get(i, ()) if 0 < ring[j] < c]
+            wanted[i] = (math.atan2(sum(math.sin(angle[j]) for j in inside),
+                                    sum(math.cos(angle[j]) for j in inside)) % (2 * math.pi)
+                         if inside else 0.0)
+        members.sort(key=lambda i: (wanted[i], i))
         k = len(members)
-        for rank, i in enumerate(members):
-            pos[i] = (c * LAYER_DX, ((k - 1) / 2.0 - rank) * NODE_DY)
-    return pos
+        even = [2 * math.pi * r / k for r in range(k)]
+        turn = math.atan2(sum(math.sin(wanted[i] - e) for i, e in zip(members, even)),
+                          sum(math.cos(wanted[i] - e) for i, e in zip(members, even)))
+        for i, e in zip(members, even):
+            angle[i] = (e + turn) % (2 * math.pi)
+            pos[i] = (c * RING_SPACING * math.cos(angle[i]),
+                      c * RING_SPACING * math.sin(angle[i]))
+    return np.round(pos, 9)
 
 
 def error_colour(error_norm: float) -> Colour:

@@ -250,7 +250,7 @@ def foxglove_layout(n_agents: int = 30) -> str:
     scene = fl.ThreeDeePanel(title='network', config=fl.ThreeDeeConfig(
         follow_tf=SCENE_FRAME, fixed_frame=SCENE_FRAME,
         camera_state=fl.ThreeDeeCameraState(perspective=False, phi=0.0, distance=30.0,
-                                            target=(6.0, 0.0, 0.0)),
+                                            target=(0.0, 0.0, 0.0)),
         topics={TOPIC_NETWORK: fl.BaseRendererSceneUpdateTopicSettings(visible=True)}))
     run = [fl.PlotSeries(value=f'{TOPIC_RUN}.max_error.@log10', label='log10 largest error',
                          timestamp_method='headerStamp'),

@@ -1,0 +1,68 @@
+"""report --animate: the network's GIF, frame count and arc colours against links.json."""
+
+import hashlib
+
+from mas_sync_ros.cli import main as cli_main
+from mas_sync_ros.core import netview
+from mas_sync_ros.core.links import LinkSchedule
+from mas_sync_ros.core.metrics import write_run
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.report import animate, ANIMATION_FILE, animation_frames
+import numpy as np  # noqa: I100, I201 (the ament linter's order)
+import pytest
+
+pytest.importorskip('matplotlib')
+Image = pytest.importorskip('PIL.Image')
+pytestmark = pytest.mark.unit
+
+
+@pytest.fixture(scope='module')
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp('anim') / 'run'
+    sc = load_scenario('counterexample_3', ['horizon=2', 'mode=sampled'])
+    write_run(simulate(sc, seed=2), out)
+    return out
+
+
+def test_the_gif_has_one_frame_per_record_and_arcs_coloured_as_links_json(run_dir, tmp_path):
+    tr = read_trace(run_dir / 'trace.csv')
+    schedule = LinkSchedule.load(run_dir / 'links.json')
+    seen = {}
+
+    def check(k, frame, figure):
+        colours = figure.arcs.get_colors()
+        seen[k] = [tuple(colours[netview.SEGMENTS_PER_ARC * e]) for e in range(len(frame.arcs))]
+        rings = {tuple(p) for p in figure.rings.get_offsets()}
+        assert rings == {tuple(frame.positions[i]) for i in range(1, 4)
+                         if tr['reachable_true'][k, i] == 0}
+
+    path = animate(run_dir, tmp_path, on_frame=check)
+    assert path == tmp_path / ANIMATION_FILE
+    with Image.open(path) as gif:
+        assert gif.n_frames == len(tr['t']) == 41
+    # Arc colours at chosen frames: up where links.json has the link up at that time.
+    changes = {int(np.searchsorted(tr['t'], t)) for t in schedule.times if t < tr['t'][-1]}
+    chosen = sorted({0, 20, 40} | set(sorted(changes)[:3]))
+    for k in chosen:
+        up = schedule.state_at(float(tr['t'][k]))
+        assert seen[k] == [netview.ARC_UP if u else netview.ARC_DOWN for u in up], k
+    assert any(not u for k in chosen for u in schedule.state_at(float(tr['t'][k])))
+    # Deterministic: the same run gives the same file.
+    again = animate(run_dir, tmp_path / 'again')
+    assert hashlib.sha256(again.read_bytes()).digest() == \
+        hashlib.sha256(path.read_bytes()).digest()
+
+
+def test_a_long_run_is_drawn_every_few_records():
+    assert list(animation_frames(5, 300)) == [0, 1, 2, 3, 4]
+    frames = animation_frames(601, 300)
+    assert len(frames) <= 300 and frames[1] == 3 and frames[0] == 0
+
+
+def test_report_animate_on_the_command_line(run_dir, tmp_path, capsys):
+    assert cli_main(['report', str(run_dir), '--animate', '--agent', '1',
+                     '--out', str(tmp_path)]) == 0
+    assert str(tmp_path / ANIMATION_FILE) in capsys.readouterr().out.split()
+    assert (tmp_path / ANIMATION_FILE).stat().st_size > 0
