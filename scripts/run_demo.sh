@@ -3,11 +3,13 @@
 # 34 processes (30 followers, leader, link-fault injector, monitor, lockstep clock), then the
 # centralized simulation of the same link schedule, their comparison, and the figures.
 #   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
-#                       [--agents-per-process K] [--protocol ntm|plain|hybrid]
+#                       [--agents-per-process K] [--protocol ntm|plain|hybrid] [--live [PORT]]
 #   (defaults: paper_manipulators_30, 1, 30 s, runs/demo, one process per follower, the
 #   scenario's protocol; the other two protocols are simulated on the same links for versus.png;
 #   observer_manipulators_30 runs the distributed observer of Sec. 5.2 the same way;
-#   --agents-per-process 10 hosts ten followers per process in one vectorized core)
+#   --agents-per-process 10 hosts ten followers per process in one vectorized core;
+#   --live serves the run to Foxglove on ws://127.0.0.1:8765 or PORT while it goes, and the
+#   report then has network.gif)
 # About 2 minutes on a 2-core machine (34 lockstep processes run at a real-time factor of
 # ~0.3-0.4 there; 112 s measured); under a minute with --agents-per-process 10.
 set -euo pipefail
@@ -18,6 +20,7 @@ horizon=30
 out="$repo/runs/demo"
 per_process=1
 protocol=
+live=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -26,7 +29,9 @@ while [ $# -gt 0 ]; do
     --out) out=$2; shift 2 ;;
     --agents-per-process) per_process=$2; shift 2 ;;
     --protocol) protocol=$2; shift 2 ;;
-    -h|--help) sed -n 2,12p "$0"; exit 0 ;;
+    --live)
+      if [[ ${2:-} =~ ^[0-9]+$ ]]; then live=(--live "$2"); shift 2; else live=(--live); shift; fi ;;
+    -h|--help) sed -n 2,14p "$0"; exit 0 ;;
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -35,7 +40,7 @@ rm -rf "$out"
 # The run in the background with signals forwarded: a SIGTERM or SIGINT to this script
 # reaches the spawner, which stops every node by PID.
 bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" \
-  --agents-per-process "$per_process" ${protocol:+--protocol "$protocol"} \
+  --agents-per-process "$per_process" ${protocol:+--protocol "$protocol"} "${live[@]}" \
   --out "$out/distributed" &
 spawner=$!
 trap 'kill -TERM "$spawner" 2>/dev/null; wait "$spawner"; exit 130' TERM INT
@@ -63,7 +68,7 @@ for other in ntm plain hybrid; do
     against+=(--against "$out/$other")
   fi
 done
-"$mas" report "$out/distributed" "${against[@]}" > /dev/null
+"$mas" report "$out/distributed" "${against[@]}" ${live[0]:+--animate} > /dev/null
 echo "figures: $out/distributed/report/*.png (versus.png: the $ran run and the other two" \
   "protocols simulated on the same links)"
 echo "bag: $out/distributed/bag (rosbag2, MCAP; open it in Foxglove or PlotJuggler)"
