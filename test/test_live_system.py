@@ -104,8 +104,10 @@ def test_a_live_client_hears_the_trace_and_a_stuck_one_holds_nothing_up(
     for log_time, msg in runs:
         k = row[log_time]
         assert msg['max_error'] == pytest.approx(np.nanmax(tr['error_norm'][k, 1:]), abs=1e-12)
-        assert msg['late_percent'] == 0.0 and msg['missing_records'] == 0
+        # Lockstep: no late input (unknown, null, before the agents' first counts arrive).
+        assert msg['late_percent'] in (None, 0.0) and msg['missing_records'] == 0
     assert runs[-1][1]['sim_time_s'] == pytest.approx(6.0)
+    assert runs[-1][1]['late_percent'] == 0.0
     assert any(m['real_time_factor'] for _, m in runs)
     # Scenes: arcs drawn up exactly where links.json has them up at the scene's time.
     scenes = client.messages[live.TOPIC_NETWORK]

@@ -93,3 +93,15 @@ def test_a_frame_before_the_first_link_state_draws_every_arc_down(paper):
     frame = view.frame(0.0, np.zeros(30), np.zeros(30, dtype=bool), None)
     assert not any(frame.links_up) and all(frame.unreachable)
     assert np.isnan(view.frame(0.0, np.full(30, np.nan), np.ones(30), None).max_error)
+
+
+def test_the_scene_encoder_writes_what_scene_update_builds(paper):
+    sc, view = paper
+    encoder = netview.SceneEncoder(view)
+    rng = np.random.default_rng(3)
+    for k in range(10):
+        err = 10 ** rng.uniform(-8, 3, 30)
+        err[k] = np.nan
+        frame = view.frame(0.37 * k, err, rng.random(30) < 0.5,
+                           rng.random(len(view.arcs)) < 0.5 if k else None)
+        assert json.loads(encoder.encode(frame)) == netview.scene_update(frame), k

@@ -13,6 +13,7 @@ foxglove or matplotlib.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import json
 import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -324,3 +325,65 @@ SCENE_SCHEMA = {
     'title': 'foxglove.SceneUpdate', 'type': 'object',
     'properties': {'deletions': {'type': 'array'}, 'entities': {'type': 'array'}},
 }
+
+
+class SceneEncoder:
+    """
+    :func:`scene_update` as JSON bytes, fast: what does not change is serialized once.
+
+    ``json.loads(encoder.encode(frame)) == scene_update(frame)`` for every frame of ``view``;
+    encoding takes a fraction of building and dumping the dicts (the live view sends a scene
+    several times a second from the monitor's thread).
+    """
+
+    def __init__(self, view: NetworkView) -> None:
+        dump = _dump
+        probe = view.frame(0.0, np.zeros(view.n_agents), np.ones(view.n_agents, dtype=bool),
+                           np.ones(len(view.arcs), dtype=bool))
+        entity = scene_update(probe)['entities'][0]
+        # Spheres: everything but the colour, split around it.
+        self._spheres = []
+        for sphere in entity['spheres']:
+            head = dump({k: v for k, v in sphere.items() if k != 'color'})[:-1]
+            self._spheres.append(head + ', "color": ')
+        self._texts = ', '.join(dump(t) for t in entity['texts'][:-1])
+        self._caption = entity['texts'][-1]
+        per_arc = view.segments.reshape(-1, SEGMENTS_PER_ARC, 2, 2)
+        self._arc_points = [', '.join(dump(_point(*p)) for seg in arc for p in seg)
+                            for arc in per_arc]
+        self._lines = {
+            up: (dump({k: v for k, v in _lines(per_arc[:0].reshape(-1, 2, 2),
+                                               ARC_UP if up else ARC_DOWN,
+                                               ARC_UP_WIDTH if up else ARC_DOWN_WIDTH).items()
+                       if k != 'points'})[:-1] + ', "points": [')
+            for up in (True, False)}
+        ring = [(RING_RADIUS * math.cos(2 * math.pi * k / RING_POINTS),
+                 RING_RADIUS * math.sin(2 * math.pi * k / RING_POINTS))
+                for k in range(RING_POINTS)]
+        self._rings = [dump({'type': 1, 'pose': _pose(*view.positions[i]), 'thickness': 0.05,
+                             'scale_invariant': False, 'points': [_point(*p) for p in ring],
+                             'color': _colour(RING_COLOUR), 'colors': [], 'indices': []})
+                       for i in range(view.n_agents + 1)]
+        rest = {k: v for k, v in entity.items()
+                if k not in ('timestamp', 'spheres', 'lines', 'texts')}
+        self._rest = dump(rest)[1:-1]
+
+    def encode(self, frame: NetworkFrame) -> bytes:
+        """Return ``scene_update(frame)`` serialized as JSON."""
+        dump = _dump
+        spheres = ', '.join(head + dump(_colour(c)) + '}'
+                            for head, c in zip(self._spheres, frame.node_colours))
+        caption = dict(self._caption, text=frame.caption())
+        lines = []
+        for up in (True, False):
+            points = ', '.join(p for p, u in zip(self._arc_points, frame.links_up) if u == up)
+            lines.append(self._lines[up] + points + ']}')
+        lines += [self._rings[i] for i, flag in enumerate(frame.unreachable, start=1) if flag]
+        return ('{"deletions": [], "entities": [{"timestamp": ' + dump(_stamp(frame.t))
+                + ', ' + self._rest + ', "spheres": [' + spheres + '], "lines": ['
+                + ', '.join(lines) + '], "texts": [' + self._texts + ', ' + dump(caption)
+                + ']}]}').encode()
+
+
+def _dump(value: object) -> str:
+    return json.dumps(value, allow_nan=False)

@@ -39,7 +39,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ..core.netview import NetworkView, SCENE_FRAME, SCENE_SCHEMA, scene_update
+from ..core.netview import NetworkView, SCENE_FRAME, SCENE_SCHEMA, SceneEncoder
 from ..status import RateWindow
 
 #: Default port of ``--live`` (Foxglove's default connection string ws://localhost:8765).
@@ -118,6 +118,7 @@ class LiveView:
                          for topic, schema in SCHEMAS.items()}
         self.server = server_factory(self.context)
         self.view = NetworkView(n_agents, arcs)
+        self.scene = SceneEncoder(self.view)
         self.agent_names = [f'agent_{i}' for i in range(1, n_agents + 1)]
         self.labels = list(state_labels)
         self.link_names = list(link_names)
@@ -190,8 +191,7 @@ class LiveView:
         if network.has_sinks() and wall - self.last_scene >= SCENE_PERIOD_S:
             self.last_scene = wall
             frame = self.view.frame(t, error_norm, true, links_up)
-            network.log(json.dumps(scene_update(frame), allow_nan=False).encode(),
-                        log_time=int(round(t * 1e9)))
+            network.log(self.scene.encode(frame), log_time=int(round(t * 1e9)))
 
     def diagnostics(self, t: float, statuses: List[Any]) -> None:
         """Log the monitor's statuses (``status.Diagnostic``) as a DiagnosticArray."""
