@@ -20,6 +20,7 @@ from .core.links import CyclicLinks, ExponentialLinks, LinkSchedule
 from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
+from .report import MAX_FRAMES
 
 EXIT_USAGE = 2
 #: ``compare``: the runs are equal on their common records, but one misses agent-records or
@@ -162,11 +163,13 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from .report import animate, report
     out = Path(args.out) if args.out else None
+    if args.frames < 1:
+        raise ScenarioError(f'report: --frames {args.frames}: give 1 or more')
     try:
         paths = report(Path(args.run_dir), out, args.agent,
                        [Path(a) for a in args.against] if args.against else None)
         if args.animate:
-            paths.append(animate(Path(args.run_dir), out))
+            paths.append(animate(Path(args.run_dir), out, max_frames=args.frames))
     except FileNotFoundError as exc:
         raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
     for p in paths:
@@ -253,6 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--animate', action='store_true',
                    help='also network.gif: the network at each record (needs links.json), '
                    'as the live view draws it')
+    p.add_argument('--frames', type=int, default=MAX_FRAMES, metavar='N',
+                   help=f'most frames of network.gif (default {MAX_FRAMES}; a longer run is '
+                   'drawn every few records)')
     p.set_defaults(func=cmd_report)
     p = sub.add_parser('compare', help='largest per-agent error difference of two runs',
                        epilog='exit status: 0 equal within the tolerance over the same time '

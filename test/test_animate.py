@@ -65,4 +65,11 @@ def test_report_animate_on_the_command_line(run_dir, tmp_path, capsys):
     assert cli_main(['report', str(run_dir), '--animate', '--agent', '1',
                      '--out', str(tmp_path)]) == 0
     assert str(tmp_path / ANIMATION_FILE) in capsys.readouterr().out.split()
-    assert (tmp_path / ANIMATION_FILE).stat().st_size > 0
+    with Image.open(tmp_path / ANIMATION_FILE) as gif:
+        assert gif.n_frames == 41
+    assert cli_main(['report', str(run_dir), '--animate', '--frames', '10', '--agent', '1',
+                     '--out', str(tmp_path / 'ten')]) == 0
+    with Image.open(tmp_path / 'ten' / ANIMATION_FILE) as gif:
+        assert gif.n_frames == 9  # every 5th of 41 records
+    assert cli_main(['report', str(run_dir), '--animate', '--frames', '0']) == 2
+    assert '--frames 0: give 1 or more' in capsys.readouterr().err
