@@ -7,6 +7,7 @@
 #                           [--out DIR] [--agents-per-process K]
 #                           [--nodes all|infra|agents:A-B[,...]] [--domain-id D]
 #                           [--interface ADDRESS] [--peers ADDR[,ADDR...]]
+#                           [--live [PORT]] [--live-address ADDRESS]
 #
 # Defaults: the 30 agents of paper_manipulators_30, seed 1, lockstep, the scenario's horizon,
 # out runs/distributed.  Builds the package with colcon into install/ when needed.  All DDS
@@ -15,6 +16,7 @@
 # discovery to the other hosts).  A run split over hosts: one spawner per host, each with
 # --nodes for its part and the same --scenario, --seed, --mode, --horizon and --domain-id
 # (python -m mas_sync_ros.spawn --help).  Arguments pass through unchanged.
+# --live serves the run to Foxglove (ws://127.0.0.1:8765 by default) while it goes.
 # Ctrl-C stops every child; the run directory keeps summary.json, trace.csv and links.json.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
