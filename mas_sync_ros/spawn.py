@@ -39,11 +39,12 @@ import yaml
 
 from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
-from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT
-from .core.runconfig import mode_max_delay_ticks, REALTIME_MAX_DELAY_TICKS
+from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT, reference_reason
+from .core.reference import reference_check
+from .core.runconfig import MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
-from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, ipv4_address,
+from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DOMAIN_ID_RANGE, ipv4_address,
                   MAX_PEER_PARTICIPANTS, parse_peers)
 from .ros.live import DEFAULT_ADDRESS as LIVE_ADDRESS, DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .status import done as end_status, show as show_status
@@ -84,8 +85,6 @@ SCENARIO_FILE = 'scenario.yaml'
 #: ``--restart-followers``: restarts of one follower process at most.
 MAX_RESTARTS = 3
 #: Ranges the command line accepts (those of the nodes' parameters, nodes/common.py).
-DOMAIN_ID_RANGE = (1, 100)
-MAX_SEED = 2 ** 31 - 1
 REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
 MAX_HORIZON_S = 1e6
 
@@ -120,15 +119,36 @@ def _build_inputs(repo: Path):
                 yield f
 
 
+def built_for_this_python(prefix: Path) -> bool:
+    """
+    Whether the install's node executables start this process's environment's Python.
+
+    colcon writes the building interpreter into their shebang (``#!<venv>/bin/python``) and
+    installs into ``lib/pythonX.Y/``; an install made from another venv (``VENV=``, another
+    Python) would start that one, or nothing if it is gone.
+    """
+    try:
+        with open(executable(prefix, 'clock'), 'rb') as f:
+            first = f.readline()
+    except OSError:
+        return False
+    if not first.startswith(b'#!'):
+        return False
+    interpreter = Path(first[2:].decode(errors='replace').split()[0])
+    return interpreter.parent.parent.resolve() == Path(sys.prefix).resolve()
+
+
 def ensure_built(repo: Path, prefix: Path) -> bool:
     """
     Build the package with colcon into ``prefix`` when any source is newer than the install.
 
-    Returns whether it built.  Raises RuntimeError with colcon's output if the build fails.
+    Also when the install was made by another environment's Python
+    (:func:`built_for_this_python`).  Returns whether it built.  Raises RuntimeError with
+    colcon's output if the build fails.
     """
     repo, prefix = Path(repo).resolve(), Path(prefix).resolve()
     stamp = prefix / PACKAGE / 'share' / PACKAGE / 'package.xml'
-    if stamp.exists():
+    if stamp.exists() and built_for_this_python(prefix):
         newest = stamp.stat().st_mtime
         stale = any(f.stat().st_mtime > newest for f in _build_inputs(repo))
         if not stale:
@@ -373,10 +393,6 @@ def local_address_error(address: str, what: str = '--interface') -> Optional[str
     return None
 
 
-#: Node parameters that override scenario keys the gain design depends on.
-DESIGN_PARAMETERS = ('agents', 'control_period', 'max_delay_ticks')
-
-
 def parameter_overrides(extra: Sequence[str]) -> Dict[str, str]:
     """Return the ``-p name:=value`` pairs of an argument list as a dict."""
     pairs = {}
@@ -396,13 +412,47 @@ def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> No
     """
     from .core.design import CACHE_ENV, cache_dir, warm_cache
     os.environ.setdefault(CACHE_ENV, str(cache_dir()))
+    warm_cache(node_scenario(scenario, extra, mode))
+
+
+def node_scenario(scenario: str, extra: Sequence[str] = (), mode: str = 'lockstep') -> Scenario:
+    """Return the scenario as the nodes of a run load it (``extra``: their ``-p`` pairs)."""
     given = parameter_overrides(extra)
-    delay = mode_max_delay_ticks(mode, int(given.get('max_delay_ticks', -1)))
-    if delay is not None:
-        given['max_delay_ticks'] = str(delay)
-    sets = [f'{k}={given[k]}' for k in DESIGN_PARAMETERS
-            if k in given and given[k] not in ('0', '0.0', '-1')]
-    warm_cache(load_scenario(scenario, sets + ['mode=sampled']))
+    return load_scenario(scenario, scenario_sets(given, mode) + ['mode=sampled'])
+
+
+def check_reference(out: Path, scenario: str, seed: int,
+                    extra: Sequence[str] = ()) -> Optional[Dict[str, Any]]:
+    """
+    Compare a lockstep run with the sampled simulation of its links; put it in the summary.
+
+    :func:`~mas_sync_ros.core.reference.reference_check` of ``out`` as its nodes loaded the
+    scenario, stored as ``reference_check`` in ``out/summary.json`` (a difference, or a
+    check that could not be made, is then a degradation reason).  Returns the check, None
+    for a run without a summary (:func:`run_verdict` says so).
+    """
+    path = Path(out) / SUMMARY_FILE
+    try:
+        summary = json.loads(path.read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        return None
+    started = time.monotonic()
+    try:
+        check = reference_check(out, node_scenario(scenario, extra), seed)
+    except ValueError as exc:  # ScenarioError included
+        check = {'equal': False, 'error': str(exc)}
+    check['wall_time_s'] = round(time.monotonic() - started, 3)
+    summary['reference_check'] = check
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(path)
+    if check['equal']:
+        print(f'[spawn] equal to the sampled simulation of its links: largest difference '
+              f'{check["max_difference"]:.3g} over {check["agent_records"]} agent-records '
+              f'({check["wall_time_s"]:.1f} s to check)', flush=True)
+    else:
+        print(f'[spawn] {reference_reason(check)}', file=sys.stderr, flush=True)
+    return check
 
 
 def write_scenario(sc: Scenario, out: Path) -> Path:
@@ -517,6 +567,8 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     :data:`MAX_RESTARTS` times) and rejoins at the clock's tick.  The injector's death
     freezes the links; the run goes on.  Both make the run degraded.  The death of the
     clock, the leader or the monitor, or a node refusing its configuration, ends the run.
+    A lockstep run's records are compared with the sampled simulation of its links
+    (:func:`check_reference`): a difference makes it degraded.
 
     Returns :data:`EXIT_OK`, :data:`EXIT_FAILED`, :data:`EXIT_DEGRADED` (last line
     ``[spawn] DEGRADED: <reasons>``) or :data:`EXIT_INTERRUPTED`.
@@ -630,6 +682,9 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
         # No monitor here: its host has the run's summary; this host judges its own.
         status, reasons = (EXIT_DEGRADED if record.reasons else EXIT_OK), list(record.reasons)
     else:
+        if mode == 'lockstep':
+            # Equal to what the core computes for the same links, or degraded with the reason.
+            check_reference(out, scenario, seed, extra)
         status, reasons = run_verdict(out, record.reasons)
     record.extra.update({'exit_status': status, 'degraded': status == EXIT_DEGRADED,
                          'verdict_reasons': reasons if status != EXIT_OK else []})
@@ -812,7 +867,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             sc = load_scenario(scenario, overrides)
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     try:
         nodes = parse_nodes(args.nodes, sc.n_agents)
     except ValueError as exc:
@@ -837,7 +892,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.real_time_factor is not None:
         if args.mode != 'realtime':
             print('spawn: error: --real-time-factor needs --mode realtime', file=sys.stderr)
-            return 2
+            return EXIT_USAGE
         extra += ['-p', f'real_time_factor:={args.real_time_factor}']
     if args.horizon is not None:
         extra += ['-p', f'horizon:={args.horizon}']
@@ -853,7 +908,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except OSError as exc:
             print(f'spawn: error: --out {args.out}: cannot write the scenario: '
                   f'{exc.strerror}', file=sys.stderr)
-            return 2
+            return EXIT_USAGE
     # Fill the gain design cache once, here, so that no follower computes the design or
     # imports scipy (the children inherit the cache directory); a failing design is a
     # scenario error.
@@ -861,10 +916,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         warm_design_cache(scenario, args.mode, extra)
     except ScenarioError as exc:
         print(f'spawn: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except ValueError as exc:
         print(f'spawn: error: scenario {sc.name}: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 90) + 5
     if args.live is not None:
         layout = Path(args.prefix) / 'share' / 'mas_sync_ros' / 'config' / LAYOUT_FILE

@@ -13,13 +13,14 @@ from pathlib import Path
 import re
 import time
 
-from test_system import _domain, prefix  # noqa: F401
+from test_system import _domain
 
 from mas_sync_ros import spawn  # noqa: I100
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.dds import LOOPBACK_PROFILE
 import numpy as np
 import pytest
 import yaml
@@ -58,7 +59,7 @@ def _setup_lines(block, domain):
     return [re.sub(r'ROS_DOMAIN_ID=\d+', f'ROS_DOMAIN_ID={domain}', line) for line in lines]
 
 
-def _environment(prefix, tmp_path):  # noqa: F811
+def _environment(prefix, tmp_path):
     shim_dir = tmp_path / 'bin'
     shim_dir.mkdir(exist_ok=True)
     shim = shim_dir / 'ros2'
@@ -70,12 +71,20 @@ def _environment(prefix, tmp_path):  # noqa: F811
     return env
 
 
-def start_terminals(group, prefix, tmp_path, domain, edit=None):  # noqa: F811
+def _assert_loopback_profile_installed(prefix):
+    """Without the profile the README's terminals would run Fast DDS on every interface."""
+    profile = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config' / \
+        'fastdds_loopback.xml'
+    assert profile.read_text() == LOOPBACK_PROFILE
+
+
+def start_terminals(group, prefix, tmp_path, domain, edit=None):
     """Start each README node line as its own terminal (bash) in ``tmp_path/work``."""
     setup, nodes = readme_blocks()[:2]
     work = tmp_path / 'work'
     work.mkdir()
     env = _environment(prefix, tmp_path)
+    _assert_loopback_profile_installed(prefix)
     names = []
     for k, line in enumerate(nodes):
         if edit is not None:
@@ -106,7 +115,7 @@ def wait_all(group, timeout_s):
     return codes, None if fatal_at is None else time.monotonic() - fatal_at
 
 
-def test_the_readme_params_files_are_the_installed_ones(prefix):  # noqa: F811
+def test_the_readme_params_files_are_the_installed_ones(prefix):
     """The README's params files exist in the install, one ``/**`` section each."""
     config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
     for name in ('three_agents.yaml', 'demo.yaml'):
@@ -116,9 +125,12 @@ def test_the_readme_params_files_are_the_installed_ones(prefix):  # noqa: F811
         load_scenario(params['scenario'])  # a packaged scenario
     block = readme_blocks()[0]
     assert any('three_agents.yaml' in line for line in block)
+    # The profile the README has every terminal use is the spawner's.
+    assert (config / 'fastdds_loopback.xml').read_text() == LOOPBACK_PROFILE
+    assert any('fastdds_loopback.xml' in line for line in block)
 
 
-def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):  # noqa: F811
+def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):
     """Seven terminals as the README writes them: every node exits 0, equal to the simulation."""
     with spawn.ProcessGroup(tmp_path / 'logs') as group:
         work, names = start_terminals(group, prefix, tmp_path, _domain(31))
@@ -142,7 +154,7 @@ def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):  # noqa: F811
         'agent_01.json', 'agent_02.json', 'agent_03.json']
 
 
-def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):  # noqa: F811
+def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):
     """``-p horizon:=5.0`` on the clock only: every node ends within seconds, naming the key."""
     def clock_horizon(line):
         return line + ' -p horizon:=5.0' if 'mas_sync_ros clock' in line else line
@@ -161,7 +173,7 @@ def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):  
     assert ending is not None and ending <= REFUSAL_END_S, ending
 
 
-def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_path):  # noqa: F811
+def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_path):
     """One follower with ``-p seed:=2``: it and the clock say so, the rest end with status 1."""
     def other_seed(line):
         return line + ' -p seed:=2' if line.endswith('agent_id:=2') else line
@@ -178,3 +190,33 @@ def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_p
     assert all(codes[n] == 1 for n in others), codes
     assert all('refused the run' in logs[n] for n in others)
     assert ending is not None and ending <= REFUSAL_END_S, ending
+
+
+@pytest.mark.slow
+def test_the_readme_thirty_agent_loop(prefix, tmp_path):
+    """The README's 30-agent block as written, with demo.yaml's horizon cut to 1 s."""
+    config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
+    data = yaml.safe_load((config / 'demo.yaml').read_text())
+    data['/**']['ros__parameters']['horizon'] = 1.0
+    short = tmp_path / 'demo_1s.yaml'
+    short.write_text(yaml.safe_dump(data))
+    setup, _, loop = readme_blocks()[:3]
+    lines = [f'P={short}' if line.startswith('P=') else line for line in loop]
+    assert sum(line.startswith('P=') for line in loop) == 1 and lines[-1] == 'wait'
+    work = tmp_path / 'work'
+    work.mkdir()
+    _assert_loopback_profile_installed(prefix)
+    script = '\n'.join([f'cd {work}', *_setup_lines(setup, _domain(34)), *lines])
+    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+        group.start('terminal', ['bash', '-c', script], _environment(prefix, tmp_path))
+        codes, _ = wait_all(group, 300)
+    log = (tmp_path / 'logs' / 'terminal.log').read_text()
+    assert codes == {'terminal': 0}, log[-3000:]
+    assert log.count('running in /agent_') == 30
+    out = work / 'runs' / 'demo_by_hand'
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_complete'] is True and summary['missing_records'] == [0] * 30
+    sc = load_scenario('paper_manipulators_30', ['horizon=1', 'mode=sampled'])
+    res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)

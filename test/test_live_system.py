@@ -18,7 +18,7 @@ pytest.importorskip('foxglove')
 pytest.importorskip('websockets')
 sys.path.insert(0, str(Path(__file__).parent))
 from foxglove_client import FoxgloveClient, open_connection  # noqa: E402, I100
-from test_system import _domain, _spawn_argv, prefix  # noqa: E402, F401 (a fixture)
+from test_system import _domain, _spawn_argv  # noqa: E402
 
 pytestmark = pytest.mark.system
 
@@ -46,8 +46,7 @@ def _connect(url, run, **options):
             time.sleep(0.1)
 
 
-def test_a_live_client_hears_the_trace_and_a_stuck_one_holds_nothing_up(
-        prefix, tmp_path):  # noqa: F811 (the imported fixture)
+def test_a_live_client_hears_the_trace_and_a_stuck_one_holds_nothing_up(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(53)
     port = _free_port()

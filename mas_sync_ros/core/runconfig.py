@@ -30,6 +30,9 @@ DEFAULT_RUN_MODE = 'lockstep'
 #: Input delay, [control periods], a realtime run's gain cap is computed for (the nodes'
 #: ``max_delay_ticks`` default in realtime mode): samples arrive up to a tick late there.
 REALTIME_MAX_DELAY_TICKS = 1
+#: Seeds a run accepts (the nodes' ``seed`` parameter, ``--seed`` of the command lines):
+#: numpy's SeedSequence refuses negative ones.
+MAX_SEED = 2 ** 31 - 1
 #: Value text longer than this is carried as a digest of the value (arcs, initial states).
 MAX_VALUE_CHARS = 48
 #: Hex digits of a digest (of the configuration or of one long value).
@@ -37,6 +40,13 @@ DIGEST_CHARS = 16
 
 #: Dotted scenario keys -> the short names ``--set`` and the node parameters use.
 _SHORT_NAMES = {dotted: short for short, dotted in OVERRIDE_ALIASES.items()}
+
+
+def check_seed(seed: int, where: str = '--seed') -> int:
+    """Return ``seed`` if it is in ``0..MAX_SEED`` (ScenarioError naming ``where`` otherwise)."""
+    if not 0 <= seed <= MAX_SEED:
+        raise ScenarioError(f'{where}: {seed} is outside 0..{MAX_SEED}')
+    return seed
 
 
 def check_run_mode(mode: str) -> str:
@@ -65,6 +75,45 @@ def mode_max_delay_ticks(mode: str, given: int) -> Optional[int]:
     if given >= 0:
         return given
     return REALTIME_MAX_DELAY_TICKS if check_run_mode(mode) == 'realtime' else None
+
+
+#: Node parameters that override scenario keys: name -> (type, the value that keeps the
+#: scenario's).  Every node declares them (nodes/common.py); the spawner reads them back from
+#: the command lines it builds, so both load the scenario through :func:`scenario_sets`.
+SCENARIO_PARAMETERS = {
+    'max_delay_ticks': (int, -1), 'agents': (int, 0), 'control_period': (float, 0.0),
+    'horizon': (float, 0.0), 'protocol': (str, ''), 'gain': (str, ''),
+}
+
+
+def scenario_sets(params: Mapping[str, Any], mode: str) -> List[str]:
+    """
+    Return the scenario overrides (``key=value``) that a node's parameters make.
+
+    Parameters
+    ----------
+    params : mapping
+        Values of :data:`SCENARIO_PARAMETERS` (typed, or as the text of ``-p name:=value``);
+        a missing one keeps the scenario's value.
+    mode : str
+        The run's mode: ``max_delay_ticks`` -1 means 1 in realtime.
+
+    """
+    value = {k: kind(params[k]) if k in params else keep
+             for k, (kind, keep) in SCENARIO_PARAMETERS.items()}
+    sets = []
+    delay = mode_max_delay_ticks(mode, value['max_delay_ticks'])
+    if delay is not None:
+        sets.append(f'max_delay_ticks={delay}')
+    if value['agents'] > 0:
+        sets.append(f"agents={value['agents']}")
+    for key in ('control_period', 'horizon'):
+        if value[key] > 0:
+            sets.append(f'{key}={value[key]}')
+    for key in ('protocol', 'gain'):
+        if value[key]:
+            sets.append(f'{key}={value[key]}')
+    return sets
 
 
 def _plain(value: Any) -> Any:
@@ -185,15 +234,16 @@ class Announcement:
 
     ``instance`` is drawn at random by each process, so a node tells its own clock's
     announcements from those of another clock on the domain; ``refused`` is the clock's
-    reason for refusing the run (empty while it is not refused), ``refused_nodes`` the
-    nodes it refused; ``agents`` the agent ids a follower process hosts.
+    reason for refusing the run (empty while it is not refused), ``refused_instances`` the
+    instances of the nodes it refused (names are the same in two runs, instances are not);
+    ``agents`` the agent ids a follower process hosts.
     """
 
     node: str
     instance: str
     config: Mapping[str, str]
     refused: str = ''
-    refused_nodes: Tuple[str, ...] = ()
+    refused_instances: Tuple[str, ...] = ()
     agents: Tuple[int, ...] = ()
 
     @property
@@ -206,7 +256,7 @@ def encode_announcement(ann: Announcement) -> str:
     """JSON text of an announcement (what travels in a std_msgs/String)."""
     return json.dumps({'node': ann.node, 'instance': ann.instance, 'digest': ann.digest,
                        'config': dict(ann.config), 'refused': ann.refused,
-                       'refused_nodes': list(ann.refused_nodes),
+                       'refused_instances': list(ann.refused_instances),
                        'agents': [int(a) for a in ann.agents]}, sort_keys=True)
 
 
@@ -232,17 +282,17 @@ def decode_announcement(text: str) -> Announcement:
     fields = {k: data.get(k, '') for k in ('node', 'instance', 'refused', 'digest')}
     if not all(isinstance(v, str) for v in fields.values()) or not fields['node']:
         raise ValueError('announcement: node, instance, refused and digest must be text')
-    refused_nodes = data.get('refused_nodes', [])
-    if not isinstance(refused_nodes, list) or not all(isinstance(n, str)
-                                                      for n in refused_nodes):
-        raise ValueError('announcement: refused_nodes is not a list of names')
+    refused_instances = data.get('refused_instances', [])
+    if not isinstance(refused_instances, list) or not all(
+            isinstance(n, str) for n in refused_instances):
+        raise ValueError('announcement: refused_instances is not a list of text')
     agents = data.get('agents', [])
     if not isinstance(agents, list) or not all(
             isinstance(a, int) and not isinstance(a, bool) and 0 < a <= MAX_CONFIG_AGENT
             for a in agents):
         raise ValueError('announcement: agents is not a list of agent ids')
     ann = Announcement(fields['node'], fields['instance'], config, fields['refused'],
-                       tuple(refused_nodes), tuple(agents))
+                       tuple(refused_instances), tuple(agents))
     if fields['digest'] != ann.digest:
         raise ValueError('announcement: its digest is not that of its configuration')
     return ann

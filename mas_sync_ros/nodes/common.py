@@ -20,15 +20,14 @@ from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
 from ..core.errors import ScenarioError
-from ..core.runconfig import check_run_mode, DEFAULT_RUN_MODE, mode_max_delay_ticks, RUN_MODES
+from ..core.runconfig import (check_run_mode, DEFAULT_RUN_MODE, MAX_SEED, RUN_MODES,
+                              SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import READY_QOS, TOPIC_READY
 
 #: Largest agent id a parameter accepts.
 MAX_AGENT_ID = 100000
-#: Largest seed a parameter accepts.
-MAX_SEED = 2 ** 31 - 1
 #: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
 #: samples up to this many ticks beyond the next one.
 MAX_LEAD_TICKS = 1
@@ -78,20 +77,7 @@ def declare_scenario_parameters(node: Node) -> Scenario:
         'computed for this input delay (simulation.max_delay_ticks); -1: the scenario value '
         'in lockstep, 1 in realtime', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
     mode = check_run_mode(node.get_parameter('mode').value)
-    sets: List[str] = []
-    delay = mode_max_delay_ticks(mode, node.get_parameter('max_delay_ticks').value)
-    if delay is not None:
-        sets.append(f'max_delay_ticks={delay}')
-    if node.get_parameter('agents').value > 0:
-        sets.append(f"agents={node.get_parameter('agents').value}")
-    for key in ('control_period', 'horizon'):
-        value = node.get_parameter(key).value
-        if value > 0:
-            sets.append(f'{key}={value}')
-    for key in ('protocol', 'gain'):
-        value = node.get_parameter(key).value
-        if value:
-            sets.append(f'{key}={value}')
+    sets = scenario_sets({k: node.get_parameter(k).value for k in SCENARIO_PARAMETERS}, mode)
     return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
 
 
@@ -104,7 +90,10 @@ def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:
     """
     def refused(status: int, why: str) -> None:
         node.exit_code = status
-        node.run_end.end_now('configuration refused')
+        # Not at once: the clock stays up until it has heard every node of the run, so this
+        # node's own announcement must have time to reach it (a node ended at once by the
+        # clock's refusal had not been heard yet, and the clock waited its longest).
+        node.run_end.begin('configuration refused')
 
     spec = getattr(node, 'spec', None)
     check = ConfigCheck(node, scenario, node.get_parameter('seed').value,
@@ -434,7 +423,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     ``destroy_node``, to save what it recorded) and ``exit_code`` (the process's status once
     it has ended).  A ScenarioError (bad parameters or
     scenario) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
-    as one fatal line and exits with status 2, without a traceback.
+    as one fatal line and exits with status 2, without a traceback.  A middleware other than
+    Fast DDS is refused the same way, earlier: when this package is imported, before rclpy
+    is (``mas_sync_ros/nodes/__init__.py``).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
