@@ -100,15 +100,17 @@ def wait_all(group, timeout_s):
     """
     Wait for every process of ``group`` to exit.
 
-    Returns ``({name: status}, seconds from the first FATAL line in a log to the last exit)``
-    (None without a FATAL line).
+    Returns ``({name: status}, seconds to the last exit)`` counted from the moment a FATAL
+    line was logged and every process had logged its first line (None without a FATAL line):
+    how long the run took to end once all its nodes were up and one had refused.
     """
     t0 = time.monotonic()
     fatal_at = None
     while time.monotonic() - t0 < timeout_s and any(p.poll() is None
                                                     for p in group.procs.values()):
-        if fatal_at is None and any('FATAL' in log.read_text()
-                                    for log in group.log_dir.glob('*.log')):
+        logs = [log.read_text() for log in group.log_dir.glob('*.log')]
+        if fatal_at is None and any('FATAL' in text for text in logs) and \
+                len(logs) == len(group.procs) and all(logs):
             fatal_at = time.monotonic()
         time.sleep(0.1)
     codes = {n: p.poll() for n, p in group.procs.items()}

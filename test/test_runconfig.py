@@ -89,3 +89,31 @@ def test_malformed_announcements_are_one_line_errors(text, says):
     with pytest.raises(ValueError, match=says) as info:
         decode_announcement(text)
     assert '\n' not in str(info.value)
+
+
+# --- the command line of a node before the node exists (core/rosargs.py) -----------------
+
+@pytest.mark.parametrize('argv, value, namespaced', [
+    (['follower', '--ros-args', '-p', 'agent_id:=3'], 3, False),
+    (['follower', '--ros-args', '--param', 'follower:agent_id:=7', '-r', '__ns:=/x'], 7, True),
+    (['follower', '--ros-args', '-r', 'follower:__ns:=/robots/arm'], None, True),
+    (['follower', '-p', 'agent_id:=3'], None, False),  # outside --ros-args: not ROS's
+    (['follower', '--ros-args', '-p', 'agent_id:=3', '--', '-p', 'agent_id:=4'], 3, False),
+    (['follower', '--ros-args', '-r', 'clock:=/c', '--log-level', 'debug'], None, False),
+])
+def test_a_command_line_says_agent_id_and_namespace(argv, value, namespaced):
+    from mas_sync_ros.core.rosargs import node_options
+    assert node_options(argv, 'follower', 'agent_id') == (value, namespaced)
+
+
+def test_a_params_file_gives_agent_id_and_a_flag_wins(tmp_path):
+    from mas_sync_ros.core.rosargs import node_options
+    f = tmp_path / 'p.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    seed: 1\n/**/follower:\n  ros__parameters:\n'
+                 '    agent_id: 5\n')
+    assert node_options(['x', '--ros-args', '--params-file', str(f)], 'follower',
+                        'agent_id') == (5, False)
+    assert node_options(['x', '--ros-args', '-p', 'agent_id:=2', '--params-file', str(f)],
+                        'follower', 'agent_id') == (2, False)
+    assert node_options(['x', '--ros-args', '--params-file', str(tmp_path / 'none.yaml')],
+                        'follower', 'agent_id') == (None, False)

@@ -19,9 +19,9 @@ compared through ``C`` (eqs. do21-do22).
 
 from __future__ import annotations
 
-from typing import Any, Dict, Tuple
+import sys
+from typing import Any, Dict, Optional, Sequence
 
-from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -30,45 +30,52 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
                      ReadyReporter, run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
+from ..core.rosargs import node_options
 from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
                               STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
                               TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
 
 #: The ``agent_id`` parameter's description.
 AGENT_ID_TEXT = "this agent's id (1..N); it names the namespace /agent_XX when none is given"
-#: Node options a probe node shares with the follower it is made for (the rest are its own).
-PROBE_OPTIONS = ('context', 'cli_args', 'use_global_arguments', 'parameter_overrides')
 
 
-def probe_agent(options: Dict[str, Any]) -> Tuple[int, str]:
+def namespace_from_agent_id(options: Dict[str, Any],
+                            global_args: Optional[Sequence[str]] = None) -> Optional[str]:
     """
-    ``(agent_id, namespace)`` that a follower with these node options would get.
+    Return ``/agent_XX`` for a follower the command line gives no namespace, else None.
 
-    A node's namespace is fixed when it is created, its parameters only afterwards: a
-    short-lived probe node (no parameter services, no rosout) reads both as the command line
-    and the params files give them.
+    A node's namespace is fixed when it is created, its parameters are read only afterwards:
+    ``agent_id`` and any ``__ns`` remap are read from the node options (``namespace``,
+    ``parameter_overrides``, ``cli_args``) and the process's arguments (``global_args``,
+    default ``sys.argv``) by :func:`~mas_sync_ros.core.rosargs.node_options`, without a node.
     """
-    probe = Node('follower', start_parameter_services=False, enable_rosout=False,
-                 **{k: v for k, v in options.items() if k in PROBE_OPTIONS})
-    try:
-        probe.declare_parameter('agent_id', 1, describe(AGENT_ID_TEXT,
-                                                        int_range=(1, MAX_AGENT_ID)))
-        return probe.get_parameter('agent_id').value, probe.get_namespace()
-    finally:
-        probe.destroy_node()
+    if options.get('namespace'):
+        return None
+    argv = []
+    if options.get('use_global_arguments', True):
+        argv += list(sys.argv if global_args is None else global_args)
+    argv += list(options.get('cli_args') or [])
+    agent_id, namespaced = node_options(argv, 'follower', 'agent_id')
+    for param in options.get('parameter_overrides') or ():
+        if param.name == 'agent_id':
+            agent_id = param.value
+    if namespaced:
+        return None
+    if isinstance(agent_id, bool) or not isinstance(agent_id, int) or \
+            not 1 <= agent_id <= MAX_AGENT_ID:
+        agent_id = 1  # the parameter refuses it below, with rclpy's own message
+    return agent_namespace(agent_id)
 
 
 class Follower(StepperNode):
     """One agent: plant, reachability announcements and control law over topics."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, global_args: Optional[Sequence[str]] = None, **kwargs) -> None:
         # REP 135: a node of a run lives in a namespace; started in '/' (``ros2 run ... -p
         # agent_id:=3`` as written), a follower takes /agent_03.  ``-r __ns:=`` still wins.
-        chosen = None
-        if 'namespace' not in kwargs:
-            agent_id, namespace = probe_agent(kwargs)
-            if namespace == '/':
-                chosen = kwargs['namespace'] = agent_namespace(agent_id)
+        chosen = namespace_from_agent_id(kwargs, global_args)
+        if chosen is not None:
+            kwargs['namespace'] = chosen
         super().__init__('follower', **kwargs)
         self.declare_parameter('agent_id', 1, describe(AGENT_ID_TEXT,
                                                        int_range=(1, MAX_AGENT_ID)))
@@ -132,7 +139,7 @@ class Follower(StepperNode):
 
 def main(args=None) -> None:
     """Run one follower (``ros2 run mas_sync_ros follower --ros-args -p agent_id:=3``)."""
-    run_node(Follower, 'follower', args)
+    run_node(lambda: Follower(global_args=args), 'follower', args)
 
 
 if __name__ == '__main__':
