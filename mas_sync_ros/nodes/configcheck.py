@@ -80,7 +80,6 @@ class ConfigCheck:
         self.other: Optional[Announcement] = None
         self._other_wall = 0.0
         self.rejected = 0
-        self.foreign_clocks = 0
         self.refused = False
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.publisher = node.create_publisher(String, TOPIC_NODE_CONFIG, RUN_CONFIG_QOS)
@@ -102,7 +101,6 @@ class ConfigCheck:
         if self.clock_instance is not None and ann.instance != self.clock_instance:
             # This node has its clock: another is another run's (the writer watch says so),
             # whatever it says, a refusal of this node included.
-            self.foreign_clocks += 1
             self.node.get_logger().warning(
                 f'{TOPIC_RUN_CONFIG}: ignoring {ann.node} ({ann.instance}), not the clock of '
                 'this run', throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
@@ -145,11 +143,6 @@ class ConfigCheck:
         else:
             self.node.get_logger().error(why)
         self.on_refused(status, why)
-
-    def statistics(self) -> Dict[str, object]:
-        """Return what the node reports about configurations (statistics, summary)."""
-        return {'config_digest': self.mine.digest, 'clock_instance': self.clock_instance,
-                'foreign_clocks': self.foreign_clocks, 'config_rejected': self.rejected}
 
 
 class ConfigAuthority:
