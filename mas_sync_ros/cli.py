@@ -21,9 +21,9 @@ from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.runconfig import check_seed
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
-from .report import MAX_FRAMES
+from .report import DEFAULT_AGENT, MAX_FRAMES
+from .usage import EXIT_USAGE, finite_float, OneLineParser
 
-EXIT_USAGE = 2
 #: ``compare``: the runs are equal on their common records, but one misses agent-records or
 #: they cover different time spans (without ``--allow-missing``).
 EXIT_INCOMPLETE = 3
@@ -167,6 +167,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if args.frames < 1:
         raise ScenarioError(f'report: --frames {args.frames}: give 1 or more')
+    if args.agent is not None and args.agent < 1:
+        raise ScenarioError(f'report: --agent {args.agent}: give an agent id, 1 or more')
     try:
         paths = report(Path(args.run_dir), out, args.agent,
                        [Path(a) for a in args.against] if args.against else None)
@@ -174,6 +176,8 @@ def cmd_report(args: argparse.Namespace) -> int:
             paths.append(animate(Path(args.run_dir), out, max_frames=args.frames))
     except FileNotFoundError as exc:
         raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
+    except ValueError as exc:
+        raise ScenarioError(f'report: {exc}')
     for p in paths:
         print(p)
     return 0
@@ -181,6 +185,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .report import compare
+    if not args.tol >= 0.0:
+        raise ScenarioError(f'compare: --tol {args.tol:g}: give a tolerance of 0 or more')
     try:
         result = compare(Path(args.run_a), Path(args.run_b), args.tol,
                          Path(args.plot) if args.plot else None)
@@ -230,7 +236,7 @@ def cmd_bag_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog='mas-sync', description='Multi-agent synchronization under failing links with '
         'the network transformation mapping: centralized simulation and gain design.')
     sub = parser.add_subparsers(dest='command', required=True)
@@ -250,7 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_design)
     p = sub.add_parser('report', help='write the figures of a run directory (PNG)')
     p.add_argument('run_dir')
-    p.add_argument('--agent', type=int, default=21, help='agent of the reachability figure')
+    p.add_argument('--agent', type=int, default=None,
+                   help=f'agent of the reachability figure (default {DEFAULT_AGENT}, or 1 in a '
+                   'smaller run)')
     p.add_argument('--against', action='append', metavar='RUN_DIR',
                    help='another run of the same scenario (e.g. another protocol on the same '
                    'links), drawn with it in versus.png; repeat for three or more runs')
@@ -270,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
                        '(one stopped early), unless --allow-missing')
     p.add_argument('run_a')
     p.add_argument('run_b')
-    p.add_argument('--tol', type=float, default=1e-6, help='tolerance of the verdict')
+    p.add_argument('--tol', type=finite_float, default=1e-6, help='tolerance of the verdict')
     p.add_argument('--plot', help='PNG of the difference over time')
     p.add_argument('--json', action='store_true', help='also print the result as JSON')
     p.add_argument('--allow-missing', action='store_true',

@@ -64,21 +64,29 @@ def grid_shape(n: int) -> tuple:
     return math.ceil(n / cols), cols
 
 
-def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_AGENT,
+def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] = None,
            against: Union[None, Path, Sequence[Path]] = None) -> List[Path]:
     """
     Write the figures of ``run_dir`` into ``out_dir`` (default ``run_dir/report``).
 
+    ``agent``: the agent of the reachability figure (default `DEFAULT_AGENT`, or agent 1 in
+    a run with fewer agents); one the run does not have is a ``ValueError``.
     ``against``: one run directory or several (e.g. the same links under the other
     protocols), drawn with ``run_dir`` in one figure, ``versus.png``.
     """
     plt = _plt()
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
-    out.mkdir(parents=True, exist_ok=True)
     tr = read_trace(run_dir / TRACE_FILE)
     t, err = tr['t'], tr['error_norm'][:, 1:]
     n = err.shape[1]
+    if agent is None:
+        k = DEFAULT_AGENT if DEFAULT_AGENT <= n else 1
+    elif 1 <= agent <= n:
+        k = agent
+    else:
+        raise ValueError(f'--agent {agent}: the run has agents 1..{n}')
+    out.mkdir(parents=True, exist_ok=True)
     title = _title(run_dir)
     words = axis_words(run_dir)
     written = []
@@ -110,7 +118,6 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
     fig.tight_layout()
     written.append(_save(fig, out / 'unreachable.png', plt))
 
-    k = agent if 1 <= agent <= n else 1
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
     a1.step(t, true[:, k - 1], where='post', label='true (BFS)', lw=1.0)
     a1.step(t, tr['reachable'][:, k], where='post', label='announced (Algorithm 1)', lw=0.8,

@@ -42,12 +42,14 @@ from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT, reference_reason
 from .core.reference import reference_check
 from .core.runconfig import MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
-from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
+from .core.scenario import (load_scenario, MAX_AGENTS, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S,
+                            Scenario)
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DOMAIN_ID_RANGE, ipv4_address,
                   MAX_PEER_PARTICIPANTS, parse_peers)
 from .ros.live import DEFAULT_ADDRESS as LIVE_ADDRESS, DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .status import done as end_status, show as show_status
+from .usage import EXIT_USAGE, OneLineParser
 
 PACKAGE = 'mas_sync_ros'
 #: Grace periods when stopping children, [s].
@@ -59,8 +61,6 @@ SIGKILL_WAIT_S = 5.0
 EXIT_OK = 0
 #: A node the run needs (clock, leader, monitor) died, or a node refused its configuration.
 EXIT_FAILED = 1
-#: Bad command line or scenario (nothing started).
-EXIT_USAGE = 2
 #: The run reached its end but its results are incomplete or suspect (see ``DEGRADED``).
 EXIT_DEGRADED = 3
 EXIT_INTERRUPTED = 130
@@ -86,7 +86,6 @@ SCENARIO_FILE = 'scenario.yaml'
 MAX_RESTARTS = 3
 #: Ranges the command line accepts (those of the nodes' parameters, nodes/common.py).
 REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
-MAX_HORIZON_S = 1e6
 
 
 def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
@@ -704,7 +703,7 @@ def argument_error(args: argparse.Namespace) -> Optional[str]:
     checks = [
         ('--domain-id', args.domain_id, bad(args.domain_id, *DOMAIN_ID_RANGE),
          f'{DOMAIN_ID_RANGE[0]}..{DOMAIN_ID_RANGE[1]}'),
-        ('--agents', args.agents, bad(args.agents, 1, math.inf), '1 or more'),
+        ('--agents', args.agents, bad(args.agents, 1, MAX_AGENTS), f'1..{MAX_AGENTS}'),
         ('--agents-per-process', args.agents_per_process,
          bad(args.agents_per_process, 1, math.inf), '1 or more'),
         ('--horizon', args.horizon, bad(args.horizon, 0.0, MAX_HORIZON_S)
@@ -722,7 +721,8 @@ def argument_error(args: argparse.Namespace) -> Optional[str]:
     ]
     for option, value, wrong, legal in checks:
         if wrong:
-            return f'{option}: {value:g} is out of range: give {legal}'
+            shown = value if isinstance(value, int) else f'{value:g}'
+            return f'{option}: {shown} is out of range: give {legal}'
     return None
 
 
@@ -779,11 +779,10 @@ a host that runs no clock (--nodes agents:A-B) cannot see the run end: it stops 
 monitor it judges only its own processes (3 when a follower process died)."""
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Command line of the spawner."""
-    p = argparse.ArgumentParser(description='Start a distributed mas_sync_ros run.',
-                                epilog=EPILOG,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> OneLineParser:
+    """Return the spawner's command-line parser."""
+    p = OneLineParser(description='Start a distributed mas_sync_ros run.', epilog=EPILOG,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--prefix', default='install', help='colcon install prefix')
     p.add_argument('--build-from', default=None, metavar='REPO',
                    help='(re)build the package from this source tree into --prefix first, '
@@ -842,7 +841,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--restart-followers', action='store_true',
                    help='start a follower process that died again with the same command line '
                    f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Command line of the spawner."""
+    args = build_parser().parse_args(argv)
     error = argument_error(args) or network_error(args) or live_error(args)
     if error is not None:
         print(f'spawn: error: {error}', file=sys.stderr)

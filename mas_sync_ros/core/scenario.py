@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field, replace
 from importlib import resources
+import math
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -30,6 +31,10 @@ MODES = ('continuous', 'sampled')
 DEFAULT_CONTROL_PERIOD_S = 0.01
 #: Default fixed-step RK4 substeps per control period.
 DEFAULT_SUBSTEPS = 2
+#: Most RK4 substeps per control period: beyond, the step is far below what the plants need.
+MAX_SUBSTEPS = 1000
+#: Longest horizon, [s] (the distributed run's ``horizon`` parameter has the same bound).
+MAX_HORIZON_S = 1e6
 #: Default period of the recorded trace, [s].
 DEFAULT_RECORD_PERIOD_S = 0.05
 #: Largest ``simulation.max_delay_ticks`` accepted: beyond a few ticks the delay-aware gain
@@ -37,6 +42,9 @@ DEFAULT_RECORD_PERIOD_S = 0.05
 MAX_DELAY_TICKS_LIMIT = 20
 #: Most followers a scenario may have (the simulator's benchmarks go to 1000).
 MAX_AGENTS = 10_000
+#: Largest magnitude of any number in a scenario: beyond it a YAML integer no longer fits a
+#: float64 nor an int64 (the nodes' parameters), and no key has a use for it.
+MAX_NUMBER = 1e15
 #: Default spread of the followers' initial states around the leader's.
 DEFAULT_INITIAL_SPREAD = 1.0
 
@@ -239,10 +247,13 @@ def _number(section: Mapping[str, Any], key: str, where: str, default: Any = Non
         raise ScenarioError(f'{label}: required')
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(f'{label}: must be a number, got {value!r}')
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ScenarioError(f'{label}: must be finite')
     if integer and int(value) != value:
         raise ScenarioError(f'{label}: must be an integer, got {value!r}')
-    if not np.isfinite(value):
-        raise ScenarioError(f'{label}: must be finite')
+    if abs(value) > MAX_NUMBER:
+        raise ScenarioError(f'{label}: {value:.6g} is out of range (at most {MAX_NUMBER:g} '
+                            'in magnitude)')
     if positive and not value > 0:
         raise ScenarioError(f'{label}: must be > 0, got {value}')
     if nonnegative and value < 0:
@@ -387,6 +398,12 @@ def _simulation(section: Mapping[str, Any]) -> SimulationConfig:
         atol=_number(section, 'atol', 'simulation', default=1e-10, positive=True),
         max_delay_ticks=_number(section, 'max_delay_ticks', 'simulation', default=0,
                                 integer=True, nonnegative=True))
+    if sim.horizon > MAX_HORIZON_S:
+        raise ScenarioError(f'simulation.horizon: must be <= {MAX_HORIZON_S:g} s, '
+                            f'got {sim.horizon:g}')
+    if sim.substeps > MAX_SUBSTEPS:
+        raise ScenarioError(f'simulation.substeps: must be <= {MAX_SUBSTEPS}, '
+                            f'got {sim.substeps}')
     if sim.max_delay_ticks > MAX_DELAY_TICKS_LIMIT:
         raise ScenarioError(f'simulation.max_delay_ticks: must be <= {MAX_DELAY_TICKS_LIMIT}, '
                             f'got {sim.max_delay_ticks}')
