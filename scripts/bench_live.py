@@ -15,8 +15,10 @@ them alike:
   nothing (the server must drop what queues for it, never wait).
 
 It prints each condition's ticks/s per round and the paired ratio to ``off`` of the same
-round (mean, lowest, highest); the ratio, not the absolute rate, is the figure (the load of
-the machine moves the rates from one run to the next).  ``--json`` writes all of it.
+round (mean, lowest, highest), and the CPU time per tick of the monitor and of all the run's
+processes (the client's not included); the ratios and the CPU time, not the absolute rate,
+are the figures (the load of the machine moves the rates from one run to the next).
+``--json`` writes all of it.
 
     python scripts/bench_live.py [--rounds 5] [--conditions off,reader,stalled]
 """
@@ -147,7 +149,12 @@ def summarize(rounds: List[Dict[str, dict]], conditions: Sequence[str]) -> dict:
     result = {}
     for c in conditions:
         rates = [r[c]['ticks_per_s'] for r in rounds if c in r]
-        entry = {'ticks_per_s': rates, 'mean_ticks_per_s': statistics.fmean(rates)}
+        # CPU seconds move less with the machine's load than the rate does.
+        monitor = [r[c]['cpu_s'].get('monitor', 0.0) / r[c]['ticks'] for r in rounds if c in r]
+        total = [sum(r[c]['cpu_s'].values()) / r[c]['ticks'] for r in rounds if c in r]
+        entry = {'ticks_per_s': rates, 'mean_ticks_per_s': statistics.fmean(rates),
+                 'monitor_cpu_ms_per_tick': 1e3 * statistics.fmean(monitor),
+                 'run_cpu_ms_per_tick': 1e3 * statistics.fmean(total)}
         if c != 'off' and 'off' in conditions:
             ratios = [r[c]['ticks_per_s'] / r['off']['ticks_per_s'] for r in rounds
                       if c in r and 'off' in r]
@@ -207,7 +214,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for c, entry in result.items():
         ratio = (f'  ratio to off {entry["mean_ratio"]:.3f} (lowest {entry["min_ratio"]:.3f}, '
                  f'highest {entry["max_ratio"]:.3f})' if 'mean_ratio' in entry else '')
-        print(f'  {c:8s} mean {entry["mean_ticks_per_s"]:7.1f} ticks/s{ratio}')
+        print(f'  {c:8s} mean {entry["mean_ticks_per_s"]:7.1f} ticks/s{ratio}; CPU per tick: '
+              f'monitor {entry["monitor_cpu_ms_per_tick"]:.2f} ms, all processes '
+              f'{entry["run_cpu_ms_per_tick"]:.2f} ms')
     if args.json:
         Path(args.json).write_text(json.dumps({'rounds': rounds, 'summary': result},
                                               indent=1, default=str))
