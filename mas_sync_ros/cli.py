@@ -173,11 +173,14 @@ def cmd_report(args: argparse.Namespace) -> int:
         paths = report(Path(args.run_dir), out, args.agent,
                        [Path(a) for a in args.against] if args.against else None)
         if args.animate:
-            paths.append(animate(Path(args.run_dir), out, max_frames=args.frames))
+            paths.extend(animate(Path(args.run_dir), out, max_frames=args.frames))
     except FileNotFoundError as exc:
         raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
     except ValueError as exc:
         raise ScenarioError(f'report: {exc}')
+    except RuntimeError as exc:  # ffmpeg failed on the video; the GIF is written
+        print(f'mas-sync: error: report: {exc}', file=sys.stderr)
+        return 1
     for p in paths:
         print(p)
     return 0
@@ -264,8 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
                    'links), drawn with it in versus.png; repeat for three or more runs')
     p.add_argument('--out', help='output folder (default RUN_DIR/report)')
     p.add_argument('--animate', action='store_true',
-                   help='also network.gif: the network at each record (needs links.json), '
-                   'as the live view draws it')
+                   help='also network.gif (and network.mp4 where an ffmpeg exists): the '
+                   'network at each record (needs links.json), as the live view draws it')
     p.add_argument('--frames', type=int, default=MAX_FRAMES, metavar='N',
                    help=f'most frames of network.gif (default {MAX_FRAMES}; a longer run is '
                    'drawn every few records)')

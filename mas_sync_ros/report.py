@@ -280,6 +280,10 @@ GIF_COLOURS = 64
 WIDTH_POINTS = 40.0
 #: The animation's file name in the report folder.
 ANIMATION_FILE = 'network.gif'
+#: The same frames as H.264 video, written where an ffmpeg exists (:func:`ffmpeg_executable`).
+VIDEO_FILE = 'network.mp4'
+#: Longest ffmpeg may take to finish the video once every frame is written, [s].
+FFMPEG_TIMEOUT_S = 120.0
 
 
 class NetworkFigure:
@@ -358,10 +362,91 @@ def animation_frames(n_records: int, max_frames: int = MAX_FRAMES) -> np.ndarray
     return np.arange(0, n_records, step)
 
 
-def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX_FRAMES,
-            fps: float = ANIMATION_FPS, on_frame=None) -> Path:
+def ffmpeg_executable() -> Optional[str]:
+    """Return an ffmpeg to encode the video with: the PATH's, else imageio-ffmpeg's, or None."""
+    import shutil
+    found = shutil.which('ffmpeg')
+    if found:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:  # the wheel has no binary for this platform
+        return None
+
+
+class VideoWriter:
     """
-    Write ``network.gif``: the network at the run's records, as the live view's scene.
+    Frames piped to ffmpeg as they are drawn: an H.264 MP4 that any player opens.
+
+    The frames are not kept (a 300-frame run would hold half a gigabyte of RGB); the
+    encoder is bit-exact and single-threaded, so the same frames give the same file.
+    """
+
+    def __init__(self, path: Path, ffmpeg: str, fps: float):
+        self.path, self.ffmpeg, self.fps = Path(path), ffmpeg, fps
+        self.proc = None
+        self.size = None
+
+    def add(self, image) -> None:
+        """Append one RGB PIL image (every frame the size of the first)."""
+        import subprocess
+        if self.proc is None:
+            self.size = image.size
+            width, height = image.size
+            self.proc = subprocess.Popen(
+                [self.ffmpeg, '-loglevel', 'error', '-y', '-f', 'rawvideo', '-pix_fmt',
+                 'rgb24', '-s', f'{width}x{height}', '-r', f'{self.fps:g}', '-i', '-',
+                 '-vf', 'pad=ceil(iw/2)*2:ceil(ih/2)*2', '-c:v', 'libx264', '-pix_fmt',
+                 'yuv420p', '-threads', '1', '-fflags', '+bitexact', '-flags:v', '+bitexact',
+                 '-map_metadata', '-1', '-movflags', '+faststart', str(self.path)],
+                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        if image.size != self.size:
+            raise ValueError(f'{self.path.name}: frame of {image.size}, not {self.size}')
+        self.proc.stdin.write(image.tobytes())
+
+    def close(self) -> Path:
+        """Finish the file; return its path (``RuntimeError`` naming ffmpeg's complaint)."""
+        import subprocess
+        if self.proc is None:
+            raise RuntimeError(f'{self.path.name}: no frame')
+        self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=FFMPEG_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        err = self.proc.stderr.read().decode(errors='replace').strip().splitlines()
+        self.proc.stderr.close()
+        if self.proc.returncode != 0:
+            self.path.unlink(missing_ok=True)
+            raise RuntimeError(f'{self.path.name}: ffmpeg exited with status '
+                               f'{self.proc.returncode}' + (f': {err[-1]}' if err else ''))
+        return self.path
+
+    def abort(self) -> None:
+        """Stop ffmpeg and remove the unfinished file."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        if self.proc is not None:
+            for stream in (self.proc.stdin, self.proc.stderr):
+                try:
+                    stream.close()
+                except (OSError, ValueError):
+                    pass
+        self.path.unlink(missing_ok=True)
+
+
+def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX_FRAMES,
+            fps: float = ANIMATION_FPS, on_frame=None, video: bool = True) -> List[Path]:
+    """
+    Write ``network.gif`` (and ``network.mp4``): the network at the run's records.
+
+    The picture is the live view's scene.
 
     Agents at the layout's fixed positions coloured by ``log10`` of their error norm,
     unreachable agents (trace.csv's centralized reachability) ringed, every arc in the
@@ -381,11 +466,19 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
         Frames per second of the GIF.
     on_frame : callable, optional
         ``(record index, NetworkFrame, NetworkFigure)`` after each frame is drawn.
+    video : bool
+        Also ``network.mp4`` (H.264, the same frames), where :func:`ffmpeg_executable`
+        finds an ffmpeg.
 
     Returns
     -------
-    pathlib.Path
-        The GIF.
+    list of pathlib.Path
+        The GIF, then the MP4 when one was written.
+
+    Raises
+    ------
+    RuntimeError
+        When ffmpeg fails on the video (the GIF is written all the same).
 
     """
     from PIL import Image
@@ -400,6 +493,8 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
     n = tr['error_norm'].shape[1] - 1
     view = NetworkView(n, schedule.arcs)
     figure = NetworkFigure(view, _title(run_dir))
+    ffmpeg = ffmpeg_executable() if video else None
+    writer = VideoWriter(out / VIDEO_FILE, ffmpeg, fps) if ffmpeg else None
     images = []
     try:
         for k in animation_frames(len(tr['t']), max_frames):
@@ -408,12 +503,19 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
             frame = view.frame(t, tr['error_norm'][k, 1:], np.nan_to_num(true) > 0,
                                schedule.state_at(t))
             figure.draw(frame)
-            images.append(figure.image().quantize(GIF_COLOURS, dither=Image.Dither.NONE))
+            rgb = figure.image()
+            images.append(rgb.quantize(GIF_COLOURS, dither=Image.Dither.NONE))
+            if writer is not None:
+                writer.add(rgb)
             if on_frame is not None:
                 on_frame(int(k), frame, figure)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     finally:
         figure.close()
     path = out / ANIMATION_FILE
     images[0].save(path, save_all=True, append_images=images[1:], loop=0,
                    duration=int(round(1000 / fps)), optimize=False)
-    return path
+    return [path] if writer is None else [path, writer.close()]

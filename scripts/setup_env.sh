@@ -168,6 +168,8 @@ pip_install 'numpy>=1.24' 'scipy>=1.10' 'pyyaml>=6' 'pytest>=7' 'matplotlib>=3.6
 # The live view (foxglove-sdk, tested with a websockets client): optional at run time,
 # installed here so the tests run it.  The report's animation needs matplotlib's pillow only.
 pip_install 'foxglove-sdk>=0.30,<0.31' 'websockets>=12'
+# report --animate's MP4: an ffmpeg on the PATH, else the one imageio-ffmpeg's wheel ships.
+pip_install 'imageio-ffmpeg>=0.5'
 pip_install flake8 pydocstyle flake8-builtins flake8-comprehensions \
   flake8-docstrings flake8-import-order flake8-quotes
 pip_install colcon-common-extensions colcon-ros

@@ -1,6 +1,7 @@
 """report --animate: the network's GIF, frame count and arc colours against links.json."""
 
 import hashlib
+import subprocess
 
 from mas_sync_ros.cli import main as cli_main
 from mas_sync_ros.core import netview
@@ -9,7 +10,8 @@ from mas_sync_ros.core.metrics import write_run
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.report import animate, ANIMATION_FILE, animation_frames
+from mas_sync_ros.report import animate, ANIMATION_FILE, animation_frames, ffmpeg_executable
+from mas_sync_ros.report import VIDEO_FILE
 import numpy as np  # noqa: I100, I201 (the ament linter's order)
 import pytest
 
@@ -38,8 +40,9 @@ def test_the_gif_has_one_frame_per_record_and_arcs_coloured_as_links_json(run_di
         assert rings == {tuple(frame.positions[i]) for i in range(1, 4)
                          if tr['reachable_true'][k, i] == 0}
 
-    path = animate(run_dir, tmp_path, on_frame=check)
+    path = animate(run_dir, tmp_path, on_frame=check, video=False)[0]
     assert path == tmp_path / ANIMATION_FILE
+    assert not (tmp_path / VIDEO_FILE).exists()
     with Image.open(path) as gif:
         assert gif.n_frames == len(tr['t']) == 41
     # Arc colours at chosen frames: up where links.json has the link up at that time.
@@ -50,7 +53,7 @@ def test_the_gif_has_one_frame_per_record_and_arcs_coloured_as_links_json(run_di
         assert seen[k] == [netview.ARC_UP if u else netview.ARC_DOWN for u in up], k
     assert any(not u for k in chosen for u in schedule.state_at(float(tr['t'][k])))
     # Deterministic: the same run gives the same file.
-    again = animate(run_dir, tmp_path / 'again')
+    again = animate(run_dir, tmp_path / 'again', video=False)[0]
     assert hashlib.sha256(again.read_bytes()).digest() == \
         hashlib.sha256(path.read_bytes()).digest()
 
@@ -73,3 +76,38 @@ def test_report_animate_on_the_command_line(run_dir, tmp_path, capsys):
         assert gif.n_frames == 9  # every 5th of 41 records
     assert cli_main(['report', str(run_dir), '--animate', '--frames', '0']) == 2
     assert '--frames 0: give 1 or more' in capsys.readouterr().err
+
+
+def _decoded_frames(ffmpeg, path, size):
+    """Return the video's frames as RGB arrays, decoded by ffmpeg."""
+    raw = subprocess.run([ffmpeg, '-loglevel', 'error', '-i', str(path), '-f', 'rawvideo',
+                          '-pix_fmt', 'rgb24', '-'], capture_output=True, check=True).stdout
+    width, height = size
+    width, height = width + width % 2, height + height % 2  # padded to even sizes
+    return np.frombuffer(raw, np.uint8).reshape(-1, height, width, 3)
+
+
+def test_the_video_has_the_gif_frames_in_order(run_dir, tmp_path):
+    ffmpeg = ffmpeg_executable()
+    if ffmpeg is None:
+        pytest.skip('no ffmpeg (PATH or imageio-ffmpeg): no video to check')
+    gif_path, video = animate(run_dir, tmp_path)
+    assert video == tmp_path / VIDEO_FILE
+    with Image.open(gif_path) as gif:
+        size = gif.size
+        gif_frames = []
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            gif_frames.append(np.asarray(gif.convert('RGB'), dtype=float))
+    frames = _decoded_frames(ffmpeg, video, size)[:, :size[1], :size[0]].astype(float)
+    assert len(frames) == len(gif_frames) == 41
+    # Each video frame is its GIF frame (lossy codecs apart), closer to it than to any other
+    # frame that looks different (the time in the corner, the arcs).
+    for k in (0, 20, 40):
+        own = np.mean(np.abs(frames[k] - gif_frames[k]))
+        assert own < 3.0, k
+        others = [np.mean(np.abs(frames[k] - g)) for j, g in enumerate(gif_frames)
+                  if j != k and np.any(g != gif_frames[k])]
+        assert own < min(others), k
+    again = animate(run_dir, tmp_path / 'again')[1]
+    assert again.read_bytes() == video.read_bytes()
