@@ -10,8 +10,8 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 import numpy as np
 
 from .gains import zoh_gain_cap
+from .results import DIVERGENCE_LIMIT, SimulationResult
 from .scenario import Scenario
-from .simulate import DIVERGENCE_LIMIT, SimulationResult
 from .tracefile import (LINKS_FILE, read_trace, SUMMARY_FILE, TRACE_FILE, TraceRecord,
                         TraceWriter)
 

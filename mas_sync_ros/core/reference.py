@@ -22,8 +22,9 @@ from typing import Any, Dict, Mapping, Union
 import numpy as np
 
 from .links import LinkSchedule
+from .results import SimulationResult
 from .scenario import Scenario
-from .simulate import simulate, SimulationResult
+from .simulate import simulate
 from .tracefile import LINKS_FILE, read_trace, TRACE_FILE
 
 #: Largest difference of a recorded state from the reference, relative to ``max(1, |x0|)``.

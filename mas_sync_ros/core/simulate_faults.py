@@ -23,9 +23,9 @@ from .graph import reachable
 from .group import GroupCore
 from .links import LinkSchedule
 from .reachability import TIME_TOLERANCE_S
+from .results import (_ReachabilityTimes, _Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION,
+                      ProgressCallback, SimulationResult)
 from .scenario import Scenario
-from .simulate import (_ReachabilityTimes, _Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION,
-                       ProgressCallback, SimulationResult)
 
 
 def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSchedule,
