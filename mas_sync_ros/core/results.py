@@ -57,7 +57,7 @@ class SimulationResult:
         return np.linalg.norm(self.e, axis=2)
 
 
-class _Recorder:
+class Recorder:
     """Collects samples at record times."""
 
     def __init__(self) -> None:
@@ -70,6 +70,7 @@ class _Recorder:
 
     def add(self, t: float, x0: np.ndarray, e: np.ndarray, gain: np.ndarray,
             believed: np.ndarray, true: np.ndarray) -> None:
+        """Record time ``t`` [s]: leader state, errors (N, n), gains, believed, true (N,)."""
         self.t.append(t)
         self.x0.append(np.array(x0, dtype=float))
         self.e.append(np.array(e, dtype=float))
@@ -78,12 +79,13 @@ class _Recorder:
         self.true.append(np.array(true, dtype=bool))
 
     def arrays(self) -> Dict[str, np.ndarray]:
+        """Return the records as the :class:`SimulationResult` arrays ``t`` .. ``true``."""
         return {'t': np.array(self.t), 'x0': np.array(self.x0), 'e': np.array(self.e),
                 'gain': np.array(self.gain), 'believed': np.array(self.believed),
                 'true': np.array(self.true)}
 
 
-class _ReachabilityTimes:
+class ReachabilityTimes:
     """Per-tick sums of true, believed, falsely and missed reachability (sampled modes)."""
 
     def __init__(self, n_agents: int) -> None:

@@ -59,9 +59,10 @@ from .integrate import rk4_hold
 from .links import LinkSchedule
 from .reachability import announce, is_reachable, NO_STAMP, ReachabilityConfig
 from .reachability import TIME_TOLERANCE_S, UNREACHABLE_HOPS
-from .results import (_ReachabilityTimes, _Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION,
-                      ProgressCallback, SimulationResult)
+from .results import (DIVERGENCE_LIMIT, PROGRESS_FRACTION, ProgressCallback,
+                      ReachabilityTimes, Recorder, SimulationResult)
 from .scenario import Scenario
+from .simulate_faults import simulate_sampled_with_faults
 
 #: ``solve_ivp`` method of the continuous mode.  Not LSODA: scipy 1.17.1's LSODA keeps each
 #: call's work arrays for good (one call per link segment), 235 MB per paper_manipulators_30
@@ -103,7 +104,6 @@ def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule]
         if sim.mode != 'sampled':
             raise ScenarioError('faults: message loss and delay act on samples; '
                                 'simulation.mode continuous has none (use sampled)')
-        from .simulate_faults import simulate_sampled_with_faults
         result = simulate_sampled_with_faults(scenario, seed, schedule, design, cap,
                                               progress)
     elif sim.mode == 'sampled':
@@ -154,8 +154,8 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     ev = 0
     n_ev = len(schedule.times)
     true_l = None
-    rec = _Recorder()
-    reach = _ReachabilityTimes(n_agents)
+    rec = Recorder()
+    reach = ReachabilityTimes(n_agents)
     next_progress = PROGRESS_FRACTION * sim.horizon
     diverged_at = None
 
@@ -231,7 +231,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     zeros_ref = np.zeros(n)
     n_rec = int(round(sim.horizon / sim.record_period))
     rec_times = np.arange(n_rec + 1) * sim.record_period
-    rec = _Recorder()
+    rec = Recorder()
     acc_true = np.zeros(n_agents)
     unreachable_sum = 0.0
     y = np.concatenate([x0, e.ravel(), gamma])

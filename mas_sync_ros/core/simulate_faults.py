@@ -23,8 +23,8 @@ from .graph import reachable
 from .group import GroupCore
 from .links import LinkSchedule
 from .reachability import TIME_TOLERANCE_S
-from .results import (_ReachabilityTimes, _Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION,
-                      ProgressCallback, SimulationResult)
+from .results import (DIVERGENCE_LIMIT, PROGRESS_FRACTION, ProgressCallback,
+                      ReachabilityTimes, Recorder, SimulationResult)
 from .scenario import Scenario
 
 
@@ -62,8 +62,8 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
     core = GroupCore.from_scenario(scenario, range(1, n_agents + 1), seed)
     leader = LeaderCore(scenario.plant, scenario.initial.leader, h, sim.substeps,
                         scenario.observer_c)
-    rec = _Recorder()
-    reach = _ReachabilityTimes(n_agents)
+    rec = Recorder()
+    reach = ReachabilityTimes(n_agents)
     next_progress = PROGRESS_FRACTION * sim.horizon
     diverged_at = None
     for k in range(n_ticks + 1):
