@@ -1,26 +1,48 @@
 """
-Several followers of one scenario as one vectorized core, without ROS.
+The followers' side of the sampled contract, without ROS: what follower nodes run.
 
-:class:`GroupCore` holds ``M`` agents (any subset of a scenario's agents; one agent is the
-case ``M = 1``) as arrays: states ``(M, n)``, gains ``(M,)``, announcements ``(M,)``.  Per
-tick it makes one :func:`~mas_sync_ros.core.reachability.announce` call for all ``M``
-receivers and one control step (:func:`~mas_sync_ros.core.control.coupling_error`,
-``coupling_gain``, :func:`~mas_sync_ros.core.integrate.rk4_hold` over ``(M, n)``): the
-simulator's arithmetic, and per agent the numbers of :class:`~mas_sync_ros.core.agent.AgentCore`.
+:class:`GroupCore` holds ``M`` agents of one scenario (any subset of its agents; one
+follower is the case ``M = 1``) as arrays: states ``(M, n)``, gains ``(M,)``,
+announcements ``(M,)``.  A node only moves messages: it offers every outside neighbour's and
+the leader's sample it receives (:meth:`GroupCore.offer_sample`,
+:meth:`GroupCore.offer_leader`, which validate and count rejections), and on each tick calls
+:meth:`GroupCore.announce` (publish the result with the own samples) and, once the tick's
+samples are in, :meth:`GroupCore.control` (which computes ``u``, integrates the plants over
+one period and advances to the next tick).  Per tick that is one
+:func:`~mas_sync_ros.core.reachability.announce` call for all ``M`` receivers and one
+control step (:func:`~mas_sync_ros.core.control.coupling_error`, ``coupling_gain``,
+:func:`~mas_sync_ros.core.integrate.rk4_hold` over ``(M, n)``): the simulator's arithmetic.
+
+In an observer scenario (``observer.C``, Sec. 5.2) each agent is a local observer: ``x`` is
+its estimate of the external system's state, the leader's samples are its outputs
+``y0 = C x0`` (what a measuring agent gets), and the coupling compares outputs through the
+design's ``output``, exactly as the simulator does.
 
 Samples between hosted agents are handed over in memory: a hosted agent's announcement of
 tick ``k - 1`` feeds its hosted out-neighbours' announcements of tick ``k``, and its state of
 tick ``k`` their control of tick ``k`` (every hosted agent is always at the group's tick).
-Samples of *outside* agents and of the leader are offered from messages
-(:meth:`GroupCore.offer_sample`, :meth:`GroupCore.offer_leader`) with the validation,
-rejection counting, time alignment and delay bound of ``AgentCore``: a sample is usable at
-tick ``k`` only if it is at most ``max_delay_ticks`` (``D``) ticks old and alignable with the
-group's own history, anything older is absent; every tick at which a live input of an agent
-was used late or was absent is counted for that agent (:attr:`GroupCore.late_ticks`); a group
-that fell behind the clock skips ahead open loop (:meth:`GroupCore.skip_to`).
+Samples of *outside* agents and of the leader are *time-aligned*: the coupling term of
+neighbour ``j`` is ``x_j(t_m) - x_i(t_m)`` for the tick ``m`` of ``j``'s newest usable
+sample, from the group's own history; in a lockstep run ``m`` is the current tick.
 
-A rejected outside sample is counted for every hosted agent that hears its sender (each
-would have rejected it on its own), so per-agent counters match separate ``AgentCore`` s.
+Late data is safe by construction.  A sample is *usable* at tick ``k`` only if it is at most
+``max_delay_ticks`` (``D``, :class:`~mas_sync_ros.core.scenario.SimulationConfig`) ticks old
+and alignable with the history; an older one counts as absent, like a broken link (under the
+mapping the agent then has no coupling from it, and an agent with no usable input at all is
+unreachable).  The gain cap is computed for an input delay of ``D`` periods
+(:func:`~mas_sync_ros.core.gains.zoh_critical_gain`), so no mix of usable samples takes the
+sampled loop past the limit the cap was made for.  A group that fell more than
+:attr:`GroupSpec.skip_lag_ticks` ticks behind the shared clock does not replay the ticks it
+missed with stale data: :meth:`GroupCore.skip_to` moves its plants to the clock's tick with
+no input, counted in :attr:`GroupCore.skipped_ticks`.  Every tick at which a live input of
+an agent was used late or was absent is counted for that agent
+(:attr:`GroupCore.late_ticks`), so a run reports how late it was.
+
+Which held sample an arc gives is the core's rule (the newest usable one), or that of an
+:class:`InputDelivery` the core is made with: message loss and delay
+(:class:`~mas_sync_ros.core.faults.FaultModel`) act there, inside a group too.  A rejected
+outside sample is counted for every hosted agent that hears its sender (each would have
+rejected it on its own).
 """
 
 from __future__ import annotations
@@ -28,14 +50,14 @@ from __future__ import annotations
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Dict, List, NamedTuple, Optional, Protocol, Sequence, Tuple, Union
 
 import numpy as np
 
 from .agent import CATCH_UP_TICKS, HISTORY_TICKS, Sample, TickResult
 from .control import advance_gamma, control_input, coupling_error, coupling_gain
 from .design import sampled_design
-from .faults import FaultModel, ReceiverFaults
+from .faults import FaultModel
 from .gains import GainDesign, ObserverDesign
 from .graph import LEADER as LEADER_ID
 from .integrate import rk4_hold
@@ -52,7 +74,7 @@ class GroupSpec:
 
     The arcs into the hosted agents are listed agent by agent (in ``agent_ids`` order), each
     agent's in the topology's order (``Topology.in_arcs``), so a per-agent sum over them runs
-    in the order :class:`~mas_sync_ros.core.agent.AgentCore` uses.
+    in the order of a one-agent group.
     """
 
     agent_ids: Tuple[int, ...]
@@ -183,7 +205,7 @@ class GroupTickResult:
         return np.bincount(self.arc_dst[self.arc_missing], minlength=len(self.gain))
 
     def agent(self, index: int) -> TickResult:
-        """Return hosted agent ``index``'s result (0..M-1) as ``AgentCore.control`` gives it."""
+        """Return hosted agent ``index``'s result (0..M-1) as one agent's."""
         return TickResult(tick=self.tick, u=self.u[index], gain=float(self.gain[index]),
                           reachable=bool(self.reachable[index]),
                           neighbours_used=int(self.neighbours_used[index]),
@@ -208,6 +230,59 @@ class _LinkView:
     live_pins: Tuple[int, ...]
 
 
+class _ControlInputs(NamedTuple):
+    """The samples the coupling of one tick can use (a tuple: made on every tick)."""
+
+    #: Per arc (E,): the neighbour's time-aligned state, whether there is one, its
+    #: announcement stamp and its age, [ticks].
+    rows: np.ndarray
+    avail: np.ndarray
+    src_stamp: np.ndarray
+    age: np.ndarray
+    #: Per hosted agent (M,): the leader's time-aligned sample (or output), whether there is
+    #: one, and its age, [ticks].
+    y_ref: np.ndarray
+    has_ref: np.ndarray
+    ref_age: np.ndarray
+    #: With a delivery model: the tick used per arc (None: absent); empty otherwise.
+    picked: List[Optional[int]]
+
+
+class _Coupling(NamedTuple):
+    """What :meth:`GroupCore.control` computes before it integrates (made on every tick)."""
+
+    x_k: np.ndarray
+    zeta: np.ndarray
+    total: np.ndarray
+    rate: np.ndarray
+    inputs: _ControlInputs
+    #: Per arc (E,): up with a usable sample, used by the protocol, up without a sample.
+    present: np.ndarray
+    used: np.ndarray
+    missing: np.ndarray
+    #: Per hosted agent (M,).
+    pinned: np.ndarray
+    reachable: np.ndarray
+    late: np.ndarray
+    #: Whether any input was older than the tick.
+    aged: bool
+
+
+class InputDelivery(Protocol):
+    """
+    Which held samples a receiver may use: the seam where message faults act.
+
+    :class:`~mas_sync_ros.core.faults.FaultModel` is one.  Without a delivery model a
+    :class:`GroupCore` uses the newest held sample within the delay bound.
+    """
+
+    def delivered(self, arc: int, tick: int, upto: int) -> bool:
+        """Whether topology arc ``arc``'s sample of ``tick`` stands in for tick ``upto``."""
+
+    def ideal(self, arc: int, upto: int, max_delay: int) -> Optional[int]:
+        """Newest tick delivered on ``arc`` for ``upto`` within ``max_delay`` ticks, or None."""
+
+
 class GroupCore:
     """
     ``M`` followers: their plant states, gains, announcements and received samples.
@@ -218,14 +293,15 @@ class GroupCore:
         The group's configuration.
     x_init : ndarray, shape (M, n)
         States at tick 0, one row per hosted agent (``spec.agent_ids`` order).
-    faults : FaultModel, optional
-        Message loss and delay at these receivers (:mod:`~mas_sync_ros.core.faults`); None
-        (the default) switches the model off.
+    delivery : InputDelivery, optional
+        Which held samples the receivers may use, arc by arc and tick by tick (message loss
+        and delay: a :class:`~mas_sync_ros.core.faults.FaultModel`); None (the default): the
+        newest one within the delay bound.
 
     """
 
     def __init__(self, spec: GroupSpec, x_init: np.ndarray,
-                 faults: Optional[FaultModel] = None) -> None:
+                 delivery: Optional[InputDelivery] = None) -> None:
         x_init = np.array(x_init, dtype=float, ndmin=2)
         m, n = spec.size, spec.plant.n
         if x_init.shape != (m, n) or not np.all(np.isfinite(x_init)):
@@ -267,8 +343,15 @@ class GroupCore:
         self._view_key: Optional[bytes] = None
         self._view_live: Optional[np.ndarray] = None
         self._view_value: Optional[_LinkView] = None
-        # Message loss and delay at the receivers (core/faults.py), None when switched off.
-        self._faults = None if faults is None else ReceiverFaults(faults, self)
+        # The delivery model (None: the newest usable sample) and, for it, every arc's
+        # topology index, source id and receiving row, and the hosted agents' announcements
+        # by tick (arcs inside the group are subject to the model too).
+        self._delivery = delivery
+        self._arc_ids = [int(a) for a in spec.arc_index]
+        self._arc_src_ids = [int(s) for s in spec.arc_src]
+        self._arc_dst_rows = [self._local[int(d)] for d in spec.arc_dst]
+        self._own_announcements: 'OrderedDict[int, Tuple[np.ndarray, np.ndarray]]' = \
+            OrderedDict()
         # Per-tick arrays start as copies of these (a copy costs less than np.full).
         e = len(spec.arc_index)
         self._stamps0 = np.full(e, NO_STAMP)
@@ -363,11 +446,11 @@ class GroupCore:
         """
         Take an outside agent's sample; return None if accepted, else the rejection reason.
 
-        The checks of :meth:`AgentCore.offer_sample <mas_sync_ros.core.agent.AgentCore.
-        offer_sample>`: a sender no hosted agent hears from outside (hosted agents' samples
-        never come as messages), a wrong-sized or non-finite state, a NaN or future
-        announcement stamp, a tick older than the newest one held from that sender, or a
-        tick beyond ``newest_allowed`` (default: the next tick).
+        Rejected: a sender no hosted agent hears from outside (hosted agents' samples never
+        come as messages), a wrong-sized or non-finite state, a NaN or future announcement
+        stamp, a tick older than the newest one held from that sender, or a tick beyond
+        ``newest_allowed`` (default: the next tick; a node passes the shared clock's tick + 1,
+        since a neighbour may run ahead in a realtime run).
         """
         if src not in self._samples:
             self.rejected_unattributed['unknown_sender'] += 1
@@ -495,11 +578,87 @@ class GroupCore:
                 return tick, held[tick]
         return None, None
 
+    def _delivered(self, pos: int, upto: int) -> Optional[int]:
+        """
+        Newest tick the delivery model gives arc position ``pos`` for tick ``upto``, or None.
+
+        The held entries of the arc's source within the delay bound and alignable with the
+        history, of which the model delivers a tick by ``upto``
+        (:meth:`InputDelivery.delivered`).
+        """
+        src = self._arc_src_ids[pos]
+        if src == LEADER_ID:
+            held = self._leader[self._arc_dst_rows[pos]]
+        elif src in self._local:
+            held = self._own_announcements
+        else:
+            held = self._samples[src]
+        oldest = upto - self.spec.max_delay_ticks
+        history = self._history
+        arc = self._arc_ids[pos]
+        for tick in reversed(held):
+            if tick < oldest:
+                break
+            if tick in history and self._delivery.delivered(arc, tick, upto):
+                return tick
+        return None
+
     def own_samples(self) -> List[Sample]:
         """Return the samples of the current tick, one per hosted agent (after announce)."""
         k = self.tick
         return [Sample(k, self.x[i].copy(), float(self.stamp[i]), int(self.hops[i]))
                 for i in range(self.spec.size)]
+
+    def _announce_inputs(self, k: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return the announcement each arc offers at tick ``k``: stamps, hops and presence, (E,).
+
+        A neighbour's of tick ``k - 1`` (hosted: handed over in memory; outside: its newest
+        usable sample), the leader's as its sample time with hops -1 (a pin is reachable
+        only while its leader data is fresh).  Links are not applied here.
+        """
+        stamps = self._stamps0.copy()
+        hops = self._hops0.copy()
+        use = self._bool0.copy()
+        if self._delivery is not None:
+            self._delivered_announce_inputs(k, stamps, hops, use)
+            return stamps, hops, use
+        if self._hosted_pos.size and self._ann_tick == k - 1 and (k - 1) in self._history:
+            pos = self._hosted_pos
+            stamps[pos] = self.stamp[self._hosted_src]
+            hops[pos] = self.hops[self._hosted_src]
+            use[pos] = True
+        samples = self._samples
+        for src, pos in self._outside_pos.items():
+            _, s = self._newest(samples[src], k - 1)
+            if s is not None:
+                stamps[pos] = s.stamp
+                hops[pos] = s.hops
+                use[pos] = True
+        for i, pos in self._leader_arcs.items():
+            tick, _ = self._newest(self._leader[i], k)
+            if tick is not None:
+                stamps[pos] = self.time_of(tick)
+                hops[pos] = -1
+                use[pos] = True
+        return stamps, hops, use
+
+    def _delivered_announce_inputs(self, k: int, stamps: np.ndarray, hops: np.ndarray,
+                                   use: np.ndarray) -> None:
+        """Fill :meth:`_announce_inputs`' arrays arc by arc from what the model delivers."""
+        for pos, src in enumerate(self._arc_src_ids):
+            tick = self._delivered(pos, k if src == LEADER_ID else k - 1)
+            if tick is None:
+                continue
+            use[pos] = True
+            if src == LEADER_ID:
+                stamps[pos], hops[pos] = self.time_of(tick), -1
+            elif src in self._local:
+                stamp, hop = self._own_announcements[tick]
+                stamps[pos], hops[pos] = stamp[self._local[src]], hop[self._local[src]]
+            else:
+                sample = self._samples[src][tick]
+                stamps[pos], hops[pos] = sample.stamp, sample.hops
 
     def announce(self, live: np.ndarray) -> List[Sample]:
         """
@@ -518,59 +677,36 @@ class GroupCore:
         """
         k = self.tick
         live_e = self._view(live).live_e
-        stamps = self._stamps0.copy()
-        hops = self._hops0.copy()
-        use = self._bool0.copy()
-        if self._hosted_pos.size and self._ann_tick == k - 1 and (k - 1) in self._history:
-            pos = self._hosted_pos
-            stamps[pos] = self.stamp[self._hosted_src]
-            hops[pos] = self.hops[self._hosted_src]
-            use[pos] = True
-        samples = self._samples
-        for src, pos in self._outside_pos.items():
-            _, s = self._newest(samples[src], k - 1)
-            if s is not None:
-                stamps[pos] = s.stamp
-                hops[pos] = s.hops
-                use[pos] = True
-        for i, pos in self._leader_arcs.items():
-            # The leader as an in-neighbour announcing its sample time with hops -1: a pin is
-            # reachable only while its leader data is fresh (AgentCore.announce).
-            tick, _ = self._newest(self._leader[i], k)
-            if tick is not None:
-                stamps[pos] = self.time_of(tick)
-                hops[pos] = -1
-                use[pos] = True
-        if self._faults is not None:
-            self._faults.announce_inputs(k, stamps, hops, use)
+        stamps, hops, use = self._announce_inputs(k)
         use &= live_e
         self.stamp, self.hops = announce(self.time_of(k), self._zero_pin, self._dst[use],
                                          stamps[use], hops[use], self.spec.max_age)
-        if self._faults is not None:
-            self._faults.record(k, self.stamp, self.hops)
+        if self._delivery is not None:
+            # Hosted agents' announcements, for the arcs inside the group the model acts on.
+            self._own_announcements[k] = (self.stamp.copy(), self.hops.copy())
+            while len(self._own_announcements) > self.spec.history_ticks:
+                self._own_announcements.popitem(last=False)
         self._ann_tick = k
         return self.own_samples()
 
-    def control(self, live: np.ndarray) -> GroupTickResult:
+    def _control_inputs(self, k: int, x_k: np.ndarray, y_k: np.ndarray) -> _ControlInputs:
         """
-        Compute every ``u`` from this tick's samples, integrate one period, advance the tick.
+        Return the samples the coupling of tick ``k`` can use, per arc and per agent.
 
-        Hosted in-neighbours contribute their tick-``k`` states and announcements (call
-        :meth:`announce` first); outside ones their newest usable samples, time-aligned;
-        neighbours without a usable sample are left out, never guessed.
+        Hosted in-neighbours give their tick-``k`` states and announcements, outside ones
+        their newest usable samples, time-aligned (``x_j(t_m) - x_i(t_m) + x_i(t_k)``), the
+        leader its newest usable sample to each pin, aligned likewise.
         """
-        spec = self.spec
-        design = spec.design
-        m = spec.size
-        k = self.tick
-        view = self._view(live)
+        m = self.spec.size
+        # Positional: this runs on every tick, and keywords cost more than the tuple.
+        inputs = _ControlInputs(self._rows0.copy(), self._bool0.copy(), self._stamps0.copy(),
+                                self._hops0.copy(), np.zeros(y_k.shape),
+                                np.zeros(m, dtype=bool), np.zeros(m, dtype=np.int64), [])
+        if self._delivery is not None:
+            self._delivered_control_inputs(k, x_k, y_k, inputs)
+            return inputs
         history = self._history
-        x_k = history[k]
-        y_k = design.output(x_k)
-        rows = self._rows0.copy()
-        avail = self._bool0.copy()
-        src_stamp = self._stamps0.copy()
-        age = self._hops0.copy()
+        rows, avail, src_stamp, age, y_ref, has_ref, ref_age, _ = inputs
         if self._hosted_pos.size:
             pos = self._hosted_pos
             rows[pos] = x_k[self._hosted_src]
@@ -589,9 +725,7 @@ class GroupCore:
                 age[pos] = k - tick
             avail[pos] = True
             src_stamp[pos] = s.stamp
-        y_ref = np.zeros(y_k.shape)
-        has_ref = np.zeros(m, dtype=bool)
-        ref_age = np.zeros(m, dtype=np.int64)
+        output = self.spec.design.output
         for i in self._leader_arcs:
             tick, y0 = self._newest(self._leader[i], k)
             if tick is None:
@@ -601,10 +735,72 @@ class GroupCore:
                 y_ref[i] = y0
             else:
                 ref_age[i] = k - tick
-                y_ref[i] = y0 - design.output(history[tick][i]) + y_k[i]
-        if self._faults is not None:
-            self._faults.control_inputs(k, x_k, y_k, rows, avail, src_stamp, age, y_ref,
-                                        has_ref, ref_age)
+                y_ref[i] = y0 - output(history[tick][i]) + y_k[i]
+        return inputs
+
+    def _delivered_control_inputs(self, k: int, x_k: np.ndarray, y_k: np.ndarray,
+                                  inputs: _ControlInputs) -> None:
+        """Fill :meth:`_control_inputs`' arrays arc by arc from what the model delivers."""
+        history = self._history
+        output = self.spec.design.output
+        for pos, src in enumerate(self._arc_src_ids):
+            dst = self._arc_dst_rows[pos]
+            tick = self._delivered(pos, k)
+            inputs.picked.append(tick)
+            if tick is None:
+                continue
+            if src == LEADER_ID:
+                if inputs.has_ref[dst]:
+                    continue  # an agent's first leader arc decides (one per pin)
+                y0 = self._leader[dst][tick]
+                inputs.y_ref[dst] = y0 if tick == k else \
+                    y0 - output(history[tick][dst]) + y_k[dst]
+                inputs.has_ref[dst], inputs.ref_age[dst] = True, k - tick
+                continue
+            if src in self._local:
+                x_src = history[tick][self._local[src]]
+                stamp = self._own_announcements[tick][0][self._local[src]]
+            else:
+                sample = self._samples[src][tick]
+                x_src, stamp = sample.x, sample.stamp
+            inputs.rows[pos] = x_src if tick == k else x_src - history[tick][dst] + x_k[dst]
+            inputs.avail[pos], inputs.src_stamp[pos], inputs.age[pos] = True, stamp, k - tick
+
+    def _late(self, k: int, view: _LinkView, inputs: _ControlInputs, missing: np.ndarray,
+              aged: bool) -> np.ndarray:
+        """
+        Per hosted agent: whether a live input was not current at tick ``k``.
+
+        Used late or absent; with a delivery model, older than the model delivers or absent
+        though delivered (what the model delivers late is on time).
+        """
+        dst, pin_view = self._dst, view.pinned
+        if self._delivery is not None:
+            late = np.zeros(self.spec.size, dtype=bool)
+            max_delay = self.spec.max_delay_ticks
+            for pos, used in enumerate(inputs.picked):
+                if not view.live_e[pos]:
+                    continue
+                ideal = self._delivery.ideal(self._arc_ids[pos], k, max_delay)
+                if ideal is not None and (used is None or used < ideal):
+                    late[self._arc_dst_rows[pos]] = True
+        elif aged:
+            late = pin_view & (~inputs.has_ref | (inputs.ref_age > 0))
+            late[dst[missing | (view.nbr_live & (inputs.age > 0))]] = True
+        else:
+            late = pin_view & ~inputs.has_ref
+            if np.count_nonzero(missing):
+                late[dst[missing]] = True
+        return late
+
+    def _couple(self, view: _LinkView, k: int) -> _Coupling:
+        """Return what :meth:`control` computes at tick ``k`` before it integrates."""
+        spec = self.spec
+        design = spec.design
+        x_k = self._history[k]
+        y_k = design.output(x_k)
+        inputs = self._control_inputs(k, x_k, y_k)
+        rows, avail, src_stamp, age, y_ref, has_ref, ref_age, _ = inputs
         dst = self._dst
         nbr_live = view.nbr_live
         present = nbr_live & avail
@@ -616,25 +812,39 @@ class GroupCore:
             used = present & (~reachable[dst] | np.isfinite(src_stamp))
         else:  # ntm: both ends reachable
             used = present & reachable[dst] & np.isfinite(src_stamp)
-        pin_view = view.pinned
-        pinned = pin_view & has_ref
+        pinned = view.pinned & has_ref
         missing = nbr_live & ~avail
         aged = bool(np.count_nonzero(age) or np.count_nonzero(ref_age))
-        if self._faults is not None:  # what the fault model delivers late is on time
-            late = self._faults.late(k, view.live_e)
-        elif aged:
-            late = pin_view & (~has_ref | (ref_age > 0))
-            late[dst[missing | (nbr_live & (age > 0))]] = True
-        else:
-            late = pin_view & ~has_ref
-            if np.count_nonzero(missing):
-                late[dst[missing]] = True
         zeta = coupling_error(y_k, design.output(rows), dst, used.astype(float), y_ref,
                               pinned.astype(float))
-        cap = spec.gain_cap
         total, rate = coupling_gain(spec.gain_law, zeta, design.omega_weight, self._kappa,
-                                    self.gamma, cap)
-        u = control_input(total, design.calK, zeta)
+                                    self.gamma, spec.gain_cap)
+        late = self._late(k, view, inputs, missing, aged)
+        return _Coupling(x_k, zeta, total, rate, inputs, present, used, missing, pinned,
+                         reachable, late, aged)
+
+    def gains(self, live: np.ndarray) -> np.ndarray:
+        """
+        Return the total gains :meth:`control` would apply now, per hosted agent; no change.
+
+        Parameters
+        ----------
+        live : ndarray of bool, shape (n_arcs,)
+            The full link state now, as :meth:`control` takes it.
+
+        Returns
+        -------
+        ndarray, shape (M,)
+            ``kappa`` (fixed law) or the capped ``gamma + omega`` (adaptive) of this tick.
+
+        """
+        return self._couple(self._view(live), self.tick).total
+
+    def _integrate(self, x_k: np.ndarray, zeta: np.ndarray, total: np.ndarray,
+                   rate: np.ndarray) -> None:
+        """Integrate one period with the input held; adapt the gains; mark diverged agents."""
+        spec = self.spec
+        cap = spec.gain_cap
         # The held input's effect on the derivative, as the simulator applies it.
         v = total[:, None] * (zeta @ self._injection_t)
         a_t, f = self._a_t, spec.plant.nonlinearity
@@ -646,7 +856,7 @@ class GroupCore:
         with np.errstate(over='ignore', invalid='ignore'):
             x_next = rk4_hold(rhs, x_k, spec.control_period, spec.substeps)
         finite = np.isfinite(x_next).all(axis=1)
-        if np.count_nonzero(finite) == m:
+        if np.count_nonzero(finite) == spec.size:
             self.x = x_next
             if spec.gain_law == 'adaptive':
                 self.gamma = advance_gamma(self.gamma, rate, spec.control_period, cap)
@@ -657,16 +867,31 @@ class GroupCore:
             if spec.gain_law == 'adaptive':
                 self.gamma = np.where(finite, advance_gamma(
                     self.gamma, rate, spec.control_period, cap), self.gamma)
+
+    def control(self, live: np.ndarray) -> GroupTickResult:
+        """
+        Compute every ``u`` from this tick's samples, integrate one period, advance the tick.
+
+        Hosted in-neighbours contribute their tick-``k`` states and announcements (call
+        :meth:`announce` first); outside ones their newest usable samples, time-aligned;
+        neighbours without a usable sample are left out, never guessed.
+        """
+        k = self.tick
+        x_k, zeta, total, rate, inputs, present, used, missing, pinned, reachable, late, \
+            aged = self._couple(self._view(live), k)
+        u = control_input(total, self.spec.design.calK, zeta)
+        self._integrate(x_k, zeta, total, rate)
         self.controlled_ticks += 1
         self.late_ticks += late
         if aged:
             # Ages are 0 in a tick where every input was current (lockstep): nothing to do.
-            oldest = np.where(pinned, ref_age, 0)
-            np.maximum.at(oldest, dst[present], age[present])
+            oldest = np.where(pinned, inputs.ref_age, 0)
+            np.maximum.at(oldest, self._dst[present], inputs.age[present])
             self.max_used_age = np.maximum(self.max_used_age, oldest)
         self._advance_to(k + 1)
         return GroupTickResult(tick=k, u=u, gain=total, reachable=reachable, pinned=pinned,
-                               late=late, arc_dst=dst, arc_used=used, arc_missing=missing)
+                               late=late, arc_dst=self._dst, arc_used=used,
+                               arc_missing=missing)
 
     def _advance_to(self, tick: int) -> None:
         self.tick = tick
@@ -678,10 +903,12 @@ class GroupCore:
         """
         Move every plant to ``tick`` with no input; return the number of ticks skipped.
 
-        :meth:`AgentCore.skip_to <mas_sync_ros.core.agent.AgentCore.skip_to>` for the whole
-        group: the missed interval is integrated open loop period by period (an agent whose
-        state stops being finite keeps its last finite one and is marked diverged), the
-        announcements are void until the next :meth:`announce`, the gains do not adapt.
+        For a group that fell behind the shared clock (descheduled, stopped, overloaded):
+        replaying the missed ticks would couple through samples older than the gain cap
+        allows, so the missed interval is integrated open loop period by period (the plant
+        does not wait for its controller, and an expired command is no command); an agent
+        whose state stops being finite keeps its last finite one and is marked diverged.
+        The announcements are void until the next :meth:`announce`; the gains do not adapt.
         """
         tick = int(tick)
         if tick <= self.tick:

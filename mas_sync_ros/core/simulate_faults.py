@@ -12,7 +12,6 @@ simulator to 1e-12 without faults: test_group.py).  The trace is the simulator's
 
 from __future__ import annotations
 
-import copy
 from typing import Optional
 
 import numpy as np
@@ -74,14 +73,14 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
             core.offer_leader(k, leader.output())
         core.announce(live)
         ell = np.isfinite(core.stamp)
-        if k == n_ticks:
-            gain = copy.deepcopy(core).control(live).gain  # the final tick's, not applied
-            rec.add(t, leader.x, core.x - leader.x, gain, ell, true_l)
+        if k == n_ticks:  # the final tick's gains, not applied
+            rec.add(t, leader.x, core.x - leader.x, core.gains(live), ell, true_l)
             break
+        record = k % record_every == 0
+        e_k = core.x - leader.x if record else None  # control moves core.x to tick k + 1
         res = core.control(live)
-        if k % record_every == 0:
-            # The tick-k state (control has moved core.x to tick k + 1).
-            rec.add(t, leader.x, core._history[k] - leader.x, res.gain, ell, true_l)
+        if record:
+            rec.add(t, leader.x, e_k, res.gain, ell, true_l)
         reach.add(true_l, ell)
         leader.step()
         if core.diverged.any() or not np.all(np.isfinite(leader.x)) or \
