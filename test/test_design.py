@@ -8,8 +8,8 @@ import sys
 
 from conftest import small_scenario_dict
 from mas_sync_ros.core import design as dz
-from mas_sync_ros.core.agent import AgentSpec
 from mas_sync_ros.core.gains import ObserverDesign
+from mas_sync_ros.core.group import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
 import numpy as np
 import pytest
@@ -62,16 +62,15 @@ def test_a_hit_gives_the_freshly_computed_design(name, tmp_path, monkeypatch):
     assert_identical(hit, dz.SampledDesign(d, cap, g_crit))
 
 
-def test_agent_spec_from_a_warm_cache_equals_a_fresh_one(tmp_path, monkeypatch):
+def test_a_follower_spec_from_a_warm_cache_equals_a_fresh_one(tmp_path, monkeypatch):
     monkeypatch.setenv(dz.CACHE_ENV, str(tmp_path))
     sc = load_scenario('paper_manipulators_30', ['mode=sampled'])
     assert dz.warm_cache(sc) == dz.cache_path(sc, tmp_path)
     fresh = dz.compute_sampled_design(sc)
     no_compute(monkeypatch)
     for agent in (1, 17, 30):
-        spec = AgentSpec.from_scenario(sc, agent)
-        assert_identical(dz.SampledDesign(spec.design, None if spec.gain_cap is None else
-                                          np.array([spec.gain_cap]), fresh.g_crit),
+        spec = GroupSpec.from_scenario(sc, [agent])
+        assert_identical(dz.SampledDesign(spec.design, spec.gain_cap, fresh.g_crit),
                          dz.SampledDesign(fresh.design, fresh.gain_cap[agent - 1:agent],
                                           fresh.g_crit))
 
@@ -188,9 +187,9 @@ def test_cache_directory_from_the_environment(tmp_path, monkeypatch):
 FOLLOWER_IMPORTS = """
 import sys
 import mas_sync_ros.nodes.follower
-from mas_sync_ros.core.agent import AgentSpec
+from mas_sync_ros.core.group import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario
-spec = AgentSpec.from_scenario(load_scenario('paper_manipulators_30', ['mode=sampled']), 3)
+spec = GroupSpec.from_scenario(load_scenario('paper_manipulators_30', ['mode=sampled']), [3])
 print('scipy' in sys.modules, any(m.startswith('rosbags') for m in sys.modules))
 """
 

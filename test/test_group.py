@@ -1,6 +1,7 @@
-"""Grouped agents as one vectorized core against separate AgentCores and the simulator."""
+"""Grouped agents as one vectorized core against the per-agent oracle and the simulator."""
 
-from mas_sync_ros.core.agent import AgentCore, AgentSpec, LeaderCore, Sample
+from agent_oracle import AgentCore, AgentSpec
+from mas_sync_ros.core.agent import LeaderCore, Sample
 from mas_sync_ros.core.group import GroupCore, GroupSpec
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate

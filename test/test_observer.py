@@ -1,10 +1,11 @@
 """The distributed observer of Sec. 5.2: gains in output space, simulator, one agent's core."""
 
 from conftest import small_scenario_dict
-from mas_sync_ros.core.agent import AgentCore, AgentSpec, LeaderCore
+from mas_sync_ros.core.agent import LeaderCore
 from mas_sync_ros.core.control import omega
 from mas_sync_ros.core.design import scenario_design
 from mas_sync_ros.core.errors import ScenarioError
+from mas_sync_ros.core.group import GroupCore, GroupSpec
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
 from mas_sync_ros.core.simulate import simulate
 import numpy as np
@@ -64,14 +65,14 @@ def test_output_space_quantities_equal_the_state_space_ones():
 def test_observer_agent_takes_outputs_only_from_the_leader():
     sc = load_scenario('observer_manipulators_30', ['horizon=1'])
     x0 = sc.initial.leader
-    pinned = AgentCore(AgentSpec.from_scenario(sc, 1), np.zeros(4))
+    pinned = GroupCore(GroupSpec.from_scenario(sc, [1]), np.zeros((1, 4)))
     assert pinned.spec.is_observer and pinned.spec.leader_dim == 1
     # The full state is not what a measuring agent gets: rejected as wrong-sized.
     assert pinned.offer_leader(0, x0) == 'wrong_length'
     assert pinned.offer_leader(0, sc.observer_c @ x0) is None
     assert pinned.offer_leader(0, np.array([np.nan])) == 'non_finite'
     # An agent without a pin link does not measure y0 at all.
-    other = AgentCore(AgentSpec.from_scenario(sc, 3), np.zeros(4))
+    other = GroupCore(GroupSpec.from_scenario(sc, [3]), np.zeros((1, 4)))
     assert other.offer_leader(0, sc.observer_c @ x0) == 'unknown_sender'
     leader = LeaderCore(sc.plant, x0, 0.01, 1, sc.observer_c)
     np.testing.assert_allclose(leader.output(), [x0[0]])
