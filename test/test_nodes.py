@@ -412,3 +412,16 @@ def test_the_monitor_publishes_diagnostics_with_its_summary_figures(context, tmp
         executor.shutdown()
         listener.destroy_node()
         node.destroy_node()
+
+
+def test_an_unknown_executor_is_a_configuration_error_of_its_own(monkeypatch):
+    from mas_sync_ros.core.errors import ConfigurationError, EnvironmentVariableError
+    from mas_sync_ros.nodes import common
+    monkeypatch.setenv(common.EXECUTOR_ENV, 'multi')
+    with pytest.raises(EnvironmentVariableError, match="MAS_SYNC_EXECUTOR: 'multi'") as info:
+        common.executor_kind()
+    assert not isinstance(info.value, ScenarioError)
+    # Refused as every configuration error is: one line, no 'invalid parameter' prefix.
+    assert isinstance(info.value, common.CONFIG_ERRORS)
+    assert isinstance(info.value, ConfigurationError)
+    assert common.config_error_message(info.value).startswith('MAS_SYNC_EXECUTOR:')

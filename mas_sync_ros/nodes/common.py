@@ -19,7 +19,7 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
-from ..core.errors import ScenarioError
+from ..core.errors import ConfigurationError, EnvironmentVariableError
 from ..core.runconfig import (check_run_mode, DEFAULT_RUN_MODE, MAX_SEED, RUN_MODES,
                               SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
@@ -330,10 +330,10 @@ class WriterWatch:
 
 
 def executor_kind() -> str:
-    """Return the executor named by ``MAS_SYNC_EXECUTOR`` (ScenarioError if unknown)."""
+    """Return the executor named by ``MAS_SYNC_EXECUTOR`` (EnvironmentVariableError if unknown)."""
     kind = os.environ.get(EXECUTOR_ENV, DEFAULT_EXECUTOR) or DEFAULT_EXECUTOR
     if kind not in EXECUTORS:
-        raise ScenarioError(f'{EXECUTOR_ENV}: {kind!r} is not one of {EXECUTORS}')
+        raise EnvironmentVariableError(f'{EXECUTOR_ENV}: {kind!r} is not one of {EXECUTORS}')
     return kind
 
 
@@ -401,10 +401,11 @@ def spin_nodes(nodes: Sequence[Node], stop: StopRequest,
         executor.shutdown()
 
 
-#: What a user's mistake raises while a node starts (bad scenario, a ``-p`` value out of its
-#: declared range or of the wrong type): logged as one FATAL line, exit status 2.
-CONFIG_ERRORS = (ScenarioError, InvalidParameterValueException, InvalidParameterTypeException,
-                 ParameterUninitializedException)
+#: What a user's mistake raises while a node starts (bad scenario, environment variable or
+#: run directory, a ``-p`` value out of its declared range or of the wrong type): logged as
+#: one FATAL line, exit status 2.
+CONFIG_ERRORS = (ConfigurationError, InvalidParameterValueException,
+                 InvalidParameterTypeException, ParameterUninitializedException)
 #: Exit status of a node that refused its configuration.
 EXIT_CONFIG = 2
 
@@ -412,7 +413,7 @@ EXIT_CONFIG = 2
 def config_error_message(exc: Exception) -> str:
     """One line for a :data:`CONFIG_ERRORS` exception (rclpy's say which parameter)."""
     text = ' '.join(str(exc).split())
-    return text if isinstance(exc, ScenarioError) else f'invalid parameter: {text}'
+    return text if isinstance(exc, ConfigurationError) else f'invalid parameter: {text}'
 
 
 def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
@@ -421,8 +422,8 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
 
     The node may offer ``finished`` (a Future ending the spin), ``on_exit()`` (called before
     ``destroy_node``, to save what it recorded) and ``exit_code`` (the process's status once
-    it has ended).  A ScenarioError (bad parameters or
-    scenario) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
+    it has ended).  A ConfigurationError (bad parameters, scenario, environment variable or
+    run directory) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
     as one fatal line and exits with status 2, without a traceback.  A middleware other than
     Fast DDS is refused the same way, earlier: when this package is imported, before rclpy
     is (``mas_sync_ros/nodes/__init__.py``).
