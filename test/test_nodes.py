@@ -425,3 +425,17 @@ def test_an_unknown_executor_is_a_configuration_error_of_its_own(monkeypatch):
     assert isinstance(info.value, common.CONFIG_ERRORS)
     assert isinstance(info.value, ConfigurationError)
     assert common.config_error_message(info.value).startswith('MAS_SYNC_EXECUTOR:')
+
+
+def test_a_monitor_refuses_a_run_dir_that_holds_a_bag(context, tmp_path):
+    from mas_sync_ros.core.errors import ConfigurationError, RunDirectoryError
+    from mas_sync_ros.nodes import common
+    from mas_sync_ros.nodes.monitor import BAG_DIR, Monitor
+    (tmp_path / 'mon' / BAG_DIR).mkdir(parents=True)
+    with pytest.raises(RunDirectoryError, match='run_dir: .* exists already') as info:
+        Monitor(context=context, parameter_overrides=[
+            Parameter('scenario', value='counterexample_3'),
+            Parameter('run_dir', value=str(tmp_path / 'mon'))])
+    assert isinstance(info.value, ConfigurationError)
+    assert not isinstance(info.value, ScenarioError)
+    assert isinstance(info.value, common.CONFIG_ERRORS)  # one FATAL line, exit status 2

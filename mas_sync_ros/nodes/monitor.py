@@ -30,7 +30,7 @@ from std_msgs.msg import UInt32
 
 from .common import (check_configuration, declare_scenario_parameters, describe,
                      ReadyReporter, run_node, RunEnd, WriterWatch)
-from ..core.errors import ScenarioError
+from ..core.errors import RunDirectoryError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.stepping import LinkTable
@@ -98,7 +98,7 @@ class Monitor(Node):
         if self.get_parameter('record_bag').value:
             bag_dir = self.run_dir / BAG_DIR
             if bag_dir.exists():
-                raise ScenarioError(f'run_dir: {bag_dir} exists already; use a new run_dir')
+                raise RunDirectoryError(f'run_dir: {bag_dir} exists already; use a new run_dir')
             self.bag = open_recorder(bag_dir)
             if self.bag is None:
                 self.get_logger().warning(
