@@ -42,8 +42,8 @@ WAITING_LOG_PERIOD_S = 5.0
 CHECK_PERIOD_S = 0.02
 #: Wall seconds from the clock's start before it looks for another run's writers and may
 #: publish t = 0: a participant of another run on the domain can take up to Fast DDS's 3 s
-#: announcement period to be discovered (a second run seen 2.7 s after its start had been
-#: let through when the check came 1 s after its own nodes were found).
+#: announcement period to be discovered (measured: 2.7 s after its start), so a check 1 s
+#: after the own nodes are found can miss it.
 FOREIGN_WINDOW_S = 3.5
 #: After refusing a run the clock stays up until every node of the run has announced itself
 #: and ``REFUSAL_GRACE_S`` more (for the refusal to reach it), or ``REFUSAL_LINGER_S`` at
