@@ -258,3 +258,64 @@ def test_a_link_state_changed_in_place_is_seen_and_a_read_only_one_is_reused():
     assert group.missing_sources(0, frozen) == [1]
     live[:] = False
     assert group.missing_sources(0, live) == []
+
+
+def test_gains_are_the_ticks_own_and_change_nothing():
+    sc = load_scenario('paper_manipulators_30', ['horizon=1', 'mode=sampled'])
+    schedule = sc.link_schedule(2)
+    core = GroupCore.from_scenario(sc, THIRDS[1], 2)
+    for k in range(5):
+        live = schedule.state_at(k * sc.simulation.control_period)
+        core.announce(live)
+        before = (core.tick, core.x.copy(), core.gamma.copy(), core.late_ticks.copy(),
+                  core.controlled_ticks)
+        gains = core.gains(live)
+        assert core.tick == before[0] and core.controlled_ticks == before[4]
+        for now, then in zip((core.x, core.gamma, core.late_ticks), before[1:4]):
+            np.testing.assert_array_equal(now, then)
+        np.testing.assert_array_equal(core.control(live).gain, gains)
+
+
+class _Delivery:
+    """An input delivery for the tests: every sample on time, or none at all."""
+
+    def __init__(self, deliver):
+        self.deliver = deliver
+
+    def delivered(self, arc, tick, upto):
+        return self.deliver and tick <= upto
+
+    def ideal(self, arc, upto, max_delay):
+        return upto
+
+
+@pytest.mark.parametrize('deliver', [True, False])
+def test_an_input_delivery_decides_which_held_samples_the_core_uses(deliver):
+    # Delivering everything on time is the core's own selection; delivering nothing leaves
+    # every input absent (nobody reachable, nothing used) and every live input late.
+    sc = load_scenario('paper_manipulators_30', ['horizon=1', 'mode=sampled'])
+    schedule = sc.link_schedule(2)
+    spec = GroupSpec.from_scenario(sc, THIRDS[0])
+    xs = sc.initial.follower_states(sc.n_agents, 2)[:10]
+    plain, seam = GroupCore(spec, xs), GroupCore(spec, xs, _Delivery(deliver))
+    leader = LeaderCore(sc.plant, sc.initial.leader, sc.simulation.control_period,
+                        sc.simulation.substeps)
+    reached = False
+    for k in range(20):
+        live = schedule.state_at(k * sc.simulation.control_period)
+        for core in (plain, seam):
+            assert core.offer_leader(k, leader.output()) is None
+            core.announce(live)
+        reached |= bool(np.isfinite(plain.stamp).any())
+        want, got = plain.control(live), seam.control(live)
+        leader.step()
+        if deliver:
+            np.testing.assert_array_equal(seam.x, plain.x)
+            np.testing.assert_array_equal(got.late, want.late)
+        else:
+            assert not np.isfinite(seam.stamp).any() and not got.arc_used.any()
+            assert not got.pinned.any()
+            heard = np.zeros(10, dtype=bool)
+            heard[got.arc_dst[live[spec.arc_index]]] = True
+            np.testing.assert_array_equal(got.late, heard)
+    assert reached  # the core without a model had inputs to use
