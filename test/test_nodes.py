@@ -412,3 +412,30 @@ def test_the_monitor_publishes_diagnostics_with_its_summary_figures(context, tmp
         executor.shutdown()
         listener.destroy_node()
         node.destroy_node()
+
+
+def test_an_unknown_executor_is_a_configuration_error_of_its_own(monkeypatch):
+    from mas_sync_ros.core.errors import ConfigurationError, EnvironmentVariableError
+    from mas_sync_ros.nodes import common
+    monkeypatch.setenv(common.EXECUTOR_ENV, 'multi')
+    with pytest.raises(EnvironmentVariableError, match="MAS_SYNC_EXECUTOR: 'multi'") as info:
+        common.executor_kind()
+    assert not isinstance(info.value, ScenarioError)
+    # Refused as every configuration error is: one line, no 'invalid parameter' prefix.
+    assert isinstance(info.value, common.CONFIG_ERRORS)
+    assert isinstance(info.value, ConfigurationError)
+    assert common.config_error_message(info.value).startswith('MAS_SYNC_EXECUTOR:')
+
+
+def test_a_monitor_refuses_a_run_dir_that_holds_a_bag(context, tmp_path):
+    from mas_sync_ros.core.errors import ConfigurationError, RunDirectoryError
+    from mas_sync_ros.nodes import common
+    from mas_sync_ros.nodes.monitor import BAG_DIR, Monitor
+    (tmp_path / 'mon' / BAG_DIR).mkdir(parents=True)
+    with pytest.raises(RunDirectoryError, match='run_dir: .* exists already') as info:
+        Monitor(context=context, parameter_overrides=[
+            Parameter('scenario', value='counterexample_3'),
+            Parameter('run_dir', value=str(tmp_path / 'mon'))])
+    assert isinstance(info.value, ConfigurationError)
+    assert not isinstance(info.value, ScenarioError)
+    assert isinstance(info.value, common.CONFIG_ERRORS)  # one FATAL line, exit status 2

@@ -12,7 +12,6 @@ simulator to 1e-12 without faults: test_group.py).  The trace is the simulator's
 
 from __future__ import annotations
 
-import copy
 from typing import Optional
 
 import numpy as np
@@ -23,9 +22,9 @@ from .graph import reachable
 from .group import GroupCore
 from .links import LinkSchedule
 from .reachability import TIME_TOLERANCE_S
+from .results import (DIVERGENCE_LIMIT, PROGRESS_FRACTION, ProgressCallback,
+                      ReachabilityTimes, Recorder, SimulationResult)
 from .scenario import Scenario
-from .simulate import (_ReachabilityTimes, _Recorder, DIVERGENCE_LIMIT, PROGRESS_FRACTION,
-                       ProgressCallback, SimulationResult)
 
 
 def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSchedule,
@@ -62,8 +61,8 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
     core = GroupCore.from_scenario(scenario, range(1, n_agents + 1), seed)
     leader = LeaderCore(scenario.plant, scenario.initial.leader, h, sim.substeps,
                         scenario.observer_c)
-    rec = _Recorder()
-    reach = _ReachabilityTimes(n_agents)
+    rec = Recorder()
+    reach = ReachabilityTimes(n_agents)
     next_progress = PROGRESS_FRACTION * sim.horizon
     diverged_at = None
     for k in range(n_ticks + 1):
@@ -74,14 +73,14 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
             core.offer_leader(k, leader.output())
         core.announce(live)
         ell = np.isfinite(core.stamp)
-        if k == n_ticks:
-            gain = copy.deepcopy(core).control(live).gain  # the final tick's, not applied
-            rec.add(t, leader.x, core.x - leader.x, gain, ell, true_l)
+        if k == n_ticks:  # the final tick's gains, not applied
+            rec.add(t, leader.x, core.x - leader.x, core.gains(live), ell, true_l)
             break
+        record = k % record_every == 0
+        e_k = core.x - leader.x if record else None  # control moves core.x to tick k + 1
         res = core.control(live)
-        if k % record_every == 0:
-            # The tick-k state (control has moved core.x to tick k + 1).
-            rec.add(t, leader.x, core._history[k] - leader.x, res.gain, ell, true_l)
+        if record:
+            rec.add(t, leader.x, e_k, res.gain, ell, true_l)
         reach.add(true_l, ell)
         leader.step()
         if core.diverged.any() or not np.all(np.isfinite(leader.x)) or \
