@@ -21,6 +21,7 @@ from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.runconfig import check_seed
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
+from .core.tracefile import AUTO_PARQUET_MIN_ROWS, TRACE_FORMATS
 from .report import MAX_FRAMES
 
 EXIT_USAGE = 2
@@ -46,7 +47,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
     result = simulate(scenario, seed=args.seed, schedule=schedule,
                       progress=None if args.quiet else _progress)
-    summary = write_run(result, args.out)
+    try:
+        summary = write_run(result, args.out, args.trace_format)
+    except ImportError as exc:  # trace.parquet without pyarrow
+        raise ScenarioError(f'{exc}; --trace-format csv writes trace.csv')
     keys = ('final_max_error', 'final_max_relative_error', 'max_error_at',
             'mean_unreachable_agents', 'diverged', 'wall_time_s')
     print(json.dumps({k: summary[k] for k in keys}, indent=1))
@@ -243,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--schedule', help='replay this links.json instead of drawing links')
     p.add_argument('--out', required=True, help='run directory to write')
     p.add_argument('--quiet', action='store_true', help='no progress output')
+    p.add_argument('--trace-format', choices=TRACE_FORMATS, default='auto',
+                   help='trace.csv or trace.parquet (needs pyarrow); auto (the default): '
+                   f'Parquet from {AUTO_PARQUET_MIN_ROWS:,} rows (agents + 1 times records) on')
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser('design', help='print the gain design and Theorem 1-2 quantities')
     p.add_argument('scenario')

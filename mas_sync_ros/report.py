@@ -15,7 +15,7 @@ from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
-from .core.tracefile import read_trace, SUMMARY_FILE, TRACE_FILE
+from .core.tracefile import read_trace, SUMMARY_FILE, trace_path
 
 #: Default agent of the reachability-vs-error figure (the paper's Fig. 8 shows agent 21).
 DEFAULT_AGENT = 21
@@ -76,7 +76,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: int = DEFAULT_A
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
     out.mkdir(parents=True, exist_ok=True)
-    tr = read_trace(run_dir / TRACE_FILE)
+    tr = read_trace(trace_path(run_dir))
     t, err = tr['t'], tr['error_norm'][:, 1:]
     n = err.shape[1]
     title = _title(run_dir)
@@ -190,7 +190,7 @@ def versus(run_dirs: Sequence[Path], path: Path) -> tuple:
     fig, ax = plt.subplots(figsize=(7, 3.2))
     labels = []
     for k, run in enumerate(run_dirs):
-        trace = read_trace(Path(run) / TRACE_FILE)
+        trace = read_trace(trace_path(run))
         labels.append(_title(Path(run)))
         ax.semilogy(trace['t'], np.maximum(np.nanmax(trace['error_norm'][:, 1:], axis=1),
                                            LOG_FLOOR), VERSUS_STYLES[k % len(VERSUS_STYLES)],
@@ -224,8 +224,8 @@ def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
         ``common_records`` and ``missing``.
 
     """
-    a = read_trace(Path(run_a) / TRACE_FILE)
-    b = read_trace(Path(run_b) / TRACE_FILE)
+    a = read_trace(trace_path(run_a))
+    b = read_trace(trace_path(run_b))
     if a['error_norm'].shape[1] != b['error_norm'].shape[1]:
         raise ValueError('the runs have different numbers of agents')
     ia, ib = [], []
@@ -357,7 +357,7 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
     Write ``network.gif``: the network at the run's records, as the live view's scene.
 
     Agents at the layout's fixed positions coloured by ``log10`` of their error norm,
-    unreachable agents (trace.csv's centralized reachability) ringed, every arc in the
+    unreachable agents (the trace's centralized reachability) ringed, every arc in the
     colour of its link state in ``links.json`` at the frame's time, the time and the largest
     error in the corner.  One frame per record, or per few records
     (:func:`animation_frames`); deterministic.
@@ -365,7 +365,7 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
     Parameters
     ----------
     run_dir : pathlib.Path
-        A run directory (distributed or simulated): trace.csv and links.json.
+        A run directory (distributed or simulated): its trace and links.json.
     out_dir : pathlib.Path, optional
         Default ``run_dir/report``.
     max_frames : int
@@ -388,7 +388,7 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
     out.mkdir(parents=True, exist_ok=True)
-    tr = read_trace(run_dir / TRACE_FILE)
+    tr = read_trace(trace_path(run_dir))
     schedule = LinkSchedule.load(run_dir / LINKS_FILE)
     n = tr['error_norm'].shape[1] - 1
     view = NetworkView(n, schedule.arcs)

@@ -12,7 +12,8 @@ import numpy as np
 from .gains import zoh_gain_cap
 from .scenario import Scenario
 from .simulate import DIVERGENCE_LIMIT, SimulationResult
-from .tracefile import (LINKS_FILE, read_trace, SUMMARY_FILE, TRACE_FILE, TraceRecord,
+from .tracefile import (choose_trace_format, LINKS_FILE, PARQUET_TRACE_FILE, read_trace,
+                        SUMMARY_FILE, TRACE_FILE, trace_file, trace_path, TraceRecord,
                         TraceWriter)
 
 #: Times at which ``max_error_at`` reports the largest error, [s] (those within the horizon).
@@ -284,11 +285,30 @@ def _fixed_gain_ok(result: SimulationResult) -> Optional[bool]:
     return bool(np.all(sc.control.kappa <= zoh_gain_cap(sc.topology, g_crit)))
 
 
-def write_run(result: SimulationResult, out_dir: Union[str, Path]) -> Dict[str, object]:
-    """Write ``trace.csv``, ``links.json`` and ``summary.json`` into ``out_dir``."""
+def write_run(result: SimulationResult, out_dir: Union[str, Path],
+              trace_format: str = 'auto') -> Dict[str, object]:
+    """
+    Write the trace, ``links.json`` and ``summary.json`` into ``out_dir``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    out_dir : str or Path
+        Run directory (made if needed).
+    trace_format : {'auto', 'csv', 'parquet'}
+        ``trace.csv`` or ``trace.parquet``; ``auto`` by the number of rows
+        (:func:`~mas_sync_ros.core.tracefile.choose_trace_format`).  A trace of the other
+        format left in ``out_dir`` by an earlier run is removed.
+
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    with TraceWriter(out / TRACE_FILE, result.scenario.plant.n) as writer:
+    rows = len(result.t) * (result.scenario.n_agents + 1)
+    name = trace_file(choose_trace_format(trace_format, rows))
+    for stale in {TRACE_FILE, PARQUET_TRACE_FILE} - {name}:
+        (out / stale).unlink(missing_ok=True)
+    with TraceWriter(out / name, result.scenario.plant.n) as writer:
         for r, t in enumerate(result.t):
             writer.write(TraceRecord(t=float(t), x0=result.x0[r], e=result.e[r],
                                      gain=result.gain[r], believed=result.believed[r],
@@ -415,13 +435,13 @@ def run_coverage(run_dir: Union[str, Path]) -> Dict[str, Any]:
     Returns
     -------
     dict
-        ``records``, ``missing`` (agent-records absent from ``trace.csv``, or the summary's
+        ``records``, ``missing`` (agent-records absent from the trace, or the summary's
         ``missing_records`` total if larger), ``span_s`` (first and last record time, [s]),
         ``horizon_s`` (from ``summary.json``, None without one).
 
     """
     run_dir = Path(run_dir)
-    trace = read_trace(run_dir / TRACE_FILE)
+    trace = read_trace(trace_path(run_dir))
     err = trace['error_norm'][:, 1:]
     missing = int(np.isnan(err).sum())
     summary: Dict[str, Any] = {}

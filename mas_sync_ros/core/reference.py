@@ -24,7 +24,7 @@ import numpy as np
 from .links import LinkSchedule
 from .scenario import Scenario
 from .simulate import simulate, SimulationResult
-from .tracefile import LINKS_FILE, read_trace, TRACE_FILE
+from .tracefile import LINKS_FILE, read_trace, trace_path
 
 #: Largest difference of a recorded state from the reference, relative to ``max(1, |x0|)``.
 #: Lockstep runs measured 4e-15 at 300 agents; a lost link state 0.889.
@@ -107,7 +107,7 @@ def reference_check(run_dir: Union[str, Path], scenario: Scenario, seed: int,
     Parameters
     ----------
     run_dir : str or Path
-        Holds the run's ``trace.csv`` and ``links.json``.
+        Holds the run's trace and ``links.json``.
     scenario : Scenario
         The scenario as the run's nodes loaded it, in sampled mode.
     seed : int
@@ -127,7 +127,7 @@ def reference_check(run_dir: Union[str, Path], scenario: Scenario, seed: int,
     run_dir = Path(run_dir)
     try:
         schedule = LinkSchedule.load(run_dir / LINKS_FILE, scenario.topology)
-        trace = read_trace(run_dir / TRACE_FILE)
+        trace = read_trace(trace_path(run_dir))
     except (OSError, ValueError) as exc:
         return {'equal': False, 'error': f'cannot read the run: {exc}'}
     if not len(trace['t']):

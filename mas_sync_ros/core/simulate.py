@@ -47,7 +47,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 
@@ -72,6 +72,9 @@ DIVERGENCE_LIMIT = 1e100
 #: agrees with it to 1.8e-6 relative over the packaged scenarios x {ntm, plain} x {fixed,
 #: adaptive} and ran them in 57 s against 75 s.
 CONTINUOUS_METHOD = 'DOP853'
+#: Up to this many agents the continuous mode's coupling ``xi = G e`` is a dense matrix
+#: product (N = 30: one (30, 30) x (30, 4) product per right-hand side), beyond it a sparse one.
+DENSE_COUPLING_MAX_AGENTS = 256
 #: How often the progress callback is called, as a fraction of the horizon.
 PROGRESS_FRACTION = 0.1
 
@@ -306,73 +309,167 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
                'diverged_at_s': diverged_at}, **arrays)
 
 
+def coupling_matrix(n_agents: int, edge_src: np.ndarray, edge_dst: np.ndarray,
+                    weights: np.ndarray, iota: np.ndarray):
+    """
+    Return the linear map ``xi = G e`` of :func:`~mas_sync_ros.core.control.coupling_error`.
+
+    With the leader's sample at 0 (error coordinates), ``xi_i = sum_j beta_ij (e_j - e_i) -
+    iota_i e_i``, so ``G = W - diag(W 1 + iota)`` with ``W[i, j] = beta_ij``.
+
+    Parameters
+    ----------
+    n_agents : int
+        Number of agents ``N``.
+    edge_src, edge_dst : ndarray of int, shape (E,)
+        Sending and receiving agent (``0..N-1``) of each arc (leader arcs: any, weight 0).
+    weights : ndarray, shape (E,)
+        ``beta_ij`` of each arc.
+    iota : ndarray, shape (N,)
+        Pin weights.
+
+    Returns
+    -------
+    ndarray or scipy.sparse.csr_matrix, shape (N, N)
+        Dense up to :data:`DENSE_COUPLING_MAX_AGENTS` agents, sparse beyond.
+
+    """
+    used = np.asarray(weights, dtype=float) != 0.0
+    w, src, dst = np.asarray(weights, dtype=float)[used], edge_src[used], edge_dst[used]
+    diag = -(np.bincount(dst, weights=w, minlength=n_agents) + np.asarray(iota, dtype=float))
+    if n_agents <= DENSE_COUPLING_MAX_AGENTS:
+        g = np.zeros((n_agents, n_agents))
+        np.add.at(g, (dst, src), w)
+        g[np.arange(n_agents), np.arange(n_agents)] += diag
+        return g
+    from scipy.sparse import csr_matrix  # lazy, as solve_ivp: the continuous mode's only
+    idx = np.arange(n_agents)
+    return csr_matrix((np.concatenate([w, diag]), (np.concatenate([dst, idx]),
+                                                   np.concatenate([src, idx]))),
+                      shape=(n_agents, n_agents))
+
+
+def coupling_segments(scenario: Scenario, schedule: LinkSchedule
+                      ) -> Iterator[Tuple[float, float, np.ndarray, np.ndarray, np.ndarray]]:
+    """
+    Yield the intervals over which the continuous closed loop is one ODE.
+
+    The link segments of ``schedule`` over the horizon, each with its centralized
+    reachability and mapped weights, consecutive ones merged where these are the same: a link
+    event that changes none of them (under ``ntm`` an arc into an unreachable agent, 929 of
+    the 1671 segments of paper_manipulators_30 with seed 1) does not restart the solver.
+
+    Yields
+    ------
+    tuple
+        ``(t_start [s], t_end [s], reachable (N,) bool, weights (E,), iota (N,))``.
+
+    """
+    topo, protocol = scenario.topology, scenario.control.protocol
+    held = None
+    for t0, t1, live in schedule.segments(scenario.simulation.horizon):
+        ell = reachable(topo, live)
+        weights, iota = mapped_weights(topo, live, ell, protocol)
+        if held is not None and np.array_equal(held[2], ell) and np.array_equal(
+                held[3], weights) and np.array_equal(held[4], iota):
+            held[1] = t1
+            continue
+        if held is not None:
+            yield tuple(held)
+        held = [t0, t1, ell, weights, iota]
+    if held is not None:
+        yield tuple(held)
+
+
 def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
                          design: GainDesign, cap: Optional[np.ndarray],
                          progress: Optional[ProgressCallback]) -> SimulationResult:
-    from scipy.integrate import solve_ivp  # lazy: only the continuous mode needs scipy here
+    import scipy.integrate  # lazy: only the continuous mode needs scipy here
+    method = getattr(scipy.integrate, CONTINUOUS_METHOD)
     sim, ctl, topo, plant = scenario.simulation, scenario.control, scenario.topology, \
         scenario.plant
     n_agents, n = topo.n_agents, plant.n
+    n_err = n_agents * n
     x0, e = _initial(scenario, seed)
     gamma = np.full(n_agents, ctl.gamma0)
     kappa = np.full(n_agents, ctl.kappa)
     agent_src0 = np.maximum(topo.src, 1) - 1
     dst0 = topo.dst - 1
     inj_t, w_omega = design.injection(plant.B).T, design.omega_weight  # as in sampled mode
-    zeros_ref = np.zeros(n)
+    a_t = plant.A.T
+    adaptive = ctl.gain == 'adaptive'
+    # The plant's vectorized functions, called directly (shapes are right), as in sampled mode.
+    f_leader = plant.f
+    f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
     n_rec = int(round(sim.horizon / sim.record_period))
     rec_times = np.arange(n_rec + 1) * sim.record_period
     rec = _Recorder()
     acc_true = np.zeros(n_agents)
     unreachable_sum = 0.0
+    # One state vector [x0, e, gamma] (gamma constant under the fixed law): the step-size
+    # control's error norm is taken over all of it.
     y = np.concatenate([x0, e.ravel(), gamma])
     next_progress = PROGRESS_FRACTION * sim.horizon
     ri = 0
     diverged_at = None
 
     def unpack(yv: np.ndarray):
-        return yv[:n], yv[n:n + n_agents * n].reshape(n_agents, n), yv[n + n_agents * n:]
+        return yv[:n], yv[n:n + n_err].reshape(n_agents, n), yv[n + n_err:]
 
-    for t0, t1, live in schedule.segments(sim.horizon):
-        ell = reachable(topo, live)
-        weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
+    def gains(zeta: np.ndarray, gr: np.ndarray):
+        if not adaptive:
+            return kappa, None
+        return coupling_gain('adaptive', zeta, w_omega, kappa, gr, cap)
+
+    for t0, t1, ell, weights, iota in coupling_segments(scenario, schedule):
         acc_true += ell * (t1 - t0)
         unreachable_sum += (n_agents - int(ell.sum())) * (t1 - t0)
+        g_mat = coupling_matrix(n_agents, agent_src0, dst0, weights, iota)
 
-        def closed_loop(yv: np.ndarray):
+        def rhs(_t: float, yv: np.ndarray, g_mat=g_mat) -> np.ndarray:
             xr, er, gr = unpack(yv)
-            xi = coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota)
-            zeta = design.output(xi)
-            total, rate = coupling_gain(ctl.gain, zeta, w_omega, kappa, gr, cap)
-            return xr, er, zeta, total, rate
+            zeta = design.output(g_mat @ er)
+            total, rate = gains(zeta, gr)
+            dy = np.empty_like(yv)
+            dy[:n] = xr @ a_t + f_leader(xr[None, :])[0]
+            dy[n:n + n_err] = (er @ a_t + f_error(xr, er)
+                               + total[:, None] * (zeta @ inj_t)).ravel()
+            if rate is None:
+                dy[n + n_err:] = 0.0
+            elif cap is not None:  # anti-windup, as advance_gamma in sampled mode
+                dy[n + n_err:] = np.where(gr >= cap, 0.0, rate)
+            else:
+                dy[n + n_err:] = rate
+            return dy
 
-        def rhs(_t: float, yv: np.ndarray) -> np.ndarray:
-            xr, er, zeta, total, rate = closed_loop(yv)
-            dx0 = plant.A @ xr + plant.nonlinearity(xr)
-            u_b = total[:, None] * (zeta @ inj_t)
-            de = er @ plant.A.T + plant.nonlinearity_diff(xr, er) + u_b
-            if cap is not None:  # anti-windup, as advance_gamma in sampled mode
-                rate = np.where(unpack(yv)[2] >= cap, 0.0, rate)
-            return np.concatenate([dx0, de.ravel(), rate])
+        def record(tr: float, yr: np.ndarray) -> None:
+            xr, er, gr = unpack(yr)
+            total, _ = gains(design.output(g_mat @ er), gr)
+            rec.add(tr, xr, er, total, ell, ell)
 
         while ri <= n_rec and rec_times[ri] < t0 - TIME_TOLERANCE_S:
             ri += 1
-        seg_rec = []
-        while ri <= n_rec and rec_times[ri] < t1 - TIME_TOLERANCE_S:
-            seg_rec.append(rec_times[ri])
+        while ri <= n_rec and rec_times[ri] <= t0:
+            record(rec_times[ri], y)
             ri += 1
         with np.errstate(over='ignore', invalid='ignore'):
-            sol = solve_ivp(rhs, (t0, t1), y, method=CONTINUOUS_METHOD, dense_output=True,
-                            rtol=sim.rtol, atol=sim.atol)
-        if not sol.success or np.abs(sol.y[n:n + n_agents * n, -1]).max() > DIVERGENCE_LIMIT:
+            solver = method(rhs, t0, y, t1, rtol=sim.rtol, atol=sim.atol)
+            while solver.status == 'running':
+                solver.step()
+                if solver.status == 'failed':
+                    break
+                # Records inside this step, from its dense output (built only when needed).
+                if ri <= n_rec and rec_times[ri] < min(solver.t, t1 - TIME_TOLERANCE_S):
+                    dense = solver.dense_output()
+                    while ri <= n_rec and rec_times[ri] < min(solver.t,
+                                                              t1 - TIME_TOLERANCE_S):
+                        record(rec_times[ri], dense(rec_times[ri]))
+                        ri += 1
+        if solver.status == 'failed' or np.abs(solver.y[n:n + n_err]).max() > DIVERGENCE_LIMIT:
             diverged_at = t0
             break
-        for tr in seg_rec:
-            yr = sol.sol(tr) if tr > t0 else y
-            xr, er, _zeta, total, _ = closed_loop(yr)
-            rec.add(tr, xr, er, total, ell, ell)
         # The state at the interval's end is the solver's last step, not a dense evaluation.
-        y = sol.y[:, -1]
+        y = solver.y
         if progress is not None and t1 >= next_progress - TIME_TOLERANCE_S:
             progress(t1, sim.horizon)
             while next_progress <= t1 + TIME_TOLERANCE_S:
@@ -384,14 +481,14 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     ell = reachable(topo, live)
     weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
     xr, er, gr = unpack(y)
-    zeta = design.output(coupling_error(er, er[agent_src0], dst0, weights, zeros_ref, iota))
-    total, _ = coupling_gain(ctl.gain, zeta, w_omega, kappa, gr, cap)
+    g_mat = coupling_matrix(n_agents, agent_src0, dst0, weights, iota)
+    total, _ = gains(design.output(g_mat @ er), gr)
     if diverged_at is None and ri <= n_rec:
         rec.add(rec_times[n_rec], xr, er, total, ell, ell)
     arrays = rec.arrays()
     return SimulationResult(
         scenario=scenario, seed=seed, mode='continuous', schedule=schedule, design=design,
-        gain_cap=cap, final_gamma=gr.copy() if ctl.gain == 'adaptive' else kappa,
+        gain_cap=cap, final_gamma=gr.copy() if adaptive else kappa,
         true_reachable_time=acc_true, believed_reachable_time=acc_true.copy(),
         false_reachable_time=np.zeros(n_agents), false_unreachable_time=np.zeros(n_agents),
         unreachable_time_integral=unreachable_sum, wall_time_s=0.0,

@@ -3,17 +3,21 @@ The trace format shared by the simulator and the distributed monitor.
 
 A run directory holds:
 
-* ``trace.csv``: one row per agent per recorded time, agent 0 being the leader, columns
-  ``t, agent, x1..xn, e1..en, error_norm, relative_error, gain, reachable, reachable_true``
-  (``e = x_i - x0``; the leader's ``e`` is 0 and its gain is empty; an agent that did not
-  report at a recorded time has no row then).  Rows are appended as they are produced, so an
-  interrupted run keeps what it wrote.
+* ``trace.csv`` or ``trace.parquet``: one row per agent per recorded time, agent 0 being the
+  leader, columns ``t, agent, x1..xn, e1..en, error_norm, relative_error, gain, reachable,
+  reachable_true`` (``e = x_i - x0``; the leader's ``e`` is 0 and its gain is empty (CSV) or
+  null (Parquet); an agent that did not report at a recorded time has no row then).  The CSV
+  file is appended and flushed record by record, so an interrupted run keeps what it wrote
+  (the monitor writes CSV for that reason); the Parquet file (pyarrow; ``t`` and the states
+  float64, ``agent`` int64, the reachability columns int8) is written in row groups of
+  :data:`PARQUET_ROW_GROUP_ROWS` rows and is readable once closed.  The simulator picks the
+  format by size (:func:`choose_trace_format`); :func:`read_trace` reads either.
 * ``links.json``: the link schedule that was used (replayable with ``links.model: scripted``).
 * ``summary.json``: the figures of the run (see :mod:`mas_sync_ros.core.metrics`).
 
 Both writers of a trace, the simulator (``core.metrics.write_run``) and the monitor node, build
 a :class:`TraceRecord` per recorded time and hand it to :class:`TraceWriter`: the rows, their
-columns and the formatting of every cell exist once, here.
+columns and the formatting of every cell exist once, here, for both formats.
 """
 
 from __future__ import annotations
@@ -21,11 +25,22 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Mapping, Optional, TextIO, Tuple, Union
+from typing import Callable, List, Mapping, Optional, TextIO, Tuple, Union
 
 import numpy as np
 
 TRACE_FILE = 'trace.csv'
+PARQUET_TRACE_FILE = 'trace.parquet'
+#: ``auto`` chooses by size (:func:`choose_trace_format`).
+TRACE_FORMATS = ('auto', 'csv', 'parquet')
+#: ``auto`` writes Parquet from this many rows (agents + 1 times records) on: below it CSV
+#: costs under about 5 s (about 20 us a row here) and stays readable as text.
+AUTO_PARQUET_MIN_ROWS = 250_000
+#: Rows per Parquet row group: what the writer holds in memory at most (about 30 MB for a
+#: 4-state plant), whatever the number of records.
+PARQUET_ROW_GROUP_ROWS = 262_144
+#: Parquet column compression (zstd: a third smaller than snappy here at the same speed).
+PARQUET_COMPRESSION = 'zstd'
 LINKS_FILE = 'links.json'
 SUMMARY_FILE = 'summary.json'
 
@@ -132,31 +147,124 @@ class TraceRecord:
                 self.reported, np.inf, np.nan)
 
 
+def choose_trace_format(trace_format: str, n_rows: int) -> str:
+    """
+    Return ``'csv'`` or ``'parquet'`` for a trace of ``n_rows`` rows.
+
+    ``auto``: Parquet from :data:`AUTO_PARQUET_MIN_ROWS` rows on, CSV below.
+    """
+    if trace_format not in TRACE_FORMATS:
+        raise ValueError(f'trace format must be one of {TRACE_FORMATS}, got {trace_format!r}')
+    if trace_format == 'auto':
+        return 'parquet' if n_rows >= AUTO_PARQUET_MIN_ROWS else 'csv'
+    return trace_format
+
+
+def trace_file(trace_format: str) -> str:
+    """Return the file name of a trace in the format ``'csv'`` or ``'parquet'``."""
+    return PARQUET_TRACE_FILE if trace_format == 'parquet' else TRACE_FILE
+
+
+def trace_path(run_dir: Union[str, Path]) -> Path:
+    """Return a run directory's trace: ``trace.parquet`` if there is one, else ``trace.csv``."""
+    run_dir = Path(run_dir)
+    parquet = run_dir / PARQUET_TRACE_FILE
+    return parquet if parquet.is_file() else run_dir / TRACE_FILE
+
+
+def _record_block(record: TraceRecord, n: int) -> np.ndarray:
+    """Return the rows of one record as floats ``(1 + reporting agents, 2 + 2 n + 5)``."""
+    agents = np.flatnonzero(record.reported)
+    block = np.empty((len(agents) + 1, 2 + 2 * n + 5))
+    block[0] = [record.t, 0, *record.x0, *np.zeros(n), 0.0, 0.0, np.nan, 1, 1]
+    block[1:, 0] = record.t
+    block[1:, 1] = agents + 1
+    block[1:, 2:2 + n] = record.states[agents]
+    block[1:, 2 + n:2 + 2 * n] = record.e[agents]
+    block[1:, -5] = record.error_norm[agents]
+    block[1:, -4] = record.relative_error[agents]
+    block[1:, -3] = record.gain[agents]
+    block[1:, -2] = record.believed[agents]
+    block[1:, -1] = record.true[agents]
+    return block
+
+
+def _pyarrow():
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError as exc:  # an optional dependency, as matplotlib for report
+        raise ImportError(f'{PARQUET_TRACE_FILE} needs pyarrow (scripts/setup_env.sh installs '
+                          'it; pip install pyarrow)') from exc
+    return pyarrow, pyarrow.parquet
+
+
+class _ParquetSink:
+    """Row groups of :data:`PARQUET_ROW_GROUP_ROWS` rows into one Parquet file."""
+
+    def __init__(self, path: Path, n_state: int) -> None:
+        self._pa, pq = _pyarrow()
+        pa = self._pa
+        names = trace_columns(n_state)
+        types = ([pa.float64(), pa.int64()] + [pa.float64()] * (2 * n_state + 3)
+                 + [pa.int8(), pa.int8()])
+        self._schema = pa.schema([pa.field(c, ty) for c, ty in zip(names, types)])
+        self._writer = pq.ParquetWriter(str(path), self._schema,
+                                        compression=PARQUET_COMPRESSION)
+        self._blocks: List[np.ndarray] = []
+        self._rows = 0
+
+    def add(self, block: np.ndarray) -> None:
+        self._blocks.append(block)
+        self._rows += len(block)
+        if self._rows >= PARQUET_ROW_GROUP_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._blocks:
+            return
+        pa = self._pa
+        data = np.concatenate(self._blocks)
+        self._blocks, self._rows = [], 0
+        gain = data[:, -3]
+        arrays = ([pa.array(data[:, 0]), pa.array(data[:, 1].astype(np.int64))]
+                  + [pa.array(data[:, c]) for c in range(2, data.shape[1] - 3)]
+                  + [pa.array(gain, mask=np.isnan(gain)),
+                     pa.array(data[:, -2].astype(np.int8)),
+                     pa.array(data[:, -1].astype(np.int8))])
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
+
+    def close(self) -> None:
+        self._flush()
+        self._writer.close()
+
+
 class TraceWriter:
-    """Append-only writer of ``trace.csv`` that flushes after every record."""
+    """
+    Append-only trace writer: ``*.parquet`` as Parquet, anything else as CSV.
+
+    CSV is flushed after every record; Parquet is written a row group at a time and is
+    complete once closed.
+    """
 
     def __init__(self, path: Union[str, Path], n_state: int) -> None:
         self._path = Path(path)
         self._n = n_state
-        self._fh: TextIO = open(self._path, 'w', newline='')
-        self._fh.write(','.join(trace_columns(n_state)) + '\n')
-        self._fh.flush()
+        self._parquet: Optional[_ParquetSink] = None
+        self._fh: Optional[TextIO] = None
+        if self._path.suffix == '.parquet':
+            self._parquet = _ParquetSink(self._path, n_state)
+        else:
+            self._fh = open(self._path, 'w', newline='')
+            self._fh.write(','.join(trace_columns(n_state)) + '\n')
+            self._fh.flush()
 
     def write(self, record: TraceRecord) -> None:
-        """Write the leader's row and one row per agent that reported, then flush."""
-        n = self._n
-        agents = np.flatnonzero(record.reported)
-        block = np.empty((len(agents) + 1, 2 + 2 * n + 5))
-        block[0] = [record.t, 0, *record.x0, *np.zeros(n), 0.0, 0.0, np.nan, 1, 1]
-        block[1:, 0] = record.t
-        block[1:, 1] = agents + 1
-        block[1:, 2:2 + n] = record.states[agents]
-        block[1:, 2 + n:2 + 2 * n] = record.e[agents]
-        block[1:, -5] = record.error_norm[agents]
-        block[1:, -4] = record.relative_error[agents]
-        block[1:, -3] = record.gain[agents]
-        block[1:, -2] = record.believed[agents]
-        block[1:, -1] = record.true[agents]
+        """Write the leader's row and one row per agent that reported (CSV: then flush)."""
+        block = _record_block(record, self._n)
+        if self._parquet is not None:
+            self._parquet.add(block)
+            return
         lines = []
         for row in block:
             cells = [repr(float(row[0])), str(int(row[1]))]
@@ -167,8 +275,11 @@ class TraceWriter:
         self._fh.flush()
 
     def close(self) -> None:
-        """Close the file."""
-        self._fh.close()
+        """Close the file (Parquet: write what is buffered and the footer)."""
+        if self._parquet is not None:
+            self._parquet.close()
+        else:
+            self._fh.close()
 
     def __enter__(self) -> 'TraceWriter':
         return self
@@ -177,38 +288,59 @@ class TraceWriter:
         self.close()
 
 
-def read_trace(path: Union[str, Path]) -> dict:
-    """
-    Read ``trace.csv`` into arrays indexed ``[time, agent]`` (agent 0 = leader).
-
-    Returns
-    -------
-    dict
-        ``t (R,)``, ``x (R, N+1, n)``, ``e (R, N+1, n)``, ``error_norm (R, N+1)``,
-        ``gain``, ``reachable``, ``reachable_true`` (each ``(R, N+1)``); missing rows (an
-        agent that did not report) are NaN.
-
-    """
-    path = Path(path)
+def _csv_columns(path: Path) -> Tuple[List[str], Callable[[int], np.ndarray]]:
     with open(path, newline='') as fh:
         reader = csv.reader(fh)
         header = next(reader)
         rows = [[float(c) if c != '' else np.nan for c in r] for r in reader if r]
     data = np.array(rows, dtype=float).reshape(-1, len(header))
+    return header, lambda k: data[:, k]
+
+
+def _parquet_columns(path: Path) -> Tuple[List[str], Callable[[int], np.ndarray]]:
+    _pa, pq = _pyarrow()
+    pf = pq.ParquetFile(str(path))
+    header = list(pf.schema_arrow.names)
+
+    def column(k: int) -> np.ndarray:  # read when needed: one column in memory at a time
+        return pf.read(columns=[header[k]]).column(0).to_numpy().astype(float)
+
+    return header, column
+
+
+def read_trace(path: Union[str, Path]) -> dict:
+    """
+    Read a trace (``trace.csv``, ``trace.parquet`` or a run directory holding one).
+
+    Returns
+    -------
+    dict
+        ``t (R,)``, ``x (R, N+1, n)``, ``e (R, N+1, n)``, ``error_norm (R, N+1)``,
+        ``gain``, ``reachable``, ``reachable_true`` (each ``(R, N+1)``), ``columns``; missing
+        rows (an agent that did not report) and empty gains are NaN.
+
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = trace_path(path)
+    header, column = (_parquet_columns(path) if path.suffix == '.parquet'
+                      else _csv_columns(path))
     n_state = sum(1 for h in header if h.startswith('x'))
-    times = np.unique(data[:, 0])
-    n_agents = int(np.nanmax(data[:, 1])) if len(data) else 0
-    ti = np.searchsorted(times, data[:, 0])
-    ai = data[:, 1].astype(int)
+    t_col, agent_col = column(0), column(1)
+    times = np.unique(t_col)
+    n_agents = int(np.nanmax(agent_col)) if len(agent_col) else 0
+    ti = np.searchsorted(times, t_col)
+    ai = agent_col.astype(int)
     shape = (len(times), n_agents + 1)
     out = {'t': times, 'columns': header}
-    out['x'] = np.full(shape + (n_state,), np.nan)
-    out['e'] = np.full(shape + (n_state,), np.nan)
-    out['x'][ti, ai] = data[:, 2:2 + n_state]
-    out['e'][ti, ai] = data[:, 2 + n_state:2 + 2 * n_state]
+    for name, first in (('x', 2), ('e', 2 + n_state)):
+        arr = np.full(shape + (n_state,), np.nan)
+        for k in range(n_state):
+            arr[ti, ai, k] = column(first + k)
+        out[name] = arr
     for k, name in enumerate(['error_norm', 'relative_error', 'gain', 'reachable',
                               'reachable_true']):
         arr = np.full(shape, np.nan)
-        arr[ti, ai] = data[:, 2 + 2 * n_state + k]
+        arr[ti, ai] = column(2 + 2 * n_state + k)
         out[name] = arr
     return out
