@@ -29,6 +29,9 @@
        writes and reads the MCAP file) and rosbags (message definitions, CDR); both optional:
        without them no bag is recorded.  We found no rosdep key for either, so they are not
        declared here; scripts/setup_env.sh installs them with pip (setup.py extra "bag"). -->
+  <!-- Parquet traces (mas-sync simulate from 250,000 rows on, core/tracefile.py) use the PyPI
+       package pyarrow; no rosdep key found either, so scripts/setup_env.sh installs it with pip
+       (setup.py extra "parquet"); without it traces are CSV only. -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

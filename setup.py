@@ -59,8 +59,8 @@ setup(
     # a system ROS 2 provides them, and scripts/setup_env.sh installs them only where
     # `import rclpy` fails.  matplotlib (mas-sync report), mcap and rosbags (the monitor's
     # bag: written with mcap >= 1.6, whose Writer.flush closes a chunk on demand; message
-    # definitions and CDR from rosbags' type store) and foxglove-sdk (the monitor's live
-    # view) are optional: the code runs without them.
+    # definitions and CDR from rosbags' type store), foxglove-sdk (the monitor's live
+    # view) and pyarrow (Parquet traces) are optional: the code runs without them.
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     zip_safe=True,
     # No real maintainer address exists yet (see package.xml).
@@ -71,7 +71,7 @@ setup(
     license='Apache-2.0',
     extras_require={'test': ['pytest'], 'report': ['matplotlib'],
                     'bag': ['rosbags>=0.10', 'mcap>=1.6'],
-                    'live': ['foxglove-sdk>=0.30,<0.31']},
+                    'live': ['foxglove-sdk>=0.30,<0.31'], 'parquet': ['pyarrow>=14']},
     entry_points={
         'console_scripts': USER_SCRIPTS + (NODE_SCRIPTS if ament_layout() else []),
     },

@@ -21,7 +21,8 @@ from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.runconfig import check_seed
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
-from .core.tracefile import AUTO_PARQUET_MIN_ROWS, TRACE_FORMATS
+from .core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
+from .core.tracefile import TRACE_FORMATS
 from .report import MAX_FRAMES
 
 EXIT_USAGE = 2
@@ -41,16 +42,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.schedule:
         schedule = LinkSchedule.load(args.schedule, scenario.topology)
     sim = scenario.simulation
+    rows = (round(sim.horizon / sim.record_period) + 1) * (scenario.n_agents + 1)
+    if choose_trace_format(args.trace_format, rows) == 'parquet':
+        try:  # before the simulation, not after it
+            pyarrow_modules()
+        except ImportError as exc:
+            raise ScenarioError(f'{exc}; --trace-format csv writes trace.csv')
     if not args.quiet:
         print(f'simulating {scenario.name}: {scenario.n_agents} agents, mode={sim.mode}, '
               f'protocol={scenario.control.protocol}, gain={scenario.control.gain}, '
               f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
     result = simulate(scenario, seed=args.seed, schedule=schedule,
                       progress=None if args.quiet else _progress)
-    try:
-        summary = write_run(result, args.out, args.trace_format)
-    except ImportError as exc:  # trace.parquet without pyarrow
-        raise ScenarioError(f'{exc}; --trace-format csv writes trace.csv')
+    summary = write_run(result, args.out, args.trace_format)
     keys = ('final_max_error', 'final_max_relative_error', 'max_error_at',
             'mean_unreachable_agents', 'diverged', 'wall_time_s')
     print(json.dumps({k: summary[k] for k in keys}, indent=1))

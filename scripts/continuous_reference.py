@@ -59,7 +59,7 @@ def main() -> None:
         for protocol in PROTOCOLS:
             for gain in GAINS:
                 case = reference_run(name, protocol, gain)
-                print(f"{name:26s} {protocol:6s} {gain:9s} "
+                print(f'{name:26s} {protocol:6s} {gain:9s} '
                       f"{case['final_max_error']:.6g} {case['wall_time_s']:.2f} s", flush=True)
                 cases.append(case)
     args.out.parent.mkdir(parents=True, exist_ok=True)

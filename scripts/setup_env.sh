@@ -165,6 +165,8 @@ fi
 pip_install --upgrade pip setuptools wheel
 pip_install 'numpy>=1.24' 'scipy>=1.10' 'pyyaml>=6' 'pytest>=7' 'matplotlib>=3.6' 'rosbags>=0.10' \
   'mcap>=1.6'
+# Parquet traces (core/tracefile.py: the simulator's from 250,000 rows on).
+pip_install 'pyarrow>=14'
 # The live view (foxglove-sdk, tested with a websockets client): optional at run time,
 # installed here so the tests run it.  The report's animation needs matplotlib's pillow only.
 pip_install 'foxglove-sdk>=0.30,<0.31' 'websockets>=12'

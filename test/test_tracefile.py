@@ -174,8 +174,7 @@ def test_absent_agents_and_row_groups_read_back_the_same_from_parquet(tmp_path, 
 
 
 @pytest.mark.unit
-def test_auto_writes_parquet_for_large_traces_and_replaces_the_other_format(tmp_path,
-                                                                           monkeypatch):
+def test_auto_writes_parquet_for_large_traces_and_drops_the_other(tmp_path, monkeypatch):
     pytest.importorskip('pyarrow')
     from mas_sync_ros.core import tracefile
     assert tracefile.choose_trace_format('auto', tracefile.AUTO_PARQUET_MIN_ROWS) == 'parquet'
@@ -211,3 +210,18 @@ def test_compare_report_and_coverage_read_a_parquet_run(tmp_path):
     rep = _cli('report', str(out))
     assert rep.returncode == 0, rep.stderr
     assert list((out / 'report').glob('*.png'))
+
+
+@pytest.mark.unit
+def test_a_parquet_run_without_pyarrow_stops_before_it_simulates(tmp_path, monkeypatch,
+                                                                 capsys):
+    from mas_sync_ros import cli
+
+    def missing():
+        raise ImportError('trace.parquet needs pyarrow')
+    monkeypatch.setattr(cli, 'pyarrow_modules', missing)
+    monkeypatch.setattr(cli, 'simulate', lambda *a, **k: pytest.fail('simulated'))
+    assert cli.main(['simulate', 'counterexample_3', '--trace-format', 'parquet', '--out',
+                     str(tmp_path / 'run'), '--quiet']) == 2
+    assert '--trace-format csv' in capsys.readouterr().err
+    assert not (tmp_path / 'run').exists()

@@ -143,23 +143,22 @@ def hop_distance(topology: Topology, live: Optional[np.ndarray] = None) -> np.nd
     mask = np.ones(topology.n_arcs, dtype=bool) if live is None else np.asarray(live, bool)
     src = topology.src[mask]
     dst = topology.dst[mask]
-    # Adjacency lists of live arcs, grouped by source (0..N).
-    order = np.argsort(src, kind='stable')
-    src, dst = src[order], dst[order]
-    starts = np.searchsorted(src, np.arange(n + 2))
+    # Level by level over all live arcs at once (numpy), not node by node in Python: for
+    # 10,000 agents a Python walk took 10 ms per call, once per tick with changed links.
     dist = np.full(n + 1, -1, dtype=np.int64)
     dist[LEADER] = 0
-    frontier = [LEADER]
+    frontier = np.zeros(n + 1, dtype=bool)
+    frontier[LEADER] = True
     level = 0
-    while frontier:
+    while True:
         level += 1
-        nxt = []
-        for u in frontier:
-            for v in dst[starts[u]:starts[u + 1]]:
-                if dist[v] < 0:
-                    dist[v] = level
-                    nxt.append(int(v))
-        frontier = nxt
+        reached = dst[frontier[src]]
+        reached = reached[dist[reached] < 0]
+        if not len(reached):
+            break
+        dist[reached] = level
+        frontier = np.zeros(n + 1, dtype=bool)
+        frontier[reached] = True
     return dist[1:]
 
 

@@ -121,13 +121,22 @@ class LinkSchedule:
             'arcs': self.arcs.tolist(),
             'initial_up': [bool(v) for v in self.initial_up],
             'known_until': float(self.known_until),
-            'events': [[float(t), int(self.arcs[a, 0]), int(self.arcs[a, 1]), bool(u)]
-                       for t, a, u in zip(self.times, self.arc, self.up)],
+            'events': [[t, s, d, u] for t, (s, d), u in zip(
+                np.asarray(self.times, dtype=float).tolist(),
+                np.asarray(self.arcs)[np.asarray(self.arc, dtype=np.int64)].tolist(),
+                np.asarray(self.up, dtype=bool).tolist())],
         }
 
     def save(self, path: Union[str, Path]) -> None:
-        """Write the schedule as JSON."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+        """Write the schedule as JSON, one key and one event per line."""
+        # json's C encoder (no indent) once for the events, then a line break between events:
+        # json.dumps(indent=1) runs the pure-Python encoder, 20 s for the 10,000-agent run's
+        # million events.
+        data = self.to_dict()
+        events = json.dumps(data.pop('events'))[1:-1].replace('], [', '],\n  [')
+        head = ''.join(f' {json.dumps(key)}: {json.dumps(value)},\n'
+                       for key, value in data.items())
+        Path(path).write_text('{\n' + head + ' "events": [\n  ' + events + '\n ]\n}\n')
 
     @staticmethod
     def from_dict(data: dict, topology: Optional[Topology] = None) -> 'LinkSchedule':

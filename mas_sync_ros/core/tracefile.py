@@ -189,7 +189,8 @@ def _record_block(record: TraceRecord, n: int) -> np.ndarray:
     return block
 
 
-def _pyarrow():
+def pyarrow_modules():
+    """Return ``(pyarrow, pyarrow.parquet)``, or raise ImportError with what to install."""
     try:
         import pyarrow
         import pyarrow.parquet
@@ -203,13 +204,14 @@ class _ParquetSink:
     """Row groups of :data:`PARQUET_ROW_GROUP_ROWS` rows into one Parquet file."""
 
     def __init__(self, path: Path, n_state: int) -> None:
-        self._pa, pq = _pyarrow()
+        self._pa, pq = pyarrow_modules()
         pa = self._pa
         names = trace_columns(n_state)
         types = ([pa.float64(), pa.int64()] + [pa.float64()] * (2 * n_state + 3)
                  + [pa.int8(), pa.int8()])
         self._schema = pa.schema([pa.field(c, ty) for c, ty in zip(names, types)])
-        self._writer = pq.ParquetWriter(str(path), self._schema,
+        # No dictionary encoding: the states hardly repeat, and trying it doubled the time.
+        self._writer = pq.ParquetWriter(str(path), self._schema, use_dictionary=False,
                                         compression=PARQUET_COMPRESSION)
         self._blocks: List[np.ndarray] = []
         self._rows = 0
@@ -298,7 +300,7 @@ def _csv_columns(path: Path) -> Tuple[List[str], Callable[[int], np.ndarray]]:
 
 
 def _parquet_columns(path: Path) -> Tuple[List[str], Callable[[int], np.ndarray]]:
-    _pa, pq = _pyarrow()
+    _pa, pq = pyarrow_modules()
     pf = pq.ParquetFile(str(path))
     header = list(pf.schema_arrow.names)
 
