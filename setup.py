@@ -13,7 +13,7 @@ Two installations, two sets of commands:
 
 The packaged scenarios are installed once, as package data (``mas_sync_ros/scenarios/``),
 where :func:`mas_sync_ros.core.scenario.packaged_scenarios` finds them in both installations
-(``importlib.resources``, no ament index needed).
+(the ``scenarios`` folder beside its modules, no ament index needed).
 """
 
 from glob import glob
@@ -32,6 +32,7 @@ NODE_SCRIPTS = [
     'fault_injector = mas_sync_ros.nodes.fault_injector:main',
     'monitor = mas_sync_ros.nodes.monitor:main',
     'clock = mas_sync_ros.nodes.clock:main',
+    'discovery_server = mas_sync_ros.nodes.discovery_server:main',
 ]
 #: setuptools commands of colcon's ament_python build (pip never runs them: it builds wheels).
 AMENT_COMMANDS = ('install', 'develop')

@@ -24,6 +24,7 @@ on SIGINT / SIGTERM, or when all its processes have exited.
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import math
 import os
@@ -44,8 +45,10 @@ from .core.reference import reference_check
 from .core.runconfig import MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
-from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DOMAIN_ID_RANGE, ipv4_address,
-                  MAX_PEER_PARTICIPANTS, parse_peers)
+from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES,
+                  DISCOVERY_SERVER, discovery_server_port, DISCOVERY_SIMPLE, DOMAIN_ID_RANGE,
+                  ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers, server_environment,
+                  SUPER_CLIENT_PROFILE_FILE)
 from .ros.live import DEFAULT_ADDRESS as LIVE_ADDRESS, DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .status import done as end_status, show as show_status
 
@@ -67,8 +70,15 @@ EXIT_INTERRUPTED = 130
 #: Exit status of a node that refused its parameters or scenario (nodes/common.py): never a
 #: node failure to ride out or restart.
 NODE_EXIT_CONFIG = 2
-#: Nodes whose death ends the run.
-ESSENTIAL_NODES = ('clock', 'leader', 'monitor')
+#: The process of the run's discovery server (``--discovery server``), started first.
+DISCOVERY_SERVER_NODE = 'discovery_server'
+#: Scheduling priority of the discovery server process (``nice``; lower runs first), when
+#: this user may raise it (root).  Measured: at 100 processes on 2 cores, the server at the
+#: same priority as the rest got its 1/100 of the CPU, its receive queue filled (7.9 MB) while
+#: its routine matched endpoints, and no node had matched its peers 240 s after the start.
+DISCOVERY_SERVER_NICE = -10
+#: Nodes whose death ends the run (without the server no process could join or rejoin).
+ESSENTIAL_NODES = ('clock', 'leader', 'monitor', DISCOVERY_SERVER_NODE)
 INJECTOR_NODE = 'fault_injector'
 MONITOR_NODE = 'monitor'
 #: After the clock's end: the longest wait for the monitor to end by itself, how often it is
@@ -93,12 +103,34 @@ def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
     """Return what sourcing ``prefix/setup.bash`` gives an ament_python package, without bash."""
     env = dict(base)
     prefix = prefix.resolve()
-    site = prefix / PACKAGE / 'lib' / f'python{sys.version_info[0]}.{sys.version_info[1]}' \
-        / 'site-packages'
+    site = site_packages(prefix)
     env['PYTHONPATH'] = os.pathsep.join(p for p in (str(site), env.get('PYTHONPATH')) if p)
     env['AMENT_PREFIX_PATH'] = os.pathsep.join(
         p for p in (str(prefix / PACKAGE), env.get('AMENT_PREFIX_PATH')) if p)
     return env
+
+
+def site_packages(prefix: Path) -> Path:
+    """Return the install's ``site-packages`` directory of this Python (the package's home)."""
+    return (prefix.resolve() / PACKAGE / 'lib'
+            / f'python{sys.version_info[0]}.{sys.version_info[1]}' / 'site-packages')
+
+
+def byte_compile(prefix: Path) -> bool:
+    """
+    Write the byte code of the installed package, where it is missing or stale.
+
+    ``colcon build`` (``setup.py install``) writes none when ``PYTHONDONTWRITEBYTECODE`` is
+    set, as it is in this project's containers, and the nodes inherit it: then every node
+    process compiled the package's ~30 modules from source at start-up (~0.1-0.15 s of CPU
+    each, measured here), 100 processes at once on 2 cores.  Up-to-date files are left alone
+    (compileall compares the source's mtime), so this costs ~50 ms when nothing changed.
+    Returns False when the install is not writable (the nodes then compile, as before).
+    """
+    try:
+        return bool(compileall.compile_dir(str(site_packages(prefix) / PACKAGE), quiet=2))
+    except OSError:
+        return False
 
 
 def executable(prefix: Path, node: str) -> Path:
@@ -366,9 +398,15 @@ class Network(NamedTuple):
     peers: Tuple[str, ...] = ()
     #: ``maxInitialPeersRange``: participant ids probed at each peer.
     peer_participants: int = DEFAULT_PEER_PARTICIPANTS
+    #: ``simple`` or ``server`` (:data:`mas_sync_ros.dds.DISCOVERY_MODES`).
+    discovery: str = DISCOVERY_SIMPLE
 
-    def describe(self) -> str:
+    def describe(self, domain_id: int = 0) -> str:
         """Return one line for the log: which interface, which discovery."""
+        if self.discovery == DISCOVERY_SERVER:
+            servers = ','.join(dict.fromkeys([self.interface or '127.0.0.1', *self.peers]))
+            return (f'interface {self.interface or "127.0.0.1"} only, discovery server at '
+                    f'{servers} port {discovery_server_port(domain_id)}')
         if self.interface is None and not self.peers:
             return 'loopback only (127.0.0.1)'
         where = f'interface {self.interface or "127.0.0.1"} only'
@@ -380,6 +418,8 @@ class Network(NamedTuple):
 
 #: The default: every socket on 127.0.0.1.
 LOOPBACK = Network()
+#: ``--discovery`` when not given.
+DEFAULT_DISCOVERY = DISCOVERY_SIMPLE
 
 
 def local_address_error(address: str, what: str = '--interface') -> Optional[str]:
@@ -576,9 +616,10 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     warm_design_cache(scenario, mode, extra)
+    byte_compile(prefix)
     env = package_environment(prefix, dds_environment(
         domain_id, out / 'dds', interface=network.interface, peers=network.peers,
-        peer_participants=network.peer_participants))
+        peer_participants=network.peer_participants, discovery=network.discovery))
     interrupted = []
 
     def on_signal(signum, _frame):
@@ -590,7 +631,8 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     host = {'nodes': list(INFRA_NODES if nodes.infra else []) + [
                 f'agents:{a}' if a == b else f'agents:{a}-{b}' for a, b in nodes.ranges(n_agents)],
             'domain_id': domain_id, 'seed': seed,
-            'interface': network.interface or '127.0.0.1', 'peers': list(network.peers)}
+            'interface': network.interface or '127.0.0.1', 'peers': list(network.peers),
+            'discovery': network.discovery}
     record.extra = {'host': host}
     record.save()
     failed = None
@@ -598,12 +640,28 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     try:
         with ProcessGroup(out / 'logs') as group:
             commands = {}
+            if network.discovery == DISCOVERY_SERVER and nodes.infra:
+                # First, so that the others find it at their first announcement; stopped with
+                # the others by ProcessGroup, whatever ends the run.
+                server = group.start(DISCOVERY_SERVER_NODE,
+                                     [str(executable(prefix, DISCOVERY_SERVER_NODE))],
+                                     package_environment(prefix, server_environment(
+                                         domain_id, out / 'dds', interface=network.interface)))
+                try:  # before it starts its threads, which inherit it
+                    os.setpriority(os.PRIO_PROCESS, server.pid, DISCOVERY_SERVER_NICE)
+                except OSError:
+                    print('[spawn] the discovery server runs at the normal priority (raising '
+                          'it needs root)', flush=True)
             for name, argv in node_commands(prefix, scenario, n_agents, seed, mode, out, extra,
                                             per_process, nodes, monitor_extra):
                 group.start(name, argv, env)
                 commands[name] = argv
             print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id} '
-                  f'({network.describe()}), logs in {out / "logs"}', flush=True)
+                  f'({network.describe(domain_id)}), logs in {out / "logs"}', flush=True)
+            if network.discovery == DISCOVERY_SERVER:
+                print(f'[spawn] ros2 tools see this run as super clients: '
+                      f'FASTRTPS_DEFAULT_PROFILES_FILE={out / "dds" / SUPER_CLIENT_PROFILE_FILE}'
+                      f' ROS_DOMAIN_ID={domain_id}', flush=True)
             if not nodes.everything:
                 print(f'[spawn] this host runs {", ".join(host["nodes"])} of the run',
                       flush=True)
@@ -831,6 +889,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    metavar='N', help='with --peers: participant ids probed at each peer, at '
                    'least the ROS processes of the busiest host (default '
                    f'{DEFAULT_PEER_PARTICIPANTS})')
+    p.add_argument('--discovery', choices=DISCOVERY_MODES, default=DEFAULT_DISCOVERY,
+                   help='how DDS participants find each other: simple (each announces itself '
+                   'to all) or server (through one discovery server process of the run, on '
+                   'the host with --nodes infra, at port 7300 + domain id); default '
+                   f'{DEFAULT_DISCOVERY}')
     p.add_argument('--live', type=int, nargs='?', const=LIVE_PORT, default=None,
                    metavar='PORT', help='serve the run live to Foxglove (WebSocket protocol) '
                    f'on PORT (default {LIVE_PORT}); the monitor must run on this host')
@@ -887,7 +950,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     seed = 1 if args.seed is None else args.seed
     network = Network(args.interface and ipv4_address(args.interface),
                       tuple(parse_peers(args.peers)) if args.peers else (),
-                      args.peer_participants)
+                      args.peer_participants, args.discovery)
     extra = []
     if args.real_time_factor is not None:
         if args.mode != 'realtime':

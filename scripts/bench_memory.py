@@ -12,6 +12,15 @@ environment; after ``--wait`` seconds reads ``VmRSS``, ``RssAnon``, ``RssFile`` 
 and the ratio, and stops both by PID.  ``--cache`` selects the design cache the follower
 finds (``MAS_SYNC_CACHE_DIR`` set to a fresh directory): ``cold`` leaves it empty, ``warm``
 fills it first, as the spawner does.
+
+    .venv/bin/python scripts/bench_memory.py --runs [--scenarios all] [--layouts 1,10]
+
+``--runs``: the follower processes during real lockstep runs instead, of every packaged
+scenario (or ``--scenarios a,b``) in every layout of ``--layouts`` (agents per process; 1:
+the ``follower`` executable, more: ``follower_group``), ``--horizon`` sim seconds each: the
+largest VmRSS any follower process reached (sampled from ``/proc`` every 0.5 s) and the
+run's exit status, one line per run, then the largest of all against ``--limit`` (80 MB).
+Exit status 1 when a run failed or a follower process exceeded the limit.
 """
 
 import argparse
@@ -30,6 +39,8 @@ REPO = Path(__file__).resolve().parents[1]
 STATUS_KEYS = ('VmRSS', 'RssAnon', 'RssFile', 'RssShmem', 'VmHWM')
 #: Environment variable naming the design cache directory (mas_sync_ros.core.design).
 CACHE_ENV = 'MAS_SYNC_CACHE_DIR'
+#: Longest wait for one ``--runs`` run, [s].
+RUN_TIMEOUT_S = 300.0
 
 BARE_NODE = """
 import rclpy
@@ -77,6 +88,54 @@ def _raise_on_signal(signum, _frame):
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
+def run_sizes(prefix, scenario, per_process, horizon, out, domain):
+    """Run ``scenario`` in lockstep; return (largest follower VmRSS in MB, exit status)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_floor  # the sibling script: ProcSampler, children
+    sc = load_scenario(scenario)
+    extra = ['-p', f'horizon:={horizon}']
+    spawn.warm_design_cache(scenario, 'lockstep', extra)
+    spawn.byte_compile(prefix)
+    cmds = spawn.node_commands(prefix, scenario, sc.n_agents, 1, 'lockstep', out, extra,
+                               per_process)
+    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    followers = [n for n, _ in cmds if n.startswith('agent')]
+    with bench_floor.children(out / 'logs') as group:
+        for name, argv in cmds:
+            group.start(name, argv, env)
+        sampler = bench_floor.ProcSampler({n: p.pid for n, p in group.procs.items()})
+        clock = group.procs['clock']
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        while clock.poll() is None and time.monotonic() < deadline:
+            sampler.sample()
+            time.sleep(bench_floor.SAMPLE_PERIOD_S)
+        sampler.sample()
+        status = clock.poll()
+    return sampler.max_rss(followers), status
+
+
+def main_runs(args, prefix):
+    """Measure the followers' memory in real runs (``--runs``); return the exit status."""
+    from mas_sync_ros.core.scenario import packaged_scenarios
+    scenarios = (packaged_scenarios() if args.scenarios == 'all'
+                 else [s for s in args.scenarios.split(',') if s])
+    layouts = [int(k) for k in args.layouts.split(',') if k.strip()]
+    worst, failed = 0.0, False
+    domain = args.domain_id if args.domain_id is not None else (os.getpid() % 80) + 5
+    with tempfile.TemporaryDirectory(prefix='bench_memory_') as tmp:
+        for scenario in scenarios:
+            for k in layouts:
+                domain = domain % 90 + 5
+                rss, status = run_sizes(prefix, scenario, k, args.horizon,
+                                        Path(tmp) / f'{scenario}_{k}', domain)
+                failed |= status != 0 or rss is None
+                worst = max(worst, rss or 0.0)
+                print(f'{scenario:>26}  {k:>3} per process  largest follower VmRSS '
+                      f'{rss or 0.0:6.1f} MB  clock exit {status}', flush=True)
+    print(f'largest follower VmRSS of all runs: {worst:.1f} MB (limit {args.limit:g} MB)')
+    return 1 if failed or worst > args.limit else 0
+
+
 def _fmt(status):
     return '  '.join(f'{k} {status.get(k, 0) / 1024:6.1f} MB' for k in STATUS_KEYS)
 
@@ -90,12 +149,20 @@ def main():
     p.add_argument('--wait', type=float, default=5.0, help='seconds before reading /proc')
     p.add_argument('--cache', choices=('cold', 'warm'), default='warm')
     p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--runs', action='store_true',
+                   help='measure the followers during lockstep runs (see above)')
+    p.add_argument('--scenarios', default='all', help='with --runs: comma-separated, or all')
+    p.add_argument('--layouts', default='1,10', help='with --runs: agents per process')
+    p.add_argument('--horizon', type=float, default=2.0, help='with --runs: sim seconds')
+    p.add_argument('--limit', type=float, default=80.0, help='with --runs: MB')
     args = p.parse_args()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _raise_on_signal)
     prefix = Path(args.prefix)
     if spawn.ensure_built(REPO, prefix):
         print('colcon build: done', file=sys.stderr)
+    if args.runs:
+        sys.exit(main_runs(args, prefix))
     domain = args.domain_id if args.domain_id is not None else (os.getpid() % 80) + 5
     with tempfile.TemporaryDirectory(prefix='bench_memory_') as tmp:
         tmp = Path(tmp)

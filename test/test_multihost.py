@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros import spawn
+from mas_sync_ros import dds, spawn
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
@@ -209,6 +209,30 @@ def test_lockstep_split_over_three_hosts_equals_sampled_simulation(prefix, hosts
     rtf = _real_time_factor(out / 'a')
     FIGURES['split_lockstep_rtf'] = rtf
     print(f'\n[multihost] split lockstep {SCENARIO} {horizon} s: real-time factor {rtf:.3f}')
+
+
+def test_lockstep_split_with_a_discovery_server_equals_sampled_simulation(
+        prefix, hosts, tmp_path):
+    # Host A (infra) runs the discovery server on its address; B's and C's processes are
+    # its clients (they try the server at every host's address; only A's answers).
+    out, seed, horizon = tmp_path / 'split', 4, 2.0
+    codes = _run_split(hosts, prefix, out, seed, horizon, 'lockstep',
+                       extra=('--discovery', 'server'))
+    assert codes == {'a': spawn.EXIT_OK, 'b': spawn.EXIT_INTERRUPTED,
+                     'c': spawn.EXIT_INTERRUPTED}, _tail(out / 'spawn_a.log')
+    res = simulate(load_scenario(SCENARIO, [f'horizon={horizon}', 'mode=sampled']), seed=seed)
+    tr = read_trace(out / 'a' / 'trace.csv')
+    assert not np.isnan(tr['error_norm']).any(), 'an agent did not report'
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
+                               atol=SPLIT_TOLERANCE)
+    port = dds.discovery_server_port(_domain())
+    assert (out / 'a' / 'logs' / f'{spawn.DISCOVERY_SERVER_NODE}.log').exists()
+    for h in ('b', 'c'):
+        assert not (out / h / 'logs' / f'{spawn.DISCOVERY_SERVER_NODE}.log').exists()
+    for h in ('a', 'b', 'c'):
+        log = (out / f'spawn_{h}.log').read_text()
+        assert f'interface {hosts.address[h]} only, discovery server at' in log, log
+        assert f'port {port}' in log
 
 
 @pytest.mark.parametrize('factor', [

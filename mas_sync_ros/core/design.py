@@ -25,16 +25,15 @@ recomputed.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import os
 from pathlib import Path
-import tempfile
 from typing import NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
+from .digest import sha256 as _sha256
 from .gains import design_gains, design_observer_gains, GainDesign, ObserverDesign
 from .gains import zoh_critical_gain, zoh_gain_cap
 from .scenario import Scenario
@@ -145,7 +144,7 @@ def _array_bytes(a: Optional[np.ndarray]) -> bytes:
 
 def design_key(scenario: Scenario) -> str:
     """Hex SHA-256 of everything :func:`sampled_design`'s cached quantities depend on."""
-    h = hashlib.sha256()
+    h = _sha256()
     c = scenario.observer_c
     parts = (
         ('format', str(FORMAT_VERSION).encode()),
@@ -155,7 +154,7 @@ def design_key(scenario: Scenario) -> str:
         ('C', _array_bytes(None if c is None else np.atleast_2d(c))),
         ('control_period', float(scenario.simulation.control_period).hex().encode()),
         ('max_delay_ticks', str(int(scenario.simulation.max_delay_ticks)).encode()),
-        ('code', hashlib.sha256(_code_text()).digest()),
+        ('code', _sha256(_code_text()).digest()),
         ('numpy', np.__version__.encode()),
         ('scipy', _scipy_version().encode()),
     )
@@ -241,6 +240,7 @@ def store(scenario: Scenario, design: Design, g_crit: float,
     path = cache_path(scenario, directory)
     text = json.dumps(_to_record(path.stem[len('design-'):], design, g_crit))
     tmp = None
+    import tempfile  # here: a follower reading the cache does not need it (~0.8 MB)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.design-', suffix='.tmp')

@@ -15,12 +15,12 @@ spawner), so that ``mode`` alone in a params file configures every node of the r
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .digest import sha256
 from .errors import ScenarioError
 from .scenario import MAX_AGENTS, OVERRIDE_ALIASES, Scenario
 
@@ -144,7 +144,7 @@ def _text(value: Any) -> str:
         text = json.dumps(value, sort_keys=True, separators=(',', ':'))
     if len(text) <= MAX_VALUE_CHARS:
         return text
-    digest = hashlib.sha256(text.encode()).hexdigest()[:DIGEST_CHARS]
+    digest = sha256(text.encode()).hexdigest()[:DIGEST_CHARS]
     return f'sha256:{digest} ({len(text)} chars)'
 
 
@@ -198,7 +198,7 @@ def run_configuration(scenario: Scenario, seed: int, mode: str) -> Dict[str, str
 def config_digest(config: Mapping[str, str]) -> str:
     """Digest of a :func:`run_configuration` (equal configurations, equal digests)."""
     text = json.dumps(dict(config), sort_keys=True, separators=(',', ':'))
-    return hashlib.sha256(text.encode()).hexdigest()[:DIGEST_CHARS]
+    return sha256(text.encode()).hexdigest()[:DIGEST_CHARS]
 
 
 def config_differences(mine: Mapping[str, str],

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -169,9 +168,15 @@ class Scenario:
 
 # --- loading --------------------------------------------------------------------------------
 
+#: Where the packaged scenarios are (package data, in a pip and in a colcon install alike;
+#: not ``importlib.resources``, which imports ``tempfile`` and ``random`` into every node:
+#: ~0.9 MB resident).
+PACKAGED_DIR = Path(__file__).resolve().parent.parent / 'scenarios'
+
+
 def packaged_scenarios() -> List[str]:
     """Names of the scenarios shipped with the package."""
-    folder = resources.files('mas_sync_ros') / 'scenarios'
+    folder = PACKAGED_DIR
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith('.yaml'))
 
 
@@ -181,7 +186,7 @@ def _read_source(name_or_path: str) -> Tuple[Dict[str, Any], str]:
         text = read_text_limited(path, MAX_SCENARIO_BYTES, 'scenario')
         source = str(path)
     else:
-        res = resources.files('mas_sync_ros') / 'scenarios' / f'{name_or_path}.yaml'
+        res = PACKAGED_DIR / f'{name_or_path}.yaml'
         if not res.is_file():
             raise ScenarioError(f'scenario: {name_or_path!r} is neither a file nor a packaged '
                                 f'scenario ({", ".join(packaged_scenarios())})')
