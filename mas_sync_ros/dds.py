@@ -203,6 +203,8 @@ def profile_xml(interface: Optional[str] = None, peers: Sequence[str] = (),
         of them that runs it answers); then no multicast and no initial peers.
     server_port : int, optional
         The server's UDP port (:func:`discovery_server_port`); required with ``server``.
+    role : str
+        With ``server``: ``CLIENT`` (the nodes) or ``SUPER_CLIENT`` (tools).
 
     Raises ValueError for an address that is not IPv4, a range out of 1..400, an unknown
     discovery or role.

@@ -110,6 +110,17 @@ def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:
     return env
 
 
+#: Environment of every node process besides DDS and the package: numpy's OpenBLAS with one
+#: thread (the nodes multiply 4 x 4 matrices; a second BLAS thread per process cost 0.5 MB
+#: resident and one more thread to schedule, 100 processes on 2 cores).
+NODE_ENVIRONMENT = {'OPENBLAS_NUM_THREADS': '1'}
+
+
+def node_environment(env: Dict[str, str]) -> Dict[str, str]:
+    """Return ``env`` with :data:`NODE_ENVIRONMENT` where the caller has not set it."""
+    return {**NODE_ENVIRONMENT, **env}
+
+
 def site_packages(prefix: Path) -> Path:
     """Return the install's ``site-packages`` directory of this Python (the package's home)."""
     return (prefix.resolve() / PACKAGE / 'lib'
@@ -617,9 +628,9 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     out.mkdir(parents=True, exist_ok=True)
     warm_design_cache(scenario, mode, extra)
     byte_compile(prefix)
-    env = package_environment(prefix, dds_environment(
+    env = node_environment(package_environment(prefix, dds_environment(
         domain_id, out / 'dds', interface=network.interface, peers=network.peers,
-        peer_participants=network.peer_participants, discovery=network.discovery))
+        peer_participants=network.peer_participants, discovery=network.discovery)))
     interrupted = []
 
     def on_signal(signum, _frame):

@@ -23,6 +23,14 @@ run's delay bound) and prints ``mas-sync compare``'s largest error
 difference, the final largest error of both, and the fraction of agent-ticks late or missing
 when the run's ``summary.json`` reports ``lateness``.
 
+With ``--scale 300,1000,3000`` it instead runs ``clustered_manipulators`` with that many
+agents, ``--scale-per-process`` (100) per ``follower_group`` process, ``--horizon`` sim
+seconds in lockstep, through the spawner as a user starts it, and prints per size: the wall
+time all in (spawner start to exit), spawn -> "all nodes discovered", the clock's real-time
+factor, the largest and mean VmRSS of the follower processes and of any process, the
+machine's free memory at its lowest, and the spawner's reference check (equal to the sampled
+simulation of the run's links, largest difference).
+
 Exit status: 0 when every run completed, 1 when one failed (the others still run), 130 when
 interrupted; every child is stopped in every case.
 """
@@ -98,8 +106,8 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
     """
     name, sets, sc = bench_floor.bench_scenario(n_agents)
     out.mkdir(parents=True, exist_ok=True)
-    env = spawn.package_environment(prefix, loopback_environment(
-        domain_id, out / 'dds'))
+    env = spawn.node_environment(spawn.package_environment(prefix, loopback_environment(
+        domain_id, out / 'dds')))
     extra = ['-p', f'horizon:={horizon}', *extra]
     if sets:
         extra += ['-p', f'agents:={sc.n_agents}']
@@ -174,6 +182,106 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             'follower_max_rss_mb': sampler.max_rss(followers),
             'follower_cpu_percent': sampler.window_cpu_percent(followers),
             'cpu_s': dict(sampler.cpu), 'out': str(out)}
+
+
+def _mem_available_mb() -> Optional[float]:
+    """Return the machine's MemAvailable, [MB]."""
+    try:
+        for line in Path('/proc/meminfo').read_text().splitlines():
+            if line.startswith('MemAvailable:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def _children_of(pid: int) -> Dict[str, int]:
+    """``{name: pid}`` of the direct children of ``pid`` (by ``/proc/*/stat``)."""
+    found = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+            cmd = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        fields = stat.rsplit(')', 1)[1].split()
+        if int(fields[1]) != pid:
+            continue
+        words = [w.decode(errors='replace') for w in cmd if w]
+        first = next((w.split(':=')[1] for w in words if w.startswith('first_agent:=')), None)
+        name = Path(words[1]).name if len(words) > 1 else entry.name
+        found[f'agents_{first}' if first else name] = int(entry.name)
+    return found
+
+
+def run_scale(prefix: Path, n_agents: int, per_process: int, horizon: float, out: Path,
+              domain_id: int, seed: int = 1, timeout_s: float = 1800.0) -> dict:
+    """
+    Run ``clustered_manipulators`` of ``n_agents`` through the spawner; return its figures.
+
+    ``wall_s`` (all in), ``discovered_s`` (spawn -> all discovered), ``real_time_factor``,
+    ``follower_max_rss_mb``, ``follower_mean_rss_mb`` (of each follower process's largest),
+    ``max_rss_mb`` (any process), ``min_available_mb``, ``exit_status``,
+    ``reference_check`` (from ``summary.json``).
+    """
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix),
+            '--scenario', 'clustered_manipulators', '--agents', str(n_agents),
+            '--agents-per-process', str(per_process), '--horizon', str(horizon),
+            '--seed', str(seed), '--domain-id', str(domain_id), '--out', str(out / 'run')]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(REPO), os.environ.get('PYTHONPATH')) if p))
+    print(f'[scale] {n_agents} agents, {per_process} per process: {" ".join(argv[2:])}',
+          flush=True)
+    rss: Dict[str, float] = {}
+    low = _mem_available_mb()
+    with bench_floor.children(out) as group:
+        started = time.time()
+        proc = group.start('spawn', argv, env)
+        while proc.poll() is None and time.time() - started < timeout_s:
+            for name, pid in _children_of(proc.pid).items():
+                value = bench_floor.proc_rss_mb(pid)
+                if value is not None:
+                    rss[name] = max(value, rss.get(name, 0.0))
+            free = _mem_available_mb()
+            if free is not None and (low is None or free < low):
+                low = free
+            time.sleep(1.0)
+        status = proc.poll()
+        wall = time.time() - started
+    clock_log = _read(out / 'run' / 'logs' / 'clock.log')
+    found = [line for line in clock_log.splitlines() if MARK_DISCOVERED in line]
+    rtf = re.findall(r'real-time factor ([0-9.]+)', clock_log)
+    summary = _summary(out / 'run')
+    groups = [v for k, v in rss.items() if k.startswith('agents_')]
+    return {'agents': n_agents, 'per_process': per_process, 'exit_status': status,
+            'wall_s': wall, 'discovered_s': (log_time(found[0]) - started) if found else None,
+            'real_time_factor': float(rtf[-1]) if rtf else None,
+            'follower_processes': len(groups),
+            'follower_max_rss_mb': max(groups) if groups else None,
+            'follower_mean_rss_mb': sum(groups) / len(groups) if groups else None,
+            'max_rss_mb': max(rss.values()) if rss else None,
+            'max_rss_process': max(rss, key=rss.get) if rss else None,
+            'min_available_mb': low, 'reference_check': summary.get('reference_check'),
+            'out': str(out)}
+
+
+def print_scale(rows: List[dict]) -> None:
+    """Print the ``--scale`` figures."""
+    print('\nagents  processes  wall s (all in)  spawn->discovered s  RTF    follower RSS MB '
+          '(max / mean)  largest process MB  lowest free MB  equal (max difference)  exit')
+    for r in rows:
+        check = r.get('reference_check') or {}
+        equal = (f"{check.get('equal')} ({_f(check.get('max_difference'), '.2g')})"
+                 if check else 'n/a')
+        print(f"{r['agents']:>6}  {r['follower_processes']:>4} x {r['per_process']:<3}  "
+              f"{r['wall_s']:>15.1f}  {_f(r['discovered_s'], '.1f'):>19}  "
+              f"{_f(r['real_time_factor'], '.3f'):>5}  "
+              f"{_f(r['follower_max_rss_mb'], '.0f'):>9} / "
+              f"{_f(r['follower_mean_rss_mb'], '.0f'):<9}"
+              f"  {_f(r['max_rss_mb'], '.0f'):>9} ({r['max_rss_process']})  "
+              f"{_f(r['min_available_mb'], '.0f'):>14}  {equal:>22}  {r['exit_status']}")
 
 
 def mas_sync() -> List[str]:
@@ -311,6 +419,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--realtime-horizon', type=float, default=10.0,
                    help='sim seconds of the realtime run')
     p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--scale', type=parse_layouts, default=None, metavar='N[,N...]',
+                   help='instead: clustered_manipulators runs of N agents (see above)')
+    p.add_argument('--scale-per-process', type=int, default=100,
+                   help='with --scale: agents per follower_group process')
     p.add_argument('--prefix', default=str(REPO / 'install'),
                    help='colcon install prefix (rebuilt from this repository when stale)')
     p.add_argument('--out', default=None,
@@ -334,6 +446,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows: List[Dict] = []
     errors: List[str] = []
     offset = 0
+    if args.scale:
+        for i, n in enumerate(args.scale):
+            rows.append(run_scale(prefix, n, args.scale_per_process, args.horizon,
+                                  out / f'scale_{n}_{i}', bench_floor.default_domain_id(i + 1),
+                                  args.seed))
+            print_scale(rows[-1:])
+        print_scale(rows)
+        tx1 = bench_floor.eth0_tx_packets()
+        print(f'\nload average before: {load0}; after: {bench_floor.load_average()}')
+        if tx0 is not None and tx1 is not None:
+            print(f'eth0 tx packets: {tx0} -> {tx1} ({tx1 - tx0:+d})')
+        (out / 'scale.json').write_text(json.dumps(rows, indent=1, default=str))
+        return 0 if all(r['exit_status'] == 0 for r in rows) else 1
 
     def domain() -> int:
         # A fresh domain for every run: a stopped run's participants may linger ~20 s.

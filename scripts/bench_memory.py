@@ -95,10 +95,11 @@ def run_sizes(prefix, scenario, per_process, horizon, out, domain):
     sc = load_scenario(scenario)
     extra = ['-p', f'horizon:={horizon}']
     spawn.warm_design_cache(scenario, 'lockstep', extra)
-    spawn.byte_compile(prefix)
+    getattr(spawn, 'byte_compile', lambda _: None)(prefix)
     cmds = spawn.node_commands(prefix, scenario, sc.n_agents, 1, 'lockstep', out, extra,
                                per_process)
     env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    env = getattr(spawn, 'node_environment', dict)(env)
     followers = [n for n, _ in cmds if n.startswith('agent')]
     with bench_floor.children(out / 'logs') as group:
         for name, argv in cmds:
