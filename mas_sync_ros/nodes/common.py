@@ -275,6 +275,12 @@ class CallbackProfile:
 
 #: Wall seconds between two checks of the writers on a node's topics.
 WRITER_WATCH_PERIOD_S = 2.0
+#: Longest one periodic check may look at the graph, [s] (it goes on with the next topics at
+#: the next period).  ``count_publishers`` scans the whole ROS graph: with 1000 agents as 10
+#: processes of 100 one call took about 1 ms, and a check of every topic every period (the
+#: clock 1003 topics, the monitor 2002, a follower_group 200) held the executor for most of
+#: it: the clock ticked once per second.
+WRITER_WATCH_BUDGET_S = 0.02
 
 
 class WriterWatch:
@@ -296,8 +302,9 @@ class WriterWatch:
         self.node = node
         self.expected = dict(expected)
         self.foreign: Dict[str, List[str]] = {}
+        self._next = 0
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        self._timer = node.create_timer(WRITER_WATCH_PERIOD_S, self.check, clock=steady)
+        self._timer = node.create_timer(WRITER_WATCH_PERIOD_S, self.check_some, clock=steady)
 
     def writers(self, topic: str) -> List[str]:
         """Fully qualified names of the nodes publishing on ``topic``."""
@@ -314,9 +321,26 @@ class WriterWatch:
         except Exception as exc:  # noqa: B902 - the graph may be gone; the record is not
             self.node.get_logger().warning(f'final check of the writers failed: {exc}')
 
-    def check(self) -> Dict[str, List[str]]:
-        """Look at every topic now; log and remember those with extra writers."""
-        for topic, want in self.expected.items():
+    def check_some(self) -> None:
+        """
+        Look at the topics in turn for at most :data:`WRITER_WATCH_BUDGET_S` (at least one).
+
+        The periodic check: with a few dozen topics it covers them all every period, as
+        :meth:`check` does; with thousands it takes several periods for one round.
+        """
+        topics = list(self.expected)
+        started = time.monotonic()
+        for _ in range(len(topics)):
+            self._next %= len(topics)
+            self.check([topics[self._next]])
+            self._next += 1
+            if time.monotonic() - started > WRITER_WATCH_BUDGET_S:
+                break
+
+    def check(self, topics: Optional[Sequence[str]] = None) -> Dict[str, List[str]]:
+        """Look at every topic (or ``topics``) now; log and remember those with extra writers."""
+        for topic in self.expected if topics is None else topics:
+            want = self.expected[topic]
             if self.node.count_publishers(topic) <= want:
                 continue
             names = self.writers(topic)
