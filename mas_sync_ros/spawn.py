@@ -28,6 +28,7 @@ import json
 import math
 import os
 from pathlib import Path
+import secrets
 import signal
 import socket
 import subprocess
@@ -41,7 +42,7 @@ from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
 from .core.metrics import degradation, REALTIME_LATE_FRACTION_LIMIT, reference_reason
 from .core.reference import reference_check
-from .core.runconfig import MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
+from .core.runconfig import check_run_id, MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
 from .core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from .core.tracefile import SUMMARY_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DOMAIN_ID_RANGE, ipv4_address,
@@ -403,6 +404,15 @@ def parameter_overrides(extra: Sequence[str]) -> Dict[str, str]:
     return pairs
 
 
+#: Random bytes of a run id the spawner draws (hex: twice as many characters).
+RUN_ID_BYTES = 8
+
+
+def new_run_id() -> str:
+    """Draw a run id: :data:`RUN_ID_BYTES` random bytes as hex (the nodes' ``run_id``)."""
+    return secrets.token_hex(RUN_ID_BYTES)
+
+
 def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> None:
     """
     Fill the gain design cache for the scenario exactly as the nodes will load it.
@@ -576,6 +586,12 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     warm_design_cache(scenario, mode, extra)
+    # The run's identity, in every message (ros/interfaces.py): drawn here for a whole run;
+    # every host of a split run is given the same one (--run-id), or the check is off.
+    run_id = parameter_overrides(extra).get('run_id', '')
+    if not run_id and nodes.everything:
+        run_id = new_run_id()
+        extra = [*extra, '-p', f'run_id:={run_id}']
     env = package_environment(prefix, dds_environment(
         domain_id, out / 'dds', interface=network.interface, peers=network.peers,
         peer_participants=network.peer_participants))
@@ -589,7 +605,7 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
     record = _SpawnRecord(out)
     host = {'nodes': list(INFRA_NODES if nodes.infra else []) + [
                 f'agents:{a}' if a == b else f'agents:{a}-{b}' for a, b in nodes.ranges(n_agents)],
-            'domain_id': domain_id, 'seed': seed,
+            'domain_id': domain_id, 'seed': seed, 'run_id': run_id or None,
             'interface': network.interface or '127.0.0.1', 'peers': list(network.peers)}
     record.extra = {'host': host}
     record.save()
@@ -603,7 +619,9 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
                 group.start(name, argv, env)
                 commands[name] = argv
             print(f'[spawn] {len(group.procs)} processes on ROS_DOMAIN_ID={domain_id} '
-                  f'({network.describe()}), logs in {out / "logs"}', flush=True)
+                  f'({network.describe()}), logs in {out / "logs"}; '
+                  + (f'run id {run_id}' if run_id else 'no run id (the check is off: give '
+                     'every host the same --run-id)'), flush=True)
             if not nodes.everything:
                 print(f'[spawn] this host runs {", ".join(host["nodes"])} of the run',
                       flush=True)
@@ -837,6 +855,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--live-address', default=LIVE_ADDRESS, metavar='ADDRESS',
                    help=f'address of the live view (default {LIVE_ADDRESS}: this host only; '
                    'another local address for a split run whose monitor is elsewhere)')
+    p.add_argument('--run-id', default=None, metavar='ID',
+                   help="the run's identity that every message carries (default: drawn at "
+                   'random for a whole run; a split run: give every host the same one, or '
+                   'none checks it)')
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     p.add_argument('--restart-followers', action='store_true',
@@ -902,6 +924,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         extra += ['-p', f'max_delay_ticks:={args.max_delay_ticks}']
     if not fixed:
         extra += ['-p', f'agents:={sc.n_agents}']
+    if args.run_id:
+        try:
+            extra += ['-p', f'run_id:={check_run_id(args.run_id, "--run-id")}']
+        except ScenarioError as exc:
+            print(f'spawn: error: {exc}', file=sys.stderr)
+            return EXIT_USAGE
     if args.set:
         try:
             scenario = str(write_scenario(sc, Path(args.out)))

@@ -36,9 +36,11 @@ def monitor_summary(res, mode='distributed-lockstep', missing=None):
         missing=np.zeros(n_agents, dtype=np.int64) if missing is None else missing,
         rejected=0, agent_tick=np.full(n_agents, len(res.t) - 1),
         agent_late=np.zeros(n_agents, dtype=np.int64),
-        watch=SimpleNamespace(foreign={}), bag=object(), bag_closed=True,
+        watch=SimpleNamespace(report=dict, messages={}), reports={}, run_id='',
+        get_fully_qualified_name=lambda: '/monitor', bag=object(), bag_closed=True,
         links_silent_records=0, every=1)
     fake.lateness = lambda: Monitor.lateness(fake)
+    fake.foreign_writers = lambda: Monitor.foreign_writers(fake)
     return Monitor.summary(fake)
 
 

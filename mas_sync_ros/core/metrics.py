@@ -64,10 +64,13 @@ class RunRecords:
 
 #: Keys only a distributed run (the monitor) measures, with the values a simulation has:
 #: nothing missing, late or rejected, no bag, no foreign writer (``missing_records`` of a
-#: simulation is a list of N zeros).
+#: simulation is a list of N zeros).  ``foreign_messages``: topic -> kind of data tell ->
+#: messages (the most any node counted); ``run_id_check``: whether the run's messages
+#: carried a run id that every node checked.
 DISTRIBUTED_KEYS: Dict[str, Any] = {
     'missing_records': None, 'rejected_messages': 0, 'lateness': None, 'bag_complete': None,
-    'foreign_writers': {}, 'links_silent_s': 0.0}
+    'foreign_writers': {}, 'foreign_messages': {}, 'run_id_check': False,
+    'links_silent_s': 0.0}
 #: Keys only the simulator knows (None in the monitor's summary).
 SIMULATOR_KEYS: Dict[str, Any] = {
     'gain_cap': None, 'zoh_critical_gain': None, 'fixed_gain_zoh_ok': None,

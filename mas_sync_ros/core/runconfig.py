@@ -38,6 +38,10 @@ MAX_VALUE_CHARS = 48
 #: Hex digits of a digest (of the configuration or of one long value).
 DIGEST_CHARS = 16
 
+#: Longest run id, [characters], and the characters it may have (it goes into frame ids).
+MAX_RUN_ID_CHARS = 64
+RUN_ID_ALPHABET = frozenset('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-')
+
 #: Dotted scenario keys -> the short names ``--set`` and the node parameters use.
 _SHORT_NAMES = {dotted: short for short, dotted in OVERRIDE_ALIASES.items()}
 
@@ -47,6 +51,19 @@ def check_seed(seed: int, where: str = '--seed') -> int:
     if not 0 <= seed <= MAX_SEED:
         raise ScenarioError(f'{where}: {seed} is outside 0..{MAX_SEED}')
     return seed
+
+
+def check_run_id(run_id: str, where: str = 'run_id') -> str:
+    """
+    Return ``run_id`` if it may name a run (ScenarioError naming ``where`` otherwise).
+
+    Empty (no run id: the check is off) or up to :data:`MAX_RUN_ID_CHARS` letters, digits,
+    ``_`` and ``-``.
+    """
+    if len(run_id) > MAX_RUN_ID_CHARS or not set(run_id) <= RUN_ID_ALPHABET:
+        raise ScenarioError(f'{where}: {run_id!r} is not a run id (at most {MAX_RUN_ID_CHARS} '
+                            'letters, digits, _ and -; empty: no run id)')
+    return run_id
 
 
 def check_run_mode(mode: str) -> str:
@@ -148,7 +165,8 @@ def _text(value: Any) -> str:
     return f'sha256:{digest} ({len(text)} chars)'
 
 
-def run_configuration(scenario: Scenario, seed: int, mode: str) -> Dict[str, str]:
+def run_configuration(scenario: Scenario, seed: int, mode: str,
+                      run_id: str = '') -> Dict[str, str]:
     """
     Flatten what a node of a run loaded into ``key -> text``.
 
@@ -161,6 +179,9 @@ def run_configuration(scenario: Scenario, seed: int, mode: str) -> Dict[str, str
         The run's seed (link schedule, initial states).
     mode : str
         ``'lockstep'`` or ``'realtime'``.
+    run_id : str
+        The run's id (empty: none; the nodes then do not check it), which every message of
+        the run carries.
 
     Returns
     -------
@@ -175,6 +196,7 @@ def run_configuration(scenario: Scenario, seed: int, mode: str) -> Dict[str, str
         'plant': scenario.plant,
     }
     config = {'scenario': scenario.name, 'seed': str(int(seed)), 'mode': check_run_mode(mode),
+              'run_id': check_run_id(run_id),
               'agents': str(scenario.n_agents),
               'arcs': _text(_plain(scenario.topology.arcs)),
               'observer.C': _text(_plain(scenario.observer_c))}

@@ -26,13 +26,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
 from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node,
-                     WriterWatch)
+                     SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .configcheck import ConfigAuthority
-from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_QOS, LEADER_FRAME,
-                              NANOSECONDS_PER_SECOND, parse_done_frame, peek_header,
-                              READY_READER_QOS, STATE_QOS, TICK_DONE_READER_QOS, to_time,
-                              TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY,
-                              TOPIC_TICK_DONE)
+from ..ros.interfaces import (agent_namespace, agent_state_topic, base_frame, CLOCK_QOS,
+                              clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, parse_done_frame,
+                              peek_header, READY_READER_QOS, STATE_QOS, TICK_DONE_READER_QOS,
+                              tick_stamp, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                              TOPIC_READY, TOPIC_TICK_DONE)
 
 #: Exit status of a clock that refused to start because the run's topics have foreign writers.
 EXIT_FOREIGN_WRITERS = 1
@@ -76,6 +76,8 @@ class ClockNode(Node):
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
         self.n_agents = scenario.n_agents
+        self.run_id = self.get_parameter('run_id').value
+        self.clock_tag = clock_tag(self.run_id)
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.pub = self.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
         self.tick = -1
@@ -92,7 +94,7 @@ class ClockNode(Node):
         self.refused_wall = None
         self.watch = WriterWatch(self, {
             TOPIC_CLOCK: 1, TOPIC_LINKS: 1, TOPIC_LEADER_STATE: 1,
-            **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}})
+            **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}}, self.run_id)
         self.rejected = 0
         # The leader's samples arrive serialized (raw): the clock needs a sample's sender
         # and tick only, which the header holds (frame id; stamp = tick x h).
@@ -119,7 +121,7 @@ class ClockNode(Node):
         # Every node of the run compares its configuration with this one (configcheck.py).
         self.config = ConfigAuthority(self, scenario, self.get_parameter('seed').value,
                                       self.mode, started=lambda: self.tick >= 0,
-                                      on_refused=self._refuse)
+                                      on_refused=self._refuse, run_id=self.run_id)
         self.get_logger().info(f'{self.mode} clock for {scenario.name}: {self.n_agents} agents,'
                                f' h = {self.h} s, {self.last_tick} ticks')
 
@@ -143,7 +145,12 @@ class ClockNode(Node):
 
     def on_ready(self, msg: String) -> None:
         """Note a node whose endpoints have all matched."""
-        self.ready_nodes.add(msg.data)
+        name = base_frame(msg.data, self.run_id)
+        if name is None:
+            self.rejected += 1
+            self.watch.saw(TOPIC_READY, SEEN_WITHOUT_RUN_ID)
+            return
+        self.ready_nodes.add(name)
 
     def _publish(self, tick: int) -> None:
         self.tick = tick
@@ -151,17 +158,25 @@ class ClockNode(Node):
         self.awaited = {s for s in range(self.n_agents + 1)
                         if self.last_seen.get(s, -1) < tick and not self.skipped.get(s)}
         msg = Clock()
-        msg.clock = to_time(tick * self.h)
+        msg.clock = tick_stamp(tick, self.h, self.clock_tag)
         self.pub.publish(msg)
         if tick == self.last_tick:
             self.done = True
 
-    def _tick_of(self, msg: bytes):
-        """``(tick, frame)`` of a serialized message starting with a Header (None: refused)."""
+    def _tick_of(self, msg: bytes, topic: str):
+        """``(tick, frame)`` of a serialized message starting with a Header (None: refused).
+
+        The frame without the run's id; a message without it is refused and reported.
+        """
         try:
             stamp_ns, frame = peek_header(msg)
         except ValueError:
             self.rejected += 1
+            return None, None
+        frame = base_frame(frame, self.run_id)
+        if frame is None:
+            self.rejected += 1
+            self.watch.saw(topic, SEEN_WITHOUT_RUN_ID)
             return None, None
         tick = (stamp_ns + self.h_ns // 2) // self.h_ns
         if abs(stamp_ns - tick * self.h_ns) > 1:
@@ -171,7 +186,7 @@ class ClockNode(Node):
 
     def on_leader(self, msg: bytes) -> None:
         """Note the leader's newest tick; advance if all are in."""
-        tick, frame = self._tick_of(msg)
+        tick, frame = self._tick_of(msg, TOPIC_LEADER_STATE)
         if tick is None:
             return
         if frame != LEADER_FRAME:
@@ -181,7 +196,7 @@ class ClockNode(Node):
 
     def on_done(self, msg: bytes) -> None:
         """Note a follower process's completed tick for each of its agents."""
-        tick, frame = self._tick_of(msg)
+        tick, frame = self._tick_of(msg, TOPIC_TICK_DONE)
         if tick is None:
             return
         ids = self.done_frames.get(frame)
@@ -199,6 +214,7 @@ class ClockNode(Node):
                 # Another writer reports this agent (a foreign run, a stray process).
                 self.foreign_claims += 1
                 self.rejected += 1
+                self.watch.saw(TOPIC_TICK_DONE, SEEN_CONFLICT)
                 self.get_logger().warning(
                     f'{TOPIC_TICK_DONE}: {frame!r} reports agent {a}, which {owner!r} reports '
                     f'({self.foreign_claims} refused so far)',
@@ -284,6 +300,7 @@ class ClockNode(Node):
             # The run's follower processes are writing completions by now (each reported its
             # writer matched): any further writer is foreign.
             self.watch.expected[TOPIC_TICK_DONE] = self.count_publishers(TOPIC_TICK_DONE)
+            self.watch.expected[TOPIC_READY] = self.count_publishers(TOPIC_READY)
             foreign = self.watch.check()
             if foreign:
                 # Two runs on one domain corrupt each other silently: refuse to start.

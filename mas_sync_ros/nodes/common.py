@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -20,11 +21,12 @@ from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
 from ..core.errors import ScenarioError
-from ..core.runconfig import (check_run_mode, DEFAULT_RUN_MODE, MAX_SEED, RUN_MODES,
-                              SCENARIO_PARAMETERS, scenario_sets)
+from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, MAX_SEED,
+                              RUN_MODES, SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
-from ..ros.interfaces import READY_QOS, TOPIC_READY
+from ..ros.interfaces import (FOREIGN_QOS, READY_QOS, run_frame, TOPIC_FOREIGN_WRITERS,
+                              TOPIC_READY)
 
 #: Largest agent id a parameter accepts.
 MAX_AGENT_ID = 100000
@@ -76,6 +78,11 @@ def declare_scenario_parameters(node: Node) -> Scenario:
         'oldest usable sample in control periods behind the current tick; the gain cap is '
         'computed for this input delay (simulation.max_delay_ticks); -1: the scenario value '
         'in lockstep, 1 in realtime', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
+    node.declare_parameter('run_id', '', describe(
+        "this run's identity, carried by every link state, clock tick and sample: the same "
+        'on every node (the spawner draws one); a message without it is dropped and counted; '
+        'empty: no run id, the check is off'))
+    check_run_id(node.get_parameter('run_id').value)
     mode = check_run_mode(node.get_parameter('mode').value)
     sets = scenario_sets({k: node.get_parameter(k).value for k in SCENARIO_PARAMETERS}, mode)
     return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
@@ -98,7 +105,8 @@ def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:
     spec = getattr(node, 'spec', None)
     check = ConfigCheck(node, scenario, node.get_parameter('seed').value,
                         node.get_parameter('mode').value, refused,
-                        agents=() if spec is None else spec.agent_ids)
+                        agents=() if spec is None else spec.agent_ids,
+                        run_id=node.get_parameter('run_id').value)
     # Ready only once the clock hears this node's configuration: the clock then knows every
     # node's before it starts the run.
     ready = getattr(node, 'ready', None)
@@ -138,11 +146,12 @@ class ReadyReporter:
     lost an agent's first 1.7 s at the monitor.  The clock starts when every node is ready.
     """
 
-    def __init__(self, node: Node, needs: Sequence[Tuple[object, int]]) -> None:
+    def __init__(self, node: Node, needs: Sequence[Tuple[object, int]],
+                 run_id: str = '') -> None:
         self.node = node
         self.needs = list(needs)
         self.ready = False
-        self._msg = String(data=node.get_fully_qualified_name())
+        self._msg = String(data=run_frame(node.get_fully_qualified_name(), run_id))
         self._pub = node.create_publisher(String, TOPIC_READY, READY_QOS)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self._timer = node.create_timer(READY_CHECK_PERIOD_S, self.check, clock=steady)
@@ -275,27 +284,45 @@ class CallbackProfile:
 
 #: Wall seconds between two checks of the writers on a node's topics.
 WRITER_WATCH_PERIOD_S = 2.0
+#: How a writer seen only in the data is named in a report (``unattributed: <kind>``).
+UNATTRIBUTED = 'unattributed'
+#: Kinds of data evidence of a foreign writer (:meth:`WriterWatch.saw`).
+SEEN_WITHOUT_RUN_ID = 'messages without the run id'
+SEEN_CONFLICT = 'two different messages for one tick or time'
 
 
 class WriterWatch:
     """
-    Watch that no topic of the run has more writers than the run's own.
+    Watch, for the whole run, that no topic of the run has a writer that is not the run's.
 
-    ``expected`` maps each topic the node reads or writes to the number of publishers the run
-    puts on it (1 for every sample, link and clock topic).  A second run on the same
-    ``ROS_DOMAIN_ID``, a stale process of an earlier run or a stray tool shows up here as an
-    extra publisher (from the ROS graph: node names are logged).  rclpy's EventsExecutor
-    hands no message info (publisher GID) to a callback, so a sample cannot be attributed
-    to its writer one by one; what the graph tells is reported instead: an error line,
-    :attr:`foreign` (topic -> writers seen) for the node's summary, and the clock refuses to
-    start.  A node killed and restarted counts twice until its old participant's lease
-    expires (about 20 s).
+    Two tells.  The graph: ``expected`` maps each topic the node reads or writes to the
+    number of publishers the run puts on it (1 for every sample, link and clock topic); a
+    second run on the same ``ROS_DOMAIN_ID``, a stale process of an earlier run or a stray
+    tool shows up as an extra publisher, looked for every :data:`WRITER_WATCH_PERIOD_S`
+    (node names are logged; rclpy's EventsExecutor hands no message info, no publisher GID,
+    to a callback, so a sample cannot be attributed to its writer one by one).  The data:
+    the node calls :meth:`saw` for a message without the run's id or a second, different
+    message for one key (:mod:`~mas_sync_ros.core.tells`), which only another writer sends.
+
+    What it sees is logged (an error line per new topic and kind), kept for the node's
+    statistics (:meth:`report`, :attr:`messages`) and published on ``/foreign_writers``
+    whenever it changes, so the monitor's summary has the union over every node of the run,
+    those on other hosts included; the clock refuses to start beside a foreign writer.  A
+    node killed and restarted counts twice until its old participant's lease expires
+    (about 20 s).
     """
 
-    def __init__(self, node: Node, expected: Dict[str, int]) -> None:
+    def __init__(self, node: Node, expected: Dict[str, int], run_id: str = '') -> None:
         self.node = node
         self.expected = dict(expected)
+        self.run_id = run_id
+        #: Topic -> the writers the graph showed on it (when more than the run's).
         self.foreign: Dict[str, List[str]] = {}
+        #: Topic -> kind of data evidence -> messages.
+        self.messages: Dict[str, Dict[str, int]] = {}
+        self._published: Optional[str] = None
+        self._changed = False
+        self._pub = node.create_publisher(String, TOPIC_FOREIGN_WRITERS, FOREIGN_QOS)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self._timer = node.create_timer(WRITER_WATCH_PERIOD_S, self.check, clock=steady)
 
@@ -307,6 +334,22 @@ class WriterWatch:
             names.append(f'{ns}/{info.node_name}')
         return sorted(names)
 
+    def saw(self, topic: str, kind: str) -> None:
+        """Count a message on ``topic`` that only a foreign writer sends (``kind``: why)."""
+        kinds = self.messages.setdefault(topic, {})
+        if kind not in kinds:
+            kinds[kind] = 0
+            self._changed = True
+            self.node.get_logger().error(
+                f'{topic}: {kind}: a writer that is not of this run is writing on it')
+        kinds[kind] += 1
+
+    def report(self) -> Dict[str, List[str]]:
+        """Topic -> foreign writers: names from the graph, ``unattributed: <kind>`` else."""
+        topics = sorted(set(self.foreign) | set(self.messages))
+        return {t: sorted(set(self.foreign.get(t, [])) | {
+            f'{UNATTRIBUTED}: {k}' for k in self.messages.get(t, {})}) for t in topics}
+
     def final_check(self) -> None:
         """Look once more at the end of the node, so what it reports is as of its end."""
         try:
@@ -315,7 +358,7 @@ class WriterWatch:
             self.node.get_logger().warning(f'final check of the writers failed: {exc}')
 
     def check(self) -> Dict[str, List[str]]:
-        """Look at every topic now; log and remember those with extra writers."""
+        """Look at every topic now; log and remember those with extra writers; publish."""
         for topic, want in self.expected.items():
             if self.node.count_publishers(topic) <= want:
                 continue
@@ -323,10 +366,24 @@ class WriterWatch:
             if len(names) <= want or self.foreign.get(topic) == names:
                 continue
             self.foreign[topic] = names
+            self._changed = True
             self.node.get_logger().error(
                 f'{topic} has {len(names)} publishers, the run has {want}: {names}; another '
                 'run on this ROS_DOMAIN_ID or a stray node is writing on it')
+        self.publish()
         return self.foreign
+
+    def publish(self) -> None:
+        """Publish the report on ``/foreign_writers`` if it changed since the last one."""
+        if not (self._changed or self.messages) or not self.node.context.ok():
+            return
+        text = json.dumps({'node': self.node.get_fully_qualified_name(), 'run_id': self.run_id,
+                           'foreign': self.report(), 'messages': self.messages},
+                          sort_keys=True)
+        if text != self._published:
+            self._pub.publish(String(data=text))
+            self._published = text
+        self._changed = False
 
 
 def executor_kind() -> str:

@@ -67,10 +67,11 @@ class ConfigCheck:
     """
 
     def __init__(self, node: Node, scenario: Scenario, seed: int, mode: str,
-                 on_refused: Callable[[int, str], None], agents: Sequence[int] = ()) -> None:
+                 on_refused: Callable[[int, str], None], agents: Sequence[int] = (),
+                 run_id: str = '') -> None:
         self.node = node
         self.name = node.get_fully_qualified_name()
-        self.config = run_configuration(scenario, seed, mode)
+        self.config = run_configuration(scenario, seed, mode, run_id)
         self.mine = Announcement(self.name, _instance(), self.config,
                                  agents=tuple(int(a) for a in agents))
         self.on_refused = on_refused
@@ -156,10 +157,10 @@ class ConfigAuthority:
 
     def __init__(self, node: Node, scenario: Scenario, seed: int, mode: str,
                  started: Callable[[], bool],
-                 on_refused: Callable[[int, str], None]) -> None:
+                 on_refused: Callable[[int, str], None], run_id: str = '') -> None:
         self.node = node
         self.name = node.get_fully_qualified_name()
-        self.config = run_configuration(scenario, seed, mode)
+        self.config = run_configuration(scenario, seed, mode, run_id)
         self.mine = Announcement(self.name, _instance(), self.config)
         self.started = started
         self.on_refused = on_refused

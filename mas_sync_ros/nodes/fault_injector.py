@@ -20,11 +20,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (check_configuration, declare_scenario_parameters, describe, ReadyReporter,
-                     run_node, RunEnd)
+                     run_node, RunEnd, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.stepping import ClockGuard
-from ..ros.interfaces import CLOCK_READER_QOS, from_time, LINKS_DEPTH, LINKS_QOS, LinkStateCodec
-from ..ros.interfaces import TOPIC_CLOCK, TOPIC_LINKS
+from ..ros.interfaces import (CLOCK_READER_QOS, clock_tag, from_time, LINKS_DEPTH, LINKS_QOS,
+                              LinkStateCodec, stamp_tick, to_time, TOPIC_CLOCK, TOPIC_LINKS)
 
 #: Period of the full-state republication, [s of sim time].
 REPUBLISH_PERIOD_S = 1.0
@@ -64,14 +64,22 @@ class FaultInjector(Node):
         self.next_republish = 0.0
         self.feed = LinkFeed(self.schedule, self.lookahead, MAX_STATES_AHEAD, self.h)
         # Link states go out as CDR bytes laid out once (ros/interfaces.py LinkStateCodec).
-        self.codec = LinkStateCodec(self.schedule.arcs)
+        self.run_id = self.get_parameter('run_id').value
+        self.clock_tag = clock_tag(self.run_id)
+        self.codec = LinkStateCodec(self.schedule.arcs, self.run_id)
         self.pub = self.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
         clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
                                              CLOCK_READER_QOS)
         # Every follower and the monitor hear the link state.
-        self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)])
+        self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)],
+                                   self.run_id)
+        # It reads the clock only: another writer there would drive the link process.
+        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, TOPIC_LINKS: 1}, self.run_id)
         self.config_check = check_configuration(self, scenario)
-        self.pub.publish(self.codec.encode(self.schedule.initial_up, 0.0))
+        # The state at t = 0 (events at 0 applied): one state per effective time, the same
+        # as the changes and republications of that time, so that two different ones for
+        # one time can only come from another writer (core/tells.py).
+        self.pub.publish(self.codec.encode(self.schedule.state_at(0.0), 0.0))
         self._publish(self.feed.due(0.0))
         self.get_logger().info(
             f'{len(self.schedule.times)} link events up to {horizon:g} s '
@@ -87,8 +95,11 @@ class FaultInjector(Node):
 
     def on_clock(self, msg: Clock) -> None:
         """Publish the changes up to the clock plus the lookahead (LinkFeed); republish."""
-        now = from_time(msg.clock)
-        tick = int(round(now / self.h))
+        tick = stamp_tick(msg.clock, self.h, self.clock_tag)
+        if tick is None:
+            self.watch.saw(TOPIC_CLOCK, SEEN_WITHOUT_RUN_ID)
+            return
+        now = from_time(to_time(tick * self.h))  # the tick's time, without the run's tag
         if not self.clock_guard.accept(tick):
             return  # outside the run, or a step no second tick confirmed
         self._publish(self.feed.due(now))

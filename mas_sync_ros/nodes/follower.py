@@ -118,9 +118,10 @@ class Follower(StepperNode):
         # (those of recorded ticks) the monitor, and the tick completions the clock.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [
             (self.pub, scenario.topology.out_degree(agent_id)), (self.record_pub, 1),
-            (self.done_pub, 1)])
+            (self.done_pub, 1)], self.run_id)
         self.watch = WriterWatch(self, {e.topic_name: 1
-                                        for e in subs + [self.pub, self.record_pub]})
+                                        for e in subs + [self.pub, self.record_pub]},
+                                 self.run_id)
         self.config_check = check_configuration(self, scenario)
         hears = sorted({int(s) for s in self.spec.arc_src})
         self.get_logger().info(

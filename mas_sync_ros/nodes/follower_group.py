@@ -95,12 +95,13 @@ class FollowerGroup(StepperNode):
                        for a in spec.agent_ids}
         self.reporters = {a: ReadyReporter(self.faces[a], [(sub, 1) for sub in inputs[a]] + [
             (self.pubs[a], outside_out[a]), (self.record_pubs[a], 1),
-            (self.done_pub, 1)]) for a in spec.agent_ids}
+            (self.done_pub, 1)], self.run_id) for a in spec.agent_ids}
         self.ready_timer = self.create_timer(READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
         topics = {e.topic_name for subs in inputs.values() for e in subs}
         self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1), **{
-            p.topic_name: 1 for p in [*self.pubs.values(), *self.record_pubs.values()]}})
+            p.topic_name: 1 for p in [*self.pubs.values(), *self.record_pubs.values()]}},
+            self.run_id)
         self.config_check = check_configuration(self, scenario)
         self.get_logger().info(
             f'{"observers" if spec.is_observer else "agents"} {first}..{last} of '

@@ -14,13 +14,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import (check_configuration, declare_scenario_parameters, describe,
-                     MAX_LEAD_TICKS, ReadyReporter, run_node, RunEnd, WriterWatch)
+                     MAX_LEAD_TICKS, ReadyReporter, run_node, RunEnd, SEEN_WITHOUT_RUN_ID,
+                     WriterWatch)
 from ..core.agent import LeaderCore, Sample
 from ..core.runconfig import leader_lead_ticks
 from ..core.stepping import ClockGuard
-from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, encode_names,
-                              from_time, LEADER_FRAME, output_labels, SampleEncoder, STATE_QOS,
-                              TOPIC_CLOCK, TOPIC_LEADER_STATE)
+from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, clock_tag,
+                              encode_names, LEADER_FRAME, output_labels, run_frame,
+                              SampleEncoder, stamp_tick, STATE_QOS, TOPIC_CLOCK,
+                              TOPIC_LEADER_STATE)
 
 
 class Leader(Node):
@@ -42,14 +44,17 @@ class Leader(Node):
         self.last_tick = int(round(sim.horizon / self.h))
         self.labels = scenario.plant.state_labels
         # Samples go out as CDR bytes (ros/interfaces.py); the name field is fixed.
-        self.encoder = SampleEncoder(LEADER_FRAME, encode_names(self.labels), len(self.labels))
+        self.run_id = self.get_parameter('run_id').value
+        self.clock_tag = clock_tag(self.run_id)
+        frame = run_frame(LEADER_FRAME, self.run_id)
+        self.encoder = SampleEncoder(frame, encode_names(self.labels), len(self.labels))
         self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps,
                                scenario.observer_c)
         self.pub = self.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
         self.measurement_pubs = []
         if scenario.observer_c is not None:
             self.output_labels = output_labels(scenario.observer_c, self.labels)
-            self.output_encoder = SampleEncoder(LEADER_FRAME, encode_names(self.output_labels),
+            self.output_encoder = SampleEncoder(frame, encode_names(self.output_labels),
                                                 len(self.output_labels))
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
@@ -60,9 +65,10 @@ class Leader(Node):
         # measurement topic: its agent and the monitor).
         state_listeners = 2 + (0 if self.measurement_pubs else scenario.topology.out_degree(0))
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, state_listeners)]
-                                   + [(pub, 2) for pub in self.measurement_pubs])
+                                   + [(pub, 2) for pub in self.measurement_pubs], self.run_id)
         self.watch = WriterWatch(self, {e.topic_name: 1 for e in
-                                        [clock_sub, self.pub] + self.measurement_pubs})
+                                        [clock_sub, self.pub] + self.measurement_pubs},
+                                 self.run_id)
         self.clock_tick = -1
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
@@ -78,7 +84,10 @@ class Leader(Node):
 
     def on_clock(self, msg: Clock) -> None:
         """Publish every tick up to the clock's (plus the lead), integrating in between."""
-        clock_tick = int(round(from_time(msg.clock) / self.h))
+        clock_tick = stamp_tick(msg.clock, self.h, self.clock_tag)
+        if clock_tick is None:
+            self.watch.saw(TOPIC_CLOCK, SEEN_WITHOUT_RUN_ID)  # dropped and counted there
+            return
         if not self.clock_guard.accept(clock_tick):
             if clock_tick > self.clock_tick:
                 self.get_logger().warning(

@@ -26,22 +26,24 @@ from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import UInt32
+from std_msgs.msg import String, UInt32
 
 from .common import (check_configuration, declare_scenario_parameters, describe,
-                     ReadyReporter, run_node, RunEnd, WriterWatch)
+                     ReadyReporter, run_node, RunEnd, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
+                     WriterWatch)
 from ..core.errors import ScenarioError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.stepping import LinkTable
+from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
-                              agent_state_topic, decode_sample, DIAGNOSTICS_QOS,
-                              diagnostics_to_msg, encode_names, LEADER_FRAME, link_names,
-                              LINKS_QOS, MONITOR_QOS, msg_to_links, peek_header, STATE_QOS,
-                              to_time, TOPIC_CLOCK,
-                              TOPIC_DIAGNOSTICS, TOPIC_LEADER_STATE, TOPIC_LINKS)
+                              agent_state_topic, base_frame, decode_sample, DIAGNOSTICS_QOS,
+                              diagnostics_to_msg, encode_names, FOREIGN_READER_QOS,
+                              LEADER_FRAME, link_names, LINKS_QOS, MONITOR_QOS, msg_to_links,
+                              peek_header, STATE_QOS, to_time, TOPIC_CLOCK, TOPIC_DIAGNOSTICS,
+                              TOPIC_FOREIGN_WRITERS, TOPIC_LEADER_STATE, TOPIC_LINKS)
 from ..ros.live import DEFAULT_ADDRESS, open_live_view
 from ..status import RateWindow, run_diagnostics
 
@@ -63,6 +65,8 @@ TOPIC_UNREACHABLE = '/monitor/unreachable'
 #: and publishes changes its default lookahead (1 s) ahead, so a longer silence means it
 #: fell further behind the clock than its lookahead (hung, or starved); 0.5 s of margin.
 LINKS_SILENCE_LIMIT_S = 2.5
+#: Longest report on /foreign_writers parsed, [characters].
+MAX_FOREIGN_REPORT_CHARS = 65536
 #: Longest wait at exit for the subscribers of /diagnostics to acknowledge the final status
 #: (wall seconds): a reader that does not answer delays the end by no more than this.
 DIAGNOSTICS_ACK_TIMEOUT_S = 0.5
@@ -123,6 +127,11 @@ class Monitor(Node):
         self.agent_tick = np.zeros(self.n_agents, dtype=np.int64)
         self.agent_late = np.zeros(self.n_agents, dtype=np.int64)
         self.rejected = 0
+        self.run_id = self.get_parameter('run_id').value
+        # Two different records of one agent and tick, or link states of one time.
+        self.tells = ConflictTell()
+        # Every node's report of the foreign writers it saw: node -> (writers, messages).
+        self.reports: Dict[str, tuple] = {}
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.wall0 = self._wall()
         self.pub_agents = self.create_publisher(JointState, TOPIC_AGENTS, STATE_QOS)
@@ -149,13 +158,15 @@ class Monitor(Node):
                     JointState, topic, lambda m, topic=topic: self._record_raw(topic, m),
                     MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
-        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs])
+        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs], self.run_id)
+        self.create_subscription(String, TOPIC_FOREIGN_WRITERS, self.on_foreign_report,
+                                 FOREIGN_READER_QOS)
         self.config_check = check_configuration(self, scenario)
         # The clock and the agents' sample topics too: the monitor does not read them, but a
         # foreign clock drives the agents and foreign samples reach them.
         self.watch = WriterWatch(self, {
             TOPIC_CLOCK: 1, **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
-            **{sub.topic_name: 1 for sub in subs}})
+            **{sub.topic_name: 1 for sub in subs}}, self.run_id)
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.declare_parameter('diagnostics_period', 1.0, describe(
             'wall seconds between statuses on /diagnostics (0: none)',
@@ -214,10 +225,15 @@ class Monitor(Node):
         """Keep the link states (for the true reachability column)."""
         self._record(TOPIC_LINKS, msg)
         try:
-            t, live = msg_to_links(msg, self.scenario.topology.arcs)
-        except ValueError:
+            t, live = msg_to_links(msg, self.scenario.topology.arcs, self.run_id or None)
+        except ValueError as exc:
             self.rejected += 1
+            if str(exc) == 'run_id':
+                self.watch.saw(TOPIC_LINKS, SEEN_WITHOUT_RUN_ID)
             return
+        if self.tells.offer(-1, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                            live.tobytes()):
+            self.watch.saw(TOPIC_LINKS, SEEN_CONFLICT)
         self.links.add(t, live)
         self.links_heard_t = self.newest_leader_t
 
@@ -231,9 +247,14 @@ class Monitor(Node):
         except ValueError:
             self.rejected += 1
             return
-        if frame != LEADER_FRAME or not np.all(np.isfinite(sample.x)):
+        base = base_frame(frame, self.run_id)
+        if base is None:
+            self.watch.saw(TOPIC_LEADER_STATE, SEEN_WITHOUT_RUN_ID)
+        if base != LEADER_FRAME or not np.all(np.isfinite(sample.x)):
             self.rejected += 1
             return
+        if self.tells.offer(0, sample.tick, bytes(msg)):
+            self.watch.saw(TOPIC_LEADER_STATE, SEEN_CONFLICT)
         if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
             self.leader[sample.tick] = sample.x
             t = sample.tick * self.h
@@ -256,9 +277,14 @@ class Monitor(Node):
         except ValueError:
             self.rejected += 1
             return
-        if agent_id_of(frame) != agent_id or not np.all(np.isfinite(sample.x)):
+        base = base_frame(frame, self.run_id)
+        if base is None:
+            self.watch.saw(self.agent_topics[agent_id], SEEN_WITHOUT_RUN_ID)
+        if base is None or agent_id_of(base) != agent_id or not np.all(np.isfinite(sample.x)):
             self.rejected += 1
             return
+        if self.tells.offer(agent_id, sample.tick, bytes(msg)):
+            self.watch.saw(self.agent_topics[agent_id], SEEN_CONFLICT)
         i = agent_id - 1
         if sample.tick > self.agent_tick[i]:
             # The sender's own count through tick - 1 (see FIELD_LATE).
@@ -333,13 +359,52 @@ class Monitor(Node):
                 'missing_records': [int(v) for v in self.missing],
                 'rejected_messages': int(self.rejected),
                 'lateness': self.lateness(),
-                # Topics on which the graph showed more publishers than the run's own.
-                'foreign_writers': dict(self.watch.foreign),
+                # Every node's foreign writers (graph names, unattributed data tells).
+                **self.foreign_writers(),
                 'links_silent_s': self.links_silent_records * self.every * self.h,
                 # False until the bag is finalized at exit: after a kill, `mas-sync
                 # bag-recover`.
                 'bag_complete': self.bag_closed if self.bag is not None else None,
             })
+
+    def on_foreign_report(self, msg: String) -> None:
+        """Keep a node's report of the foreign writers it saw (WriterWatch.publish)."""
+        try:
+            if len(msg.data) > MAX_FOREIGN_REPORT_CHARS:
+                raise ValueError('too long')
+            data = json.loads(msg.data)
+            node, foreign, messages = data['node'], data['foreign'], data['messages']
+            if not (isinstance(node, str) and isinstance(foreign, dict)
+                    and isinstance(messages, dict)):
+                raise ValueError('malformed')
+            writers = {str(t): sorted(str(w) for w in names) for t, names in foreign.items()}
+            counts = {str(t): {str(k): int(n) for k, n in kinds.items()}
+                      for t, kinds in messages.items()}
+        except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
+            self.rejected += 1
+            return
+        if data.get('run_id') != self.run_id:
+            # Not a node of this run (or a forged report): itself a foreign writer.
+            self.rejected += 1
+            self.watch.saw(TOPIC_FOREIGN_WRITERS, SEEN_WITHOUT_RUN_ID)
+            return
+        self.reports[node] = (writers, counts)
+
+    def foreign_writers(self) -> dict:
+        """Return the union of every node's foreign writers (this one's too) for the summary."""
+        reports = {**self.reports, self.get_fully_qualified_name(): (
+            self.watch.report(), self.watch.messages)}
+        writers: Dict[str, set] = {}
+        counts: Dict[str, Dict[str, int]] = {}
+        for foreign, messages in reports.values():
+            for topic, names in foreign.items():
+                writers.setdefault(topic, set()).update(names)
+            for topic, kinds in messages.items():
+                mine = counts.setdefault(topic, {})
+                for kind, n in kinds.items():
+                    mine[kind] = max(mine.get(kind, 0), n)
+        return {'foreign_writers': {t: sorted(w) for t, w in sorted(writers.items())},
+                'foreign_messages': counts, 'run_id_check': bool(self.run_id)}
 
     def lateness(self) -> dict:
         """

@@ -33,15 +33,19 @@ from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
-from .common import CallbackProfile, describe, log_note, MAX_LEAD_TICKS, RunEnd
+from .common import (CallbackProfile, describe, log_note, MAX_LEAD_TICKS, RunEnd,
+                     SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID)
 from ..core.group import GroupCore, LEADER_ID
 from ..core.runconfig import follower_max_lag_ticks
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
-from ..ros.interfaces import (agent_id_of, decode_sample, done_frame, encode_names,
-                              encode_tick_done, from_time, LEADER_FRAME, LinkStateCodec,
-                              NANOSECONDS_PER_SECOND, output_labels, SampleEncoder,
-                              TICK_DONE_QOS, TOPIC_TICK_DONE)
+from ..core.tells import ConflictTell
+from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
+                              base_frame, clock_tag, decode_sample, done_frame, encode_names,
+                              encode_tick_done, LEADER_FRAME, LinkStateCodec,
+                              NANOSECONDS_PER_SECOND, output_labels, run_frame, SampleEncoder,
+                              stamp_tick, TICK_DONE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
+                              TOPIC_LINKS, TOPIC_TICK_DONE)
 
 #: Subdirectory of the run directory that holds the agents' statistics files.
 AGENTS_DIR = 'agents'
@@ -76,7 +80,14 @@ class StepperNode(Node):
         self.spec = self.core.spec
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
-        self.link_codec = LinkStateCodec(scenario.topology.arcs)
+        # The run's identity (nodes/common.py): frames carry it, the clock its tag.
+        self.run_id = self.get_parameter('run_id').value
+        self.clock_tag = clock_tag(self.run_id)
+        self.link_codec = LinkStateCodec(scenario.topology.arcs, self.run_id)
+        # Two different samples for one agent and tick, or link states for one time, come
+        # from two writers (core/tells.py); inputs dropped before the core, per kind.
+        self.tells = ConflictTell()
+        self.dropped = {}
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.profile = None
         if self.get_parameter('profile_callbacks').value:
@@ -100,12 +111,13 @@ class StepperNode(Node):
         self.names = encode_names(labels)
         self.leader_names = encode_names(
             output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels)
-        self.encoders = {a: SampleEncoder(f'agent_{a}', self.names, self.spec.plant.n)
+        self.encoders = {a: SampleEncoder(run_frame(f'agent_{a}', self.run_id), self.names,
+                                          self.spec.plant.n)
                          for a in self.spec.agent_ids}
         self.record_every = int(round(scenario.simulation.record_period / self.h))
         self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
         self.done_pub = self.create_publisher(Header, TOPIC_TICK_DONE, TICK_DONE_QOS)
-        self.done_frame = done_frame(self.spec.agent_ids)
+        self.done_frame = run_frame(done_frame(self.spec.agent_ids), self.run_id)
         # Hosted agents whose sample topic has had a reader (see _handle).
         self.read_agents = set()
         self.rejected_total = 0
@@ -154,9 +166,24 @@ class StepperNode(Node):
             f'dropped a sample from {src}: {reason} ({self.rejected_total} dropped so far)',
             throttle_duration_sec=REJECT_LOG_PERIOD_S)
 
+    def _drop(self, topic: str, kind: str, reason: str) -> None:
+        """Count an input dropped before the core (``kind``: its input) as a foreign writer's."""
+        key = f'{kind}.{reason}'
+        self.dropped[key] = self.dropped.get(key, 0) + 1
+        self.watch.saw(topic, SEEN_WITHOUT_RUN_ID if reason == 'run_id' else reason)
+        self._count_reject(reason, kind)
+
+    def _tell(self, topic: str, source: int, key: int, payload: bytes) -> None:
+        """Report a second, different message for one key (taken as before: which is right?)."""
+        if self.tells.offer(source, key, payload):
+            self.watch.saw(topic, SEEN_CONFLICT)
+
     def on_clock(self, msg: Clock) -> None:
         """Hand the shared clock's tick to the stepper (within the run, see ClockGuard)."""
-        tick = int(round(from_time(msg.clock) / self.h))
+        tick = stamp_tick(msg.clock, self.h, self.clock_tag)
+        if tick is None:
+            self._drop(TOPIC_CLOCK, 'clock', 'run_id')
+            return
         if not self.clock_guard.accept(tick):
             if tick > self.stepper.clock_tick:
                 self._count_reject('clock_step', 'clock')
@@ -168,8 +195,12 @@ class StepperNode(Node):
         try:
             t, live = self.link_codec.decode(msg)
         except ValueError as exc:
-            self._count_reject(str(exc), 'links')
+            if str(exc) == 'run_id':
+                self._drop(TOPIC_LINKS, 'links', 'run_id')
+            else:
+                self._count_reject(str(exc), 'links')
             return
+        self._tell(TOPIC_LINKS, -1, int(round(t * NANOSECONDS_PER_SECOND)), live.tobytes())
         self._handle(self.stepper.on_links(t, live))
 
     def on_neighbour(self, src: int, msg: bytes) -> None:
@@ -179,9 +210,15 @@ class StepperNode(Node):
         except ValueError as exc:
             self._count_reject(self.core.count_rejection(src, str(exc)), src)
             return
-        if agent_id_of(frame) != src:
+        base = base_frame(frame, self.run_id)
+        if base is None:
+            self.core.count_rejection(src, 'run_id')
+            self._drop(agent_state_topic(src), f'agent_{src}', 'run_id')
+            return
+        if agent_id_of(base) != src:
             self._count_reject(self.core.count_rejection(src, 'unknown_sender'), frame)
             return
+        self._tell(agent_state_topic(src), src, sample.tick, bytes(msg))
         out = self.stepper.on_sample(src, sample)
         if out.rejected:
             self._count_reject(out.rejected, src)
@@ -194,10 +231,17 @@ class StepperNode(Node):
         except ValueError as exc:
             self._count_reject(self.core.count_rejection(LEADER_ID, str(exc), agents), 'leader')
             return
-        if frame != LEADER_FRAME:
+        topic = TOPIC_LEADER_STATE if agents is None else agent_measurement_topic(agents[0])
+        base = base_frame(frame, self.run_id)
+        if base is None:
+            self.core.count_rejection(LEADER_ID, 'run_id', agents)
+            self._drop(topic, 'leader', 'run_id')
+            return
+        if base != LEADER_FRAME:
             self._count_reject(self.core.count_rejection(LEADER_ID, 'unknown_sender', agents),
                                'leader')
             return
+        self._tell(topic, LEADER_ID, sample.tick, bytes(msg))
         out = self.stepper.on_leader(sample.tick, sample.x, agents)
         if out.rejected:
             self._count_reject(out.rejected, 'leader')
@@ -282,7 +326,9 @@ class StepperNode(Node):
         profile = (None if self.profile is None
                    else {**self.profile.report(), 'agents': len(self.spec.agent_ids)})
         for i, a in enumerate(self.spec.agent_ids):
-            stats = {**self.core.statistics(i), 'foreign_writers': self.watch.foreign,
+            stats = {**self.core.statistics(i), 'foreign_writers': self.watch.report(),
+                     'foreign_messages': self.watch.messages, 'dropped': self.dropped,
+                     'conflicts': self.tells.total, 'run_id_check': bool(self.run_id),
                      'longest_send_s': self.longest_send_s, 'written_at_s': now}
             if profile is not None:
                 stats['profile'] = profile

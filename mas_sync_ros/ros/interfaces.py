@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from array import array
+import hashlib
 import struct
 from typing import Optional, Sequence, Tuple
 
@@ -117,6 +118,74 @@ LEADER_FRAME = 'leader'
 #: Frame of the fault injector's link-state messages.
 LINKS_FRAME = 'links'
 NANOSECONDS_PER_SECOND = 1_000_000_000
+#: Nodes report the foreign writers they see here (std_msgs/String, JSON
+#: ``{"node", "run_id", "foreign": {topic: [writer, ...]}, "messages": {topic: {kind: n}}}``):
+#: the monitor puts the union into ``summary.json``, also for nodes on other hosts.
+TOPIC_FOREIGN_WRITERS = '/foreign_writers'
+#: Each node's report is kept by its writer (a monitor that matches late gets it); the
+#: monitor's reader keeps every node's (one keyless topic, many writers).
+FOREIGN_QOS = _latched(1)
+FOREIGN_READER_QOS = _latched(None)
+
+
+# --- a run's identity in its messages ---------------------------------------------------------
+#
+# With a run id (the ``run_id`` parameter, drawn by the spawner), every frame id a run writes
+# is ``<run_id>/<frame>`` (the tf-prefix form: ``3f9c01d2a4b6e8f0/agent_3``), and a /ready
+# report ``<run_id>/<node name>``; rosgraph_msgs/Clock has no field but the time, so a clock
+# tick carries :func:`clock_tag` of the run id as nanoseconds beyond the tick's time (below
+# one microsecond: every reader's tick is unchanged).  A message without the run's id is
+# dropped before it reaches a core and counted.  Without a run id (nodes started by hand with
+# plain ``-p``) frames are bare, the clock untagged, and the check is off.
+
+#: Separator between the run id and the frame.
+RUN_ID_SEPARATOR = '/'
+#: Clock tags are ``1 .. CLOCK_TAG_SPAN_NS - 1`` nanoseconds (0: no run id).
+CLOCK_TAG_SPAN_NS = 1000
+
+
+def run_frame(frame: str, run_id: str) -> str:
+    """Return the frame id ``frame`` as a run with ``run_id`` writes it (bare without one)."""
+    return f'{run_id}{RUN_ID_SEPARATOR}{frame}' if run_id else frame
+
+
+def base_frame(frame: str, run_id: str) -> Optional[str]:
+    """Return the frame of a run's message without its run id; None if not this run's."""
+    if not run_id:
+        return frame
+    n = len(run_id)
+    if len(frame) > n and frame[n] == RUN_ID_SEPARATOR and frame.startswith(run_id):
+        return frame[n + 1:]
+    return None
+
+
+def clock_tag(run_id: str) -> int:
+    """Nanoseconds a run's clock ticks carry beyond the tick's time (0 without a run id)."""
+    if not run_id:
+        return 0
+    digest = int(hashlib.sha256(run_id.encode()).hexdigest()[:8], 16)
+    return 1 + digest % (CLOCK_TAG_SPAN_NS - 1)
+
+
+def tick_stamp(tick: int, h: float, tag: int = 0) -> Time:
+    """Return the clock's stamp of ``tick`` (period ``h`` [s]) with the run's ``tag`` [ns]."""
+    sec, nanosec = _split_time(tick * h)
+    return Time(sec=sec + (nanosec + tag) // NANOSECONDS_PER_SECOND,
+                nanosec=(nanosec + tag) % NANOSECONDS_PER_SECOND)
+
+
+def stamp_tick(stamp: Time, h: float, tag: int = 0) -> Optional[int]:
+    """
+    Return the tick of a clock stamp (:func:`tick_stamp`); None if it lacks ``tag``.
+
+    Without a tag (no run id) any stamp is rounded to its nearest tick, as before run ids.
+    """
+    if not tag:
+        return int(round(from_time(stamp) / h))
+    ns = stamp.sec * NANOSECONDS_PER_SECOND + stamp.nanosec - tag
+    tick = int(round(ns / (h * NANOSECONDS_PER_SECOND)))
+    sec, nanosec = _split_time(tick * h)
+    return tick if ns == sec * NANOSECONDS_PER_SECOND + nanosec else None
 
 
 def agent_namespace(agent_id: int) -> str:
@@ -525,13 +594,17 @@ def link_names(arcs: np.ndarray) -> list:
     return [arc_name(int(s), int(d)) for s, d in arcs]
 
 
-def msg_to_links(msg: JointState, arcs: np.ndarray) -> Tuple[float, np.ndarray]:
+def msg_to_links(msg: JointState, arcs: np.ndarray,
+                 run_id: Optional[str] = None) -> Tuple[float, np.ndarray]:
     """
     Parse a link-state message against the topology's arcs; ValueError if it does not fit.
 
     Every value must be exactly 1.0 (up) or 0.0 (down) and the effective time not negative:
-    a NaN or 7.0 is no link state (a NaN would otherwise read as "down").
+    a NaN or 7.0 is no link state (a NaN would otherwise read as "down").  With ``run_id``
+    the frame must be the run's (ValueError ``run_id`` otherwise); None checks no frame.
     """
+    if run_id is not None and msg.header.frame_id != run_frame(LINKS_FRAME, run_id):
+        raise ValueError('run_id')
     expected = link_names(arcs)
     if list(msg.name) != expected or len(msg.position) != len(expected):
         raise ValueError('link state does not match the topology')
@@ -553,14 +626,17 @@ class LinkStateCodec:
     did with the message.  The fault injector writes with :meth:`encode`;
     :meth:`decode` reads that layout (little endian, frame ``links``, the topology's names
     byte for byte, zero padding) at fixed offsets, and deserializes anything else and checks
-    it with :func:`msg_to_links`, with its reasons.
+    it with :func:`msg_to_links`, with its reasons.  With ``run_id`` the frame is
+    ``<run_id>/links`` and a state of any other frame is refused (``run_id``); without, the
+    frame is not checked.
     """
 
-    def __init__(self, arcs: np.ndarray) -> None:
+    def __init__(self, arcs: np.ndarray, run_id: str = '') -> None:
         self._arcs = np.asarray(arcs)
+        self._run_id = run_id
         names = link_names(self._arcs)
         body = bytearray(_STAMP.pack(0, 0))
-        _cdr_string(LINKS_FRAME, body)
+        _cdr_string(run_frame(LINKS_FRAME, run_id), body)
         body += b'\x00' * _pad(len(body), 4)
         body += _U32.pack(len(names))
         for name in names:
@@ -596,4 +672,4 @@ class LinkStateCodec:
             msg = deserialize_message(bytes(raw), JointState)
         except Exception:  # rclpy raises several types for bytes that are no JointState
             raise ValueError('link state does not deserialize as a JointState') from None
-        return msg_to_links(msg, self._arcs)
+        return msg_to_links(msg, self._arcs, self._run_id or None)
