@@ -19,18 +19,17 @@ copied it from the wire; default none, a writer of another run or a stray tool).
 import argparse
 import time
 
-import rclpy
-from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Header, String
-
 from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.ros.interfaces import (agent_id_of, CLOCK_QOS, CLOCK_READER_QOS,
                                          encode_names, encode_tick_done, LEADER_FRAME,
                                          LINKS_QOS, LinkStateCodec, READY_QOS, SampleEncoder,
                                          STATE_QOS, TICK_DONE_QOS, to_time, TOPIC_CLOCK)
+import rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header, String
 
 #: Seconds between two bursts of a flood.
 FLOOD_PERIOD_S = 0.01
@@ -97,6 +96,8 @@ def main() -> None:
         k = int(round((msg.clock.sec + msg.clock.nanosec * 1e-9) / h))
         if k in forged_ticks or k <= heard['tick'] or k > 10 ** 6:
             return  # its own forgery, or old
+        if heard['tick'] < 0:
+            print(f'rogue: heard tick {k}, writing on {topic}', flush=True)
         heard['tick'] = k
         if not args.flood:
             forge(k)
@@ -106,14 +107,19 @@ def main() -> None:
         burst = max(1, int(round(args.flood * FLOOD_PERIOD_S)))
         sent = 0
         start = time.monotonic()
-        while rclpy.ok():
-            k = max(heard['tick'], 0)
-            for _ in range(burst):
-                forge(k)
-            sent += burst
-            # Keep the average rate whatever a burst cost.
-            delay = start + sent / args.flood - time.monotonic()
-            rclpy.spin_once(node, timeout_sec=max(0.0, delay))
+        try:
+            while rclpy.ok():
+                k = max(heard['tick'], 0)
+                for _ in range(burst):
+                    forge(k)
+                sent += burst
+                # Keep the average rate whatever a burst cost.
+                delay = start + sent / args.flood - time.monotonic()
+                rclpy.spin_once(node, timeout_sec=max(0.0, delay))
+        except KeyboardInterrupt:
+            pass
+        wall = time.monotonic() - start
+        print(f'rogue: sent {sent} messages in {wall:.1f} s ({sent / wall:.0f}/s)', flush=True)
     else:
         while rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.2)

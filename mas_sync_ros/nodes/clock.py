@@ -164,7 +164,8 @@ class ClockNode(Node):
             self.done = True
 
     def _tick_of(self, msg: bytes, topic: str):
-        """``(tick, frame)`` of a serialized message starting with a Header (None: refused).
+        """
+        Return ``(tick, frame)`` of a serialized message starting with a Header (None: refused).
 
         The frame without the run's id; a message without it is refused and reported.
         """

@@ -154,7 +154,7 @@ def base_frame(frame: str, run_id: str) -> Optional[str]:
     if not run_id:
         return frame
     n = len(run_id)
-    if len(frame) > n and frame[n] == RUN_ID_SEPARATOR and frame.startswith(run_id):
+    if len(frame) > n + 1 and frame[n] == RUN_ID_SEPARATOR and frame.startswith(run_id):
         return frame[n + 1:]
     return None
 
@@ -483,6 +483,14 @@ def peek_header(raw: bytes) -> Tuple[int, str]:
     return sec * NANOSECONDS_PER_SECOND + nanosec, frame
 
 
+def peek_frame(raw: bytes) -> Optional[str]:
+    """Return the ``frame_id`` of a serialized message that starts with a Header, or None."""
+    try:
+        return peek_header(raw)[1]
+    except ValueError:
+        return None
+
+
 def decode_sample(raw: bytes, n_state: int,
                   names: Optional[bytes] = None) -> Tuple[str, Sample, float, int]:
     """
@@ -668,6 +676,9 @@ class LinkStateCodec:
             if sec < 0:
                 raise ValueError('link state effective time is negative')
             return _join_time(sec, nanosec), values == 1.0
+        if self._run_id and peek_frame(raw) != run_frame(LINKS_FRAME, self._run_id):
+            # Not this run's: refused before the costlier deserialization (a flood's cost).
+            raise ValueError('run_id')
         try:
             msg = deserialize_message(bytes(raw), JointState)
         except Exception:  # rclpy raises several types for bytes that are no JointState

@@ -1,0 +1,81 @@
+"""
+Writers the run did not start, appearing mid-run on one topic each (issue 21).
+
+Each case: a 3-agent lockstep counterexample_3 run; about 1 s into it a rogue process
+(``test/rogue.py``) starts writing on one topic what would change the run if it were taken.
+Every case must be reported (``foreign_writers`` names the topic), degrade the run, reach the
+horizon, and, where the writer lacked the run id, leave the results equal to the simulation.
+Each case runs ``MAS_SYNC_INTRUDER_REPEATS`` times (default 2, about 25 s a run): one run
+proves nothing.
+"""
+
+import json
+import os
+from pathlib import Path
+import sys
+
+import pytest
+
+from test_system import _domain, _spawn_argv, _wait_under_way
+
+from mas_sync_ros import spawn  # noqa: I100
+from mas_sync_ros.dds import loopback_environment
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+
+ROGUE = Path(__file__).resolve().parent / 'rogue.py'
+#: Times each case runs (the note's measurement used more).
+REPEATS = int(os.environ.get('MAS_SYNC_INTRUDER_REPEATS', '2'))
+#: Sim seconds of each run; records before the rogue starts (record period 0.05 s).
+HORIZON_S = 12.0
+RECORDS_BEFORE = 5
+#: The topics, each with the rogue alone on it.
+TOPICS = ['/links', '/clock', '/leader/state', '/agent_02/state', '/tick_done', '/ready']
+
+
+def _intruded_run(prefix, tmp_path, topic, offset, rogue_args=(), copy_run_id=False):
+    """Run with a rogue on ``topic`` from ~1 s in; return (exit status, summary)."""
+    out = tmp_path / 'run'
+    domain = _domain(offset)
+    group = spawn.ProcessGroup(tmp_path / 'logs')
+    with group:
+        run = group.start('run', _spawn_argv(prefix, out, domain, HORIZON_S), dict(os.environ))
+        _wait_under_way(out, records=RECORDS_BEFORE)
+        args = list(rogue_args)
+        if copy_run_id:  # a peer that read the run id off the wire
+            args += ['--run-id', json.loads((out / 'spawn.json').read_text())['host']['run_id']]
+        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        group.start('rogue', [sys.executable, str(ROGUE), topic, *args], env)
+        code = run.wait(timeout=240)
+    summary = json.loads((out / 'summary.json').read_text())
+    writers = summary['foreign_writers'].get(topic, [])
+    # For the note: which tell saw it (graph: the rogue's node name; data: unattributed).
+    print(f'{topic}: exit {code}, graph {"/rogue" in writers}, data '
+          f'{summary["foreign_messages"].get(topic)}, reasons {summary["degraded_reasons"]}')
+    return code, summary
+
+
+@pytest.mark.parametrize('repeat', range(REPEATS))
+@pytest.mark.parametrize('topic', TOPICS)
+def test_an_intruder_mid_run_is_reported_and_changes_nothing(prefix, tmp_path, topic, repeat):
+    code, summary = _intruded_run(prefix, tmp_path, topic,
+                                  40 + 7 * TOPICS.index(topic) + repeat)
+    assert summary['run_id_check'] is True
+    assert topic in summary['foreign_writers'], summary['foreign_writers']
+    assert code == spawn.EXIT_DEGRADED
+    assert any(r.startswith('foreign_writers') for r in summary['degraded_reasons'])
+    assert summary['simulated_s'] == HORIZON_S
+    # Without the run id nothing it wrote was taken: the simulation of the run's links.
+    assert summary['reference_check']['equal'], summary['reference_check']
+    assert summary['missing_records'] == [0, 0, 0]
+
+
+@pytest.mark.parametrize('repeat', range(REPEATS))
+def test_a_peer_that_copies_the_run_id_is_still_reported(prefix, tmp_path, repeat):
+    """Forged samples with the run's id: taken (not covered), but the data tells, every time."""
+    topic = '/agent_02/state'
+    code, summary = _intruded_run(prefix, tmp_path, topic, 85 + repeat, copy_run_id=True)
+    assert topic in summary['foreign_writers']
+    assert summary['foreign_messages'][topic].get('two different messages for one tick or '
+                                                  'time', 0) > 0
+    assert code == spawn.EXIT_DEGRADED
