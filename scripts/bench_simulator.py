@@ -32,11 +32,10 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
 from mas_sync_ros.core.graph import mapped_weights, reachable
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
+import numpy as np
 
 #: The continuous cases compared with the plain implementation.
 CONTINUOUS_CASES = (('ntm', 'fixed'), ('plain', 'fixed'), ('ntm', 'adaptive'),

@@ -17,11 +17,10 @@ import json
 from pathlib import Path
 import subprocess
 
-import numpy as np
-
 from mas_sync_ros.core.metrics import summarize
 from mas_sync_ros.core.scenario import load_scenario, packaged_scenarios
 from mas_sync_ros.core.simulate import simulate
+import numpy as np
 
 #: Record times [s] whose error norms are kept.
 CHECK_TIMES_S = (1.0, 5.0, 10.0, 20.0, 30.0)
