@@ -23,9 +23,9 @@ from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
 from .core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
 from .core.tracefile import TRACE_FORMATS
-from .report import MAX_FRAMES
+from .report import DEFAULT_AGENT, MAX_FRAMES
+from .usage import EXIT_USAGE, finite_float, OneLineParser
 
-EXIT_USAGE = 2
 #: ``compare``: the runs are equal on their common records, but one misses agent-records or
 #: they cover different time spans (without ``--allow-missing``).
 EXIT_INCOMPLETE = 3
@@ -175,13 +175,20 @@ def cmd_report(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if args.frames < 1:
         raise ScenarioError(f'report: --frames {args.frames}: give 1 or more')
+    if args.agent is not None and args.agent < 1:
+        raise ScenarioError(f'report: --agent {args.agent}: give an agent id, 1 or more')
     try:
         paths = report(Path(args.run_dir), out, args.agent,
                        [Path(a) for a in args.against] if args.against else None)
         if args.animate:
-            paths.append(animate(Path(args.run_dir), out, max_frames=args.frames))
+            paths.extend(animate(Path(args.run_dir), out, max_frames=args.frames))
     except FileNotFoundError as exc:
         raise ScenarioError(f'report: {exc.filename} not found (is it a run directory?)')
+    except ValueError as exc:
+        raise ScenarioError(f'report: {exc}')
+    except RuntimeError as exc:  # ffmpeg failed on the video; the GIF is written
+        print(f'mas-sync: error: report: {exc}', file=sys.stderr)
+        return 1
     for p in paths:
         print(p)
     return 0
@@ -189,6 +196,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .report import compare
+    if not args.tol >= 0.0:
+        raise ScenarioError(f'compare: --tol {args.tol:g}: give a tolerance of 0 or more')
     try:
         result = compare(Path(args.run_a), Path(args.run_b), args.tol,
                          Path(args.plot) if args.plot else None)
@@ -238,7 +247,7 @@ def cmd_bag_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog='mas-sync', description='Multi-agent synchronization under failing links with '
         'the network transformation mapping: centralized simulation and gain design.')
     sub = parser.add_subparsers(dest='command', required=True)
@@ -261,14 +270,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_design)
     p = sub.add_parser('report', help='write the figures of a run directory (PNG)')
     p.add_argument('run_dir')
-    p.add_argument('--agent', type=int, default=21, help='agent of the reachability figure')
+    p.add_argument('--agent', type=int, default=None,
+                   help=f'agent of the reachability figure (default {DEFAULT_AGENT}, or 1 in a '
+                   'smaller run)')
     p.add_argument('--against', action='append', metavar='RUN_DIR',
                    help='another run of the same scenario (e.g. another protocol on the same '
                    'links), drawn with it in versus.png; repeat for three or more runs')
     p.add_argument('--out', help='output folder (default RUN_DIR/report)')
     p.add_argument('--animate', action='store_true',
-                   help='also network.gif: the network at each record (needs links.json), '
-                   'as the live view draws it')
+                   help='also network.gif (and network.mp4 where an ffmpeg exists): the '
+                   'network at each record (needs links.json), as the live view draws it')
     p.add_argument('--frames', type=int, default=MAX_FRAMES, metavar='N',
                    help=f'most frames of network.gif (default {MAX_FRAMES}; a longer run is '
                    'drawn every few records)')
@@ -281,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
                        '(one stopped early), unless --allow-missing')
     p.add_argument('run_a')
     p.add_argument('run_b')
-    p.add_argument('--tol', type=float, default=1e-6, help='tolerance of the verdict')
+    p.add_argument('--tol', type=finite_float, default=1e-6, help='tolerance of the verdict')
     p.add_argument('--plot', help='PNG of the difference over time')
     p.add_argument('--json', action='store_true', help='also print the result as JSON')
     p.add_argument('--allow-missing', action='store_true',
