@@ -34,7 +34,7 @@ PARQUET_TRACE_FILE = 'trace.parquet'
 #: ``auto`` chooses by size (:func:`choose_trace_format`).
 TRACE_FORMATS = ('auto', 'csv', 'parquet')
 #: ``auto`` writes Parquet from this many rows (agents + 1 times records) on: below it CSV
-#: costs under about 5 s (about 20 us a row here) and stays readable as text.
+#: costs a few seconds at most (about 20 us a row here) and stays readable as text.
 AUTO_PARQUET_MIN_ROWS = 250_000
 #: Rows per Parquet row group: what the writer holds in memory at most (about 30 MB for a
 #: 4-state plant), whatever the number of records.
