@@ -100,9 +100,10 @@ def test_the_periodic_writer_check_holds_the_executor_briefly_and_covers_every_t
     watch = common.WriterWatch(node, dict.fromkeys(topics, 1))
     rounds = 0
     while not watch.foreign:
-        started = time.monotonic()
+        before = node.calls
         node.callback()
-        assert time.monotonic() - started < common.WRITER_WATCH_BUDGET_S + 0.02
+        # Each query takes at least cost_s: at most budget / cost_s + 1 of them per period.
+        assert 1 <= node.calls - before <= common.WRITER_WATCH_BUDGET_S / node.cost_s + 1
         rounds += 1
         assert rounds < 100, 'the extra writer was never seen'
     assert list(watch.foreign) == [topics[-1]] and node.calls == len(topics)
