@@ -56,7 +56,9 @@ def one_run(prefix: Path, out: Path, domain: int, horizon: float, rate: float) -
         code = run.wait(timeout=900)
     wall = time.monotonic() - started
     summary = json.loads((out / 'summary.json').read_text())
-    agent1 = json.loads((out / 'agents' / 'agent_01.json').read_text())
+    stats = out / 'agents' / 'agent_01.json'
+    # A follower killed at the end (still busy with the flood) wrote no statistics.
+    agent1 = json.loads(stats.read_text()) if stats.exists() else {'rejected': None}
     calls = agent1.get('profile', {}).get('calls', {})
     neighbour = calls.get('on_neighbour', {'count': 0, 'cpu_s': 0.0})
     sent = ''

@@ -32,7 +32,8 @@ from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..core.rosargs import node_options
 from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
-                              STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                              STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
+                              TOPIC_LINKS,
                               TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
 
 #: The ``agent_id`` parameter's description.
@@ -109,11 +110,11 @@ class Follower(StepperNode):
             # An observer measures y0 on its own topic; a follower hears the leader state.
             subs.append(self.create_subscription(
                 JointState, TOPIC_MEASUREMENT if self.spec.is_observer else TOPIC_LEADER_STATE,
-                self.on_leader, STATE_QOS, raw=True))
+                self.on_leader, STATE_READER_QOS, raw=True))
         for src in self.spec.outside_sources:
             subs.append(self.create_subscription(
                 JointState, agent_state_topic(src),
-                lambda msg, s=src: self.on_neighbour(s, msg), STATE_QOS, raw=True))
+                lambda msg, s=src: self.on_neighbour(s, msg), STATE_READER_QOS, raw=True))
         # Ready when every input has a writer, the own samples reach the out-neighbours and
         # (those of recorded ticks) the monitor, and the tick completions the clock.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [

@@ -39,7 +39,8 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
-                              CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, TOPIC_CLOCK,
+                              CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, STATE_READER_QOS,
+                              TOPIC_CLOCK,
                               TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
 
 #: The stand-ins: never read, so keep one sample and ask for no acknowledgements.
@@ -124,16 +125,16 @@ class FollowerGroup(StepperNode):
             for a in pinned:
                 inputs[a].append(self.create_subscription(
                     JointState, agent_measurement_topic(a),
-                    lambda msg, a=a: self.on_leader(msg, (a,)), STATE_QOS, raw=True))
+                    lambda msg, a=a: self.on_leader(msg, (a,)), STATE_READER_QOS, raw=True))
         elif pinned:
             sub = self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
-                                           STATE_QOS, raw=True)
+                                           STATE_READER_QOS, raw=True)
             for a in pinned:
                 inputs[a].append(sub)
         for src in spec.outside_sources:
             sub = self.create_subscription(JointState, agent_state_topic(src),
                                            lambda msg, s=src: self.on_neighbour(s, msg),
-                                           STATE_QOS, raw=True)
+                                           STATE_READER_QOS, raw=True)
             for a in spec.receivers_of(src):
                 inputs[a].append(sub)
         return inputs

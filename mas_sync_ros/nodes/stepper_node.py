@@ -88,6 +88,7 @@ class StepperNode(Node):
         # from two writers (core/tells.py); inputs dropped before the core, per kind.
         self.tells = ConflictTell()
         self.dropped = {}
+        self._drop_logged_wall = -REJECT_LOG_PERIOD_S
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.profile = None
         if self.get_parameter('profile_callbacks').value:
@@ -171,7 +172,15 @@ class StepperNode(Node):
         key = f'{kind}.{reason}'
         self.dropped[key] = self.dropped.get(key, 0) + 1
         self.watch.saw(topic, SEEN_WITHOUT_RUN_ID if reason == 'run_id' else reason)
-        self._count_reject(reason, kind)
+        self.rejected_total += 1
+        # A flood's messages come by the thousand: the line's own throttle (rclpy looks up
+        # the call site on every call) would cost more than the refusal; this one is a clock.
+        now = time.monotonic()
+        if now - self._drop_logged_wall >= REJECT_LOG_PERIOD_S:
+            self._drop_logged_wall = now
+            self.get_logger().warning(
+                f'dropped input from {kind}: {reason} ({self.rejected_total} dropped so far; '
+                f'{sum(self.dropped.values())} without the run id)')
 
     def _tell(self, topic: str, source: int, key: int, payload: bytes) -> None:
         """Report a second, different message for one key (taken as before: which is right?)."""

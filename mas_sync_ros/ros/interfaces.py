@@ -59,6 +59,11 @@ def _latched(depth: Optional[int]) -> QoSProfile:
 #: Samples: reliable, and transient-local with a short history so a subscriber that matches
 #: a little late (start-up, restart) still gets the recent ticks.
 STATE_QOS = _latched(20)
+#: The followers' readers of samples: the same, and a deep history, so that a writer that
+#: floods an agent's topic (a keyless topic: every writer's samples share one history) does
+#: not push the agent's own sample out before it is taken (a 20-deep one lost it under a
+#: 5,000 message/s flood).
+STATE_READER_QOS = _latched(1000)
 #: What the monitor hears: the lockstep clock does not wait for the monitor, so under load it
 #: may fall many ticks behind; a deep reader history keeps every sample until it is taken.
 MONITOR_QOS = _latched(2000)
