@@ -79,3 +79,23 @@ def test_a_peer_that_copies_the_run_id_is_still_reported(prefix, tmp_path, repea
     assert summary['foreign_messages'][topic].get('two different messages for one tick or '
                                                   'time', 0) > 0
     assert code == spawn.EXIT_DEGRADED
+
+
+#: Forged messages per second of the flood, and the neighbours' late agent-ticks allowed.
+FLOOD_RATE = 5000
+FLOOD_LATE_LIMIT = 0.01
+
+
+def test_a_flood_on_one_agents_topic_leaves_its_neighbours_on_time(prefix, tmp_path):
+    """5,000 forged samples/s on /agent_02/state: agent 1, which hears it, stays on time."""
+    topic = '/agent_02/state'
+    code, summary = _intruded_run(prefix, tmp_path, topic, 88,
+                                  rogue_args=['--flood', str(FLOOD_RATE)])
+    late = summary['lateness']
+    ticks = late['agent_ticks'] / 3
+    assert late['late_ticks'][0] / ticks < FLOOD_LATE_LIMIT, late
+    assert summary['missing_records'] == [0, 0, 0]
+    assert summary['reference_check']['equal'], summary['reference_check']
+    assert topic in summary['foreign_writers'] and code == spawn.EXIT_DEGRADED
+    sent = (tmp_path / 'logs' / 'rogue.log').read_text()
+    print(sent.strip().splitlines()[-1] if sent.strip() else 'rogue: no line')
