@@ -88,6 +88,17 @@ class _SlowGraph:
     def get_logger(self):
         return SimpleNamespace(error=lambda _text: None)
 
+    def create_publisher(self, *_args, **_kwargs):
+        # What the watch publishes its findings on (/foreign_writers).
+        return SimpleNamespace(publish=lambda _msg: None)
+
+    @property
+    def context(self):
+        return SimpleNamespace(ok=lambda: True)
+
+    def get_fully_qualified_name(self):
+        return '/stand_in'
+
 
 @pytest.mark.node
 def test_the_periodic_writer_check_holds_the_executor_briefly_and_covers_every_topic():
@@ -106,7 +117,10 @@ def test_the_periodic_writer_check_holds_the_executor_briefly_and_covers_every_t
         assert 1 <= node.calls - before <= common.WRITER_WATCH_BUDGET_S / node.cost_s + 1
         rounds += 1
         assert rounds < 100, 'the extra writer was never seen'
-    assert list(watch.foreign) == [topics[-1]] and node.calls == len(topics)
+    # Every topic once before the last one (the round may go on into the next within its
+    # budget).
+    assert list(watch.foreign) == [topics[-1]]
+    assert len(topics) <= node.calls <= len(topics) + common.WRITER_WATCH_BUDGET_S / node.cost_s
     assert rounds > 1
     # A few topics: all of them at every period, as before.
     few = _SlowGraph(0.0, odd='/b')

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from array import array
-import hashlib
 import struct
 from typing import Optional, Sequence, Tuple
 
@@ -15,6 +14,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ..core.agent import Sample
+from ..core.digest import sha256
 from ..core.links import LinkSchedule
 from ..status import Diagnostic
 
@@ -168,7 +168,7 @@ def clock_tag(run_id: str) -> int:
     """Nanoseconds a run's clock ticks carry beyond the tick's time (0 without a run id)."""
     if not run_id:
         return 0
-    digest = int(hashlib.sha256(run_id.encode()).hexdigest()[:8], 16)
+    digest = int(sha256(run_id.encode()).hexdigest()[:8], 16)
     return 1 + digest % (CLOCK_TAG_SPAN_NS - 1)
 
 
