@@ -3,7 +3,7 @@
 # Every node reads the keys it declares and ignores the others; every node of a run must
 # load the same configuration (the clock refuses a node that differs, naming the keys).
 # No run_id here: the run id check is off (the summary says run_id_check: false); give every
-# node the same `-p run_id:=<hex>` to turn it on (README: "Who may write on a run's topics").
+# node the same `-p run_id:=r<hex>` (a letter first) to turn it on (README: "Who may write on a run's topics").
 /**:
   ros__parameters:
     scenario: counterexample_3   # a packaged scenario (mas-sync scenarios) or a YAML path

@@ -456,11 +456,18 @@ def parameter_overrides(extra: Sequence[str]) -> Dict[str, str]:
 
 #: Random bytes of a run id the spawner draws (hex: twice as many characters).
 RUN_ID_BYTES = 8
+#: First character of a drawn run id: a letter, as :func:`~.core.runconfig.check_run_id` wants.
+RUN_ID_PREFIX = 'r'
 
 
 def new_run_id() -> str:
-    """Draw a run id: :data:`RUN_ID_BYTES` random bytes as hex (the nodes' ``run_id``)."""
-    return secrets.token_hex(RUN_ID_BYTES)
+    """
+    Draw a run id: ``r`` and :data:`RUN_ID_BYTES` random bytes as hex (the nodes' ``run_id``).
+
+    The letter keeps the id a string when a node reads it from ``-p run_id:=...`` (hex digits
+    alone, ``5715286841443482``, are an integer there: the clock refused its parameter).
+    """
+    return RUN_ID_PREFIX + secrets.token_hex(RUN_ID_BYTES)
 
 
 def warm_design_cache(scenario: str, mode: str, extra: Sequence[str] = ()) -> None:

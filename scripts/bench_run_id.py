@@ -21,7 +21,7 @@ from mas_sync_ros.ros.interfaces import (agent_id_of, base_frame, clock_tag, dec
                                          SampleEncoder, stamp_tick, tick_stamp)
 import numpy as np
 
-RUN = '3f9c01d2a4b6e8f0'
+RUN = 'r3f9c01d2a4b6e8f0'
 ROUNDS = 5
 
 

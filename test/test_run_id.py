@@ -6,10 +6,11 @@ from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.tells import ConflictTell
 import numpy as np
 import pytest
+import yaml
 
 pytestmark = pytest.mark.unit
 
-RUN = '3f9c01d2a4b6e8f0'
+RUN = 'r3f9c01d2a4b6e8f0'
 
 
 def test_frames_carry_the_run_id_and_others_are_not_the_runs():
@@ -80,7 +81,8 @@ def test_the_run_id_is_part_of_the_configuration_the_nodes_agree_on():
     assert run_configuration(sc, 1, 'lockstep', RUN) == mine
 
 
-@pytest.mark.parametrize('bad', ['a b', 'x/y', 'é', 'a' * 65, 'id;rm', '-\n'])
+@pytest.mark.parametrize('bad', ['a b', 'x/y', 'é', 'a' * 65, 'id;rm', '-\n', '5715286841443482',
+                                 '12e4', '0x1f', '_a', '-a'])
 def test_a_run_id_that_cannot_name_a_run_is_a_clear_error(bad):
     with pytest.raises(ScenarioError, match='run_id'):
         check_run_id(bad)
@@ -99,3 +101,15 @@ def test_two_different_payloads_for_one_key_are_counted_copies_are_not():
     assert not tell.offer(2, 10, b'other') and tell.total == 1
     with pytest.raises(ValueError):
         ConflictTell(window=0)
+
+
+def test_a_drawn_run_id_is_a_string_to_ros_even_when_its_hex_is_all_digits(monkeypatch):
+    # A run drew 5715286841443482; `-p run_id:=5715286841443482` is an integer to ROS (YAML),
+    # and the clock refused its parameter (exit 2) before the run started.
+    import secrets
+    from mas_sync_ros import spawn
+    for drawn in ('5715286841443482', '12e4000000000000', '0000000000000000'):
+        monkeypatch.setattr(secrets, 'token_hex', lambda _n, drawn=drawn: drawn)
+        run_id = spawn.new_run_id()
+        assert check_run_id(run_id) == run_id
+        assert isinstance(yaml.safe_load(run_id), str)

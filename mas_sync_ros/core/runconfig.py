@@ -57,12 +57,16 @@ def check_run_id(run_id: str, where: str = 'run_id') -> str:
     """
     Return ``run_id`` if it may name a run (ScenarioError naming ``where`` otherwise).
 
-    Empty (no run id: the check is off) or up to :data:`MAX_RUN_ID_CHARS` letters, digits,
-    ``_`` and ``-``.
+    Empty (no run id: the check is off) or a letter and then up to
+    :data:`MAX_RUN_ID_CHARS` - 1 letters, digits, ``_`` and ``-``.  The letter first because
+    ROS reads a ``-p run_id:=...`` value as YAML: ``5715286841443482`` would be an integer
+    and ``12e4`` a float, and a node declares ``run_id`` a string.
     """
-    if len(run_id) > MAX_RUN_ID_CHARS or not set(run_id) <= RUN_ID_ALPHABET:
-        raise ScenarioError(f'{where}: {run_id!r} is not a run id (at most {MAX_RUN_ID_CHARS} '
-                            'letters, digits, _ and -; empty: no run id)')
+    if run_id and (len(run_id) > MAX_RUN_ID_CHARS or not set(run_id) <= RUN_ID_ALPHABET
+                   or not run_id[0].isascii() or not run_id[0].isalpha()):
+        raise ScenarioError(f'{where}: {run_id!r} is not a run id (a letter, then at most '
+                            f'{MAX_RUN_ID_CHARS - 1} letters, digits, _ and -; empty: no run '
+                            'id)')
     return run_id
 
 

@@ -136,7 +136,7 @@ FOREIGN_READER_QOS = _latched(None)
 # --- a run's identity in its messages ---------------------------------------------------------
 #
 # With a run id (the ``run_id`` parameter, drawn by the spawner), every frame id a run writes
-# is ``<run_id>/<frame>`` (the tf-prefix form: ``3f9c01d2a4b6e8f0/agent_3``), and a /ready
+# is ``<run_id>/<frame>`` (the tf-prefix form: ``r3f9c01d2a4b6e8f0/agent_3``), and a /ready
 # report ``<run_id>/<node name>``; rosgraph_msgs/Clock has no field but the time, so a clock
 # tick carries :func:`clock_tag` of the run id as nanoseconds beyond the tick's time (below
 # one microsecond: every reader's tick is unchanged).  A message without the run's id is
