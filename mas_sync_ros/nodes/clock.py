@@ -157,6 +157,10 @@ class ClockNode(Node):
         self.tick_wall = self._wall()
         self.awaited = {s for s in range(self.n_agents + 1)
                         if self.last_seen.get(s, -1) < tick and not self.skipped.get(s)}
+        if tick == self.last_tick:
+            # The findings as of the end go out before the tick that ends the run: the
+            # monitor writes its summary once that tick's records are in.
+            self.watch.final_check()
         msg = Clock()
         msg.clock = tick_stamp(tick, self.h, self.clock_tag)
         self.pub.publish(msg)

@@ -344,12 +344,16 @@ class WriterWatch:
     def saw(self, topic: str, kind: str) -> None:
         """Count a message on ``topic`` that only a foreign writer sends (``kind``: why)."""
         kinds = self.messages.setdefault(topic, {})
-        if kind not in kinds:
-            kinds[kind] = 0
+        first = kind not in kinds
+        kinds[kind] = kinds.get(kind, 0) + 1
+        if first:
             self._changed = True
             self.node.get_logger().error(
                 f'{topic}: {kind}: a writer that is not of this run is writing on it')
-        kinds[kind] += 1
+            # At once, not at the next check: the run may end before it, and the monitor
+            # writes its summary with the reports it has.  Once per new kind, so a flood
+            # costs one message; the counts follow on the check's period.
+            self.publish()
 
     def report(self) -> Dict[str, List[str]]:
         """Topic -> foreign writers: names from the graph, ``unattributed: <kind>`` else."""
