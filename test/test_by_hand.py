@@ -138,8 +138,9 @@ def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):
         work, names = start_terminals(group, prefix, tmp_path, _domain(31))
         codes, _ = wait_all(group, 120)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
-    assert codes == dict.fromkeys(codes, 0), (codes, {n: logs[n][-800:] for n in codes
-                                                      if codes[n] != 0})
+    # A node still alive (None) has dumped its stacks at the end of its log (run_node).
+    assert codes == dict.fromkeys(codes, 0), (codes, {
+        n: logs[n][-800 if codes[n] else -6000:] for n in codes if codes[n] != 0})
     # The followers, started in '/', took their agents' namespaces (and said so).
     for k in (1, 2, 3):
         log = next(v for v in logs.values() if f'[agent_0{k}.follower]' in v)

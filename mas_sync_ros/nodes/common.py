@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import os
 import signal
+import sys
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -203,6 +205,12 @@ def log_note(logger, note, throttle_s: float) -> None:
 #: Wall seconds a node stays up once its part of the run is over: its reliable writers
 #: deliver their last samples, and the monitor takes everyone's.
 END_GRACE_S = 2.0
+#: Wall seconds after the start of its grace period, and again after its spin has returned,
+#: past which a node process still alive dumps every thread's Python stack to its log: a node
+#: that does not end says where it is stuck (a fault injector once did not end after "ending
+#: in 2 s" and was not caught in the act).  Generous, so that a large monitor's final write
+#: is not taken for a hang.
+END_STACK_DUMP_S = 60.0
 
 
 class RunEnd:
@@ -220,12 +228,20 @@ class RunEnd:
         self.grace_s = grace_s
         self.finished = Future()
         self._timer = None
+        #: Seconds after :meth:`begin` to dump the process's stacks; None: never (set by
+        #: :func:`run_node` only, so that an in-process test does not dump pytest's).
+        self.stack_dump_s: Optional[float] = None
 
     def begin(self, why: str) -> None:
         """Start the grace period (once)."""
         if self._timer is not None or self.finished.done():
             return
         self.node.get_logger().info(f'{why}: ending in {self.grace_s:g} s')
+        if self.stack_dump_s is not None:
+            # faulthandler's own C thread: it fires whether the executor, Fast DDS or the
+            # interpreter's exit is stuck.
+            faulthandler.dump_traceback_later(self.grace_s + self.stack_dump_s,
+                                              file=sys.stderr)
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.node.create_timer(self.grace_s, self._end, clock=steady)
 
@@ -523,6 +539,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     try:
         executor_kind()  # an unknown executor is a clear error before anything starts
         node = factory()
+        run_end = getattr(node, 'run_end', None)
+        if isinstance(run_end, RunEnd):
+            run_end.stack_dump_s = END_STACK_DUMP_S
         spin_nodes([node], stop, getattr(node, 'finished', None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -530,6 +549,10 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
         rclpy.logging.get_logger(name).fatal(config_error_message(exc))
         raise SystemExit(EXIT_CONFIG)
     finally:
+        if node is not None and getattr(node, 'run_end', None) is not None:
+            # From here on, the exit path (on_exit, destroy_node, shutdown, the interpreter's
+            # own exit) is what could hang; the dump runs in faulthandler's C thread.
+            faulthandler.dump_traceback_later(END_STACK_DUMP_S, file=sys.stderr)
         if node is not None:
             on_exit = getattr(node, 'on_exit', None)
             if on_exit is not None:
