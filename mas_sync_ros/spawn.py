@@ -46,7 +46,7 @@ from .core.reference import reference_check
 from .core.runconfig import check_run_id, MAX_SEED, REALTIME_MAX_DELAY_TICKS, scenario_sets
 from .core.scenario import (load_scenario, MAX_AGENTS, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S,
                             Scenario)
-from .core.tracefile import SUMMARY_FILE
+from .core.tracefile import SUMMARY_FILE, TRACE_FILE
 from .dds import (dds_environment, DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES,
                   DISCOVERY_SERVER, discovery_server_port, DISCOVERY_SIMPLE, DOMAIN_ID_RANGE,
                   ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers, server_environment,
@@ -82,9 +82,14 @@ DISCOVERY_SERVER_NICE = -10
 ESSENTIAL_NODES = ('clock', 'leader', 'monitor', DISCOVERY_SERVER_NODE)
 INJECTOR_NODE = 'fault_injector'
 MONITOR_NODE = 'monitor'
-#: After the clock's end: the longest wait for the monitor to end by itself, how often it is
-#: looked at, and the wait on a host without a monitor, [s].
-MONITOR_END_WAIT_S = 10.0
+#: After the clock's end the monitor may still be working off what its readers hold (at
+#: 1000 agents on 2 cores it had 0.15 of 2 s recorded when the clock was done): the spawner
+#: waits for it to end by itself while its recording grows, until it has not grown for
+#: MONITOR_IDLE_WAIT_S (the monitor itself ends END_GRACE_S after its last progress), and
+#: MONITOR_END_WAIT_S at most; how often it is looked at, and the wait on a host without a
+#: monitor, [s].
+MONITOR_IDLE_WAIT_S = 10.0
+MONITOR_END_WAIT_S = 600.0
 END_POLL_S = 0.1
 NO_MONITOR_WAIT_S = 1.0
 #: What ``--nodes infra`` starts: the nodes of a run that are not followers.
@@ -341,21 +346,44 @@ def parse_nodes(text: str, n_agents: int) -> NodeSelection:
     return NodeSelection(infra, tuple(ranges))
 
 
-def await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool]) -> None:
+def recording_size(out: Path) -> int:
+    """Bytes the monitor has written so far: its trace and its bag's MCAP files."""
+    total = 0
+    for path in [Path(out) / TRACE_FILE, *(Path(out) / 'bag').glob('*.mcap')]:
+        try:
+            total += path.stat().st_size
+        except OSError:
+            pass
+    return total
+
+
+def await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool],
+                  out: Optional[Path] = None) -> None:
     """
     Let the last samples reach the monitor before everyone is stopped.
 
     The monitor ends by itself once the final record is complete (or
-    :data:`~mas_sync_ros.nodes.common.END_GRACE_S` after the leader's final sample); under
-    load that came after a fixed 1 s wait, and 100 processes ended "early", their last record
-    cut off.  Waits for that exit, at most :data:`MONITOR_END_WAIT_S`; without a monitor on
+    :data:`~mas_sync_ros.nodes.common.END_GRACE_S` after its last progress once the leader's
+    final sample is in); under load that came after a fixed 1 s wait, and 100 processes
+    ended "early", their last record cut off.  Waits for that exit while the recording in
+    ``out`` grows (:func:`recording_size`), until it has not grown for
+    :data:`MONITOR_IDLE_WAIT_S`, at most :data:`MONITOR_END_WAIT_S`; without a monitor on
     this host, 1 s.
     """
     if monitor is None:
         time.sleep(NO_MONITOR_WAIT_S)
         return
-    deadline = time.monotonic() + MONITOR_END_WAIT_S
-    while monitor.poll() is None and time.monotonic() < deadline and not stop():
+    now = time.monotonic()
+    deadline, idle_since = now + MONITOR_END_WAIT_S, now
+    size = recording_size(out) if out is not None else 0
+    while monitor.poll() is None and not stop():
+        now = time.monotonic()
+        if out is not None:
+            grown = recording_size(out)
+            if grown != size:
+                size, idle_since = grown, now
+        if now > deadline or now - idle_since > MONITOR_IDLE_WAIT_S:
+            return
         time.sleep(END_POLL_S)
 
 
@@ -761,7 +789,7 @@ def run(prefix: Path, scenario: str, n_agents: int, seed: int, mode: str, out: P
                 show_status(out)  # the live status line (mas_sync_ros/status.py)
             end_status(out)
             code = None if clock is None else clock.poll()
-            await_monitor(group.procs.get(MONITOR_NODE), lambda: interrupted)
+            await_monitor(group.procs.get(MONITOR_NODE), lambda: interrupted, out)
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

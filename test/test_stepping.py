@@ -165,19 +165,74 @@ def test_a_silent_neighbour_is_waited_for_once_then_not_until_it_is_back():
     assert out.published and out.waiting  # announced; waits for the neighbours' samples
     for o in others:
         st.on_sample(o, Sample(0, np.zeros(4)))
+    # The clock gives up on agent 30 (its tick_timeout) and moves on: the timeout runs.
     wall.t = 1.0
+    assert st.on_clock(1).waiting
+    wall.t = 1.6
     out = st.on_deadline()
     assert len(out.controlled) == 1 and src in st.silent
     assert any(n.level == WARNING and f'[{src}]' in n.text for n in out.notes)
     assert out.controlled[0].neighbours_missing[0] == 1 and out.controlled[0].late[0]
     # Tick 1: the silent neighbour is not waited for, the others are.
+    assert out.waiting and [p.sample.tick for p in out.published] == [1]
     for o in others:
-        st.on_sample(o, Sample(1, np.zeros(4)))
-    out = st.on_clock(1)
+        out = st.on_sample(o, Sample(1, np.zeros(4)))
     assert len(out.controlled) == 1 and not out.waiting
     out = st.on_sample(src, Sample(2, np.zeros(4)))
     assert src not in st.silent and any('is back' in n.text for n in out.notes)
     assert st.core.late_ticks[0] == 2
+
+
+def test_lockstep_waits_for_a_slow_sample_while_the_clock_is_at_its_tick():
+    # 1000 agents as 10 x 100 on 2 cores: samples came more than the 1 s sample_timeout
+    # after the wait began, from processes starved of CPU; 27 agent-ticks went on without
+    # one, and the run differed from the simulation by 3.6.  The clock waits for the same
+    # sender before it moves on, so the followers wait as long as the clock does.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5)
+    st.on_links(0.0, _all_up(sc))
+    assert st.on_clock(0).waiting
+    st.on_sample(1, Sample(0, np.zeros(4)))
+    for t in (0.6, 5.0, 100.0):  # far past sample_timeout: still waiting, nothing skipped
+        wall.t = t
+        out = st.on_deadline()
+        assert out.waiting and not out.controlled and not st.silent
+    out = st.on_sample(30, Sample(0, np.zeros(4)))
+    assert len(out.controlled) == 1 and st.core.late_ticks[0] == 0
+
+
+def test_lockstep_timeout_runs_once_the_clock_is_past_the_tick():
+    # Once the clock has moved on, every sender it did not give up on has published: a
+    # sample still missing is in flight, or will not come; sample_timeout runs from then.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5)
+    st.on_links(0.0, _all_up(sc))
+    st.on_clock(0)
+    st.on_sample(1, Sample(0, np.zeros(4)))
+    wall.t = 10.0
+    assert st.on_clock(1).waiting
+    wall.t = 10.4
+    assert not st.on_deadline().controlled
+    wall.t = 10.6
+    out = st.on_deadline()
+    assert len(out.controlled) == 1 and 30 in st.silent and st.core.late_ticks[0] == 1
+
+
+def test_realtime_and_the_final_tick_keep_the_plain_timeout():
+    # Realtime (max_lag_ticks > 0): the wall timeout runs from the start of the wait, as
+    # before.  The clock never moves beyond the last tick: its inputs time out plainly.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5,
+                            max_lag_ticks=5)
+    st.on_links(0.0, _all_up(sc))
+    st.on_clock(0)
+    st.on_sample(1, Sample(0, np.zeros(4)))
+    wall.t = 0.6
+    assert len(st.on_deadline().controlled) == 1
+    sc, st, wall = _stepper(groups=(1,), sample_timeout_s=0.5)
+    st.config = StepperConfig(last_tick=0, sample_timeout_s=0.5)
+    st.on_links(0.0, _all_up(sc))
+    assert st.on_clock(0).waiting  # the pinned agent 1 waits for the leader's tick 0
+    wall.t = 0.6
+    out = st.on_deadline()
+    assert [p.sample.tick for p in out.published] == [0] and not out.waiting
 
 
 def test_a_group_far_behind_the_clock_skips_ahead_and_realtime_does_not_wait():

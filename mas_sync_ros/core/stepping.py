@@ -285,10 +285,28 @@ class GroupStepper:
 
     # --- the tick -------------------------------------------------------------------------
 
-    def _timed_out(self, now: Optional[float]) -> bool:
+    def _timed_out(self, now: Optional[float], tick: Optional[int] = None) -> bool:
+        """
+        Whether to go on without the inputs awaited (of ``tick``, if they are a tick's).
+
+        Lockstep (``max_lag_ticks`` 0): the wait for the leader's and the neighbours' samples
+        of a tick before the last does not time out while the clock is still at that tick.
+        The clock itself then waits for some participant to publish that tick, and every
+        follower process publishes its samples before it reports the tick done: until the
+        clock moves on, going on without a sample gains no time (the clock waits for its
+        sender anyway) and only loses the run its equality with the simulation.  A sample
+        merely slow because the machine is starved (1000 agents on 2 cores: senders 1 s and
+        more late) is waited for, however slow.  Once the clock is past the tick, every
+        participant it did not give up on (its ``tick_timeout``) has published, so a
+        sample still missing is in flight or will not come: ``sample_timeout`` runs from
+        then.  The clock does not go beyond the last tick: its inputs have the plain timeout.
+        """
         lag = self.config.max_lag_ticks
         if lag > 0 and self.clock_tick - self.core.tick >= lag:
             return True  # realtime: the clock has moved on; use the newest samples there are
+        if lag == 0 and tick is not None and tick < self.config.last_tick and \
+                self.clock_tick <= tick:
+            return False  # lockstep: the clock still waits for this tick's senders
         now = self._wall() if now is None else now
         if self.waiting_since is None:
             self.waiting_since = now
@@ -325,13 +343,13 @@ class GroupStepper:
                     return True  # the link state of this tick has not arrived yet
                 live = np.zeros(core.spec.n_arcs, dtype=bool)  # none known: all down
             if not self.announced:
-                if core.missing_leader(k, live) and not self._timed_out(now):
+                if core.missing_leader(k, live) and not self._timed_out(now, k):
                     return True
                 # The announcement derives from the live in-neighbours' tick k - 1 ones.  A
                 # neighbour whose arc was down at k - 1 was not waited for then, and its
                 # sample may still be on the way (a 30-agent lockstep run announced one tick
                 # late at 2.4 s and drifted 7e-3 from the simulation).
-                if k > 0 and not self._timed_out(now) and any(
+                if k > 0 and not self._timed_out(now, k - 1) and any(
                         s not in self.silent for s in core.missing_sources(k - 1, live)):
                     return True
                 samples = core.announce(live)
@@ -347,7 +365,7 @@ class GroupStepper:
             if k == last:
                 return False  # the final samples are published; nothing more to integrate
             fresh = [s for s in core.missing_sources(k, live) if s not in self.silent]
-            if fresh and not self._timed_out(now):
+            if fresh and not self._timed_out(now, k):
                 return True
             if fresh and self.config.max_lag_ticks == 0:
                 self.silent.update(fresh)

@@ -189,6 +189,23 @@ def _record_block(record: TraceRecord, n: int) -> np.ndarray:
     return block
 
 
+def _csv_lines(block: np.ndarray) -> str:
+    """
+    Return the CSV text of a record's rows (``_record_block``), a newline after each.
+
+    Every value as ``repr`` of its float (the shortest text that reads back exactly), the
+    agent id and the two reachability columns as integers, NaN as an empty cell.  The rows
+    go through ``tolist`` and ``map(repr, ...)`` once instead of one numpy scalar per cell:
+    a 1000-agent record was a twentieth of a second of the monitor's time this way.
+    """
+    lines = []
+    for row in block.tolist():
+        lines.append(f'{row[0]!r},{int(row[1])},{",".join(map(repr, row[2:-2]))},'
+                     f'{int(row[-2])},{int(row[-1])}')
+    # 'nan' is the repr of NaN only (no other cell holds letters but 'inf'): empty cells.
+    return '\n'.join(lines).replace('nan', '') + '\n'
+
+
 def pyarrow_modules():
     """Return ``(pyarrow, pyarrow.parquet)``, or raise ImportError with what to install."""
     try:
@@ -267,13 +284,7 @@ class TraceWriter:
         if self._parquet is not None:
             self._parquet.add(block)
             return
-        lines = []
-        for row in block:
-            cells = [repr(float(row[0])), str(int(row[1]))]
-            cells += ['' if np.isnan(v) else repr(float(v)) for v in row[2:-2]]
-            cells += [str(int(row[-2])), str(int(row[-1]))]
-            lines.append(','.join(cells))
-        self._fh.write('\n'.join(lines) + '\n')
+        self._fh.write(_csv_lines(block))
         self._fh.flush()
 
     def close(self) -> None:

@@ -213,6 +213,10 @@ class RunEnd:
     each node ends once its part is over (the clock at the horizon, the leader and each
     follower after their final sample, the injector at the horizon, the monitor after the
     final record), and :func:`run_node` saves what the node recorded.
+
+    A node that still takes in data after :meth:`begin` (the monitor working off what its
+    readers hold) calls :meth:`progressed`: the end then waits until a whole grace period
+    has passed without progress, not the grace period from :meth:`begin`.
     """
 
     def __init__(self, node: Node, grace_s: float = END_GRACE_S) -> None:
@@ -220,14 +224,21 @@ class RunEnd:
         self.grace_s = grace_s
         self.finished = Future()
         self._timer = None
+        self._progressed = False
 
     def begin(self, why: str) -> None:
         """Start the grace period (once)."""
         if self._timer is not None or self.finished.done():
             return
-        self.node.get_logger().info(f'{why}: ending in {self.grace_s:g} s')
+        self.node.get_logger().info(f'{why}: ending once {self.grace_s:g} s pass without '
+                                    'progress')
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._progressed = False
         self._timer = self.node.create_timer(self.grace_s, self._end, clock=steady)
+
+    def progressed(self) -> None:
+        """Note progress (one attribute set: cheap enough per message)."""
+        self._progressed = True
 
     def end_now(self, why: str) -> None:
         """End at once (the node's part is complete; no grace period needed)."""
@@ -239,6 +250,10 @@ class RunEnd:
         self.finished.set_result(True)
 
     def _end(self) -> None:
+        if self._progressed:
+            # Progress within the last grace period: another one (the timer is periodic).
+            self._progressed = False
+            return
         self._timer.cancel()
         if not self.finished.done():
             self.finished.set_result(True)

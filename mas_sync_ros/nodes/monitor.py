@@ -17,6 +17,7 @@ set it also serves each record and status to Foxglove clients (``ros.live``).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Dict, List, Optional
 
@@ -41,9 +42,10 @@ from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
                               agent_state_topic, base_frame, decode_sample, DIAGNOSTICS_QOS,
                               diagnostics_to_msg, encode_names, FOREIGN_READER_QOS,
-                              LEADER_FRAME, link_names, LINKS_QOS, MONITOR_QOS, msg_to_links,
-                              peek_header, STATE_QOS, to_time, TOPIC_CLOCK, TOPIC_DIAGNOSTICS,
-                              TOPIC_FOREIGN_WRITERS, TOPIC_LEADER_STATE, TOPIC_LINKS)
+                              LEADER_FRAME, link_names, LINKS_QOS, LinkStateCodec,
+                              MONITOR_QOS, peek_header, run_frame, SampleDecoder, STATE_QOS,
+                              to_time, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
+                              TOPIC_LEADER_STATE, TOPIC_LINKS)
 from ..ros.live import DEFAULT_ADDRESS, open_live_view
 from ..status import RateWindow, run_diagnostics
 
@@ -141,10 +143,19 @@ class Monitor(Node):
         # of recorded ticks are parsed (one in record_period / control_period).
         self.names = encode_names(scenario.plant.state_labels)
         self.h_ns = int(round(self.h * 1e9))
+        # Link states too: a JointState of every arc's name (1375 at 1000 agents) cost the
+        # monitor a deserialization and a list of names per message; the codec reads the
+        # injector's layout at fixed offsets.
+        self.link_codec = LinkStateCodec(scenario.topology.arcs, self.run_id)
         subs = [self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
                                          MONITOR_QOS, raw=True),
-                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS)]
+                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS,
+                                         raw=True)]
         self.agent_topics = [agent_record_topic(i) for i in range(self.n_agents + 1)]
+        # Each agent's own layout, read at fixed offsets (anything else: decode_sample).
+        self.decoders = [None] + [
+            SampleDecoder(run_frame(f'agent_{i}', self.run_id), self.names, self.n)
+            for i in range(1, self.n_agents + 1)]
         for i in range(1, self.n_agents + 1):
             subs.append(self.create_subscription(JointState, agent_record_topic(i),
                                                  lambda m, i=i: self.on_agent(i, m),
@@ -221,18 +232,22 @@ class Monitor(Node):
             self.bag.write_raw(topic, JOINT_STATE, raw, stamp_ns)
         return (stamp_ns + self.h_ns // 2) // self.h_ns
 
-    def on_links(self, msg: JointState) -> None:
+    def on_links(self, msg: bytes) -> None:
         """Keep the link states (for the true reachability column)."""
-        self._record(TOPIC_LINKS, msg)
         try:
-            t, live = msg_to_links(msg, self.scenario.topology.arcs, self.run_id or None)
+            stamp_ns, _ = peek_header(msg)
+        except ValueError:
+            stamp_ns = None
+        if stamp_ns is not None and self.bag is not None:
+            self.bag.write_raw(TOPIC_LINKS, JOINT_STATE, msg, stamp_ns)
+        try:
+            t, live = self.link_codec.decode(msg)
         except ValueError as exc:
             self.rejected += 1
             if str(exc) == 'run_id':
                 self.watch.saw(TOPIC_LINKS, SEEN_WITHOUT_RUN_ID)
             return
-        if self.tells.offer(-1, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
-                            live.tobytes()):
+        if self.tells.offer(-1, stamp_ns, live.tobytes()):
             self.watch.saw(TOPIC_LINKS, SEEN_CONFLICT)
         self.links.add(t, live)
         self.links_heard_t = self.newest_leader_t
@@ -269,6 +284,24 @@ class Monitor(Node):
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         """Store an agent's sample (recorded ticks only) and write what is complete."""
+        try:
+            fast = self.decoders[agent_id].decode(msg)
+        except ValueError:
+            fast = None  # out of range: the general path below refuses it with its reason
+        if fast is None:
+            self._on_agent_parsed(agent_id, msg)
+            return
+        # The agent's own layout: its frame (run id included) matched byte for byte.
+        stamp_ns, sample, gain, late = fast
+        if self.bag is not None:
+            self.bag.write_raw(self.agent_topics[agent_id], JOINT_STATE, msg, stamp_ns)
+        tick = (stamp_ns + self.h_ns // 2) // self.h_ns
+        if tick % self.every or tick < self.next_tick:
+            return
+        self._store(agent_id, msg, sample, gain, late)
+
+    def _on_agent_parsed(self, agent_id: int, msg: bytes) -> None:
+        """:meth:`on_agent` for a message of another layout: parsed and checked in full."""
         tick = self._record_raw(self.agent_topics[agent_id], msg)
         if tick is None or tick % self.every or tick < self.next_tick:
             return
@@ -283,6 +316,10 @@ class Monitor(Node):
         if base is None or agent_id_of(base) != agent_id or not np.all(np.isfinite(sample.x)):
             self.rejected += 1
             return
+        self._store(agent_id, msg, sample, gain, late)
+
+    def _store(self, agent_id: int, msg: bytes, sample, gain: float, late: int) -> None:
+        """Keep an accepted sample of a recorded tick and write what is complete."""
         if self.tells.offer(agent_id, sample.tick, bytes(msg)):
             self.watch.saw(self.agent_topics[agent_id], SEEN_CONFLICT)
         i = agent_id - 1
@@ -292,7 +329,9 @@ class Monitor(Node):
             self.agent_late[i] = min(late, sample.tick)
         if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
             self.agents.setdefault(sample.tick, {})[agent_id] = (
-                sample.x, gain, bool(np.isfinite(sample.stamp)))
+                sample.x, gain, math.isfinite(sample.stamp))
+            # Still working off what the readers hold: not the end yet (RunEnd).
+            self.run_end.progressed()
         self._flush()
 
     def _flush(self) -> None:

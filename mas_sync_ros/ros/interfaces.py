@@ -381,6 +381,49 @@ class SampleEncoder:
             float(sample.tick), float(late_ticks)), _EMPTY_SEQUENCES))
 
 
+class SampleDecoder:
+    """
+    Parser of one expected sender's sample messages, the layout :class:`SampleEncoder` writes.
+
+    A message of that layout (little endian, the sender's frame and ``names`` byte for byte,
+    ``n_state + 5`` values, its exact length) is read at fixed offsets with one ``struct``
+    call: no cursor, no frame string, no label comparison.  Its frame is then known to be
+    ``frame`` (the run id included).  :meth:`decode` returns None for anything else; the
+    caller then parses it with :func:`decode_sample`, which gives the reason of a refusal.
+    The monitor hears one message per agent and recorded tick, a thousand per record at
+    1000 agents: the general parser was most of its cost per message.
+    """
+
+    __slots__ = ('_middle', '_values', '_at', '_size', '_n')
+
+    def __init__(self, frame: str, names: bytes, n_state: int) -> None:
+        encoder = SampleEncoder(frame, names, n_state)
+        self._middle = encoder._middle
+        self._values = encoder._values
+        self._at = _HEADER_BYTES + _STAMP.size + len(self._middle)
+        self._size = self._at + self._values.size + len(_EMPTY_SEQUENCES)
+        self._n = n_state
+
+    def decode(self, raw: bytes) -> Optional[Tuple[int, Sample, float, int]]:
+        """
+        Return ``(stamp [ns], sample, gain, late_ticks)``, or None for another layout.
+
+        Raises
+        ------
+        ValueError
+            The reasons of :func:`decode_sample` for values out of range in this layout.
+
+        """
+        if len(raw) != self._size or raw[:2] != CDR_LE[:2] or \
+                not raw.startswith(self._middle, _HEADER_BYTES + _STAMP.size):
+            return None
+        sec, nanosec = _STAMP.unpack_from(raw, _HEADER_BYTES)
+        if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
+            return None  # the general parser refuses it with its reason
+        sample, gain, late = _checked(self._values.unpack_from(raw, self._at), self._n)
+        return sec * NANOSECONDS_PER_SECOND + nanosec, sample, gain, late
+
+
 def encode_sample(frame: str, sample: Sample, t: float, names: bytes, gain: float = float('nan'),
                   late_ticks: int = 0) -> bytes:
     """
