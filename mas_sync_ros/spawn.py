@@ -85,10 +85,11 @@ MONITOR_NODE = 'monitor'
 #: After the clock's end the monitor may still be working off what its readers hold (at
 #: 1000 agents on 2 cores it had 0.15 of 2 s recorded when the clock was done): the spawner
 #: waits for it to end by itself while its recording grows, until it has not grown for
-#: MONITOR_IDLE_WAIT_S (the monitor itself ends END_GRACE_S after its last progress), and
-#: MONITOR_END_WAIT_S at most; how often it is looked at, and the wait on a host without a
-#: monitor, [s].
-MONITOR_IDLE_WAIT_S = 10.0
+#: MONITOR_IDLE_WAIT_S (the monitor itself ends END_GRACE_S after its last progress; its
+#: exit then writes nothing new for a while: its final look at the writers of 3000 topics
+#: took 8.5 s at 1000 agents), and MONITOR_END_WAIT_S at most; how often it is looked at,
+#: and the wait on a host without a monitor, [s].
+MONITOR_IDLE_WAIT_S = 30.0
 MONITOR_END_WAIT_S = 600.0
 END_POLL_S = 0.1
 NO_MONITOR_WAIT_S = 1.0

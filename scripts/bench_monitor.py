@@ -69,6 +69,7 @@ def main(argv=None) -> int:
     raw = [(leader.encode(Sample(k, np.ones(n), k * h, -1), k * h),
             [enc.encode(Sample(k, np.ones(n) + 0.01 * i, k * h, 1), k * h, 1.0, 0)
              for i, enc in enumerate(encoders)]) for k in ticks]
+
     def feed() -> None:
         for (lead, agents), link in zip(raw, links):
             node.on_links(link)

@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -121,3 +122,30 @@ def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
     hung = Monitor(looks=10 ** 9)
     spawn.await_monitor(hung, lambda: True)
     assert hung.seen == 1
+
+
+def test_the_spawner_waits_for_a_monitor_whose_recording_grows(tmp_path, monkeypatch):
+    # At 1000 agents the monitor was still working off its readers' samples when the clock
+    # was done (0.15 of 2 s recorded); it was stopped 10 s later, its recording cut off.
+    from mas_sync_ros import spawn
+    monkeypatch.setattr(spawn, 'MONITOR_IDLE_WAIT_S', 0.5)
+    monkeypatch.setattr(spawn, 'END_POLL_S', 0.02)
+    trace = tmp_path / spawn.TRACE_FILE
+
+    class Monitor:
+        """A monitor that appends to its trace at every look for ``busy_s``, then hangs."""
+
+        def __init__(self, busy_s):
+            self.until = time.monotonic() + busy_s
+
+        def poll(self):
+            if time.monotonic() < self.until:
+                with open(trace, 'a') as fh:
+                    fh.write('row\n')
+            return None
+    start = time.monotonic()
+    spawn.await_monitor(Monitor(busy_s=1.5), lambda: False, tmp_path)
+    waited = time.monotonic() - start
+    # Past the idle wait while it grows; given up once it has not grown for the idle wait.
+    assert 1.5 + 0.5 <= waited < 1.5 + 0.5 + 1.0
+    assert spawn.recording_size(tmp_path) == trace.stat().st_size > 0

@@ -196,3 +196,44 @@ def test_the_topic_tables_name_every_topic_and_every_field():
         assert f'| `{shown}` |' in section, topic
     for name in ri.EXTRA_FIELDS + manipulator().state_labels + motor().state_labels:
         assert f'`{name}`' in section, name
+
+
+def test_a_senders_decoder_reads_its_layout_as_decode_sample_does():
+    # The monitor reads each agent's samples at fixed offsets (SampleDecoder): the same
+    # figures as the general parser, the stamp too.
+    names = ri.encode_names(LABELS)
+    for frame in ('agent_7', 'r0123456789abcdef/agent_1000'):
+        enc, dec = ri.SampleEncoder(frame, names, 4), ri.SampleDecoder(frame, names, 4)
+        raw = enc.encode(_sample(), 0.07, 1.5, 3)
+        stamp_ns, sample, gain, late = dec.decode(raw)
+        ref_frame, ref, ref_gain, ref_late = ri.decode_sample(raw, 4, names)
+        assert (stamp_ns, gain, late) == (ri.peek_header(raw)[0], ref_gain, ref_late)
+        assert (sample.tick, sample.hops, sample.stamp) == (ref.tick, ref.hops, ref.stamp)
+        np.testing.assert_array_equal(sample.x, ref.x)
+
+
+def test_a_senders_decoder_leaves_every_other_layout_to_the_general_parser():
+    names = ri.encode_names(LABELS)
+    dec = ri.SampleDecoder('agent_7', names, 4)
+    good = ri.SampleEncoder('agent_7', names, 4).encode(_sample(), 0.07)
+    others = {
+        'another sender': ri.SampleEncoder('agent_8', names, 4).encode(_sample(), 0.07),
+        'another run': ri.SampleEncoder('r1/agent_7', names, 4).encode(_sample(), 0.07),
+        'other labels': ri.SampleEncoder('agent_7', ri.encode_names(('a', 'b', 'c', 'd')),
+                                         4).encode(_sample(), 0.07),
+        'rclpy serialized': serialize_message(ri.sample_to_msg('agent_7', _sample(), 0.07,
+                                                               LABELS)),
+        'big endian': ri.CDR_BE + good[4:],
+        'truncated': good[:-1],
+        'longer': good + b'\x00' * 8,
+        'negative stamp': good[:4] + b'\xff\xff\xff\xff' + good[8:],
+    }
+    for what, raw in others.items():
+        if what == 'rclpy serialized' and raw == good:
+            continue  # the same bytes: the fixed layout is rclpy's too
+        assert dec.decode(raw) is None, what
+    x = list(_sample().x)
+    x[1] = float('nan')
+    bad = ri.SampleEncoder('agent_7', names, 4).encode(_sample(x=x), 0.07)
+    with pytest.raises(ValueError, match='non_finite'):
+        dec.decode(bad)

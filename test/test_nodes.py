@@ -439,3 +439,88 @@ def test_a_monitor_refuses_a_run_dir_that_holds_a_bag(context, tmp_path):
     assert isinstance(info.value, ConfigurationError)
     assert not isinstance(info.value, ScenarioError)
     assert isinstance(info.value, common.CONFIG_ERRORS)  # one FATAL line, exit status 2
+
+
+def test_the_monitor_works_off_its_backlog_before_it_ends(context, tmp_path):
+    # 1000 agents on 2 cores: the monitor had 0.15 of 2 s recorded when the leader's final
+    # sample came, ended END_GRACE_S later whatever it still held ("stopped early").  Now
+    # the grace runs from its last progress.
+    from mas_sync_ros.nodes.monitor import Monitor
+    sc = load_scenario('counterexample_3', ['horizon=0.2'])
+    node = Monitor(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3'), Parameter('horizon', value=0.2),
+        Parameter('run_dir', value=str(tmp_path / 'mon')), Parameter('record_bag', value=False),
+        Parameter('diagnostics_period', value=0.0)])
+    node.run_end.grace_s = 0.3
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        h, n = sc.simulation.control_period, sc.plant.n
+        names = ri.encode_names(sc.plant.state_labels)
+        leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
+        agents = {i: ri.SampleEncoder(f'agent_{i}', names, n)
+                  for i in range(1, sc.n_agents + 1)}
+        ticks = list(range(0, int(round(0.2 / h)) + 1, node.every))
+        for k in ticks:  # every leader sample first: the final one starts the grace
+            node.on_leader(leader.encode(Sample(k, np.zeros(n), k * h, -1), k * h))
+        for k in ticks:  # then the agents' records, slowly: 0.2 s apart, 1 s in all
+            for i, enc in agents.items():
+                node.on_agent(i, enc.encode(Sample(k, np.ones(n), k * h, 0), k * h))
+            until = time.monotonic() + 0.2
+            while time.monotonic() < until:
+                executor.spin_once(timeout_sec=0.02)
+            if k < ticks[-1]:
+                assert not node.finished.done(), f'ended at tick {k} while still recording'
+        assert node.finished.done() and node.summary()['records'] == len(ticks)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+
+
+def test_the_monitor_takes_any_layout_of_a_sample_and_raw_link_states(context, tmp_path):
+    # Its own senders' layout is read at fixed offsets, any other (rclpy's serialization
+    # of the same message, a foreign frame) by the general parser, with the same results.
+    from mas_sync_ros.nodes.monitor import Monitor
+    from rclpy.serialization import serialize_message
+    sc = load_scenario('counterexample_3', ['horizon=0.1'])
+    run = 'r0123456789abcdef'
+    rows = {}
+    for variant in ('fixed', 'general'):
+        node = Monitor(context=context, parameter_overrides=[
+            Parameter('scenario', value='counterexample_3'), Parameter('horizon', value=0.1),
+            Parameter('run_id', value=run), Parameter('record_bag', value=False),
+            Parameter('run_dir', value=str(tmp_path / variant)),
+            Parameter('diagnostics_period', value=0.0)])
+        try:
+            h, n = sc.simulation.control_period, sc.plant.n
+            codec = ri.LinkStateCodec(sc.topology.arcs, run)
+            node.on_links(codec.encode(np.ones(sc.topology.n_arcs, dtype=bool), 0.0))
+            node.on_links(ri.LinkStateCodec(sc.topology.arcs, 'rother').encode(
+                np.ones(sc.topology.n_arcs, dtype=bool), 0.0))  # another run's: refused
+            assert node.rejected == 1 and len(node.links) == 1
+            names = ri.encode_names(sc.plant.state_labels)
+            leader = ri.SampleEncoder(ri.run_frame(ri.LEADER_FRAME, run), names, n)
+            for k in range(0, int(round(0.1 / h)) + 1, node.every):
+                node.on_leader(leader.encode(Sample(k, np.zeros(n), k * h, -1), k * h))
+                # Not this agent's frame, and a NaN state: refused either way.
+                node.on_agent(1, ri.SampleEncoder(ri.run_frame('agent_2', run), names, n)
+                              .encode(Sample(k, np.ones(n), k * h, 0), k * h))
+                node.on_agent(2, ri.SampleEncoder(ri.run_frame('agent_2', run), names, n)
+                              .encode(Sample(k, np.full(n, np.nan), k * h, 0), k * h))
+                for i in range(1, sc.n_agents + 1):
+                    sample = Sample(k, np.full(n, 0.25 * i + k), k * h - h, 1)
+                    frame = ri.run_frame(f'agent_{i}', run)
+                    if variant == 'fixed':
+                        raw = ri.SampleEncoder(frame, names, n).encode(sample, k * h, 1.5, 2)
+                    else:
+                        raw = serialize_message(ri.sample_to_msg(
+                            frame, sample, k * h, sc.plant.state_labels, 1.5, 2))
+                    node.on_agent(i, raw)
+            summary = node.summary()
+            assert summary['missing_records'] == [0, 0, 0]
+            assert node.rejected == 1 + 2 * summary['records']
+            node.on_exit()
+            rows[variant] = (tmp_path / variant / 'trace.csv').read_text()
+        finally:
+            node.destroy_node()
+    assert rows['fixed'] == rows['general'] and rows['fixed'].count('\n') > 10

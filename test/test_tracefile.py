@@ -225,3 +225,29 @@ def test_a_parquet_run_without_pyarrow_stops_before_it_simulates(tmp_path, monke
                      str(tmp_path / 'run'), '--quiet']) == 2
     assert '--trace-format csv' in capsys.readouterr().err
     assert not (tmp_path / 'run').exists()
+
+
+@pytest.mark.unit
+def test_csv_rows_are_the_shortest_exact_text_of_every_value():
+    # The monitor's CSV writer formats a record's rows through tolist and map(repr): the
+    # same text as one repr per numpy cell (what it did before), NaN as an empty cell.
+    from mas_sync_ros.core.tracefile import _csv_lines
+
+    def per_cell(block):
+        lines = []
+        for row in block:
+            cells = [repr(float(row[0])), str(int(row[1]))]
+            cells += ['' if np.isnan(v) else repr(float(v)) for v in row[2:-2]]
+            cells += [str(int(row[-2])), str(int(row[-1]))]
+            lines.append(','.join(cells))
+        return '\n'.join(lines) + '\n'
+    rng = np.random.default_rng(3)
+    block = rng.normal(size=(301, 15)) * 10.0 ** rng.integers(-300, 300, size=(301, 15))
+    block[:, 0] = 0.35
+    block[:, 1] = np.arange(301)
+    block[:, -2:] = rng.integers(0, 2, size=(301, 2))
+    block[5, 3] = block[7, -3] = np.nan
+    block[6, 4], block[8, 4], block[9, 5], block[10, 6] = np.inf, -np.inf, -0.0, -np.nan
+    block[11, 7], block[12, 8] = 5e-324, 1.7976931348623157e308
+    assert _csv_lines(block) == per_cell(block)
+    assert ',,' in _csv_lines(block) and 'nan' not in _csv_lines(block)

@@ -20,7 +20,11 @@ Per tick ``k`` (at most the clock's tick and the horizon's):
 4. control: ``u_k``, one period of integration, tick ``k + 1``.
 
 The deadline is ``sample_timeout`` wall seconds from the start of a wait, or, with
-``max_lag_ticks > 0`` (a realtime clock), the clock being that many ticks ahead.  A group more
+``max_lag_ticks > 0`` (a realtime clock), the clock being that many ticks ahead.  In lockstep
+(``max_lag_ticks`` 0) the wait for a tick's samples does not time out while the clock is
+still at that tick: the clock is then waiting for their senders itself, and a sample merely
+slow on a starved machine is not given up (``sample_timeout`` runs once the clock has moved
+past the tick).  A group more
 than :attr:`~mas_sync_ros.core.group.GroupSpec.skip_lag_ticks` behind the clock skips ahead
 open loop (:meth:`~mas_sync_ros.core.group.GroupCore.skip_to`).  With the lockstep clock this
 is the sampled contract of :mod:`mas_sync_ros.core.simulate`.
@@ -140,7 +144,8 @@ class StepperConfig:
     last_tick : int
         The horizon's tick: its samples are published, nothing is integrated beyond it.
     sample_timeout_s : float
-        Wall time to wait for a tick's inputs before going on without them, [s].
+        Wall time to wait for a tick's inputs before going on without them, [s]; in
+        lockstep counted from the clock's moving past the tick (see ``_timed_out``).
     max_lag_ticks : int
         Go on without waiting once the clock is this many ticks ahead; 0 waits (lockstep).
     leader_lead_ticks : int

@@ -62,8 +62,8 @@ class ClockNode(Node):
         self.declare_parameter('real_time_factor', 1.0, describe(
             'sim seconds per wall second in realtime mode', float_range=(1e-3, 1e3)))
         self.declare_parameter('tick_timeout', 3.0, describe(
-            "lockstep: wall seconds to wait for a silent agent; keep it above the followers' "
-            'sample_timeout [s]', read_only=False,
+            'lockstep: wall seconds to wait for a silent agent (the followers wait for its '
+            'samples as long, then their sample_timeout) [s]', read_only=False,
             float_range=(0.01, 600.0)))
         self.declare_parameter('start_timeout', 300.0, describe(
             'wall seconds to wait for every node to appear before starting anyway [s]',

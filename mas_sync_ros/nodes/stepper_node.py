@@ -58,7 +58,8 @@ REJECT_LOG_PERIOD_S = 5.0
 def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
     """Declare the parameters every follower process has (besides the scenario's)."""
     node.declare_parameter('sample_timeout', 1.0, describe(
-        "wall time to wait for a tick's samples before going on without them [s]",
+        "wall time to wait for a tick's samples before going on without them [s]; in "
+        'lockstep counted from the moment the clock has moved past the tick',
         read_only=False, float_range=(0.001, 600.0)))
     node.declare_parameter('max_lag_ticks', -1, describe(
         'go on without waiting for samples once the clock is this many ticks ahead; 0 '
