@@ -388,13 +388,12 @@ def _run_values(summary: Mapping[str, Any], rtf: Optional[float]) -> Tuple[Tuple
     )
 
 
-def _agent_status(i: int, summary: Mapping[str, Any], error_norm: float, believed: bool,
-                  true: bool, hardware_id: str) -> Diagnostic:
-    """Status of agent ``i + 1`` at the last record (0-based ``i``)."""
-    missing = [int(v) for v in summary.get('missing_records') or ()]
-    late = (summary.get('lateness') or {}).get('late_ticks') or ()
-    gains = summary.get('final_applied_gains') or ()
-    n_missing = missing[i] if i < len(missing) else 0
+def _agent_status(i: int, per_agent: Tuple[Sequence[int], Sequence[int], Sequence[Any]],
+                  error_norm: float, believed: bool, true: bool,
+                  hardware_id: str) -> Diagnostic:
+    """Status of agent ``i + 1`` at the last record (0-based ``i``; ``per_agent``: below)."""
+    missing, late, gains = per_agent
+    n_missing = int(missing[i]) if i < len(missing) else 0
     n_late = int(late[i]) if i < len(late) else 0
     gain = gains[i] if i < len(gains) else None
     values = (('error_norm', _num(error_norm)), ('reachable', '1' if believed else '0'),
@@ -454,7 +453,12 @@ def run_diagnostics(summary: Optional[Mapping[str, Any]], *, hardware_id: str,
     out = [Diagnostic(level, RUN_STATUS_NAME, message, hardware_id, values)]
     if summary is None:
         return out
+    # The summary's per-agent lists, read once: per agent they made a status of 1000
+    # agents take 0.2 s (1000 x 1000 conversions), every second of the monitor's time.
+    per_agent = (summary.get('missing_records') or (),
+                 (summary.get('lateness') or {}).get('late_ticks') or (),
+                 summary.get('final_applied_gains') or ())
     for i, err in enumerate(error_norm):
-        out.append(_agent_status(i, summary, float(err), bool(believed[i]), bool(true[i]),
+        out.append(_agent_status(i, per_agent, float(err), bool(believed[i]), bool(true[i]),
                                  hardware_id))
     return out

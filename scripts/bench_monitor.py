@@ -93,6 +93,16 @@ def main(argv=None) -> int:
           f'{records / cpu:.0f} agent-records per CPU second')
     if prof is not None:
         pstats.Stats(prof, stream=sys.stdout).sort_stats('tottime').print_stats(20)
+    # What the monitor does on its timers besides: the summary (diagnostics every 1 s,
+    # summary.json every 3 s) and the statuses on /diagnostics.
+    for name, call in (('summary()', node.summary),
+                       ('on_diagnostics()', node.on_diagnostics),
+                       ('write_summary()', node.write_summary)):
+        c0 = time.process_time()
+        if args.profile and name == 'on_diagnostics()':
+            cProfile.runctx('call()', globals(), {'call': call}, sort='tottime')
+        call()
+        print(f'{name}: {1e3 * (time.process_time() - c0):.1f} ms CPU with {written} records')
     node.on_exit()
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)

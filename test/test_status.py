@@ -222,3 +222,25 @@ def test_rate_window_measures_over_the_last_window():
     rate.add(20.0, 31.0)   # the first sample is older than the window: dropped
     rate.add(21.0, 33.0)
     assert rate.rate() == pytest.approx((33.0 - 1.0) / (21.0 - 5.0))
+
+
+def test_the_statuses_of_many_agents_read_the_summarys_lists_once():
+    # The monitor publishes them every second: read per agent, 1000 agents' statuses took
+    # 0.2 s of its CPU (1000 x 1000 conversions) while it was behind the clock.
+    class Counting(dict):
+        reads = 0
+
+        def get(self, key, default=None):
+            if key in ('missing_records', 'lateness', 'final_applied_gains'):
+                Counting.reads += 1
+            return super().get(key, default)
+    n = 1000
+    s = Counting(run_summary(missing_records=[1] * n, final_applied_gains=[2.0] * n,
+                             lateness={'agent_ticks': 10 * n, 'late_or_missing': n,
+                                       'late_ticks': [1] * n}))
+    base = Counting.reads
+    diags = status.run_diagnostics(s, hardware_id='x', error_norm=[0.5] * n,
+                                   believed=[True] * n, true=[True] * n)
+    assert len(diags) == n + 1 and Counting.reads - base <= 10
+    assert values(diags[n]) == {'error_norm': '0.5', 'reachable': '1', 'reachable_true': '1',
+                                'gain': '2.0', 'missing_records': '1', 'late_ticks': '1'}
