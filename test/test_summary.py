@@ -24,18 +24,21 @@ def result():
 def monitor_summary(res, mode='distributed-lockstep', missing=None):
     """Return what the monitor node's ``summary()`` makes of the simulator's records."""
     pytest.importorskip('rclpy')  # the monitor node imports rclpy; the summary needs no ROS
+    from mas_sync_ros.core.recording import RecordAssembler, RecordingConfig
     from mas_sync_ros.nodes.monitor import Monitor
     n_agents = res.scenario.n_agents
     h = res.scenario.simulation.control_period
+    records = RecordAssembler(RecordingConfig(n_agents, 1, len(res.t) - 1))
+    if missing is not None:
+        records.missing[:] = missing
+    records.agent_tick[:] = len(res.t) - 1
     fake = SimpleNamespace(
         scenario=res.scenario, seed=res.seed, h=h, wall0=0.0, _wall=lambda: 12.5,
         get_parameter=lambda name: SimpleNamespace(value=mode),
         rec_t=list(res.t), rec_err=list(res.error_norm),
         rec_ref=list(np.linalg.norm(res.x0, axis=1)), rec_gain=list(res.gain),
         rec_believed=list(res.believed), rec_true=list(res.true),
-        missing=np.zeros(n_agents, dtype=np.int64) if missing is None else missing,
-        rejected=0, agent_tick=np.full(n_agents, len(res.t) - 1),
-        agent_late=np.zeros(n_agents, dtype=np.int64),
+        records=records, rejected=0,
         watch=SimpleNamespace(report=dict, messages={}), reports={}, run_id='',
         get_fully_qualified_name=lambda: '/monitor', bag=object(), bag_closed=True,
         links_silent_records=0, every=1)

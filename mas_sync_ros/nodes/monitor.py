@@ -35,6 +35,7 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
 from ..core.errors import RunDirectoryError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
+from ..core.recording import Assembled, RecordAssembler, RecordingConfig
 from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
@@ -55,8 +56,6 @@ JOINT_STATE = 'sensor_msgs/msg/JointState'
 PROGRESS_PERIOD_S = 3.0
 #: Folder of the rosbag2 recording inside the run directory.
 BAG_DIR = 'bag'
-#: A tick is written once the leader is this many ticks further, even if agents are missing.
-GAP_TICKS = 20
 #: Per record: every agent's error norm (position), gain (velocity), believed reachability
 #: (effort, 1 or 0); NaN for an agent that did not report.
 TOPIC_AGENTS = '/monitor/agents'
@@ -115,19 +114,16 @@ class Monitor(Node):
         self.links_heard_t = 0.0
         self.newest_leader_t = 0.0
         self.links_silent_records = 0
-        self.leader: Dict[int, np.ndarray] = {}
-        self.agents: Dict[int, Dict[int, tuple]] = {}
-        self.next_tick = 0
+        # The records, from the samples as they come (core/recording.py): in tick order,
+        # complete, or given up waiting for once the leader is GAP_RECORDS records further.
+        self.records = RecordAssembler(RecordingConfig(self.n_agents, self.every,
+                                                       self.last_record))
         self.rec_t: List[float] = []
         self.rec_err: List[np.ndarray] = []
         self.rec_ref: List[float] = []
         self.rec_true: List[np.ndarray] = []
         self.rec_believed: List[np.ndarray] = []
         self.rec_gain: List[np.ndarray] = []
-        self.missing = np.zeros(self.n_agents, dtype=np.int64)
-        # Per agent: newest tick heard, and the agent's count of late ticks before it.
-        self.agent_tick = np.zeros(self.n_agents, dtype=np.int64)
-        self.agent_late = np.zeros(self.n_agents, dtype=np.int64)
         self.rejected = 0
         self.run_id = self.get_parameter('run_id').value
         # Two different records of one agent and tick, or link states of one time.
@@ -255,7 +251,7 @@ class Monitor(Node):
     def on_leader(self, msg: bytes) -> None:
         """Store a leader sample and write what is complete."""
         tick = self._record_raw(TOPIC_LEADER_STATE, msg)
-        if tick is None or tick % self.every or tick < self.next_tick:
+        if tick is None or not self.records.wants(tick):
             return
         try:
             frame, sample, _, _ = decode_sample(msg, self.n, self.names)
@@ -270,8 +266,7 @@ class Monitor(Node):
             return
         if self.tells.offer(0, sample.tick, bytes(msg)):
             self.watch.saw(TOPIC_LEADER_STATE, SEEN_CONFLICT)
-        if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
-            self.leader[sample.tick] = sample.x
+        if self.records.wants(sample.tick):
             t = sample.tick * self.h
             if t > self.newest_leader_t:
                 self.newest_leader_t = t
@@ -280,7 +275,7 @@ class Monitor(Node):
         if sample.tick >= self.last_record:
             # The agents' final samples follow the leader's within a tick or so.
             self.run_end.begin("the leader's final sample is in")
-        self._flush()
+        self._write_all(self.records.add_leader(sample.tick, sample.x))
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         """Store an agent's sample (recorded ticks only) and write what is complete."""
@@ -296,14 +291,14 @@ class Monitor(Node):
         if self.bag is not None:
             self.bag.write_raw(self.agent_topics[agent_id], JOINT_STATE, msg, stamp_ns)
         tick = (stamp_ns + self.h_ns // 2) // self.h_ns
-        if tick % self.every or tick < self.next_tick:
+        if not self.records.wants(tick):
             return
         self._store(agent_id, msg, sample, gain, late)
 
     def _on_agent_parsed(self, agent_id: int, msg: bytes) -> None:
         """:meth:`on_agent` for a message of another layout: parsed and checked in full."""
         tick = self._record_raw(self.agent_topics[agent_id], msg)
-        if tick is None or tick % self.every or tick < self.next_tick:
+        if tick is None or not self.records.wants(tick):
             return
         try:
             frame, sample, gain, late = decode_sample(msg, self.n, self.names)
@@ -322,28 +317,16 @@ class Monitor(Node):
         """Keep an accepted sample of a recorded tick and write what is complete."""
         if self.tells.offer(agent_id, sample.tick, bytes(msg)):
             self.watch.saw(self.agent_topics[agent_id], SEEN_CONFLICT)
-        i = agent_id - 1
-        if sample.tick > self.agent_tick[i]:
-            # The sender's own count through tick - 1 (see FIELD_LATE).
-            self.agent_tick[i] = sample.tick
-            self.agent_late[i] = min(late, sample.tick)
-        if sample.tick % self.every == 0 and sample.tick >= self.next_tick:
-            self.agents.setdefault(sample.tick, {})[agent_id] = (
-                sample.x, gain, math.isfinite(sample.stamp))
+        if self.records.wants(sample.tick):
             # Still working off what the readers hold: not the end yet (RunEnd).
             self.run_end.progressed()
-        self._flush()
+        self._write_all(self.records.add_agent(
+            agent_id, sample.tick, (sample.x, gain, math.isfinite(sample.stamp)), late))
 
-    def _flush(self) -> None:
-        newest = max(self.leader) if self.leader else -1
-        while self.next_tick in self.leader:
-            k = self.next_tick
-            got = self.agents.get(k, {})
-            if len(got) < self.n_agents and newest < k + GAP_TICKS * self.every:
-                return
-            self._write(k, self.leader.pop(k), self.agents.pop(k, {}))
-            self.next_tick = k + self.every
-            if k >= self.last_record and len(got) == self.n_agents:
+    def _write_all(self, ready: List[Assembled]) -> None:
+        for rec in ready:
+            self._write(rec.tick, rec.x0, rec.reports)
+            if rec.tick >= self.last_record and rec.complete:
                 # Nothing more to record: a spawner waiting for this exit may stop the rest.
                 self.run_end.end_now('the final record is complete')
 
@@ -354,7 +337,6 @@ class Monitor(Node):
                 else np.zeros(self.n_agents, dtype=bool))
         record = TraceRecord.from_states(t, x0, got, true)
         self.writer.write(record)
-        self.missing += ~record.reported
         err, gains, believed = record.error_norm, record.gain, record.believed
         ref = float(np.linalg.norm(x0))
         out = JointState()
@@ -378,10 +360,8 @@ class Monitor(Node):
         self.rec_believed.append(believed)
         self.rec_gain.append(gains)
         if self.live is not None:
-            ticks = int(self.agent_tick.sum())
             self.live.record(t, x0, err, gains, believed, true, live,
-                             self.agent_late.sum() / ticks if ticks else None,
-                             int(self.missing.sum()))
+                             self.records.late_fraction(), int(self.records.missing.sum()))
 
     def summary(self) -> Optional[dict]:
         """Summary of what was recorded so far (``core.metrics.summarize_records``)."""
@@ -395,7 +375,7 @@ class Monitor(Node):
             mode=self.get_parameter('mode_label').value, control_period_s=self.h,
             wall_time_s=self._wall() - self.wall0,
             distributed={
-                'missing_records': [int(v) for v in self.missing],
+                'missing_records': [int(v) for v in self.records.missing],
                 'rejected_messages': int(self.rejected),
                 'lateness': self.lateness(),
                 # Every node's foreign writers (graph names, unattributed data tells).
@@ -452,11 +432,7 @@ class Monitor(Node):
         From the counts the agents publish with their samples (skipped ticks included), so
         it needs no file from another host.  Over the ticks each agent got through.
         """
-        ticks = int(self.agent_tick.sum())
-        late = int(self.agent_late.sum())
-        return {'agent_ticks': ticks, 'late_or_missing': late,
-                'fraction': late / ticks if ticks else None,
-                'late_ticks': [int(v) for v in self.agent_late]}
+        return self.records.lateness()
 
     def write_summary(self) -> Optional[dict]:
         """Rewrite summary.json atomically (write then rename); return what it wrote."""
@@ -499,8 +475,8 @@ class Monitor(Node):
             f't = {t:7.2f} s  rtf {t / wall:5.2f}  max {self.error_word} error '
             f'{np.nanmax(self.rec_err[-1]):.3g}'
             f'  unreachable {int(self.n_agents - self.rec_true[-1].sum())}'
-            f'  missing {int(self.missing.sum())}'
-            f'  late {100 * self.agent_late.sum() / max(1, self.agent_tick.sum()):.2f} %')
+            f'  missing {int(self.records.missing.sum())}'
+            f'  late {100 * (self.records.late_fraction() or 0.0):.2f} %')
         self.write_summary()
         if self.bag is not None:
             self.bag.flush()  # so that a kill loses at most this period's messages
@@ -509,10 +485,8 @@ class Monitor(Node):
         """Write what is still buffered and the final summary."""
         # It may end the moment its final record is complete: the writers as of now.
         self.watch.final_check()
-        for k in sorted(self.leader):
-            if k >= self.next_tick:
-                self._write(k, self.leader[k], self.agents.get(k, {}))
-        self.leader.clear()
+        for rec in self.records.drain():
+            self._write(rec.tick, rec.x0, rec.reports)
         self.writer.close()
         if self.bag is not None:
             self.bag.close()
