@@ -77,8 +77,8 @@ def test_a_second_report_of_one_tick_replaces_the_first():
     assert a.reports[1][1] == 2.0 and a.complete and rec.final_complete
 
 
-@pytest.mark.parametrize('bad', [dict(n_agents=0), dict(every=0), dict(last_record=-1),
-                                 dict(gap_records=0)])
+@pytest.mark.parametrize('bad', [{'n_agents': 0}, {'every': 0}, {'last_record': -1},
+                                 {'gap_records': 0}])
 def test_an_impossible_configuration_is_refused(bad):
     with pytest.raises(ValueError, match='invalid recording configuration'):
-        RecordingConfig(**{**dict(n_agents=2, every=1, last_record=3), **bad})
+        RecordingConfig(**{'n_agents': 2, 'every': 1, 'last_record': 3, **bad})
