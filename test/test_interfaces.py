@@ -237,3 +237,15 @@ def test_a_senders_decoder_leaves_every_other_layout_to_the_general_parser():
     bad = ri.SampleEncoder('agent_7', names, 4).encode(_sample(x=x), 0.07)
     with pytest.raises(ValueError, match='non_finite'):
         dec.decode(bad)
+
+
+def test_the_monitors_link_reader_keeps_the_states_it_lags_behind():
+    # At 1000 agents about 1000 link states come per sim second and the monitor lagged up to
+    # 1.9 s: a 200-deep reader overwrote states before it took them, and its
+    # true-reachability column differed from the simulation's at 25 of 41 records.
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    qos = ri.MONITOR_LINKS_QOS
+    assert qos.depth >= 10_000 > 5 * ri.LINKS_DEPTH
+    # Compatible with the injector's writer (and a late monitor still gets its history).
+    assert qos.reliability == ri.LINKS_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.durability == ri.LINKS_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL

@@ -43,7 +43,7 @@ from ..ros.bag import open_recorder
 from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
                               agent_state_topic, base_frame, decode_sample, DIAGNOSTICS_QOS,
                               diagnostics_to_msg, encode_names, FOREIGN_READER_QOS,
-                              LEADER_FRAME, link_names, LINKS_QOS, LinkStateCodec,
+                              LEADER_FRAME, link_names, LinkStateCodec, MONITOR_LINKS_QOS,
                               MONITOR_QOS, peek_header, run_frame, SampleDecoder, STATE_QOS,
                               to_time, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
                               TOPIC_LEADER_STATE, TOPIC_LINKS)
@@ -145,8 +145,8 @@ class Monitor(Node):
         self.link_codec = LinkStateCodec(scenario.topology.arcs, self.run_id)
         subs = [self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
                                          MONITOR_QOS, raw=True),
-                self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS,
-                                         raw=True)]
+                self.create_subscription(JointState, TOPIC_LINKS, self.on_links,
+                                         MONITOR_LINKS_QOS, raw=True)]
         self.agent_topics = [agent_record_topic(i) for i in range(self.n_agents + 1)]
         # Each agent's own layout, read at fixed offsets (anything else: decode_sample).
         self.decoders = [None] + [

@@ -81,6 +81,13 @@ LINKS_DEPTH = 200
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones (the injector keeps fewer than LINKS_DEPTH ahead).
 LINKS_QOS = _latched(LINKS_DEPTH)
+#: The monitor's reader of ``/links``: the lockstep clock does not wait for the monitor, so
+#: under load it takes the link states long after they came, and a reader keeping 200
+#: overwrote those it had not taken yet: at 1000 agents (about 1000 states per sim second, the
+#: monitor 1.9 s of sim time behind at most) its true-reachability column differed from the
+#: simulation's at 25 of 41 records.  Link states it holds unread cost their size (25 kB
+#: each at 1375 arcs) only while it lags.
+MONITOR_LINKS_QOS = _latched(10_000)
 #: The clock: reliable, and transient-local so that a subscriber matching just after a tick
 #: was published (start-up, a restarted follower) still gets the current time.
 CLOCK_QOS = _latched(1)
