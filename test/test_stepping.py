@@ -319,3 +319,26 @@ def test_clock_guard_follows_steps_refuses_jumps_and_rejoins_on_confirmation():
     assert not guard.accept(guard.tick + 3 * step)
     assert not guard.accept(guard.tick + 10 * step)
     assert guard.tick == far + 1
+
+
+def test_a_link_state_that_comes_after_its_tick_was_computed_is_counted():
+    # A follower uses the newest link state it holds at a tick: one still on its way is
+    # invisible (1000 agents differed from the simulation with nothing late or missing).
+    # What came too late is counted and noted, so a run can tell.
+    sc, st, wall = _stepper(groups=(1, 2, 3))
+    up = _all_up(sc)
+    for t in (0.0, 0.1):  # old states before anything was computed: not late
+        st.on_links(t, up)
+    st.on_leader(0, sc.initial.leader)
+    for k in range(4):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    assert st.core.tick == 4 and st.late_link_states == 0  # ticks 0..3 used the t = 0 state
+    down = up.copy()
+    down[0] = False
+    out = st.on_links(0.015, down)  # effective before tick 2: ticks 2 and 3 used the old one
+    assert st.late_link_states == 1
+    assert any(n.level == WARNING and 'came after tick 3' in n.text for n in out.notes)
+    st.on_links(0.015, down)  # the same state again (a republication): not counted again
+    st.on_links(0.5, down)  # ahead of the ticks computed: in time
+    assert st.late_link_states == 1

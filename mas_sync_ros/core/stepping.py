@@ -228,6 +228,11 @@ class GroupStepper:
         self.last_gain = np.full(core.spec.size, np.nan)
         #: Outside agents that missed a deadline: not waited for again until they publish.
         self.silent = set()
+        #: Link states that came after a tick at or after their effective time had used an
+        #: older, different state (see :meth:`on_links`); the newest tick that used one.
+        self.late_link_states = 0
+        self._used_tick = -1
+        self._used_until = -np.inf
         self._wall = wall_time
         self._h = core.spec.control_period
 
@@ -255,6 +260,19 @@ class GroupStepper:
                                         f'{effective_time:.3f} s)'))
         live = np.array(live, dtype=bool)
         live.flags.writeable = False  # the core may then recognise it by identity
+        if effective_time <= self._used_until + TIME_TOLERANCE_S:
+            # A tick at or after its effective time was computed already, with the state
+            # held then: if that one differs, the tick used a stale state.  Nothing tells a
+            # follower that a state is still on its way (it uses the newest it holds), so
+            # this is counted where it can be seen (1000 agents as 10 x 100 differed from
+            # the simulation with no input late and no record missing).
+            held = self.links.state_at(effective_time)
+            if held is None or not np.array_equal(held, live):
+                self.late_link_states += 1
+                out.notes.append(Note(WARNING, f'a link state effective {effective_time:.3f} s '
+                                               f'came after tick {self._used_tick} was computed '
+                                               f'({self.late_link_states} so far)',
+                                      throttled=True))
         self.links.add(effective_time, live)
         self._steps(out, now)
         return out
@@ -317,6 +335,11 @@ class GroupStepper:
             self.waiting_since = now
         return now - self.waiting_since > self.config.sample_timeout_s
 
+    def _used(self, k: int) -> None:
+        """Note that tick ``k`` used the link state held for it."""
+        if k > self._used_tick:
+            self._used_tick, self._used_until = k, k * self._h
+
     def _catch_up(self, out: StepOutput) -> None:
         """Skip to the clock's tick when the group is too far behind it to be of use."""
         core = self.core
@@ -358,6 +381,7 @@ class GroupStepper:
                         s not in self.silent for s in core.missing_sources(k - 1, live)):
                     return True
                 samples = core.announce(live)
+                self._used(k)
                 late = core.late_ticks + core.skipped_ticks
                 published = [Published(a, s, float(self.last_gain[i]), int(late[i]))
                              for i, (a, s) in enumerate(zip(core.spec.agent_ids, samples))]
@@ -377,6 +401,7 @@ class GroupStepper:
                 out.notes.append(Note(WARNING, f'tick {k}: no sample from {fresh}; going on '
                                                'without them until they publish again'))
             out.controlled.append(core.control(live))
+            self._used(k)
             self.last_gain = out.controlled[-1].gain
             self.announced = False
             self.waiting_since = None

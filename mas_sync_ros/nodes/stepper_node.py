@@ -339,7 +339,8 @@ class StepperNode(Node):
             stats = {**self.core.statistics(i), 'foreign_writers': self.watch.report(),
                      'foreign_messages': self.watch.messages, 'dropped': self.dropped,
                      'conflicts': self.tells.total, 'run_id_check': bool(self.run_id),
-                     'longest_send_s': self.longest_send_s, 'written_at_s': now}
+                     'longest_send_s': self.longest_send_s,
+                     'late_link_states': self.stepper.late_link_states, 'written_at_s': now}
             if profile is not None:
                 stats['profile'] = profile
             (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))
