@@ -86,11 +86,13 @@ def test_a_late_reader_gets_every_link_state_of_the_ticks_to_come(context, agent
             for j in range(k + 2):
                 np.testing.assert_array_equal(table.state_at(j * h), schedule.state_at(j * h),
                                               err_msg=f'tick {j}, clock at tick {k}')
-        # And a reader that kept every state knows the whole schedule.
+        # And a reader that kept every state knows the state of every tick (the states
+        # between two ticks, never sampled, are not sent: at most one state per tick).
         table = _table(got, schedule.arcs)
-        for t in np.unique(schedule.times):
-            np.testing.assert_array_equal(table.state_at(t), schedule.state_at(t),
-                                          err_msg=f't = {t} s')
+        for k in range(last + 1):
+            np.testing.assert_array_equal(table.state_at(k * h), schedule.state_at(k * h),
+                                          err_msg=f'tick {k}')
+        assert len(got) <= 2 * (last + 1)
     finally:
         executor.shutdown()
         reader.destroy_node()

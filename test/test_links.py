@@ -134,9 +134,11 @@ def test_link_feed_keeps_what_a_late_reader_needs_in_a_short_history(agents):
         published += [(c.t, c.live) for c in feed.due(k * h)]
         assert feed.ahead <= depth // 2
     assert feed.done
+    # Every tick's state; the states between two ticks, never sampled, are not sent.
     everything = _history_reader(published, len(published))
-    for t in schedule.times:
-        np.testing.assert_array_equal(everything.state_at(t), schedule.state_at(t))
+    for k in range(int(round(3.0 / h)) + 1):
+        np.testing.assert_array_equal(everything.state_at(k * h), schedule.state_at(k * h))
+    assert len(published) <= 2 + 3 + int(round(3.0 / h)) + 1  # at most one state per tick
 
 
 def test_link_feed_publishes_the_next_tick_beyond_its_bound_and_applies_events_once():
@@ -146,11 +148,12 @@ def test_link_feed_publishes_the_next_tick_beyond_its_bound_and_applies_events_o
                             up=[False, False, False, True, True], known_until=1.0)
     feed = LinkFeed(schedule, lookahead=1.0, max_ahead=1, control_period=0.01)
     first = feed.due(0.0)
-    # 0.001 and 0.002 belong to tick 1: both go out although only one may be ahead.
-    assert [c.t for c in first] == [0.001, 0.002]
-    assert first[1].events == ((1, False), (2, False))
-    np.testing.assert_array_equal(first[1].live, [False, False, False])
-    assert feed.ahead == 2 and feed.due(0.0) == []
+    # 0.001 and 0.002 belong to tick 1: one state, effective from the last of them (a
+    # follower samples the links at ticks only), sent although only one may be ahead.
+    assert [c.t for c in first] == [0.002]
+    assert first[0].events == ((0, False), (1, False), (2, False))
+    np.testing.assert_array_equal(first[0].live, [False, False, False])
+    assert feed.ahead == 1 and feed.due(0.0) == []
     assert [c.t for c in feed.due(0.01)] == [0.5]  # the tick passed: one more may go
     assert feed.due(0.2) == [] and not feed.done
     assert [c.t for c in feed.due(0.5)] == [0.6] and feed.done

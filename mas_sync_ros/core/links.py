@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import json
+import math
 from pathlib import Path
 from typing import Iterator, List, Optional, Sequence, Tuple, Union
 
@@ -281,18 +282,28 @@ class LinkFeed:
         tol = TIME_TOLERANCE_S
         self._ahead = [t for t in self._ahead if t > now + tol]
         times, arcs, ups = self.schedule.times, self.schedule.arc, self.schedule.up
+        h = self.control_period
         out = []
         while self._next < len(times):
             t = float(times[self._next])
             if t > now + self.lookahead + tol:
                 break
-            if t > now + self.control_period + tol and len(self._ahead) >= self.max_ahead:
+            if t > now + h + tol and len(self._ahead) >= self.max_ahead:
                 break
+            # Every event up to the first tick at or after t, as one state effective from
+            # the last of them: a follower samples the links at ticks only, so the states
+            # between two ticks are never used, and at 1000 agents (1375 arcs, about 10
+            # events per tick, 25 kB per state) sending each one made the injector fall
+            # behind the clock and the receivers' UDP buffers overflow (770 of 3168 states
+            # came after the tick that needed them in every follower process).
+            tick_time = math.ceil((t - tol) / h) * h
+            end = min(tick_time, now + self.lookahead)
             events = []
-            while self._next < len(times) and times[self._next] <= t + tol:
+            while self._next < len(times) and times[self._next] <= end + tol:
                 a, up = int(arcs[self._next]), bool(ups[self._next])
                 self._live[a] = up
                 events.append((a, up))
+                t = float(times[self._next])
                 self._next += 1
             out.append(LinkChange(t, self._live.copy(), tuple(events)))
             if t > now + tol:
