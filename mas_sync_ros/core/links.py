@@ -225,9 +225,9 @@ class LinkFeed:
     """
     The link states a fault injector publishes: ahead of the clock, but never too many.
 
-    Each change of a schedule is one full state with its effective time, published
-    ``lookahead`` seconds ahead of the clock so that every follower holds the state of a tick
-    before it needs it.  The states travel on a transient-local topic whose writer keeps
+    The changes of a schedule up to each tick are one full state, effective from the last of
+    them (followers sample the links at ticks only), published ``lookahead`` seconds ahead of
+    the clock so that every follower holds the state of a tick before it needs it.  The states travel on a transient-local topic whose writer keeps
     only its newest ``history`` states for the readers that match later (every follower
     does: the clock starts once all have matched).  So at most ``max_ahead`` states (keep it
     below ``history``) are ever out beyond the clock's time: a reader that matches, or a

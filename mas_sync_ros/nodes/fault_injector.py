@@ -1,8 +1,9 @@
 """
 Link-fault injector: runs the scenario's link process and publishes the link state.
 
-Every change is published as the full link state with its effective time as the header
-stamp, ``lookahead`` seconds ahead of the shared clock, so that in a lockstep run every
+The changes up to each tick are published as one full link state with the last change's
+time as the header stamp (followers sample the links at ticks only), ``lookahead`` seconds
+ahead of the shared clock, so that in a lockstep run every
 follower knows the state of tick ``k`` before it needs it; the injector is never on the data
 path, and if it dies the followers keep the last states they received.  At most
 :data:`MAX_STATES_AHEAD` states are out beyond the clock (:class:`~mas_sync_ros.core.links.
