@@ -146,6 +146,7 @@ def test_the_spawner_waits_for_a_monitor_whose_recording_grows(tmp_path, monkeyp
     start = time.monotonic()
     spawn.await_monitor(Monitor(busy_s=1.5), lambda: False, tmp_path)
     waited = time.monotonic() - start
-    # Past the idle wait while it grows; given up once it has not grown for the idle wait.
-    assert 1.5 + 0.5 <= waited < 1.5 + 0.5 + 1.0
+    # Past the idle wait while it grows; given up once it has not grown for the idle wait
+    # (from its last growth, up to a look before the 1.5 s).
+    assert 1.5 + 0.5 - 0.1 <= waited < 1.5 + 0.5 + 1.0
     assert spawn.recording_size(tmp_path) == trace.stat().st_size > 0
