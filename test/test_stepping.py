@@ -342,3 +342,22 @@ def test_a_link_state_that_comes_after_its_tick_was_computed_is_counted():
     st.on_links(0.015, down)  # the same state again (a republication): not counted again
     st.on_links(0.5, down)  # ahead of the ticks computed: in time
     assert st.late_link_states == 1
+
+
+def test_a_republished_state_of_a_tick_gone_by_is_not_late():
+    # The injector republishes the state of the clock's tick; it may come after the tick was
+    # computed and the table pruned past its time (1000 agents: counted at t = 0 before).
+    sc, st, wall = _stepper(groups=(1, 2, 3))
+    up = _all_up(sc)
+    st.on_links(0.0, up)
+    down = up.copy()
+    down[0] = False
+    st.on_links(0.005, down)  # in effect from tick 1
+    st.on_leader(0, sc.initial.leader)
+    for k in range(3):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    assert st.core.tick == 3
+    st.on_links(0.0, up)  # the republication of t = 0, pruned by now
+    st.on_links(0.02, down)  # that of tick 2, the state held for it
+    assert st.late_link_states == 0

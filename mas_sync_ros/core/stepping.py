@@ -267,7 +267,11 @@ class GroupStepper:
             # this is counted where it can be seen (1000 agents as 10 x 100 differed from
             # the simulation with no input late and no record missing).
             held = self.links.state_at(effective_time)
-            if held is None or not np.array_equal(held, live):
+            # None with states held: before the oldest kept (pruned once a tick had moved
+            # past it); only a republication of a state gone by comes that late, since one
+            # writer's states arrive in the order sent.  None with none held: no state yet.
+            if (held is None and not len(self.links)) or (
+                    held is not None and not np.array_equal(held, live)):
                 self.late_link_states += 1
                 out.notes.append(Note(WARNING, f'a link state effective {effective_time:.3f} s '
                                                f'came after tick {self._used_tick} was computed '
