@@ -227,8 +227,9 @@ class LinkFeed:
 
     The changes of a schedule up to each tick are one full state, effective from the last of
     them (followers sample the links at ticks only), published ``lookahead`` seconds ahead of
-    the clock so that every follower holds the state of a tick before it needs it.  The states travel on a transient-local topic whose writer keeps
-    only its newest ``history`` states for the readers that match later (every follower
+    the clock so that every follower holds the state of a tick before it needs it.  The
+    states travel on a transient-local topic whose writer keeps only its newest ``history``
+    states for the readers that match later (every follower
     does: the clock starts once all have matched).  So at most ``max_ahead`` states (keep it
     below ``history``) are ever out beyond the clock's time: a reader that matches, or a
     restarted one, finds the state in effect at the clock's tick and every later one in that
