@@ -165,19 +165,74 @@ def test_a_silent_neighbour_is_waited_for_once_then_not_until_it_is_back():
     assert out.published and out.waiting  # announced; waits for the neighbours' samples
     for o in others:
         st.on_sample(o, Sample(0, np.zeros(4)))
+    # The clock gives up on agent 30 (its tick_timeout) and moves on: the timeout runs.
     wall.t = 1.0
+    assert st.on_clock(1).waiting
+    wall.t = 1.6
     out = st.on_deadline()
     assert len(out.controlled) == 1 and src in st.silent
     assert any(n.level == WARNING and f'[{src}]' in n.text for n in out.notes)
     assert out.controlled[0].neighbours_missing[0] == 1 and out.controlled[0].late[0]
     # Tick 1: the silent neighbour is not waited for, the others are.
+    assert out.waiting and [p.sample.tick for p in out.published] == [1]
     for o in others:
-        st.on_sample(o, Sample(1, np.zeros(4)))
-    out = st.on_clock(1)
+        out = st.on_sample(o, Sample(1, np.zeros(4)))
     assert len(out.controlled) == 1 and not out.waiting
     out = st.on_sample(src, Sample(2, np.zeros(4)))
     assert src not in st.silent and any('is back' in n.text for n in out.notes)
     assert st.core.late_ticks[0] == 2
+
+
+def test_lockstep_waits_for_a_slow_sample_while_the_clock_is_at_its_tick():
+    # 1000 agents as 10 x 100 on 2 cores: samples came more than the 1 s sample_timeout
+    # after the wait began, from processes starved of CPU; 27 agent-ticks went on without
+    # one, and the run differed from the simulation by 3.6.  The clock waits for the same
+    # sender before it moves on, so the followers wait as long as the clock does.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5)
+    st.on_links(0.0, _all_up(sc))
+    assert st.on_clock(0).waiting
+    st.on_sample(1, Sample(0, np.zeros(4)))
+    for t in (0.6, 5.0, 100.0):  # far past sample_timeout: still waiting, nothing skipped
+        wall.t = t
+        out = st.on_deadline()
+        assert out.waiting and not out.controlled and not st.silent
+    out = st.on_sample(30, Sample(0, np.zeros(4)))
+    assert len(out.controlled) == 1 and st.core.late_ticks[0] == 0
+
+
+def test_lockstep_timeout_runs_once_the_clock_is_past_the_tick():
+    # Once the clock has moved on, every sender it did not give up on has published: a
+    # sample still missing is in flight, or will not come; sample_timeout runs from then.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5)
+    st.on_links(0.0, _all_up(sc))
+    st.on_clock(0)
+    st.on_sample(1, Sample(0, np.zeros(4)))
+    wall.t = 10.0
+    assert st.on_clock(1).waiting
+    wall.t = 10.4
+    assert not st.on_deadline().controlled
+    wall.t = 10.6
+    out = st.on_deadline()
+    assert len(out.controlled) == 1 and 30 in st.silent and st.core.late_ticks[0] == 1
+
+
+def test_realtime_and_the_final_tick_keep_the_plain_timeout():
+    # Realtime (max_lag_ticks > 0): the wall timeout runs from the start of the wait, as
+    # before.  The clock never moves beyond the last tick: its inputs time out plainly.
+    sc, st, wall = _stepper(groups=(3,), name='paper_manipulators_30', sample_timeout_s=0.5,
+                            max_lag_ticks=5)
+    st.on_links(0.0, _all_up(sc))
+    st.on_clock(0)
+    st.on_sample(1, Sample(0, np.zeros(4)))
+    wall.t = 0.6
+    assert len(st.on_deadline().controlled) == 1
+    sc, st, wall = _stepper(groups=(1,), sample_timeout_s=0.5)
+    st.config = StepperConfig(last_tick=0, sample_timeout_s=0.5)
+    st.on_links(0.0, _all_up(sc))
+    assert st.on_clock(0).waiting  # the pinned agent 1 waits for the leader's tick 0
+    wall.t = 0.6
+    out = st.on_deadline()
+    assert [p.sample.tick for p in out.published] == [0] and not out.waiting
 
 
 def test_a_group_far_behind_the_clock_skips_ahead_and_realtime_does_not_wait():
@@ -264,3 +319,45 @@ def test_clock_guard_follows_steps_refuses_jumps_and_rejoins_on_confirmation():
     assert not guard.accept(guard.tick + 3 * step)
     assert not guard.accept(guard.tick + 10 * step)
     assert guard.tick == far + 1
+
+
+def test_a_link_state_that_comes_after_its_tick_was_computed_is_counted():
+    # A follower uses the newest link state it holds at a tick: one still on its way is
+    # invisible (1000 agents differed from the simulation with nothing late or missing).
+    # What came too late is counted and noted, so a run can tell.
+    sc, st, wall = _stepper(groups=(1, 2, 3))
+    up = _all_up(sc)
+    for t in (0.0, 0.1):  # old states before anything was computed: not late
+        st.on_links(t, up)
+    st.on_leader(0, sc.initial.leader)
+    for k in range(4):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    assert st.core.tick == 4 and st.late_link_states == 0  # ticks 0..3 used the t = 0 state
+    down = up.copy()
+    down[0] = False
+    out = st.on_links(0.015, down)  # effective before tick 2: ticks 2 and 3 used the old one
+    assert st.late_link_states == 1
+    assert any(n.level == WARNING and 'came after tick 3' in n.text for n in out.notes)
+    st.on_links(0.015, down)  # the same state again (a republication): not counted again
+    st.on_links(0.5, down)  # ahead of the ticks computed: in time
+    assert st.late_link_states == 1
+
+
+def test_a_republished_state_of_a_tick_gone_by_is_not_late():
+    # The injector republishes the state of the clock's tick; it may come after the tick was
+    # computed and the table pruned past its time (1000 agents: counted at t = 0 before).
+    sc, st, wall = _stepper(groups=(1, 2, 3))
+    up = _all_up(sc)
+    st.on_links(0.0, up)
+    down = up.copy()
+    down[0] = False
+    st.on_links(0.005, down)  # in effect from tick 1
+    st.on_leader(0, sc.initial.leader)
+    for k in range(3):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    assert st.core.tick == 3
+    st.on_links(0.0, up)  # the republication of t = 0, pruned by now
+    st.on_links(0.02, down)  # that of tick 2, the state held for it
+    assert st.late_link_states == 0

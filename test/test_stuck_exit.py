@@ -1,8 +1,7 @@
 """
 A node process that does not end says where it is stuck (``nodes/common.run_node``).
 
-A fault injector once stayed alive after its "ending in 2 s" line, with nothing in its log.
-Now a node with a :class:`RunEnd` that is still alive :data:`END_STACK_DUMP_S` after the
+A node with a :class:`RunEnd` that is still alive :data:`END_STACK_DUMP_S` after the
 end began, or after its spin returned, writes every thread's Python stack to its log.  The
 child here shortens the delay and hangs in ``on_exit`` (as a stuck exit path would).
 """
@@ -53,7 +52,7 @@ def test_a_node_stuck_in_its_exit_dumps_its_stacks(tmp_path):
     proc = subprocess.run([sys.executable, '-c', CHILD], env=env, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert 'ending in 0.1 s' in proc.stderr
+    assert 'ending once 0.1 s pass without progress' in proc.stderr
     # faulthandler's dump names the stuck frame, while it is stuck.
     assert 'Timeout (0:00:00.5' in proc.stderr, proc.stderr[-2000:]
     assert 'hang_in_the_exit_path' in proc.stderr, proc.stderr[-2000:]

@@ -20,7 +20,11 @@ Per tick ``k`` (at most the clock's tick and the horizon's):
 4. control: ``u_k``, one period of integration, tick ``k + 1``.
 
 The deadline is ``sample_timeout`` wall seconds from the start of a wait, or, with
-``max_lag_ticks > 0`` (a realtime clock), the clock being that many ticks ahead.  A group more
+``max_lag_ticks > 0`` (a realtime clock), the clock being that many ticks ahead.  In lockstep
+(``max_lag_ticks`` 0) the wait for a tick's samples does not time out while the clock is
+still at that tick: the clock is then waiting for their senders itself, and a sample merely
+slow on a starved machine is not given up (``sample_timeout`` runs once the clock has moved
+past the tick).  A group more
 than :attr:`~mas_sync_ros.core.group.GroupSpec.skip_lag_ticks` behind the clock skips ahead
 open loop (:meth:`~mas_sync_ros.core.group.GroupCore.skip_to`).  With the lockstep clock this
 is the sampled contract of :mod:`mas_sync_ros.core.simulate`.
@@ -140,7 +144,8 @@ class StepperConfig:
     last_tick : int
         The horizon's tick: its samples are published, nothing is integrated beyond it.
     sample_timeout_s : float
-        Wall time to wait for a tick's inputs before going on without them, [s].
+        Wall time to wait for a tick's inputs before going on without them, [s]; in
+        lockstep counted from the clock's moving past the tick (see ``_timed_out``).
     max_lag_ticks : int
         Go on without waiting once the clock is this many ticks ahead; 0 waits (lockstep).
     leader_lead_ticks : int
@@ -223,6 +228,11 @@ class GroupStepper:
         self.last_gain = np.full(core.spec.size, np.nan)
         #: Outside agents that missed a deadline: not waited for again until they publish.
         self.silent = set()
+        #: Link states that came after a tick at or after their effective time had used an
+        #: older, different state (see :meth:`on_links`); the newest tick that used one.
+        self.late_link_states = 0
+        self._used_tick = -1
+        self._used_until = -np.inf
         self._wall = wall_time
         self._h = core.spec.control_period
 
@@ -250,6 +260,23 @@ class GroupStepper:
                                         f'{effective_time:.3f} s)'))
         live = np.array(live, dtype=bool)
         live.flags.writeable = False  # the core may then recognise it by identity
+        if effective_time <= self._used_until + TIME_TOLERANCE_S:
+            # A tick at or after its effective time was computed already, with the state
+            # held then: if that one differs, the tick used a stale state.  Nothing tells a
+            # follower that a state is still on its way (it uses the newest it holds), so
+            # this is counted where it can be seen (1000 agents as 10 x 100 differed from
+            # the simulation with no input late and no record missing).
+            held = self.links.state_at(effective_time)
+            # None with states held: before the oldest kept (pruned once a tick had moved
+            # past it); only a republication of a state gone by comes that late, since one
+            # writer's states arrive in the order sent.  None with none held: no state yet.
+            if (held is None and not len(self.links)) or (
+                    held is not None and not np.array_equal(held, live)):
+                self.late_link_states += 1
+                out.notes.append(Note(WARNING, f'a link state effective {effective_time:.3f} s '
+                                               f'came after tick {self._used_tick} was computed '
+                                               f'({self.late_link_states} so far)',
+                                      throttled=True))
         self.links.add(effective_time, live)
         self._steps(out, now)
         return out
@@ -285,14 +312,37 @@ class GroupStepper:
 
     # --- the tick -------------------------------------------------------------------------
 
-    def _timed_out(self, now: Optional[float]) -> bool:
+    def _timed_out(self, now: Optional[float], tick: Optional[int] = None) -> bool:
+        """
+        Whether to go on without the inputs awaited (of ``tick``, if they are a tick's).
+
+        Lockstep (``max_lag_ticks`` 0): the wait for the leader's and the neighbours' samples
+        of a tick before the last does not time out while the clock is still at that tick.
+        The clock itself then waits for some participant to publish that tick, and every
+        follower process publishes its samples before it reports the tick done: until the
+        clock moves on, going on without a sample gains no time (the clock waits for its
+        sender anyway) and only loses the run its equality with the simulation.  A sample
+        merely slow because the machine is starved (1000 agents on 2 cores: senders 1 s and
+        more late) is waited for, however slow.  Once the clock is past the tick, every
+        participant it did not give up on (its ``tick_timeout``) has published, so a
+        sample still missing is in flight or will not come: ``sample_timeout`` runs from
+        then.  The clock does not go beyond the last tick: its inputs have the plain timeout.
+        """
         lag = self.config.max_lag_ticks
         if lag > 0 and self.clock_tick - self.core.tick >= lag:
             return True  # realtime: the clock has moved on; use the newest samples there are
+        if lag == 0 and tick is not None and tick < self.config.last_tick and \
+                self.clock_tick <= tick:
+            return False  # lockstep: the clock still waits for this tick's senders
         now = self._wall() if now is None else now
         if self.waiting_since is None:
             self.waiting_since = now
         return now - self.waiting_since > self.config.sample_timeout_s
+
+    def _used(self, k: int) -> None:
+        """Note that tick ``k`` used the link state held for it."""
+        if k > self._used_tick:
+            self._used_tick, self._used_until = k, k * self._h
 
     def _catch_up(self, out: StepOutput) -> None:
         """Skip to the clock's tick when the group is too far behind it to be of use."""
@@ -325,16 +375,17 @@ class GroupStepper:
                     return True  # the link state of this tick has not arrived yet
                 live = np.zeros(core.spec.n_arcs, dtype=bool)  # none known: all down
             if not self.announced:
-                if core.missing_leader(k, live) and not self._timed_out(now):
+                if core.missing_leader(k, live) and not self._timed_out(now, k):
                     return True
                 # The announcement derives from the live in-neighbours' tick k - 1 ones.  A
                 # neighbour whose arc was down at k - 1 was not waited for then, and its
                 # sample may still be on the way (a 30-agent lockstep run announced one tick
                 # late at 2.4 s and drifted 7e-3 from the simulation).
-                if k > 0 and not self._timed_out(now) and any(
+                if k > 0 and not self._timed_out(now, k - 1) and any(
                         s not in self.silent for s in core.missing_sources(k - 1, live)):
                     return True
                 samples = core.announce(live)
+                self._used(k)
                 late = core.late_ticks + core.skipped_ticks
                 published = [Published(a, s, float(self.last_gain[i]), int(late[i]))
                              for i, (a, s) in enumerate(zip(core.spec.agent_ids, samples))]
@@ -347,13 +398,14 @@ class GroupStepper:
             if k == last:
                 return False  # the final samples are published; nothing more to integrate
             fresh = [s for s in core.missing_sources(k, live) if s not in self.silent]
-            if fresh and not self._timed_out(now):
+            if fresh and not self._timed_out(now, k):
                 return True
             if fresh and self.config.max_lag_ticks == 0:
                 self.silent.update(fresh)
                 out.notes.append(Note(WARNING, f'tick {k}: no sample from {fresh}; going on '
                                                'without them until they publish again'))
             out.controlled.append(core.control(live))
+            self._used(k)
             self.last_gain = out.controlled[-1].gain
             self.announced = False
             self.waiting_since = None

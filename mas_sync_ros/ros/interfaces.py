@@ -81,6 +81,13 @@ LINKS_DEPTH = 200
 #: Link states are published ahead of their effective time; late joiners need the recent
 #: and the announced future ones (the injector keeps fewer than LINKS_DEPTH ahead).
 LINKS_QOS = _latched(LINKS_DEPTH)
+#: The monitor's reader of ``/links``: the lockstep clock does not wait for the monitor, so
+#: under load it takes the link states long after they came, and a reader keeping 200
+#: overwrote those it had not taken yet: at 1000 agents (about 1000 states per sim second, the
+#: monitor 1.9 s of sim time behind at most) its true-reachability column differed from the
+#: simulation's at 25 of 41 records.  Link states it holds unread cost their size (25 kB
+#: each at 1375 arcs) only while it lags.
+MONITOR_LINKS_QOS = _latched(10_000)
 #: The clock: reliable, and transient-local so that a subscriber matching just after a tick
 #: was published (start-up, a restarted follower) still gets the current time.
 CLOCK_QOS = _latched(1)
@@ -379,6 +386,49 @@ class SampleEncoder:
         return b''.join((CDR_LE, _STAMP.pack(*_split_time(t)), self._middle, self._values.pack(
             *x.tolist(), float(sample.stamp), float(sample.hops), float(gain),
             float(sample.tick), float(late_ticks)), _EMPTY_SEQUENCES))
+
+
+class SampleDecoder:
+    """
+    Parser of one expected sender's sample messages, the layout :class:`SampleEncoder` writes.
+
+    A message of that layout (little endian, the sender's frame and ``names`` byte for byte,
+    ``n_state + 5`` values, its exact length) is read at fixed offsets with one ``struct``
+    call: no cursor, no frame string, no label comparison.  Its frame is then known to be
+    ``frame`` (the run id included).  :meth:`decode` returns None for anything else; the
+    caller then parses it with :func:`decode_sample`, which gives the reason of a refusal.
+    The monitor hears one message per agent and recorded tick, a thousand per record at
+    1000 agents: the general parser was most of its cost per message.
+    """
+
+    __slots__ = ('_middle', '_values', '_at', '_size', '_n')
+
+    def __init__(self, frame: str, names: bytes, n_state: int) -> None:
+        encoder = SampleEncoder(frame, names, n_state)
+        self._middle = encoder._middle
+        self._values = encoder._values
+        self._at = _HEADER_BYTES + _STAMP.size + len(self._middle)
+        self._size = self._at + self._values.size + len(_EMPTY_SEQUENCES)
+        self._n = n_state
+
+    def decode(self, raw: bytes) -> Optional[Tuple[int, Sample, float, int]]:
+        """
+        Return ``(stamp [ns], sample, gain, late_ticks)``, or None for another layout.
+
+        Raises
+        ------
+        ValueError
+            The reasons of :func:`decode_sample` for values out of range in this layout.
+
+        """
+        if len(raw) != self._size or raw[:2] != CDR_LE[:2] or \
+                not raw.startswith(self._middle, _HEADER_BYTES + _STAMP.size):
+            return None
+        sec, nanosec = _STAMP.unpack_from(raw, _HEADER_BYTES)
+        if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
+            return None  # the general parser refuses it with its reason
+        sample, gain, late = _checked(self._values.unpack_from(raw, self._at), self._n)
+        return sec * NANOSECONDS_PER_SECOND + nanosec, sample, gain, late
 
 
 def encode_sample(frame: str, sample: Sample, t: float, names: bytes, gain: float = float('nan'),
