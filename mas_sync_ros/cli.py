@@ -10,6 +10,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .core.codes import EXIT_DEGRADED, EXIT_USAGE
 from .core.design import scenario_design
 from .core.errors import ScenarioError
 from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
@@ -24,11 +25,11 @@ from .core.simulate import simulate
 from .core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
 from .core.tracefile import TRACE_FORMATS
 from .report import DEFAULT_AGENT, MAX_FRAMES
-from .usage import EXIT_USAGE, finite_float, OneLineParser
+from .usage import finite_float, OneLineParser
 
 #: ``compare``: the runs are equal on their common records, but one misses agent-records or
 #: they cover different time spans (without ``--allow-missing``).
-EXIT_INCOMPLETE = 3
+EXIT_INCOMPLETE = EXIT_DEGRADED
 
 
 def _progress(t: float, horizon: float) -> None:

@@ -34,6 +34,8 @@ import os
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence
 
+from .core.codes import DOMAIN_ID_RANGE
+
 #: Participant-port slots each process tries; above the largest process count we run.
 MUTATION_TRIES = 400
 PROFILE_FILE = 'fastdds_loopback.xml'
@@ -273,8 +275,6 @@ LOOPBACK_PROFILE = profile_xml()
 #: Variables that would override or defeat the profile; removed from children's environment.
 CONFLICTING = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER',
                'ROS_SUPER_CLIENT')
-#: Domain ids the project uses (0-100 keeps Fast DDS ports out of the ephemeral range).
-DOMAIN_ID_RANGE = (1, 100)
 #: The environment variable that chooses the ROS middleware, and the one the profile is for.
 RMW_ENV = 'RMW_IMPLEMENTATION'
 RMW_IMPLEMENTATION = 'rmw_fastrtps_cpp'

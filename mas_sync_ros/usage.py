@@ -6,8 +6,7 @@ import argparse
 import math
 from typing import NoReturn
 
-#: Exit status of a bad command line or scenario: nothing was started.
-EXIT_USAGE = 2
+from .core.codes import EXIT_USAGE
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -47,7 +47,7 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.dds import loopback_environment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -85,10 +85,10 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 
 def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizon: float,
-                out: Path, domain_id: int, extra: Sequence[str] = (), seed: int = 1,
+                out: Path, domain_id: int, live: Optional[plan.LiveView] = None, seed: int = 1,
                 timeout_s: float = 1800.0) -> dict:
     """
-    Run the project once (``spawn.node_commands``); return its figures.
+    Run the project once (``plan.node_commands``); return its figures.
 
     Returns
     -------
@@ -106,16 +106,16 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
     """
     name, sets, sc = bench_floor.bench_scenario(n_agents)
     out.mkdir(parents=True, exist_ok=True)
-    env = spawn.node_environment(spawn.package_environment(prefix, loopback_environment(
+    env = build.node_environment(build.package_environment(prefix, loopback_environment(
         domain_id, out / 'dds')))
-    extra = ['-p', f'horizon:={horizon}', *extra]
-    if sets:
-        extra += ['-p', f'agents:={sc.n_agents}']
-    try:  # what spawn.run does: no follower computes the design or imports scipy
-        spawn.warm_design_cache(name, mode, extra)
+    config = plan.RunConfig(prefix, name, sc.n_agents, out, domain_id, seed=seed, mode=mode,
+                            horizon=horizon, agents=sc.n_agents if sets else None,
+                            per_process=per_process, live=live)
+    try:  # what supervise.run does: no follower computes the design or imports scipy
+        plan.warm_design_cache(config)
     except ValueError as exc:
         raise RunFailed(f'project: the gain design of {sc.name} failed: {exc}')
-    cmds = spawn.node_commands(prefix, name, sc.n_agents, seed, mode, out, extra, per_process)
+    cmds = plan.node_commands(config)
     logs = out / 'logs'
     clock_log = logs / 'clock.log'
     print(f'[project] {mode}, {len(cmds)} processes ({per_process} agents each), '
@@ -149,7 +149,7 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             time.sleep(bench_floor.SAMPLE_PERIOD_S)
         sampler.end_window()
         # Let the last samples reach the monitor before everyone is stopped.
-        spawn.await_monitor(group.procs.get(spawn.MONITOR_NODE), lambda: False)
+        supervise.await_monitor(group.procs.get(supervise.MONITOR_NODE), lambda: False)
         failed = {n: p.poll() for n, p in group.procs.items() if p.poll() not in (None, 0)}
         if failed:
             raise RunFailed(f'project: exit status {failed}; clock log:\n    '
@@ -433,7 +433,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         signal.signal(sig, bench_floor.raise_on_signal)
     prefix = Path(args.prefix)
     try:
-        if spawn.ensure_built(REPO, prefix):
+        if build.ensure_built(REPO, prefix):
             print('colcon build: done', file=sys.stderr)
     except RuntimeError as exc:
         print(f'bench_distributed: error: {exc}', file=sys.stderr)

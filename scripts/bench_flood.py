@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, supervise
 from mas_sync_ros.dds import loopback_environment
 
 ROGUE = Path(__file__).resolve().parents[1] / 'test' / 'rogue.py'
@@ -29,16 +29,16 @@ RECORDS_BEFORE = 10
 SPAWNER = """
 import sys
 from pathlib import Path
-from mas_sync_ros import spawn
-sys.exit(spawn.run(Path(sys.argv[1]), 'counterexample_3', 3, 1, 'lockstep', Path(sys.argv[2]),
-                   duration=600, domain_id=int(sys.argv[3]),
-                   extra=['-p', f'horizon:={sys.argv[4]}', '-p', 'profile_callbacks:=true']))
+from mas_sync_ros import plan, supervise
+sys.exit(supervise.run(plan.RunConfig(Path(sys.argv[1]), 'counterexample_3', 3, Path(sys.argv[2]),
+                                      int(sys.argv[3]), duration=600, horizon=float(sys.argv[4]),
+                                      parameters=(('profile_callbacks', 'true'),))))
 """
 
 
 def one_run(prefix: Path, out: Path, domain: int, horizon: float, rate: float) -> dict:
     """Run once (with a flood when ``rate``); return the figures."""
-    group = spawn.ProcessGroup(out.parent / f'{out.name}_logs')
+    group = supervise.ProcessGroup(out.parent / f'{out.name}_logs')
     started = time.monotonic()
     with group:
         run = group.start('run', [sys.executable, '-c', SPAWNER, str(prefix), str(out),
@@ -49,7 +49,7 @@ def one_run(prefix: Path, out: Path, domain: int, horizon: float, rate: float) -
                 break
             time.sleep(0.05)
         if rate:
-            env = spawn.package_environment(prefix, loopback_environment(
+            env = build.package_environment(prefix, loopback_environment(
                 domain, out.parent / f'{out.name}_dds'))
             group.start('rogue', [sys.executable, str(ROGUE), '/agent_02/state', '--flood',
                                   str(rate)], env)

@@ -42,7 +42,7 @@ import tempfile
 import time
 from typing import Dict, Iterator, List, Optional, Sequence
 
-from mas_sync_ros import spawn
+from mas_sync_ros import supervise
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.dds import DOMAIN_ID_RANGE, loopback_environment
 
@@ -161,14 +161,14 @@ def raise_on_signal(signum: int, _frame) -> None:
 
 
 @contextlib.contextmanager
-def children(log_dir: Path) -> Iterator[spawn.ProcessGroup]:
+def children(log_dir: Path) -> Iterator[supervise.ProcessGroup]:
     """
     Yield a ProcessGroup whose children are stopped on any exit.
 
     SIGINT/SIGTERM are blocked while the children are being stopped, so a second signal
     cannot cut the stopping short; it is delivered afterwards.
     """
-    group = spawn.ProcessGroup(log_dir)
+    group = supervise.ProcessGroup(log_dir)
     try:
         yield group
     finally:

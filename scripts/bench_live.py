@@ -44,7 +44,7 @@ sys.path.insert(0, str(REPO / 'scripts'))
 import bench_distributed  # noqa: E402
 import bench_floor  # noqa: E402
 
-from mas_sync_ros import spawn  # noqa: E402
+from mas_sync_ros import build, plan  # noqa: E402
 
 CONDITIONS = ('off', 'server', 'reader', 'stalled')
 #: The WebSocket subprotocol of the foxglove-sdk server.
@@ -110,11 +110,8 @@ def client(url: str, read: bool, counts: Path) -> int:
 def one_run(prefix: Path, condition: str, per_process: int, horizon: float, out: Path,
             domain_id: int, port: int, seed: int) -> dict:
     """Run the project once under ``condition``; return its figures."""
-    extra: List[str] = []
+    live = None if condition == 'off' else plan.LiveView(port, '127.0.0.1')
     reader = None
-    if condition != 'off':
-        # Only the monitor declares live_port / live_address; the others ignore them.
-        extra = ['-p', f'live_port:={port}', '-p', 'live_address:=127.0.0.1']
     if condition in ('reader', 'stalled'):
         out.mkdir(parents=True, exist_ok=True)
         reader = subprocess.Popen(
@@ -124,7 +121,7 @@ def one_run(prefix: Path, condition: str, per_process: int, horizon: float, out:
             stdout=subprocess.DEVNULL, stderr=open(out / 'client.log', 'w'))
     try:
         row = bench_distributed.run_project(prefix, 30, per_process, 'lockstep', horizon,
-                                            out, domain_id, extra, seed)
+                                            out, domain_id, live, seed)
     finally:
         if reader is not None:
             reader.terminate()
@@ -191,7 +188,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, bench_floor.raise_on_signal)
     prefix = Path(args.prefix)
-    if spawn.ensure_built(REPO, prefix):
+    if build.ensure_built(REPO, prefix):
         print('colcon build: done', file=sys.stderr)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix='mas_bench_live_'))
     domain = (os.getpid() % 90) + 5

@@ -31,7 +31,7 @@ import sys
 import tempfile
 import time
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.dds import loopback_environment
 
@@ -93,13 +93,13 @@ def run_sizes(prefix, scenario, per_process, horizon, out, domain):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_floor  # the sibling script: ProcSampler, children
     sc = load_scenario(scenario)
-    extra = ['-p', f'horizon:={horizon}']
-    spawn.warm_design_cache(scenario, 'lockstep', extra)
-    getattr(spawn, 'byte_compile', lambda _: None)(prefix)
-    cmds = spawn.node_commands(prefix, scenario, sc.n_agents, 1, 'lockstep', out, extra,
-                               per_process)
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    env = getattr(spawn, 'node_environment', dict)(env)
+    config = plan.RunConfig(prefix, scenario, sc.n_agents, out, domain, horizon=horizon,
+                            per_process=per_process)
+    plan.warm_design_cache(config)
+    build.byte_compile(prefix)
+    cmds = plan.node_commands(config)
+    env = build.node_environment(build.package_environment(
+        prefix, loopback_environment(domain, out / 'dds')))
     followers = [n for n, _ in cmds if n.startswith('agent')]
     with bench_floor.children(out / 'logs') as group:
         for name, argv in cmds:
@@ -160,7 +160,7 @@ def main():
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _raise_on_signal)
     prefix = Path(args.prefix)
-    if spawn.ensure_built(REPO, prefix):
+    if build.ensure_built(REPO, prefix):
         print('colcon build: done', file=sys.stderr)
     if args.runs:
         sys.exit(main_runs(args, prefix))
@@ -178,14 +178,14 @@ def main():
                 os.environ[CACHE_ENV] = str(cache_dir)
                 warm_cache(load_scenario(args.scenario))
         base = dict(os.environ, **{CACHE_ENV: str(cache_dir)})
-        env_f = spawn.package_environment(
+        env_f = build.package_environment(
             prefix, loopback_environment(domain, tmp / 'dds_f', base))
-        env_b = spawn.package_environment(
+        env_b = build.package_environment(
             prefix, loopback_environment(domain + 1, tmp / 'dds_b', base))
-        follower = [str(spawn.executable(prefix, 'follower')), '--ros-args',
+        follower = [str(build.executable(prefix, 'follower')), '--ros-args',
                     '-r', f'__ns:=/agent_{args.agent_id:02d}',
                     '-p', f'agent_id:={args.agent_id}', '-p', f'scenario:={args.scenario}']
-        with spawn.ProcessGroup(tmp / 'logs') as group:
+        with supervise.ProcessGroup(tmp / 'logs') as group:
             pf = group.start('follower', follower, env_f)
             pb = group.start('bare', [sys.executable, '-c', BARE_NODE], env_b)
             time.sleep(args.wait)

@@ -36,7 +36,7 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build
 from mas_sync_ros.dds import DISCOVERY_MODES, loopback_environment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -164,7 +164,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         bench_floor.signal.signal(sig, bench_floor.raise_on_signal)
     prefix = Path(args.prefix)
     try:
-        if spawn.ensure_built(REPO, prefix):
+        if build.ensure_built(REPO, prefix):
             print('colcon build: done', file=sys.stderr)
     except RuntimeError as exc:
         print(f'bench_startup: error: {exc}', file=sys.stderr)

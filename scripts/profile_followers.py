@@ -28,7 +28,7 @@ import sys
 import tempfile
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -89,15 +89,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = p.parse_args(argv)
     if args.horizon <= 0 or args.agents_per_process < 1:
         p.error('--horizon must be > 0 and --agents-per-process >= 1')
-    spawn.ensure_built(REPO, args.prefix)
+    build.ensure_built(REPO, args.prefix)
     n_agents = load_scenario(args.scenario).n_agents
     with tempfile.TemporaryDirectory(prefix='mas_profile_') as tmp:
         out = args.keep or Path(tmp) / 'run'
-        code = spawn.run(args.prefix, args.scenario, n_agents, args.seed, 'lockstep', out,
-                         duration=None, domain_id=bench_floor.default_domain_id(),
-                         extra=['-p', 'profile_callbacks:=true', '-p',
-                                f'horizon:={args.horizon}'],
-                         per_process=args.agents_per_process)
+        code = supervise.run(plan.RunConfig(args.prefix, args.scenario, n_agents, out,
+                                            bench_floor.default_domain_id(), seed=args.seed,
+                                            duration=None, per_process=args.agents_per_process,
+                                            horizon=args.horizon,
+                                            parameters=(('profile_callbacks', 'true'),)))
         profs = profiles(out)
         if not profs:
             print('profile_followers: no follower wrote a profile', file=sys.stderr)

@@ -15,7 +15,7 @@ import time
 
 from test_system import _domain
 
-from mas_sync_ros import spawn  # noqa: I100
+from mas_sync_ros import build, supervise  # noqa: I100
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
@@ -65,7 +65,7 @@ def _environment(prefix, tmp_path):
     shim = shim_dir / 'ros2'
     shim.write_text(ROS2_SHIM)
     shim.chmod(0o755)
-    env = spawn.package_environment(prefix, dict(os.environ))
+    env = build.package_environment(prefix, dict(os.environ))
     env['PATH'] = f'{shim_dir}{os.pathsep}{env["PATH"]}'
     env['MAS_PREFIX'] = str(Path(prefix).resolve())
     return env
@@ -134,7 +134,7 @@ def test_the_readme_params_files_are_the_installed_ones(prefix):
 
 def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):
     """Seven terminals as the README writes them: every node exits 0, equal to the simulation."""
-    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
         work, names = start_terminals(group, prefix, tmp_path, _domain(31))
         codes, _ = wait_all(group, 120)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
@@ -161,7 +161,7 @@ def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):
     def clock_horizon(line):
         return line + ' -p horizon:=5.0' if 'mas_sync_ros clock' in line else line
 
-    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
         _, names = start_terminals(group, prefix, tmp_path, _domain(32), clock_horizon)
         codes, ending = wait_all(group, 60)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
@@ -180,7 +180,7 @@ def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_p
     def other_seed(line):
         return line + ' -p seed:=2' if line.endswith('agent_id:=2') else line
 
-    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
         _, names = start_terminals(group, prefix, tmp_path, _domain(33), other_seed)
         codes, ending = wait_all(group, 90)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
@@ -209,7 +209,7 @@ def test_the_readme_thirty_agent_loop(prefix, tmp_path):
     work.mkdir()
     _assert_loopback_profile_installed(prefix)
     script = '\n'.join([f'cd {work}', *_setup_lines(setup, _domain(34)), *lines])
-    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
         group.start('terminal', ['bash', '-c', script], _environment(prefix, tmp_path))
         codes, _ = wait_all(group, 300)
     log = (tmp_path / 'logs' / 'terminal.log').read_text()

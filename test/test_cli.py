@@ -89,20 +89,20 @@ def test_a_seed_out_of_range_is_one_line_and_exit_2(seed, tmp_path):
 
 
 def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
-    from mas_sync_ros import spawn
+    from mas_sync_ros import plan, spawn
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     assert spawn.main(['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'),
                        '--protocol', 'hybrid']) == 0
-    extra = started[0][8]
-    assert extra[extra.index('protocol:=hybrid') - 1] == '-p'
+    for _name, argv in plan.node_commands(started[0]):
+        assert argv[argv.index('protocol:=hybrid') - 1] == '-p'
     with pytest.raises(SystemExit):
         spawn.main(['--scenario', 'counterexample_3', '--protocol', 'gossip'])
 
 
 def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
-    from mas_sync_ros import spawn
+    from mas_sync_ros import supervise
 
     class Monitor:
         """A monitor process that ends by itself after a few looks."""
@@ -114,10 +114,10 @@ def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
             self.seen += 1
             return 0 if self.seen > self.looks else None
     # Longer than the old fixed 1 s wait: it is waited for until it has ended.
-    late = Monitor(looks=int(1.5 / spawn.END_POLL_S))
-    spawn.await_monitor(late, lambda: False)
+    late = Monitor(looks=int(1.5 / supervise.END_POLL_S))
+    supervise.await_monitor(late, lambda: False)
     assert late.poll() == 0 and late.seen > late.looks
     # Interrupted (Ctrl-C): no more waiting.
     hung = Monitor(looks=10 ** 9)
-    spawn.await_monitor(hung, lambda: True)
+    supervise.await_monitor(hung, lambda: True)
     assert hung.seen == 1

@@ -4,7 +4,8 @@ import json
 import subprocess
 import sys
 
-from mas_sync_ros import spawn
+from mas_sync_ros import verdict
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.metrics import (comparison_problems, degradation,
                                        REALTIME_LATE_FRACTION_LIMIT, run_coverage)
 from mas_sync_ros.core.tracefile import TraceRecord, TraceWriter
@@ -147,12 +148,12 @@ def test_coverage_counts_an_agent_that_never_reported(tmp_path):
 
 
 def test_run_verdict_from_the_summary_and_the_spawner(tmp_path):
-    assert spawn.run_verdict(tmp_path) == (spawn.EXIT_DEGRADED,
-                                           ['no summary.json: the monitor recorded nothing'])
+    assert verdict.run_verdict(tmp_path) == (codes.EXIT_DEGRADED,
+                                             ['no summary.json: the monitor recorded nothing'])
     (tmp_path / 'summary.json').write_text(json.dumps(clean_summary()))
-    assert spawn.run_verdict(tmp_path) == (spawn.EXIT_OK, [])
-    code, reasons = spawn.run_verdict(tmp_path, ['fault injector died at 3.0 s wall'])
-    assert code == spawn.EXIT_DEGRADED and reasons == ['fault injector died at 3.0 s wall']
+    assert verdict.run_verdict(tmp_path) == (codes.EXIT_OK, [])
+    code, reasons = verdict.run_verdict(tmp_path, ['fault injector died at 3.0 s wall'])
+    assert code == codes.EXIT_DEGRADED and reasons == ['fault injector died at 3.0 s wall']
     (tmp_path / 'summary.json').write_text(json.dumps(clean_summary(rejected_messages=2)))
-    assert spawn.run_verdict(tmp_path) == (spawn.EXIT_DEGRADED,
-                                           ['rejected_messages: 2 messages rejected'])
+    assert verdict.run_verdict(tmp_path) == (codes.EXIT_DEGRADED,
+                                             ['rejected_messages: 2 messages rejected'])

@@ -17,7 +17,8 @@ import threading
 import time
 import xml.etree.ElementTree as ET
 
-from mas_sync_ros import dds, spawn
+from mas_sync_ros import dds, plan, spawn, supervise
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
@@ -103,7 +104,7 @@ def test_profile_refuses_an_unknown_discovery(kwargs, words):
 def test_spawn_refuses_an_unknown_discovery_with_one_line(capsys):
     with pytest.raises(SystemExit) as exc:
         spawn.main(['--discovery', 'gossip'])
-    assert exc.value.code == spawn.EXIT_USAGE
+    assert exc.value.code == codes.EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert "invalid choice: 'gossip'" in err[-1]
 
@@ -132,7 +133,7 @@ def _alive(pid):
 def _server_pid(out, timeout_s=60.0):
     """PID of the run's discovery server once it has logged that it is up."""
     deadline = time.monotonic() + timeout_s
-    log = out / 'logs' / f'{spawn.DISCOVERY_SERVER_NODE}.log'
+    log = out / 'logs' / f'{plan.DISCOVERY_SERVER_NODE}.log'
     while time.monotonic() < deadline:
         if log.exists() and SERVER_LOG in log.read_text():
             for entry in Path('/proc').iterdir():
@@ -144,7 +145,7 @@ def _server_pid(out, timeout_s=60.0):
                 except OSError:
                     continue
                 if args[1:2] and args[1].decode().endswith(
-                        f'/{spawn.DISCOVERY_SERVER_NODE}') and str(out).encode() in environ:
+                        f'/{plan.DISCOVERY_SERVER_NODE}') and str(out).encode() in environ:
                     return int(entry.name)
         time.sleep(0.1)
     raise AssertionError(f'no discovery server came up in {out}')
@@ -163,12 +164,11 @@ def test_lockstep_run_with_a_discovery_server_equals_the_simulation(prefix, tmp_
     thread = threading.Thread(target=watch, daemon=True)
     thread.start()
     domain = os.getpid() % 90 + 5
-    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=240,
-                     domain_id=domain, extra=['-p', 'horizon:=3.0'],
-                     network=spawn.Network(discovery='server'))
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, domain, duration=240,
+                                        network=plan.Network(discovery='server'), horizon=3.0))
     thread.join(timeout=10)
     printed = capsys.readouterr()
-    assert code == spawn.EXIT_OK, printed.out + printed.err
+    assert code == codes.EXIT_OK, printed.out + printed.err
     assert f'discovery server at 127.0.0.1 port {dds.discovery_server_port(domain)}' \
         in printed.out
     check = json.loads((out / 'summary.json').read_text())['reference_check']
@@ -178,7 +178,7 @@ def test_lockstep_run_with_a_discovery_server_equals_the_simulation(prefix, tmp_
     assert {a for a, _ in seen['sockets']} == {'127.0.0.1'}, seen['sockets']
     assert dds.discovery_server_port(domain) in {p for _, p in seen['sockets']}
     assert not _alive(seen['pid']), 'the discovery server outlived its run'
-    assert json.loads((out / spawn.SPAWN_FILE).read_text())['host']['discovery'] == 'server'
+    assert json.loads((out / supervise.SPAWN_FILE).read_text())['host']['discovery'] == 'server'
 
 
 @pytest.mark.system
@@ -194,7 +194,7 @@ def test_an_interrupted_spawner_stops_its_discovery_server(prefix, tmp_path):
     try:
         pid = _server_pid(out)
         os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=60) == spawn.EXIT_INTERRUPTED
+        assert proc.wait(timeout=60) == codes.EXIT_INTERRUPTED
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -229,15 +229,16 @@ def test_a_restarted_follower_is_discovered_again_through_the_server(prefix, tmp
 
     thread = threading.Thread(target=kill_agent_2, daemon=True)
     thread.start()
-    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=240,
-                     domain_id=(os.getpid() + 2) % 90 + 5,
-                     extra=['-p', 'horizon:=12.0', '-p', 'tick_timeout:=1.0', '-p',
-                            'sample_timeout:=0.3'],
-                     restart_followers=True, network=spawn.Network(discovery='server'))
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out,
+                                        (os.getpid() + 2) % 90 + 5, duration=240,
+                                        restart_followers=True,
+                                        network=plan.Network(discovery='server'), horizon=12.0,
+                                        parameters=(('tick_timeout', '1.0'),
+                                                    ('sample_timeout', '0.3'))))
     thread.join(timeout=5)
     printed = capsys.readouterr()
     assert killed, 'agent 2 was not found'
-    assert code == spawn.EXIT_DEGRADED, printed.out + printed.err
+    assert code == codes.EXIT_DEGRADED, printed.out + printed.err
     summary = json.loads((out / 'summary.json').read_text())
     records = summary['records']
     # The restarted follower reported again (it was discovered through the server), and its

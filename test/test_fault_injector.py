@@ -5,13 +5,14 @@ What a follower that matches after the injector's start gets, and that the spawn
 of a run loads the scenario exactly as the nodes do.
 """
 
+from pathlib import Path
 import time
 
 import pytest
 
 rclpy = pytest.importorskip('rclpy')  # noqa: I100 - skip the module where ROS is missing
 
-from mas_sync_ros import spawn  # noqa: E402, I100
+from mas_sync_ros import plan  # noqa: E402, I100
 from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.core.stepping import LinkTable  # noqa: E402
 from mas_sync_ros.nodes.common import declare_scenario_parameters  # noqa: E402
@@ -97,17 +98,18 @@ def test_a_late_reader_gets_every_link_state_of_the_ticks_to_come(context, agent
         injector.destroy_node()
 
 
-@pytest.mark.parametrize('scenario, extra', [
-    ('clustered_manipulators', ['-p', 'agents:=150', '-p', 'horizon:=2.0']),
-    ('paper_motors_4', ['-p', 'protocol:=hybrid', '-p', 'gain:=fixed', '-p',
-                        'max_delay_ticks:=1', '-p', 'control_period:=0.025']),
-    ('counterexample_3', ['-p', 'horizon:=0.0', '-p', 'max_delay_ticks:=-1', '-p',
-                          'protocol:=', '-p', 'seed:=4']),
+@pytest.mark.parametrize('scenario, given', [
+    ('clustered_manipulators', {'agents': 150, 'horizon': 2.0}),
+    ('paper_motors_4', {'protocol': 'hybrid', 'gain': 'fixed', 'max_delay_ticks': 1,
+                        'control_period': 0.025}),
+    ('counterexample_3', {'horizon': 0.0, 'max_delay_ticks': -1, 'protocol': '', 'seed': 4}),
 ])
-def test_the_spawner_loads_the_scenario_as_the_nodes_do(context, scenario, extra):
-    # The spawner checks a lockstep run against the simulation of spawn.node_scenario.
-    overrides = [Parameter('scenario', value=scenario)]
-    for name, value in spawn.parameter_overrides(extra).items():
+def test_the_spawner_loads_the_scenario_as_the_nodes_do(context, scenario, given):
+    # The spawner checks a lockstep run against the simulation of plan.node_scenario; the
+    # node gets the parameters the spawner renders for it, typed as ROS reads them.
+    config = plan.RunConfig(Path('/p'), scenario, 3, Path('/o'), 7, **given)
+    overrides = []
+    for name, value in config.common_parameters():
         typed = {'agents': int, 'max_delay_ticks': int, 'seed': int, 'horizon': float,
                  'control_period': float}.get(name, str)(value)
         overrides.append(Parameter(name, value=typed))
@@ -116,7 +118,7 @@ def test_the_spawner_loads_the_scenario_as_the_nodes_do(context, scenario, extra
         by_node = declare_scenario_parameters(node)
     finally:
         node.destroy_node()
-    by_spawner = spawn.node_scenario(scenario, extra)
+    by_spawner = plan.node_scenario(config)
     assert by_spawner.raw == by_node.raw
     assert by_spawner.simulation == by_node.simulation
     assert by_spawner.control == by_node.control

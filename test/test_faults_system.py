@@ -3,7 +3,7 @@
 from importlib import resources
 import json
 
-from mas_sync_ros import spawn
+from mas_sync_ros import plan, supervise
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
@@ -25,8 +25,8 @@ def test_lossy_delayed_lockstep_run_equals_the_simulation(prefix, tmp_path):
     path = tmp_path / 'lossy_counterexample_3.yaml'
     path.write_text(yaml.safe_dump(data))
     out = tmp_path / 'run'
-    code = spawn.run(prefix, str(path), 3, 6, 'lockstep', out, duration=180,
-                     domain_id=_domain(31), per_process=2)
+    code = supervise.run(plan.RunConfig(prefix, str(path), 3, out, _domain(31), seed=6,
+                                        duration=180, per_process=2))
     assert code == 0  # the injected loss is not lateness: the run is not degraded
     sc = load_scenario(str(path))
     res = simulate(sc, seed=6)

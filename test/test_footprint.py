@@ -15,7 +15,7 @@ import sys
 import time
 from types import SimpleNamespace
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build
 from mas_sync_ros.core.digest import sha256
 import pytest
 
@@ -50,22 +50,22 @@ def test_the_digest_is_sha256():
 def test_byte_compile_writes_the_missing_byte_code(tmp_path, monkeypatch):
     # colcon under PYTHONDONTWRITEBYTECODE installs no byte code: the spawner writes it.
     monkeypatch.setenv('PYTHONDONTWRITEBYTECODE', '1')
-    package = spawn.site_packages(tmp_path) / spawn.PACKAGE
+    package = build.site_packages(tmp_path) / build.PACKAGE
     (package / 'sub').mkdir(parents=True)
     for f in (package / '__init__.py', package / 'sub' / 'mod.py'):
         f.write_text('VALUE = 1\n')
-    assert spawn.byte_compile(tmp_path)
+    assert build.byte_compile(tmp_path)
     tag = sys.implementation.cache_tag
     assert (package / '__pycache__' / f'__init__.{tag}.pyc').exists()
     assert (package / 'sub' / '__pycache__' / f'mod.{tag}.pyc').exists()
-    assert spawn.package_environment(tmp_path, {})['PYTHONPATH'] == str(
-        spawn.site_packages(tmp_path))
+    assert build.package_environment(tmp_path, {})['PYTHONPATH'] == str(
+        build.site_packages(tmp_path))
 
 
 @pytest.mark.unit
 def test_node_environment_gives_numpy_one_thread_unless_told_otherwise():
-    assert spawn.node_environment({'A': 'b'}) == {'A': 'b', 'OPENBLAS_NUM_THREADS': '1'}
-    assert spawn.node_environment({'OPENBLAS_NUM_THREADS': '4'})['OPENBLAS_NUM_THREADS'] == '4'
+    assert build.node_environment({'A': 'b'}) == {'A': 'b', 'OPENBLAS_NUM_THREADS': '1'}
+    assert build.node_environment({'OPENBLAS_NUM_THREADS': '4'})['OPENBLAS_NUM_THREADS'] == '4'
 
 
 class _SlowGraph:

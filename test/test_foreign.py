@@ -16,7 +16,8 @@ import pytest
 from test_system import (_domain, _spawn_argv, _wait_under_way, assert_matches_simulator,
                          simulated)
 
-from mas_sync_ros import spawn  # noqa: I100
+from mas_sync_ros import build, plan, supervise  # noqa: I100
+from mas_sync_ros.core import codes
 from mas_sync_ros.dds import loopback_environment
 
 pytestmark = [pytest.mark.system, pytest.mark.slow]
@@ -40,20 +41,20 @@ while rclpy.ok():
 def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(21)
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         # Long enough that the graph shows the forger (discovery, then a 2 s watch period).
         run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
         _wait_under_way(out)
         # Mid-run, a stray node publishes a clock far beyond the horizon.
-        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('forger', [sys.executable, '-c', FORGED_CLOCK], env)
         code = run.wait(timeout=180)
     summary = json.loads((out / 'summary.json').read_text())
     # Neither the leader nor a follower followed the jump: the run equals the simulation.
     assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=30']))
     # And it says that something else wrote on its clock.
-    assert code == spawn.EXIT_DEGRADED
+    assert code == codes.EXIT_DEGRADED
     assert '/clock' in summary['foreign_writers']
     assert any(r.startswith('foreign_writers') for r in summary['degraded_reasons'])
 
@@ -61,12 +62,12 @@ def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_pa
 def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(23)
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    group = spawn.ProcessGroup(tmp_path / 'forger_logs')
+    env = build.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    group = supervise.ProcessGroup(tmp_path / 'forger_logs')
     with group:
         group.start('forger', [sys.executable, '-c', FORGED_CLOCK], env)
-        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
-                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
+        code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, domain,
+                                            duration=120, horizon=3.0))
     assert code == 1
     log = (out / 'logs' / 'clock.log').read_text()
     assert 'refusing to start' in log and '/forger' in log
@@ -75,19 +76,19 @@ def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):
 def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):
     domain = _domain(22)
     first, second = tmp_path / 'first', tmp_path / 'second'
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         run = group.start('first', _spawn_argv(prefix, first, domain, 40.0), dict(os.environ))
         _wait_under_way(first)
-        code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', second, duration=60,
-                         domain_id=domain, extra=['-p', 'horizon:=3.0'])
+        code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, second, domain,
+                                            duration=60, horizon=3.0))
         first_code = run.wait(timeout=180)
     clock_log = (second / 'logs' / 'clock.log').read_text()
     assert code == 1
     assert 'refusing to start' in clock_log and 'ROS_DOMAIN_ID' in clock_log
     # The first run was disturbed (it heard the second one's writers) and says so.
     summary = json.loads((first / 'summary.json').read_text())
-    assert first_code == spawn.EXIT_DEGRADED
+    assert first_code == codes.EXIT_DEGRADED
     assert summary['foreign_writers']
 
 
@@ -96,7 +97,7 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
     import signal
     out = tmp_path / 'run'
     domain = _domain(24)
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
         _wait_under_way(out)
@@ -109,7 +110,7 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
     assert stats['tick'] == 3000  # it reached the horizon: it caught up
     assert stats['skipped_ticks'] > 0  # by skipping the ticks it missed, not replaying them
     summary = json.loads((out / 'summary.json').read_text())
-    assert code == spawn.EXIT_DEGRADED and summary['missing_records'][1] > 0
+    assert code == codes.EXIT_DEGRADED and summary['missing_records'][1] > 0
     assert summary['missing_records'][0] == summary['missing_records'][2] == 0
     # Agent 2 reported again after its stop, until the end.
     assert summary['simulated_s'] == 30.0
@@ -216,11 +217,11 @@ def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
         prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(25)
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         run = group.start('run', _spawn_argv(prefix, out, domain, 20.0), dict(os.environ))
         _wait_under_way(out)
-        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('hostile', [sys.executable, '-c', HOSTILE], env)
         code = run.wait(timeout=240)
     # Every sample was refused: the agents' results are the simulation's.
@@ -228,7 +229,7 @@ def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['simulated_s'] == 20.0 and summary['missing_records'] == [0, 0, 0]
     # And the run says that foreign writers were on its topics.
-    assert code == spawn.EXIT_DEGRADED
+    assert code == codes.EXIT_DEGRADED
     assert {'/clock', '/links', '/leader/state', *[f'/agent_0{i}/{kind}' for i in (1, 2, 3)
                                                    for kind in ('state', 'record')]} \
         <= set(summary['foreign_writers'])
@@ -245,7 +246,7 @@ def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
     import signal
     out = tmp_path / 'run'
     domain = _domain(26)
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
         _wait_under_way(out)
@@ -264,10 +265,10 @@ def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
     print(f'hung injector: exit {code}, results untouched: {untouched}, '
           f'links_silent_s {summary.get("links_silent_s")}, {summary["degraded_reasons"]}')
     if not untouched:  # the followers used frozen links: the run must say so
-        assert code == spawn.EXIT_DEGRADED, summary['degraded_reasons']
+        assert code == codes.EXIT_DEGRADED, summary['degraded_reasons']
         assert any(r.startswith('links_silent') for r in summary['degraded_reasons'])
     else:
-        assert code in (spawn.EXIT_OK, spawn.EXIT_DEGRADED)
+        assert code in (codes.EXIT_OK, codes.EXIT_DEGRADED)
 
 
 def _node_pid(run_dir, executable):

@@ -6,7 +6,8 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, plan, spawn
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.dds import loopback_environment
@@ -27,13 +28,13 @@ REPO = Path(__file__).resolve().parents[1]
 def test_spawn_refuses_an_out_of_range_option_before_starting(
         option, value, tmp_path, monkeypatch, capsys):
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     argv = ['--scenario', 'clustered_manipulators', '--out', str(tmp_path / 'run'),
             option, value]
     if option == '--real-time-factor':
         argv += ['--mode', 'realtime']
-    assert spawn.main(argv) == spawn.EXIT_USAGE
+    assert spawn.main(argv) == codes.EXIT_USAGE
     assert not started and not (tmp_path / 'run').exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f'spawn: error: {option}: ')
@@ -43,8 +44,8 @@ def test_spawn_refuses_an_out_of_range_option_before_starting(
 @pytest.mark.unit
 def test_spawn_accepts_the_edges_of_the_ranges(tmp_path, monkeypatch):
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     assert spawn.main(['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'),
                        '--domain-id', '100', '--seed', '0', '--horizon', '0.5',
                        '--max-delay-ticks', '0', '--agents-per-process', '1']) == 0
@@ -80,9 +81,9 @@ def test_a_scenario_file_that_is_not_utf8_is_a_clear_error(tmp_path):
 ])
 def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node, parameter,
                                                          words):
-    env = spawn.package_environment(prefix, loopback_environment(
+    env = build.package_environment(prefix, loopback_environment(
         (os.getpid() % 90) + 5, tmp_path / 'dds'))
-    proc = subprocess.run([str(spawn.executable(prefix, node)), '--ros-args', '-p', parameter,
+    proc = subprocess.run([str(build.executable(prefix, node)), '--ros-args', '-p', parameter,
                            '-p', 'scenario:=counterexample_3'], env=env, capture_output=True,
                           text=True, timeout=120)
     out = proc.stdout + proc.stderr
@@ -102,10 +103,10 @@ def test_a_node_under_another_middleware_is_one_fatal_line(prefix, tmp_path, nod
     # Cyclone DDS is not installed here: without the check rcl ends the process while rclpy
     # is imported (status 102, an rcl error line); with one installed the node would run
     # without the loopback profile.
-    env = spawn.package_environment(prefix, loopback_environment(
+    env = build.package_environment(prefix, loopback_environment(
         (os.getpid() % 90) + 5, tmp_path / 'dds'))
     env['RMW_IMPLEMENTATION'] = 'rmw_cyclonedds_cpp'
-    proc = subprocess.run([str(spawn.executable(prefix, node)), '--ros-args', '-p',
+    proc = subprocess.run([str(build.executable(prefix, node)), '--ros-args', '-p',
                            'scenario:=counterexample_3'], env=env, capture_output=True,
                           text=True, timeout=60)
     out = proc.stdout + proc.stderr
@@ -136,10 +137,10 @@ def test_the_child_environment_pins_fast_dds(tmp_path):
 def test_spawn_refuses_a_bad_set_before_starting(override, says, tmp_path, monkeypatch,
                                                  capsys):
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     argv = ['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'), '--set', override]
-    assert spawn.main(argv) == spawn.EXIT_USAGE
+    assert spawn.main(argv) == codes.EXIT_USAGE
     assert not started and not (tmp_path / 'run').exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith('spawn: error: ') and says in err[0], err
@@ -148,13 +149,13 @@ def test_spawn_refuses_a_bad_set_before_starting(override, says, tmp_path, monke
 @pytest.mark.unit
 def test_spawn_set_hands_every_node_the_scenario_with_the_overrides(tmp_path, monkeypatch):
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     out = tmp_path / 'run'
     assert spawn.main(['--scenario', 'counterexample_3', '--out', str(out),
                        '--set', 'links.dwell=0.5', '--set', 'gain=fixed']) == 0
-    scenario = started[0][1]
-    assert Path(scenario) == (out / spawn.SCENARIO_FILE).resolve()
+    scenario = started[0].scenario
+    assert Path(scenario) == (out / plan.SCENARIO_FILE).resolve()
     written = load_scenario(scenario)
     expected = load_scenario('counterexample_3', ['links.dwell=0.5', 'gain=fixed'])
     assert written.name == 'counterexample_3'
@@ -178,6 +179,6 @@ def test_a_written_scenario_keeps_a_relative_link_file(tmp_path):
     data['links'] = {'model': 'scripted', 'file': 'links.json'}
     (src / 'run.yaml').write_text(yaml.safe_dump(data))
     sc = load_scenario(str(src / 'run.yaml'), ['gain=fixed', 'horizon=2'])
-    path = spawn.write_scenario(sc, tmp_path / 'out')
+    path = plan.write_scenario(sc, tmp_path / 'out')
     again = load_scenario(str(path))
     assert again.link_schedule(3).to_dict() == sc.link_schedule(3).to_dict()

@@ -21,7 +21,8 @@ import pytest
 
 from test_system import _domain, _spawn_argv
 
-from mas_sync_ros import spawn  # noqa: I100
+from mas_sync_ros import build, supervise  # noqa: I100
+from mas_sync_ros.core import codes
 from mas_sync_ros.dds import loopback_environment
 
 pytestmark = [pytest.mark.system, pytest.mark.slow]
@@ -56,14 +57,14 @@ def _intruded_run(prefix, tmp_path, topic, offset, rogue_args=(), copy_run_id=Fa
     """Run with a rogue on ``topic`` from tick ``from_tick``; return (exit status, summary)."""
     out = tmp_path / 'run'
     domain = _domain(offset)
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         run = group.start('run', _spawn_argv(prefix, out, domain, HORIZON_S), dict(os.environ))
         run_id = _wait_for_run_id(out)
         args = [*rogue_args, '--after-tick', str(from_tick)]
         if copy_run_id:  # a peer that read the run id off the wire
             args += ['--run-id', run_id]
-        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('rogue', [sys.executable, str(ROGUE), topic, *args], env)
         code = run.wait(timeout=240)
     summary = json.loads((out / 'summary.json').read_text())
@@ -86,7 +87,7 @@ def test_an_intruder_mid_run_is_reported_and_changes_nothing(prefix, tmp_path, t
                                   40 + 7 * TOPICS.index(topic) + repeat)
     assert summary['run_id_check'] is True
     assert topic in summary['foreign_writers'], summary['foreign_writers']
-    assert code == spawn.EXIT_DEGRADED
+    assert code == codes.EXIT_DEGRADED
     assert any(r.startswith('foreign_writers') for r in summary['degraded_reasons'])
     assert summary['simulated_s'] == HORIZON_S
     # Without the run id nothing it wrote was taken: the simulation of the run's links.
@@ -104,7 +105,7 @@ def test_an_intruder_in_the_last_ticks_is_reported(prefix, tmp_path, topic):
     code, summary = _intruded_run(prefix, tmp_path, topic, 60 + (topic == '/ready'),
                                   from_tick=LATE_ROGUE_TICK)
     assert topic in summary['foreign_writers'], summary['foreign_writers']
-    assert code == spawn.EXIT_DEGRADED
+    assert code == codes.EXIT_DEGRADED
     assert summary['reference_check']['equal'], summary['reference_check']
 
 
@@ -116,7 +117,7 @@ def test_a_peer_that_copies_the_run_id_is_still_reported(prefix, tmp_path, repea
     assert topic in summary['foreign_writers']
     assert summary['foreign_messages'][topic].get('two different messages for one tick or '
                                                   'time', 0) > 0
-    assert code == spawn.EXIT_DEGRADED
+    assert code == codes.EXIT_DEGRADED
 
 
 #: Forged messages per second of the flood, and the neighbours' late agent-ticks allowed.
@@ -134,6 +135,6 @@ def test_a_flood_on_one_agents_topic_leaves_its_neighbours_on_time(prefix, tmp_p
     assert late['late_ticks'][0] / ticks < FLOOD_LATE_LIMIT, late
     assert summary['missing_records'] == [0, 0, 0]
     assert summary['reference_check']['equal'], summary['reference_check']
-    assert topic in summary['foreign_writers'] and code == spawn.EXIT_DEGRADED
+    assert topic in summary['foreign_writers'] and code == codes.EXIT_DEGRADED
     sent = (tmp_path / 'logs' / 'rogue.log').read_text()
     print(sent.strip().splitlines()[-1] if sent.strip() else 'rogue: no line')

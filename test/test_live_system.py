@@ -6,7 +6,8 @@ import socket
 import sys
 import time
 
-from mas_sync_ros import spawn
+from mas_sync_ros import supervise
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.netview import SEGMENTS_PER_ARC
 from mas_sync_ros.core.tracefile import read_trace
@@ -51,7 +52,7 @@ def test_a_live_client_hears_the_trace_and_a_stuck_one_holds_nothing_up(prefix, 
     domain = _domain(53)
     port = _free_port()
     url = f'ws://127.0.0.1:{port}'
-    with spawn.ProcessGroup(tmp_path / 'logs') as group:
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
         run = group.start('run', _spawn_argv(prefix, out, domain, 6.0) + ['--live', str(port)],
                           dict(os.environ))
         client = _connect(url, run)
@@ -66,7 +67,7 @@ def test_a_live_client_hears_the_trace_and_a_stuck_one_holds_nothing_up(prefix, 
         code = run.wait(timeout=180)
         client.poll(0.5)
         stuck.close()
-    assert code == spawn.EXIT_OK
+    assert code == codes.EXIT_OK
     assert client.server_info['name'] == live.SERVER_NAME
     assert {t: c['schemaName'] for t, c in client.channels.items()} == {
         t: s['title'] for t, s in live.SCHEMAS.items()}

@@ -18,7 +18,8 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros import dds, spawn
+from mas_sync_ros import dds, plan, supervise
+from mas_sync_ros.core.codes import EXIT_DEGRADED, EXIT_INTERRUPTED, EXIT_OK
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
@@ -175,8 +176,8 @@ def _real_time_factor(run_dir):
 def _assert_hosts_kept_their_own(out, agents_of):
     """Each host's run directory: its logs, its spawn record and its agents' statistics."""
     for h, agents in agents_of.items():
-        record = json.loads((out / h / spawn.SPAWN_FILE).read_text())
-        assert record['host']['nodes'] == (list(spawn.INFRA_NODES) if h == 'a'
+        record = json.loads((out / h / supervise.SPAWN_FILE).read_text())
+        assert record['host']['nodes'] == (list(plan.INFRA_NODES) if h == 'a'
                                            else [LAYOUT[h]]), record
         for i in agents:
             stats = json.loads((out / h / 'agents' / f'agent_{i:02d}.json').read_text())
@@ -190,8 +191,8 @@ def _assert_hosts_kept_their_own(out, agents_of):
 def test_lockstep_split_over_three_hosts_equals_sampled_simulation(prefix, hosts, tmp_path):
     out, seed, horizon = tmp_path / 'split', 3, 3.0
     codes = _run_split(hosts, prefix, out, seed, horizon, 'lockstep')
-    assert codes == {'a': spawn.EXIT_OK, 'b': spawn.EXIT_INTERRUPTED,
-                     'c': spawn.EXIT_INTERRUPTED}, _tail(out / 'spawn_a.log')
+    assert codes == {'a': EXIT_OK, 'b': EXIT_INTERRUPTED,
+                     'c': EXIT_INTERRUPTED}, _tail(out / 'spawn_a.log')
     res = simulate(load_scenario(SCENARIO, [f'horizon={horizon}', 'mode=sampled']), seed=seed)
     tr = read_trace(out / 'a' / 'trace.csv')
     np.testing.assert_allclose(tr['t'], res.t)
@@ -218,17 +219,17 @@ def test_lockstep_split_with_a_discovery_server_equals_sampled_simulation(
     out, seed, horizon = tmp_path / 'split', 4, 2.0
     codes = _run_split(hosts, prefix, out, seed, horizon, 'lockstep',
                        extra=('--discovery', 'server'))
-    assert codes == {'a': spawn.EXIT_OK, 'b': spawn.EXIT_INTERRUPTED,
-                     'c': spawn.EXIT_INTERRUPTED}, _tail(out / 'spawn_a.log')
+    assert codes == {'a': EXIT_OK, 'b': EXIT_INTERRUPTED,
+                     'c': EXIT_INTERRUPTED}, _tail(out / 'spawn_a.log')
     res = simulate(load_scenario(SCENARIO, [f'horizon={horizon}', 'mode=sampled']), seed=seed)
     tr = read_trace(out / 'a' / 'trace.csv')
     assert not np.isnan(tr['error_norm']).any(), 'an agent did not report'
     np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
                                atol=SPLIT_TOLERANCE)
     port = dds.discovery_server_port(_domain())
-    assert (out / 'a' / 'logs' / f'{spawn.DISCOVERY_SERVER_NODE}.log').exists()
+    assert (out / 'a' / 'logs' / f'{plan.DISCOVERY_SERVER_NODE}.log').exists()
     for h in ('b', 'c'):
-        assert not (out / h / 'logs' / f'{spawn.DISCOVERY_SERVER_NODE}.log').exists()
+        assert not (out / h / 'logs' / f'{plan.DISCOVERY_SERVER_NODE}.log').exists()
     for h in ('a', 'b', 'c'):
         log = (out / f'spawn_{h}.log').read_text()
         assert f'interface {hosts.address[h]} only, discovery server at' in log, log
@@ -268,7 +269,7 @@ def test_partition_of_host_c_mid_run(prefix, hosts, tmp_path, factor):
                        ['--real-time-factor', str(factor)], during=partition)
     summary = json.loads((out / 'a' / 'summary.json').read_text())
     # The run is degraded by C's missing records (and possibly lateness around the cut).
-    assert codes['a'] == spawn.EXIT_DEGRADED, _tail(out / 'spawn_a.log')
+    assert codes['a'] == EXIT_DEGRADED, _tail(out / 'spawn_a.log')
     assert all(r.startswith(('missing', 'lateness')) for r in summary['degraded_reasons']), \
         summary['degraded_reasons']
     tr = read_trace(trace)

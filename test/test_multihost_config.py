@@ -3,7 +3,8 @@
 from pathlib import Path
 import xml.etree.ElementTree as ET
 
-from mas_sync_ros import dds, spawn
+from mas_sync_ros import dds, plan, spawn
+from mas_sync_ros.core import codes
 import pytest
 
 pytestmark = pytest.mark.unit
@@ -76,16 +77,16 @@ def test_environment_names_the_generated_profile(tmp_path):
 
 
 def test_nodes_selects_the_part_of_the_run():
-    names = [n for n, _ in spawn.node_commands(Path('/p'), 'counterexample_3', 3, 1,
-                                               'lockstep', Path('/o'))]
+    names = [n for n, _ in plan.node_commands(plan.RunConfig(Path('/p'), 'counterexample_3', 3,
+                                                             Path('/o'), 7))]
     assert names == ['clock', 'monitor', 'fault_injector', 'leader', 'agent_01', 'agent_02',
                      'agent_03']
-    assert spawn.parse_nodes('all', 3) == spawn.ALL_NODES
+    assert plan.parse_nodes('all', 3) == plan.ALL_NODES
 
     def select(text, n=30, per_process=1):
-        return [n for n, _ in spawn.node_commands(Path('/p'), 'x', n, 1, 'lockstep',
-                                                  Path('/o'), per_process=per_process,
-                                                  nodes=spawn.parse_nodes(text, n))]
+        return [n for n, _ in plan.node_commands(plan.RunConfig(Path('/p'), 'x', n, Path('/o'), 7,
+                                                                per_process=per_process,
+                                                                nodes=plan.parse_nodes(text, n)))]
     assert select('infra', 3) == ['clock', 'monitor', 'fault_injector', 'leader']
     assert select('agents:2-3', 3) == ['agent_02', 'agent_03']
     assert select('infra,agents:1', 3) == ['clock', 'monitor', 'fault_injector', 'leader',
@@ -93,8 +94,9 @@ def test_nodes_selects_the_part_of_the_run():
     # Groups of --agents-per-process fill each range from its first agent.
     assert select('agents:5-25,agents:2-3', per_process=10) == [
         'agents_002_003', 'agents_005_014', 'agents_015_024', 'agents_025_025']
-    argv = dict(spawn.node_commands(Path('/p'), 'x', 30, 1, 'lockstep', Path('/o'),
-                                    per_process=10, nodes=spawn.parse_nodes('agents:5-9', 30)))
+    argv = dict(plan.node_commands(plan.RunConfig(Path('/p'), 'x', 30, Path('/o'), 7,
+                                                  per_process=10,
+                                                  nodes=plan.parse_nodes('agents:5-9', 30))))
     assert {'first_agent:=5', 'last_agent:=9'} <= set(argv['agents_005_009'])
 
 
@@ -106,7 +108,7 @@ def test_nodes_selects_the_part_of_the_run():
 ])
 def test_nodes_errors_say_what_is_wrong(text, words):
     with pytest.raises(ValueError, match=words):
-        spawn.parse_nodes(text, 3)
+        plan.parse_nodes(text, 3)
 
 
 @pytest.mark.parametrize('argv, words', [
@@ -124,15 +126,15 @@ def test_nodes_errors_say_what_is_wrong(text, words):
 def test_split_run_usage_errors_exit_2_before_anything_starts(argv, words, capsys, tmp_path):
     code = spawn.main(['--scenario', 'counterexample_3', '--prefix', str(tmp_path / 'none'),
                        '--out', str(tmp_path / 'run'), *argv])
-    assert code == spawn.EXIT_USAGE
+    assert code == codes.EXIT_USAGE
     err = capsys.readouterr().err
     assert err.startswith('spawn: error: ') and words in err, err
     assert not (tmp_path / 'run').exists()
 
 
 def test_network_describes_itself():
-    assert spawn.LOOPBACK.describe() == 'loopback only (127.0.0.1)'
-    net = spawn.Network('10.0.0.2', ('10.0.0.1',), 8)
+    assert plan.LOOPBACK.describe() == 'loopback only (127.0.0.1)'
+    net = plan.Network('10.0.0.2', ('10.0.0.1',), 8)
     assert net.describe() == ('interface 10.0.0.2 only, unicast discovery to 10.0.0.1 (and '
                               'itself), 8 participants per host')
     assert spawn.local_address_error('127.0.0.1') is None

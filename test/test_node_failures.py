@@ -12,7 +12,8 @@ import signal
 import threading
 import time
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, plan, supervise
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ pytestmark = pytest.mark.system
 
 REPO = Path(__file__).resolve().parents[1]
 #: Short timeouts, so that the clock and the neighbours give up on a dead agent quickly.
-FAST_TIMEOUTS = ['-p', 'tick_timeout:=1.0', '-p', 'sample_timeout:=0.3']
+FAST_TIMEOUTS = (('tick_timeout', '1.0'), ('sample_timeout', '0.3'))
 
 
 def pid_of(*needles):
@@ -58,9 +59,9 @@ def run_with_kill(prefix, out, domain, needles, horizon, restart=False):
     thread = threading.Thread(target=kill_after_records,
                               args=(out, needles, 20, killed), daemon=True)
     thread.start()
-    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=240,
-                     domain_id=domain, extra=['-p', f'horizon:={horizon}', *FAST_TIMEOUTS],
-                     restart_followers=restart)
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, domain, duration=240,
+                                        restart_followers=restart, horizon=horizon,
+                                        parameters=FAST_TIMEOUTS))
     thread.join(timeout=5)
     assert killed, 'the victim was not found'
     return code
@@ -78,7 +79,7 @@ def test_a_killed_follower_degrades_the_run_and_the_others_go_on(
                          ['agent_id:=2', f'run_dir:={out}'],
                          horizon=12.0 if restart else 5.0, restart=restart)
     printed = capsys.readouterr()
-    assert code == spawn.EXIT_DEGRADED, printed.out + printed.err
+    assert code == codes.EXIT_DEGRADED, printed.out + printed.err
     last = printed.out.strip().splitlines()[-1]
     assert last.startswith('[spawn] DEGRADED: '), last
     assert 'follower process agent_02 died' in last
@@ -115,10 +116,10 @@ def test_a_killed_fault_injector_freezes_the_links_and_degrades_the_run(prefix, 
                                                                         capsys):
     out = tmp_path / 'run'
     code = run_with_kill(prefix, out, _domain(23),
-                         [str(spawn.executable(prefix, 'fault_injector')), f'run_dir:={out}'],
+                         [str(build.executable(prefix, 'fault_injector')), f'run_dir:={out}'],
                          horizon=4.0)
     printed = capsys.readouterr()
-    assert code == spawn.EXIT_DEGRADED, printed.out + printed.err
+    assert code == codes.EXIT_DEGRADED, printed.out + printed.err
     assert 'fault_injector exited with status -9' in printed.err
     assert 'links stay frozen' in printed.err
     assert 'fault injector died' in printed.out.strip().splitlines()[-1]
@@ -131,9 +132,9 @@ def test_a_killed_leader_ends_the_run(prefix, tmp_path, capsys):
     out = tmp_path / 'run'
     started = time.monotonic()
     # This module's own install: no other test's leader has this executable path.
-    code = run_with_kill(prefix, out, _domain(24), [str(spawn.executable(prefix, 'leader'))],
+    code = run_with_kill(prefix, out, _domain(24), [str(build.executable(prefix, 'leader'))],
                          horizon=30.0)
-    assert code == spawn.EXIT_FAILED
+    assert code == codes.EXIT_FAILED
     assert time.monotonic() - started < 120
     err = capsys.readouterr().err
     assert 'leader exited with status -9 (died: the run cannot go on without it)' in err

@@ -15,8 +15,9 @@ import subprocess
 import sys
 
 from mas_sync_ros import cli, spawn
+from mas_sync_ros.core.codes import EXIT_USAGE
 from mas_sync_ros.core.scenario import OVERRIDE_ALIASES
-from mas_sync_ros.usage import EXIT_USAGE, finite_float
+from mas_sync_ros.usage import finite_float
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,8 +126,8 @@ def test_the_table_names_every_numeric_option():
 def test_a_bad_numeric_argument_is_one_line_and_exit_2(command, option, value, run_dir,
                                                        tmp_path, monkeypatch):
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     main = spawn.main if command == 'spawn' else cli.main
     code, err = _call(main, _argv(command, option, value, run_dir, tmp_path))
     lines = err.strip().splitlines()
@@ -149,7 +150,7 @@ BAD_SET_VALUES = ('x', '-5', '.nan', '.inf', '-.inf', '1e400', HUGE, '-' + HUGE)
 @pytest.mark.parametrize('value', BAD_SET_VALUES)
 def test_a_bad_number_given_with_set_is_one_line_and_exit_2(key, value, tmp_path, monkeypatch):
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
     for main, argv in (
             (cli.main, ['simulate', 'clustered_manipulators', '--quiet', '--out',
                         str(tmp_path / 'sim'), '--set', f'{key}={value}']),

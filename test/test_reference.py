@@ -2,8 +2,10 @@
 
 from dataclasses import replace
 import json
+from pathlib import Path
 
-from mas_sync_ros import spawn
+from mas_sync_ros import plan, verdict
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.metrics import degradation, write_run
 from mas_sync_ros.core.reference import compare_to_reference, reference_check
@@ -91,29 +93,31 @@ def test_a_check_that_cannot_be_made_is_a_reason(tmp_path, scenario, result):
 
 
 def test_the_spawner_checks_a_run_into_its_summary_and_verdict(tmp_path, result, capsys):
-    extra = ['-p', 'agents:=30', '-p', 'horizon:=1.0']
+    sc = plan.node_scenario(plan.RunConfig(Path('/p'), 'clustered_manipulators', 30, tmp_path,
+                                           7, agents=30, horizon=1.0))
     write_run(result, tmp_path)
-    assert spawn.check_reference(tmp_path, 'clustered_manipulators', 1, extra)['equal']
+    assert verdict.check_reference(tmp_path, sc, 1)['equal']
     assert 'equal to the sampled simulation of its links' in capsys.readouterr().out
     summary = json.loads((tmp_path / 'summary.json').read_text())
     assert summary['reference_check']['equal']
-    assert spawn.run_verdict(tmp_path) == (spawn.EXIT_OK, [])
+    assert verdict.run_verdict(tmp_path) == (codes.EXIT_OK, [])
     # Another seed: other initial states than the run had.
-    assert not spawn.check_reference(tmp_path, 'clustered_manipulators', 2, extra)['equal']
+    assert not verdict.check_reference(tmp_path, sc, 2)['equal']
     assert 'reference_check: the records differ' in capsys.readouterr().err
-    code, reasons = spawn.run_verdict(tmp_path)
-    assert code == spawn.EXIT_DEGRADED and reasons[0].startswith('reference_check:')
-    assert spawn.check_reference(tmp_path / 'nothing', 'clustered_manipulators', 1) is None
+    code, reasons = verdict.run_verdict(tmp_path)
+    assert code == codes.EXIT_DEGRADED and reasons[0].startswith('reference_check:')
+    assert verdict.check_reference(tmp_path / 'nothing', sc, 1) is None
 
 
 def test_the_spawner_loads_the_scenario_as_the_nodes_do():
-    sc = spawn.node_scenario('clustered_manipulators', [
-        '-p', 'agents:=150', '-p', 'horizon:=2.0', '-p', 'max_delay_ticks:=-1', '-p',
-        'protocol:=', '-p', 'gain:=fixed', '-p', 'control_period:=0.0', '-p', 'seed:=3'])
+    sc = plan.node_scenario(plan.RunConfig(
+        Path('/p'), 'clustered_manipulators', 150, Path('/o'), 7, agents=150, horizon=2.0,
+        max_delay_ticks=-1, protocol='', gain='fixed', control_period=0.0, seed=3))
     assert sc.n_agents == 150 and sc.simulation.horizon == 2.0
     assert sc.simulation.mode == 'sampled' and sc.control.gain == 'fixed'
     assert sc.control.protocol == 'ntm' and sc.simulation.control_period == 0.01
-    sc = spawn.node_scenario('paper_motors_4', [
-        '-p', 'max_delay_ticks:=2', '-p', 'protocol:=hybrid', '-p', 'control_period:=0.025'])
+    sc = plan.node_scenario(plan.RunConfig(Path('/p'), 'paper_motors_4', 4, Path('/o'), 7,
+                                           max_delay_ticks=2, protocol='hybrid',
+                                           control_period=0.025))
     assert sc.simulation.max_delay_ticks == 2 and sc.control.protocol == 'hybrid'
     assert sc.simulation.control_period == 0.025

@@ -107,9 +107,9 @@ def test_a_drawn_run_id_is_a_string_to_ros_even_when_its_hex_is_all_digits(monke
     # A run drew 5715286841443482; `-p run_id:=5715286841443482` is an integer to ROS (YAML),
     # and the clock refused its parameter (exit 2) before the run started.
     import secrets
-    from mas_sync_ros import spawn
+    from mas_sync_ros import plan
     for drawn in ('5715286841443482', '12e4000000000000', '0000000000000000'):
         monkeypatch.setattr(secrets, 'token_hex', lambda _n, drawn=drawn: drawn)
-        run_id = spawn.new_run_id()
+        run_id = plan.new_run_id()
         assert check_run_id(run_id) == run_id
         assert isinstance(yaml.safe_load(run_id), str)

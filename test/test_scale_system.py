@@ -9,7 +9,8 @@ import json
 import os
 from pathlib import Path
 
-from mas_sync_ros import spawn
+from mas_sync_ros import plan, supervise
+from mas_sync_ros.core import codes
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
@@ -35,12 +36,11 @@ def test_many_agents_per_process_equal_the_sampled_simulation(prefix, tmp_path, 
     # 0.889 (150 in one) and 1.3 (2 x 100) from the simulation, and the run exited 0.
     out = tmp_path / 'run'
     horizon = 1.0
-    code = spawn.run(prefix, 'clustered_manipulators', agents, 1, 'lockstep', out,
-                     duration=240, domain_id=(os.getpid() + domain_offset) % 90 + 5,
-                     extra=['-p', f'agents:={agents}', '-p', f'horizon:={horizon}'],
-                     per_process=per_process)
+    code = supervise.run(plan.RunConfig(prefix, 'clustered_manipulators', agents, out,
+                                        (os.getpid() + domain_offset) % 90 + 5, duration=240,
+                                        per_process=per_process, agents=agents, horizon=horizon))
     summary = json.loads((out / 'summary.json').read_text())
-    assert code == spawn.EXIT_OK, summary.get('degraded_reasons')
+    assert code == codes.EXIT_OK, summary.get('degraded_reasons')
     check = summary['reference_check']
     assert check['equal'] and check['agent_records'] == agents * 21
     assert check['max_difference'] <= LOCKSTEP_TOLERANCE

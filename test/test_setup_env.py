@@ -5,7 +5,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build
 import pytest
 
 pytestmark = pytest.mark.unit
@@ -103,11 +103,11 @@ def test_a_venv_place_that_is_not_a_venv_is_refused(tmp_path):
 
 
 def test_an_install_built_by_another_python_is_rebuilt(tmp_path):
-    clock = spawn.executable(tmp_path, 'clock')
+    clock = build.executable(tmp_path, 'clock')
     clock.parent.mkdir(parents=True)
     clock.write_text(f'#!{sys.prefix}/bin/python\nimport sys\n')
-    assert spawn.built_for_this_python(tmp_path)
+    assert build.built_for_this_python(tmp_path)
     clock.write_text('#!/elsewhere/venv/bin/python\nimport sys\n')
-    assert not spawn.built_for_this_python(tmp_path)
+    assert not build.built_for_this_python(tmp_path)
     clock.unlink()
-    assert not spawn.built_for_this_python(tmp_path)
+    assert not build.built_for_this_python(tmp_path)

@@ -13,7 +13,8 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros import spawn
+from mas_sync_ros import build, plan, spawn, supervise
+from mas_sync_ros.core import codes, runconfig
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
@@ -50,10 +51,11 @@ def _spawn_argv(install, out, domain, horizon):
             '--domain-id', str(domain), '--out', str(out)]
 
 
-def _start_nodes(group, prefix, out, domain, extra):
+def _start_nodes(group, prefix, out, domain, horizon, parameters=()):
     """Start a 3-agent lockstep counterexample_3 run's nodes in ``group``; (commands, env)."""
-    env = spawn.package_environment(prefix, loopback_environment(domain, out / 'dds'))
-    cmds = dict(spawn.node_commands(prefix, 'counterexample_3', 3, 1, 'lockstep', out, extra))
+    env = build.package_environment(prefix, loopback_environment(domain, out / 'dds'))
+    cmds = dict(plan.node_commands(plan.RunConfig(prefix, 'counterexample_3', 3, out, domain,
+                                                  horizon=horizon, parameters=parameters)))
     for name, argv in cmds.items():
         group.start(name, argv, env)
     return cmds, env
@@ -77,9 +79,9 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch,
     # Both executors the nodes can run under (MAS_SYNC_EXECUTOR) give the same run.
     monkeypatch.setenv('MAS_SYNC_EXECUTOR', executor)
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'counterexample_3', 3, 4, 'lockstep', out, duration=120,
-                     domain_id=_domain(1 if executor == 'events' else 8),
-                     extra=['-p', 'horizon:=4.0'])
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out,
+                                        _domain(1 if executor == 'events' else 8), seed=4,
+                                        duration=120, horizon=4.0))
     assert code == 0
     assert_matches_simulator(out, simulated('counterexample_3', 4, ['horizon=4']))
     summary = json.loads((out / 'summary.json').read_text())
@@ -116,8 +118,8 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch,
 def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_path):
     """Three local observer nodes (Sec. 5.2): y0 = (q1, q2) to the measuring agents only."""
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'observer_counterexample_3', 3, 5, 'lockstep', out, duration=120,
-                     domain_id=_domain(7), extra=['-p', 'horizon:=4.0'])
+    code = supervise.run(plan.RunConfig(prefix, 'observer_counterexample_3', 3, out, _domain(7),
+                                        seed=5, duration=120, horizon=4.0))
     assert code == 0
     res = simulated('observer_counterexample_3', 5, ['horizon=4'])
     assert_matches_simulator(out, res)
@@ -140,8 +142,8 @@ def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_pat
 @pytest.mark.slow
 def test_thirty_agents_short_horizon(prefix, tmp_path):
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'paper_manipulators_30', 30, 2, 'lockstep', out, duration=400,
-                     domain_id=_domain(2), extra=['-p', 'horizon:=1.0'])
+    code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out, _domain(2),
+                                        seed=2, duration=400, horizon=1.0))
     assert code == 0
     assert_matches_simulator(out, simulated('paper_manipulators_30', 2, ['horizon=1']))
     summary = json.loads((out / 'summary.json').read_text())
@@ -151,18 +153,18 @@ def test_thirty_agents_short_horizon(prefix, tmp_path):
 def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
     out = tmp_path / 'run'
     domain = _domain(3)
-    group = spawn.ProcessGroup(tmp_path / 'logs')
+    group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
         # A rogue publisher on agent 2's state topic (heard by agent 1): wrong length and
         # NaN.  Started once the run is under way: before it, the clock refuses to start
         # beside a foreign writer (test_foreign.py).
         run = group.start('run', _spawn_argv(prefix, out, domain, 20.0), dict(os.environ))
         _wait_under_way(out)
-        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('rogue', [sys.executable, '-c', ROGUE], env)
         code = run.wait(timeout=180)
     # The run is right but says that a foreign writer was on one of its topics (issue 12).
-    assert code == spawn.EXIT_DEGRADED
+    assert code == codes.EXIT_DEGRADED
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['degraded'] and '/agent_02/state' in summary['foreign_writers']
     assert [r for r in summary['degraded_reasons'] if r.startswith('foreign_writers: ')]
@@ -203,10 +205,9 @@ while rclpy.ok():
 @pytest.mark.slow
 def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
     out = tmp_path / 'run'
-    with spawn.ProcessGroup(out / 'logs') as group:
-        cmds, env = _start_nodes(group, prefix, out, _domain(4),
-                                 ['-p', 'horizon:=25.0', '-p', 'tick_timeout:=1.5',
-                                  '-p', 'sample_timeout:=0.3'])
+    with supervise.ProcessGroup(out / 'logs') as group:
+        cmds, env = _start_nodes(group, prefix, out, _domain(4), 25.0,
+                                 (('tick_timeout', '1.5'), ('sample_timeout', '0.3')))
         trace = out / 'trace.csv'
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
@@ -237,8 +238,8 @@ def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
 
 def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp_path):
     out = tmp_path / 'run'
-    with spawn.ProcessGroup(out / 'logs') as group:
-        _start_nodes(group, prefix, out, _domain(10), ['-p', 'horizon:=60.0'])
+    with supervise.ProcessGroup(out / 'logs') as group:
+        _start_nodes(group, prefix, out, _domain(10), 60.0)
         summary_path = out / 'summary.json'
         deadline = time.monotonic() + 90
         # Two progress periods: the summary has been rewritten and the bag flushed.
@@ -269,7 +270,7 @@ def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp
 
 def test_processes_are_cleaned_up(tmp_path):
     # ProcessGroup stops a child that ignores SIGINT.
-    group = spawn.ProcessGroup(tmp_path)
+    group = supervise.ProcessGroup(tmp_path)
     proc = group.start('stubborn', [sys.executable, '-c',
                                     'import signal, time\n'
                                     'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
@@ -288,21 +289,21 @@ def test_processes_are_cleaned_up(tmp_path):
     took = time.monotonic() - started
     assert proc.poll() is not None
     assert all(p.poll() == -signal.SIGKILL for p in deaf)
-    assert took < spawn.SIGINT_GRACE_S + spawn.SIGTERM_GRACE_S + 4.0
+    assert took < supervise.SIGINT_GRACE_S + supervise.SIGTERM_GRACE_S + 4.0
 
 
 def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
     """Realtime clock, asynchronous agents: not equal to the simulation, but close to it."""
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'realtime', out, duration=120,
-                     domain_id=_domain(5), extra=['-p', 'horizon:=4.0'])
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, _domain(5),
+                                        mode='realtime', duration=120, horizon=4.0))
     summary = json.loads((out / 'summary.json').read_text())
     # A loaded machine may deliver more than 1 % of the inputs late: the run then says it is
     # degraded by lateness, and by nothing else.
-    assert code == 0 or (code == spawn.EXIT_DEGRADED and all(
+    assert code == 0 or (code == codes.EXIT_DEGRADED and all(
         r.startswith('lateness') for r in summary['degraded_reasons'])), summary
     assert summary['lateness']['agent_ticks'] > 0
-    assert summary['max_delay_ticks'] == spawn.REALTIME_MAX_DELAY_TICKS
+    assert summary['max_delay_ticks'] == runconfig.REALTIME_MAX_DELAY_TICKS
     assert summary['mode'] == 'distributed-realtime'
     tr = read_trace(out / 'trace.csv')
     res = simulated('counterexample_3', 1, ['horizon=4'])
@@ -321,8 +322,8 @@ def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
 def test_a_node_that_fails_to_start_ends_the_run_with_its_message(prefix, tmp_path, capsys):
     out = tmp_path / 'run'
     started = time.monotonic()
-    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', out, duration=120,
-                     domain_id=_domain(6), extra=['-p', 'agent_id:=99'])
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, _domain(6),
+                                        duration=120, parameters=(('agent_id', '99'),)))
     assert code == 1
     assert time.monotonic() - started < 60  # not the clock's 300 s start-up timeout
     err = capsys.readouterr().err
@@ -331,8 +332,8 @@ def test_a_node_that_fails_to_start_ends_the_run_with_its_message(prefix, tmp_pa
 
 def test_an_unknown_executor_is_a_clear_error(prefix, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv('MAS_SYNC_EXECUTOR', 'multi')
-    code = spawn.run(prefix, 'counterexample_3', 3, 1, 'lockstep', tmp_path / 'run',
-                     duration=60, domain_id=_domain(9))
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, tmp_path / 'run',
+                                        _domain(9), duration=60))
     assert code == 1
     err = capsys.readouterr().err
     assert 'exited with status 2' in err
@@ -369,8 +370,8 @@ def test_spawn_runs_on_fast_dds_whatever_rmw_the_caller_has(prefix, tmp_path):
 def test_grouped_lockstep_equals_sampled_simulation(prefix, tmp_path):
     """Three agents in one follower_group process (one vectorized core, samples in memory)."""
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'counterexample_3', 3, 4, 'lockstep', out, duration=120,
-                     domain_id=_domain(21), extra=['-p', 'horizon:=3.0'], per_process=3)
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, _domain(21), seed=4,
+                                        duration=120, per_process=3, horizon=3.0))
     assert code == 0
     res = simulated('counterexample_3', 4, ['horizon=3'])
     assert_matches_simulator(out, res)
@@ -391,8 +392,8 @@ def test_spawn_set_runs_the_overridden_scenario(prefix, tmp_path, capsys):
     code = spawn.main(['--prefix', str(prefix), '--scenario', 'counterexample_3', '--seed', '2',
                        '--horizon', '3', '--domain-id', str(_domain(24)), '--out', str(out),
                        *[a for s in sets for a in ('--set', s)]])
-    assert code == spawn.EXIT_OK, capsys.readouterr().out[-2000:]
-    res = simulated(str(out / spawn.SCENARIO_FILE), 2, ['horizon=3'])
+    assert code == codes.EXIT_OK, capsys.readouterr().out[-2000:]
+    res = simulated(str(out / plan.SCENARIO_FILE), 2, ['horizon=3'])
     assert_matches_simulator(out, res)
     tr = read_trace(out / 'trace.csv')
     np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
@@ -415,10 +416,9 @@ def test_lockstep_hybrid_protocol_equals_sampled_simulation(prefix, tmp_path):
     simulator's hybrid run to 1e-9.
     """
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'paper_motors_4', 4, 2, 'lockstep', out, duration=120,
-                     domain_id=_domain(23), extra=['-p', 'horizon:=4.0', '-p',
-                                                   'protocol:=hybrid', '-p', 'gain:=fixed'],
-                     per_process=2)
+    code = supervise.run(plan.RunConfig(prefix, 'paper_motors_4', 4, out, _domain(23), seed=2,
+                                        duration=120, per_process=2, horizon=4.0,
+                                        protocol='hybrid', gain='fixed'))
     assert code == 0
     res = simulated('paper_motors_4', 2, ['horizon=4', 'protocol=hybrid', 'gain=fixed'])
     assert_matches_simulator(out, res)
@@ -432,8 +432,8 @@ def test_lockstep_hybrid_protocol_equals_sampled_simulation(prefix, tmp_path):
 
 def test_thirty_agents_ten_per_group_process_equal_sampled_simulation(prefix, tmp_path):
     out = tmp_path / 'run'
-    code = spawn.run(prefix, 'paper_manipulators_30', 30, 2, 'lockstep', out, duration=300,
-                     domain_id=_domain(22), extra=['-p', 'horizon:=1.0'], per_process=10)
+    code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out, _domain(22),
+                                        seed=2, duration=300, per_process=10, horizon=1.0))
     assert code == 0
     res = simulated('paper_manipulators_30', 2, ['horizon=1'])
     assert_matches_simulator(out, res)
@@ -446,8 +446,8 @@ def test_thirty_agents_ten_per_group_process_equal_sampled_simulation(prefix, tm
 def test_nodes_started_by_hand_end_by_themselves(prefix, tmp_path):
     """As `ros2 run` starts them, one process per node, no spawner: all exit 0 at the end."""
     out = tmp_path / 'run'
-    with spawn.ProcessGroup(out / 'logs') as group:
-        _start_nodes(group, prefix, out, _domain(11), ['-p', 'horizon:=3.0'])
+    with supervise.ProcessGroup(out / 'logs') as group:
+        _start_nodes(group, prefix, out, _domain(11), 3.0)
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and any(p.poll() is None
                                                   for p in group.procs.values()):
@@ -489,14 +489,14 @@ def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(pre
     domain = _domain(41)
     heard_file = tmp_path / 'diagnostics.jsonl'
     started = time.time()
-    with spawn.ProcessGroup(tmp_path / 'logs') as group:
-        env = spawn.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('listener', [sys.executable, '-c', DIAGNOSTICS_LISTENER, str(heard_file)],
                     env)
         run = group.start('run', _spawn_argv(prefix, out, domain, 6.0), dict(os.environ))
         code = run.wait(timeout=180)
         group.stop('listener')
-    assert code == spawn.EXIT_OK
+    assert code == codes.EXIT_OK
     heard = [json.loads(line) for line in heard_file.read_text().splitlines()]
     summary = json.loads((out / 'summary.json').read_text())
     runs = [msg['status'][0] for msg in heard]

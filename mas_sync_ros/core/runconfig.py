@@ -20,6 +20,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .codes import MAX_SEED
 from .digest import sha256
 from .errors import ScenarioError
 from .scenario import MAX_AGENTS, OVERRIDE_ALIASES, Scenario
@@ -30,9 +31,6 @@ DEFAULT_RUN_MODE = 'lockstep'
 #: Input delay, [control periods], a realtime run's gain cap is computed for (the nodes'
 #: ``max_delay_ticks`` default in realtime mode): samples arrive up to a tick late there.
 REALTIME_MAX_DELAY_TICKS = 1
-#: Seeds a run accepts (the nodes' ``seed`` parameter, ``--seed`` of the command lines):
-#: numpy's SeedSequence refuses negative ones.
-MAX_SEED = 2 ** 31 - 1
 #: Value text longer than this is carried as a digest of the value (arcs, initial states).
 MAX_VALUE_CHARS = 48
 #: Hex digits of a digest (of the configuration or of one long value).

@@ -11,10 +11,11 @@ started with another ``RMW_IMPLEMENTATION`` prints one FATAL line and exits with
 import os
 import sys
 
+from ..core.codes import NODE_EXIT_CONFIG
 from ..dds import middleware_error
 
 _REFUSED = middleware_error()
 if _REFUSED is not None:
     _NAME = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else 'mas_sync_ros'
     print(f'[FATAL] [{_NAME}]: {_REFUSED}', file=sys.stderr, flush=True)
-    raise SystemExit(2)
+    raise SystemExit(NODE_EXIT_CONFIG)

@@ -20,9 +20,10 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
+from ..core.codes import MAX_SEED, NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
-from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, MAX_SEED,
-                              RUN_MODES, SCENARIO_PARAMETERS, scenario_sets)
+from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RUN_MODES,
+                              SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import (FOREIGN_QOS, READY_QOS, run_frame, TOPIC_FOREIGN_WRITERS,
@@ -495,8 +496,6 @@ def spin_nodes(nodes: Sequence[Node], stop: StopRequest,
 #: one FATAL line, exit status 2.
 CONFIG_ERRORS = (ConfigurationError, InvalidParameterValueException,
                  InvalidParameterTypeException, ParameterUninitializedException)
-#: Exit status of a node that refused its configuration.
-EXIT_CONFIG = 2
 
 
 def config_error_message(exc: Exception) -> str:
@@ -528,7 +527,7 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
         pass
     except CONFIG_ERRORS as exc:
         rclpy.logging.get_logger(name).fatal(config_error_message(exc))
-        raise SystemExit(EXIT_CONFIG)
+        raise SystemExit(NODE_EXIT_CONFIG)
     finally:
         if node is not None:
             on_exit = getattr(node, 'on_exit', None)

@@ -23,6 +23,7 @@ from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from ..core.codes import NODE_EXIT_CONFIG, NODE_EXIT_REFUSED
 from ..core.runconfig import (Announcement, config_differences, decode_announcement,
                               describe_differences, encode_announcement, run_configuration)
 from ..core.scenario import Scenario
@@ -31,9 +32,9 @@ from ..ros.interfaces import (agent_namespace, NODE_CONFIG_READER_QOS, RUN_CONFI
 
 #: Exit status of a node whose configuration differs from its clock's (that of a refused
 #: configuration: the spawner ends the run on it).
-EXIT_CONFIG_DRIFT = 2
+EXIT_CONFIG_DRIFT = NODE_EXIT_CONFIG
 #: Exit status of a node whose configuration was right but whose clock refused the run.
-EXIT_RUN_REFUSED = 1
+EXIT_RUN_REFUSED = NODE_EXIT_REFUSED
 #: Wall seconds a node waits, after hearing a clock with another configuration, for one with
 #: its own (another run's clock may be heard first) before it refuses.
 CONFIG_GRACE_S = 3.0

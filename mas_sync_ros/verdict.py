@@ -1,0 +1,148 @@
+"""
+How a run is judged: the exit policy (pure), and the files it is judged from and written to.
+
+:func:`exit_verdict` decides the exit status and the reasons from what the supervision saw
+(:class:`Ending`), the spawner's own reasons and the monitor's summary's; it reads and writes
+nothing.  The rest reads ``summary.json`` (:func:`summary_reasons`), checks a lockstep run
+against the sampled simulation of its links (:func:`check_reference`) and puts the verdict
+into the summary (:func:`merge_into_summary`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import sys
+import time
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence
+
+from .core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from .core.metrics import degradation, reference_reason
+from .core.reference import reference_check
+from .core.scenario import Scenario
+from .core.tracefile import SUMMARY_FILE
+
+
+class Ending(NamedTuple):
+    """How the supervision of a run ended, as the exit policy needs it."""
+
+    #: SIGINT / SIGTERM arrived.
+    interrupted: bool = False
+    #: The node whose death (or refused configuration) ended the run; None: none did.
+    failed: Optional[str] = None
+    #: The clock's exit status; None: no clock on this host, or it was still running.
+    clock_status: Optional[int] = None
+
+    @property
+    def reached_end(self) -> bool:
+        """Return whether the run ended as planned (then its results are judged)."""
+        return (not self.interrupted and self.failed is None
+                and self.clock_status in (0, None))
+
+
+class Verdict(NamedTuple):
+    """The exit status of a run and why (empty reasons: complete)."""
+
+    status: int
+    reasons: List[str]
+
+
+def exit_verdict(ending: Ending, spawn_reasons: Sequence[str] = (),
+                 monitor_reasons: Optional[Sequence[str]] = None) -> Verdict:
+    """
+    Return the exit status and the reasons of a run: the spawner's exit policy.
+
+    Parameters
+    ----------
+    ending : Ending
+        How the supervision ended.  Interrupted wins; then a failed node (or a clock that
+        exited with a status) fails the run; judged are only runs that reached their end.
+    spawn_reasons : sequence of str
+        The spawner's own degradation reasons (dead followers, a dead injector).
+    monitor_reasons : sequence of str, optional
+        The degradation reasons of the run's summary (:func:`summary_reasons`); None on a
+        host without the monitor, which judges its own processes only.
+
+    """
+    if ending.interrupted:
+        return Verdict(EXIT_INTERRUPTED, ['interrupted'])
+    if not ending.reached_end:
+        return Verdict(EXIT_FAILED, [f'{ending.failed or "clock"} failed'])
+    reasons = list(monitor_reasons or ()) + list(spawn_reasons)
+    return Verdict(EXIT_DEGRADED if reasons else EXIT_OK, reasons)
+
+
+def read_summary(out: Path) -> Dict[str, Any]:
+    """Return ``out/summary.json``; OSError or ValueError (not JSON) as ``json`` raises."""
+    return json.loads((Path(out) / SUMMARY_FILE).read_text(encoding='utf-8'))
+
+
+def _write_summary(out: Path, summary: Dict[str, Any]) -> None:
+    """Replace ``out/summary.json`` at once (a reader never sees half of it)."""
+    path = Path(out) / SUMMARY_FILE
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(path)
+
+
+def summary_reasons(out: Path) -> List[str]:
+    """
+    Return the degradation reasons of ``out/summary.json``; a run without one recorded nothing.
+
+    Recomputed (:func:`~mas_sync_ros.core.metrics.degradation`) so that a monitor of an
+    older install is judged the same.
+    """
+    try:
+        summary = read_summary(out)
+    except FileNotFoundError:
+        return [f'no {SUMMARY_FILE}: the monitor recorded nothing']
+    except ValueError:
+        return [f'{SUMMARY_FILE} is not valid JSON']
+    return degradation(summary)[1]
+
+
+def run_verdict(out: Path, spawn_reasons: Sequence[str] = ()) -> Verdict:
+    """Return the verdict of a run that reached its end, judged from ``out/summary.json``."""
+    return exit_verdict(Ending(), spawn_reasons, summary_reasons(out))
+
+
+def check_reference(out: Path, scenario: Scenario, seed: int) -> Optional[Dict[str, Any]]:
+    """
+    Compare a lockstep run with the sampled simulation of its links; put it in the summary.
+
+    :func:`~mas_sync_ros.core.reference.reference_check` of ``out`` against ``scenario`` as
+    its nodes loaded it (:func:`mas_sync_ros.plan.node_scenario`), stored as
+    ``reference_check`` in ``out/summary.json`` (a difference, or a check that could not be
+    made, is then a degradation reason).  Returns the check, None for a run without a
+    summary (:func:`summary_reasons` says so).
+    """
+    try:
+        summary = read_summary(out)
+    except (OSError, ValueError):
+        return None
+    started = time.monotonic()
+    try:
+        check = reference_check(out, scenario, seed)
+    except ValueError as exc:  # ScenarioError included
+        check = {'equal': False, 'error': str(exc)}
+    check['wall_time_s'] = round(time.monotonic() - started, 3)
+    summary['reference_check'] = check
+    _write_summary(out, summary)
+    if check['equal']:
+        print(f'[spawn] equal to the sampled simulation of its links: largest difference '
+              f'{check["max_difference"]:.3g} over {check["agent_records"]} agent-records '
+              f'({check["wall_time_s"]:.1f} s to check)', flush=True)
+    else:
+        print(f'[spawn] {reference_reason(check)}', file=sys.stderr, flush=True)
+    return check
+
+
+def merge_into_summary(out: Path, reasons: Sequence[str], failures: List[dict]) -> None:
+    """Put the final verdict (the monitor's reasons and the spawner's) into summary.json."""
+    try:
+        summary = read_summary(out)
+    except (OSError, ValueError):
+        return
+    summary.update(degraded=bool(reasons), degraded_reasons=list(reasons),
+                   node_failures=failures)
+    _write_summary(out, summary)
