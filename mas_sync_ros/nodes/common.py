@@ -24,7 +24,7 @@ from ..core.codes import MAX_SEED, NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
 from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RUN_MODES,
                               SCENARIO_PARAMETERS, scenario_sets)
-from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
+from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import (FOREIGN_QOS, READY_QOS, run_frame, TOPIC_FOREIGN_WRITERS,
                               TOPIC_READY)
@@ -71,7 +71,7 @@ def declare_scenario_parameters(node: Node) -> Scenario:
     node.declare_parameter('gain', '', describe("'fixed' or 'adaptive'; empty keeps the "
                                                 'scenario value'))
     node.declare_parameter('horizon', 0.0, describe(
-        'run length [s]; 0 keeps the scenario value', float_range=(0.0, 1e6)))
+        'run length [s]; 0 keeps the scenario value', float_range=(0.0, MAX_HORIZON_S)))
     node.declare_parameter('agents', 0, describe(
         'number of agents of a generated-graph scenario; 0 keeps the scenario value',
         int_range=(0, MAX_AGENT_ID)))
