@@ -86,7 +86,7 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizon: float,
                 out: Path, domain_id: int, live: Optional[plan.LiveView] = None, seed: int = 1,
-                timeout_s: float = 1800.0) -> dict:
+                timeout_s: float = 1800.0, real_time_factor: Optional[float] = None) -> dict:
     """
     Run the project once (``plan.node_commands``); return its figures.
 
@@ -110,7 +110,8 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
         domain_id, out / 'dds')))
     config = plan.RunConfig(prefix, name, sc.n_agents, out, domain_id, seed=seed, mode=mode,
                             horizon=horizon, agents=sc.n_agents if sets else None,
-                            per_process=per_process, live=live)
+                            real_time_factor=real_time_factor, per_process=per_process,
+                            live=live)
     try:  # what supervise.run does: no follower computes the design or imports scipy
         plan.warm_design_cache(config)
     except ValueError as exc:
@@ -313,7 +314,7 @@ def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
     """
     run_dir, sim_dir = out / 'distributed', out / 'simulated'
     result = run_project(prefix, 30, per_process, 'realtime', horizon, run_dir, domain_id,
-                         ['-p', 'real_time_factor:=1.0'], seed)
+                         seed=seed, real_time_factor=1.0)
     links = run_dir / 'links.json'
     if not links.exists():
         raise RunFailed(f'realtime: {links} was not written')
