@@ -1,13 +1,14 @@
-"""The spawner without processes: RunConfig -> node argv, the exit policy, one-line errors."""
+"""The spawner without processes: RunConfig -> argv, the exit policy, errors, dead children."""
 
 import json
 from pathlib import Path
 
 from mas_sync_ros import spawn
 from mas_sync_ros.core.codes import (EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
-                                     EXIT_USAGE)
-from mas_sync_ros.plan import (ALL_NODES, LiveView, node_commands, parse_nodes, RunConfig)
-from mas_sync_ros.supervise import with_run_id
+                                     EXIT_USAGE, NODE_EXIT_CONFIG)
+from mas_sync_ros.plan import ALL_NODES, LiveView, node_commands, parse_nodes, RunConfig
+from mas_sync_ros.supervise import (host_record, MAX_RESTARTS, SPAWN_FILE, SpawnRecord,
+                                    Supervisor, with_run_id)
 from mas_sync_ros.verdict import Ending, exit_verdict, Verdict
 import pytest
 
@@ -32,8 +33,8 @@ def test_the_command_line_renders_every_node_as_before(case, tmp_path):
 
 
 def _config(**fields):
-    return RunConfig(prefix=Path('/p'), scenario='counterexample_3', n_agents=3,
-                     out=Path('/o'), domain_id=7, **fields)
+    return RunConfig(**{'prefix': Path('/p'), 'scenario': 'counterexample_3', 'n_agents': 3,
+                        'out': Path('/o'), 'domain_id': 7, **fields})
 
 
 def test_a_run_config_renders_typed_values_and_further_parameters_last():
@@ -114,3 +115,63 @@ def test_a_bad_command_line_is_one_line_and_exit_2(argv, says, tmp_path, capsys)
     err = capsys.readouterr().err
     assert code == EXIT_USAGE and says in err and err.count('\n') == 1, err
     assert not (tmp_path / 'run' / 'logs').exists()
+
+
+class _Proc:
+    """A child process that has exited with ``status`` (None: still running)."""
+
+    def __init__(self, status=None):
+        self.status = status
+
+    def poll(self):
+        return self.status
+
+
+class _Group:
+    """A ProcessGroup whose started children keep running."""
+
+    def __init__(self, procs):
+        self.procs = dict(procs)
+        self.started = []
+
+    def start(self, name, argv, env):
+        self.started.append((name, list(argv)))
+        self.procs[name] = _Proc()
+        return self.procs[name]
+
+
+def _supervisor(tmp_path, procs, **fields):
+    config = _config(out=tmp_path, **fields)
+    record = SpawnRecord(tmp_path, host_record(config))
+    supervisor = Supervisor(config, _Group(procs), record, {})
+    supervisor.watched = dict(procs)
+    supervisor.commands = {name: ['argv', name] for name in procs}
+    return supervisor
+
+
+def test_a_dead_follower_is_ridden_out_and_restarted_a_bounded_number_of_times(tmp_path):
+    sup = _supervisor(tmp_path, {'agent_02': _Proc(1), 'leader': _Proc()},
+                      restart_followers=True)
+    for k in range(1, MAX_RESTARTS + 1):
+        assert sup._look() is None
+        again = f'agent_02.restart{k}'
+        assert sup.group.started[-1] == (again, ['argv', 'agent_02'])
+        sup.watched[again].status = -9
+    assert sup._look() is None and len(sup.group.started) == MAX_RESTARTS
+    assert [f['restarted_as'] for f in sup.record.failures] == [
+        f'agent_02.restart{k}' for k in range(1, MAX_RESTARTS + 1)] + [None]
+    spawned = json.loads((tmp_path / SPAWN_FILE).read_text())
+    assert spawned['degraded_reasons'][0].startswith('follower process agent_02 died at ')
+    assert spawned['host']['nodes'] == ['clock', 'monitor', 'fault_injector', 'leader',
+                                        'agents:1-3']
+
+
+@pytest.mark.parametrize('name, status, ends', [
+    ('leader', 1, True), ('monitor', -11, True), ('agent_01', NODE_EXIT_CONFIG, True),
+    ('agent_01', 1, False), ('fault_injector', 1, False), ('agent_01', 0, False),
+])
+def test_what_a_dead_process_does_to_the_run(tmp_path, name, status, ends):
+    sup = _supervisor(tmp_path, {name: _Proc(status)})
+    assert sup._look() == (name if ends else None)
+    assert len(sup.record.reasons) == (0 if ends or status == 0 else 1)
+    assert not sup.group.started  # no restart without restart_followers
