@@ -90,20 +90,20 @@ def test_a_seed_out_of_range_is_one_line_and_exit_2(seed, tmp_path):
 
 
 def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
-    from mas_sync_ros import spawn
+    from mas_sync_ros import plan, spawn
     started = []
-    monkeypatch.setattr(spawn, 'run', lambda *a, **k: started.append(a) or 0)
-    monkeypatch.setattr(spawn, 'warm_design_cache', lambda *a, **k: None)
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
     assert spawn.main(['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'),
                        '--protocol', 'hybrid']) == 0
-    extra = started[0][8]
-    assert extra[extra.index('protocol:=hybrid') - 1] == '-p'
+    for _name, argv in plan.node_commands(started[0]):
+        assert argv[argv.index('protocol:=hybrid') - 1] == '-p'
     with pytest.raises(SystemExit):
         spawn.main(['--scenario', 'counterexample_3', '--protocol', 'gossip'])
 
 
 def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
-    from mas_sync_ros import spawn
+    from mas_sync_ros import supervise
 
     class Monitor:
         """A monitor process that ends by itself after a few looks."""
@@ -115,22 +115,22 @@ def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
             self.seen += 1
             return 0 if self.seen > self.looks else None
     # Longer than the old fixed 1 s wait: it is waited for until it has ended.
-    late = Monitor(looks=int(1.5 / spawn.END_POLL_S))
-    spawn.await_monitor(late, lambda: False)
+    late = Monitor(looks=int(1.5 / supervise.END_POLL_S))
+    supervise.await_monitor(late, lambda: False)
     assert late.poll() == 0 and late.seen > late.looks
     # Interrupted (Ctrl-C): no more waiting.
     hung = Monitor(looks=10 ** 9)
-    spawn.await_monitor(hung, lambda: True)
+    supervise.await_monitor(hung, lambda: True)
     assert hung.seen == 1
 
 
 def test_the_spawner_waits_for_a_monitor_whose_recording_grows(tmp_path, monkeypatch):
     # At 1000 agents the monitor was still working off its readers' samples when the clock
     # was done (0.15 of 2 s recorded); it was stopped 10 s later, its recording cut off.
-    from mas_sync_ros import spawn
-    monkeypatch.setattr(spawn, 'MONITOR_IDLE_WAIT_S', 0.5)
-    monkeypatch.setattr(spawn, 'END_POLL_S', 0.02)
-    trace = tmp_path / spawn.TRACE_FILE
+    from mas_sync_ros import supervise
+    monkeypatch.setattr(supervise, 'MONITOR_IDLE_WAIT_S', 0.5)
+    monkeypatch.setattr(supervise, 'END_POLL_S', 0.02)
+    trace = tmp_path / supervise.TRACE_FILE
 
     class Monitor:
         """A monitor that appends to its trace at every look for ``busy_s``, then hangs."""
@@ -144,9 +144,9 @@ def test_the_spawner_waits_for_a_monitor_whose_recording_grows(tmp_path, monkeyp
                     fh.write('row\n')
             return None
     start = time.monotonic()
-    spawn.await_monitor(Monitor(busy_s=1.5), lambda: False, tmp_path)
+    supervise.await_monitor(Monitor(busy_s=1.5), lambda: False, tmp_path)
     waited = time.monotonic() - start
     # Past the idle wait while it grows; given up once it has not grown for the idle wait
     # (from its last growth, up to a look before the 1.5 s).
     assert 1.5 + 0.5 - 0.1 <= waited < 1.5 + 0.5 + 1.0
-    assert spawn.recording_size(tmp_path) == trace.stat().st_size > 0
+    assert supervise.recording_size(tmp_path) == trace.stat().st_size > 0

@@ -22,10 +22,11 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from .configcheck import ConfigCheck
+from ..core.codes import MAX_SEED, NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
-from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, MAX_SEED,
-                              RUN_MODES, SCENARIO_PARAMETERS, scenario_sets)
-from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, Scenario
+from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RUN_MODES,
+                              SCENARIO_PARAMETERS, scenario_sets)
+from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, Scenario
 from ..core.stepping import WARNING
 from ..ros.interfaces import (FOREIGN_QOS, READY_QOS, run_frame, TOPIC_FOREIGN_WRITERS,
                               TOPIC_READY)
@@ -72,7 +73,7 @@ def declare_scenario_parameters(node: Node) -> Scenario:
     node.declare_parameter('gain', '', describe("'fixed' or 'adaptive'; empty keeps the "
                                                 'scenario value'))
     node.declare_parameter('horizon', 0.0, describe(
-        'run length [s]; 0 keeps the scenario value', float_range=(0.0, 1e6)))
+        'run length [s]; 0 keeps the scenario value', float_range=(0.0, MAX_HORIZON_S)))
     node.declare_parameter('agents', 0, describe(
         'number of agents of a generated-graph scenario; 0 keeps the scenario value',
         int_range=(0, MAX_AGENT_ID)))
@@ -526,8 +527,6 @@ def spin_nodes(nodes: Sequence[Node], stop: StopRequest,
 #: one FATAL line, exit status 2.
 CONFIG_ERRORS = (ConfigurationError, InvalidParameterValueException,
                  InvalidParameterTypeException, ParameterUninitializedException)
-#: Exit status of a node that refused its configuration.
-EXIT_CONFIG = 2
 
 
 def config_error_message(exc: Exception) -> str:
@@ -562,7 +561,7 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
         pass
     except CONFIG_ERRORS as exc:
         rclpy.logging.get_logger(name).fatal(config_error_message(exc))
-        raise SystemExit(EXIT_CONFIG)
+        raise SystemExit(NODE_EXIT_CONFIG)
     finally:
         if node is not None and getattr(node, 'run_end', None) is not None:
             # From here on, the exit path (on_exit, destroy_node, shutdown, the interpreter's
