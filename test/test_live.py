@@ -150,3 +150,23 @@ def test_spawn_live_options_reach_the_monitor_only_and_bad_ones_are_one_line(cap
              '--live: the monitor runs on another host')]:
         assert spawn.main(['--scenario', 'counterexample_3', *argv]) == codes.EXIT_USAGE
         assert message in capsys.readouterr().err
+
+
+def test_what_is_logged_before_close_reaches_a_connected_client():
+    """The final status goes out at the monitor's exit, right before the server stops."""
+    sc = load_scenario('counterexample_3')
+    arcs = sc.topology.arcs
+    for attempt in range(5):
+        lv = live.open_live_view('127.0.0.1', 0, 3, arcs, sc.plant.state_labels,
+                                 [f'{s}->{d}' for s, d in arcs], lambda _: None)
+        client = FoxgloveClient(f'ws://127.0.0.1:{lv.port}')
+        assert client.wait_for(lambda c: len(c.channels) == len(live.SCHEMAS), 5)
+        client.subscribe([live.TOPIC_DIAGNOSTICS])
+        client.poll(0.3)
+        lv.diagnostics(0.1, [])
+        lv.diagnostics(0.2, [])
+        lv.close()
+        client.poll(1.0)
+        got = [t for t, _ in client.messages.get(live.TOPIC_DIAGNOSTICS, ())]
+        client.close()
+        assert got == [100_000_000, 200_000_000], (attempt, got)

@@ -53,6 +53,9 @@ LAYOUT_FILE = 'foxglove_layout.json'
 SCENE_PERIOD_S = 0.1
 #: Messages queued per client before its oldest are dropped (the SDK's backlog).
 BACKLOG = 256
+#: Wall time given to the SDK to send what is queued before the server stops, when a client
+#: is subscribed [s].
+CLOSE_GRACE_S = 0.5
 #: Name the server announces (serverInfo).
 SERVER_NAME = 'mas_sync_ros monitor'
 #: The channels, in advertising order.
@@ -203,7 +206,11 @@ class LiveView:
                        for s in statuses]})
 
     def close(self) -> None:
-        """Stop the server (its clients are disconnected)."""
+        """Stop the server (its clients are disconnected), once what is queued has gone out."""
+        # The SDK sends from its own task and has no flush: a stop right after the final
+        # status dropped it (and the message before it) for a connected client.
+        if any(channel.has_sinks() for channel in self.channels.values()):
+            time.sleep(CLOSE_GRACE_S)
         self.server.stop()
 
 
