@@ -92,8 +92,16 @@ def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):
     assert summary['foreign_writers']
 
 
+#: How long the follower is stopped, [s]. The clock gives up on it after its ``tick_timeout``
+#: (3 s); from then on each tick can still cost its neighbours a ``sample_timeout`` (1 s) while
+#: they wait for its sample. It skips rather than replays only once the clock is more than
+#: ``CATCH_UP_TICKS`` (2) ticks ahead, so the stop must outlast 3 s + 3 x 1 s with room to
+#: spare: at 4 s a CI run found the clock only 2 ticks on, and the follower replayed them.
+FOLLOWER_STOP_S = 3.0 + 3 * 1.0 + 4.0
+
+
 def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
-    """SIGSTOP one follower for 4 s, then SIGCONT: it skips ahead and the run reaches its end."""
+    """SIGSTOP one follower, then SIGCONT: it skips ahead and the run reaches its end."""
     import signal
     out = tmp_path / 'run'
     domain = _domain(24)
@@ -103,7 +111,7 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
         _wait_under_way(out)
         pid = _follower_pid(out / 'logs', 2)
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(4.0)
+        time.sleep(FOLLOWER_STOP_S)
         os.kill(pid, signal.SIGCONT)
         code = run.wait(timeout=240)
     stats = json.loads((out / 'agents' / 'agent_02.json').read_text())
@@ -252,7 +260,7 @@ def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
         _wait_under_way(out)
         pid = _node_pid(out, 'fault_injector')
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(4.0)
+        time.sleep(FOLLOWER_STOP_S)
         os.kill(pid, signal.SIGCONT)
         code = run.wait(timeout=240)
     summary = json.loads((out / 'summary.json').read_text())
