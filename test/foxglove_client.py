@@ -10,6 +10,8 @@ from websockets.exceptions import ConnectionClosed
 SUBPROTOCOL = 'foxglove.sdk.v1'
 #: Opcode of a binary message-data frame.
 MESSAGE_DATA = 1
+#: Opcode of a binary server-time frame (the server's ``time`` capability).
+SERVER_TIME = 2
 
 
 def open_connection(url, **options):
@@ -28,6 +30,7 @@ class FoxgloveClient:
         self.channels = {}  # topic -> advertised channel
         self.by_sub = {}  # subscription id -> topic
         self.messages = {}  # topic -> [(log_time_ns, decoded JSON)]
+        self.times = []  # server times [ns], in order
         self.closed = False
 
     def _handle(self, frame):
@@ -43,6 +46,8 @@ class FoxgloveClient:
             sub, log_time = struct.unpack_from('<IQ', frame, 1)
             topic = self.by_sub[sub]
             self.messages.setdefault(topic, []).append((log_time, json.loads(frame[13:])))
+        elif frame[0] == SERVER_TIME:
+            self.times.append(struct.unpack_from('<Q', frame, 1)[0])
 
     def poll(self, seconds):
         """Handle every frame that arrives within ``seconds``."""

@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 import socket
 import sys
+import threading
 import time
 
 from mas_sync_ros.core.netview import ARC_DOWN, ARC_UP
@@ -16,9 +17,13 @@ pytest.importorskip('foxglove')
 pytest.importorskip('websockets')
 sys.path.insert(0, str(Path(__file__).parent))
 from foxglove_client import FoxgloveClient, open_connection  # noqa: E402, I100
+from websockets.exceptions import ConnectionClosed  # noqa: E402, I100
 
 pytestmark = pytest.mark.unit
 REPO = Path(__file__).resolve().parents[1]
+#: Agents of the stuck-client test: records large enough (~9 kB of error norms, gains and
+#: reachability each) that the kernel's socket buffers fill within a few thousand.
+MANY_AGENTS = 300
 
 
 @pytest.fixture
@@ -98,12 +103,65 @@ def test_a_stuck_client_does_not_hold_up_the_monitor(view):
     total = time.perf_counter() - started
     print(f'3000 records with a stuck client: {total:.2f} s, longest {longest * 1e3:.1f} ms')
     assert total < 5.0 and longest < 0.1, (total, longest)
-    # The reading client got the last record all the same.
+    # The reading client got the last record all the same, and the run's sim time with it.
     assert reader.wait_for(
         lambda c: c.messages.get(live.TOPIC_RUN, [(0, {})])[-1][1].get('sim_time_s')
         == pytest.approx(0.05 * 2999), 10)
+    assert 'time' in reader.server_info['capabilities']
+    assert reader.wait_for(lambda c: c.times and c.times[-1] == round(0.05 * 2999 * 1e9), 10)
+    assert not reader.closed
     reader.close()
     stuck.close()
+
+
+def test_a_stuck_client_is_dropped_and_a_reading_one_is_not():
+    """Once what is queued for a client that reads nothing fills, the server closes it."""
+    n = MANY_AGENTS
+    arcs = np.array([(i, i % n + 1) for i in range(1, n + 1)] + [(0, 1)])
+    lv = live.open_live_view('127.0.0.1', 0, n, arcs, ['x'], [f'{s}->{d}' for s, d in arcs],
+                             pytest.fail)
+    url = f'ws://127.0.0.1:{lv.port}'
+    try:
+        stuck = open_connection(url, max_queue=1, close_timeout=0.5)
+        reader = FoxgloveClient(url)
+        assert reader.wait_for(lambda c: len(c.channels) == len(live.SCHEMAS), 5)
+        ids = [c['id'] for c in reader.channels.values()]
+        stuck.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+            {'id': k, 'channelId': i} for k, i in enumerate(ids)]}))
+        reader.subscribe([live.TOPIC_AGENTS, live.TOPIC_RUN])
+        time.sleep(0.3)
+        done = threading.Event()
+
+        def read():
+            while not done.is_set():
+                reader.poll(0.05)
+        polling = threading.Thread(target=read, daemon=True)
+        polling.start()
+        err, ones = np.linspace(1e-3, 1.0, n), np.ones(n, bool)
+        last = 3000
+        for k in range(last + 1):
+            lv.record(0.01 * k, np.array([float(k)]), err, err, ones, ones, None, 0.0, 0)
+        # What the stuck client finds when it reads at last: what the kernel held for it,
+        # then the end of the stream.
+        frames = 0
+        with pytest.raises(ConnectionClosed):
+            while True:
+                stuck.recv(timeout=5.0)
+                frames += 1
+        time.sleep(1.0)
+        done.set()
+        polling.join()
+        assert reader.wait_for(lambda c: c.times and c.times[-1] == round(0.01 * last * 1e9),
+                               10)
+        assert not reader.closed
+        # A reader slower than this loop loses old data messages (the SDK's backlog), not the
+        # newest one, and not its connection.
+        got = [m['sim_time_s'] for _, m in reader.messages[live.TOPIC_RUN]]
+        assert got[-1] == pytest.approx(0.01 * last) and got == sorted(got)
+        print(f'stuck client: {frames} frames, then closed; '
+              f'reader: {len(got)} of {last + 1} records, {len(reader.times)} times')
+    finally:
+        lv.close()
 
 
 def test_a_busy_port_or_a_missing_sdk_is_one_warning(monkeypatch):

@@ -195,6 +195,10 @@ class LiveView:
             self.last_scene = wall
             frame = self.view.frame(t, error_norm, true, links_up)
             network.log(self.scene.encode(frame), log_time=int(round(t * 1e9)))
+        # The run's sim time, for the app's clock.  It also drops a stuck client: time goes on
+        # the SDK's control queue, and a client whose control queue fills is disconnected
+        # (data messages only lose their oldest).
+        self.server.broadcast_time(int(round(t * 1e9)))
 
     def diagnostics(self, t: float, statuses: List[Any]) -> None:
         """Log the monitor's statuses (``status.Diagnostic``) as a DiagnosticArray."""
@@ -230,8 +234,10 @@ def open_live_view(address: str, port: int, n_agents: int, arcs: np.ndarray,
         return None
 
     def start(context: Any) -> Any:
+        from foxglove.websocket import Capability
         return foxglove.start_server(name=SERVER_NAME, host=address, port=port,
-                                     context=context, message_backlog_size=BACKLOG)
+                                     context=context, message_backlog_size=BACKLOG,
+                                     capabilities=[Capability.Time])
     try:
         return LiveView(start, foxglove, n_agents, arcs, state_labels, link_names)
     except Exception as exc:  # the SDK raises its own error types (e.g. address in use)
