@@ -10,6 +10,7 @@ address and its processes still reach each other.  Needs root.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 import signal
@@ -28,6 +29,9 @@ STOP_GRACE_S = 10.0
 IP_TIMEOUT_S = 10.0
 #: The root namespace's interface that must not carry the tests' traffic.
 UPLINK = 'eth0'
+#: Where each :class:`Hosts` records the namespaces it makes and the process that made them,
+#: so that the next run removes what a killed one (SIGKILL runs no cleanup) left behind.
+OWNERS_DIR = Path('/run/mas_sync_ros/netns')
 
 
 def ip(*args: str) -> str:
@@ -44,10 +48,64 @@ def uplink_counters() -> Dict[str, int]:
     return {k: int((base / k).read_text()) for k in ('tx_packets', 'rx_packets')}
 
 
+def netns_pids(ns: str) -> List[int]:
+    """Return the PIDs of every process inside the network namespace ``ns``."""
+    try:
+        return [int(p) for p in ip('netns', 'pids', ns).split()]
+    except (subprocess.CalledProcessError, subprocess.TimeoutExpired):
+        return []
+
+
+def _start_time(pid: int) -> Optional[str]:
+    """Return the start time of process ``pid`` (``/proc/PID/stat`` field 22), None if gone."""
+    try:
+        return (Path('/proc') / str(pid) / 'stat').read_text().rsplit(')', 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _delete(namespaces: Sequence[str]) -> None:
+    """Kill every process inside ``namespaces`` (by PID), then delete them."""
+    for ns in namespaces:
+        for pid in netns_pids(ns):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and any(netns_pids(ns) for ns in namespaces):
+        time.sleep(0.1)
+    for ns in reversed(namespaces):
+        subprocess.run(['ip', 'netns', 'del', ns], capture_output=True, timeout=IP_TIMEOUT_S)
+
+
+def sweep_stale(owners: Path = OWNERS_DIR) -> List[str]:
+    """
+    Remove the namespaces, and what runs in them, of test runs whose process is gone.
+
+    A run's record (:meth:`Hosts.create`) names its process by PID and start time, so a PID
+    used again by another process is not taken for the run.  Returns the namespaces removed.
+    """
+    removed: List[str] = []
+    for record in sorted(owners.glob('*.json')):
+        try:
+            owner = json.loads(record.read_text())
+        except (OSError, ValueError):
+            continue
+        if _start_time(owner['pid']) == owner['start']:
+            continue  # that run is still going
+        listed = {line.split()[0] for line in ip('netns', 'list').splitlines() if line}
+        stale = [ns for ns in owner['namespaces'] if ns in listed]
+        _delete(stale)
+        removed += stale
+        record.unlink(missing_ok=True)
+    return removed
+
+
 class Hosts:
     """Namespaces ``<tag>a``, ``<tag>b``, ... on a bridge in ``<tag>br``; remove() deletes all."""
 
-    def __init__(self, tag: str, names: Sequence[str]) -> None:
+    def __init__(self, tag: str, names: Sequence[str], owners: Path = OWNERS_DIR) -> None:
         self.tag = tag
         self.bridge = f'{tag}br'
         self.names = list(names)
@@ -56,9 +114,18 @@ class Hosts:
         self.port = {h: f'v{tag}{h}'[:15] for h in self.names}
         self.created: List[str] = []
         self.procs: List[subprocess.Popen] = []
+        self.owners = owners
+        self.record = owners / f'{tag}.json'
+        #: Namespaces of killed runs that :meth:`create` removed.
+        self.swept: List[str] = []
 
     def create(self) -> None:
-        """Make the namespaces, the bridge and one veth link per host, all up."""
+        """Remove what killed runs left; make the namespaces, the bridge, a veth per host."""
+        self.swept = sweep_stale(self.owners)
+        self.owners.mkdir(parents=True, exist_ok=True)
+        self.record.write_text(json.dumps({
+            'pid': os.getpid(), 'start': _start_time(os.getpid()),
+            'namespaces': [self.bridge, *self.ns.values()]}))
         ip('netns', 'add', self.bridge)
         self.created.append(self.bridge)
         ip('-n', self.bridge, 'link', 'add', BRIDGE_DEV, 'type', 'bridge')
@@ -131,29 +198,16 @@ class Hosts:
 
     def pids(self, ns: str) -> List[int]:
         """Return the PIDs of every process inside one of our namespaces."""
-        try:
-            return [int(p) for p in ip('netns', 'pids', ns).split()]
-        except (subprocess.CalledProcessError, subprocess.TimeoutExpired):
-            return []
+        return netns_pids(ns)
 
     def remove(self) -> None:
         """Stop every process started or left in our namespaces (by PID), delete them all."""
         for proc in self.procs:
             self.stop(proc, signal.SIGTERM, grace=3.0)
-        for ns in self.created:
-            # Anything still inside (a node its spawner left behind) dies with the test.
-            for pid in self.pids(ns):
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and any(self.pids(ns) for ns in self.created):
-            time.sleep(0.1)
-        for ns in reversed(self.created):
-            subprocess.run(['ip', 'netns', 'del', ns], capture_output=True,
-                           timeout=IP_TIMEOUT_S)
+        # Anything still inside (a node its spawner left behind) dies with the test.
+        _delete(self.created)
         self.created.clear()
+        self.record.unlink(missing_ok=True)
 
 
 #: A DDS round trip between two hosts: ``pong`` echoes ``/mh_ping`` on ``/mh_pong``; ``ping``

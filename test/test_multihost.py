@@ -337,3 +337,55 @@ def test_dds_latency_between_hosts(prefix, hosts, tmp_path):
     print(f'\n[multihost] DDS one-way latency A -> B (half the round trip of {PINGS} reliable '
           f'String messages): p50 {one_way_ms[0]:.3f} ms, p90 {one_way_ms[1]:.3f} ms, p99 '
           f'{one_way_ms[2]:.3f} ms')
+
+
+#: A test run that made its hosts, put a process in one, and is then killed (SIGKILL: no
+#: cleanup of its own runs).
+KILLED_RUN = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+import multihost_net
+net = multihost_net.Hosts(sys.argv[2], ['a'], owners=multihost_net.Path(sys.argv[3]))
+net.create()
+net.start('a', ['sleep', '300'], {}, multihost_net.Path(sys.argv[3]) / 'sleep.log')
+print('ready', flush=True)
+time.sleep(300)
+"""
+
+
+def test_what_a_killed_run_left_is_removed_by_the_next(tmp_path):
+    """Namespaces and processes of a SIGKILLed test run are swept when the next one starts."""
+    _require_namespaces()
+    tag = f'mhk{os.getpid() % 100000}'
+    killed = subprocess.Popen([sys.executable, '-c', KILLED_RUN, str(Path(__file__).parent),
+                               tag, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert killed.stdout.readline().strip() == 'ready'
+        left = [f'{tag}br', f'{tag}a']
+        sleeper = multihost_net.netns_pids(f'{tag}a')
+        assert sleeper
+    finally:
+        killed.kill()
+        killed.wait()
+    listed = multihost_net.ip('netns', 'list')
+    assert all(ns in listed for ns in left)
+    # The next run, on its way in, removes them, and the process inside.
+    net = multihost_net.Hosts(f'mhn{os.getpid() % 100000}', ['a'], owners=tmp_path)
+    try:
+        net.create()
+        assert sorted(net.swept) == sorted(left)
+        listed = multihost_net.ip('netns', 'list')
+        assert not any(ns in listed for ns in left)
+        assert not any(_running(pid) for pid in sleeper)
+    finally:
+        net.remove()
+    assert not list(tmp_path.glob('*.json'))
+
+
+def _running(pid):
+    """Whether ``pid`` is a live process (an unreaped zombie is not: it was killed)."""
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
