@@ -92,12 +92,15 @@ def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):
     assert summary['foreign_writers']
 
 
-#: How long the follower is stopped, [s]. The clock gives up on it after its ``tick_timeout``
-#: (3 s); from then on each tick can still cost its neighbours a ``sample_timeout`` (1 s) while
-#: they wait for its sample. It skips rather than replays only once the clock is more than
-#: ``CATCH_UP_TICKS`` (2) ticks ahead, so the stop must outlast 3 s + 3 x 1 s with room to
-#: spare: at 4 s a CI run found the clock only 2 ticks on, and the follower replayed them.
-FOLLOWER_STOP_S = 3.0 + 3 * 1.0 + 4.0
+#: How long the follower stays stopped after the clock has given up on it (its
+#: ``tick_timeout``, 3 s), [s].  Each later tick can still cost its neighbours a
+#: ``sample_timeout`` (1 s) while they wait for its sample, and it skips rather than replays
+#: only once the clock is more than ``CATCH_UP_TICKS`` (2) ticks ahead: 3 ticks at 1 s each.
+#: (A fixed 4 s stop in all left the clock 2 ticks on in one CI run: it replayed them.)
+STOPPED_AFTER_SKIP_S = 3 * 1.0
+#: Long enough that the run cannot end while the follower is stopped (it did at 30 s, with
+#: a 10 s stop in all: 3000 ticks took 6.5 s once the clock went on without it).
+STOPPED_RUN_HORIZON_S = 60.0
 
 
 def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
@@ -107,21 +110,36 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
     domain = _domain(24)
     group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
+        run = group.start('run', _spawn_argv(prefix, out, domain, STOPPED_RUN_HORIZON_S),
+                          dict(os.environ))
         _wait_under_way(out)
         pid = _follower_pid(out / 'logs', 2)
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(FOLLOWER_STOP_S)
-        os.kill(pid, signal.SIGCONT)
+        try:
+            _wait_for_line(out / 'logs' / 'clock.log', 'no sample from [2]', timeout_s=60.0)
+            time.sleep(STOPPED_AFTER_SKIP_S)
+        finally:
+            os.kill(pid, signal.SIGCONT)
         code = run.wait(timeout=240)
+    ticks = round(STOPPED_RUN_HORIZON_S / 0.01)
     stats = json.loads((out / 'agents' / 'agent_02.json').read_text())
-    assert stats['tick'] == 3000  # it reached the horizon: it caught up
+    assert stats['tick'] == ticks  # it reached the horizon: it caught up
     assert stats['skipped_ticks'] > 0  # by skipping the ticks it missed, not replaying them
     summary = json.loads((out / 'summary.json').read_text())
     assert code == codes.EXIT_DEGRADED and summary['missing_records'][1] > 0
     assert summary['missing_records'][0] == summary['missing_records'][2] == 0
     # Agent 2 reported again after its stop, until the end.
-    assert summary['simulated_s'] == 30.0
+    assert summary['simulated_s'] == STOPPED_RUN_HORIZON_S
+
+
+def _wait_for_line(log, text, timeout_s):
+    """Wait until the log file ``log`` has a line with ``text``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f'no {text!r} in {log} after {timeout_s:g} s')
 
 
 def _follower_pid(log_dir, agent):
