@@ -128,7 +128,7 @@ def test_a_stuck_client_is_dropped_and_a_reading_one_is_not():
         ids = [c['id'] for c in reader.channels.values()]
         stuck.send(json.dumps({'op': 'subscribe', 'subscriptions': [
             {'id': k, 'channelId': i} for k, i in enumerate(ids)]}))
-        reader.subscribe([live.TOPIC_AGENTS, live.TOPIC_RUN])
+        reader.subscribe([live.TOPIC_RUN])  # small messages: a reader that keeps up
         time.sleep(0.3)
         done = threading.Event()
 
@@ -152,7 +152,7 @@ def test_a_stuck_client_is_dropped_and_a_reading_one_is_not():
         done.set()
         polling.join()
         assert reader.wait_for(lambda c: c.times and c.times[-1] == round(0.01 * last * 1e9),
-                               10)
+                               10), (reader.closed, len(reader.times), reader.times[-1:])
         assert not reader.closed
         # A reader slower than this loop loses old data messages (the SDK's backlog), not the
         # newest one, and not its connection.
