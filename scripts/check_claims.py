@@ -656,7 +656,7 @@ def hybrid_verdict_section(runs):
             'live in-neighbour of an unreachable agent is itself unreachable).  Each agent '
             "decides from its own announcement and its neighbours', so the distributed rule "
             'needs no new message; a lockstep distributed run equals the sampled simulation '
-            'to 1e-9 (`test/test_system.py`).  Every run below uses the same links and '
+            'to 1e-9 (`test/system/test_system.py`).  Every run below uses the same links and '
             'initial states for the three protocols (same seed).', '',
             '### Verdict', '',
             f'Over {len(every)} settings ({len(SCENARIOS)} tracking and '
@@ -710,7 +710,7 @@ def dwell_sensitivity_section(runs):
     return ['', '### Sensitivity: dwell time of the cyclic scenarios', '',
             f'Sampled mode, each topology held {held}.  In counterexample_3 no '
             'unreachable agent ever has a live in-arc, so hybrid is the mapping exactly '
-            '(`test/test_report.py` compares them: difference 0).', ''] \
+            '(`test/unit/test_report.py` compares them: difference 0).', ''] \
         + sensitivity_table(runs.dwell_cmps, 'dwell')
 
 
@@ -726,7 +726,7 @@ def hybrid_theory_section(runs):
             'removes the arcs from unreachable agents into reachable ones, so H = L + S is '
             "block diagonal: the reachable block is the mapping's H_star exactly, the other "
             'block a pin-free Laplacian L_diamond of the unreachable agents '
-            '(`test/test_graph.py`, 200 random graphs).  With announced reachability '
+            '(`test/unit/test_graph.py`, 200 random graphs).  With announced reachability '
             '(Algorithm 1, one hop per tick) the blocks are those of the announcements, as '
             'for the mapping.',
             '- **Theorem 1 carries over unchanged**: its proof uses only xi_star = (H_star x '
@@ -744,7 +744,7 @@ def hybrid_theory_section(runs):
             'Upsilon L_diamond) >= 0.  For one equal fixed gain that needs a positive '
             'diagonal Theta with sym(Theta L_diamond) >= 0: it exists when every connected '
             'part of the unreachable graph is strongly connected (Theta = its left null '
-            'vector) and never for a directed chain (`test/test_graph.py`).  Measured over '
+            'vector) and never for a directed chain (`test/unit/test_graph.py`).  Measured over '
             'the links of these runs (seeds as above), the unreachable graph has a part '
             f"that is not strongly connected {pct['paper_manipulators_30']} of the time on "
             'the manipulators, '
@@ -780,8 +780,9 @@ def observer_section(runs):
              '(link angle), the network and faults of paper_manipulators_30.  '
              "`observer_counterexample_3`: Sec. 3.1's three-topology cycle, the agent the "
              'leader reaches measures y0 = (q1, q2).  The distributed nodes run the same '
-             'observer and equal this simulation to 1e-6 in lockstep (`test/test_system.py`, '
-             '`test/test_agent.py`).', '',
+             'observer and equal this simulation to 1e-6 in lockstep '
+             '(`test/system/test_system.py`, '
+             '`test/unit/test_agent.py`).', '',
              '| scenario | protocol | gain | '
              + ' | '.join(f'max err {t:g} s' for t in REPORT_TIMES_S)
              + ' | converged (seeds) | diverged (seeds) |',
@@ -829,7 +830,7 @@ def observer_section(runs):
         lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
     one = load_scenario('observer_manipulators_30')
     lines += ['', f'With every link up, the {one.observer_c.shape[0]}-output observer converges '
-              'too (`test/test_observer.py`): what stops it on the '
+              'too (`test/unit/test_observer.py`): what stops it on the '
               f'{one.n_agents}-agent network is the reachable fraction, not the gain design.']
     return lines
 
@@ -876,7 +877,7 @@ def reachability_section(runs):
             f'answer said it was not, per {runs.horizon(["paper_manipulators_30"])} run '
             f'(manipulators, ntm, sampled): median {np.median(fp):.3g} s, max {max(fp):.3g} '
             's.  The bound of the rule per break is max_hops - 1 ticks '
-            f'({hops_text}: {bound:.3g} s), measured in `test/test_reachability.py`.']
+            f'({hops_text}: {bound:.3g} s), measured in `test/unit/test_reachability.py`.']
 
 
 def faults_section(path):

@@ -7,7 +7,7 @@ Write the continuous mode's reference figures (test/data/continuous_reference.js
 Every packaged scenario x {ntm, plain} x {fixed, adaptive} in the continuous mode, seed 1,
 its own horizon: every agent's error norm at the record times of :data:`CHECK_TIMES_S`
 (those within the horizon), the final adaptive gains and ``final_max_error``.
-``test/test_continuous_reference.py`` checks today's simulator against the file; it was
+``test/unit/test_continuous_reference.py`` checks today's simulator against the file; it was
 written by the simulator as it was before its continuous mode was made faster (the file says
 at which commit), and is not to be rewritten after a change of the solver.
 """

@@ -5,7 +5,7 @@ Write config/foxglove_layout.json, the Foxglove layout of the live view and the 
     .venv/bin/python scripts/make_foxglove_layout.py [--agents 30] [--out FILE]
 
 The file is generated from :func:`mas_sync_ros.ros.live.foxglove_layout` (``foxglove-sdk``'s
-``foxglove.layouts``); ``test/test_live.py`` checks that the shipped file is its output.
+``foxglove.layouts``); ``test/unit/test_live.py`` checks that the shipped file is its output.
 """
 
 import argparse

@@ -283,7 +283,7 @@ class CallbackProfile:
     Each wrapped callable adds its calls and the thread CPU time they took
     (``time.thread_time``) under its name; :meth:`report` gives those and the process CPU
     time since the first call of ``start_on`` (the run window, start-up left out).  The
-    numbers ``scripts/profile_followers.py`` prints; off (nothing wrapped) by default.
+    numbers ``scripts/bench/profile_followers.py`` prints; off (nothing wrapped) by default.
     """
 
     def __init__(self, start_on: str) -> None:

@@ -68,7 +68,7 @@ def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
     node.declare_parameter('run_dir', '', describe(run_dir_text))
     node.declare_parameter('profile_callbacks', False, describe(
         "time each callback's thread CPU and write it to the statistics files "
-        '(scripts/profile_followers.py)'))
+        '(scripts/bench/profile_followers.py)'))
 
 
 class StepperNode(Node):

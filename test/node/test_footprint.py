@@ -1,0 +1,129 @@
+"""
+What a node process loads and runs with: imports, byte code, environment.
+
+A follower process should carry rclpy, numpy, yaml and this package, not the modules that a
+stray import drags in (``xml.sax.saxutils`` pulled ``urllib.request``, ``http.client`` and
+``email``; ``hashlib`` loads OpenSSL; ``importlib.resources`` ``tempfile``): ~7 MB resident
+in each of 100 processes (issue 22, item 5).
+"""
+
+import hashlib
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+from mas_sync_ros import build
+from mas_sync_ros.core.digest import sha256
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+#: Modules a follower process does not need at all.
+UNWANTED = ('_hashlib', 'xml.sax', 'urllib.request', 'http.client', 'email', 'tempfile',
+            'importlib.resources', 'scipy', 'matplotlib', 'pandas', 'mcap', 'rosbags',
+            'foxglove')
+
+
+@pytest.mark.node
+@pytest.mark.parametrize('module', ['mas_sync_ros.nodes.follower',
+                                    'mas_sync_ros.nodes.follower_group'])
+def test_a_follower_process_imports_none_of_the_unwanted_modules(module):
+    pytest.importorskip('rclpy')
+    code = ('import sys, importlib; importlib.import_module(sys.argv[1]); '
+            'print(" ".join(sorted(sys.modules)))')
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    out = subprocess.run([sys.executable, '-c', code, module], capture_output=True, text=True,
+                         env=env, check=True).stdout.split()
+    loaded = [m for m in out if any(m == u or m.startswith(u + '.') for u in UNWANTED)]
+    assert not loaded, f'{module} imports {loaded}'
+
+
+@pytest.mark.unit
+def test_the_digest_is_sha256():
+    for data in (b'', b'abc', bytes(range(256)) * 100):
+        assert sha256(data).hexdigest() == hashlib.sha256(data).hexdigest()
+
+
+@pytest.mark.unit
+def test_byte_compile_writes_the_missing_byte_code(tmp_path, monkeypatch):
+    # colcon under PYTHONDONTWRITEBYTECODE installs no byte code: the spawner writes it.
+    monkeypatch.setenv('PYTHONDONTWRITEBYTECODE', '1')
+    package = build.site_packages(tmp_path) / build.PACKAGE
+    (package / 'sub').mkdir(parents=True)
+    for f in (package / '__init__.py', package / 'sub' / 'mod.py'):
+        f.write_text('VALUE = 1\n')
+    assert build.byte_compile(tmp_path)
+    tag = sys.implementation.cache_tag
+    assert (package / '__pycache__' / f'__init__.{tag}.pyc').exists()
+    assert (package / 'sub' / '__pycache__' / f'mod.{tag}.pyc').exists()
+    assert build.package_environment(tmp_path, {})['PYTHONPATH'] == str(
+        build.site_packages(tmp_path))
+
+
+@pytest.mark.unit
+def test_node_environment_gives_numpy_one_thread_unless_told_otherwise():
+    assert build.node_environment({'A': 'b'}) == {'A': 'b', 'OPENBLAS_NUM_THREADS': '1'}
+    assert build.node_environment({'OPENBLAS_NUM_THREADS': '4'})['OPENBLAS_NUM_THREADS'] == '4'
+
+
+class _SlowGraph:
+    """A node stand-in whose graph queries take ``cost_s`` each; one extra writer on ``odd``."""
+
+    def __init__(self, cost_s, odd):
+        self.cost_s, self.odd, self.calls, self.callback = cost_s, odd, 0, None
+
+    def create_timer(self, _period, callback, clock=None):
+        self.callback = callback
+
+    def count_publishers(self, topic):
+        self.calls += 1
+        time.sleep(self.cost_s)
+        return 2 if topic == self.odd else 1
+
+    def get_publishers_info_by_topic(self, topic):
+        return [SimpleNamespace(node_namespace='/', node_name=n) for n in ('a', 'b')]
+
+    def get_logger(self):
+        return SimpleNamespace(error=lambda _text: None)
+
+    def create_publisher(self, *_args, **_kwargs):
+        # What the watch publishes its findings on (/foreign_writers).
+        return SimpleNamespace(publish=lambda _msg: None)
+
+    @property
+    def context(self):
+        return SimpleNamespace(ok=lambda: True)
+
+    def get_fully_qualified_name(self):
+        return '/stand_in'
+
+
+@pytest.mark.node
+def test_the_periodic_writer_check_holds_the_executor_briefly_and_covers_every_topic():
+    # 1000 agents: the clock watches 1003 topics and one graph query took ~1 ms; a check of
+    # every topic at every period held its executor for about a second.
+    pytest.importorskip('rclpy')
+    from mas_sync_ros.nodes import common
+    topics = [f'/agent_{i}/state' for i in range(200)]
+    node = _SlowGraph(0.002, odd=topics[-1])
+    watch = common.WriterWatch(node, dict.fromkeys(topics, 1))
+    rounds = 0
+    while not watch.foreign:
+        before = node.calls
+        node.callback()
+        # Each query takes at least cost_s: at most budget / cost_s + 1 of them per period.
+        assert 1 <= node.calls - before <= common.WRITER_WATCH_BUDGET_S / node.cost_s + 1
+        rounds += 1
+        assert rounds < 100, 'the extra writer was never seen'
+    # Every topic once before the last one (the round may go on into the next within its
+    # budget).
+    assert list(watch.foreign) == [topics[-1]]
+    assert len(topics) <= node.calls <= len(topics) + common.WRITER_WATCH_BUDGET_S / node.cost_s
+    assert rounds > 1
+    # A few topics: all of them at every period, as before.
+    few = _SlowGraph(0.0, odd='/b')
+    watch = common.WriterWatch(few, {'/a': 1, '/b': 1, '/c': 1})
+    few.callback()
+    assert few.calls == 3 and list(watch.foreign) == ['/b']

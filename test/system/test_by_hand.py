@@ -1,0 +1,225 @@
+"""
+The README's "Run it by hand" commands, run as written: one process per terminal, no spawner.
+
+ros2cli is not installed here, so a ``ros2`` on PATH does what ``ros2 run`` and ``ros2 pkg
+prefix`` do for this package (exec ``lib/mas_sync_ros/<node>`` with the arguments given; the
+package's prefix).  The README's ``source install/setup.bash`` is the package environment
+the spawner builds; its ``ROS_DOMAIN_ID=42`` becomes the test's own domain.
+"""
+
+import json
+import os
+from pathlib import Path
+import re
+import time
+
+from test_system import _domain
+
+from mas_sync_ros import build, supervise  # noqa: I100
+from mas_sync_ros.core.links import LinkSchedule
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.dds import LOOPBACK_PROFILE
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = pytest.mark.system
+
+README = Path(__file__).resolve().parents[2] / 'README.md'
+SECTION = '## Run it by hand'
+#: What ``ros2 run`` and ``ros2 pkg prefix`` do (ros2cli's ``run`` execs the executable).
+ROS2_SHIM = """#!/usr/bin/env bash
+case "$1 $2" in
+  "run mas_sync_ros") node=$3; shift 3
+    exec "$MAS_PREFIX/mas_sync_ros/lib/mas_sync_ros/$node" "$@";;
+  "pkg prefix") echo "$MAS_PREFIX/$3";;
+  *) echo "ros2 (test shim): not supported: $*" >&2; exit 2;;
+esac
+"""
+#: A run by hand against the simulation of its links.json.
+TOLERANCE = 1e-9
+#: Longest a by-hand run with a refused configuration may take to end, [s].
+REFUSAL_END_S = 10.0
+
+
+def readme_blocks():
+    """Return the ```bash blocks of the README's by-hand section, as lists of lines."""
+    text = README.read_text()
+    start = text.index(SECTION)
+    end = text.index('\n## ', start + len(SECTION))
+    return [block.strip().splitlines()
+            for block in re.findall(r'```bash\n(.*?)```', text[start:end], re.S)]
+
+
+def _setup_lines(block, domain):
+    """Return a terminal's set-up lines (``source`` is the test's environment; its domain)."""
+    lines = [line for line in block if not line.startswith('source ')]
+    return [re.sub(r'ROS_DOMAIN_ID=\d+', f'ROS_DOMAIN_ID={domain}', line) for line in lines]
+
+
+def _environment(prefix, tmp_path):
+    shim_dir = tmp_path / 'bin'
+    shim_dir.mkdir(exist_ok=True)
+    shim = shim_dir / 'ros2'
+    shim.write_text(ROS2_SHIM)
+    shim.chmod(0o755)
+    env = build.package_environment(prefix, dict(os.environ))
+    env['PATH'] = f'{shim_dir}{os.pathsep}{env["PATH"]}'
+    env['MAS_PREFIX'] = str(Path(prefix).resolve())
+    return env
+
+
+def _assert_loopback_profile_installed(prefix):
+    """Without the profile the README's terminals would run Fast DDS on every interface."""
+    profile = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config' / \
+        'fastdds_loopback.xml'
+    assert profile.read_text() == LOOPBACK_PROFILE
+
+
+def start_terminals(group, prefix, tmp_path, domain, edit=None):
+    """Start each README node line as its own terminal (bash) in ``tmp_path/work``."""
+    setup, nodes = readme_blocks()[:2]
+    work = tmp_path / 'work'
+    work.mkdir()
+    env = _environment(prefix, tmp_path)
+    _assert_loopback_profile_installed(prefix)
+    names = []
+    for k, line in enumerate(nodes):
+        if edit is not None:
+            line = edit(line)
+        name = f'terminal_{k}_' + re.search(r'mas_sync_ros (\w+)', line).group(1)
+        script = '\n'.join([f'cd {work}', *_setup_lines(setup, domain), line])
+        group.start(name, ['bash', '-c', script], env)
+        names.append(name)
+    return work, names
+
+
+def wait_all(group, timeout_s):
+    """
+    Wait for every process of ``group`` to exit.
+
+    Returns ``({name: status}, seconds to the last exit)`` counted from the moment a FATAL
+    line was logged and every process had logged its first line (None without a FATAL line):
+    how long the run took to end once all its nodes were up and one had refused.
+    """
+    t0 = time.monotonic()
+    fatal_at = None
+    while time.monotonic() - t0 < timeout_s and any(p.poll() is None
+                                                    for p in group.procs.values()):
+        logs = [log.read_text() for log in group.log_dir.glob('*.log')]
+        if fatal_at is None and any('FATAL' in text for text in logs) and \
+                len(logs) == len(group.procs) and all(logs):
+            fatal_at = time.monotonic()
+        time.sleep(0.1)
+    codes = {n: p.poll() for n, p in group.procs.items()}
+    return codes, None if fatal_at is None else time.monotonic() - fatal_at
+
+
+def test_the_readme_params_files_are_the_installed_ones(prefix):
+    """The README's params files exist in the install, one ``/**`` section each."""
+    config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
+    for name in ('three_agents.yaml', 'demo.yaml'):
+        data = yaml.safe_load((config / name).read_text())
+        params = data['/**']['ros__parameters']
+        assert {'scenario', 'seed', 'mode', 'horizon', 'run_dir'} <= set(params)
+        load_scenario(params['scenario'])  # a packaged scenario
+    block = readme_blocks()[0]
+    assert any('three_agents.yaml' in line for line in block)
+    # The profile the README has every terminal use is the spawner's.
+    assert (config / 'fastdds_loopback.xml').read_text() == LOOPBACK_PROFILE
+    assert any('fastdds_loopback.xml' in line for line in block)
+
+
+def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):
+    """Seven terminals as the README writes them: every node exits 0, equal to the simulation."""
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        work, names = start_terminals(group, prefix, tmp_path, _domain(31))
+        codes, _ = wait_all(group, 120)
+    logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
+    # A node still alive (None) has dumped its stacks at the end of its log (run_node).
+    assert codes == dict.fromkeys(codes, 0), (codes, {
+        n: logs[n][-800 if codes[n] else -6000:] for n in codes if codes[n] != 0})
+    # The followers, started in '/', took their agents' namespaces (and said so).
+    for k in (1, 2, 3):
+        log = next(v for v in logs.values() if f'[agent_0{k}.follower]' in v)
+        assert f'running in /agent_0{k}' in log
+    out = work / 'runs' / 'by_hand'
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_complete'] is True and summary['missing_records'] == [0, 0, 0]
+    sc = load_scenario('counterexample_3', ['horizon=10', 'mode=sampled'])
+    res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['t'], res.t)
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)
+    assert sorted(p.name for p in (out / 'agents').iterdir()) == [
+        'agent_01.json', 'agent_02.json', 'agent_03.json']
+
+
+def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):
+    """``-p horizon:=5.0`` on the clock only: every node ends within seconds, naming the key."""
+    def clock_horizon(line):
+        return line + ' -p horizon:=5.0' if 'mas_sync_ros clock' in line else line
+
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        _, names = start_terminals(group, prefix, tmp_path, _domain(32), clock_horizon)
+        codes, ending = wait_all(group, 60)
+    logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
+    assert all(c not in (0, None) for c in codes.values()), codes
+    clock = next(v for n, v in logs.items() if n.endswith('clock'))
+    assert 'FATAL' in clock and 'horizon: clock 5.0, ' in clock and ' 10.0' in clock, clock
+    follower = next(v for n, v in logs.items() if n.endswith('follower'))
+    fatal = [line for line in follower.splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and 'horizon: clock 5.0, /agent_0' in fatal[0], follower
+    assert all(codes[n] == 2 for n in names), codes
+    assert ending is not None and ending <= REFUSAL_END_S, ending
+
+
+def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_path):
+    """One follower with ``-p seed:=2``: it and the clock say so, the rest end with status 1."""
+    def other_seed(line):
+        return line + ' -p seed:=2' if line.endswith('agent_id:=2') else line
+
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        _, names = start_terminals(group, prefix, tmp_path, _domain(33), other_seed)
+        codes, ending = wait_all(group, 90)
+    logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
+    odd = next(n for n, v in logs.items() if '[agent_02.follower]' in v)
+    assert codes[odd] == 2 and 'seed: clock 1, /agent_02/follower 2' in logs[odd], logs[odd]
+    clock = next(n for n in names if n.endswith('clock'))
+    assert codes[clock] == 2 and 'refusing to start: /agent_02/follower' in logs[clock]
+    others = [n for n in names if n not in (odd, clock)]
+    assert all(codes[n] == 1 for n in others), codes
+    assert all('refused the run' in logs[n] for n in others)
+    assert ending is not None and ending <= REFUSAL_END_S, ending
+
+
+@pytest.mark.slow
+def test_the_readme_thirty_agent_loop(prefix, tmp_path):
+    """The README's 30-agent block as written, with demo.yaml's horizon cut to 1 s."""
+    config = Path(prefix) / 'mas_sync_ros' / 'share' / 'mas_sync_ros' / 'config'
+    data = yaml.safe_load((config / 'demo.yaml').read_text())
+    data['/**']['ros__parameters']['horizon'] = 1.0
+    short = tmp_path / 'demo_1s.yaml'
+    short.write_text(yaml.safe_dump(data))
+    setup, _, loop = readme_blocks()[:3]
+    lines = [f'P={short}' if line.startswith('P=') else line for line in loop]
+    assert sum(line.startswith('P=') for line in loop) == 1 and lines[-1] == 'wait'
+    work = tmp_path / 'work'
+    work.mkdir()
+    _assert_loopback_profile_installed(prefix)
+    script = '\n'.join([f'cd {work}', *_setup_lines(setup, _domain(34)), *lines])
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        group.start('terminal', ['bash', '-c', script], _environment(prefix, tmp_path))
+        codes, _ = wait_all(group, 300)
+    log = (tmp_path / 'logs' / 'terminal.log').read_text()
+    assert codes == {'terminal': 0}, log[-3000:]
+    assert log.count('running in /agent_') == 30
+    out = work / 'runs' / 'demo_by_hand'
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_complete'] is True and summary['missing_records'] == [0] * 30
+    sc = load_scenario('paper_manipulators_30', ['horizon=1', 'mode=sampled'])
+    res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)

@@ -1,0 +1,58 @@
+"""
+A node process that does not end says where it is stuck (``nodes/common.run_node``).
+
+A node with a :class:`RunEnd` that is still alive :data:`END_STACK_DUMP_S` after the
+end began, or after its spin returned, writes every thread's Python stack to its log.  The
+child here shortens the delay and hangs in ``on_exit`` (as a stuck exit path would).
+"""
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from mas_sync_ros.dds import loopback_environment
+import pytest
+
+from test_system import _domain  # noqa: I100
+
+pytestmark = pytest.mark.system
+
+CHILD = """
+import time
+from mas_sync_ros.nodes import common
+from rclpy.node import Node
+
+common.END_STACK_DUMP_S = 0.5
+
+
+class Stuck(Node):
+    def __init__(self):
+        super().__init__('stuck')
+        self.run_end = common.RunEnd(self, grace_s=0.1)
+        self.finished = self.run_end.finished
+        self.create_timer(0.05, lambda: self.run_end.begin('the test says so'))
+
+    def on_exit(self):
+        hang_in_the_exit_path()
+
+
+def hang_in_the_exit_path():
+    time.sleep(3.0)
+
+
+common.run_node(Stuck, 'stuck')
+"""
+
+
+def test_a_node_stuck_in_its_exit_dumps_its_stacks(tmp_path):
+    env = loopback_environment(_domain(58), tmp_path / 'dds', dict(os.environ))
+    env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parents[2]),
+                                         env.get('PYTHONPATH', '')])
+    proc = subprocess.run([sys.executable, '-c', CHILD], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert 'ending once 0.1 s pass without progress' in proc.stderr
+    # faulthandler's dump names the stuck frame, while it is stuck.
+    assert 'Timeout (0:00:00.5' in proc.stderr, proc.stderr[-2000:]
+    assert 'hang_in_the_exit_path' in proc.stderr, proc.stderr[-2000:]

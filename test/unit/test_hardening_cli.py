@@ -1,0 +1,184 @@
+"""Command-line and parameter mistakes: one clear line and exit 2, never a traceback."""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from mas_sync_ros import build, plan, spawn
+from mas_sync_ros.core import codes
+from mas_sync_ros.core.errors import ScenarioError
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.dds import loopback_environment
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('option, value', [
+    ('--domain-id', '0'), ('--domain-id', '101'), ('--domain-id', '-3'),
+    ('--agents-per-process', '0'), ('--agents-per-process', '-2'),
+    ('--horizon', '0'), ('--horizon', '-1'), ('--horizon', 'nan'),
+    ('--seed', '-5'), ('--real-time-factor', '-1'), ('--real-time-factor', '0'),
+    ('--max-delay-ticks', '-1'), ('--agents', '0'), ('--duration', '0'),
+])
+def test_spawn_refuses_an_out_of_range_option_before_starting(
+        option, value, tmp_path, monkeypatch, capsys):
+    started = []
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
+    argv = ['--scenario', 'clustered_manipulators', '--out', str(tmp_path / 'run'),
+            option, value]
+    if option == '--real-time-factor':
+        argv += ['--mode', 'realtime']
+    assert spawn.main(argv) == codes.EXIT_USAGE
+    assert not started and not (tmp_path / 'run').exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f'spawn: error: {option}: ')
+    assert 'out of range' in err[0]
+
+
+@pytest.mark.unit
+def test_spawn_accepts_the_edges_of_the_ranges(tmp_path, monkeypatch):
+    started = []
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
+    assert spawn.main(['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'),
+                       '--domain-id', '100', '--seed', '0', '--horizon', '0.5',
+                       '--max-delay-ticks', '0', '--agents-per-process', '1']) == 0
+    assert len(started) == 1
+
+
+@pytest.mark.unit
+def test_a_scenario_file_that_is_not_utf8_is_a_clear_error(tmp_path):
+    path = tmp_path / 'latin1.yaml'
+    path.write_bytes('name: café\nplant: manipulator\n'.encode('latin-1'))
+    with pytest.raises(ScenarioError, match='is not UTF-8 text'):
+        load_scenario(str(path))
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'simulate', str(path),
+                           '--out', str(tmp_path / 'run')], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert 'is not UTF-8 text' in proc.stderr and 'Traceback' not in proc.stderr
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.spawn', '--scenario', str(path),
+                           '--out', str(tmp_path / 'run')], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert 'is not UTF-8 text' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+@pytest.mark.system
+@pytest.mark.parametrize('node, parameter, words', [
+    ('follower', 'agent_id:=0', 'agent_id out of range'),
+    ('follower', 'seed:=-5', 'seed out of range'),
+    ('follower', 'sample_timeout:=0.0', 'sample_timeout out of range'),
+    ('follower', 'agent_id:=abc', "expecting type 'INTEGER'"),
+    ('follower_group', 'first_agent:=0', 'first_agent out of range'),
+    ('clock', 'tick_timeout:=0.0', 'tick_timeout out of range'),
+])
+def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node, parameter,
+                                                         words):
+    env = build.package_environment(prefix, loopback_environment(
+        (os.getpid() % 90) + 5, tmp_path / 'dds'))
+    proc = subprocess.run([str(build.executable(prefix, node)), '--ros-args', '-p', parameter,
+                           '-p', 'scenario:=counterexample_3'], env=env, capture_output=True,
+                          text=True, timeout=120)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out
+    assert 'Traceback' not in out
+    fatal = [line for line in out.splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and words in fatal[0], out
+
+
+#: Every node executable of the package (setup.py's NODE_SCRIPTS).
+NODES = ('clock', 'monitor', 'leader', 'follower', 'follower_group', 'fault_injector')
+
+
+@pytest.mark.system
+@pytest.mark.parametrize('node', NODES)
+def test_a_node_under_another_middleware_is_one_fatal_line(prefix, tmp_path, node):
+    # Cyclone DDS is not installed here: without the check rcl ends the process while rclpy
+    # is imported (status 102, an rcl error line); with one installed the node would run
+    # without the loopback profile.
+    env = build.package_environment(prefix, loopback_environment(
+        (os.getpid() % 90) + 5, tmp_path / 'dds'))
+    env['RMW_IMPLEMENTATION'] = 'rmw_cyclonedds_cpp'
+    proc = subprocess.run([str(build.executable(prefix, node)), '--ros-args', '-p',
+                           'scenario:=counterexample_3'], env=env, capture_output=True,
+                          text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out
+    lines = out.strip().splitlines()
+    assert len(lines) == 1 and 'FATAL' in lines[0], out
+    assert 'RMW_IMPLEMENTATION=rmw_cyclonedds_cpp' in lines[0] and 'Fast DDS' in lines[0]
+    assert 'RMW_IMPLEMENTATION=rmw_fastrtps_cpp' in lines[0]  # what to do instead
+
+
+@pytest.mark.unit
+def test_the_child_environment_pins_fast_dds(tmp_path):
+    from mas_sync_ros.dds import middleware_error
+    env = loopback_environment(7, tmp_path / 'dds',
+                               base={'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'})
+    assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+    assert middleware_error(env) is None
+    assert middleware_error({}) is None and middleware_error({'RMW_IMPLEMENTATION': ''}) is None
+    assert 'rmw_zenoh_cpp' in middleware_error({'RMW_IMPLEMENTATION': 'rmw_zenoh_cpp'})
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('override, says', [
+    ('gain', "--set 'gain': expected key=value"),
+    ('links.bogus=1', "unknown key(s) ['bogus']"),
+    ('gain=sometimes', 'control.gain'),
+])
+def test_spawn_refuses_a_bad_set_before_starting(override, says, tmp_path, monkeypatch,
+                                                 capsys):
+    started = []
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
+    argv = ['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'), '--set', override]
+    assert spawn.main(argv) == codes.EXIT_USAGE
+    assert not started and not (tmp_path / 'run').exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith('spawn: error: ') and says in err[0], err
+
+
+@pytest.mark.unit
+def test_spawn_set_hands_every_node_the_scenario_with_the_overrides(tmp_path, monkeypatch):
+    started = []
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
+    out = tmp_path / 'run'
+    assert spawn.main(['--scenario', 'counterexample_3', '--out', str(out),
+                       '--set', 'links.dwell=0.5', '--set', 'gain=fixed']) == 0
+    scenario = started[0].scenario
+    assert Path(scenario) == (out / plan.SCENARIO_FILE).resolve()
+    written = load_scenario(scenario)
+    expected = load_scenario('counterexample_3', ['links.dwell=0.5', 'gain=fixed'])
+    assert written.name == 'counterexample_3'
+    assert written.raw == {**expected.raw, 'name': 'counterexample_3'}
+    assert written.links.dwell == 0.5 and written.control.gain == 'fixed'
+    # The link process is the overridden one: its schedule differs from the packaged one's.
+    assert (written.link_schedule(1).to_dict()
+            != load_scenario('counterexample_3').link_schedule(1).to_dict())
+    assert written.link_schedule(1).to_dict() == expected.link_schedule(1).to_dict()
+
+
+@pytest.mark.unit
+def test_a_written_scenario_keeps_a_relative_link_file(tmp_path):
+    src = tmp_path / 'mine'
+    src.mkdir()
+    schedule = load_scenario('counterexample_3', ['horizon=2']).link_schedule(3)
+    (src / 'links.json').write_text(json.dumps(schedule.to_dict()))
+    text = (REPO / 'mas_sync_ros' / 'scenarios' / 'counterexample_3.yaml').read_text()
+    data = yaml.safe_load(text)
+    data['arcs'] = [[int(i), int(j)] for i, j in load_scenario('counterexample_3').topology.arcs]
+    data['links'] = {'model': 'scripted', 'file': 'links.json'}
+    (src / 'run.yaml').write_text(yaml.safe_dump(data))
+    sc = load_scenario(str(src / 'run.yaml'), ['gain=fixed', 'horizon=2'])
+    path = plan.write_scenario(sc, tmp_path / 'out')
+    again = load_scenario(str(path))
+    assert again.link_schedule(3).to_dict() == sc.link_schedule(3).to_dict()
