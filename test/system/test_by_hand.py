@@ -13,9 +13,7 @@ from pathlib import Path
 import re
 import time
 
-from test_system import _domain
-
-from mas_sync_ros import build, supervise  # noqa: I100
+from mas_sync_ros import build, supervise
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
@@ -23,6 +21,7 @@ from mas_sync_ros.core.tracefile import read_trace
 from mas_sync_ros.dds import LOOPBACK_PROFILE
 import numpy as np
 import pytest
+from support import runs
 import yaml
 
 pytestmark = pytest.mark.system
@@ -135,7 +134,7 @@ def test_the_readme_params_files_are_the_installed_ones(prefix):
 def test_the_readme_three_agent_run_by_hand(prefix, tmp_path):
     """Seven terminals as the README writes them: every node exits 0, equal to the simulation."""
     with supervise.ProcessGroup(tmp_path / 'logs') as group:
-        work, names = start_terminals(group, prefix, tmp_path, _domain(31))
+        work, names = start_terminals(group, prefix, tmp_path, runs.domain(31))
         codes, _ = wait_all(group, 120)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
     # A node still alive (None) has dumped its stacks at the end of its log (run_node).
@@ -163,7 +162,7 @@ def test_a_clock_given_another_horizon_ends_the_run_by_hand(prefix, tmp_path):
         return line + ' -p horizon:=5.0' if 'mas_sync_ros clock' in line else line
 
     with supervise.ProcessGroup(tmp_path / 'logs') as group:
-        _, names = start_terminals(group, prefix, tmp_path, _domain(32), clock_horizon)
+        _, names = start_terminals(group, prefix, tmp_path, runs.domain(32), clock_horizon)
         codes, ending = wait_all(group, 60)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
     assert all(c not in (0, None) for c in codes.values()), codes
@@ -182,7 +181,7 @@ def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_p
         return line + ' -p seed:=2' if line.endswith('agent_id:=2') else line
 
     with supervise.ProcessGroup(tmp_path / 'logs') as group:
-        _, names = start_terminals(group, prefix, tmp_path, _domain(33), other_seed)
+        _, names = start_terminals(group, prefix, tmp_path, runs.domain(33), other_seed)
         codes, ending = wait_all(group, 90)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in names}
     odd = next(n for n, v in logs.items() if '[agent_02.follower]' in v)
@@ -209,7 +208,7 @@ def test_the_readme_thirty_agent_loop(prefix, tmp_path):
     work = tmp_path / 'work'
     work.mkdir()
     _assert_loopback_profile_installed(prefix)
-    script = '\n'.join([f'cd {work}', *_setup_lines(setup, _domain(34)), *lines])
+    script = '\n'.join([f'cd {work}', *_setup_lines(setup, runs.domain(34)), *lines])
     with supervise.ProcessGroup(tmp_path / 'logs') as group:
         group.start('terminal', ['bash', '-c', script], _environment(prefix, tmp_path))
         codes, _ = wait_all(group, 300)

@@ -9,7 +9,7 @@ from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
-from test_system import _domain, assert_matches_simulator
+from support import runs
 import yaml
 
 pytestmark = pytest.mark.system
@@ -25,14 +25,14 @@ def test_lossy_delayed_lockstep_run_equals_the_simulation(prefix, tmp_path):
     path = tmp_path / 'lossy_counterexample_3.yaml'
     path.write_text(yaml.safe_dump(data))
     out = tmp_path / 'run'
-    code = supervise.run(plan.RunConfig(prefix, str(path), 3, out, _domain(31), seed=6,
+    code = supervise.run(plan.RunConfig(prefix, str(path), 3, out, runs.domain(31), seed=6,
                                         duration=180, per_process=2))
     assert code == 0  # the injected loss is not lateness: the run is not degraded
     sc = load_scenario(str(path))
     res = simulate(sc, seed=6)
     clean = simulate(load_scenario(str(path), ['loss=0', 'delay_ticks=0']), seed=6)
     assert np.abs(res.error_norm - clean.error_norm).max() > 1e-3  # the faults act
-    assert_matches_simulator(out, res)
+    runs.assert_matches_simulator(out, res)
     tr = read_trace(out / 'trace.csv')
     np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
     summary = json.loads((out / 'summary.json').read_text())

@@ -11,14 +11,11 @@ from pathlib import Path
 import sys
 import time
 
-import pytest
-
-from test_system import (_domain, _spawn_argv, _wait_under_way, assert_matches_simulator,
-                         simulated)
-
-from mas_sync_ros import build, plan, supervise  # noqa: I100
+from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.dds import loopback_environment
+import pytest
+from support import runs
 
 pytestmark = [pytest.mark.system, pytest.mark.slow]
 
@@ -40,19 +37,13 @@ while rclpy.ok():
 
 def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_path):
     out = tmp_path / 'run'
-    domain = _domain(21)
-    group = supervise.ProcessGroup(tmp_path / 'logs')
-    with group:
-        # Long enough that the graph shows the forger (discovery, then a 2 s watch period).
-        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
-        _wait_under_way(out)
-        # Mid-run, a stray node publishes a clock far beyond the horizon.
-        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
-        group.start('forger', [sys.executable, '-c', FORGED_CLOCK], env)
-        code = run.wait(timeout=180)
+    # Long enough that the graph shows the forger (discovery, then a 2 s watch period); mid-run,
+    # a stray node publishes a clock far beyond the horizon.
+    code = runs.run_with_intruder(prefix, tmp_path, out, runs.domain(21), 30.0, 'forger',
+                                  FORGED_CLOCK, timeout_s=180)
     summary = json.loads((out / 'summary.json').read_text())
     # Neither the leader nor a follower followed the jump: the run equals the simulation.
-    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=30']))
+    runs.assert_matches_simulator(out, runs.simulated('counterexample_3', 1, ['horizon=30']))
     # And it says that something else wrote on its clock.
     assert code == codes.EXIT_DEGRADED
     assert '/clock' in summary['foreign_writers']
@@ -61,7 +52,7 @@ def test_a_forged_clock_changes_nothing_and_the_run_says_degraded(prefix, tmp_pa
 
 def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):
     out = tmp_path / 'run'
-    domain = _domain(23)
+    domain = runs.domain(23)
     env = build.package_environment(prefix, loopback_environment(domain, out / 'dds'))
     group = supervise.ProcessGroup(tmp_path / 'forger_logs')
     with group:
@@ -74,12 +65,12 @@ def test_a_clock_refuses_to_start_beside_a_foreign_clock(prefix, tmp_path):
 
 
 def test_a_second_run_on_the_same_domain_is_refused(prefix, tmp_path):
-    domain = _domain(22)
+    domain = runs.domain(22)
     first, second = tmp_path / 'first', tmp_path / 'second'
     group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('first', _spawn_argv(prefix, first, domain, 40.0), dict(os.environ))
-        _wait_under_way(first)
+        run = group.start('first', runs.spawn_argv(prefix, first, domain, 40.0), dict(os.environ))
+        runs.wait_under_way(first)
         code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, second, domain,
                                             duration=60, horizon=3.0))
         first_code = run.wait(timeout=180)
@@ -104,11 +95,11 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
     """SIGSTOP one follower, then SIGCONT: it skips ahead and the run reaches its end."""
     import signal
     out = tmp_path / 'run'
-    domain = _domain(24)
+    domain = runs.domain(24)
     group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
-        _wait_under_way(out)
+        run = group.start('run', runs.spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
+        runs.wait_under_way(out)
         pid = _follower_pid(out / 'logs', 2)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(FOLLOWER_STOP_S)
@@ -224,16 +215,10 @@ while rclpy.ok():
 def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
         prefix, tmp_path):
     out = tmp_path / 'run'
-    domain = _domain(25)
-    group = supervise.ProcessGroup(tmp_path / 'logs')
-    with group:
-        run = group.start('run', _spawn_argv(prefix, out, domain, 20.0), dict(os.environ))
-        _wait_under_way(out)
-        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
-        group.start('hostile', [sys.executable, '-c', HOSTILE], env)
-        code = run.wait(timeout=240)
+    code = runs.run_with_intruder(prefix, tmp_path, out, runs.domain(25), 20.0, 'hostile',
+                                  HOSTILE, timeout_s=240)
     # Every sample was refused: the agents' results are the simulation's.
-    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=20']))
+    runs.assert_matches_simulator(out, runs.simulated('counterexample_3', 1, ['horizon=20']))
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['simulated_s'] == 20.0 and summary['missing_records'] == [0, 0, 0]
     # And the run says that foreign writers were on its topics.
@@ -253,11 +238,11 @@ def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
     """SIGSTOP the fault injector for 4 s mid-run, then SIGCONT (issue 12, item 6)."""
     import signal
     out = tmp_path / 'run'
-    domain = _domain(26)
+    domain = runs.domain(26)
     group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('run', _spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
-        _wait_under_way(out)
+        run = group.start('run', runs.spawn_argv(prefix, out, domain, 30.0), dict(os.environ))
+        runs.wait_under_way(out)
         pid = _node_pid(out, 'fault_injector')
         os.kill(pid, signal.SIGSTOP)
         time.sleep(FOLLOWER_STOP_S)
@@ -266,7 +251,7 @@ def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['simulated_s'] == 30.0  # the run went on to its end
     try:
-        assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=30']))
+        runs.assert_matches_simulator(out, runs.simulated('counterexample_3', 1, ['horizon=30']))
         untouched = True
     except AssertionError:
         untouched = False

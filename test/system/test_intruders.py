@@ -17,13 +17,11 @@ import re
 import sys
 import time
 
-import pytest
-
-from test_system import _domain, _spawn_argv
-
-from mas_sync_ros import build, supervise  # noqa: I100
+from mas_sync_ros import build, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.dds import loopback_environment
+import pytest
+from support import runs
 
 pytestmark = [pytest.mark.system, pytest.mark.slow]
 
@@ -56,10 +54,10 @@ def _intruded_run(prefix, tmp_path, topic, offset, rogue_args=(), copy_run_id=Fa
                   from_tick=ROGUE_FROM_TICK):
     """Run with a rogue on ``topic`` from tick ``from_tick``; return (exit status, summary)."""
     out = tmp_path / 'run'
-    domain = _domain(offset)
+    domain = runs.domain(offset)
     group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('run', _spawn_argv(prefix, out, domain, HORIZON_S), dict(os.environ))
+        run = group.start('run', runs.spawn_argv(prefix, out, domain, HORIZON_S), dict(os.environ))
         run_id = _wait_for_run_id(out)
         args = [*rogue_args, '--after-tick', str(from_tick)]
         if copy_run_id:  # a peer that read the run id off the wire

@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip('foxglove')
 pytest.importorskip('websockets')
 from support.foxglove_client import FoxgloveClient, open_connection  # noqa: E402
-from test_system import _domain, _spawn_argv  # noqa: E402
+from support.runs import domain as run_domain, spawn_argv  # noqa: E402
 
 pytestmark = pytest.mark.system
 
@@ -46,11 +46,11 @@ def _connect(url, run, **options):
 
 def test_a_live_client_hears_the_trace_and_a_stuck_one_holds_nothing_up(prefix, tmp_path):
     out = tmp_path / 'run'
-    domain = _domain(53)
+    domain = run_domain(53)
     port = _free_port()
     url = f'ws://127.0.0.1:{port}'
     with supervise.ProcessGroup(tmp_path / 'logs') as group:
-        run = group.start('run', _spawn_argv(prefix, out, domain, 6.0) + ['--live', str(port)],
+        run = group.start('run', spawn_argv(prefix, out, domain, 6.0) + ['--live', str(port)],
                           dict(os.environ))
         client = _connect(url, run)
         assert client.wait_for(lambda c: c.server_info and len(c.channels) == len(live.SCHEMAS),

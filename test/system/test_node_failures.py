@@ -17,6 +17,7 @@ from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
 import numpy as np
 import pytest
+from support import runs
 
 pytestmark = pytest.mark.system
 
@@ -67,15 +68,11 @@ def run_with_kill(prefix, out, domain, needles, horizon, restart=False):
     return code
 
 
-def _domain(offset):
-    return (os.getpid() + offset) % 90 + 5
-
-
 @pytest.mark.parametrize('restart', [False, True])
 def test_a_killed_follower_degrades_the_run_and_the_others_go_on(
         prefix, tmp_path, capsys, restart):
     out = tmp_path / 'run'
-    code = run_with_kill(prefix, out, _domain(21 + restart),
+    code = run_with_kill(prefix, out, runs.domain(21 + restart),
                          ['agent_id:=2', f'run_dir:={out}'],
                          horizon=12.0 if restart else 5.0, restart=restart)
     printed = capsys.readouterr()
@@ -115,7 +112,7 @@ def test_a_killed_follower_degrades_the_run_and_the_others_go_on(
 def test_a_killed_fault_injector_freezes_the_links_and_degrades_the_run(prefix, tmp_path,
                                                                         capsys):
     out = tmp_path / 'run'
-    code = run_with_kill(prefix, out, _domain(23),
+    code = run_with_kill(prefix, out, runs.domain(23),
                          [str(build.executable(prefix, 'fault_injector')), f'run_dir:={out}'],
                          horizon=4.0)
     printed = capsys.readouterr()
@@ -132,7 +129,7 @@ def test_a_killed_leader_ends_the_run(prefix, tmp_path, capsys):
     out = tmp_path / 'run'
     started = time.monotonic()
     # This module's own install: no other test's leader has this executable path.
-    code = run_with_kill(prefix, out, _domain(24), [str(build.executable(prefix, 'leader'))],
+    code = run_with_kill(prefix, out, runs.domain(24), [str(build.executable(prefix, 'leader'))],
                          horizon=30.0)
     assert code == codes.EXIT_FAILED
     assert time.monotonic() - started < 120

@@ -13,8 +13,7 @@ import sys
 
 from mas_sync_ros.dds import loopback_environment
 import pytest
-
-from test_system import _domain  # noqa: I100
+from support import runs
 
 pytestmark = pytest.mark.system
 
@@ -46,7 +45,7 @@ common.run_node(Stuck, 'stuck')
 
 
 def test_a_node_stuck_in_its_exit_dumps_its_stacks(tmp_path):
-    env = loopback_environment(_domain(58), tmp_path / 'dds', dict(os.environ))
+    env = loopback_environment(runs.domain(58), tmp_path / 'dds', dict(os.environ))
     env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parents[2]),
                                          env.get('PYTHONPATH', '')])
     proc = subprocess.run([sys.executable, '-c', CHILD], env=env, capture_output=True,

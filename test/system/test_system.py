@@ -16,39 +16,16 @@ import time
 from mas_sync_ros import build, plan, spawn, supervise
 from mas_sync_ros.core import codes, runconfig
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
 from mas_sync_ros.dds import loopback_environment
 import numpy as np
 import pytest
+from support.runs import (assert_matches_simulator, domain as _domain, simulated,
+                          spawn_argv as _spawn_argv, wait_under_way as _wait_under_way)
 
 pytestmark = pytest.mark.system
 
 REPO = Path(__file__).resolve().parents[2]
-#: Lockstep distributed run vs the centralized sampled simulation, on every error norm.
-LOCKSTEP_TOLERANCE = 1e-6
-
-
-def _domain(offset):
-    return (os.getpid() + offset) % 90 + 5
-
-
-def _wait_under_way(run_dir, records=20, timeout_s=90.0):
-    """Wait until the monitor of a run has written ``records`` records (the clock is ticking)."""
-    trace = run_dir / 'trace.csv'
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if trace.exists() and len(trace.read_text().splitlines()) > 4 * records:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f'{run_dir} did not get under way')
-
-
-def _spawn_argv(install, out, domain, horizon):
-    """Command line of a 3-agent lockstep counterexample_3 run in its own spawner process."""
-    return [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(install),
-            '--scenario', 'counterexample_3', '--seed', '1', '--horizon', str(horizon),
-            '--domain-id', str(domain), '--out', str(out)]
 
 
 def _start_nodes(group, prefix, out, domain, horizon, parameters=()):
@@ -59,19 +36,6 @@ def _start_nodes(group, prefix, out, domain, horizon, parameters=()):
     for name, argv in cmds.items():
         group.start(name, argv, env)
     return cmds, env
-
-
-def simulated(name, seed, sets):
-    return simulate(load_scenario(name, sets + ['mode=sampled']), seed=seed)
-
-
-def assert_matches_simulator(run_dir, res):
-    tr = read_trace(run_dir / 'trace.csv')
-    np.testing.assert_allclose(tr['t'], res.t)
-    assert not np.isnan(tr['error_norm']).any(), 'an agent did not report'
-    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
-                               atol=LOCKSTEP_TOLERANCE)
-    np.testing.assert_array_equal(tr['reachable'][:, 1:].astype(bool), res.believed)
 
 
 @pytest.mark.parametrize('executor', ['events', 'single'])

@@ -10,7 +10,7 @@ from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 import numpy as np
 import pytest
-from test_stepping import run_events
+from support.events import run_events
 
 pytestmark = pytest.mark.unit
 

@@ -1,0 +1,78 @@
+"""
+What the system tests share to start a run and to judge it.
+
+A domain id of each test's own, the spawner's command line of a 3-agent lockstep
+counterexample_3 run, waiting until a run is under way, such a run with an intruder beside
+it, and the check that a lockstep run equals the centralized sampled simulation.
+"""
+
+import os
+from pathlib import Path
+import sys
+import time
+from typing import List, Sequence
+
+from mas_sync_ros import build, supervise
+from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.dds import loopback_environment
+import numpy as np
+
+#: Lockstep distributed run vs the centralized sampled simulation, on every error norm.
+LOCKSTEP_TOLERANCE = 1e-6
+
+
+def domain(offset: int) -> int:
+    """Return a ROS domain id in 5..94 of this test process; ``offset`` separates the tests."""
+    return (os.getpid() + offset) % 90 + 5
+
+
+def wait_under_way(run_dir: Path, records: int = 20, timeout_s: float = 90.0) -> None:
+    """Wait until the monitor of a run has written ``records`` records (the clock is ticking)."""
+    trace = run_dir / 'trace.csv'
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if trace.exists() and len(trace.read_text().splitlines()) > 4 * records:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f'{run_dir} did not get under way')
+
+
+def spawn_argv(install: Path, out: Path, domain: int, horizon: float) -> List[str]:
+    """Command line of a 3-agent lockstep counterexample_3 run in its own spawner process."""
+    return [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(install),
+            '--scenario', 'counterexample_3', '--seed', '1', '--horizon', str(horizon),
+            '--domain-id', str(domain), '--out', str(out)]
+
+
+def simulated(name: str, seed: int, sets: Sequence[str]):
+    """Return the sampled simulation of scenario ``name`` with overrides ``sets``."""
+    return simulate(load_scenario(name, list(sets) + ['mode=sampled']), seed=seed)
+
+
+def assert_matches_simulator(run_dir: Path, res) -> None:
+    """Assert that a run's trace equals the simulation ``res`` to :data:`LOCKSTEP_TOLERANCE`."""
+    tr = read_trace(run_dir / 'trace.csv')
+    np.testing.assert_allclose(tr['t'], res.t)
+    assert not np.isnan(tr['error_norm']).any(), 'an agent did not report'
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
+                               atol=LOCKSTEP_TOLERANCE)
+    np.testing.assert_array_equal(tr['reachable'][:, 1:].astype(bool), res.believed)
+
+
+def run_with_intruder(prefix: Path, tmp_path: Path, out: Path, domain: int, horizon: float,
+                      name: str, code: str, timeout_s: float) -> int:
+    """
+    Run the 3-agent lockstep run; once it is under way, start ``python -c code`` beside it.
+
+    The intruder, ``name`` in the logs of ``tmp_path / 'logs'``, runs on the run's domain with
+    the package's environment until the run ends.  Returns the spawner's exit status.
+    """
+    group = supervise.ProcessGroup(tmp_path / 'logs')
+    with group:
+        run = group.start('run', spawn_argv(prefix, out, domain, horizon), dict(os.environ))
+        wait_under_way(out)
+        env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+        group.start(name, [sys.executable, '-c', code], env)
+        return run.wait(timeout=timeout_s)
