@@ -103,13 +103,28 @@ def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_pat
         np.testing.assert_allclose(msg.position[:2], res.x0[0, :2])
 
 
-@pytest.mark.slow
-def test_thirty_agents_short_horizon(prefix, tmp_path):
+#: The 30-agent lockstep layouts: (domain offset, RunConfig keywords, atol of the error norms
+#: beyond assert_matches_simulator's, None for none).  The one-process-per-agent run was only
+#: ever held to LOCKSTEP_TOLERANCE; a group process's run to 1e-9 as well.
+THIRTY_AGENT_LAYOUTS = [
+    pytest.param(2, {'duration': 400}, None, id='one_per_process', marks=pytest.mark.slow),
+    pytest.param(22, {'duration': 300, 'per_process': 10}, 1e-9, id='ten_per_group_process'),
+]
+
+
+@pytest.mark.parametrize('offset, layout, exact_atol', THIRTY_AGENT_LAYOUTS)
+def test_thirty_agents_lockstep_equals_sampled_simulation(prefix, tmp_path, offset, layout,
+                                                          exact_atol):
     out = tmp_path / 'run'
-    code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out, _domain(2),
-                                        seed=2, duration=400, horizon=1.0))
+    code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out,
+                                        _domain(offset), seed=2, horizon=1.0, **layout))
     assert code == 0
-    assert_matches_simulator(out, simulated('paper_manipulators_30', 2, ['horizon=1']))
+    res = simulated('paper_manipulators_30', 2, ['horizon=1'])
+    assert_matches_simulator(out, res)
+    if exact_atol is not None:
+        tr = read_trace(out / 'trace.csv')
+        np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
+                                   atol=exact_atol)
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['missing_records'] == [0] * 30
 
@@ -392,19 +407,6 @@ def test_lockstep_hybrid_protocol_equals_sampled_simulation(prefix, tmp_path):
     for other in ('ntm', 'plain'):
         alt = simulated('paper_motors_4', 2, ['horizon=4', f'protocol={other}', 'gain=fixed'])
         assert np.abs(alt.error_norm - tr['error_norm'][:, 1:]).max() > 1e-6, other
-
-
-def test_thirty_agents_ten_per_group_process_equal_sampled_simulation(prefix, tmp_path):
-    out = tmp_path / 'run'
-    code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out, _domain(22),
-                                        seed=2, duration=300, per_process=10, horizon=1.0))
-    assert code == 0
-    res = simulated('paper_manipulators_30', 2, ['horizon=1'])
-    assert_matches_simulator(out, res)
-    tr = read_trace(out / 'trace.csv')
-    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
-    summary = json.loads((out / 'summary.json').read_text())
-    assert summary['missing_records'] == [0] * 30
 
 
 def test_nodes_started_by_hand_end_by_themselves(prefix, tmp_path):
