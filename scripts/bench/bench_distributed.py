@@ -53,6 +53,7 @@ from mas_sync_ros.dds import loopback_environment
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_floor  # noqa: E402,I100  (the sibling script)
 from bench_floor import ProcSampler, RunFailed  # noqa: E402,I100
+import procstat  # noqa: E402,I100  (the sibling module)
 
 REPO = Path(__file__).resolve().parents[2]
 #: What the clock logs at t = 0 discovery and at the horizon.
@@ -185,35 +186,19 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             'cpu_s': dict(sampler.cpu), 'out': str(out)}
 
 
-def _mem_available_mb() -> Optional[float]:
-    """Return the machine's MemAvailable, [MB]."""
-    try:
-        for line in Path('/proc/meminfo').read_text().splitlines():
-            if line.startswith('MemAvailable:'):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
 def _children_of(pid: int) -> Dict[str, int]:
     """``{name: pid}`` of the direct children of ``pid`` (by ``/proc/*/stat``)."""
     found = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
+    for child, parent in procstat.process_table().items():
+        if parent != pid:
             continue
-        try:
-            stat = (entry / 'stat').read_text()
-            cmd = (entry / 'cmdline').read_bytes().split(b'\0')
-        except OSError:
+        cmd = procstat.cmdline(child)
+        if cmd is None:
             continue
-        fields = stat.rsplit(')', 1)[1].split()
-        if int(fields[1]) != pid:
-            continue
-        words = [w.decode(errors='replace') for w in cmd if w]
+        words = [w for w in cmd if w]
         first = next((w.split(':=')[1] for w in words if w.startswith('first_agent:=')), None)
-        name = Path(words[1]).name if len(words) > 1 else entry.name
-        found[f'agents_{first}' if first else name] = int(entry.name)
+        name = Path(words[1]).name if len(words) > 1 else str(child)
+        found[f'agents_{first}' if first else name] = child
     return found
 
 
@@ -236,16 +221,16 @@ def run_scale(prefix: Path, n_agents: int, per_process: int, horizon: float, out
     print(f'[scale] {n_agents} agents, {per_process} per process: {" ".join(argv[2:])}',
           flush=True)
     rss: Dict[str, float] = {}
-    low = _mem_available_mb()
+    low = procstat.mem_available_mb()
     with bench_floor.children(out) as group:
         started = time.time()
         proc = group.start('spawn', argv, env)
         while proc.poll() is None and time.time() - started < timeout_s:
             for name, pid in _children_of(proc.pid).items():
-                value = bench_floor.proc_rss_mb(pid)
+                value = procstat.rss_mb(pid)
                 if value is not None:
                     rss[name] = max(value, rss.get(name, 0.0))
-            free = _mem_available_mb()
+            free = procstat.mem_available_mb()
             if free is not None and (low is None or free < low):
                 low = free
             time.sleep(1.0)
@@ -442,7 +427,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix='mas_bench_'))
     out.mkdir(parents=True, exist_ok=True)
     tx0 = bench_floor.eth0_tx_packets()
-    load0 = bench_floor.load_average()
+    load0 = procstat.load_average()
     print(f'load average before: {load0}; results in {out}', flush=True)
     rows: List[Dict] = []
     errors: List[str] = []
@@ -455,7 +440,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print_scale(rows[-1:])
         print_scale(rows)
         tx1 = bench_floor.eth0_tx_packets()
-        print(f'\nload average before: {load0}; after: {bench_floor.load_average()}')
+        print(f'\nload average before: {load0}; after: {procstat.load_average()}')
         if tx0 is not None and tx1 is not None:
             print(f'eth0 tx packets: {tx0} -> {tx1} ({tx1 - tx0:+d})')
         (out / 'scale.json').write_text(json.dumps(rows, indent=1, default=str))
@@ -515,7 +500,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"  final largest error: run {_f(realtime['final_max_error_run'], '.4g')}, "
               f"simulation {_f(realtime['final_max_error_sim'], '.4g')}")
         print(f"  agent-ticks late or missing: {_f(late, '.4f')}")
-    print(f'\nload average before: {load0}; after: {bench_floor.load_average()} '
+    print(f'\nload average before: {load0}; after: {procstat.load_average()} '
           f'({os.cpu_count()} cores; absolute rates move with load, the ratio less)')
     tx1 = bench_floor.eth0_tx_packets()
     if tx0 is not None and tx1 is not None:

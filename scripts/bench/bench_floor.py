@@ -45,6 +45,7 @@ from typing import Dict, Iterator, List, Optional, Sequence
 from mas_sync_ros import supervise
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.dds import DOMAIN_ID_RANGE, loopback_environment
+import procstat  # the sibling module (this script's folder is on sys.path)
 
 SCENARIO = 'paper_manipulators_30'
 #: Floats in each sample's ``position`` (the project's 4 states and 4 extra fields).
@@ -53,7 +54,6 @@ SAMPLE_FLOATS = 8
 MARK_MEASURING = 'FLOOR measuring'
 MARK_RESULT = 'FLOOR result '
 MARK_MONITOR = 'FLOOR monitor heard '
-CLK_TCK = os.sysconf('SC_CLK_TCK')
 #: Seconds between the parent's samples of its children (CPU, resident size).
 SAMPLE_PERIOD_S = 0.5
 PR_SET_PDEATHSIG = 1
@@ -76,26 +76,6 @@ def default_domain_id(offset: int = 0) -> int:
     return lo + 4 + (os.getpid() + offset) % (hi - lo - 4)
 
 
-def proc_cpu_seconds(pid: int) -> Optional[float]:
-    """User + system CPU seconds of a process (None once it is gone)."""
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
-
-
-def proc_rss_mb(pid: int) -> Optional[float]:
-    """Resident size (VmRSS) of a process in MB (None once it is gone)."""
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
 class ProcSampler:
     """CPU time and resident size of named children, sampled while they run."""
 
@@ -109,10 +89,10 @@ class ProcSampler:
     def sample(self) -> None:
         """Read every live child's CPU seconds and VmRSS."""
         for name, pid in self.pids.items():
-            cpu = proc_cpu_seconds(pid)
+            cpu = procstat.cpu_seconds(pid)
             if cpu is not None:
                 self.cpu[name] = cpu
-            rss = proc_rss_mb(pid)
+            rss = procstat.rss_mb(pid)
             if rss is not None:
                 self.rss_max[name] = max(rss, self.rss_max.get(name, 0.0))
 
@@ -140,11 +120,6 @@ class ProcSampler:
         """Largest VmRSS [MB] seen among ``names``."""
         values = [self.rss_max[n] for n in names if n in self.rss_max]
         return max(values) if values else None
-
-
-def load_average() -> str:
-    """Return the 1, 5 and 15 minute load averages as text."""
-    return ' '.join(Path('/proc/loadavg').read_text().split()[:3])
 
 
 def eth0_tx_packets() -> Optional[int]:
@@ -658,7 +633,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, raise_on_signal)
     tx0 = eth0_tx_packets()
-    print(f'load average before: {load_average()}', flush=True)
+    print(f'load average before: {procstat.load_average()}', flush=True)
     try:
         result = run_floor(args.agents_per_process, args.ticks, args.warmup, args.domain_id,
                            Path(args.out) if args.out else None, args.timeout,
@@ -669,7 +644,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except KeyboardInterrupt as exc:
         print(f'bench_floor: interrupted ({exc}); every child was stopped', file=sys.stderr)
         return 130
-    print(f'load average after: {load_average()}')
+    print(f'load average after: {procstat.load_average()}')
     rss, cpu = result['follower_max_rss_mb'], result['follower_cpu_percent']
     print(f"floor: {result['processes']} processes, {result['agents_per_process']} agents per "
           f"process: {result['ticks_per_s']:.1f} ticks/s ({result['ticks']} ticks in "

@@ -41,6 +41,7 @@ from mas_sync_ros.dds import DISCOVERY_MODES, loopback_environment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_floor  # noqa: E402,I100  (the sibling script)
+import procstat  # noqa: E402,I100  (the sibling module)
 
 REPO = Path(__file__).resolve().parents[2]
 #: The infrastructure processes of a run: clock, leader, fault injector, monitor.
@@ -171,7 +172,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix='mas_startup_'))
     out.mkdir(parents=True, exist_ok=True)
-    tx0, load0 = bench_floor.eth0_tx_packets(), bench_floor.load_average()
+    tx0, load0 = bench_floor.eth0_tx_packets(), procstat.load_average()
     print(f'load average before: {load0}; results in {out}', flush=True)
     rows: List[Dict[str, object]] = []
     failed = False
@@ -207,7 +208,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             cells.append(f'{_f(r["discovered_s"], ".1f"):>8}  {_f(ratio, ".2f"):>7}')
         print(f'{row["processes"]:>9}  {_f(floor, ".1f"):>7}  ' + '  '.join(cells))
     tx1 = bench_floor.eth0_tx_packets()
-    print(f'\nload average before: {load0}; after: {bench_floor.load_average()}')
+    print(f'\nload average before: {load0}; after: {procstat.load_average()}')
     if tx0 is not None and tx1 is not None:
         print(f'eth0 tx packets: {tx0} -> {tx1} ({tx1 - tx0:+d})')
     (out / 'startup.json').write_text(json.dumps(rows, indent=1))

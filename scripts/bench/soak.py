@@ -29,34 +29,15 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import procstat  # noqa: E402,I100  (the sibling module)
+
 REPO = Path(__file__).resolve().parents[2]
-#: Clock ticks per second of /proc/<pid>/stat's CPU times.
-CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
-
-
-def _read(path: str) -> Optional[str]:
-    try:
-        with open(path, encoding='utf-8', errors='replace') as stream:
-            return stream.read()
-    except OSError:
-        return None
-
-
-def process_table() -> Dict[int, int]:
-    """Return every process's parent, pid -> ppid, from /proc."""
-    parents = {}
-    for entry in os.listdir('/proc'):
-        if not entry.isdigit():
-            continue
-        stat = _read(f'/proc/{entry}/stat')
-        if stat:
-            parents[int(entry)] = int(stat.rsplit(')', 1)[1].split()[1])
-    return parents
 
 
 def descendants(root: int) -> List[int]:
     """Return ``root`` and every process under it."""
-    parents = process_table()
+    parents = procstat.process_table()
     found, frontier = [root], [root]
     while frontier:
         frontier = [p for p, pp in parents.items() if pp in frontier and p not in found]
@@ -66,21 +47,16 @@ def descendants(root: int) -> List[int]:
 
 def sample(pid: int) -> Optional[Tuple[float, float]]:
     """Return ``(resident size [MB], CPU time [s])`` of a process, or None if it is gone."""
-    status, stat = _read(f'/proc/{pid}/status'), _read(f'/proc/{pid}/stat')
-    if not status or not stat:
+    rss = procstat.rss_mb(pid)  # None too while it exits (a zombie has no resident set)
+    cpu = procstat.cpu_seconds(pid)
+    if rss is None or cpu is None:
         return None
-    rss_kb = next((int(line.split()[1]) for line in status.splitlines()
-                   if line.startswith('VmRSS:')), None)
-    if rss_kb is None:
-        return None  # exiting (a zombie has no resident set)
-    fields = stat.rsplit(')', 1)[1].split()
-    cpu = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime + stime
-    return rss_kb / 1024.0, cpu
+    return rss, cpu
 
 
 def label(pid: int) -> str:
     """Name a process by its executable and its agent range."""
-    argv = (_read(f'/proc/{pid}/cmdline') or '').split('\0')
+    argv = procstat.cmdline(pid) or ['']
     name = Path(argv[0]).name if argv and argv[0] else str(pid)
     if 'python' in name and len(argv) > 2:
         name = argv[2] if argv[1] == '-m' else Path(argv[1]).name
