@@ -222,22 +222,24 @@ def test_clock_advances_on_tick_completions_and_refuses_a_second_claim(context):
     leader = ri.encode_sample(ri.LEADER_FRAME, Sample(1, sc.initial.leader, 0.0, -1), 0.01,
                               ri.encode_names(sc.plant.state_labels))
     try:
-        clock._publish(0)
+        clock._apply(clock.barrier.start(clock._wall()))
         clock.on_leader(leader)  # the leader is one tick ahead in lockstep
         clock.on_done(ri.encode_tick_done('1,2', 0))
-        assert clock.tick == 0 and clock.awaited == {3}
+        assert clock.barrier.tick == 0 and clock.barrier.awaited == {3}
         clock.on_done(ri.encode_tick_done('3', 0))
-        assert clock.tick == 1  # all three agents (two processes) and the leader are in
+        # All three agents (two processes) and the leader are in.
+        assert clock.barrier.tick == 1
         # Another writer reporting agent 2 (a stray process, a second run) is refused and
         # counted; agent 2's own process still counts.
         clock.on_done(ri.encode_tick_done('2', h_ns))
-        assert clock.foreign_claims == 1 and 2 in clock.awaited
+        assert clock.barrier.foreign_claims == 1 and 2 in clock.barrier.awaited
         for bad in (ri.encode_tick_done('1,9', h_ns), ri.encode_tick_done('1,2', h_ns + 3),
                     b'\x00\x01\x00\x00\x01'):
             clock.on_done(bad)
-        assert clock.rejected == 4 and clock.awaited == {1, 2, 3}  # the leader's tick 1 is in
+        # The leader's tick 1 is in.
+        assert clock.rejected == 4 and clock.barrier.awaited == {1, 2, 3}
         clock.on_done(ri.encode_tick_done('1,2', h_ns))
-        assert clock.awaited == {3}
+        assert clock.barrier.awaited == {3}
     finally:
         clock.destroy_node()
 
@@ -334,7 +336,7 @@ def test_a_follower_with_another_horizon_than_its_clock_refuses_and_so_does_the_
         assert follower.finished.done() and follower.exit_code == 2
         # The clock refused without starting; it stays up until the run's other nodes (not
         # started here) have been heard, so that they end too.
-        assert clock.exit_code == 2 and clock.tick == -1 and clock.config.refused
+        assert clock.exit_code == 2 and clock.barrier.tick == -1 and clock.config.refused
         assert clock.config.others == {
             '/agent_01/follower': 'horizon: clock 5.0, /agent_01/follower 30.0'}
     finally:
