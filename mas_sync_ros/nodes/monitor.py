@@ -36,6 +36,7 @@ from ..core.errors import RunDirectoryError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
+from ..core.scenario import Scenario
 from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
@@ -78,6 +79,16 @@ class Monitor(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('monitor', **kwargs)
+        scenario = self._setup_run()
+        self._setup_recording()
+        self._setup_state()
+        self._setup_endpoints(scenario)
+        self._setup_diagnostics(scenario)
+        self._setup_live_view(scenario)
+        self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
+
+    def _setup_run(self) -> Scenario:
+        """Declare the run's parameters; return its scenario (ticks and records from it)."""
         self.declare_parameter('run_dir', 'runs/distributed', describe(
             'directory for trace.csv and summary.json'))
         self.declare_parameter('mode_label', 'distributed', describe(
@@ -93,6 +104,10 @@ class Monitor(Node):
         self.last_record = last_tick - last_tick % self.every
         self.run_end = RunEnd(self)
         self.finished = self.run_end.finished
+        return scenario
+
+    def _setup_recording(self) -> None:
+        """Open the trace in ``run_dir`` and, with ``record_bag``, the bag."""
         self.run_dir = Path(self.get_parameter('run_dir').value)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
@@ -108,6 +123,9 @@ class Monitor(Node):
             if self.bag is None:
                 self.get_logger().warning(
                     'mcap (>= 1.6) or rosbags is not installed: no bag is recorded')
+
+    def _setup_state(self) -> None:
+        """Start the link table, the record assembly and the counters empty."""
         self.links = LinkTable()
         # Sim time (newest leader record tick) when a valid link state last came, and the
         # records taken while the injector had been silent longer than it may be.
@@ -132,6 +150,9 @@ class Monitor(Node):
         self.reports: Dict[str, tuple] = {}
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.wall0 = self._wall()
+
+    def _setup_endpoints(self, scenario: Scenario) -> None:
+        """Create the publishers and readers, the ready report and the writer watch."""
         self.pub_agents = self.create_publisher(JointState, TOPIC_AGENTS, STATE_QOS)
         self.pub_unreachable = self.create_publisher(UInt32, TOPIC_UNREACHABLE, STATE_QOS)
         self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
@@ -174,6 +195,9 @@ class Monitor(Node):
         self.watch = WriterWatch(self, {
             TOPIC_CLOCK: 1, **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
             **{sub.topic_name: 1 for sub in subs}}, self.run_id)
+
+    def _setup_diagnostics(self, scenario: Scenario) -> None:
+        """Start the progress timer and the statuses on /diagnostics."""
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
         self.declare_parameter('diagnostics_period', 1.0, describe(
             'wall seconds between statuses on /diagnostics (0: none)',
@@ -185,6 +209,9 @@ class Monitor(Node):
         period = float(self.get_parameter('diagnostics_period').value)
         if period > 0:
             self.create_timer(period, self.on_diagnostics, clock=self.steady)
+
+    def _setup_live_view(self, scenario: Scenario) -> None:
+        """Serve the live view on ``live_port`` (0: none)."""
         self.declare_parameter('live_port', 0, describe(
             'port of the live view (Foxglove WebSocket protocol); 0: no live view',
             int_range=(0, 65535)))
@@ -200,7 +227,6 @@ class Monitor(Node):
                                        self.get_logger().warning)
             if self.live is not None:
                 self.get_logger().info(f'live view: ws://{address}:{self.live.port}')
-        self.get_logger().info(f'recording {scenario.name} into {self.run_dir}')
 
     def _wall(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
