@@ -20,7 +20,7 @@ printed every :data:`PLAIN_PERIOD_S` seconds (CI logs).
 The monitor node publishes the same figures on ``/diagnostics``: :func:`run_diagnostics` turns
 its summary (the dict it writes to ``summary.json``) and its last record into one
 :class:`Diagnostic` for the run and one per agent, and the node only converts them to
-``diagnostic_msgs/DiagnosticArray`` (``ros/interfaces.py``).  Nothing here imports ROS.
+``diagnostic_msgs/DiagnosticArray`` (``ros/messages.py``).  Nothing here imports ROS.
 """
 
 from __future__ import annotations

@@ -364,7 +364,7 @@ def with_run_id(config: RunConfig) -> RunConfig:
     """
     Return ``config`` with its run directory resolved and, for a whole run, a run id.
 
-    The run's identity is in every message (ros/interfaces.py): drawn here for a whole run;
+    The run's identity is in every message (ros/headers.py): drawn here for a whole run;
     every host of a split run is given the same one (``--run-id``), or the check is off.
     """
     run_id = config.run_id or (new_run_id() if config.nodes.everything else '')

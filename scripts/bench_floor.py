@@ -364,11 +364,10 @@ def run_role(args: argparse.Namespace) -> int:
     from std_msgs.msg import String
 
     from mas_sync_ros.nodes.common import spin_nodes, StopRequest
-    from mas_sync_ros.ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_QOS,
-                                             LINKS_QOS, MONITOR_QOS, READY_QOS,
-                                             READY_READER_QOS, STATE_QOS, to_time,
-                                             TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
-                                             TOPIC_READY)
+    from mas_sync_ros.ros.headers import to_time
+    from mas_sync_ros.ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, LINKS_QOS,
+                                         MONITOR_QOS, READY_QOS, READY_READER_QOS, STATE_QOS,
+                                         TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY)
 
     _, _, sc = bench_scenario(args.n_agents)
     n = sc.n_agents

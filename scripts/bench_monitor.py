@@ -46,7 +46,8 @@ def main(argv=None) -> int:
     from mas_sync_ros.core.agent import Sample
     from mas_sync_ros.core.scenario import load_scenario
     from mas_sync_ros.nodes.monitor import Monitor
-    from mas_sync_ros.ros import interfaces as ri
+    from mas_sync_ros.ros.codec import LinkStateCodec, SampleCodec
+    from mas_sync_ros.ros.headers import LEADER_FRAME
     horizon = args.records * 0.05
     sc = load_scenario('clustered_manipulators', [f'agents={args.agents}',
                                                   f'horizon={horizon}', 'mode=sampled'])
@@ -58,10 +59,10 @@ def main(argv=None) -> int:
         Parameter('run_dir', value=str(tmp / 'mon')),
         Parameter('record_bag', value=args.bag), Parameter('diagnostics_period', value=0.0)])
     h, n = sc.simulation.control_period, sc.plant.n
-    names = ri.encode_names(sc.plant.state_labels)
-    leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
-    encoders = [ri.SampleEncoder(f'agent_{i}', names, n) for i in range(1, args.agents + 1)]
-    codec = ri.LinkStateCodec(sc.topology.arcs)
+    samples = SampleCodec(sc.plant.state_labels)
+    leader = samples.sender(LEADER_FRAME)
+    encoders = [samples.sender(f'agent_{i}') for i in range(1, args.agents + 1)]
+    codec = LinkStateCodec(sc.topology.arcs)
     rng = np.random.default_rng(1)
     ticks = range(0, args.records * node.every, node.every)
     # Serialized beforehand: what the node is handed, not what the senders cost.

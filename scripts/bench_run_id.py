@@ -16,9 +16,9 @@ import time
 from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.tells import ConflictTell
-from mas_sync_ros.ros.interfaces import (agent_id_of, base_frame, clock_tag, decode_sample,
-                                         encode_names, LinkStateCodec, run_frame,
-                                         SampleEncoder, stamp_tick, tick_stamp)
+from mas_sync_ros.ros.codec import LinkStateCodec, SampleCodec
+from mas_sync_ros.ros.headers import (agent_id_of, base_frame, clock_tag, run_frame, stamp_tick,
+                                      tick_stamp)
 import numpy as np
 
 RUN = 'r3f9c01d2a4b6e8f0'
@@ -44,17 +44,17 @@ def main() -> None:
     n = args.n
     sc = load_scenario('paper_manipulators_30', ['mode=sampled'])
     labels = sc.plant.state_labels
-    names = encode_names(labels)
+    codec = SampleCodec(labels)
     h = sc.simulation.control_period
     sample = Sample(tick=1234, x=np.arange(len(labels), dtype=float), stamp=12.34, hops=2)
     rows = []
     for run_id in ('', RUN):
-        enc = SampleEncoder(run_frame('agent_7', run_id), names, len(labels))
+        enc = codec.sender(run_frame('agent_7', run_id))
         raw = enc.encode(sample, 12.34)
         tell = ConflictTell()
 
-        def read(raw=raw, run_id=run_id, tell=tell):
-            frame, s, _, _ = decode_sample(raw, len(labels), names)
+        def read(raw=raw, run_id=run_id, tell=tell, enc=enc):
+            frame, _, s, _, _ = codec.decode(raw, enc)
             base = base_frame(frame, run_id)
             assert agent_id_of(base) == 7
             tell.offer(7, s.tick, raw)
@@ -63,21 +63,22 @@ def main() -> None:
                      per_message_us(lambda enc=enc: enc.encode(sample, 12.34), n)))
         rows.append((f'sample: decode + frame + tell ({"run id" if run_id else "none"})',
                      per_message_us(read, n)))
-        codec = LinkStateCodec(sc.topology.arcs, run_id)
+        link_codec = LinkStateCodec(sc.topology.arcs, run_id)
         live = np.ones(sc.topology.n_arcs, dtype=bool)
-        links = codec.encode(live, 12.34)
+        links = link_codec.encode(live, 12.34)
         rows.append((f'links: decode ({"run id" if run_id else "none"}, '
                      f'{sc.topology.n_arcs} arcs)',
-                     per_message_us(lambda c=codec, r=links: c.decode(r), n)))
+                     per_message_us(lambda c=link_codec, r=links: c.decode(r), n)))
         tag = clock_tag(run_id)
         stamp = tick_stamp(1234, h, tag)
         rows.append((f'clock: tick of a stamp ({"run id" if run_id else "none"})',
                      per_message_us(lambda s=stamp, t=tag: stamp_tick(s, h, t), n)))
     # Refusals: another writer's message (no run id) on a run with one.
-    bare = SampleEncoder('agent_7', names, len(labels)).encode(sample, 12.34)
+    bare = codec.sender('agent_7').encode(sample, 12.34)
+    expected = codec.sender(run_frame('agent_7', RUN))
 
     def refuse_sample():
-        frame, _, _, _ = decode_sample(bare, len(labels), names)
+        frame = codec.decode(bare, expected).frame
         assert base_frame(frame, RUN) is None
     rows.append(('refuse: sample without the run id', per_message_us(refuse_sample, n)))
     mine = LinkStateCodec(sc.topology.arcs, RUN)

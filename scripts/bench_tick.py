@@ -6,7 +6,7 @@ Our own per-tick work, without the middleware: microseconds per agent-tick.
                                            [--agents-per-process 1] [--profile]
 
 A follower process spends each tick in three places: rclpy/DDS (taking and sending
-messages), the codec (``ros/interfaces.py``: its sample encoded once, each outside
+messages), the codec (``ros/codec.py``: its sample encoded once, each outside
 in-neighbour's and the leader's decoded) and the stepper and core (``core/stepping.py``
 around ``core/group.py``).  This script runs the last two exactly as the nodes call them, in
 one process and in lockstep (a clock, the leader one tick ahead, every sample encoded by its
@@ -32,7 +32,7 @@ from mas_sync_ros.core.group import GroupCore
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig
-from mas_sync_ros.ros.interfaces import decode_sample, encode_names, encode_sample, SampleEncoder
+from mas_sync_ros.ros.codec import SampleCodec
 import numpy as np
 
 #: Largest difference to the sampled simulation a valid run may show.
@@ -55,9 +55,11 @@ class Run:
         self.steppers = [GroupStepper(GroupCore.from_scenario(sc, g, seed),
                                       StepperConfig(last_tick=self.last), wall_time=lambda: 0.0)
                          for g in self.groups]
-        self.names = encode_names(sc.plant.state_labels)
-        self.encoders = {a: SampleEncoder(f'agent_{a}', self.names, sc.plant.n) for a in ids}
-        self.leader_names = encode_names(sc.plant.state_labels)
+        # As the nodes lay the senders out (nodes/stepper_node.py): one layout per sender.
+        self.codec = SampleCodec(sc.plant.state_labels)
+        self.encoders = {a: self.codec.sender(f'agent_{a}') for a in ids}
+        self.leader_codec = SampleCodec(sc.plant.state_labels)
+        self.leader_sender = self.leader_codec.sender('leader')
         self.leader = LeaderCore(sc.plant, sc.initial.leader, self.h, sc.simulation.substeps,
                                  sc.observer_c)
         schedule = sc.link_schedule(seed)
@@ -76,7 +78,6 @@ class Run:
 
     def run(self) -> float:
         """Step every tick; return the wall seconds spent (codec included)."""
-        n_state = self.sc.plant.n
         leader_msgs = {0: self._leader_msg(0)}
         self.leader.step()
         leader_msgs[1] = self._leader_msg(1)
@@ -95,14 +96,14 @@ class Run:
                     for st in self.pinned:
                         for j in (j for j in arg if j in leader_msgs):
                             t0 = time.thread_time()
-                            _, sample, _, _ = decode_sample(
-                                leader_msgs[j], st.core.spec.leader_dim, self.leader_names)
+                            sample = self.leader_codec.decode(leader_msgs[j],
+                                                              self.leader_sender).sample
                             self.decode_s += time.thread_time() - t0
                             outs.append(st.on_leader(sample.tick, sample.x))
                 else:
                     for st in self.hearers[arg[0]]:
                         t0 = time.thread_time()
-                        _, sample, _, _ = decode_sample(arg[1], n_state, self.names)
+                        sample = self.codec.decode(arg[1], self.encoders[arg[0]]).sample
                         self.decode_s += time.thread_time() - t0
                         outs.append(st.on_sample(arg[0], sample))
                 for o in outs:
@@ -119,8 +120,8 @@ class Run:
         return time.thread_time() - t_start
 
     def _leader_msg(self, tick: int) -> bytes:
-        return encode_sample('leader', Sample(tick, self.leader.output(), tick * self.h, -1),
-                             tick * self.h, self.leader_names)
+        return self.leader_sender.encode(Sample(tick, self.leader.output(), tick * self.h, -1),
+                                         tick * self.h)
 
     def check(self) -> float:
         """Largest difference of the final states to the sampled simulation (relative above 1)."""

@@ -23,10 +23,10 @@ import time
 
 from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.ros.interfaces import (agent_id_of, CLOCK_QOS, CLOCK_READER_QOS,
-                                         encode_names, encode_tick_done, LEADER_FRAME,
-                                         LINKS_QOS, LinkStateCodec, READY_QOS, SampleEncoder,
-                                         STATE_QOS, TICK_DONE_QOS, to_time, TOPIC_CLOCK)
+from mas_sync_ros.ros.codec import encode_tick_done, LinkStateCodec, SampleCodec
+from mas_sync_ros.ros.headers import agent_id_of, LEADER_FRAME, to_time
+from mas_sync_ros.ros.topics import (CLOCK_QOS, CLOCK_READER_QOS, LINKS_QOS, READY_QOS, STATE_QOS,
+                                     TICK_DONE_QOS, TOPIC_CLOCK)
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -48,7 +48,7 @@ def main() -> None:
     sc = load_scenario('counterexample_3', ['mode=sampled'])
     h = sc.simulation.control_period
     n = sc.plant.n
-    names = encode_names(sc.plant.state_labels)
+    samples = SampleCodec(sc.plant.state_labels)
     tag = (args.run_id + '/') if args.run_id else ''
     rclpy.init()
     node = Node('rogue')
@@ -89,7 +89,7 @@ def main() -> None:
             frame = LEADER_FRAME if topic == '/leader/state' else \
                 f'agent_{int(topic.split("/")[1].split("_")[1])}'
             assert frame == LEADER_FRAME or agent_id_of(frame) is not None, topic
-            encoder = SampleEncoder(tag + frame, names, n)
+            encoder = samples.sender(tag + frame)
             x = [5.0] * n
             hops = -1 if frame == LEADER_FRAME else 0
 

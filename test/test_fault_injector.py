@@ -17,7 +17,10 @@ from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.core.stepping import LinkTable  # noqa: E402
 from mas_sync_ros.nodes.common import declare_scenario_parameters  # noqa: E402
 from mas_sync_ros.nodes.fault_injector import FaultInjector  # noqa: E402
-from mas_sync_ros.ros import interfaces as ri  # noqa: E402
+from mas_sync_ros.ros.headers import to_time  # noqa: E402
+from mas_sync_ros.ros.messages import msg_to_links  # noqa: E402
+from mas_sync_ros.ros.topics import (CLOCK_QOS, LINKS_QOS, TOPIC_CLOCK,  # noqa: E402
+                                     TOPIC_LINKS)
 import numpy as np  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -47,7 +50,7 @@ def _spin_until_quiet(executor, got, quiet_s=QUIET_S, timeout_s=20.0):
 def _table(got, arcs):
     table = LinkTable()
     for msg in got:
-        t, live = ri.msg_to_links(msg, arcs)
+        t, live = msg_to_links(msg, arcs)
         table.add(t, live)
     return table
 
@@ -67,10 +70,10 @@ def test_a_late_reader_gets_every_link_state_of_the_ticks_to_come(context, agent
     reader = rclpy.create_node('late_reader', context=context)
     executor = SingleThreadedExecutor(context=context)
     try:
-        clock = reader.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
+        clock = reader.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
         got = []
         # Matches after the injector has published what it publishes before the clock runs.
-        reader.create_subscription(JointState, ri.TOPIC_LINKS, got.append, ri.LINKS_QOS)
+        reader.create_subscription(JointState, TOPIC_LINKS, got.append, LINKS_QOS)
         executor.add_node(injector)
         executor.add_node(reader)
         _spin_until_quiet(executor, got, quiet_s=1.0)
@@ -78,7 +81,7 @@ def test_a_late_reader_gets_every_link_state_of_the_ticks_to_come(context, agent
         last = int(round(horizon / h))
         for k in range(0, last + 1, CLOCK_STEP_TICKS):
             msg = Clock()
-            msg.clock = ri.to_time(k * h)
+            msg.clock = to_time(k * h)
             clock.publish(msg)
             _spin_until_quiet(executor, got)
             table = _table(got, schedule.arcs)

@@ -26,7 +26,8 @@ FORGED_CLOCK = """
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from mas_sync_ros.ros.interfaces import CLOCK_QOS, to_time
+from mas_sync_ros.ros.headers import to_time
+from mas_sync_ros.ros.topics import CLOCK_QOS
 rclpy.init()
 node = Node('forger')
 pub = node.create_publisher(Clock, '/clock', CLOCK_QOS)
@@ -148,8 +149,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String, UInt32
 from mas_sync_ros.core.plants import manipulator
-from mas_sync_ros.ros.interfaces import (CLOCK_QOS, EXTRA_FIELDS, LINKS_QOS, READY_QOS,
-                                         STATE_QOS, TICK_DONE_QOS, to_time)
+from mas_sync_ros.ros.headers import to_time
+from mas_sync_ros.ros.messages import EXTRA_FIELDS
+from mas_sync_ros.ros.topics import CLOCK_QOS, LINKS_QOS, READY_QOS, STATE_QOS, TICK_DONE_QOS
 rclpy.init()
 node = Node('hostile')
 labels = list(manipulator().state_labels)

@@ -12,7 +12,17 @@ from mas_sync_ros.core.agent import Sample  # noqa: E402, I100
 from mas_sync_ros.core.errors import ScenarioError  # noqa: E402
 from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.nodes.follower import Follower  # noqa: E402
-from mas_sync_ros.ros import interfaces as ri  # noqa: E402
+from mas_sync_ros.ros.codec import (CDR_LE, encode_tick_done, LinkStateCodec,  # noqa: E402
+                                    SampleCodec)
+from mas_sync_ros.ros.headers import LEADER_FRAME, run_frame, to_time  # noqa: E402
+from mas_sync_ros.ros.messages import (links_to_msg, msg_to_sample,  # noqa: E402
+                                       output_labels, sample_to_msg)
+from mas_sync_ros.ros.topics import (agent_measurement_topic, agent_namespace,  # noqa: E402
+                                     CLOCK_QOS, DIAGNOSTICS_QOS, LINKS_QOS,
+                                     NODE_CONFIG_READER_QOS, READY_READER_QOS, STATE_QOS,
+                                     TICK_DONE_READER_QOS, TOPIC_CLOCK, TOPIC_DIAGNOSTICS,
+                                     TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_NODE_CONFIG,
+                                     TOPIC_READY, TOPIC_TICK_DONE)
 import numpy as np  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -25,7 +35,7 @@ pytestmark = pytest.mark.node
 
 def make_follower(ctx, **params):
     overrides = [Parameter(k, value=v) for k, v in params.items()]
-    return Follower(context=ctx, namespace=ri.agent_namespace(params['agent_id']),
+    return Follower(context=ctx, namespace=agent_namespace(params['agent_id']),
                     parameter_overrides=overrides)
 
 
@@ -59,34 +69,36 @@ def test_one_tick_in_process_matches_the_core(context):
     node = make_follower(context, agent_id=1, scenario='counterexample_3', seed=1)
     driver = rclpy.create_node('driver', context=context)
     got, recorded, done = [], [], []
-    driver.create_subscription(JointState, '/agent_01/state', got.append, ri.STATE_QOS)
-    driver.create_subscription(JointState, '/agent_01/record', recorded.append, ri.STATE_QOS)
-    driver.create_subscription(Header, ri.TOPIC_TICK_DONE, done.append,
-                               ri.TICK_DONE_READER_QOS)
-    clock = driver.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
-    links = driver.create_publisher(JointState, ri.TOPIC_LINKS, ri.LINKS_QOS)
-    leader = driver.create_publisher(JointState, ri.TOPIC_LEADER_STATE, ri.STATE_QOS)
-    nbr = driver.create_publisher(JointState, '/agent_02/state', ri.STATE_QOS)
+    driver.create_subscription(JointState, '/agent_01/state', got.append, STATE_QOS)
+    driver.create_subscription(JointState, '/agent_01/record', recorded.append, STATE_QOS)
+    driver.create_subscription(Header, TOPIC_TICK_DONE, done.append,
+                               TICK_DONE_READER_QOS)
+    clock = driver.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
+    links = driver.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
+    leader = driver.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
+    nbr = driver.create_publisher(JointState, '/agent_02/state', STATE_QOS)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)
     ex.add_node(driver)
     try:
         sched = sc.link_schedule(1, 1.0)
-        links.publish(ri.links_to_msg(sched, sched.state_at(0.0), 0.0))
-        leader.publish(ri.sample_to_msg(ri.LEADER_FRAME, Sample(0, sc.initial.leader, 0.0, -1),
-                                        0.0, sc.plant.state_labels))
+        links.publish(links_to_msg(sched, sched.state_at(0.0), 0.0))
+        leader.publish(sample_to_msg(LEADER_FRAME, Sample(0, sc.initial.leader, 0.0, -1),
+                                     0.0, sc.plant.state_labels))
         x2 = sc.initial.follower_states(3, 1)[1]
-        nbr.publish(ri.sample_to_msg('agent_2', Sample(0, x2), 0.0, sc.plant.state_labels))
-        bad = ri.sample_to_msg('agent_2', Sample(0, x2), 0.0, sc.plant.state_labels)
+        nbr.publish(sample_to_msg('agent_2', Sample(0, x2), 0.0, sc.plant.state_labels))
+        bad = sample_to_msg('agent_2', Sample(0, x2), 0.0, sc.plant.state_labels)
         bad.position = bad.position[:2]
         nbr.publish(bad)
+        # Bytes that are no JointState: counted under the decoder's reason, not its text.
+        nbr.publish(CDR_LE + bytes(12))
         for _ in range(50):
             ex.spin_once(timeout_sec=0.05)
             if node.stepper.links.state_at(0.0) is not None and \
                     node.core.has_leader_sample(0):
                 break
         msg = Clock()
-        msg.clock = ri.to_time(0.0)
+        msg.clock = to_time(0.0)
         clock.publish(msg)
         for _ in range(100):
             ex.spin_once(timeout_sec=0.05)
@@ -98,11 +110,15 @@ def test_one_tick_in_process_matches_the_core(context):
         assert len(recorded) == 1
         np.testing.assert_array_equal(recorded[0].position, got[0].position)
         assert [(m.frame_id, m.stamp.sec, m.stamp.nanosec) for m in done] == [('1', 0, 0)]
-        frame, sample, _, _ = ri.msg_to_sample(got[0], 4)
+        frame, sample, _, _ = msg_to_sample(got[0], 4)
         assert frame == 'agent_1' and sample.tick == 0 and sample.hops == 0
         np.testing.assert_allclose(sample.x, sc.initial.follower_states(3, 1)[0])
         assert node.core.tick == 1  # it used agent 2's tick-0 sample and integrated
-        assert node.core.rejected[0]['wrong_length'] == 1
+        for _ in range(100):  # the refused ones may come after the tick's samples
+            if sum(node.core.rejected[0].values()) >= 2:
+                break
+            ex.spin_once(timeout_sec=0.05)
+        assert node.core.rejected[0] == {'wrong_length': 1, 'malformed': 1}
     finally:
         ex.shutdown()
         driver.destroy_node()
@@ -123,7 +139,7 @@ def test_observer_wiring_y0_goes_only_to_the_measuring_agents(context):
     pinned = make_follower(context, agent_id=1, scenario='observer_manipulators_30')
     other = make_follower(context, agent_id=3, scenario='observer_manipulators_30')
     try:
-        measured = {ri.agent_measurement_topic(int(i)) for i in sc.topology.pins}
+        measured = {agent_measurement_topic(int(i)) for i in sc.topology.pins}
         assert measured == {'/agent_01/measurement', '/agent_02/measurement',
                             '/agent_16/measurement', '/agent_23/measurement'}
         # The graph API needs a moment to list a node's own endpoints.
@@ -132,17 +148,17 @@ def test_observer_wiring_y0_goes_only_to_the_measuring_agents(context):
                 break
             rclpy.spin_once(leader, timeout_sec=0.05)
         pubs = _topics(leader, 'pub')
-        assert measured <= pubs and ri.TOPIC_LEADER_STATE in pubs
+        assert measured <= pubs and TOPIC_LEADER_STATE in pubs
         assert not {t for t in pubs if t.endswith('/measurement')} - measured
         # The measuring agent hears its own y0, never the true state; the other hears neither.
         assert '/agent_01/measurement' in _topics(pinned, 'sub')
-        assert ri.TOPIC_LEADER_STATE not in _topics(pinned, 'sub')
+        assert TOPIC_LEADER_STATE not in _topics(pinned, 'sub')
         subs3 = _topics(other, 'sub')
         assert not {t for t in subs3 if t.endswith('/measurement')}
-        assert ri.TOPIC_LEADER_STATE not in subs3
+        assert TOPIC_LEADER_STATE not in subs3
         # y0 = C x0 is one value (the link angle) named after the state it measures.
         assert leader.core.output().shape == (1,)
-        assert ri.output_labels(sc.observer_c, sc.plant.state_labels) == ('q1_rad',)
+        assert output_labels(sc.observer_c, sc.plant.state_labels) == ('q1_rad',)
     finally:
         for node in (other, pinned, leader):
             node.destroy_node()
@@ -169,7 +185,7 @@ def test_a_follower_reports_ready_only_when_its_endpoints_have_matched(context):
     node = make_follower(context, agent_id=1, scenario='counterexample_3')
     driver = rclpy.create_node('driver', context=context)
     got = []
-    driver.create_subscription(String, ri.TOPIC_READY, got.append, ri.READY_READER_QOS)
+    driver.create_subscription(String, TOPIC_READY, got.append, READY_READER_QOS)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)
     ex.add_node(driver)
@@ -187,23 +203,23 @@ def test_a_follower_reports_ready_only_when_its_endpoints_have_matched(context):
         # Every input gets a writer; its samples are heard by agent 3, those of recorded
         # ticks by the monitor, its tick completions by the clock.  Without the clock's
         # reader it is still not ready.
-        driver.create_publisher(Clock, ri.TOPIC_CLOCK, ri.CLOCK_QOS)
-        driver.create_publisher(JointState, ri.TOPIC_LINKS, ri.LINKS_QOS)
-        driver.create_publisher(JointState, ri.TOPIC_LEADER_STATE, ri.STATE_QOS)
-        driver.create_publisher(JointState, '/agent_02/state', ri.STATE_QOS)
+        driver.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
+        driver.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
+        driver.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
+        driver.create_publisher(JointState, '/agent_02/state', STATE_QOS)
         driver.create_subscription(JointState, '/agent_01/state', lambda m: None,
-                                   ri.STATE_QOS)
+                                   STATE_QOS)
         driver.create_subscription(JointState, '/agent_01/record', lambda m: None,
-                                   ri.STATE_QOS)
+                                   STATE_QOS)
         spin_for(1.0)
         assert not node.ready.ready
         # ... nor before the clock hears its configuration (nodes/configcheck.py).
-        assert node.ready.missing() == [f'{ri.TOPIC_TICK_DONE} 0/1',
-                                        f'{ri.TOPIC_NODE_CONFIG} 0/1']
-        driver.create_subscription(Header, ri.TOPIC_TICK_DONE, lambda m: None,
-                                   ri.TICK_DONE_READER_QOS)
-        driver.create_subscription(String, ri.TOPIC_NODE_CONFIG, lambda m: None,
-                                   ri.NODE_CONFIG_READER_QOS)
+        assert node.ready.missing() == [f'{TOPIC_TICK_DONE} 0/1',
+                                        f'{TOPIC_NODE_CONFIG} 0/1']
+        driver.create_subscription(Header, TOPIC_TICK_DONE, lambda m: None,
+                                   TICK_DONE_READER_QOS)
+        driver.create_subscription(String, TOPIC_NODE_CONFIG, lambda m: None,
+                                   NODE_CONFIG_READER_QOS)
         spin_for(1.0)
         assert node.ready.ready and node.ready.missing() == []
         assert [m.data for m in got] == ['/agent_01/follower']
@@ -219,24 +235,24 @@ def test_clock_advances_on_tick_completions_and_refuses_a_second_claim(context):
     h_ns = round(sc.simulation.control_period * 1e9)
     clock = ClockNode(context=context, parameter_overrides=[
         Parameter('scenario', value='counterexample_3')])
-    leader = ri.encode_sample(ri.LEADER_FRAME, Sample(1, sc.initial.leader, 0.0, -1), 0.01,
-                              ri.encode_names(sc.plant.state_labels))
+    leader = SampleCodec(sc.plant.state_labels).sender(LEADER_FRAME).encode(
+        Sample(1, sc.initial.leader, 0.0, -1), 0.01)
     try:
         clock._publish(0)
         clock.on_leader(leader)  # the leader is one tick ahead in lockstep
-        clock.on_done(ri.encode_tick_done('1,2', 0))
+        clock.on_done(encode_tick_done('1,2', 0))
         assert clock.tick == 0 and clock.awaited == {3}
-        clock.on_done(ri.encode_tick_done('3', 0))
+        clock.on_done(encode_tick_done('3', 0))
         assert clock.tick == 1  # all three agents (two processes) and the leader are in
         # Another writer reporting agent 2 (a stray process, a second run) is refused and
         # counted; agent 2's own process still counts.
-        clock.on_done(ri.encode_tick_done('2', h_ns))
+        clock.on_done(encode_tick_done('2', h_ns))
         assert clock.foreign_claims == 1 and 2 in clock.awaited
-        for bad in (ri.encode_tick_done('1,9', h_ns), ri.encode_tick_done('1,2', h_ns + 3),
+        for bad in (encode_tick_done('1,9', h_ns), encode_tick_done('1,2', h_ns + 3),
                     b'\x00\x01\x00\x00\x01'):
             clock.on_done(bad)
         assert clock.rejected == 4 and clock.awaited == {1, 2, 3}  # the leader's tick 1 is in
-        clock.on_done(ri.encode_tick_done('1,2', h_ns))
+        clock.on_done(encode_tick_done('1,2', h_ns))
         assert clock.awaited == {3}
     finally:
         clock.destroy_node()
@@ -253,9 +269,9 @@ def test_the_monitor_ends_as_soon_as_the_final_record_is_complete(context, tmp_p
         Parameter('run_dir', value=str(tmp_path / 'mon')), Parameter('record_bag', value=False)])
     try:
         h, n = sc.simulation.control_period, sc.plant.n
-        names = ri.encode_names(sc.plant.state_labels)
-        leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
-        agents = {i: ri.SampleEncoder(f'agent_{i}', names, n)
+        samples = SampleCodec(sc.plant.state_labels)
+        leader = samples.sender(LEADER_FRAME)
+        agents = {i: samples.sender(f'agent_{i}')
                   for i in range(1, sc.n_agents + 1)}
         last = int(round(0.1 / h))
         for k in range(0, last + 1, node.every):
@@ -369,16 +385,16 @@ def test_the_monitor_publishes_diagnostics_with_its_summary_figures(context, tmp
         Parameter('diagnostics_period', value=0.0)])
     listener = rclpy.create_node('listener', context=context)
     heard = []
-    listener.create_subscription(DiagnosticArray, ri.TOPIC_DIAGNOSTICS, heard.append,
-                                 ri.DIAGNOSTICS_QOS)
+    listener.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, heard.append,
+                                 DIAGNOSTICS_QOS)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     executor.add_node(listener)
     try:
         h, n = sc.simulation.control_period, sc.plant.n
-        names = ri.encode_names(sc.plant.state_labels)
-        leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
-        agents = {i: ri.SampleEncoder(f'agent_{i}', names, n) for i in (1, 2)}
+        samples = SampleCodec(sc.plant.state_labels)
+        leader = samples.sender(LEADER_FRAME)
+        agents = {i: samples.sender(f'agent_{i}') for i in (1, 2)}
         # Agents 1 and 2 report 26 records, agent 3 none: the first six are written without
         # it (the leader is GAP_TICKS records further), the rest wait for it.
         for k in range(0, 26 * node.every, node.every):
@@ -456,9 +472,9 @@ def test_the_monitor_works_off_its_backlog_before_it_ends(context, tmp_path):
     executor.add_node(node)
     try:
         h, n = sc.simulation.control_period, sc.plant.n
-        names = ri.encode_names(sc.plant.state_labels)
-        leader = ri.SampleEncoder(ri.LEADER_FRAME, names, n)
-        agents = {i: ri.SampleEncoder(f'agent_{i}', names, n)
+        samples = SampleCodec(sc.plant.state_labels)
+        leader = samples.sender(LEADER_FRAME)
+        agents = {i: samples.sender(f'agent_{i}')
                   for i in range(1, sc.n_agents + 1)}
         ticks = list(range(0, int(round(0.2 / h)) + 1, node.every))
         for k in ticks:  # every leader sample first: the final one starts the grace
@@ -493,27 +509,27 @@ def test_the_monitor_takes_any_layout_of_a_sample_and_raw_link_states(context, t
             Parameter('diagnostics_period', value=0.0)])
         try:
             h, n = sc.simulation.control_period, sc.plant.n
-            codec = ri.LinkStateCodec(sc.topology.arcs, run)
+            codec = LinkStateCodec(sc.topology.arcs, run)
             node.on_links(codec.encode(np.ones(sc.topology.n_arcs, dtype=bool), 0.0))
-            node.on_links(ri.LinkStateCodec(sc.topology.arcs, 'rother').encode(
+            node.on_links(LinkStateCodec(sc.topology.arcs, 'rother').encode(
                 np.ones(sc.topology.n_arcs, dtype=bool), 0.0))  # another run's: refused
             assert node.rejected == 1 and len(node.links) == 1
-            names = ri.encode_names(sc.plant.state_labels)
-            leader = ri.SampleEncoder(ri.run_frame(ri.LEADER_FRAME, run), names, n)
+            samples = SampleCodec(sc.plant.state_labels)
+            leader = samples.sender(run_frame(LEADER_FRAME, run))
             for k in range(0, int(round(0.1 / h)) + 1, node.every):
                 node.on_leader(leader.encode(Sample(k, np.zeros(n), k * h, -1), k * h))
                 # Not this agent's frame, and a NaN state: refused either way.
-                node.on_agent(1, ri.SampleEncoder(ri.run_frame('agent_2', run), names, n)
+                node.on_agent(1, samples.sender(run_frame('agent_2', run))
                               .encode(Sample(k, np.ones(n), k * h, 0), k * h))
-                node.on_agent(2, ri.SampleEncoder(ri.run_frame('agent_2', run), names, n)
+                node.on_agent(2, samples.sender(run_frame('agent_2', run))
                               .encode(Sample(k, np.full(n, np.nan), k * h, 0), k * h))
                 for i in range(1, sc.n_agents + 1):
                     sample = Sample(k, np.full(n, 0.25 * i + k), k * h - h, 1)
-                    frame = ri.run_frame(f'agent_{i}', run)
+                    frame = run_frame(f'agent_{i}', run)
                     if variant == 'fixed':
-                        raw = ri.SampleEncoder(frame, names, n).encode(sample, k * h, 1.5, 2)
+                        raw = samples.sender(frame).encode(sample, k * h, 1.5, 2)
                     else:
-                        raw = serialize_message(ri.sample_to_msg(
+                        raw = serialize_message(sample_to_msg(
                             frame, sample, k * h, sc.plant.state_labels, 1.5, 2))
                     node.on_agent(i, raw)
             summary = node.summary()

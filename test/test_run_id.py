@@ -14,7 +14,7 @@ RUN = 'r3f9c01d2a4b6e8f0'
 
 
 def test_frames_carry_the_run_id_and_others_are_not_the_runs():
-    from mas_sync_ros.ros.interfaces import base_frame, run_frame
+    from mas_sync_ros.ros.headers import base_frame, run_frame
     assert run_frame('agent_3', RUN) == f'{RUN}/agent_3'
     assert base_frame(run_frame('agent_3', RUN), RUN) == 'agent_3'
     assert base_frame(run_frame('/agent_01/follower', RUN), RUN) == '/agent_01/follower'
@@ -27,8 +27,8 @@ def test_frames_carry_the_run_id_and_others_are_not_the_runs():
 
 @pytest.mark.parametrize('h', [0.01, 0.002, 0.05, 1 / 3])
 def test_a_clock_tick_carries_the_run_tag_and_keeps_its_tick(h):
-    from mas_sync_ros.ros.interfaces import (clock_tag, CLOCK_TAG_SPAN_NS, from_time, stamp_tick,
-                                             tick_stamp, to_time)
+    from mas_sync_ros.ros.headers import (clock_tag, CLOCK_TAG_SPAN_NS, from_time, stamp_tick,
+                                          tick_stamp, to_time)
     tag = clock_tag(RUN)
     assert 1 <= tag < CLOCK_TAG_SPAN_NS and clock_tag('') == 0
     assert clock_tag(RUN) == tag  # the same in every node
@@ -47,7 +47,8 @@ def test_a_clock_tick_carries_the_run_tag_and_keeps_its_tick(h):
 
 
 def test_link_states_without_the_run_id_are_refused_with_it_taken():
-    from mas_sync_ros.ros.interfaces import LinkStateCodec
+    from mas_sync_ros.ros.codec import LinkStateCodec
+    from mas_sync_ros.ros.messages import DecodeError
     arcs = np.array([[0, 1], [1, 2], [2, 3]])
     mine, bare, other = (LinkStateCodec(arcs, RUN), LinkStateCodec(arcs),
                          LinkStateCodec(arcs, 'another'))
@@ -55,20 +56,21 @@ def test_link_states_without_the_run_id_are_refused_with_it_taken():
     t, got = mine.decode(mine.encode(live, 2.5))
     assert t == 2.5 and got.tolist() == live.tolist()
     for raw in (bare.encode(live, 2.5), other.encode(live, 2.5)):
-        with pytest.raises(ValueError, match='run_id'):
+        with pytest.raises(DecodeError) as err:
             mine.decode(raw)
+        assert err.value.reason == 'run_id'
     # Without a run id the frame is not checked (the by-hand run, as before).
     assert bare.decode(other.encode(live, 2.5))[0] == 2.5
 
 
 def test_samples_carry_the_run_id_in_their_frame():
     from mas_sync_ros.core.agent import Sample
-    from mas_sync_ros.ros.interfaces import (base_frame, decode_sample, encode_names, run_frame,
-                                             SampleEncoder)
-    names = encode_names(['a', 'b'])
-    raw = SampleEncoder(run_frame('agent_2', RUN), names, 2).encode(
+    from mas_sync_ros.ros.codec import SampleCodec
+    from mas_sync_ros.ros.headers import base_frame, run_frame
+    codec = SampleCodec(['a', 'b'])
+    raw = codec.sender(run_frame('agent_2', RUN)).encode(
         Sample(tick=4, x=np.array([1.0, 2.0]), stamp=0.04, hops=1), 0.04)
-    frame, sample, _, _ = decode_sample(raw, 2, names)
+    frame, _, sample, _, _ = codec.decode(raw)
     assert base_frame(frame, RUN) == 'agent_2' and sample.tick == 4
     assert base_frame(frame, 'another') is None
 

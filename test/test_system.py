@@ -181,7 +181,8 @@ ROGUE = """
 import time, rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from mas_sync_ros.ros.interfaces import STATE_QOS, EXTRA_FIELDS
+from mas_sync_ros.ros.messages import EXTRA_FIELDS
+from mas_sync_ros.ros.topics import STATE_QOS
 rclpy.init()
 node = Node('rogue')
 pub = node.create_publisher(JointState, '/agent_02/state', STATE_QOS)
@@ -463,7 +464,7 @@ def test_nodes_started_by_hand_end_by_themselves(prefix, tmp_path):
 DIAGNOSTICS_LISTENER = """
 import json, sys, rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from mas_sync_ros.ros.interfaces import DIAGNOSTICS_QOS, TOPIC_DIAGNOSTICS
+from mas_sync_ros.ros.topics import DIAGNOSTICS_QOS, TOPIC_DIAGNOSTICS
 rclpy.init()
 node = rclpy.create_node('diagnostics_listener')
 out = open(sys.argv[1], 'w')

@@ -28,11 +28,11 @@ from std_msgs.msg import Header, String
 from .common import (declare_scenario_parameters, describe, MAX_LEAD_TICKS, run_node,
                      SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .configcheck import ConfigAuthority
-from ..ros.interfaces import (agent_namespace, agent_state_topic, base_frame, CLOCK_QOS,
-                              clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, parse_done_frame,
-                              peek_header, READY_READER_QOS, STATE_QOS, TICK_DONE_READER_QOS,
-                              tick_stamp, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
-                              TOPIC_READY, TOPIC_TICK_DONE)
+from ..ros.codec import parse_done_frame, peek_header
+from ..ros.headers import base_frame, clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, tick_stamp
+from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, READY_READER_QOS,
+                          STATE_QOS, TICK_DONE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
+                          TOPIC_LINKS, TOPIC_READY, TOPIC_TICK_DONE)
 
 #: Exit status of a clock that refused to start because the run's topics have foreign writers.
 EXIT_FOREIGN_WRITERS = 1

@@ -28,8 +28,8 @@ from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RU
                               SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, Scenario
 from ..core.stepping import WARNING
-from ..ros.interfaces import (FOREIGN_QOS, READY_QOS, run_frame, TOPIC_FOREIGN_WRITERS,
-                              TOPIC_READY)
+from ..ros.headers import run_frame
+from ..ros.topics import FOREIGN_QOS, READY_QOS, TOPIC_FOREIGN_WRITERS, TOPIC_READY
 
 #: Largest agent id a parameter accepts.
 MAX_AGENT_ID = 100000

@@ -27,8 +27,8 @@ from ..core.codes import NODE_EXIT_CONFIG, NODE_EXIT_REFUSED
 from ..core.runconfig import (Announcement, config_differences, decode_announcement,
                               describe_differences, encode_announcement, run_configuration)
 from ..core.scenario import Scenario
-from ..ros.interfaces import (agent_namespace, NODE_CONFIG_READER_QOS, RUN_CONFIG_QOS,
-                              TOPIC_NODE_CONFIG, TOPIC_RUN_CONFIG)
+from ..ros.topics import (agent_namespace, NODE_CONFIG_READER_QOS, RUN_CONFIG_QOS,
+                          TOPIC_NODE_CONFIG, TOPIC_RUN_CONFIG)
 
 #: Exit status of a node whose configuration differs from its clock's (that of a refused
 #: configuration: the spawner ends the run on it).

@@ -24,8 +24,9 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
                      run_node, RunEnd, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.stepping import ClockGuard
-from ..ros.interfaces import (CLOCK_READER_QOS, clock_tag, from_time, LINKS_DEPTH, LINKS_QOS,
-                              LinkStateCodec, stamp_tick, to_time, TOPIC_CLOCK, TOPIC_LINKS)
+from ..ros.codec import LinkStateCodec
+from ..ros.headers import clock_tag, from_time, stamp_tick, to_time
+from ..ros.topics import CLOCK_READER_QOS, LINKS_DEPTH, LINKS_QOS, TOPIC_CLOCK, TOPIC_LINKS
 
 #: Period of the full-state republication, [s of sim time].
 REPUBLISH_PERIOD_S = 1.0
@@ -64,7 +65,7 @@ class FaultInjector(Node):
         self.finished = self.run_end.finished
         self.next_republish = 0.0
         self.feed = LinkFeed(self.schedule, self.lookahead, MAX_STATES_AHEAD, self.h)
-        # Link states go out as CDR bytes laid out once (ros/interfaces.py LinkStateCodec).
+        # Link states go out as CDR bytes laid out once (ros/codec.py LinkStateCodec).
         self.run_id = self.get_parameter('run_id').value
         self.clock_tag = clock_tag(self.run_id)
         self.codec = LinkStateCodec(self.schedule.arcs, self.run_id)

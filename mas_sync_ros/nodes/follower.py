@@ -31,10 +31,9 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..core.rosargs import node_options
-from ..ros.interfaces import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
-                              STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS,
-                              TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
+from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
+                          STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
+                          TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
 
 #: The ``agent_id`` parameter's description.
 AGENT_ID_TEXT = "this agent's id (1..N); it names the namespace /agent_XX when none is given"

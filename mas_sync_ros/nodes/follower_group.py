@@ -38,10 +38,9 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
                      READY_CHECK_PERIOD_S, ReadyReporter, run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
-from ..ros.interfaces import (agent_measurement_topic, agent_namespace, agent_state_topic,
-                              CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, STATE_READER_QOS,
-                              TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
+from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_topic,
+                          CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK,
+                          TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
 
 #: The stand-ins: never read, so keep one sample and ask for no acknowledgements.
 STAND_IN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

@@ -19,10 +19,11 @@ from .common import (check_configuration, declare_scenario_parameters, describe,
 from ..core.agent import LeaderCore, Sample
 from ..core.runconfig import leader_lead_ticks
 from ..core.stepping import ClockGuard
-from ..ros.interfaces import (agent_measurement_topic, CLOCK_READER_QOS, clock_tag,
-                              encode_names, LEADER_FRAME, output_labels, run_frame,
-                              SampleEncoder, stamp_tick, STATE_QOS, TOPIC_CLOCK,
-                              TOPIC_LEADER_STATE)
+from ..ros.codec import SampleCodec
+from ..ros.headers import clock_tag, LEADER_FRAME, run_frame, stamp_tick
+from ..ros.messages import output_labels
+from ..ros.topics import (agent_measurement_topic, CLOCK_READER_QOS, STATE_QOS, TOPIC_CLOCK,
+                          TOPIC_LEADER_STATE)
 
 
 class Leader(Node):
@@ -43,19 +44,18 @@ class Leader(Node):
         self.h = sim.control_period
         self.last_tick = int(round(sim.horizon / self.h))
         self.labels = scenario.plant.state_labels
-        # Samples go out as CDR bytes (ros/interfaces.py); the name field is fixed.
+        # Samples go out as CDR bytes (ros/codec.py), laid out once.
         self.run_id = self.get_parameter('run_id').value
         self.clock_tag = clock_tag(self.run_id)
         frame = run_frame(LEADER_FRAME, self.run_id)
-        self.encoder = SampleEncoder(frame, encode_names(self.labels), len(self.labels))
+        self.encoder = SampleCodec(self.labels).sender(frame)
         self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps,
                                scenario.observer_c)
         self.pub = self.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
         self.measurement_pubs = []
         if scenario.observer_c is not None:
             self.output_labels = output_labels(scenario.observer_c, self.labels)
-            self.output_encoder = SampleEncoder(frame, encode_names(self.output_labels),
-                                                len(self.output_labels))
+            self.output_encoder = SampleCodec(self.output_labels).sender(frame)
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
                 for i in scenario.topology.pins]

@@ -40,14 +40,14 @@ from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
-from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_record_topic,
-                              agent_state_topic, base_frame, decode_sample, DIAGNOSTICS_QOS,
-                              diagnostics_to_msg, encode_names, FOREIGN_READER_QOS,
-                              LEADER_FRAME, link_names, LinkStateCodec, MONITOR_LINKS_QOS,
-                              MONITOR_QOS, peek_header, run_frame, SampleDecoder, STATE_QOS,
-                              to_time, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
-                              TOPIC_LEADER_STATE, TOPIC_LINKS)
+from ..ros.codec import LinkStateCodec, peek_header, SampleCodec
+from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame, to_time
 from ..ros.live import DEFAULT_ADDRESS, open_live_view
+from ..ros.messages import DecodeError, diagnostics_to_msg, link_names, RUN_ID
+from ..ros.topics import (agent_measurement_topic, agent_record_topic, agent_state_topic,
+                          DIAGNOSTICS_QOS, FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_QOS,
+                          STATE_QOS, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
+                          TOPIC_LEADER_STATE, TOPIC_LINKS)
 from ..status import RateWindow, run_diagnostics
 
 #: Type of the sample topics in the bag.
@@ -137,7 +137,7 @@ class Monitor(Node):
         self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
         # Samples arrive serialized (raw): they go into the bag as they are, and only those
         # of recorded ticks are parsed (one in record_period / control_period).
-        self.names = encode_names(scenario.plant.state_labels)
+        self.codec = SampleCodec(scenario.plant.state_labels)
         self.h_ns = int(round(self.h * 1e9))
         # Link states too: a JointState of every arc's name (1375 at 1000 agents) cost the
         # monitor a deserialization and a list of names per message; the codec reads the
@@ -148,9 +148,9 @@ class Monitor(Node):
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links,
                                          MONITOR_LINKS_QOS, raw=True)]
         self.agent_topics = [agent_record_topic(i) for i in range(self.n_agents + 1)]
-        # Each agent's own layout, read at fixed offsets (anything else: decode_sample).
+        # Each agent's own layout, read at fixed offsets (anything else: codec.decode).
         self.decoders = [None] + [
-            SampleDecoder(run_frame(f'agent_{i}', self.run_id), self.names, self.n)
+            self.codec.sender(run_frame(f'agent_{i}', self.run_id))
             for i in range(1, self.n_agents + 1)]
         for i in range(1, self.n_agents + 1):
             subs.append(self.create_subscription(JointState, agent_record_topic(i),
@@ -238,9 +238,9 @@ class Monitor(Node):
             self.bag.write_raw(TOPIC_LINKS, JOINT_STATE, msg, stamp_ns)
         try:
             t, live = self.link_codec.decode(msg)
-        except ValueError as exc:
+        except DecodeError as err:
             self.rejected += 1
-            if str(exc) == 'run_id':
+            if err.reason == RUN_ID:
                 self.watch.saw(TOPIC_LINKS, SEEN_WITHOUT_RUN_ID)
             return
         if self.tells.offer(-1, stamp_ns, live.tobytes()):
@@ -254,8 +254,8 @@ class Monitor(Node):
         if tick is None or not self.records.wants(tick):
             return
         try:
-            frame, sample, _, _ = decode_sample(msg, self.n, self.names)
-        except ValueError:
+            frame, _, sample, _, _ = self.codec.decode(msg)
+        except DecodeError:
             self.rejected += 1
             return
         base = base_frame(frame, self.run_id)
@@ -280,14 +280,14 @@ class Monitor(Node):
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         """Store an agent's sample (recorded ticks only) and write what is complete."""
         try:
-            fast = self.decoders[agent_id].decode(msg)
-        except ValueError:
+            fast = self.decoders[agent_id].match(msg)
+        except DecodeError:
             fast = None  # out of range: the general path below refuses it with its reason
         if fast is None:
             self._on_agent_parsed(agent_id, msg)
             return
         # The agent's own layout: its frame (run id included) matched byte for byte.
-        stamp_ns, sample, gain, late = fast
+        _, stamp_ns, sample, gain, late = fast
         if self.bag is not None:
             self.bag.write_raw(self.agent_topics[agent_id], JOINT_STATE, msg, stamp_ns)
         tick = (stamp_ns + self.h_ns // 2) // self.h_ns
@@ -301,8 +301,8 @@ class Monitor(Node):
         if tick is None or not self.records.wants(tick):
             return
         try:
-            frame, sample, gain, late = decode_sample(msg, self.n, self.names)
-        except ValueError:
+            frame, _, sample, gain, late = self.codec.decode(msg)
+        except DecodeError:
             self.rejected += 1
             return
         base = base_frame(frame, self.run_id)

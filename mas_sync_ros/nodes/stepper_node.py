@@ -40,12 +40,12 @@ from ..core.runconfig import follower_max_lag_ticks
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..core.tells import ConflictTell
-from ..ros.interfaces import (agent_id_of, agent_measurement_topic, agent_state_topic,
-                              base_frame, clock_tag, decode_sample, done_frame, encode_names,
-                              encode_tick_done, LEADER_FRAME, LinkStateCodec,
-                              NANOSECONDS_PER_SECOND, output_labels, run_frame, SampleEncoder,
-                              stamp_tick, TICK_DONE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                              TOPIC_LINKS, TOPIC_TICK_DONE)
+from ..ros.codec import done_frame, encode_tick_done, LinkStateCodec, SampleCodec
+from ..ros.headers import (agent_id_of, base_frame, clock_tag, LEADER_FRAME,
+                           NANOSECONDS_PER_SECOND, run_frame, stamp_tick)
+from ..ros.messages import DecodeError, output_labels, RUN_ID
+from ..ros.topics import (agent_measurement_topic, agent_state_topic, TICK_DONE_QOS, TOPIC_CLOCK,
+                          TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_TICK_DONE)
 
 #: Subdirectory of the run directory that holds the agents' statistics files.
 AGENTS_DIR = 'agents'
@@ -108,14 +108,17 @@ class StepperNode(Node):
         self.run_end = RunEnd(self)
         self.finished = self.run_end.finished
         labels = scenario.plant.state_labels
-        # Samples travel as CDR bytes (ros/interfaces.py): the name field is the same in
-        # every message, so it is serialized once here and compared as bytes on receipt.
-        self.names = encode_names(labels)
-        self.leader_names = encode_names(
+        # Samples travel as CDR bytes (ros/codec.py): a sender's layout is the same in every
+        # message, so it is laid out once here, and what comes is compared with the layout of
+        # the sender expected on the topic first.
+        self.codec = SampleCodec(labels)
+        self.leader_codec = SampleCodec(
             output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels)
-        self.encoders = {a: SampleEncoder(run_frame(f'agent_{a}', self.run_id), self.names,
-                                          self.spec.plant.n)
+        self.encoders = {a: self.codec.sender(run_frame(f'agent_{a}', self.run_id))
                          for a in self.spec.agent_ids}
+        self.sources = {s: self.codec.sender(run_frame(f'agent_{s}', self.run_id))
+                        for s in self.spec.outside_sources}
+        self.leader_sender = self.leader_codec.sender(run_frame(LEADER_FRAME, self.run_id))
         self.record_every = int(round(scenario.simulation.record_period / self.h))
         self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
         self.done_pub = self.create_publisher(Header, TOPIC_TICK_DONE, TICK_DONE_QOS)
@@ -172,7 +175,7 @@ class StepperNode(Node):
         """Count an input dropped before the core (``kind``: its input) as a foreign writer's."""
         key = f'{kind}.{reason}'
         self.dropped[key] = self.dropped.get(key, 0) + 1
-        self.watch.saw(topic, SEEN_WITHOUT_RUN_ID if reason == 'run_id' else reason)
+        self.watch.saw(topic, SEEN_WITHOUT_RUN_ID if reason == RUN_ID else reason)
         self.rejected_total += 1
         # A flood's messages come by the thousand: the line's own throttle (rclpy looks up
         # the call site on every call) would cost more than the refusal; this one is a clock.
@@ -192,7 +195,7 @@ class StepperNode(Node):
         """Hand the shared clock's tick to the stepper (within the run, see ClockGuard)."""
         tick = stamp_tick(msg.clock, self.h, self.clock_tag)
         if tick is None:
-            self._drop(TOPIC_CLOCK, 'clock', 'run_id')
+            self._drop(TOPIC_CLOCK, 'clock', RUN_ID)
             return
         if not self.clock_guard.accept(tick):
             if tick > self.stepper.clock_tick:
@@ -204,11 +207,11 @@ class StepperNode(Node):
         """Hand a link state (full state, effective from its stamp) to the stepper."""
         try:
             t, live = self.link_codec.decode(msg)
-        except ValueError as exc:
-            if str(exc) == 'run_id':
-                self._drop(TOPIC_LINKS, 'links', 'run_id')
+        except DecodeError as err:
+            if err.reason == RUN_ID:
+                self._drop(TOPIC_LINKS, 'links', RUN_ID)
             else:
-                self._count_reject(str(exc), 'links')
+                self._count_reject(err.reason, 'links')
             return
         self._tell(TOPIC_LINKS, -1, int(round(t * NANOSECONDS_PER_SECOND)), live.tobytes())
         self._handle(self.stepper.on_links(t, live))
@@ -216,14 +219,14 @@ class StepperNode(Node):
     def on_neighbour(self, src: int, msg: bytes) -> None:
         """Decode an outside in-neighbour's sample and offer it."""
         try:
-            frame, sample, _, _ = decode_sample(msg, self.spec.plant.n, self.names)
-        except ValueError as exc:
-            self._count_reject(self.core.count_rejection(src, str(exc)), src)
+            frame, _, sample, _, _ = self.codec.decode(msg, self.sources.get(src))
+        except DecodeError as err:
+            self._count_reject(self.core.count_rejection(src, err.reason), src)
             return
         base = base_frame(frame, self.run_id)
         if base is None:
-            self.core.count_rejection(src, 'run_id')
-            self._drop(agent_state_topic(src), f'agent_{src}', 'run_id')
+            self.core.count_rejection(src, RUN_ID)
+            self._drop(agent_state_topic(src), f'agent_{src}', RUN_ID)
             return
         if agent_id_of(base) != src:
             self._count_reject(self.core.count_rejection(src, 'unknown_sender'), frame)
@@ -237,15 +240,16 @@ class StepperNode(Node):
     def on_leader(self, msg: bytes, agents: Optional[Sequence[int]] = None) -> None:
         """Decode a leader sample (state, or an observer's measurement) and offer it."""
         try:
-            frame, sample, _, _ = decode_sample(msg, self.spec.leader_dim, self.leader_names)
-        except ValueError as exc:
-            self._count_reject(self.core.count_rejection(LEADER_ID, str(exc), agents), 'leader')
+            frame, _, sample, _, _ = self.leader_codec.decode(msg, self.leader_sender)
+        except DecodeError as err:
+            self._count_reject(self.core.count_rejection(LEADER_ID, err.reason, agents),
+                               'leader')
             return
         topic = TOPIC_LEADER_STATE if agents is None else agent_measurement_topic(agents[0])
         base = base_frame(frame, self.run_id)
         if base is None:
-            self.core.count_rejection(LEADER_ID, 'run_id', agents)
-            self._drop(topic, 'leader', 'run_id')
+            self.core.count_rejection(LEADER_ID, RUN_ID, agents)
+            self._drop(topic, 'leader', RUN_ID)
             return
         if base != LEADER_FRAME:
             self._count_reject(self.core.count_rejection(LEADER_ID, 'unknown_sender', agents),

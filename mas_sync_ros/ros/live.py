@@ -107,7 +107,7 @@ class LiveView:
     state_labels : sequence of str
         The plant's state labels.
     link_names : sequence of str
-        The arcs' names in a link-state message (``ros.interfaces.link_names``).
+        The arcs' names in a link-state message (``ros.messages.link_names``).
     clock : callable
         Wall time [s] (monotonic).
 
