@@ -30,11 +30,11 @@ from .common import (declare_scenario_parameters, describe, log_note, MAX_LEAD_T
 from .configcheck import ConfigAuthority
 from ..core.barrier import BarrierConfig, BarrierStep, TickBarrier
 from ..core.codes import NODE_EXIT_REFUSED, REAL_TIME_FACTOR_RANGE
-from ..ros.interfaces import (agent_namespace, agent_state_topic, base_frame, CLOCK_QOS,
-                              clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, parse_done_frame,
-                              peek_header, READY_READER_QOS, STATE_QOS, TICK_DONE_READER_QOS,
-                              tick_stamp, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
-                              TOPIC_READY, TOPIC_TICK_DONE)
+from ..ros.codec import parse_done_frame, peek_header
+from ..ros.headers import base_frame, clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, tick_stamp
+from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, READY_READER_QOS,
+                          STATE_QOS, TICK_DONE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
+                          TOPIC_LINKS, TOPIC_READY, TOPIC_TICK_DONE)
 
 #: Wall seconds between log lines while the start-up barrier waits.
 WAITING_LOG_PERIOD_S = 5.0
