@@ -20,6 +20,8 @@ from glob import glob
 import sys
 
 from setuptools import find_packages, setup
+from setuptools.command.develop import develop
+from setuptools.command.install_scripts import install_scripts
 
 PACKAGE_NAME = 'mas_sync_ros'
 #: The user command, on PATH after a pip install.
@@ -41,6 +43,44 @@ AMENT_COMMANDS = ('install', 'develop')
 def ament_layout(argv=None) -> bool:
     """Whether this is colcon's ``setup.py install`` / ``develop`` (scripts go to lib/)."""
     return any(arg in AMENT_COMMANDS for arg in (sys.argv[1:] if argv is None else argv))
+
+
+#: Body of a console script in ``lib/mas_sync_ros/`` (what pip writes for a wheel).
+#: setuptools' own template finds the entry point through ``importlib.metadata``, which
+#: imports ``email``, ``zipfile``, ``csv`` and more: 2.8 MB resident in every node process
+#: for the rest of its run (measured after import, Python 3.11 here).
+LEAN_SCRIPT = """import sys
+
+from {module} import {function}
+
+if __name__ == '__main__':
+    sys.exit({function}())
+"""
+
+
+def lean_script(name: str, contents: str) -> str:
+    """Return the script ``name`` as :data:`LEAN_SCRIPT` under ``contents``' first line."""
+    targets = {n.strip(): t.strip() for n, _, t in
+               (spec.partition('=') for spec in USER_SCRIPTS + NODE_SCRIPTS)}
+    if name not in targets or not contents.startswith('#!'):
+        return contents
+    module, _, function = targets[name].partition(':')
+    return (contents.partition('\n')[0] + '\n'
+            + LEAN_SCRIPT.format(module=module, function=function))
+
+
+class LeanInstallScripts(install_scripts):
+    """``install_scripts`` (colcon build) writing :data:`LEAN_SCRIPT` scripts."""
+
+    def write_script(self, script_name, contents, *args, **kwargs):
+        super().write_script(script_name, lean_script(script_name, contents), *args, **kwargs)
+
+
+class LeanDevelop(develop):
+    """``develop`` (colcon build --symlink-install) writing :data:`LEAN_SCRIPT` scripts."""
+
+    def write_script(self, script_name, contents, *args, **kwargs):
+        super().write_script(script_name, lean_script(script_name, contents), *args, **kwargs)
 
 
 setup(
@@ -73,6 +113,7 @@ setup(
     extras_require={'test': ['pytest'], 'report': ['matplotlib', 'imageio-ffmpeg>=0.5'],
                     'bag': ['rosbags>=0.10', 'mcap>=1.6'],
                     'live': ['foxglove-sdk>=0.30,<0.31'], 'parquet': ['pyarrow>=14']},
+    cmdclass={'install_scripts': LeanInstallScripts, 'develop': LeanDevelop},
     entry_points={
         'console_scripts': USER_SCRIPTS + (NODE_SCRIPTS if ament_layout() else []),
     },

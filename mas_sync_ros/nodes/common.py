@@ -535,6 +535,44 @@ def config_error_message(exc: Exception) -> str:
     return text if isinstance(exc, ConfigurationError) else f'invalid parameter: {text}'
 
 
+#: Modules a node process never runs, refused while :func:`lean_imports` preloads their
+#: importers.  ``rosidl_generator_py/__init__.py`` imports its code generator
+#: (``generate_py_impl``: lark, empy, rosidl_parser's grammar, hashlib) next to
+#: ``import_type_support``, which every message class imports when rclpy first uses it; a
+#: failed import of the generator is caught there (a debug log line).  ``_hashlib`` is
+#: OpenSSL's libcrypto (3.3 MB resident here): ``numpy.random`` imports ``secrets``, thus
+#: ``hmac`` and ``hashlib``, which use CPython's own digests without it (same results).
+#: Measured with ``python -X importtime`` and /proc/PID/smaps of a 10-agent follower_group:
+#: 3.0 MB for the generator, 3.3 MB for libcrypto.
+LEAN_REFUSED = ('rosidl_generator_py.generate_py_impl', '_hashlib')
+#: What :func:`lean_imports` imports while :data:`LEAN_REFUSED` are refused.
+LEAN_PRELOADED = ('rosidl_generator_py', 'hashlib', 'hmac')
+
+
+def lean_imports() -> None:
+    """
+    Import :data:`LEAN_PRELOADED` without :data:`LEAN_REFUSED`, then allow those again.
+
+    Only modules that nothing has imported yet are refused (an entry of None in
+    ``sys.modules`` makes an import raise ImportError); the entries are removed afterwards,
+    so a later explicit import of a refused module still works.  Called first by
+    :func:`run_node`, in node processes only.
+    """
+    refused = [m for m in LEAN_REFUSED if m not in sys.modules]
+    for module in refused:
+        sys.modules[module] = None
+    try:
+        for module in LEAN_PRELOADED:
+            try:
+                __import__(module)
+            except ImportError:  # pragma: no cover - an rclpy without rosidl_generator_py
+                pass
+    finally:
+        for module in refused:
+            if sys.modules.get(module, False) is None:
+                del sys.modules[module]
+
+
 def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     """
     Jazzy's ``main()`` idiom for one node: init, spin, clean up whatever happens.
@@ -547,6 +585,7 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     Fast DDS is refused the same way, earlier: when this package is imported, before rclpy
     is (``mas_sync_ros/nodes/__init__.py``).
     """
+    lean_imports()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     node = None
