@@ -40,6 +40,71 @@ def test_a_follower_process_imports_none_of_the_unwanted_modules(module):
     assert not loaded, f'{module} imports {loaded}'
 
 
+#: Modules a node process loads only through rclpy's type support, numpy.random or the
+#: console script, and never runs: rosidl_generator_py's code generator (lark, empy),
+#: OpenSSL (through hashlib), importlib.metadata (email, zipfile).
+RUNTIME_UNWANTED = ('rosidl_generator_py.generate_py_impl', 'lark', 'em', '_hashlib',
+                    'importlib.metadata', 'email', 'zipfile')
+
+
+def _unwanted(modules, unwanted=RUNTIME_UNWANTED):
+    return [m for m in modules if any(m == u or m.startswith(u + '.') for u in unwanted)]
+
+
+@pytest.mark.node
+def test_what_a_node_process_loads_at_run_time_leaves_out_the_generator_and_openssl():
+    # What run_node does first, then what a follower_group does while it starts: a node
+    # (its publishers and services load type support) and random initial states.
+    pytest.importorskip('rclpy')
+    code = ('import sys\n'
+            'from mas_sync_ros.nodes import common\n'
+            'common.lean_imports()\n'
+            'import rclpy\n'
+            'from sensor_msgs.msg import JointState\n'
+            'rclpy.init()\n'
+            'node = rclpy.create_node("lean")\n'
+            'node.create_publisher(JointState, "state", 1)\n'
+            'from mas_sync_ros.core.scenario import load_scenario\n'
+            'load_scenario("paper_manipulators_30").initial.follower_states(30, 1)\n'
+            'import hashlib, hmac\n'
+            'assert hmac.new(b"k", b"m", "sha256").digest() == hmac.digest(b"k", b"m", "sha256")\n'
+            '# The refusals are lifted afterwards: an explicit import would work.\n'
+            'assert all(sys.modules.get(m, 1) is not None for m in common.LEAN_REFUSED)\n'
+            'print(" ".join(sorted(sys.modules)))\n'
+            'node.destroy_node()\n'
+            'rclpy.shutdown()\n')
+    env = dict(os.environ, PYTHONPATH=str(REPO), ROS_DOMAIN_ID=str(os.getpid() % 90 + 5),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         env=env, timeout=60)
+    assert out.returncode == 0, out.stderr
+    modules = out.stdout.split()
+    assert 'numpy.random' in modules and 'rosidl_generator_py' in modules  # did run
+    assert not _unwanted(modules)
+
+
+@pytest.mark.system
+def test_the_installed_node_executables_do_not_import_importlib_metadata(prefix, tmp_path):
+    # setuptools' console-script template finds its entry point through importlib.metadata;
+    # the lean one imports the node module directly.  A bad scenario ends the follower with
+    # status 2 once its node exists (type support loaded).
+    from mas_sync_ros.dds import loopback_environment
+    env = build.package_environment(prefix, loopback_environment(
+        os.getpid() % 90 + 5, tmp_path / 'dds', dict(os.environ, PYTHONPROFILEIMPORTTIME='1')))
+    for node in ('follower', 'follower_group'):
+        proc = subprocess.run([str(build.executable(prefix, node)), '--ros-args', '-p',
+                               'scenario:=no_such_scenario'], capture_output=True, text=True,
+                              env=env, timeout=60)
+        assert proc.returncode == 2, proc.stderr[-2000:]
+        imported = [line.rpartition('|')[2].strip() for line in proc.stderr.splitlines()
+                    if line.startswith('import time:')]
+        assert 'rclpy' in imported and 'rosidl_generator_py' in imported, node
+        # (-X importtime lists a refused import too: the generator's and OpenSSL's are
+        # checked by their importers above.)
+        assert not _unwanted(imported, ('importlib.metadata', 'email', 'zipfile', 'lark',
+                                        'em')), node
+
+
 @pytest.mark.unit
 def test_the_digest_is_sha256():
     for data in (b'', b'abc', bytes(range(256)) * 100):
