@@ -15,13 +15,11 @@ import subprocess
 import sys
 from typing import Dict, Iterator
 
+from .core.codes import NODE_ENVIRONMENT
+
 PACKAGE = 'mas_sync_ros'
 #: Sources whose change makes :func:`ensure_built` rebuild (relative to the repository).
 BUILD_INPUTS = (PACKAGE, 'config', 'setup.py', 'setup.cfg', 'package.xml')
-#: Environment of every node process besides DDS and the package: numpy's OpenBLAS with one
-#: thread (the nodes multiply 4 x 4 matrices; a second BLAS thread per process cost 0.5 MB
-#: resident and one more thread to schedule, 100 processes on 2 cores).
-NODE_ENVIRONMENT = {'OPENBLAS_NUM_THREADS': '1'}
 
 
 def package_environment(prefix: Path, base: Dict[str, str]) -> Dict[str, str]:

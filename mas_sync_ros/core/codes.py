@@ -33,3 +33,10 @@ MAX_SEED = 2 ** 31 - 1
 DOMAIN_ID_RANGE = (1, 100)
 #: Real-time factors a realtime run accepts, [sim seconds per wall second].
 REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
+
+#: Environment of every node process besides DDS and the package: numpy's OpenBLAS with one
+#: thread (the nodes multiply 4 x 4 matrices; a second BLAS thread per process cost 0.5 MB
+#: resident and one more thread to schedule, 100 processes on 2 cores).  The spawner puts it
+#: in the environment of what it starts; a node started by hand sets it for itself where the
+#: caller has not (``mas_sync_ros/nodes/__init__.py``, before numpy is imported).
+NODE_ENVIRONMENT = {'OPENBLAS_NUM_THREADS': '1'}

@@ -11,8 +11,13 @@ started with another ``RMW_IMPLEMENTATION`` prints one FATAL line and exits with
 import os
 import sys
 
-from ..core.codes import NODE_EXIT_CONFIG
+from ..core.codes import NODE_ENVIRONMENT, NODE_EXIT_CONFIG
 from ..dds import middleware_error
+
+# What the spawner gives its nodes, for a node started by hand (``ros2 run``) too: set
+# before any node module imports numpy, after which OpenBLAS has read it.
+for _KEY, _VALUE in NODE_ENVIRONMENT.items():
+    os.environ.setdefault(_KEY, _VALUE)
 
 _REFUSED = middleware_error()
 if _REFUSED is not None:

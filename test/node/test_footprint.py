@@ -133,6 +133,30 @@ def test_node_environment_gives_numpy_one_thread_unless_told_otherwise():
     assert build.node_environment({'OPENBLAS_NUM_THREADS': '4'})['OPENBLAS_NUM_THREADS'] == '4'
 
 
+#: What a node process started by hand sees of OpenBLAS's thread setting, once the node
+#: package is imported (as every node executable does first), and numpy's threads then.
+BY_HAND_THREADS = """
+import os
+import mas_sync_ros.nodes  # noqa: F401
+import numpy
+print(os.environ.get('OPENBLAS_NUM_THREADS'),
+      len(os.listdir(f'/proc/{os.getpid()}/task')))
+"""
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('given', [None, '2'])
+def test_a_node_started_by_hand_gives_numpy_one_thread_unless_told_otherwise(given):
+    env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
+    if given is not None:
+        env['OPENBLAS_NUM_THREADS'] = given
+    out = subprocess.run([sys.executable, '-c', BY_HAND_THREADS], env=env, check=True,
+                         capture_output=True, text=True, timeout=60).stdout.split()
+    assert out[0] == (given or '1')
+    # The main thread and OpenBLAS's extra ones (it starts no more than there are cores).
+    assert int(out[1]) == min(int(given or 1), os.cpu_count())
+
+
 class _SlowGraph:
     """A node stand-in whose graph queries take ``cost_s`` each; one extra writer on ``odd``."""
 
