@@ -206,6 +206,12 @@ def log_note(logger, note, throttle_s: float) -> None:
 #: Wall seconds a node stays up once its part of the run is over: its reliable writers
 #: deliver their last samples, and the monitor takes everyone's.
 END_GRACE_S = 2.0
+#: Wall seconds a node process, its recorded data saved (``on_exit``), may spend in rclpy's and
+#: Fast DDS's teardown (``destroy_node``, shutdown, the interpreter's exit) before it is ended
+#: with status 1 after dumping its stacks.  That teardown once hung in ``destroy_node`` for good
+#: after a follower had published its final samples and saved its statistics (a CI run of the
+#: README's 30-agent loop; rclpy's C++ code, so no Python thread could have ended it).
+TEARDOWN_LIMIT_S = 20.0
 #: Wall seconds after the start of its grace period, and again after its spin has returned,
 #: past which a node process still alive dumps every thread's Python stack to its log: a node
 #: that does not end says where it is stuck (a fault injector once did not end after "ending
@@ -610,6 +616,11 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
             on_exit = getattr(node, 'on_exit', None)
             if on_exit is not None:
                 on_exit()
+            if getattr(node, 'run_end', None) is not None:
+                # Saved: what is left cannot lose data, so a hang there ends the process
+                # (faulthandler's C thread: it fires while rclpy's C++ code holds the GIL).
+                faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True,
+                                                  file=sys.stderr)
             node.destroy_node()
         stop.restore()
         rclpy.try_shutdown()
