@@ -34,6 +34,8 @@ from .verdict import check_reference, Ending, exit_verdict, merge_into_summary, 
 SIGINT_GRACE_S = 5.0
 SIGTERM_GRACE_S = 3.0
 SIGKILL_WAIT_S = 5.0
+#: How often a stopped child's process group is looked at while it empties, [s].
+GROUP_POLL_S = 0.05
 #: Scheduling priority of the discovery server process (``nice``; lower runs first), when
 #: this user may raise it (root).  Measured: at 100 processes on 2 cores, the server at the
 #: same priority as the rest got its 1/100 of the CPU, its receive queue filled (7.9 MB) while
@@ -67,8 +69,37 @@ NODE_LOG_LINES = 3
 RESTART_SUFFIX = '.restart'
 
 
+def group_members(pgid: int) -> List[int]:
+    """
+    Return the PIDs of the live processes in process group ``pgid`` (zombies left out).
+
+    A child's group outlives the child when something it started stays: a node a shell
+    started by hand, or a node stuck in Fast DDS's teardown with the GIL held, whose Python
+    signal handlers never run (it ignores SIGINT and SIGTERM).
+    """
+    members = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if fields[0] != 'Z' and int(fields[2]) == pgid:
+            members.append(int(stat.parent.name))
+    return members
+
+
+def _wait_group(proc: subprocess.Popen, deadline: float) -> None:
+    """Wait until ``proc`` and every other member of its process group are gone, or deadline."""
+    try:
+        proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+    except subprocess.TimeoutExpired:
+        return
+    while group_members(proc.pid) and time.monotonic() < deadline:
+        time.sleep(GROUP_POLL_S)
+
+
 class ProcessGroup:
-    """Children started in their own sessions, stopped by PID."""
+    """Children started in their own sessions (one process group each), stopped by group."""
 
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
@@ -91,16 +122,13 @@ class ProcessGroup:
             return None
         for sig, grace in ((signal.SIGINT, SIGINT_GRACE_S), (signal.SIGTERM, SIGTERM_GRACE_S),
                            (signal.SIGKILL, SIGKILL_WAIT_S)):
-            if proc.poll() is not None:
+            if proc.poll() is not None and not group_members(proc.pid):
                 break
             try:
                 os.killpg(proc.pid, sig)
             except ProcessLookupError:
                 break
-            try:
-                proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                continue
+            _wait_group(proc, time.monotonic() + grace)
         return proc.poll()
 
     def stop_all(self) -> None:
@@ -112,7 +140,8 @@ class ProcessGroup:
         """
         for sig, grace in ((signal.SIGINT, SIGINT_GRACE_S), (signal.SIGTERM, SIGTERM_GRACE_S),
                            (signal.SIGKILL, SIGKILL_WAIT_S)):
-            left = [p for p in self.procs.values() if p.poll() is None]
+            left = [p for p in self.procs.values()
+                    if p.poll() is None or group_members(p.pid)]
             if not left:
                 return
             for proc in left:
@@ -122,10 +151,7 @@ class ProcessGroup:
                     pass
             deadline = time.monotonic() + grace
             for proc in left:
-                try:
-                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pass
+                _wait_group(proc, deadline)
 
     def __enter__(self) -> 'ProcessGroup':
         return self

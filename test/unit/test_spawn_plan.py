@@ -1,7 +1,9 @@
 """The spawner without processes: RunConfig -> argv, the exit policy, errors, dead children."""
 
 import json
+import os
 from pathlib import Path
+import time
 
 from mas_sync_ros import spawn
 from mas_sync_ros.core.codes import (EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
@@ -175,3 +177,33 @@ def test_what_a_dead_process_does_to_the_run(tmp_path, name, status, ends):
     assert sup._look() == (name if ends else None)
     assert len(sup.record.reasons) == (0 if ends or status == 0 else 1)
     assert not sup.group.started  # no restart without restart_followers
+
+
+#: A shell whose child ignores SIGINT and SIGTERM (as a node stuck in Fast DDS's teardown
+#: with the GIL held does: its Python handlers never run); the shell ends at SIGINT.
+DEAF_GRANDCHILD = """
+python3 -c 'import signal, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+print("ready", flush=True)
+time.sleep(600)' &
+wait
+"""
+
+
+@pytest.mark.parametrize('how', ['stop', 'stop_all'])
+def test_a_child_left_in_a_stopped_process_group_is_killed(tmp_path, monkeypatch, how):
+    from mas_sync_ros import supervise
+    for name in ('SIGINT_GRACE_S', 'SIGTERM_GRACE_S', 'SIGKILL_WAIT_S'):
+        monkeypatch.setattr(supervise, name, 0.5)
+    group = supervise.ProcessGroup(tmp_path / 'logs')
+    shell = group.start('terminal', ['bash', '-c', DEAF_GRANDCHILD], dict(os.environ))
+    log = tmp_path / 'logs' / 'terminal.log'
+    deadline = time.monotonic() + 30
+    while 'ready' not in log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    members = supervise.group_members(shell.pid)
+    assert len(members) == 2  # the shell and its deaf child
+    group.stop('terminal') if how == 'stop' else group.stop_all()
+    assert shell.poll() is not None
+    assert supervise.group_members(shell.pid) == []
