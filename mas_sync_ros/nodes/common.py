@@ -13,10 +13,12 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.event_handler import EventHandler, QoSPublisherEventType, QoSSubscriptionEventType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterUninitializedException)
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from std_msgs.msg import String
@@ -132,10 +134,64 @@ DEFAULT_EXECUTOR = 'events'
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-#: Wall seconds between a node's checks that its endpoints have matched.
-READY_CHECK_PERIOD_S = 0.1
+#: Wall seconds between a waiting node's checks of its endpoints' matches, besides the check
+#: at each matched event; also the period of its log lines about what has not matched.  The
+#: events do the work: polling at 0.1 s (before) woke each of a 100-process run's nodes 10
+#: times a second while it waited (with the configuration check, 14 wake-ups a second), and
+#: those wake-ups took about half of the machine's two cores from discovery at start-up.
+READY_RECHECK_PERIOD_S = 5.0
 #: Wall seconds between a waiting node's log lines about what has not matched.
 READY_LOG_PERIOD_S = 5.0
+
+
+def _matched_event_type(endpoint) -> object:
+    if isinstance(endpoint, Publisher):
+        return QoSPublisherEventType.RCL_PUBLISHER_MATCHED
+    return QoSSubscriptionEventType.RCL_SUBSCRIPTION_MATCHED
+
+
+class MatchEvents:
+    """
+    Call ``callback`` when any of ``endpoints`` matches or loses a peer (DDS matched events).
+
+    The event handlers are waitables of ``host``, the node an executor spins, which may be
+    another node than the endpoints' own (a group's per-agent nodes are not spun).  One
+    handler per endpoint: the middleware keeps one callback per event type of an endpoint, so
+    a second handler on the same endpoint would silence the first.  The handler of an endpoint
+    ``host`` owns joins the endpoint's own handlers, which rclpy destroys with it; the others
+    :meth:`close` destroys, and it must come before their endpoints are destroyed.
+    """
+
+    def __init__(self, host: Node, endpoints: Sequence[object],
+                 callback: Callable[[], None]) -> None:
+        self.host = host
+        self._callback = callback
+        owned = {id(e) for e in [*host.publishers, *host.subscriptions]}
+        self._foreign: List[EventHandler] = []
+        seen = set()
+        for endpoint in endpoints:
+            if id(endpoint) in seen:
+                continue
+            seen.add(id(endpoint))
+            handler = EventHandler(callback_group=host.default_callback_group,
+                                   callback=self._on_event,
+                                   event_type=_matched_event_type(endpoint),
+                                   parent_impl=endpoint.handle)
+            host.add_waitable(handler)
+            if id(endpoint) in owned:
+                endpoint.event_handlers.append(handler)
+            else:
+                self._foreign.append(handler)
+
+    def _on_event(self, _info: object) -> None:
+        self._callback()
+
+    def close(self) -> None:
+        """Destroy the handlers of the endpoints ``host`` does not own (idempotent)."""
+        for handler in self._foreign:
+            self.host.remove_waitable(handler)
+            handler.destroy()
+        self._foreign = []
 
 
 class ReadyReporter:
@@ -147,17 +203,29 @@ class ReadyReporter:
     (``get_publisher_count`` / ``get_subscription_count``), which a graph query from another
     node cannot tell: a run whose clock started when every endpoint was merely *discovered*
     lost an agent's first 1.7 s at the monitor.  The clock starts when every node is ready.
+
+    The counts are checked at each matched event of the endpoints (:class:`MatchEvents`) and
+    every :data:`READY_RECHECK_PERIOD_S`, so a waiting node sleeps.  With ``watch=False``
+    (the per-agent nodes of a group, which no executor spins) the owner calls :meth:`check`.
     """
 
     def __init__(self, node: Node, needs: Sequence[Tuple[object, int]],
-                 run_id: str = '') -> None:
+                 run_id: str = '', watch: bool = True) -> None:
         self.node = node
         self.needs = list(needs)
         self.ready = False
+        #: Checks made so far (at events, at the period, by the owner).
+        self.checks = 0
         self._msg = String(data=run_frame(node.get_fully_qualified_name(), run_id))
         self._pub = node.create_publisher(String, TOPIC_READY, READY_QOS)
-        steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        self._timer = node.create_timer(READY_CHECK_PERIOD_S, self.check, clock=steady)
+        self._events: Optional[MatchEvents] = None
+        self._timer = None
+        if watch:
+            self._events = MatchEvents(node, [e for e, _need in self.needs], self.check)
+            steady = RosClock(clock_type=ClockType.STEADY_TIME)
+            # Matches made before the handlers existed are events too: the middleware keeps
+            # them until an executor takes them.
+            self._timer = node.create_timer(READY_RECHECK_PERIOD_S, self.check, clock=steady)
 
     @staticmethod
     def matched(endpoint) -> int:
@@ -175,6 +243,7 @@ class ReadyReporter:
         """Publish once when everything has matched, then stop checking."""
         if self.ready:
             return
+        self.checks += 1
         missing = self.missing()
         if missing:
             self.node.get_logger().info(f'waiting for matches: {missing}',
@@ -182,7 +251,8 @@ class ReadyReporter:
             return
         self.ready = True
         self._pub.publish(self._msg)
-        self._timer.cancel()
+        if self._timer is not None:
+            self._timer.cancel()
 
 
 def log_note(logger, note, throttle_s: float) -> None:

@@ -38,8 +38,6 @@ EXIT_RUN_REFUSED = NODE_EXIT_REFUSED
 #: Wall seconds a node waits, after hearing a clock with another configuration, for one with
 #: its own (another run's clock may be heard first) before it refuses.
 CONFIG_GRACE_S = 3.0
-#: Wall seconds between two checks of the grace period.
-CONFIG_CHECK_PERIOD_S = 0.25
 #: Wall seconds between two log lines about the same kind of foreign announcement.
 FOREIGN_LOG_PERIOD_S = 10.0
 
@@ -88,7 +86,10 @@ class ConfigCheck:
         self.publisher.publish(String(data=encode_announcement(self.mine)))
         node.create_subscription(String, TOPIC_RUN_CONFIG, self.on_announcement,
                                  RUN_CONFIG_QOS)
-        self._timer = node.create_timer(CONFIG_CHECK_PERIOD_S, self.check, clock=self._steady)
+        # Armed only while a clock with another configuration is the only one heard: a node
+        # that waits for its clock does not wake for this check (it polled at 4 Hz before).
+        self._timer = node.create_timer(CONFIG_GRACE_S, self.check, clock=self._steady)
+        self._timer.cancel()
 
     def _wall(self) -> float:
         return self._steady.now().nanoseconds * 1e-9
@@ -109,6 +110,7 @@ class ConfigCheck:
             return
         if ann.digest == self.mine.digest:
             self.clock_instance = ann.instance
+            self._timer.cancel()
             if ann.refused:
                 self._refuse(EXIT_RUN_REFUSED, f'the clock {ann.node} refused the run: '
                                                f'{ann.refused}')
@@ -118,6 +120,7 @@ class ConfigCheck:
             return
         if self.other is None:
             self._other_wall = self._wall()
+            self._timer.reset()
         self.other = ann
 
     def _drift_line(self, ann: Announcement) -> str:

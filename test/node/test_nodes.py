@@ -542,3 +542,71 @@ def test_the_monitor_takes_any_layout_of_a_sample_and_raw_link_states(context, t
         finally:
             node.destroy_node()
     assert rows['fixed'] == rows['general'] and rows['fixed'].count('\n') > 10
+
+
+def _peers_for(driver, needs):
+    """Give each endpoint of ``needs`` the peers it waits for, as endpoints of ``driver``."""
+    for endpoint, need in needs:
+        for _ in range(need):
+            if hasattr(endpoint, 'get_subscription_count'):  # a publisher: give it readers
+                driver.create_subscription(endpoint.msg_type, endpoint.topic_name,
+                                           lambda m: None, endpoint.qos_profile)
+            else:
+                driver.create_publisher(endpoint.msg_type, endpoint.topic_name,
+                                        endpoint.qos_profile)
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+@pytest.mark.parametrize('node_kind', ['follower', 'follower_group'])
+def test_a_waiting_node_sleeps_and_is_ready_at_the_match_that_completes_it(
+        context, monkeypatch, executor, node_kind):
+    from mas_sync_ros.nodes import common, configcheck
+    from mas_sync_ros.nodes.follower_group import FollowerGroup
+    # Count the readiness and configuration checks whatever calls them (timer or event).
+    checks = []
+    for cls in (common.ReadyReporter, configcheck.ConfigCheck):
+        original = cls.check
+
+        def counted(self, _original=original, _name=cls.__name__):
+            checks.append(_name)
+            return _original(self)
+        monkeypatch.setattr(cls, 'check', counted)
+    if node_kind == 'follower':
+        node = make_follower(context, agent_id=1, scenario='counterexample_3')
+        reporters = [node.ready]
+    else:
+        node = FollowerGroup(context=context, parameter_overrides=[
+            Parameter('scenario', value='counterexample_3'),
+            Parameter('first_agent', value=1), Parameter('last_agent', value=3)])
+        reporters = list(node.reporters.values())
+    driver = rclpy.create_node('driver', context=context)
+    got = []
+    driver.create_subscription(String, TOPIC_READY, got.append, READY_READER_QOS)
+    ex = common.make_executor(context) if executor == 'events' else \
+        SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(driver)
+
+    def spin_until(seconds, done=lambda: False):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not done():
+            ex.spin_once(timeout_sec=0.05)
+
+    try:
+        spin_until(3.0)
+        # Nothing has matched: the node waits without polling (it checked 42 times in these
+        # 3 s when it polled at 0.1 s and its configuration at 0.25 s).
+        assert not any(r.ready for r in reporters) and not got
+        assert len(checks) <= 2, checks
+        _peers_for(driver, [n for r in reporters for n in r.needs])
+        peers_at = time.monotonic()
+        spin_until(5.0, lambda: len(got) == len(reporters))
+        # Ready at the matched events, well before the 5 s re-check.
+        assert all(r.ready for r in reporters)
+        assert time.monotonic() - peers_at < 2.0
+        assert sorted(m.data for m in got) == sorted(
+            r.node.get_fully_qualified_name() for r in reporters)
+    finally:
+        ex.shutdown()
+        driver.destroy_node()
+        node.destroy_node()
