@@ -26,8 +26,8 @@ import yaml
 from .build import executable
 from .core.runconfig import scenario_sets
 from .core.scenario import load_scenario, Scenario
-from .dds import (DEFAULT_PEER_PARTICIPANTS, DISCOVERY_SERVER, discovery_server_port,
-                  DISCOVERY_SIMPLE)
+from .dds import (DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES, DISCOVERY_SERVER,
+                  discovery_server_port, DISCOVERY_SIMPLE)
 
 #: What ``--nodes infra`` starts, in start order: the nodes of a run that are not followers.
 INFRA_NODES = ('clock', 'monitor', 'fault_injector', 'leader')
@@ -39,8 +39,20 @@ SCENARIO_FILE = 'scenario.yaml'
 RUN_ID_BYTES = 8
 #: First character of a drawn run id: a letter, as :func:`~.core.runconfig.check_run_id` wants.
 RUN_ID_PREFIX = 'r'
+#: ``--discovery auto``: the discovery server for a run of at least
+#: :data:`AUTO_SERVER_PROCESSES` processes on one host, simple discovery otherwise.
+DISCOVERY_AUTO = 'auto'
+#: The choices of ``--discovery``.
+DISCOVERY_CHOICES = (DISCOVERY_AUTO,) + DISCOVERY_MODES
 #: ``--discovery`` when not given.
-DEFAULT_DISCOVERY = DISCOVERY_SIMPLE
+DEFAULT_DISCOVERY = DISCOVERY_AUTO
+#: Processes of a one-host run (the server not counted) from which ``auto`` takes the server.
+#: Measured here (bench_startup.py, spawn -> all nodes discovered): 5 processes simple 1.9 s,
+#: server 2.5 s; 34 simple 11.7 s, server 9.2 s; 100 simple 132.9 s, server 58.9 s.  Below 50
+#: simple is kept, though the server wins from 34: simple start-up is under 15 s there, and
+#: with simple discovery any ROS tool and any participant of the domain (an intruder the
+#: run must notice) see the run without a discovery-server profile.
+AUTO_SERVER_PROCESSES = 50
 #: Node parameters of type double: rendered as floats whatever number they are given as.
 FLOAT_PARAMETERS = ('real_time_factor', 'horizon', 'control_period')
 
@@ -225,6 +237,24 @@ class RunConfig:
 def _arguments(pairs: List[Tuple[str, Any]]) -> List[str]:
     """Return ``-p name:=value`` for each pair, in order."""
     return [arg for name, value in pairs for arg in ('-p', f'{name}:={value}')]
+
+
+def resolve_discovery(choice: str, nodes: NodeSelection, n_agents: int, per_process: int,
+                      peers: Tuple[str, ...] = ()) -> str:
+    """
+    Return the discovery of a run: ``choice``, or for ``auto`` the one that starts it faster.
+
+    ``auto`` is the server for a whole run on one host (no ``--nodes`` part, no ``--peers``)
+    of at least :data:`AUTO_SERVER_PROCESSES` processes (its four infrastructure processes
+    and its follower processes), simple discovery otherwise: every host of a split run must
+    choose the same, so it chooses explicitly.
+    """
+    if choice != DISCOVERY_AUTO:
+        return choice
+    processes = len(INFRA_NODES) + -(-n_agents // max(1, per_process))
+    if nodes.everything and not peers and processes >= AUTO_SERVER_PROCESSES:
+        return DISCOVERY_SERVER
+    return DISCOVERY_SIMPLE
 
 
 def node_commands(config: RunConfig) -> List[Tuple[str, List[str]]]:

@@ -42,9 +42,9 @@ from .core.metrics import REALTIME_LATE_FRACTION_LIMIT
 from .core.runconfig import check_run_id, REALTIME_MAX_DELAY_TICKS
 from .core.scenario import (load_scenario, MAX_AGENTS, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S,
                             Scenario)
-from .dds import (DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES, ipv4_address,
-                  MAX_PEER_PARTICIPANTS, parse_peers)
-from .plan import (DEFAULT_DISCOVERY, LiveView, Network, parse_nodes, RunConfig, SCENARIO_FILE,
+from .dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
+from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, DISCOVERY_CHOICES, LiveView,
+                   Network, parse_nodes, resolve_discovery, RunConfig, SCENARIO_FILE,
                    warm_design_cache, write_scenario)
 from .ros.live import DEFAULT_ADDRESS as LIVE_ADDRESS, DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .supervise import MAX_RESTARTS, supervise
@@ -204,11 +204,12 @@ def build_parser() -> OneLineParser:
                    metavar='N', help='with --peers: participant ids probed at each peer, at '
                    'least the ROS processes of the busiest host (default '
                    f'{DEFAULT_PEER_PARTICIPANTS})')
-    p.add_argument('--discovery', choices=DISCOVERY_MODES, default=DEFAULT_DISCOVERY,
+    p.add_argument('--discovery', choices=DISCOVERY_CHOICES, default=DEFAULT_DISCOVERY,
                    help='how DDS participants find each other: simple (each announces itself '
-                   'to all) or server (through one discovery server process of the run, on '
-                   'the host with --nodes infra, at port 7300 + domain id); default '
-                   f'{DEFAULT_DISCOVERY}')
+                   'to all), server (through one discovery server process of the run, on '
+                   'the host with --nodes infra, at port 7300 + domain id) or auto (server '
+                   f'for a one-host run of {AUTO_SERVER_PROCESSES} processes or more, simple '
+                   f'otherwise); default {DEFAULT_DISCOVERY}')
     p.add_argument('--live', type=int, nargs='?', const=LIVE_PORT, default=None,
                    metavar='PORT', help='serve the run live to Foxglove (WebSocket protocol) '
                    f'on PORT (default {LIVE_PORT}); the monitor must run on this host')
@@ -264,9 +265,11 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
                          'give --live on the spawner that runs it')
     if args.real_time_factor is not None and args.mode != 'realtime':
         raise ValueError('--real-time-factor needs --mode realtime')
-    network = Network(args.interface and ipv4_address(args.interface),
-                      tuple(parse_peers(args.peers)) if args.peers else (),
-                      args.peer_participants, args.discovery)
+    peers = tuple(parse_peers(args.peers)) if args.peers else ()
+    network = Network(args.interface and ipv4_address(args.interface), peers,
+                      args.peer_participants,
+                      resolve_discovery(args.discovery, nodes, sc.n_agents,
+                                        args.agents_per_process, peers))
     return RunConfig(
         prefix=Path(args.prefix), scenario=args.scenario, n_agents=sc.n_agents,
         out=Path(args.out),

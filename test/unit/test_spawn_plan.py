@@ -207,3 +207,24 @@ def test_a_child_left_in_a_stopped_process_group_is_killed(tmp_path, monkeypatch
     group.stop('terminal') if how == 'stop' else group.stop_all()
     assert shell.poll() is not None
     assert supervise.group_members(shell.pid) == []
+
+
+@pytest.mark.parametrize('argv, discovery', [
+    # 4 infrastructure processes + one per follower process.
+    (['--agents', '45'], 'simple'),                                 # 49 processes
+    (['--agents', '46'], 'server'),                                 # 50
+    (['--agents', '96'], 'server'),                                 # 100
+    (['--agents', '300', '--agents-per-process', '10'], 'simple'),  # 34
+    (['--agents', '96', '--discovery', 'simple'], 'simple'),
+    (['--agents', '30', '--discovery', 'server'], 'server'),
+    # A part of a run, or a run over hosts: every host must choose the same, so auto is simple.
+    (['--agents', '96', '--nodes', 'infra', '--domain-id', '9', '--seed', '1'], 'simple'),
+    (['--agents', '96', '--interface', '127.0.0.1', '--peers', '127.0.0.2'], 'simple'),
+])
+def test_auto_discovery_takes_the_server_for_a_large_run_on_one_host(argv, discovery, tmp_path):
+    args = spawn.build_parser().parse_args(
+        ['--scenario', 'clustered_manipulators', *argv, '--prefix', '/p', '--out',
+         str(tmp_path / 'run')])
+    assert args.discovery == (argv[argv.index('--discovery') + 1]
+                              if '--discovery' in argv else 'auto')
+    assert spawn.prepare(args).network.discovery == discovery
