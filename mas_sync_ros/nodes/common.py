@@ -152,46 +152,31 @@ def _matched_event_type(endpoint) -> object:
 
 class MatchEvents:
     """
-    Call ``callback`` when any of ``endpoints`` matches or loses a peer (DDS matched events).
+    Call ``callback`` when any of ``node``'s ``endpoints`` matches or loses a peer.
 
-    The event handlers are waitables of ``host``, the node an executor spins, which may be
-    another node than the endpoints' own (a group's per-agent nodes are not spun).  One
-    handler per endpoint: the middleware keeps one callback per event type of an endpoint, so
-    a second handler on the same endpoint would silence the first.  The handler of an endpoint
-    ``host`` owns joins the endpoint's own handlers, which rclpy destroys with it; the others
-    :meth:`close` destroys, and it must come before their endpoints are destroyed.
+    DDS matched events, taken by ``node``'s executor.  One handler per endpoint: the
+    middleware keeps one callback per event type of an endpoint, so a second handler on the
+    same endpoint would silence the first.  Each handler joins its endpoint's own handlers,
+    which rclpy destroys with the endpoint.
     """
 
-    def __init__(self, host: Node, endpoints: Sequence[object],
+    def __init__(self, node: Node, endpoints: Sequence[object],
                  callback: Callable[[], None]) -> None:
-        self.host = host
         self._callback = callback
-        owned = {id(e) for e in [*host.publishers, *host.subscriptions]}
-        self._foreign: List[EventHandler] = []
         seen = set()
         for endpoint in endpoints:
             if id(endpoint) in seen:
                 continue
             seen.add(id(endpoint))
-            handler = EventHandler(callback_group=host.default_callback_group,
+            handler = EventHandler(callback_group=node.default_callback_group,
                                    callback=self._on_event,
                                    event_type=_matched_event_type(endpoint),
                                    parent_impl=endpoint.handle)
-            host.add_waitable(handler)
-            if id(endpoint) in owned:
-                endpoint.event_handlers.append(handler)
-            else:
-                self._foreign.append(handler)
+            node.add_waitable(handler)
+            endpoint.event_handlers.append(handler)
 
     def _on_event(self, _info: object) -> None:
         self._callback()
-
-    def close(self) -> None:
-        """Destroy the handlers of the endpoints ``host`` does not own (idempotent)."""
-        for handler in self._foreign:
-            self.host.remove_waitable(handler)
-            handler.destroy()
-        self._foreign = []
 
 
 class ReadyReporter:
@@ -206,7 +191,8 @@ class ReadyReporter:
 
     The counts are checked at each matched event of the endpoints (:class:`MatchEvents`) and
     every :data:`READY_RECHECK_PERIOD_S`, so a waiting node sleeps.  With ``watch=False``
-    (the per-agent nodes of a group, which no executor spins) the owner calls :meth:`check`.
+    (the per-agent nodes of a group, which no executor spins) the owner calls :meth:`check`
+    (``follower_group.GROUP_READY_CHECK_PERIOD_S``).
     """
 
     def __init__(self, node: Node, needs: Sequence[Tuple[object, int]],

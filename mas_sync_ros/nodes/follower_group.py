@@ -34,8 +34,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, declare_scenario_parameters, describe, MatchEvents,
-                     MAX_AGENT_ID, READY_RECHECK_PERIOD_S, ReadyReporter, run_node, WriterWatch)
+from .common import (check_configuration, declare_scenario_parameters, describe, MAX_AGENT_ID,
+                     ReadyReporter, run_node, WriterWatch)
 from .stepper_node import declare_follower_parameters, StepperNode
 from ..core.errors import ScenarioError
 from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_topic,
@@ -46,6 +46,15 @@ from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_
 STAND_IN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE)
+
+
+#: Wall seconds between the group's checks of its hosted agents' matches.  A group polls, a
+#: follower waits for matched events (nodes/common.py ReadyReporter).  With matched-event
+#: handlers on the per-agent nodes' endpoints, taken by this node, a 150-agent group's run
+#: never started: the injector's /links writer matched 150 of its 151 readers
+#: (test_many_agents_per_process[150-150-41]; the cause is not found).  A run has few group
+#: processes, so their polling costs little.
+GROUP_READY_CHECK_PERIOD_S = 0.1
 
 
 class FollowerGroup(StepperNode):
@@ -96,10 +105,7 @@ class FollowerGroup(StepperNode):
         self.reporters = {a: ReadyReporter(self.faces[a], [(sub, 1) for sub in inputs[a]] + [
             (self.pubs[a], outside_out[a]), (self.record_pubs[a], 1),
             (self.done_pub, 1)], self.run_id, watch=False) for a in spec.agent_ids}
-        # The per-agent nodes are not spun: this node takes their endpoints' matched events.
-        self.match_events = MatchEvents(self, [e for r in self.reporters.values()
-                                               for e, _need in r.needs], self._check_ready)
-        self.ready_timer = self.create_timer(READY_RECHECK_PERIOD_S, self._check_ready,
+        self.ready_timer = self.create_timer(GROUP_READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
         topics = {e.topic_name for subs in inputs.values() for e in subs}
         self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1), **{
@@ -172,7 +178,6 @@ class FollowerGroup(StepperNode):
 
     def destroy_node(self) -> None:
         """Destroy the per-agent nodes with this one."""
-        self.match_events.close()
         for face in self.faces.values():
             face.destroy_node()
         super().destroy_node()

@@ -557,11 +557,9 @@ def _peers_for(driver, needs):
 
 
 @pytest.mark.parametrize('executor', ['events', 'single'])
-@pytest.mark.parametrize('node_kind', ['follower', 'follower_group'])
-def test_a_waiting_node_sleeps_and_is_ready_at_the_match_that_completes_it(
-        context, monkeypatch, executor, node_kind):
+def test_a_waiting_follower_sleeps_and_is_ready_at_the_match_that_completes_it(
+        context, monkeypatch, executor):
     from mas_sync_ros.nodes import common, configcheck
-    from mas_sync_ros.nodes.follower_group import FollowerGroup
     # Count the readiness and configuration checks whatever calls them (timer or event).
     checks = []
     for cls in (common.ReadyReporter, configcheck.ConfigCheck):
@@ -571,14 +569,8 @@ def test_a_waiting_node_sleeps_and_is_ready_at_the_match_that_completes_it(
             checks.append(_name)
             return _original(self)
         monkeypatch.setattr(cls, 'check', counted)
-    if node_kind == 'follower':
-        node = make_follower(context, agent_id=1, scenario='counterexample_3')
-        reporters = [node.ready]
-    else:
-        node = FollowerGroup(context=context, parameter_overrides=[
-            Parameter('scenario', value='counterexample_3'),
-            Parameter('first_agent', value=1), Parameter('last_agent', value=3)])
-        reporters = list(node.reporters.values())
+    node = make_follower(context, agent_id=1, scenario='counterexample_3')
+    reporters = [node.ready]
     driver = rclpy.create_node('driver', context=context)
     got = []
     driver.create_subscription(String, TOPIC_READY, got.append, READY_READER_QOS)

@@ -76,3 +76,13 @@ def run_with_intruder(prefix: Path, tmp_path: Path, out: Path, domain: int, hori
         env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start(name, [sys.executable, '-c', code], env)
         return run.wait(timeout=timeout_s)
+
+
+def wait_for_line(log: Path, text: str, timeout_s: float) -> None:
+    """Wait until the log file ``log`` has a line with ``text`` (AssertionError after the time)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f'no {text!r} in {log} after {timeout_s:g} s')

@@ -108,7 +108,7 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
         pid = _follower_pid(out / 'logs', 2)
         os.kill(pid, signal.SIGSTOP)
         try:
-            _wait_for_line(out / 'logs' / 'clock.log', 'no sample from [2]', timeout_s=60.0)
+            runs.wait_for_line(out / 'logs' / 'clock.log', 'no sample from [2]', timeout_s=60.0)
             time.sleep(STOPPED_AFTER_SKIP_S)
         finally:
             os.kill(pid, signal.SIGCONT)
@@ -122,16 +122,6 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
     assert summary['missing_records'][0] == summary['missing_records'][2] == 0
     # Agent 2 reported again after its stop, until the end.
     assert summary['simulated_s'] == STOPPED_RUN_HORIZON_S
-
-
-def _wait_for_line(log, text, timeout_s):
-    """Wait until the log file ``log`` has a line with ``text``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if log.exists() and text in log.read_text():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f'no {text!r} in {log} after {timeout_s:g} s')
 
 
 def _follower_pid(log_dir, agent):

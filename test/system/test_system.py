@@ -21,7 +21,8 @@ from mas_sync_ros.dds import loopback_environment
 import numpy as np
 import pytest
 from support.runs import (assert_matches_simulator, domain as _domain, simulated,
-                          spawn_argv as _spawn_argv, wait_under_way as _wait_under_way)
+                          spawn_argv as _spawn_argv, wait_for_line,
+                          wait_under_way as _wait_under_way)
 
 pytestmark = pytest.mark.system
 
@@ -195,7 +196,10 @@ def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
                 break
             time.sleep(0.2)
         group.stop('agent_02')
-        time.sleep(1.0)
+        # Restarted only once the clock has gone on without it: a follower back within the
+        # clock's tick_timeout leaves no gap (the test failed so, with the gap 0, on a quiet
+        # machine).
+        wait_for_line(out / 'logs' / 'clock.log', 'no sample from [2]', timeout_s=60.0)
         group.start('agent_02_restarted', cmds['agent_02'], env)
         clock = group.procs['clock']
         clock.wait(timeout=180)
