@@ -204,10 +204,9 @@ class ReadyReporter:
         self.checks = 0
         self._msg = String(data=run_frame(node.get_fully_qualified_name(), run_id))
         self._pub = node.create_publisher(String, TOPIC_READY, READY_QOS)
-        self._events: Optional[MatchEvents] = None
         self._timer = None
         if watch:
-            self._events = MatchEvents(node, [e for e, _need in self.needs], self.check)
+            MatchEvents(node, [e for e, _need in self.needs], self.check)
             steady = RosClock(clock_type=ClockType.STEADY_TIME)
             # Matches made before the handlers existed are events too: the middleware keeps
             # them until an executor takes them.

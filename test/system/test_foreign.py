@@ -126,18 +126,7 @@ def test_a_stopped_follower_rejoins_at_the_clocks_tick(prefix, tmp_path):
 
 def _follower_pid(log_dir, agent):
     """PID of a follower process of a run whose spawner logs to ``log_dir`` (from /proc)."""
-    for proc in Path('/proc').iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            argv = (proc / 'cmdline').read_bytes().split(b'\0')
-        except OSError:
-            continue
-        if any(a.endswith(b'/follower') for a in argv) and \
-                f'agent_id:={agent}'.encode() in argv and \
-                f'run_dir:={log_dir.parent}'.encode() in argv:
-            return int(proc.name)
-    raise AssertionError(f'no follower {agent} of {log_dir.parent}')
+    return _node_pid(log_dir.parent, 'follower', f'agent_id:={agent}')
 
 
 #: Malformed and out-of-range messages on every topic of a counterexample_3 run, over and over.
@@ -274,8 +263,8 @@ def test_a_hung_injector_leaves_the_results_untouched_or_the_run_degraded(
         assert code in (codes.EXIT_OK, codes.EXIT_DEGRADED)
 
 
-def _node_pid(run_dir, executable):
-    """PID of a run's node process started from ``executable`` (from /proc)."""
+def _node_pid(run_dir, executable, *args):
+    """PID of a run's node process started from ``executable`` with ``args`` (from /proc)."""
     for proc in Path('/proc').iterdir():
         if not proc.name.isdigit():
             continue
@@ -284,6 +273,6 @@ def _node_pid(run_dir, executable):
         except OSError:
             continue
         if any(a.endswith(f'/{executable}'.encode()) for a in argv) and \
-                f'run_dir:={run_dir}'.encode() in argv:
+                all(arg.encode() in argv for arg in (f'run_dir:={run_dir}', *args)):
             return int(proc.name)
-    raise AssertionError(f'no {executable} of {run_dir}')
+    raise AssertionError(f'no {executable} {" ".join(args)} of {run_dir}')

@@ -19,53 +19,19 @@ from support import runs
 
 pytestmark = pytest.mark.system
 
+#: A node that ends at once and then hangs where ``sys.argv[1]`` says: ``exit`` (in
+#: ``on_exit``, for 3 s) or ``teardown`` (in ``destroy_node`` for good, after ``on_exit`` saved
+#: what it recorded to ``sys.argv[2]``).
 CHILD = """
-import time
-from mas_sync_ros.nodes import common
-from rclpy.node import Node
-
-common.END_STACK_DUMP_S = 0.5
-
-
-class Stuck(Node):
-    def __init__(self):
-        super().__init__('stuck')
-        self.run_end = common.RunEnd(self, grace_s=0.1)
-        self.finished = self.run_end.finished
-        self.create_timer(0.05, lambda: self.run_end.begin('the test says so'))
-
-    def on_exit(self):
-        hang_in_the_exit_path()
-
-
-def hang_in_the_exit_path():
-    time.sleep(3.0)
-
-
-common.run_node(Stuck, 'stuck')
-"""
-
-
-def test_a_node_stuck_in_its_exit_dumps_its_stacks(tmp_path):
-    env = loopback_environment(runs.domain(58), tmp_path / 'dds', dict(os.environ))
-    env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parents[2]),
-                                         env.get('PYTHONPATH', '')])
-    proc = subprocess.run([sys.executable, '-c', CHILD], env=env, capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert 'ending once 0.1 s pass without progress' in proc.stderr
-    # faulthandler's dump names the stuck frame, while it is stuck.
-    assert 'Timeout (0:00:00.5' in proc.stderr, proc.stderr[-2000:]
-    assert 'hang_in_the_exit_path' in proc.stderr, proc.stderr[-2000:]
-
-
-#: A node that saves what it recorded and then hangs in ``destroy_node`` for good.
-STUCK_TEARDOWN = """
 import sys, time
 from mas_sync_ros.nodes import common
 from rclpy.node import Node
 
-common.TEARDOWN_LIMIT_S = 1.0
+where, saved = sys.argv[1], sys.argv[2]
+if where == 'exit':
+    common.END_STACK_DUMP_S = 0.5
+else:
+    common.TEARDOWN_LIMIT_S = 1.0
 
 
 class Stuck(Node):
@@ -76,10 +42,18 @@ class Stuck(Node):
         self.create_timer(0.05, lambda: self.run_end.begin('the test says so'))
 
     def on_exit(self):
-        open(sys.argv[1], 'w').write('saved')
+        if where == 'exit':
+            hang_in_the_exit_path()
+        open(saved, 'w').write('saved')
 
     def destroy_node(self):
-        hang_in_the_teardown()
+        if where == 'teardown':
+            hang_in_the_teardown()
+        super().destroy_node()
+
+
+def hang_in_the_exit_path():
+    time.sleep(3.0)
 
 
 def hang_in_the_teardown():
@@ -90,14 +64,30 @@ common.run_node(Stuck, 'stuck')
 """
 
 
-def test_a_node_whose_teardown_hangs_after_saving_is_ended(tmp_path):
-    env = loopback_environment(runs.domain(59), tmp_path / 'dds', dict(os.environ))
+def _child_environment(tmp_path, offset):
+    env = loopback_environment(runs.domain(offset), tmp_path / 'dds', dict(os.environ))
     env['PYTHONPATH'] = os.pathsep.join([str(Path(__file__).resolve().parents[2]),
                                          env.get('PYTHONPATH', '')])
+    return env
+
+
+def test_a_node_stuck_in_its_exit_dumps_its_stacks(tmp_path):
+    proc = subprocess.run([sys.executable, '-c', CHILD, 'exit', str(tmp_path / 'statistics')],
+                          env=_child_environment(tmp_path, 58), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert 'ending once 0.1 s pass without progress' in proc.stderr
+    # faulthandler's dump names the stuck frame, while it is stuck.
+    assert 'Timeout (0:00:00.5' in proc.stderr, proc.stderr[-2000:]
+    assert 'hang_in_the_exit_path' in proc.stderr, proc.stderr[-2000:]
+
+
+def test_a_node_whose_teardown_hangs_after_saving_is_ended(tmp_path):
     saved = tmp_path / 'statistics'
     started = time.monotonic()
-    proc = subprocess.run([sys.executable, '-c', STUCK_TEARDOWN, str(saved)], env=env,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, '-c', CHILD, 'teardown', str(saved)],
+                          env=_child_environment(tmp_path, 59), capture_output=True,
+                          text=True, timeout=120)
     took = time.monotonic() - started
     # Ended about TEARDOWN_LIMIT_S into the hang, not after it (60 s), with its data saved.
     assert proc.returncode == 1 and took < 30.0, (proc.returncode, took, proc.stderr[-2000:])
