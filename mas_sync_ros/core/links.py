@@ -95,6 +95,11 @@ class LinkSchedule:
         live[self.arc[:k]] = self.up[:k]  # later events overwrite earlier ones
         return live
 
+    def next_event_after(self, t: float) -> float:
+        """Return the time of the first event after ``t`` [s] (none at ``t`` itself), or inf."""
+        k = int(np.searchsorted(self.times, t + TIME_TOLERANCE_S, side='right'))
+        return float(self.times[k]) if k < len(self.times) else math.inf
+
     def segments(self, horizon: float) -> Iterator[Tuple[float, float, np.ndarray]]:
         """Yield ``(t_start, t_end, live)`` over ``[0, horizon]`` with links constant inside."""
         live = self.initial_up.copy()
@@ -219,6 +224,8 @@ class LinkChange:
     live: np.ndarray
     #: ``(arc index, up)`` of each event at ``t``.
     events: Tuple[Tuple[int, bool], ...]
+    #: The state holds before this time: the schedule's next event, inf after the last, [s].
+    until: float = math.inf
 
 
 class LinkFeed:
@@ -236,6 +243,9 @@ class LinkFeed:
     history.  Unbounded, 150 agents' first second (226 states, published at once at start-up)
     overflowed a history of 200, and followers ran their first 0.178 s on the state of
     ``t = 0``.  The states of the clock's next tick always go out, beyond ``max_ahead`` too.
+    Each state says until when it holds (:attr:`LinkChange.until`, the next event's time), so
+    a follower knows when the next one is due and waits for it instead of computing a tick
+    with the state before it (:class:`~mas_sync_ros.core.stepping.LinkTable`).
 
     Parameters
     ----------
@@ -306,7 +316,8 @@ class LinkFeed:
                 events.append((a, up))
                 t = float(times[self._next])
                 self._next += 1
-            out.append(LinkChange(t, self._live.copy(), tuple(events)))
+            until = float(times[self._next]) if self._next < len(times) else math.inf
+            out.append(LinkChange(t, self._live.copy(), tuple(events), until))
             if t > now + tol:
                 self._ahead.append(t)
         return out

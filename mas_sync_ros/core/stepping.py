@@ -11,7 +11,8 @@ outside in-neighbours and of the leader (:meth:`~GroupStepper.on_sample`,
 
 Per tick ``k`` (at most the clock's tick and the horizon's):
 
-1. wait for the link state in effect at ``t_k`` (or the deadline);
+1. wait for the link state in effect at ``t_k`` (or the deadline): each state says until when
+   it holds, so a follower knows that the next one is due;
 2. if a hosted agent's leader arc is up, wait for the leader's tick-``k`` sample (or the
    deadline); then announce and publish every hosted agent's sample of tick ``k``;
 3. wait for the tick-``k`` samples of every live outside in-neighbour that is not known to be
@@ -103,28 +104,53 @@ class ClockGuard:
 
 
 class LinkTable:
-    """Link states by effective time, as received from the fault injector."""
+    """
+    Link states by effective time, as received from the fault injector.
+
+    A state may say until when it holds (the schedule's next event,
+    :attr:`~mas_sync_ros.core.links.LinkChange.until`): from then on the state held is not
+    the one in effect, and :meth:`holds_at` tells so; one that does not say holds until a
+    later one comes.
+    """
 
     def __init__(self) -> None:
         self._times: List[float] = []
         self._states: List[np.ndarray] = []
+        self._until: List[Optional[float]] = []
 
     def __len__(self) -> int:
         return len(self._times)
 
-    def add(self, effective_time: float, live: np.ndarray) -> None:
-        """Insert or replace the state effective from ``effective_time`` [s]."""
+    def add(self, effective_time: float, live: np.ndarray,
+            until: Optional[float] = None) -> None:
+        """Insert or replace the state effective from ``effective_time`` [s], to ``until``."""
         i = bisect.bisect_left(self._times, effective_time - TIME_TOLERANCE_S)
         if i < len(self._times) and abs(self._times[i] - effective_time) <= TIME_TOLERANCE_S:
             self._states[i] = live
+            self._until[i] = until
             return
         self._times.insert(i, effective_time)
         self._states.insert(i, live)
+        self._until.insert(i, until)
 
     def state_at(self, t: float) -> Optional[np.ndarray]:
         """State in effect at ``t`` [s] (None before the first known state)."""
         i = bisect.bisect_right(self._times, t + TIME_TOLERANCE_S)
         return None if i == 0 else self._states[i - 1]
+
+    def holds_at(self, t: float) -> bool:
+        """Whether the state :meth:`state_at` returns is known to be the one in effect at ``t``."""
+        i = bisect.bisect_right(self._times, t + TIME_TOLERANCE_S)
+        if i == 0:
+            return False
+        until = self._until[i - 1]
+        # An event at a tick's time is in effect at that tick.
+        return until is None or t + TIME_TOLERANCE_S < until
+
+    def due_at(self, t: float) -> Optional[float]:
+        """Return when the state after the one in effect at ``t`` [s] was due, or None."""
+        i = bisect.bisect_right(self._times, t + TIME_TOLERANCE_S)
+        return None if i == 0 else self._until[i - 1]
 
     def prune(self, before: float) -> None:
         """Forget states superseded before ``before`` [s] (keeps the one in effect then)."""
@@ -132,6 +158,7 @@ class LinkTable:
         if i > 0:
             del self._times[:i]
             del self._states[:i]
+            del self._until[:i]
 
 
 @dataclass(frozen=True)
@@ -231,6 +258,10 @@ class GroupStepper:
         #: Link states that came after a tick at or after their effective time had used an
         #: older, different state (see :meth:`on_links`); the newest tick that used one.
         self.late_link_states = 0
+        #: Times a tick was computed without the link state due at it (it had not come in
+        #: time); the stepper then goes on with the states it holds until another one comes.
+        self.overdue_link_ticks = 0
+        self._links_overdue = False
         self._used_tick = -1
         self._used_until = -np.inf
         self._wall = wall_time
@@ -251,9 +282,9 @@ class GroupStepper:
         out.waiting = self.waiting
         return out
 
-    def on_links(self, effective_time: float, live: np.ndarray,
-                 now: Optional[float] = None) -> StepOutput:
-        """Take a full link state effective from ``effective_time`` [s]."""
+    def on_links(self, effective_time: float, live: np.ndarray, now: Optional[float] = None,
+                 until: Optional[float] = None) -> StepOutput:
+        """Take a full link state effective from ``effective_time`` [s], to ``until`` [s]."""
         out = StepOutput()
         if not len(self.links):
             out.notes.append(Note(INFO, f'first link state received (effective '
@@ -277,7 +308,8 @@ class GroupStepper:
                                                f'came after tick {self._used_tick} was computed '
                                                f'({self.late_link_states} so far)',
                                       throttled=True))
-        self.links.add(effective_time, live)
+        self.links.add(effective_time, live, until)
+        self._links_overdue = False
         self._steps(out, now)
         return out
 
@@ -374,6 +406,20 @@ class GroupStepper:
                 if not self._timed_out(now):
                     return True  # the link state of this tick has not arrived yet
                 live = np.zeros(core.spec.n_arcs, dtype=bool)  # none known: all down
+            elif not self._links_overdue and not self.links.holds_at(k * self._h):
+                # The state held ends before this tick, and the next is on its way: waited
+                # for like a sample (an injector starved on a loaded machine fell more than
+                # its lookahead behind a lockstep run, whose followers then computed ticks
+                # with the state before and differed from the simulation by 2.1).
+                if not self._timed_out(now, k):
+                    return True
+                self._links_overdue = True
+                self.overdue_link_ticks += 1
+                out.notes.append(Note(WARNING, f'tick {k}: the link state due at '
+                                               f'{self.links.due_at(k * self._h):.3f} s has not '
+                                               'come; going on with the one held until one '
+                                               f'comes ({self.overdue_link_ticks} so far)',
+                                      throttled=True))
             if not self.announced:
                 if core.missing_leader(k, live) and not self._timed_out(now, k):
                     return True

@@ -2,7 +2,9 @@
 Link-fault injector: runs the scenario's link process and publishes the link state.
 
 The changes up to each tick are published as one full link state with the last change's
-time as the header stamp (followers sample the links at ticks only), ``lookahead`` seconds
+time as the header stamp and the next change's time as ``effort[0]`` (the state holds until
+then: a follower knows when the next one is due; followers sample the links at ticks only),
+``lookahead`` seconds
 ahead of the shared clock, so that in a lockstep run every
 follower knows the state of tick ``k`` before it needs it; the injector is never on the data
 path, and if it dies the followers keep the last states they received.  At most
@@ -81,7 +83,8 @@ class FaultInjector(Node):
         # The state at t = 0 (events at 0 applied): one state per effective time, the same
         # as the changes and republications of that time, so that two different ones for
         # one time can only come from another writer (core/tells.py).
-        self.pub.publish(self.codec.encode(self.schedule.state_at(0.0), 0.0))
+        self.pub.publish(self.codec.encode(self.schedule.state_at(0.0), 0.0,
+                                           self.schedule.next_event_after(0.0)))
         self._publish(self.feed.due(0.0))
         self.get_logger().info(
             f'{len(self.schedule.times)} link events up to {horizon:g} s '
@@ -90,7 +93,7 @@ class FaultInjector(Node):
     def _publish(self, changes: List[LinkChange]) -> None:
         arcs = self.schedule.arcs
         for change in changes:
-            self.pub.publish(self.codec.encode(change.live, change.t))
+            self.pub.publish(self.codec.encode(change.live, change.t, change.until))
             self.get_logger().info(f't = {change.t:.3f} s: ' + ', '.join(
                 f'{arcs[a][0]}->{arcs[a][1]} {"up" if up else "down"}'
                 for a, up in change.events))
@@ -109,7 +112,8 @@ class FaultInjector(Node):
             self.run_end.begin('the run reached its horizon')
         if now >= self.next_republish:
             state = self.schedule.state_at(now)
-            self.pub.publish(self.codec.encode(np.asarray(state), now))
+            self.pub.publish(self.codec.encode(np.asarray(state), now,
+                                               self.schedule.next_event_after(now)))
             self.next_republish = now + REPUBLISH_PERIOD_S
 
 

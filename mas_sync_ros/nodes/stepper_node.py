@@ -206,7 +206,7 @@ class StepperNode(Node):
     def on_links(self, msg: bytes) -> None:
         """Hand a link state (full state, effective from its stamp) to the stepper."""
         try:
-            t, live = self.link_codec.decode(msg)
+            t, live, until = self.link_codec.decode_state(msg)
         except DecodeError as err:
             if err.reason == RUN_ID:
                 self._drop(TOPIC_LINKS, 'links', RUN_ID)
@@ -214,7 +214,7 @@ class StepperNode(Node):
                 self._count_reject(err.reason, 'links')
             return
         self._tell(TOPIC_LINKS, -1, int(round(t * NANOSECONDS_PER_SECOND)), live.tobytes())
-        self._handle(self.stepper.on_links(t, live))
+        self._handle(self.stepper.on_links(t, live, until=until))
 
     def on_neighbour(self, src: int, msg: bytes) -> None:
         """Decode an outside in-neighbour's sample and offer it."""
@@ -344,7 +344,8 @@ class StepperNode(Node):
                      'foreign_messages': self.watch.messages, 'dropped': self.dropped,
                      'conflicts': self.tells.total, 'run_id_check': bool(self.run_id),
                      'longest_send_s': self.longest_send_s,
-                     'late_link_states': self.stepper.late_link_states, 'written_at_s': now}
+                     'late_link_states': self.stepper.late_link_states,
+                     'overdue_link_ticks': self.stepper.overdue_link_ticks, 'written_at_s': now}
             if profile is not None:
                 stats['profile'] = profile
             (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))

@@ -35,8 +35,9 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from .headers import join_time, LINKS_FRAME, NANOSECONDS_PER_SECOND, run_frame, split_time
-from .messages import (check_link_values, checked_sample, DecodeError, EXTRA_FIELDS,
-                       link_names, MALFORMED, msg_to_links, msg_to_sample, N_EXTRA, RUN_ID)
+from .messages import (check_link_until, check_link_values, checked_sample, DecodeError,
+                       EXTRA_FIELDS, link_names, link_state_until, MALFORMED, msg_to_links,
+                       msg_to_sample, N_EXTRA, RUN_ID)
 from ..core.agent import Sample
 
 #: Encapsulation headers: plain CDR, little or big endian (the options bytes are zero).
@@ -56,6 +57,9 @@ _FRAME_AT = _FRAME_LENGTH_AT + _U32.size
 _HEADER_FIELDS = {_LE_ID: struct.Struct('<iII'), CDR_BE[:2]: struct.Struct('>iII')}
 #: JointState's velocity and effort, always empty: two zero counts.
 _EMPTY_SEQUENCES = bytes(8)
+#: A link state's empty velocity and its effort of one element, the time it holds until.
+_UNTIL_SEQUENCES = _U32.pack(0) + _U32.pack(1)
+_F64 = struct.Struct('<d')
 
 
 def _pad(n: int, align: int) -> int:
@@ -372,17 +376,34 @@ class LinkStateCodec:
         self._values_at = _HEADER_BYTES + len(body)
         self._n = len(names)
 
-    def encode(self, live: np.ndarray, effective_time: float) -> bytes:
-        """Serialize the full link state ``live`` effective from ``effective_time`` [s]."""
+    def encode(self, live: np.ndarray, effective_time: float,
+               until: Optional[float] = None) -> bytes:
+        """
+        Serialize the full link state ``live`` effective from ``effective_time`` [s].
+
+        With ``until`` [s] (``effort[0]``: the next change's time, inf if none) receivers
+        know when the next state is due; without, ``effort`` is empty.
+        """
         live = np.asarray(live, dtype=bool)
         if live.shape != (self._n,):
             raise ValueError(f'a link state of this topology has {self._n} arcs')
+        tail = (_EMPTY_SEQUENCES if until is None
+                else _UNTIL_SEQUENCES + _F64.pack(float(until)))
         return b''.join((CDR_LE, _STAMP.pack(*split_time(effective_time)), self._middle,
-                         live.astype('<f8').tobytes(), _EMPTY_SEQUENCES))
+                         live.astype('<f8').tobytes(), tail))
 
     def decode(self, raw: bytes) -> Tuple[float, np.ndarray]:
         """
         Return ``(effective time [s], live per arc)`` of a serialized link state.
+
+        :meth:`decode_state` without the time the state holds until.
+        """
+        t, live, _ = self.decode_state(raw)
+        return t, live
+
+    def decode_state(self, raw: bytes) -> Tuple[float, np.ndarray, Optional[float]]:
+        """
+        Return ``(effective time [s], live per arc, until [s] or None)`` of a link state.
 
         The injector's layout (:meth:`fast`), else, unless it is another run's, rclpy
         (:meth:`deserialize`).
@@ -390,8 +411,9 @@ class LinkStateCodec:
         Raises
         ------
         DecodeError
-            The reasons of :func:`~.messages.msg_to_links`; ``malformed`` for bytes that
-            are no JointState.
+            The reasons of :func:`~.messages.msg_to_links` and
+            :func:`~.messages.link_state_until`; ``malformed`` for bytes that are no
+            JointState.
 
         """
         hit = self.fast(raw)
@@ -402,24 +424,37 @@ class LinkStateCodec:
             raise DecodeError(RUN_ID)
         return self.deserialize(raw)
 
-    def fast(self, raw: bytes) -> Optional[Tuple[float, np.ndarray]]:
+    def fast(self, raw: bytes) -> Optional[Tuple[float, np.ndarray, Optional[float]]]:
         """
-        :meth:`decode` of the injector's layout at fixed offsets; None for other bytes.
+        :meth:`decode_state` of the injector's layout at fixed offsets; None for other bytes.
 
         Raises
         ------
         DecodeError
-            The reasons of :func:`~.messages.check_link_values`.
+            The reasons of :func:`~.messages.check_link_values` and
+            :func:`~.messages.check_link_until`.
 
         """
-        if raw[:2] != _LE_ID or not raw.startswith(self._middle, _FRAME_LENGTH_AT) or \
-                not raw.startswith(_EMPTY_SEQUENCES, self._values_at + 8 * self._n):
+        end = self._values_at + 8 * self._n
+        if raw[:2] != _LE_ID or not raw.startswith(self._middle, _FRAME_LENGTH_AT):
+            return None
+        if len(raw) == end + len(_EMPTY_SEQUENCES) and raw.startswith(_EMPTY_SEQUENCES, end):
+            until = None
+        elif len(raw) == end + len(_UNTIL_SEQUENCES) + _F64.size and \
+                raw.startswith(_UNTIL_SEQUENCES, end):
+            until = _F64.unpack_from(raw, end + len(_UNTIL_SEQUENCES))[0]
+        else:
             return None
         sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
         values = np.frombuffer(raw, dtype='<f8', count=self._n, offset=self._values_at)
         check_link_values(values, sec)
-        return join_time(sec, nanosec), values == 1.0
+        t = join_time(sec, nanosec)
+        if until is not None:
+            check_link_until(until, t)
+        return t, values == 1.0, until
 
-    def deserialize(self, raw: bytes) -> Tuple[float, np.ndarray]:
-        """:meth:`decode` of any bytes through rclpy's deserialization (the slow path)."""
-        return msg_to_links(_deserialize_joint_state(raw), self._arcs, self._run_id or None)
+    def deserialize(self, raw: bytes) -> Tuple[float, np.ndarray, Optional[float]]:
+        """:meth:`decode_state` of any bytes through rclpy's deserialization (the slow path)."""
+        msg = _deserialize_joint_state(raw)
+        t, live = msg_to_links(msg, self._arcs, self._run_id or None)
+        return t, live, link_state_until(msg, t)

@@ -159,14 +159,56 @@ def link_names(arcs: np.ndarray) -> list:
     return [arc_name(int(s), int(d)) for s, d in arcs]
 
 
-def links_to_msg(schedule: LinkSchedule, live: np.ndarray, effective_time: float) -> JointState:
-    """Full link state effective from ``effective_time``: 1.0 up, 0.0 down, one per arc."""
+def links_to_msg(schedule: LinkSchedule, live: np.ndarray, effective_time: float,
+                 until: Optional[float] = None) -> JointState:
+    """
+    Full link state effective from ``effective_time``: 1.0 up, 0.0 down, one per arc.
+
+    ``until`` [s], if given, is ``effort[0]``: the state holds before that time (the next
+    change's, inf if none); see :func:`link_state_until`.
+    """
     msg = JointState()
     msg.header.stamp = to_time(effective_time)
     msg.header.frame_id = LINKS_FRAME
     msg.name = link_names(schedule.arcs)
     msg.position = [1.0 if up else 0.0 for up in live]
+    if until is not None:
+        msg.effort = [float(until)]
     return msg
+
+
+def check_link_until(until: float, effective_time: float) -> None:
+    """
+    Refuse a link state's ``until`` [s] that is NaN or not after its ``effective_time`` [s].
+
+    Raises
+    ------
+    DecodeError
+        ``out_of_range``.
+
+    """
+    if not until > effective_time:  # NaN included
+        raise DecodeError(OUT_OF_RANGE, 'link state holds until a time not after its own')
+
+
+def link_state_until(msg: JointState, effective_time: float) -> Optional[float]:
+    """
+    Return until when a link-state message holds (``effort[0]``, [s]), None if it does not say.
+
+    Raises
+    ------
+    DecodeError
+        ``wrong_length`` for more than one effort value, the reasons of
+        :func:`check_link_until`.
+
+    """
+    if len(msg.effort) == 0:
+        return None
+    if len(msg.effort) != 1:
+        raise DecodeError(WRONG_LENGTH, 'a link state has at most one effort value (until)')
+    until = float(msg.effort[0])
+    check_link_until(until, effective_time)
+    return until
 
 
 def check_link_values(values: np.ndarray, sec: int) -> None:

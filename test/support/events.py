@@ -7,6 +7,7 @@ tests of the stepper and of the fault model).
 
 from mas_sync_ros.core.agent import LeaderCore
 from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.links import LinkFeed
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig
 import numpy as np
 
@@ -17,13 +18,16 @@ def link_states(schedule, horizon):
     return [(t, schedule.state_at(t)) for t in times]
 
 
-def run_events(sc, seed, groups, rng, lead=1, send=False):
+def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True):
     """
     Run steppers in lockstep: a clock, a leader ``lead`` ticks ahead, random delivery order.
 
     ``send``: the steppers hand their samples to a ``send`` callable as they announce them
-    (checked to come before that tick is integrated), as nodes run them.  Returns the error
-    norms and the believed reachability at the record ticks.
+    (checked to come before that tick is integrated), as nodes run them.  ``feed``: None
+    hands every link state over before the run; a lookahead [s] makes them come from a
+    :class:`LinkFeed` as the injector publishes them, one delivery per clock tick in the
+    same random order as the rest (with ``until`` False, without the time each holds until).
+    Returns the error norms and the believed reachability at the record ticks.
     """
     sim = sc.simulation
     h = sim.control_period
@@ -40,9 +44,16 @@ def run_events(sc, seed, groups, rng, lead=1, send=False):
         return take if send else None
     steppers = [GroupStepper(core, StepperConfig(last_tick=last), wall_time=lambda: 0.0,
                              send=sender(core)) for core in cores]
-    for t, live in link_states(schedule, sim.horizon):
+    if feed is None:
+        for t, live in link_states(schedule, sim.horizon):
+            for st in steppers:
+                st.on_links(t, live)
+    else:
+        # What the injector publishes at its start, then per clock tick (nodes/fault_injector.py).
+        links = LinkFeed(schedule, feed, 100, h)
+        first = schedule.next_event_after(0.0) if until else None
         for st in steppers:
-            st.on_links(t, live)
+            st.on_links(0.0, schedule.state_at(0.0), until=first)
     leader = LeaderCore(sc.plant, sc.initial.leader, h, sim.substeps, sc.observer_c)
     leader_out = {0: (leader.x.copy(), leader.output())}
     for k in range(1, lead + 1):
@@ -57,6 +68,8 @@ def run_events(sc, seed, groups, rng, lead=1, send=False):
             leader_out[k + lead] = (leader.x.copy(), leader.output())
         # One writer's messages arrive in order: the first ticks as one delivery.
         queue.append(('leader', list(range(lead + 1)) if k == 0 else [k + lead]))
+        if feed is not None:
+            queue.append(('links', links.due(k * h)))
         states = {}
         stamps = {}
         while queue:
@@ -69,6 +82,9 @@ def run_events(sc, seed, groups, rng, lead=1, send=False):
                     outs += [st.on_leader(j, leader_out[j][1]) for j in arg if j in leader_out]
                 elif kind == 'sample' and arg.agent_id in st.core.spec.outside_sources:
                     outs.append(st.on_sample(arg.agent_id, arg.sample))
+                elif kind == 'links':
+                    outs += [st.on_links(c.t, c.live, until=c.until if until else None)
+                             for c in arg]
             for out in outs:
                 assert out.rejected is None
                 assert not (send and out.published)

@@ -80,6 +80,26 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch,
     assert len(report(out, tmp_path / 'figures', agent=1)) == 6
 
 
+def test_lockstep_equals_the_simulation_with_link_states_that_come_with_the_clock(
+        prefix, tmp_path):
+    # An injector without lookahead publishes the state of tick k as the clock reaches k
+    # (what one starved on a loaded machine does): it races the clock to the followers.
+    # Each state says until when it holds, so a follower waits for the next one instead of
+    # computing the tick with the state before (a run of test_grouped_lockstep... differed
+    # by 2.12 from the simulation when its injector was starved).
+    out = tmp_path / 'run'
+    code = supervise.run(plan.RunConfig(prefix, 'counterexample_3', 3, out, _domain(12), seed=4,
+                                        duration=120, horizon=4.0,
+                                        parameters=(('lookahead', '0.0'),)))
+    assert code == 0
+    assert_matches_simulator(out, simulated('counterexample_3', 4, ['horizon=4']))
+    saved = json.loads((out / 'links.json').read_text())
+    assert len(saved['events']) > 10  # changes enough to race
+    for i in (1, 2, 3):
+        stats = json.loads((out / 'agents' / f'agent_{i:02d}.json').read_text())
+        assert stats['overdue_link_ticks'] == 0 and stats['late_link_states'] == 0, stats
+
+
 def test_lockstep_distributed_observer_equals_sampled_simulation(prefix, tmp_path):
     """Three local observer nodes (Sec. 5.2): y0 = (q1, q2) to the measuring agents only."""
     out = tmp_path / 'run'

@@ -344,7 +344,7 @@ def test_the_link_state_fast_path_reads_what_rclpy_reads(position, sec, reason):
     for raw, paths in cases:
         for path in paths:
             if reason is None:
-                t, live = path(raw)
+                t, live = path(raw)[:2]
                 assert (t, live.tolist()) == (want[0], want[1].tolist()) == \
                     (3.25, [True, False, True])
             else:
@@ -393,16 +393,56 @@ def test_link_state_bytes_in_the_injectors_layout_are_range_checked(value, sec, 
         assert err.value.reason == reason
 
 
-def test_the_link_fast_path_agrees_with_rclpy_on_every_mutation():
+@pytest.mark.parametrize('until', [0.75, float('inf')])
+def test_a_link_state_says_until_when_it_holds(until, monkeypatch):
+    # effort[0]: the next change's time (inf after the last), read the same both ways.
+    schedule = type('S', (), {'arcs': ARCS})()
+    live = np.array([False, True, True])
+    links = LinkStateCodec(ARCS)
+    raw = links.encode(live, 0.5, until)
+    want = links_to_msg(schedule, live, 0.5, until)
+    assert deserialize_message(raw, JointState) == want and list(want.effort) == [until]
+    for got in (links.deserialize(raw), links.decode_state(serialize_message(want))):
+        assert (got[0], got[1].tolist(), got[2]) == (0.5, live.tolist(), until)
+    assert links.decode_state(links.encode(live, 0.5))[2] is None  # it does not say
+
+    def refuse(*_):
+        raise AssertionError('took the slow path')
+    monkeypatch.setattr(codec, 'deserialize_message', refuse)
+    got = links.decode_state(raw)
+    assert (got[0], got[1].tolist(), got[2]) == (0.5, live.tolist(), until)
+    assert links.decode(raw)[0] == 0.5
+
+
+@pytest.mark.parametrize('effort, reason', [
+    ([float('nan')], 'out_of_range'), ([3.25], 'out_of_range'), ([1.0], 'out_of_range'),
+    ([4.0, 5.0], 'wrong_length')])
+def test_a_link_state_that_holds_until_before_its_time_is_refused(effort, reason):
+    links = LinkStateCodec(ARCS)
+    msg = _links_msg([1.0, 0.0, 1.0], 3)
+    msg.effort = effort
+    paths = [(serialize_message(msg), (links.decode_state, links.deserialize))]
+    if len(effort) == 1:
+        paths.append((links.encode(np.array([True, False, True]), 3.25, effort[0]),
+                      (links.fast, links.decode_state, links.deserialize)))
+    for raw, fns in paths:
+        for fn in fns:
+            with pytest.raises(DecodeError) as err:
+                fn(raw)
+            assert err.value.reason == reason
+
+
+@pytest.mark.parametrize('until', [None, 2.0])
+def test_the_link_fast_path_agrees_with_rclpy_on_every_mutation(until):
     links = LinkStateCodec(ARCS, 'r1')
-    good = links.encode(np.array([True, False, True]), 1.5)
+    good = links.encode(np.array([True, False, True]), 1.5, until)
 
     def outcome(fn, raw):
         try:
             got = fn(raw)
         except DecodeError as err:
             return ('refused', err.reason)
-        return None if got is None else (repr(got[0]), got[1].tolist())
+        return None if got is None else (repr(got[0]), got[1].tolist(), repr(got[2]))
     checked = 0
     for at in range(len(good)):
         for value in (0, 0x3f, 0xff):
@@ -412,7 +452,7 @@ def test_the_link_fast_path_agrees_with_rclpy_on_every_mutation():
             if fast is not None:
                 assert fast == outcome(links.deserialize, bytes(raw)), at
                 checked += 1
-            assert outcome(links.decode, bytes(raw)) in (
+            assert outcome(links.decode_state, bytes(raw)) in (
                 fast, outcome(links.deserialize, bytes(raw)), ('refused', 'run_id'))
     assert checked > 100
 

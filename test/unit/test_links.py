@@ -152,10 +152,14 @@ def test_link_feed_publishes_the_next_tick_beyond_its_bound_and_applies_events_o
     # follower samples the links at ticks only), sent although only one may be ahead.
     assert [c.t for c in first] == [0.002]
     assert first[0].events == ((0, False), (1, False), (2, False))
+    assert first[0].until == 0.5  # the next event: a follower knows the next state is due
     np.testing.assert_array_equal(first[0].live, [False, False, False])
     assert feed.ahead == 1 and feed.due(0.0) == []
-    assert [c.t for c in feed.due(0.01)] == [0.5]  # the tick passed: one more may go
+    assert [(c.t, c.until) for c in feed.due(0.01)] == [(0.5, 0.6)]  # one more may go
     assert feed.due(0.2) == [] and not feed.done
-    assert [c.t for c in feed.due(0.5)] == [0.6] and feed.done
+    assert [(c.t, c.until) for c in feed.due(0.5)] == [(0.6, np.inf)] and feed.done
+    # What the injector's republications say (events at the time itself excluded).
+    assert [schedule.next_event_after(t) for t in (0.0, 0.001, 0.002, 0.3, 0.6)] == \
+        [0.001, 0.002, 0.5, 0.5, np.inf]
     with pytest.raises(ValueError, match='max_ahead'):
         LinkFeed(schedule, 1.0, 0, 0.01)

@@ -285,3 +285,74 @@ def test_a_republished_state_of_a_tick_gone_by_is_not_late():
     st.on_links(0.0, up)  # the republication of t = 0, pruned by now
     st.on_links(0.02, down)  # that of tick 2, the state held for it
     assert st.late_link_states == 0
+
+
+@pytest.mark.parametrize('name, sets, groups', [
+    ('counterexample_3', ['horizon=3'], [(1, 2), (3,)]),
+    ('paper_manipulators_30', ['horizon=2'], [range(1, 11), range(11, 21), range(21, 31)]),
+])
+def test_lockstep_equals_the_simulator_with_link_states_that_come_with_the_clock(
+        name, sets, groups):
+    # An injector with no lookahead (one starved on a loaded machine): the state of tick k
+    # is published as the clock reaches k, and may reach a follower after the clock's tick.
+    # Each state says until when it holds, so the follower waits for the next one.
+    sc = load_scenario(name, sets + ['mode=sampled'])
+    res = simulate(sc, seed=2)
+    for order in range(3):
+        errs, believed = run_events(sc, 2, groups, np.random.default_rng(order), feed=0.0)
+        np.testing.assert_allclose(errs, res.error_norm, rtol=0, atol=TOLERANCE)
+        np.testing.assert_array_equal(believed, res.believed)
+    # Without it the same deliveries compute ticks with the state before (measured: 0.06 and
+    # 0.2 from the simulation for the orders 0).
+    errs, _ = run_events(sc, 2, groups, np.random.default_rng(0), feed=0.0, until=False)
+    assert np.abs(errs - res.error_norm).max() > 1e-3
+
+
+def test_link_table_knows_when_the_state_it_holds_ends():
+    table = LinkTable()
+    up, down = np.ones(2, dtype=bool), np.zeros(2, dtype=bool)
+    table.add(0.0, up, until=0.015)
+    assert table.holds_at(0.0) and table.holds_at(0.01)
+    assert not table.holds_at(0.015) and not table.holds_at(0.02)  # the next one is due
+    assert table.due_at(0.02) == 0.015 and table.state_at(0.02) is up
+    table.add(0.015, down, until=float('inf'))
+    assert table.holds_at(0.02) and table.holds_at(1e9) and table.state_at(0.02) is down
+    legacy = LinkTable()
+    legacy.add(0.0, up)  # a state that does not say: holds until a later one comes
+    assert legacy.holds_at(5.0) and not LinkTable().holds_at(0.0)
+
+
+def test_a_due_link_state_is_waited_for_while_the_clock_waits_then_given_up():
+    sc, st, wall = _stepper(groups=(1, 2, 3), sample_timeout_s=0.5)
+    up = _all_up(sc)
+    down = up.copy()
+    down[0] = False
+    st.on_links(0.0, up, until=0.02)  # the next state takes effect at tick 2
+    st.on_leader(0, sc.initial.leader)
+    for k in range(2):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    st.on_leader(3, sc.initial.leader)
+    out = st.on_clock(2)
+    assert st.core.tick == 2 and out.waiting and not out.published
+    wall.t = 10.0  # lockstep: no timeout while the clock is at the tick
+    assert st.on_deadline().waiting and st.core.tick == 2
+    out = st.on_links(0.02, down, until=0.05)
+    assert out.published and st.core.tick == 3 and st.overdue_link_ticks == 0
+    # The state due at 0.05 never comes: once the clock is past tick 5, sample_timeout more.
+    for k in range(3, 5):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    st.on_leader(6, sc.initial.leader)
+    assert st.on_clock(5).waiting and st.core.tick == 5
+    st.on_leader(7, sc.initial.leader)
+    wall.t = 20.0
+    assert st.on_clock(6).waiting  # the clock moved on: the timeout runs from here
+    wall.t = 20.6
+    out = st.on_deadline()
+    assert st.overdue_link_ticks == 1 and st.core.tick == 7
+    assert any(n.level == WARNING and 'due at 0.050 s' in n.text for n in out.notes)
+    for k in range(7, 10):  # not waited for again until a state comes
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    assert st.core.tick == 10 and st.overdue_link_ticks == 1
