@@ -11,8 +11,8 @@ outside in-neighbours and of the leader (:meth:`~GroupStepper.on_sample`,
 
 Per tick ``k`` (at most the clock's tick and the horizon's):
 
-1. wait for the link state in effect at ``t_k`` (or the deadline): each state says until when
-   it holds, so a follower knows that the next one is due;
+1. wait for the link state in effect at ``t_k`` (or ``sample_timeout``): each state says until
+   when it holds, so a follower knows that the next one is due;
 2. if a hosted agent's leader arc is up, wait for the leader's tick-``k`` sample (or the
    deadline); then announce and publish every hosted agent's sample of tick ``k``;
 3. wait for the tick-``k`` samples of every live outside in-neighbour that is not known to be
@@ -407,11 +407,13 @@ class GroupStepper:
                     return True  # the link state of this tick has not arrived yet
                 live = np.zeros(core.spec.n_arcs, dtype=bool)  # none known: all down
             elif not self._links_overdue and not self.links.holds_at(k * self._h):
-                # The state held ends before this tick, and the next is on its way: waited
-                # for like a sample (an injector starved on a loaded machine fell more than
-                # its lookahead behind a lockstep run, whose followers then computed ticks
-                # with the state before and differed from the simulation by 2.1).
-                if not self._timed_out(now, k):
+                # The state held ends before this tick, and the next is on its way (an
+                # injector starved on a loaded machine fell more than its lookahead behind a
+                # lockstep run, whose followers then computed ticks with the state before and
+                # differed from the simulation by 2.1).  Waited for ``sample_timeout``, also
+                # in lockstep: the clock does not wait for the injector, and a dead one must
+                # cost one wait, not every follower's records once the clock gives them up.
+                if not self._timed_out(now):
                     return True
                 self._links_overdue = True
                 self.overdue_link_ticks += 1

@@ -322,7 +322,10 @@ def test_link_table_knows_when_the_state_it_holds_ends():
     assert legacy.holds_at(5.0) and not LinkTable().holds_at(0.0)
 
 
-def test_a_due_link_state_is_waited_for_while_the_clock_waits_then_given_up():
+def test_a_due_link_state_is_waited_for_then_given_up_once():
+    # Waited for sample_timeout, in lockstep too: the clock does not wait for the injector,
+    # and a dead one must cost one wait, not every tick (nor the records of followers the
+    # clock gives up on).
     sc, st, wall = _stepper(groups=(1, 2, 3), sample_timeout_s=0.5)
     up = _all_up(sc)
     down = up.copy()
@@ -335,24 +338,30 @@ def test_a_due_link_state_is_waited_for_while_the_clock_waits_then_given_up():
     st.on_leader(3, sc.initial.leader)
     out = st.on_clock(2)
     assert st.core.tick == 2 and out.waiting and not out.published
-    wall.t = 10.0  # lockstep: no timeout while the clock is at the tick
+    wall.t = 0.4
     assert st.on_deadline().waiting and st.core.tick == 2
     out = st.on_links(0.02, down, until=0.05)
     assert out.published and st.core.tick == 3 and st.overdue_link_ticks == 0
-    # The state due at 0.05 never comes: once the clock is past tick 5, sample_timeout more.
+    # The state due at 0.05 never comes: sample_timeout, then on with the state held.
     for k in range(3, 5):
         st.on_leader(k + 1, sc.initial.leader)
         st.on_clock(k)
     st.on_leader(6, sc.initial.leader)
+    wall.t = 1.0
     assert st.on_clock(5).waiting and st.core.tick == 5
-    st.on_leader(7, sc.initial.leader)
-    wall.t = 20.0
-    assert st.on_clock(6).waiting  # the clock moved on: the timeout runs from here
-    wall.t = 20.6
+    wall.t = 1.4
+    assert st.on_deadline().waiting and st.overdue_link_ticks == 0
+    wall.t = 1.6
     out = st.on_deadline()
-    assert st.overdue_link_ticks == 1 and st.core.tick == 7
+    assert st.overdue_link_ticks == 1 and st.core.tick == 6
     assert any(n.level == WARNING and 'due at 0.050 s' in n.text for n in out.notes)
-    for k in range(7, 10):  # not waited for again until a state comes
+    for k in range(6, 10):  # not waited for again until a state comes
         st.on_leader(k + 1, sc.initial.leader)
         st.on_clock(k)
     assert st.core.tick == 10 and st.overdue_link_ticks == 1
+    # One that comes ends it: the next due state is waited for again.
+    st.on_links(0.1, up, until=0.12)
+    for k in range(10, 12):
+        st.on_leader(k + 1, sc.initial.leader)
+        st.on_clock(k)
+    assert st.core.tick == 12 and st.on_clock(12).waiting
