@@ -17,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import List
 
-import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -83,12 +82,16 @@ class FaultInjector(Node):
         # The state at t = 0 (events at 0 applied): one state per effective time, the same
         # as the changes and republications of that time, so that two different ones for
         # one time can only come from another writer (core/tells.py).
-        self.pub.publish(self.codec.encode(self.schedule.state_at(0.0), 0.0,
-                                           self.schedule.next_event_after(0.0)))
+        self._publish_state(0.0)
         self._publish(self.feed.due(0.0))
         self.get_logger().info(
             f'{len(self.schedule.times)} link events up to {horizon:g} s '
             f'({scenario.topology.n_arcs} arcs, seed {seed})')
+
+    def _publish_state(self, t: float) -> None:
+        """Publish the full state in effect at ``t`` [s], effective from ``t``."""
+        self.pub.publish(self.codec.encode(self.schedule.state_at(t), t,
+                                           self.schedule.next_event_after(t)))
 
     def _publish(self, changes: List[LinkChange]) -> None:
         arcs = self.schedule.arcs
@@ -111,9 +114,7 @@ class FaultInjector(Node):
         if tick >= self.last_tick:
             self.run_end.begin('the run reached its horizon')
         if now >= self.next_republish:
-            state = self.schedule.state_at(now)
-            self.pub.publish(self.codec.encode(np.asarray(state), now,
-                                               self.schedule.next_event_after(now)))
+            self._publish_state(now)
             self.next_republish = now + REPUBLISH_PERIOD_S
 
 
