@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 import sys
 from typing import Optional, Sequence
@@ -36,6 +37,31 @@ def _progress(t: float, horizon: float) -> None:
     print(f'  t = {t:7.2f} / {horizon:g} s', file=sys.stderr, flush=True)
 
 
+def check_out_dir(out: str, flag: str = '--out') -> Path:
+    """
+    Return ``out`` as a directory this run can write, made if needed, before any work.
+
+    Raises
+    ------
+    ScenarioError
+        ``out`` is empty (it would write into the current directory), names a file, or
+        cannot be made or written.
+
+    """
+    if not out.strip():
+        raise ScenarioError(f'{flag}: empty; name the run directory to write')
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ScenarioError(f'{flag}: {out} exists and is not a directory')
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError(f'{flag}: cannot make {out}: {exc.strerror}') from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ScenarioError(f'{flag}: {out} is not writable')
+    return path
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     check_seed(args.seed)
     scenario = load_scenario(args.scenario, args.set or ())
@@ -53,6 +79,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f'simulating {scenario.name}: {scenario.n_agents} agents, mode={sim.mode}, '
               f'protocol={scenario.control.protocol}, gain={scenario.control.gain}, '
               f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
+    check_out_dir(args.out)
     result = simulate(scenario, seed=args.seed, schedule=schedule,
                       progress=None if args.quiet else _progress)
     summary = write_run(result, args.out, args.trace_format)

@@ -255,7 +255,9 @@ def summarize(result: SimulationResult,
     records = RunRecords(t=result.t, error_norm=result.error_norm,
                          leader_norm=np.linalg.norm(result.x0, axis=1), gain=result.gain,
                          believed=result.believed, true=result.true)
-    exact = {
+    # A run that diverged in its first record period integrated nothing: its reachability
+    # figures are the records' (one record), not a division by zero.
+    exact = None if not horizon > 0 else {
         'reachable_fraction': [float(v) for v in result.true_reachable_time / horizon],
         'believed_reachable_fraction': [float(v)
                                         for v in result.believed_reachable_time / horizon],
@@ -307,6 +309,8 @@ def write_run(result: SimulationResult, out_dir: Union[str, Path],
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # The summary first: a run that wrote a trace always has its summary.json beside it.
+    summary = summarize(result)
     rows = len(result.t) * (result.scenario.n_agents + 1)
     name = trace_file(choose_trace_format(trace_format, rows))
     for stale in {TRACE_FILE, PARQUET_TRACE_FILE} - {name}:
@@ -317,7 +321,6 @@ def write_run(result: SimulationResult, out_dir: Union[str, Path],
                                      gain=result.gain[r], believed=result.believed[r],
                                      true=result.true[r]))
     result.schedule.save(out / LINKS_FILE)
-    summary = summarize(result)
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1))
     return summary
 
