@@ -23,6 +23,14 @@ same :class:`~mas_sync_ros.ros.messages.DecodeError` reason (test_codec.py):
 * anything that starts with a Header (tick completions; the stamp and frame of a sample):
   :func:`peek_header`, at fixed offsets in either byte order (nothing in a header moves, so
   there is no other path).
+
+With a run key (``core/runkey.py``) every message that starts with a Header carries its MAC
+as the last :data:`~mas_sync_ros.core.runkey.MAC_HEX` characters of its frame id, after a
+``#`` (``r3f9c01d2a4b6e8f0/agent_7#<32 hex digits>``): the MAC of every other byte of the
+serialized message, the encapsulation header and the trailing sequences included, on the
+message's channel (its topic) and run.  The place of the MAC is fixed by the frame's length
+field, which the MAC covers.  :func:`verify_header_mac` checks it before anything is parsed;
+the decoders then return the frame without it.
 """
 
 from __future__ import annotations
@@ -35,10 +43,11 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from .headers import join_time, LINKS_FRAME, NANOSECONDS_PER_SECOND, run_frame, split_time
-from .messages import (check_link_until, check_link_values, checked_sample, DecodeError,
-                       EXTRA_FIELDS, link_names, link_state_until, MALFORMED, msg_to_links,
-                       msg_to_sample, N_EXTRA, RUN_ID)
+from .messages import (BAD_MAC, check_link_until, check_link_values, checked_sample,
+                       DecodeError, EXTRA_FIELDS, link_names, link_state_until, MALFORMED,
+                       msg_to_links, msg_to_sample, N_EXTRA, RUN_ID)
 from ..core.agent import Sample
+from ..core.runkey import MAC_HEX, MAC_SEPARATOR, MacChannel
 
 #: Encapsulation headers: plain CDR, little or big endian (the options bytes are zero).
 CDR_LE = b'\x00\x01\x00\x00'
@@ -60,6 +69,68 @@ _EMPTY_SEQUENCES = bytes(8)
 #: A link state's empty velocity and its effort of one element, the time it holds until.
 _UNTIL_SEQUENCES = _U32.pack(0) + _U32.pack(1)
 _F64 = struct.Struct('<d')
+#: A frame id's MAC suffix as bytes: the separator, and the placeholder a layout holds.
+_MAC_SEPARATOR = MAC_SEPARATOR.encode()
+_MAC_PLACEHOLDER = b'0' * MAC_HEX
+
+
+def mac_frame(frame: str, keyed: bool) -> str:
+    """Return the frame id text a layout holds: ``frame#000...`` when keyed (the MAC's place)."""
+    return f'{frame}{MAC_SEPARATOR}{_MAC_PLACEHOLDER.decode()}' if keyed else frame
+
+
+def strip_mac(frame: str) -> str:
+    """Return a frame id without its MAC suffix (the frame itself if it has none)."""
+    head, sep, _ = frame.rpartition(MAC_SEPARATOR)
+    return head if sep else frame
+
+
+def _split_at_mac(middle: bytes, frame_at: int, frame: bytes) -> Tuple[bytes, bytes]:
+    """Split a layout's bytes around the MAC placeholder at the end of ``frame``'s text."""
+    start = frame_at + len(frame) + len(_MAC_SEPARATOR)
+    return middle[:start], middle[start + MAC_HEX:]
+
+
+def verify_header_mac(raw: bytes, channel: MacChannel) -> None:
+    """
+    Check the MAC at the end of the frame id of a serialized message that starts with a Header.
+
+    The MAC covers every other byte of ``raw`` (either byte order), on ``channel``.
+
+    Raises
+    ------
+    DecodeError
+        ``mac`` for a message without a frame that ends in ``#<MAC>`` or whose MAC is not
+        that of its bytes.
+
+    """
+    fields = _HEADER_FIELDS.get(raw[:2])
+    if fields is None or len(raw) < _FRAME_AT:
+        raise DecodeError(BAD_MAC, 'no header')
+    length = fields.unpack_from(raw, _STAMP_AT)[2]
+    end = _FRAME_AT + length - 1  # the frame's NUL
+    start = end - MAC_HEX
+    if length < MAC_HEX + 2 or end >= len(raw) or raw[start - 1] != _MAC_SEPARATOR[0]:
+        raise DecodeError(BAD_MAC, 'no MAC')
+    view = memoryview(raw)
+    if not channel.check_hex(view[start:end], view[:start], view[end:]):
+        raise DecodeError(BAD_MAC, 'the MAC does not verify')
+
+
+def encode_header(stamp_ns: int, frame: str, channel: Optional[MacChannel] = None) -> bytes:
+    """
+    Serialize a std_msgs/Header stamped ``stamp_ns`` [ns] with ``frame``, MAC'd on ``channel``.
+
+    Tick completions and, with a run key, the clock's authenticated ticks.
+    """
+    sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
+    if channel is None:
+        body = bytearray(_STAMP.pack(sec, nanosec))
+        _cdr_string(frame, body)
+        return CDR_LE + bytes(body)
+    text = frame.encode() + _MAC_SEPARATOR
+    head = CDR_LE + _STAMP.pack(sec, nanosec) + _U32.pack(len(text) + MAC_HEX + 1) + text
+    return head + channel.hex_tag(head, b'\x00') + b'\x00'
 
 
 def _pad(n: int, align: int) -> int:
@@ -124,10 +195,13 @@ class SampleCodec:
     messages; :meth:`decode` is the one way samples are read.
     """
 
-    __slots__ = ('labels', 'n_state', 'names', '_values', '_block')
+    __slots__ = ('labels', 'n_state', 'names', '_values', '_block', '_key', '_run_id')
 
-    def __init__(self, labels: Sequence[str]) -> None:
+    def __init__(self, labels: Sequence[str], run_key=None, run_id: str = '') -> None:
         self.labels = tuple(labels)
+        # With a run key (core/runkey.RunKey) every message read or written carries its MAC.
+        self._key = run_key
+        self._run_id = run_id
         self.n_state = len(self.labels)
         #: The ``name`` field's bytes, the same in every message of the kind.
         self.names = encode_names(self.labels)
@@ -137,32 +211,58 @@ class SampleCodec:
         # since the name field starts 4-aligned (only the padding before the values moves).
         self._block = self.names + bytes(_pad(len(self.names), 4)) + _U32.pack(count)
 
-    def sender(self, frame: str) -> SenderLayout:
-        """Return the layout of one sender's messages (``frame``: its frame id, run id in)."""
-        return SenderLayout(self, frame)
+    @property
+    def keyed(self) -> bool:
+        """Whether messages of this codec carry a MAC."""
+        return self._key is not None
 
-    def decode(self, raw: bytes, sender: Optional[SenderLayout] = None) -> DecodedSample:
+    def channel(self, topic: str) -> Optional[MacChannel]:
+        """Return the MAC channel of ``topic`` of this codec's run (None without a key)."""
+        return None if self._key is None else self._key.channel(topic, self._run_id)
+
+    def sender(self, frame: str, topic: str = '') -> SenderLayout:
+        """
+        Return the layout of one sender's messages (``frame``: its frame id, run id in).
+
+        With a run key, ``topic`` names the channel its MACs are bound to (the sample topic
+        of the sender: its ``record`` topic carries the same messages).
+        """
+        if self._key is not None and not topic:
+            raise ValueError('a keyed sample codec needs the topic of each sender')
+        return SenderLayout(self, frame, self.channel(topic) if topic else None)
+
+    def decode(self, raw: bytes, sender: Optional[SenderLayout] = None,
+               topic: str = '') -> DecodedSample:
         """
         Parse a serialized sample message (the :func:`~.messages.msg_to_sample` checks).
 
-        ``sender``'s exact layout first (the frame expected on the topic), then this kind's
-        layout with any frame (:meth:`fast`), then rclpy (:meth:`deserialize`).
+        With a run key, first the MAC (:func:`verify_header_mac`, on ``sender``'s channel or
+        ``topic``'s), and the frame is returned without it.  Then ``sender``'s exact layout
+        (the frame expected on the topic), then this kind's layout with any frame
+        (:meth:`fast`), then rclpy (:meth:`deserialize`).
 
         Raises
         ------
         DecodeError
-            The reasons of :func:`~.messages.msg_to_sample`; ``malformed`` for bytes that
-            are no JointState.
+            ``mac``; the reasons of :func:`~.messages.msg_to_sample`; ``malformed`` for
+            bytes that are no JointState.
 
         """
+        if self._key is not None:
+            channel = sender.channel if sender is not None else self.channel(topic)
+            if channel is None:
+                raise ValueError('a keyed sample codec decodes on a channel')
+            verify_header_mac(raw, channel)
         if sender is not None:
             hit = sender.match(raw)
             if hit is not None:
                 return hit
         hit = self.fast(raw)
-        if hit is not None:
-            return hit
-        return self.deserialize(raw)
+        if hit is None:
+            hit = self.deserialize(raw)
+        if self._key is not None:
+            hit = hit._replace(frame=strip_mac(hit.frame))
+        return hit
 
     def fast(self, raw: bytes) -> Optional[DecodedSample]:
         """
@@ -222,16 +322,24 @@ class SenderLayout:
     its cost per message.
     """
 
-    __slots__ = ('frame', '_middle', '_values', '_at', '_size', '_n')
+    __slots__ = ('frame', 'channel', '_middle', '_before', '_after', '_values', '_at', '_size',
+                 '_n')
 
-    def __init__(self, codec: SampleCodec, frame: str) -> None:
+    def __init__(self, codec: SampleCodec, frame: str,
+                 channel: Optional[MacChannel] = None) -> None:
         self.frame = frame
+        #: The MAC channel of this sender's messages (None: no run key).
+        self.channel = channel
+        text = mac_frame(frame, channel is not None)
         body = bytearray(_STAMP.pack(0, 0))
-        _cdr_string(frame, body)
+        _cdr_string(text, body)
         body += bytes(_pad(len(body), 4))
         body += codec._block
         body += bytes(_pad(len(body), 8))
         self._middle = bytes(body[_STAMP.size:])
+        # With a key: the bytes before and after the MAC's place (the end of the frame).
+        self._before, self._after = _split_at_mac(self._middle, _FRAME_AT - _FRAME_LENGTH_AT,
+                                                  frame.encode())
         self._values = codec._values
         self._at = _FRAME_LENGTH_AT + len(self._middle)
         self._size = self._at + self._values.size + len(_EMPTY_SEQUENCES)
@@ -243,9 +351,14 @@ class SenderLayout:
         x = np.asarray(sample.x, dtype=float)
         if x.shape != (self._n,):
             raise ValueError(f'a sample of this sender has {self._n} values, not {len(x)}')
-        return b''.join((CDR_LE, _STAMP.pack(*split_time(t)), self._middle, self._values.pack(
-            *x.tolist(), float(sample.stamp), float(sample.hops), float(gain),
-            float(sample.tick), float(late_ticks)), _EMPTY_SEQUENCES))
+        values = self._values.pack(*x.tolist(), float(sample.stamp), float(sample.hops),
+                                   float(gain), float(sample.tick), float(late_ticks))
+        if self.channel is None:
+            return b''.join((CDR_LE, _STAMP.pack(*split_time(t)), self._middle, values,
+                             _EMPTY_SEQUENCES))
+        head = CDR_LE + _STAMP.pack(*split_time(t)) + self._before
+        tail = self._after + values + _EMPTY_SEQUENCES
+        return head + self.channel.hex_tag(head, tail) + tail
 
     def match(self, raw: bytes) -> Optional[DecodedSample]:
         """
@@ -261,10 +374,14 @@ class SenderLayout:
             The reasons of :func:`~.messages.checked_sample` for values out of range.
 
         """
-        if len(raw) != self._size or raw[:2] != _LE_ID or \
-                not raw.startswith(self._middle, _FRAME_LENGTH_AT) or \
-                not raw.endswith(_EMPTY_SEQUENCES):
+        if len(raw) != self._size or raw[:2] != _LE_ID or not raw.endswith(_EMPTY_SEQUENCES):
             return None
+        if self.channel is None:
+            if not raw.startswith(self._middle, _FRAME_LENGTH_AT):
+                return None
+        elif not (raw.startswith(self._before, _FRAME_LENGTH_AT) and raw.startswith(
+                self._after, _FRAME_LENGTH_AT + len(self._before) + MAC_HEX)):
+            return None  # the MAC's place is the caller's to check (SampleCodec.decode)
         sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
         if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
             return None
@@ -275,17 +392,24 @@ class SenderLayout:
 # --- headers and tick completions ---------------------------------------------------------
 
 
-def peek_header(raw: bytes) -> Tuple[int, str]:
+def peek_header(raw: bytes, channel: Optional[MacChannel] = None) -> Tuple[int, str]:
     """
     Return ``(stamp [ns], frame_id)`` of a serialized message that starts with a Header.
+
+    With ``channel`` (a run key's), the MAC first (:func:`verify_header_mac`); the frame is
+    then returned without it.
 
     Raises
     ------
     DecodeError
-        ``malformed`` if the bytes do not hold a header (a stamp before 1970 or a
+        ``mac``; ``malformed`` if the bytes do not hold a header (a stamp before 1970 or a
         nanosecond field of a second or more is none).
 
     """
+    if channel is not None:
+        verify_header_mac(raw, channel)
+        stamp_ns, frame = peek_header(raw)
+        return stamp_ns, strip_mac(frame)
     fields = _HEADER_FIELDS.get(raw[:2])
     if fields is None or len(raw) < _FRAME_AT:
         raise DecodeError(MALFORMED)
@@ -313,12 +437,9 @@ def done_frame(agent_ids: Sequence[int]) -> str:
     return ','.join(str(int(a)) for a in agent_ids)
 
 
-def encode_tick_done(frame: str, tick_ns: int) -> bytes:
+def encode_tick_done(frame: str, tick_ns: int, channel: Optional[MacChannel] = None) -> bytes:
     """Serialize a tick completion (std_msgs/Header) for the tick at ``tick_ns`` [ns]."""
-    sec, nanosec = divmod(int(tick_ns), NANOSECONDS_PER_SECOND)
-    body = bytearray(_STAMP.pack(sec, nanosec))
-    _cdr_string(frame, body)
-    return CDR_LE + bytes(body)
+    return encode_header(tick_ns, frame, channel)
 
 
 def parse_done_frame(frame: str, n_agents: int) -> Tuple[int, ...]:
@@ -359,12 +480,16 @@ class LinkStateCodec:
     is refused (``run_id``); without, the frame is not checked.
     """
 
-    def __init__(self, arcs: np.ndarray, run_id: str = '') -> None:
+    def __init__(self, arcs: np.ndarray, run_id: str = '',
+                 channel: Optional[MacChannel] = None) -> None:
         self._arcs = np.asarray(arcs)
         self._run_id = run_id
+        #: With a run key: the MAC channel of ``/links`` (every state carries its MAC).
+        self.channel = channel
         names = link_names(self._arcs)
+        frame = run_frame(LINKS_FRAME, run_id)
         body = bytearray(_STAMP.pack(0, 0))
-        _cdr_string(run_frame(LINKS_FRAME, run_id), body)
+        _cdr_string(mac_frame(frame, channel is not None), body)
         body += b'\x00' * _pad(len(body), 4)
         body += _U32.pack(len(names))
         for name in names:
@@ -373,6 +498,8 @@ class LinkStateCodec:
         body += _U32.pack(len(names))
         body += b'\x00' * _pad(len(body), 8)
         self._middle = bytes(body[_STAMP.size:])
+        self._before, self._after = _split_at_mac(self._middle, _FRAME_AT - _FRAME_LENGTH_AT,
+                                                  frame.encode())
         self._values_at = _HEADER_BYTES + len(body)
         self._n = len(names)
 
@@ -389,8 +516,12 @@ class LinkStateCodec:
             raise ValueError(f'a link state of this topology has {self._n} arcs')
         tail = (_EMPTY_SEQUENCES if until is None
                 else _UNTIL_SEQUENCES + _F64.pack(float(until)))
-        return b''.join((CDR_LE, _STAMP.pack(*split_time(effective_time)), self._middle,
-                         live.astype('<f8').tobytes(), tail))
+        if self.channel is None:
+            return b''.join((CDR_LE, _STAMP.pack(*split_time(effective_time)), self._middle,
+                             live.astype('<f8').tobytes(), tail))
+        head = CDR_LE + _STAMP.pack(*split_time(effective_time)) + self._before
+        tail = self._after + live.astype('<f8').tobytes() + tail
+        return head + self.channel.hex_tag(head, tail) + tail
 
     def decode(self, raw: bytes) -> Tuple[float, np.ndarray]:
         """
@@ -408,18 +539,25 @@ class LinkStateCodec:
         The injector's layout (:meth:`fast`), else, unless it is another run's, rclpy
         (:meth:`deserialize`).
 
+        With a run key, the MAC first (:func:`verify_header_mac`).
+
         Raises
         ------
         DecodeError
-            The reasons of :func:`~.messages.msg_to_links` and
+            ``mac``; the reasons of :func:`~.messages.msg_to_links` and
             :func:`~.messages.link_state_until`; ``malformed`` for bytes that are no
             JointState.
 
         """
+        if self.channel is not None:
+            verify_header_mac(raw, self.channel)
         hit = self.fast(raw)
         if hit is not None:
             return hit
-        if self._run_id and _frame_or_none(raw) != run_frame(LINKS_FRAME, self._run_id):
+        frame = _frame_or_none(raw)
+        if self.channel is not None and frame is not None:
+            frame = strip_mac(frame)
+        if self._run_id and frame != run_frame(LINKS_FRAME, self._run_id):
             # Not this run's: refused before the costlier deserialization (a flood's cost).
             raise DecodeError(RUN_ID)
         return self.deserialize(raw)
@@ -436,7 +574,13 @@ class LinkStateCodec:
 
         """
         end = self._values_at + 8 * self._n
-        if raw[:2] != _LE_ID or not raw.startswith(self._middle, _FRAME_LENGTH_AT):
+        if raw[:2] != _LE_ID:
+            return None
+        if self.channel is None:
+            if not raw.startswith(self._middle, _FRAME_LENGTH_AT):
+                return None
+        elif not (raw.startswith(self._before, _FRAME_LENGTH_AT) and raw.startswith(
+                self._after, _FRAME_LENGTH_AT + len(self._before) + MAC_HEX)):
             return None
         if len(raw) == end + len(_EMPTY_SEQUENCES) and raw.startswith(_EMPTY_SEQUENCES, end):
             until = None
@@ -456,5 +600,7 @@ class LinkStateCodec:
     def deserialize(self, raw: bytes) -> Tuple[float, np.ndarray, Optional[float]]:
         """:meth:`decode_state` of any bytes through rclpy's deserialization (the slow path)."""
         msg = _deserialize_joint_state(raw)
+        if self.channel is not None:
+            msg.header.frame_id = strip_mac(msg.header.frame_id)
         t, live = msg_to_links(msg, self._arcs, self._run_id or None)
         return t, live, link_state_until(msg, t)

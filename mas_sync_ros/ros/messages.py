@@ -35,13 +35,16 @@ NON_FINITE = 'non_finite'
 OUT_OF_RANGE = 'out_of_range'
 #: A message of another run (or of none), refused before it is parsed in full.
 RUN_ID = 'run_id'
+#: A message whose MAC does not verify with the run's key (forged, altered, moved to
+#: another topic, tick or run, or written with another key), refused before it is parsed.
+BAD_MAC = 'mac'
 #: A link state whose arcs are not the topology's (names, order or count).
 WRONG_TOPOLOGY = 'wrong_topology'
 #: A link state value that is neither 1.0 (up) nor 0.0 (down): a NaN is no "down".
 NOT_UP_OR_DOWN = 'not_up_or_down'
 #: A link state effective before t = 0.
 NEGATIVE_TIME = 'negative_time'
-DECODE_REASONS = frozenset((MALFORMED, WRONG_LENGTH, NON_FINITE, OUT_OF_RANGE, RUN_ID,
+DECODE_REASONS = frozenset((MALFORMED, WRONG_LENGTH, NON_FINITE, OUT_OF_RANGE, RUN_ID, BAD_MAC,
                             WRONG_TOPOLOGY, NOT_UP_OR_DOWN, NEGATIVE_TIME))
 
 
