@@ -30,6 +30,7 @@ from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RU
                               SCENARIO_PARAMETERS, scenario_sets)
 from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, Scenario
 from ..core.stepping import WARNING
+from ..exitguard import ExitGuard, flush_c_streams
 from ..ros.headers import run_frame
 from ..ros.topics import FOREIGN_QOS, READY_QOS, TOPIC_FOREIGN_WRITERS, TOPIC_READY
 
@@ -273,6 +274,38 @@ TEARDOWN_LIMIT_S = 20.0
 #: in 2 s" and was not caught in the act).  Generous, so that a large monitor's final write
 #: is not taken for a hang.
 END_STACK_DUMP_S = 60.0
+
+
+#: Wall seconds a saved node's ``destroy_node`` may take before the process ends with the
+#: node's own status (:func:`destroy_saved_node`).  It destroys the node's endpoints and, in
+#: the last node of a process, Fast DDS's participant, whose deletion can busy-spin with the
+#: GIL held (eProsima/Fast-DDS#6513: one follower in about six by-hand 30-agent runs spun
+#: until :data:`TEARDOWN_LIMIT_S` ended it with status 1).  The normal teardown takes well
+#: under a second even when every node of a 34-process run ends at once.
+PARTICIPANT_TEARDOWN_LIMIT_S = 2.0
+
+
+def destroy_saved_node(node: Node, name: str) -> None:
+    """
+    Destroy a node whose data is saved; end the process if that does not return in time.
+
+    A teardown still running after :data:`PARTICIPANT_TEARDOWN_LIMIT_S` ends the process
+    with the node's ``exit_code`` (0 for a run that went well), as the run would have: the
+    process has nothing left to lose.  Its peers then see its participant go by its lease
+    (its endpoints are destroyed first, which they hear at once).  Python's and C's output
+    buffers are flushed first; the ROS log file may lack its last lines (it is flushed
+    every few seconds), the console has them.
+    """
+    status = getattr(node, 'exit_code', 0) or 0
+    status = status if 0 <= status <= 255 else 1
+    message = (f"[WARN] [{name}]: Fast DDS's participant teardown is still running after "
+               f'{PARTICIPANT_TEARDOWN_LIMIT_S:g} s (eProsima/Fast-DDS#6513); the node saved '
+               f'what it recorded, so the process ends now with status {status}')
+    sys.stdout.flush()
+    sys.stderr.flush()
+    flush_c_streams()
+    with ExitGuard(PARTICIPANT_TEARDOWN_LIMIT_S, status, message):
+        node.destroy_node()
 
 
 class RunEnd:
@@ -676,7 +709,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
                 # (faulthandler's C thread: it fires while rclpy's C++ code holds the GIL).
                 faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True,
                                                   file=sys.stderr)
-            node.destroy_node()
+                destroy_saved_node(node, name)
+            else:
+                node.destroy_node()
         stop.restore()
         rclpy.try_shutdown()
     # A node that ended its run with a failure (the clock refusing to start) says so.
