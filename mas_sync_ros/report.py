@@ -8,14 +8,13 @@ Plotting is kept here, apart from the computation in :mod:`mas_sync_ros.core`.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
-from .core.tracefile import read_trace, SUMMARY_FILE, trace_path
+from .core.tracefile import read_run, read_summary
 
 #: Default agent of the reachability-vs-error figure (the paper's Fig. 8 shows agent 21).
 DEFAULT_AGENT = 21
@@ -33,8 +32,7 @@ def _plt():
 
 
 def _summary(run_dir: Path) -> dict:
-    path = run_dir / SUMMARY_FILE
-    return json.loads(path.read_text()) if path.exists() else {}
+    return read_summary(run_dir)
 
 
 def _title(run_dir: Path) -> str:
@@ -77,7 +75,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
     plt = _plt()
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
-    tr = read_trace(trace_path(run_dir))
+    summary, tr = read_run(run_dir)
     t, err = tr['t'], tr['error_norm'][:, 1:]
     n = err.shape[1]
     if agent is None:
@@ -142,7 +140,9 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
     written.append(_save(fig, out / 'gains.png', plt))
 
     x0 = tr['x'][:, 0]
-    labels = _summary(run_dir).get('state_labels') or tr['columns'][2:2 + x0.shape[1]]
+    labels = summary.get('state_labels') or []
+    if len(labels) != x0.shape[1] or not all(isinstance(v, str) for v in labels):
+        labels = tr['columns'][2:2 + x0.shape[1]]
     fig, ax = plt.subplots(figsize=(7, 3))
     for c in range(x0.shape[1]):
         ax.plot(t, x0[:, c], lw=0.8, label=labels[c])
@@ -197,7 +197,7 @@ def versus(run_dirs: Sequence[Path], path: Path) -> tuple:
     fig, ax = plt.subplots(figsize=(7, 3.2))
     labels = []
     for k, run in enumerate(run_dirs):
-        trace = read_trace(trace_path(run))
+        trace = read_run(run)[1]
         labels.append(_title(Path(run)))
         ax.semilogy(trace['t'], np.maximum(np.nanmax(trace['error_norm'][:, 1:], axis=1),
                                            LOG_FLOOR), VERSUS_STYLES[k % len(VERSUS_STYLES)],
@@ -231,8 +231,8 @@ def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
         ``common_records`` and ``missing``.
 
     """
-    a = read_trace(trace_path(run_a))
-    b = read_trace(trace_path(run_b))
+    a = read_run(run_a)[1]
+    b = read_run(run_b)[1]
     if a['error_norm'].shape[1] != b['error_norm'].shape[1]:
         raise ValueError('the runs have different numbers of agents')
     ia, ib = [], []
@@ -488,7 +488,7 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
     out.mkdir(parents=True, exist_ok=True)
-    tr = read_trace(trace_path(run_dir))
+    tr = read_run(run_dir)[1]
     schedule = LinkSchedule.load(run_dir / LINKS_FILE)
     n = tr['error_norm'].shape[1] - 1
     view = NetworkView(n, schedule.arcs)

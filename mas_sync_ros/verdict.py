@@ -20,7 +20,7 @@ from .core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from .core.metrics import degradation, reference_reason
 from .core.reference import reference_check
 from .core.scenario import Scenario
-from .core.tracefile import SUMMARY_FILE
+from .core.tracefile import read_summary as checked_summary, SUMMARY_FILE
 
 
 class Ending(NamedTuple):
@@ -73,8 +73,8 @@ def exit_verdict(ending: Ending, spawn_reasons: Sequence[str] = (),
 
 
 def read_summary(out: Path) -> Dict[str, Any]:
-    """Return ``out/summary.json``; OSError or ValueError (not JSON) as ``json`` raises."""
-    return json.loads((Path(out) / SUMMARY_FILE).read_text(encoding='utf-8'))
+    """Return ``out/summary.json``, checked; RunDataError (a ValueError) if damaged or absent."""
+    return checked_summary(out, required=True)
 
 
 def _write_summary(out: Path, summary: Dict[str, Any]) -> None:
@@ -92,12 +92,12 @@ def summary_reasons(out: Path) -> List[str]:
     Recomputed (:func:`~mas_sync_ros.core.metrics.degradation`) so that a monitor of an
     older install is judged the same.
     """
+    if not (Path(out) / SUMMARY_FILE).is_file():
+        return [f'no {SUMMARY_FILE}: the monitor recorded nothing']
     try:
         summary = read_summary(out)
-    except FileNotFoundError:
-        return [f'no {SUMMARY_FILE}: the monitor recorded nothing']
-    except ValueError:
-        return [f'{SUMMARY_FILE} is not valid JSON']
+    except ValueError as exc:
+        return [str(exc)]
     return degradation(summary)[1]
 
 

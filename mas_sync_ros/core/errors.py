@@ -32,3 +32,11 @@ class RunDirectoryError(ConfigurationError):
 
     The message starts with ``run_dir:``.
     """
+
+
+class RunDataError(ConfigurationError):
+    """
+    A file of a run directory is damaged, or is not what a run writes.
+
+    The message starts with the file's path, e.g. ``run/trace.csv: line 7: agent id -5 ...``.
+    """

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import json
 import math
 from pathlib import Path
-from typing import Iterator, List, Optional, Sequence, Tuple, Union
+from typing import Any, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -37,6 +37,22 @@ MAX_INITIAL_BREAK_DRAWS = 10000
 def stream(seed: int, *key: int) -> np.random.Generator:
     """Independent generator for ``(seed, key...)``."""
     return np.random.default_rng(np.random.SeedSequence(entropy=int(seed), spawn_key=key))
+
+
+def _is_number(v: Any) -> bool:
+    """Whether ``v`` is a real number (not a bool)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_pair(a: Any) -> bool:
+    """Whether ``a`` is ``[src, dst]`` with two integer agent ids (not bools)."""
+    return isinstance(a, (list, tuple)) and len(a) == 2 and all(
+        isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**31 for v in a)
+
+
+def _is_flag(v: Any) -> bool:
+    """Whether ``v`` is a link state: true/false or 1/0 (a string such as "no" is not)."""
+    return isinstance(v, bool) or (isinstance(v, int) and v in (0, 1))
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,19 +168,24 @@ class LinkSchedule:
         ``initial_up`` may be omitted (all up) and ``known_until`` too (last event time, or
         infinity for a file of scripted events, whose links then stay as last set).
         """
-        if not isinstance(data, dict) or 'events' not in data:
+        if not isinstance(data, dict) or not isinstance(data.get('events'), list):
             raise ScenarioError('links: a schedule needs an "events" list')
         if topology is not None:
             arcs = topology.arcs
         else:
             if 'arcs' not in data:
                 raise ScenarioError('links: a schedule without a topology needs "arcs"')
+            if not isinstance(data['arcs'], list) or not all(
+                    _is_pair(a) for a in data['arcs']):
+                raise ScenarioError('links.arcs: must be a list of [src, dst] agent ids')
             arcs = np.array(data['arcs'], dtype=np.int64).reshape(-1, 2)
         index = {(int(s), int(d)): k for k, (s, d) in enumerate(arcs)}
         initial = data.get('initial_up')
         if initial is None:
             initial_up = np.ones(len(arcs), dtype=bool)
-        elif isinstance(initial, list) and len(initial) == len(arcs) and 'arcs' in data:
+        elif (isinstance(initial, list) and len(initial) == len(arcs) and 'arcs' in data
+              and isinstance(data['arcs'], list) and all(_is_pair(a) for a in data['arcs'])
+              and all(_is_flag(v) for v in initial)):
             file_arcs = [tuple(int(v) for v in a) for a in data['arcs']]
             initial_up = np.ones(len(arcs), dtype=bool)
             for a, flag in zip(file_arcs, initial):
@@ -172,16 +193,17 @@ class LinkSchedule:
                     raise ScenarioError(f'links.initial_up: arc {a} is not in the topology')
                 initial_up[index[a]] = bool(flag)
         else:
-            raise ScenarioError('links.initial_up: must list one flag per arc of "arcs"')
+            raise ScenarioError('links.initial_up: must list one flag (true/false or 1/0) per '
+                                'arc of "arcs"')
         times, arc_ids, ups = [], [], []
         for k, ev in enumerate(data['events']):
-            try:
-                t, s, d, u = ev
-                key = (int(s), int(d))
-                t = float(t)
-            except (TypeError, ValueError):
-                raise ScenarioError(
-                    f'links.events[{k}]: must be [time, src, dst, up], got {ev!r}') from None
+            if not (isinstance(ev, list) and len(ev) == 4 and _is_pair(ev[1:3])
+                    and _is_number(ev[0]) and _is_flag(ev[3])):
+                raise ScenarioError(f'links.events[{k}]: must be [time, src, dst, up] with '
+                                    f'integer ids and up true/false or 1/0, got {ev!r:.60}')
+            t, s, d, u = ev
+            key = (int(s), int(d))
+            t = float(t)
             if key not in index:
                 raise ScenarioError(f'links.events[{k}]: arc {key} is not in the topology')
             if not np.isfinite(t):
@@ -191,6 +213,8 @@ class LinkSchedule:
             ups.append(bool(u))
         order = np.argsort(np.asarray(times, dtype=float), kind='stable')
         known = data.get('known_until', float('inf'))
+        if not _is_number(known) or np.isnan(known):
+            raise ScenarioError(f'links.known_until: must be a time [s] (or .inf), got {known!r}')
         return LinkSchedule(arcs=arcs, initial_up=initial_up,
                             times=np.asarray(times, dtype=float)[order],
                             arc=np.asarray(arc_ids, dtype=np.int64)[order],
@@ -211,7 +235,10 @@ class LinkSchedule:
             except RecursionError:
                 raise ScenarioError(f'links.file: {path} is nested too deeply to parse; '
                                     'refusing to load it') from None
-        return LinkSchedule.from_dict(data, topology)
+        try:
+            return LinkSchedule.from_dict(data, topology)
+        except ScenarioError as exc:  # name the file, not only the key inside it
+            raise ScenarioError(f'links.file: {path}: {exc}') from None
 
 
 @dataclass(frozen=True)

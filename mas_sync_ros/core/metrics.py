@@ -12,9 +12,8 @@ import numpy as np
 from .gains import zoh_gain_cap
 from .results import DIVERGENCE_LIMIT, SimulationResult
 from .scenario import Scenario
-from .tracefile import (choose_trace_format, LINKS_FILE, PARQUET_TRACE_FILE, read_trace,
-                        SUMMARY_FILE, TRACE_FILE, trace_file, trace_path, TraceRecord,
-                        TraceWriter)
+from .tracefile import (choose_trace_format, LINKS_FILE, PARQUET_TRACE_FILE, read_run,
+                        SUMMARY_FILE, TRACE_FILE, trace_file, TraceRecord, TraceWriter)
 
 #: Times at which ``max_error_at`` reports the largest error, [s] (those within the horizon).
 REPORT_TIMES_S = (5.0, 10.0, 20.0, 30.0)
@@ -446,13 +445,9 @@ def run_coverage(run_dir: Union[str, Path]) -> Dict[str, Any]:
         ``horizon_s`` (from ``summary.json``, None without one).
 
     """
-    run_dir = Path(run_dir)
-    trace = read_trace(trace_path(run_dir))
+    summary, trace = read_run(run_dir)
     err = trace['error_norm'][:, 1:]
     missing = int(np.isnan(err).sum())
-    summary: Dict[str, Any] = {}
-    if (run_dir / SUMMARY_FILE).is_file():
-        summary = json.loads((run_dir / SUMMARY_FILE).read_text(encoding='utf-8'))
     n_agents = summary.get('n_agents')
     if n_agents and int(n_agents) > err.shape[1]:  # trailing agents that never reported
         missing += (int(n_agents) - err.shape[1]) * len(trace['t'])

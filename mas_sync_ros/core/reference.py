@@ -128,7 +128,7 @@ def reference_check(run_dir: Union[str, Path], scenario: Scenario, seed: int,
     run_dir = Path(run_dir)
     try:
         schedule = LinkSchedule.load(run_dir / LINKS_FILE, scenario.topology)
-        trace = read_trace(trace_path(run_dir))
+        trace = read_trace(trace_path(run_dir), scenario.n_agents)
     except (OSError, ValueError) as exc:
         return {'equal': False, 'error': f'cannot read the run: {exc}'}
     if not len(trace['t']):

@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass
+import json
 from pathlib import Path
-from typing import Callable, List, Mapping, Optional, TextIO, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, TextIO, Tuple, Union
 
 import numpy as np
+
+from .errors import RunDataError
 
 TRACE_FILE = 'trace.csv'
 PARQUET_TRACE_FILE = 'trace.parquet'
@@ -301,29 +304,77 @@ class TraceWriter:
         self.close()
 
 
+#: Largest arrays :func:`read_trace` builds, [bytes] (a 1000-agent, 6000-record run of a
+#: 4-state plant needs 0.6 GB): beyond, the trace is refused with its size, not allocated.
+MAX_TRACE_ARRAY_BYTES = 4 << 30
+#: Summary keys the readers of a run use, with the JSON types they must have (None allowed
+#: for all but ``n_agents``); other keys are not checked.
+SUMMARY_TYPES = {
+    'scenario': str, 'seed': int, 'mode': str, 'protocol': str, 'gain': str,
+    'observer': bool, 'state_labels': list, 'n_agents': int, 'records': int,
+    'horizon_s': float, 'simulated_s': float, 'record_period_s': float,
+    'missing_records': list, 'diverged': bool, 'degraded': bool, 'degraded_reasons': list,
+    'lateness': dict, 'reference_check': dict, 'foreign_writers': dict,
+}
+
+
+def _damaged(path: Path, why: str) -> RunDataError:
+    return RunDataError(f'{path}: {why}')
+
+
 def _csv_columns(path: Path) -> Tuple[List[str], Callable[[int], np.ndarray]]:
     with open(path, newline='') as fh:
         reader = csv.reader(fh)
-        header = next(reader)
-        rows = [[float(c) if c != '' else np.nan for c in r] for r in reader if r]
+        try:
+            header = next(reader)
+            rows = []
+            for r in reader:
+                if not r:
+                    continue
+                if len(r) != len(header):
+                    raise _damaged(path, f'line {reader.line_num}: {len(r)} cells, the header '
+                                   f'has {len(header)}')
+                try:
+                    rows.append([float(c) if c != '' else np.nan for c in r])
+                except ValueError:
+                    raise _damaged(path, f'line {reader.line_num}: a cell is not a number') \
+                        from None
+        except StopIteration:
+            raise _damaged(path, 'empty (no header): not a trace') from None
+        except (csv.Error, UnicodeDecodeError) as exc:
+            raise _damaged(path, f'not a CSV trace ({exc})') from None
     data = np.array(rows, dtype=float).reshape(-1, len(header))
     return header, lambda k: data[:, k]
 
 
 def _parquet_columns(path: Path) -> Tuple[List[str], Callable[[int], np.ndarray]]:
-    _pa, pq = pyarrow_modules()
-    pf = pq.ParquetFile(str(path))
+    pa, pq = pyarrow_modules()
+    try:
+        pf = pq.ParquetFile(str(path))
+    except (pa.ArrowException, OSError) as exc:
+        raise _damaged(path, f'not a Parquet trace ({exc})') from None
     header = list(pf.schema_arrow.names)
 
     def column(k: int) -> np.ndarray:  # read when needed: one column in memory at a time
-        return pf.read(columns=[header[k]]).column(0).to_numpy().astype(float)
+        try:
+            return pf.read(columns=[header[k]]).column(0).to_numpy().astype(float)
+        except (pa.ArrowException, OSError, ValueError, TypeError) as exc:
+            raise _damaged(path, f'column {header[k]!r} cannot be read ({exc})') from None
 
     return header, column
 
 
-def read_trace(path: Union[str, Path]) -> dict:
+def read_trace(path: Union[str, Path], n_agents: Optional[int] = None) -> dict:
     """
     Read a trace (``trace.csv``, ``trace.parquet`` or a run directory holding one).
+
+    Parameters
+    ----------
+    path : str or Path
+        The trace, or its run directory.
+    n_agents : int, optional
+        The run's number of agents (``summary.json``'s): a larger agent id is refused.
+        Without it, ids up to the most agents a scenario may have.
 
     Returns
     -------
@@ -332,16 +383,41 @@ def read_trace(path: Union[str, Path]) -> dict:
         ``gain``, ``reachable``, ``reachable_true`` (each ``(R, N+1)``), ``columns``; missing
         rows (an agent that did not report) and empty gains are NaN.
 
+    Raises
+    ------
+    RunDataError
+        The file is not a trace: no header or not the trace's columns, no agent row, a cell
+        that is not a number, a time that is not finite, an agent id that is not one of
+        ``0..n_agents``, or arrays larger than :data:`MAX_TRACE_ARRAY_BYTES`.
+
     """
+    from .scenario import MAX_AGENTS  # the bound of a scenario's agent count
     path = Path(path)
     if path.is_dir():
         path = trace_path(path)
     header, column = (_parquet_columns(path) if path.suffix == '.parquet'
                       else _csv_columns(path))
     n_state = sum(1 for h in header if h.startswith('x'))
+    if n_state < 1 or header != trace_columns(n_state):
+        raise _damaged(path, f'its columns are not a trace\'s ({", ".join(header[:4])}, ...)')
     t_col, agent_col = column(0), column(1)
+    if not np.all(np.isfinite(t_col)):
+        raise _damaged(path, f'row {int(np.argmin(np.isfinite(t_col))) + 1}: time '
+                       'is not a finite number')
+    limit = MAX_AGENTS if n_agents is None else int(n_agents)
+    bad = ~((agent_col >= 0) & (agent_col <= limit) & (agent_col == np.round(agent_col)))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise _damaged(path, f'row {k + 1}: agent id {agent_col[k]:g} is not one of 0..{limit}')
+    if not np.any(agent_col > 0):
+        raise _damaged(path, 'no agent row: the run recorded nothing')
     times = np.unique(t_col)
-    n_agents = int(np.nanmax(agent_col)) if len(agent_col) else 0
+    n_agents = int(agent_col.max())
+    size = len(times) * (n_agents + 1) * (2 * n_state + 5) * 8
+    if size > MAX_TRACE_ARRAY_BYTES:
+        raise _damaged(path, f'{len(times)} record times of {n_agents} agents need '
+                       f'{size / 2**30:.1f} GiB of arrays (at most '
+                       f'{MAX_TRACE_ARRAY_BYTES / 2**30:g} GiB)')
     ti = np.searchsorted(times, t_col)
     ai = agent_col.astype(int)
     shape = (len(times), n_agents + 1)
@@ -357,3 +433,68 @@ def read_trace(path: Union[str, Path]) -> dict:
         arr[ti, ai] = column(2 + 2 * n_state + k)
         out[name] = arr
     return out
+
+
+def read_summary(run_dir: Union[str, Path], required: bool = False) -> Dict[str, Any]:
+    """
+    Read a run directory's ``summary.json`` and check the keys its readers use.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run directory.
+    required : bool
+        Whether a missing file is an error (else ``{}``).
+
+    Returns
+    -------
+    dict
+        The summary.
+
+    Raises
+    ------
+    RunDataError
+        The file is not JSON, not an object, or a key of :data:`SUMMARY_TYPES` has another
+        type (``n_agents`` must be an agent count).
+
+    """
+    from .scenario import MAX_AGENTS
+    path = Path(run_dir) / SUMMARY_FILE
+    try:
+        text = path.read_text(encoding='utf-8')
+    except FileNotFoundError:
+        if required:
+            raise _damaged(path, 'not found (is it a run directory?)') from None
+        return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _damaged(path, f'cannot be read ({exc})') from None
+    try:
+        summary = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise _damaged(path, f'not valid JSON ({str(exc)[:80]})') from None
+    if not isinstance(summary, dict):
+        raise _damaged(path, f'must be a JSON object, got {type(summary).__name__}')
+    for key, kind in SUMMARY_TYPES.items():
+        value = summary.get(key)
+        if value is None:
+            continue
+        ok = isinstance(value, (int, float)) if kind is float else isinstance(value, kind)
+        if isinstance(value, bool) and kind is not bool:
+            ok = False
+        if not ok:
+            raise _damaged(path, f'{key}: must be {kind.__name__}, got {value!r:.40}')
+    n_agents = summary.get('n_agents')
+    if n_agents is not None and not 1 <= n_agents <= MAX_AGENTS:
+        raise _damaged(path, f'n_agents: {n_agents} is not one of 1..{MAX_AGENTS}')
+    return summary
+
+
+def read_run(run_dir: Union[str, Path]) -> Tuple[Dict[str, Any], dict]:
+    """
+    Return a run directory's summary (``{}`` without one) and its trace, checked together.
+
+    The trace's agent ids are checked against the summary's ``n_agents``
+    (:func:`read_trace`, :func:`read_summary`; both raise :class:`RunDataError`).
+    """
+    summary = read_summary(run_dir)
+    return summary, read_trace(trace_path(run_dir), summary.get('n_agents'))

@@ -244,6 +244,8 @@ def read_unfinished_mcap(path: Path) -> Tuple[Dict[int, Tuple[str, str]],
             raise ValueError(f'{path}: not an MCAP file') from None
         except EndOfFile:  # the unfinished end: everything before it is complete
             pass
+        except Exception:  # noqa: BLE001 - any damage (a record, a chunk's compression):
+            pass  # the file ends there for recovery; what came before it is complete
     return channels, messages
 
 
@@ -263,7 +265,9 @@ def recover(bag_dir: Path, out_dir: Path) -> Dict[str, int]:
         If the ``rosbags`` or the ``mcap`` library is not installed.
 
     """
-    files = sorted(Path(bag_dir).glob('*.mcap'))
+    if not Path(bag_dir).is_dir():
+        raise ValueError(f'{bag_dir}: not a bag directory')
+    files = sorted(p for p in Path(bag_dir).glob('*.mcap') if p.is_file())
     if not files:
         raise ValueError(f'{bag_dir}: no .mcap file')
     if Path(out_dir).exists():
@@ -271,6 +275,9 @@ def recover(bag_dir: Path, out_dir: Path) -> Dict[str, int]:
     from rosbags.typesys import get_typestore, Stores
     known = get_typestore(Stores.ROS2_JAZZY).types
     read = [(path, read_unfinished_mcap(path)) for path in files]
+    if not any(messages for _, (_, messages) in read):
+        raise ValueError(f'{bag_dir}: nothing could be recovered (no complete message in '
+                         f'{", ".join(p.name for p in files)})')
     for path, (channels, _) in read:
         for topic, msgtype in channels.values():
             if msgtype not in known:

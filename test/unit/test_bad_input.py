@@ -7,6 +7,7 @@ line on stderr naming what is wrong, no traceback.
 """
 
 import json
+import shutil
 
 from mas_sync_ros import cli
 from mas_sync_ros.core.codes import EXIT_USAGE
@@ -72,3 +73,113 @@ def test_out_that_is_empty_a_file_or_unmakeable_is_one_line(tmp_path, capsys, mo
     assert (tmp_path / 'a_file').read_text() == 'x'
     refused(base + ['a_file/run'], capsys, '--out: cannot make a_file/run')
     refused(base + ['/proc/no_such_place/run'], capsys, '--out: cannot make')
+
+
+# --- item 5: readers of a run directory ----------------------------------------------------
+
+@pytest.fixture(scope='module')
+def good_run(tmp_path_factory):
+    """Simulate a small run directory (counterexample_3, 1 s) to damage copies of."""
+    out = tmp_path_factory.mktemp('good') / 'run'
+    assert cli.main(['simulate', 'counterexample_3', '--set', 'horizon=1', '--quiet',
+                     '--out', str(out)]) == 0
+    return out
+
+
+def damaged(good_run, tmp_path, name, text):
+    """Copy ``good_run`` and put ``text`` into its file ``name`` (None: remove it)."""
+    run_dir = tmp_path / 'damaged'
+    shutil.copytree(good_run, run_dir)
+    if text is None:
+        (run_dir / name).unlink()
+    else:
+        (run_dir / name).write_text(text)
+    return run_dir
+
+
+HEADER = ('t,agent,x1,x2,x3,x4,e1,e2,e3,e4,error_norm,relative_error,gain,reachable,'
+          'reachable_true\n')
+ROW = '0.0,{agent},1,1,1,1,0.5,0.5,0.5,0.5,1,1,2,1,1\n'
+LEADER = '0.0,0,1,1,1,1,0,0,0,0,0,0,,1,1\n'
+DAMAGED_RUNS = {
+    'empty trace': ('trace.csv', '', 'trace.csv: empty'),
+    'header-only trace': ('trace.csv', HEADER, 'no agent row'),
+    'leader-only trace': ('trace.csv', HEADER + LEADER, 'no agent row'),
+    'agent id nan': ('trace.csv', HEADER + LEADER + ROW.format(agent='nan'),
+                     'agent id nan is not one of 0..3'),
+    'agent id -5': ('trace.csv', HEADER + LEADER + ROW.format(agent=-5),
+                    'agent id -5 is not one of 0..3'),
+    'agent id 3e8': ('trace.csv', HEADER + LEADER + ROW.format(agent='3e8'),
+                     'agent id 3e+08 is not one of 0..3'),
+    'agent id 2.5': ('trace.csv', HEADER + LEADER + ROW.format(agent=2.5), 'agent id 2.5'),
+    'a cell that is text': ('trace.csv', HEADER + LEADER + ROW.format(agent='x'),
+                            'line 3: a cell is not a number'),
+    'a short row': ('trace.csv', HEADER + LEADER + '0.0,1,2\n', 'line 3: 3 cells'),
+    'other columns': ('trace.csv', 'a,b,c\n1,2,3\n', 'its columns are not a trace'),
+    'time inf': ('trace.csv', HEADER + LEADER + ROW.format(agent=1).replace('0.0', 'inf', 1),
+                 'time is not a finite number'),
+    'summary a list': ('summary.json', '[1, 2]', 'summary.json: must be a JSON object'),
+    'summary not JSON': ('summary.json', '{"n_agents": ', 'summary.json: not valid JSON'),
+    'summary n_agents text': ('summary.json', '{"n_agents": "3"}', 'n_agents: must be int'),
+    'summary n_agents 0': ('summary.json', '{"n_agents": 0}', 'n_agents: 0 is not one of'),
+    'summary labels a string': ('summary.json', '{"state_labels": "ab"}',
+                                'state_labels: must be list'),
+}
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('case', sorted(DAMAGED_RUNS))
+@pytest.mark.parametrize('command', ['report', 'compare'])
+def test_report_and_compare_refuse_a_damaged_run_naming_the_file(
+        case, command, good_run, tmp_path, capsys):
+    name, text, words = DAMAGED_RUNS[case]
+    run_dir = damaged(good_run, tmp_path, name, text)
+    argv = ([command, run_dir, '--out', tmp_path / 'figures'] if command == 'report'
+            else [command, good_run, run_dir])
+    line = refused(argv, capsys, words)
+    assert str(run_dir / name) in line
+
+
+@pytest.mark.unit
+def test_an_agent_id_beyond_the_runs_count_allocates_nothing(good_run, tmp_path, capsys):
+    # 3e8 was 8.94 GiB of arrays; without a summary the bound is the scenario's MAX_AGENTS.
+    run_dir = damaged(good_run, tmp_path, 'summary.json', None)
+    (run_dir / 'trace.csv').write_text(HEADER + LEADER + ROW.format(agent='3e8'))
+    refused(['report', run_dir], capsys, 'agent id 3e+08 is not one of 0..10000')
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('text, words', [
+    ('[]', 'a schedule needs an "events" list'),
+    ('{"arcs": 3, "events": []}', 'links.arcs: must be a list'),
+    ('{"arcs": [[0, 1]], "events": [[0.5, 0, 1, "no"]]}', 'links.events[0]: must be'),
+    ('{"arcs": [[0, 1]], "events": [], "known_until": null}', 'links.known_until'),
+])
+def test_animate_refuses_a_damaged_links_json_naming_it(text, words, good_run, tmp_path,
+                                                        capsys):
+    run_dir = damaged(good_run, tmp_path, 'links.json', text)
+    line = refused(['report', run_dir, '--animate', '--frames', 2], capsys, words)
+    assert str(run_dir / 'links.json') in line
+
+
+@pytest.mark.unit
+def test_the_spawners_judge_names_a_damaged_summary(good_run, tmp_path):
+    from mas_sync_ros import verdict
+    run_dir = damaged(good_run, tmp_path, 'summary.json', '[1]')
+    reasons = verdict.summary_reasons(run_dir)
+    assert len(reasons) == 1 and 'summary.json: must be a JSON object' in reasons[0]
+    assert verdict.run_verdict(run_dir).status != 0
+
+
+@pytest.mark.unit
+def test_bag_recover_refuses_what_holds_nothing_to_recover(tmp_path, capsys):
+    pytest.importorskip('mcap')
+    pytest.importorskip('rosbags')
+    (tmp_path / 'dir_bag' / 'x.mcap').mkdir(parents=True)
+    refused(['bag-recover', tmp_path / 'dir_bag'], capsys, 'no .mcap file')
+    garbage = tmp_path / 'garbage_bag'
+    garbage.mkdir()
+    (garbage / 'x.mcap').write_bytes(b'\x89MCAP0\r\n' + bytes(range(256)) * 4)
+    refused(['bag-recover', garbage], capsys, 'nothing could be recovered')
+    assert not (tmp_path / 'garbage_bag_recovered').exists()
+    refused(['bag-recover', tmp_path / 'no_such_bag'], capsys, 'not a bag directory')
