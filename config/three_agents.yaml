@@ -4,6 +4,8 @@
 # load the same configuration (the clock refuses a node that differs, naming the keys).
 # No run_id here: the run id check is off (the summary says run_id_check: false); give every
 # node the same `-p run_id:=r<hex>` (a letter first) to turn it on (README: "Who may write on a run's topics").
+# A run never overwrites another: run_dir must not hold one (each node refuses its own
+# files of an earlier run); give every node the same new `-p run_dir:=DIR` for the next run.
 /**:
   ros__parameters:
     scenario: counterexample_3   # a packaged scenario (mas-sync scenarios) or a YAML path

@@ -13,7 +13,7 @@ import numpy as np
 
 from .core.codes import EXIT_DEGRADED, EXIT_USAGE
 from .core.design import scenario_design
-from .core.errors import ScenarioError
+from .core.errors import ConfigurationError, ScenarioError
 from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
 from .core.gains import theorem_quantities
 from .core.gains import zoh_critical_gain, zoh_gain_cap
@@ -21,6 +21,7 @@ from .core.graph import unreachable_parts_strongly_connected
 from .core.links import CyclicLinks, ExponentialLinks, LinkSchedule
 from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.runconfig import check_seed
+from .core.rundir import refuse_existing, RUN_FILES
 from .core.scenario import load_scenario, packaged_scenarios
 from .core.simulate import simulate
 from .core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
@@ -64,6 +65,8 @@ def check_out_dir(out: str, flag: str = '--out') -> Path:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     check_seed(args.seed)
+    # Before the simulation and before anything is written: another run stays as it is.
+    refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
     scenario = load_scenario(args.scenario, args.set or ())
     schedule = None
     if args.schedule:
@@ -342,7 +345,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(list(argv) if argv is not None else None)
     try:
         return args.func(args)
-    except ScenarioError as exc:
+    except ConfigurationError as exc:  # a scenario, a run directory: one line
         print(f'mas-sync: error: {exc}', file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -29,6 +29,7 @@ import dataclasses
 import math
 import os
 from pathlib import Path
+import shutil
 import socket
 import sys
 from typing import Optional, Sequence
@@ -40,6 +41,7 @@ from .core.control import PROTOCOLS
 from .core.errors import ScenarioError
 from .core.metrics import REALTIME_LATE_FRACTION_LIMIT
 from .core.runconfig import check_run_id, REALTIME_MAX_DELAY_TICKS
+from .core.rundir import LATEST_LINK, new_run_dir, point_latest, refuse_existing, RUN_FILES
 from .core.scenario import (load_scenario, MAX_AGENTS, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S,
                             Scenario)
 from .dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
@@ -56,6 +58,10 @@ OWN_DOMAIN_FIRST = 5
 OWN_DOMAIN_SPAN = 90
 #: The seed of a whole run given none (a split run must give one).
 DEFAULT_SEED = 1
+#: Where a run given no ``--out`` goes: a new ``RUNS_DIR/<scenario>-<time>``.
+RUNS_DIR = Path('runs')
+#: The refusal of an ``--out`` that holds a run says what to do.
+OUT_HOW = f'give another --out, or none for a new {RUNS_DIR}/<scenario>-<time>'
 #: Ports ``--live`` accepts.
 LIVE_PORT_RANGE = (1, 65535)
 
@@ -185,7 +191,9 @@ def build_parser() -> OneLineParser:
                    help='oldest usable sample in control periods (the gain cap is computed '
                    "for this delay; default: the scenario's in lockstep, "
                    f'{REALTIME_MAX_DELAY_TICKS} in realtime)')
-    p.add_argument('--out', default='runs/distributed')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='the run directory, which must not hold a run (default: a new '
+                   f'{RUNS_DIR}/<scenario>-<time>, and {RUNS_DIR}/{LATEST_LINK} points at it)')
     p.add_argument('--domain-id', type=int, default=None,
                    help=f'ROS_DOMAIN_ID, {DOMAIN_ID_RANGE[0]}..{DOMAIN_ID_RANGE[1]} (default: '
                    'one of this process; required with --nodes other than all)')
@@ -272,7 +280,8 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
                                         args.agents_per_process, peers))
     return RunConfig(
         prefix=Path(args.prefix), scenario=args.scenario, n_agents=sc.n_agents,
-        out=Path(args.out),
+        # A run given no --out gets its new directory in prepare(), once all is checked.
+        out=Path(args.out) if args.out is not None else RUNS_DIR,
         domain_id=own_domain_id() if args.domain_id is None else args.domain_id,
         seed=DEFAULT_SEED if args.seed is None else args.seed, mode=args.mode,
         duration=args.duration, horizon=args.horizon, protocol=args.protocol,
@@ -300,11 +309,32 @@ def prepare(args: argparse.Namespace) -> RunConfig:
     """
     sc = run_scenario(args)
     config = run_config(args, sc)
+    made = None
+    if args.out is None:
+        try:
+            made = new_run_dir(RUNS_DIR, sc.name)
+        except OSError as exc:
+            raise ValueError(f'{RUNS_DIR}: cannot make the run directory: '
+                             f'{exc.strerror}; give --out') from None
+        config = dataclasses.replace(config, out=made)
+    try:
+        config = _written(config, sc, args)
+    except ValueError:
+        if made is not None:  # empty but for what this call wrote: no run is in it
+            shutil.rmtree(made, ignore_errors=True)
+        raise
+    if made is not None:
+        point_latest(made)
+    return config
+
+
+def _written(config: RunConfig, sc: Scenario, args: argparse.Namespace) -> RunConfig:
+    """Write the scenario with its overrides into the run directory; warm the design cache."""
     if args.set:
         try:
             config = dataclasses.replace(config, scenario=str(write_scenario(sc, config.out)))
         except OSError as exc:
-            raise ValueError(f'--out {args.out}: cannot write the scenario: '
+            raise ValueError(f'--out {config.out}: cannot write the scenario: '
                              f'{exc.strerror}') from None
     # Fill the gain design cache once, here, so that no follower computes the design or
     # imports scipy (the children inherit the cache directory); a failing design is a
@@ -324,6 +354,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     error = argument_error(args) or network_error(args) or live_error(args)
     if error is not None:
         return usage_error(error)
+    if args.out is not None:
+        try:  # before anything is built, written or started: another run stays as it is
+            refuse_existing(args.out, RUN_FILES, OUT_HOW, '--out')
+        except ValueError as exc:
+            return usage_error(str(exc))
     if args.build_from is not None:
         try:
             if ensure_built(Path(args.build_from), Path(args.prefix)):

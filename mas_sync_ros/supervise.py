@@ -67,6 +67,9 @@ ESSENTIAL_LOG_LINES = 5
 NODE_LOG_LINES = 3
 #: A restarted follower process's name: ``<name>.restart<k>``.
 RESTART_SUFFIX = '.restart'
+#: What a restarted follower process gets after its command line: it writes into its run's
+#: directory, where its predecessor's statistics may be (it is not refused for them).
+RESTARTED = ['-p', 'restarted:=true']
 
 
 def group_members(pgid: int) -> List[int]:
@@ -377,7 +380,9 @@ class Supervisor:
         if self.config.restart_followers and self.restarts.get(base, 0) < MAX_RESTARTS:
             self.restarts[base] = self.restarts.get(base, 0) + 1
             again = f'{base}{RESTART_SUFFIX}{self.restarts[base]}'
-            self.watched[again] = self.group.start(again, self.commands[base], self.env)
+            # It writes into this run's directory, where its predecessor's statistics may be.
+            self.watched[again] = self.group.start(again, self.commands[base] + RESTARTED,
+                                                   self.env)
         print(f'[spawn] {name} exited with status {status} at {wall:.1f} s: the run goes on '
               'without it' + (f'; restarted as {again}' if again else '')
               + log_tail(self.config.out, name, NODE_LOG_LINES), file=sys.stderr, flush=True)

@@ -4,7 +4,8 @@
 # centralized simulation of the same link schedule, their comparison, and the figures.
 #   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
 #                       [--agents-per-process K] [--protocol ntm|plain|hybrid] [--live [PORT]]
-#   (defaults: paper_manipulators_30, 1, 30 s, runs/demo, one process per follower, the
+#   (defaults: paper_manipulators_30, 1, 30 s, a new runs/demo/<scenario>-<time> that
+#   runs/demo/latest points at (a given --out must not hold a run), one process per follower, the
 #   scenario's protocol; the other two protocols are simulated on the same links for versus.png;
 #   observer_manipulators_30 runs the distributed observer of Sec. 5.2 the same way;
 #   --agents-per-process 10 hosts ten followers per process in one vectorized core;
@@ -17,7 +18,7 @@ repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 scenario=paper_manipulators_30
 seed=1
 horizon=30
-out="$repo/runs/demo"
+out=
 per_process=1
 protocol=
 live=()
@@ -31,15 +32,23 @@ while [ $# -gt 0 ]; do
     --protocol) protocol=$2; shift 2 ;;
     --live)
       if [[ ${2:-} =~ ^[0-9]+$ ]]; then live=(--live "$2"); shift 2; else live=(--live); shift; fi ;;
-    -h|--help) sed -n 2,14p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,15p "$0"; exit 0 ;;
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
 # VENV= (default .venv/) and PYTHON= as for scripts/setup_env.sh.
 VENV=$(realpath -m "${VENV:-$repo/.venv}")
 export VENV
+if [ -n "$out" ] && [ -n "$(ls -A "$out" 2>/dev/null)" ]; then
+  # Another run's results stay as they are.
+  echo "run_demo.sh: --out $out holds a run already; nothing was written: give another" \
+    "--out, or none for a new runs/demo/<scenario>-<time>" >&2
+  exit 2
+fi
 bash "$repo/scripts/setup_env.sh"
-rm -rf "$out"
+if [ -z "$out" ]; then
+  out=$("$VENV/bin/python" -m mas_sync_ros.core.rundir "$repo/runs/demo" "$(basename "$scenario" .yaml)")
+fi
 # The run in the background with signals forwarded: a SIGTERM or SIGINT to this script
 # reaches the spawner, which stops every node by PID.
 bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" \

@@ -10,7 +10,8 @@
 #                           [--live [PORT]] [--live-address ADDRESS]
 #
 # Defaults: the 30 agents of paper_manipulators_30, seed 1, lockstep, the scenario's horizon,
-# out runs/distributed.  Builds the package with colcon into install/ when needed.  All DDS
+# out a new runs/<scenario>-<time> (runs/latest points at it; an --out that holds a run is
+# refused).  Builds the package with colcon into install/ when needed.  All DDS
 # traffic stays on 127.0.0.1 (loopback-only Fast DDS profile) on a domain id of this run,
 # unless --interface names another local address (then that one only; --peers: unicast
 # discovery to the other hosts).  A run split over hosts: one spawner per host, each with

@@ -204,8 +204,11 @@ class TickBarrier:
         missing = self.config.must_be_ready - self.ready_nodes
         if not missing:
             return []
+        # The run's own nodes (/monitor, /leader) before the agents' (/agent_XX/follower): a
+        # run waits for all, but a missing monitor is not one agent among thirty.
+        named = sorted(missing, key=lambda n: (n.count('/'), n))[:3]
         return [f'{self.config.ready_topic} ({len(missing)} nodes not matched yet, e.g. '
-                f'{sorted(missing)[:3]})']
+                f'{named})']
 
     # --- internals ------------------------------------------------------------------------
 

@@ -262,7 +262,7 @@ class ClockNode(Node):
 
 def main(args=None) -> None:
     """Run the clock (``ros2 run mas_sync_ros clock --ros-args -p mode:=lockstep``)."""
-    run_node(ClockNode, 'clock', args)
+    run_node(ClockNode, 'clock', args, tells_clock=False)
 
 
 if __name__ == '__main__':

@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from .configcheck import ConfigCheck
+from .configcheck import announce_start_refusal, ConfigCheck
 from ..core.codes import MAX_SEED, NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
 from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RUN_MODES,
@@ -667,7 +667,38 @@ def lean_imports() -> None:
                 del sys.modules[module]
 
 
-def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
+def _unfinished_node(exc: BaseException) -> Optional[Node]:
+    """
+    Return the node whose ``__init__`` raised ``exc`` (None if none).
+
+    Every node's ``__init__`` makes its rclpy node first (``super().__init__``), so the
+    node exists, with its name and namespace (a follower's from its ``agent_id``), in the
+    frames of the traceback even though the factory never returned it.
+    """
+    tb = exc.__traceback__
+    while tb is not None:
+        candidate = tb.tb_frame.f_locals.get('self')
+        if isinstance(candidate, Node) and tb.tb_frame.f_code.co_name == '__init__':
+            return candidate
+        tb = tb.tb_next
+    return None
+
+
+def _tell_the_clock(exc: BaseException, line: str) -> None:
+    """Announce that the node which raised ``exc`` while being made cannot start."""
+    node = _unfinished_node(exc)
+    if node is None:
+        return
+    # The refusal line is logged already: whatever fails here, the node exits with it.
+    try:
+        announce_start_refusal(node, line)
+        node.destroy_node()
+    except Exception:  # noqa: B902 (a node half made by rclpy itself may not publish)
+        pass
+
+
+def run_node(factory: Callable[[], Node], name: str, args=None,
+             tells_clock: bool = True) -> None:
     """
     Jazzy's ``main()`` idiom for one node: init, spin, clean up whatever happens.
 
@@ -677,7 +708,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     run directory) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
     as one fatal line and exits with status 2, without a traceback.  A middleware other than
     Fast DDS is refused the same way, earlier: when this package is imported, before rclpy
-    is (``mas_sync_ros/nodes/__init__.py``).
+    is (``mas_sync_ros/nodes/__init__.py``).  A node that cannot be made tells the run's
+    clock why before it exits (``tells_clock``; the clock itself has no one to tell), so
+    that a run started by hand ends instead of waiting for it.
     """
     lean_imports()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -693,8 +726,15 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except CONFIG_ERRORS as exc:
-        rclpy.logging.get_logger(name).fatal(config_error_message(exc))
+        line = config_error_message(exc)
+        rclpy.logging.get_logger(name).fatal(line)
+        if node is None and tells_clock:
+            _tell_the_clock(exc, line)
         raise SystemExit(NODE_EXIT_CONFIG)
+    except Exception as exc:
+        if node is None and tells_clock:  # an error while it was made: the run lacks it
+            _tell_the_clock(exc, f'died at its start: {type(exc).__name__}: {exc}')
+        raise
     finally:
         if node is not None and getattr(node, 'run_end', None) is not None:
             # From here on, the exit path (on_exit, destroy_node, shutdown, the interpreter's

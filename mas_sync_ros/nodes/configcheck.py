@@ -8,6 +8,12 @@ the keys and values (status 2), and the clock, hearing such a node before the st
 the run the same way and tells every node, which then ends too: a run started by hand with
 ``-p horizon:=5.0`` on one node only ends within seconds instead of hanging.
 
+A node that cannot start (its parameters, scenario or run directory refused, or an error while
+it is made) tells the clock so before it exits (:func:`announce_start_refusal`): an
+announcement without a configuration, ``refused`` its one line; the clock, hearing it before
+the start, refuses the run naming the node, and the run ends within seconds as it does for a
+differing configuration.
+
 Another run on the same ``ROS_DOMAIN_ID`` has another clock: a node takes the first clock
 whose configuration equals its own as its run's (each announcement carries its process's
 random ``instance``) and only reports the others; a node that hears no equal configuration
@@ -16,10 +22,12 @@ for :data:`CONFIG_GRACE_S` refuses.
 
 from __future__ import annotations
 
+import time
 from typing import Callable, Dict, Optional, Sequence, Set
 import uuid
 
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -40,6 +48,13 @@ EXIT_RUN_REFUSED = NODE_EXIT_REFUSED
 CONFIG_GRACE_S = 3.0
 #: Wall seconds between two log lines about the same kind of foreign announcement.
 FOREIGN_LOG_PERIOD_S = 10.0
+#: A node that cannot start waits this long at most for a clock to hear its refusal, [s]
+#: (nodes started by hand come up over seconds; without a clock it exits after this).
+REFUSAL_DELIVERY_S = 10.0
+#: ... and then this long for the clock's acknowledgement, [s].
+REFUSAL_ACK_S = 1.0
+#: How often it looks for the clock's reader meanwhile, [s].
+REFUSAL_POLL_S = 0.1
 
 
 def _instance() -> str:
@@ -55,6 +70,27 @@ def _decode(side, msg: String, topic: str) -> Optional[Announcement]:
         side.node.get_logger().warning(f'{topic}: dropped: {exc}',
                                        throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
         return None
+
+
+def announce_start_refusal(node: Node, why: str) -> bool:
+    """
+    Tell the clock that ``node`` cannot start, and why (one line); True once it has it.
+
+    Published on ``/run_config/nodes`` (latched, so a clock that starts later still reads it
+    while this node is up), then waited for: a reader there (the clock's) acknowledging it,
+    or :data:`REFUSAL_DELIVERY_S`.  Without it, a run started by hand waited for the node
+    until the clock's ``start_timeout``.
+    """
+    publisher = node.create_publisher(String, TOPIC_NODE_CONFIG, RUN_CONFIG_QOS)
+    publisher.publish(String(data=encode_announcement(Announcement(
+        node.get_fully_qualified_name(), _instance(), {}, why))))
+    steady = RosClock(clock_type=ClockType.STEADY_TIME)
+    deadline = steady.now().nanoseconds * 1e-9 + REFUSAL_DELIVERY_S
+    while publisher.get_subscription_count() == 0:
+        if steady.now().nanoseconds * 1e-9 > deadline:
+            return False
+        time.sleep(REFUSAL_POLL_S)
+    return publisher.wait_for_all_acked(Duration(nanoseconds=int(REFUSAL_ACK_S * 1e9)))
 
 
 class ConfigCheck:
@@ -178,6 +214,8 @@ class ConfigAuthority:
         #: wall time the last new one was heard, [s].
         self.heard: Set[str] = set()
         self.last_new_wall = 0.0
+        #: Nodes that said they could not start: name -> why (one line).
+        self.failed: Dict[str, str] = {}
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.publisher = node.create_publisher(String, TOPIC_RUN_CONFIG, RUN_CONFIG_QOS)
         self.publisher.publish(String(data=encode_announcement(self.mine)))
@@ -193,6 +231,9 @@ class ConfigAuthority:
         if not names <= self.heard:
             self.heard |= names
             self.last_new_wall = self._steady.now().nanoseconds * 1e-9
+        if ann.refused and not ann.config:
+            self._start_refused(ann)
+            return
         if ann.digest == self.mine.digest or ann.instance in self._other_instances:
             return
         self._other_instances.add(ann.instance)
@@ -207,11 +248,26 @@ class ConfigAuthority:
                 "of this run's configuration and refuses by itself, or belongs to another run "
                 'on this ROS_DOMAIN_ID')
             return
-        self.refused = (f'refusing to start: {ann.node} has another configuration: {diffs} '
-                        '(give every node of the run the same parameters, or choose another '
-                        'ROS_DOMAIN_ID if another run is on this one)')
-        self.node.get_logger().fatal(self.refused)
+        self._refuse_run(f'refusing to start: {ann.node} has another configuration: {diffs} '
+                         '(give every node of the run the same parameters, or choose another '
+                         'ROS_DOMAIN_ID if another run is on this one)', EXIT_CONFIG_DRIFT)
+
+    def _start_refused(self, ann: Announcement) -> None:
+        """Refuse the run if it has not started: a node said it could not start."""
+        self.failed[ann.node] = ann.refused
+        if self.refused:
+            return
+        if self.started():
+            self.node.get_logger().error(f'{ann.node} could not start: {ann.refused}')
+            return
+        self._refuse_run(f'refusing to start: {ann.node} could not start ({ann.refused}); '
+                         'the run cannot go on without it', EXIT_RUN_REFUSED)
+
+    def _refuse_run(self, why: str, status: int) -> None:
+        """Refuse the run: one FATAL line, the refusal announced to every node."""
+        self.refused = why
+        self.node.get_logger().fatal(why)
         self.publisher.publish(String(data=encode_announcement(Announcement(
             self.name, self.mine.instance, self.config, self.refused,
             tuple(sorted(self._other_instances))))))
-        self.on_refused(EXIT_CONFIG_DRIFT, self.refused)
+        self.on_refused(status, why)

@@ -24,6 +24,7 @@ from sensor_msgs.msg import JointState
 from .common import (check_configuration, declare_scenario_parameters, describe, ReadyReporter,
                      run_node, RunEnd, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
+from ..core.rundir import INJECTOR_FILES, refuse_existing
 from ..core.stepping import ClockGuard
 from ..ros.codec import LinkStateCodec
 from ..ros.headers import clock_tag, from_time, stamp_tick, to_time
@@ -50,11 +51,13 @@ class FaultInjector(Node):
         seed = self.get_parameter('seed').value
         horizon = scenario.simulation.horizon
         path = self.get_parameter('schedule_file').value
+        run_dir = self.get_parameter('run_dir').value
+        if run_dir:  # another run's links.json stays as it is (core/rundir.py)
+            refuse_existing(run_dir, INJECTOR_FILES)
         if path:
             self.schedule = LinkSchedule.load(path, scenario.topology)
         else:
             self.schedule = scenario.link_schedule(seed, horizon)
-        run_dir = self.get_parameter('run_dir').value
         if run_dir:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
             self.schedule.save(Path(run_dir) / 'links.json')

@@ -32,10 +32,10 @@ from std_msgs.msg import String, UInt32
 from .common import (check_configuration, declare_scenario_parameters, describe,
                      ReadyReporter, run_node, RunEnd, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
                      WriterWatch)
-from ..core.errors import RunDirectoryError
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
+from ..core.rundir import MONITOR_FILES, refuse_existing
 from ..core.scenario import Scenario
 from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
@@ -109,17 +109,17 @@ class Monitor(Node):
     def _setup_recording(self) -> None:
         """Open the trace in ``run_dir`` and, with ``record_bag``, the bag."""
         self.run_dir = Path(self.get_parameter('run_dir').value)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
         self.declare_parameter('record_bag', True, describe(
             'record what the monitor hears and publishes into run_dir/bag (rosbag2, MCAP)'))
+        # Before anything is opened: a run directory with another run's trace, summary or
+        # bag stays as it is (core/rundir.py).
+        refuse_existing(self.run_dir, MONITOR_FILES)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.writer = TraceWriter(self.run_dir / TRACE_FILE, self.n)
         self.bag = None
         self.bag_closed = False
         if self.get_parameter('record_bag').value:
-            bag_dir = self.run_dir / BAG_DIR
-            if bag_dir.exists():
-                raise RunDirectoryError(f'run_dir: {bag_dir} exists already; use a new run_dir')
-            self.bag = open_recorder(bag_dir)
+            self.bag = open_recorder(self.run_dir / BAG_DIR)
             if self.bag is None:
                 self.get_logger().warning(
                     'mcap (>= 1.6) or rosbags is not installed: no bag is recorded')

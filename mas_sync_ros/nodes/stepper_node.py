@@ -37,6 +37,7 @@ from .common import (CallbackProfile, describe, log_note, MAX_LEAD_TICKS, RunEnd
                      SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID)
 from ..core.group import GroupCore, LEADER_ID
 from ..core.runconfig import follower_max_lag_ticks
+from ..core.rundir import agent_file, AGENTS_DIR, refuse_existing
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..core.tells import ConflictTell
@@ -47,8 +48,6 @@ from ..ros.messages import DecodeError, output_labels, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_state_topic, TICK_DONE_QOS, TOPIC_CLOCK,
                           TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_TICK_DONE)
 
-#: Subdirectory of the run directory that holds the agents' statistics files.
-AGENTS_DIR = 'agents'
 #: How often deadlines are checked while inputs are awaited, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
 #: Minimum interval between two warnings about rejected input or skipped ticks, [s].
@@ -66,6 +65,10 @@ def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
         'waits (lockstep), 1 or more suits a realtime clock; -1: 0 in lockstep, 1 in '
         'realtime', int_range=(-1, 1000)))
     node.declare_parameter('run_dir', '', describe(run_dir_text))
+    node.declare_parameter('restarted', False, describe(
+        'this process restarts a follower process of the run (spawn --restart-followers): '
+        'its statistics in run_dir/agents/ replace those of the process it restarts; '
+        'otherwise statistics already there are refused at the start'))
     node.declare_parameter('profile_callbacks', False, describe(
         "time each callback's thread CPU and write it to the statistics files "
         '(scripts/bench/profile_followers.py)'))
@@ -76,6 +79,10 @@ class StepperNode(Node):
 
     def setup_stepper(self, scenario: Scenario, agent_ids: Sequence[int]) -> None:
         """Build the core, the stepper and the shared state (after parameters are declared)."""
+        run_dir = self.get_parameter('run_dir').value
+        if run_dir and not self.get_parameter('restarted').value:
+            # At the start, not at the exit: another run's statistics stay as they are.
+            refuse_existing(run_dir, [agent_file(a) for a in agent_ids])
         self.core = GroupCore.from_scenario(scenario, agent_ids,
                                             self.get_parameter('seed').value)
         self.spec = self.core.spec
@@ -348,4 +355,4 @@ class StepperNode(Node):
                      'overdue_link_ticks': self.stepper.overdue_link_ticks, 'written_at_s': now}
             if profile is not None:
                 stats['profile'] = profile
-            (path / f'agent_{a:02d}.json').write_text(json.dumps(stats))
+            (Path(run_dir) / agent_file(a)).write_text(json.dumps(stats))

@@ -445,18 +445,75 @@ def test_an_unknown_executor_is_a_configuration_error_of_its_own(monkeypatch):
     assert common.config_error_message(info.value).startswith('MAS_SYNC_EXECUTOR:')
 
 
-def test_a_monitor_refuses_a_run_dir_that_holds_a_bag(context, tmp_path):
+@pytest.mark.parametrize('left', ['bag', 'trace.csv', 'summary.json'])
+def test_a_monitor_refuses_a_run_dir_that_holds_a_run_and_leaves_it_as_it_was(
+        context, tmp_path, left):
     from mas_sync_ros.core.errors import ConfigurationError, RunDirectoryError
     from mas_sync_ros.nodes import common
     from mas_sync_ros.nodes.monitor import BAG_DIR, Monitor
-    (tmp_path / 'mon' / BAG_DIR).mkdir(parents=True)
-    with pytest.raises(RunDirectoryError, match='run_dir: .* exists already') as info:
+    run_dir = tmp_path / 'mon'
+    run_dir.mkdir()
+    if left == BAG_DIR:
+        (run_dir / BAG_DIR).mkdir()
+        (run_dir / BAG_DIR / 'bag_0.mcap').write_bytes(b'the first run')
+    else:
+        (run_dir / left).write_bytes(b't,agent\n0.0,0\n')
+    before = {p: p.read_bytes() for p in run_dir.rglob('*') if p.is_file()}
+    with pytest.raises(RunDirectoryError, match=f'run_dir: .* holds a run already .*{left}') \
+            as info:
         Monitor(context=context, parameter_overrides=[
             Parameter('scenario', value='counterexample_3'),
-            Parameter('run_dir', value=str(tmp_path / 'mon'))])
+            Parameter('run_dir', value=str(run_dir))])
     assert isinstance(info.value, ConfigurationError)
     assert not isinstance(info.value, ScenarioError)
     assert isinstance(info.value, common.CONFIG_ERRORS)  # one FATAL line, exit status 2
+    # Nothing opened, cut or added (the trace was opened before the bag was checked).
+    assert {p: p.read_bytes() for p in run_dir.rglob('*') if p.is_file()} == before
+
+
+def test_an_injector_and_a_follower_refuse_their_files_of_another_run(context, tmp_path):
+    from mas_sync_ros.core.errors import RunDirectoryError
+    from mas_sync_ros.nodes.fault_injector import FaultInjector
+    (tmp_path / 'agents').mkdir()
+    (tmp_path / 'agents' / 'agent_02.json').write_text('{"first": 1}')
+    (tmp_path / 'links.json').write_text('{"first": 1}')
+    with pytest.raises(RunDirectoryError, match=r'holds a run already \(links.json\)'):
+        FaultInjector(context=context, parameter_overrides=[
+            Parameter('scenario', value='counterexample_3'),
+            Parameter('run_dir', value=str(tmp_path))])
+    with pytest.raises(RunDirectoryError, match=r'\(agents/agent_02.json\)'):
+        make_follower(context, agent_id=2, scenario='counterexample_3', run_dir=str(tmp_path))
+    make_follower(context, agent_id=1, scenario='counterexample_3',
+                  run_dir=str(tmp_path)).destroy_node()  # its own file is not there
+    # A follower process restarted by the spawner writes into its run (its predecessor's
+    # statistics are replaced at its exit).
+    node = make_follower(context, agent_id=2, scenario='counterexample_3',
+                         run_dir=str(tmp_path), restarted=True)
+    try:
+        node.on_exit()
+        assert json.loads((tmp_path / 'agents' / 'agent_02.json').read_text())['agent_id'] == 2
+    finally:
+        node.destroy_node()
+    assert (tmp_path / 'links.json').read_text() == '{"first": 1}'
+
+
+def test_a_node_that_cannot_start_tells_the_clock_which_refuses_the_run(context):
+    from mas_sync_ros.nodes.clock import ClockNode
+    from mas_sync_ros.nodes.configcheck import announce_start_refusal
+    clock = ClockNode(context=context, parameter_overrides=[
+        Parameter('scenario', value='counterexample_3')])
+    monitor = rclpy.create_node('monitor', context=context)
+    try:
+        why = 'run_dir: runs/by_hand holds a run already (trace.csv)'
+        assert announce_start_refusal(monitor, why)  # the clock's reader acknowledged it
+        _spin_until([clock], lambda: clock.exit_code, 10.0)
+        assert clock.exit_code == 1 and clock.barrier.tick == -1
+        assert clock.config.refused.startswith(f'refusing to start: /monitor could not start '
+                                               f'({why})')
+        assert clock.config.failed == {'/monitor': why}
+    finally:
+        monitor.destroy_node()
+        clock.destroy_node()
 
 
 def test_the_monitor_works_off_its_backlog_before_it_ends(context, tmp_path):

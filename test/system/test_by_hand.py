@@ -81,7 +81,7 @@ def start_terminals(group, prefix, tmp_path, domain, edit=None):
     """Start each README node line as its own terminal (bash) in ``tmp_path/work``."""
     setup, nodes = readme_blocks()[:2]
     work = tmp_path / 'work'
-    work.mkdir()
+    work.mkdir(exist_ok=True)  # a second run in the same terminals' directory
     env = _environment(prefix, tmp_path)
     _assert_loopback_profile_installed(prefix)
     names = []
@@ -191,6 +191,42 @@ def test_a_follower_given_another_seed_is_refused_and_the_run_ends(prefix, tmp_p
     others = [n for n in names if n not in (odd, clock)]
     assert all(codes[n] == 1 for n in others), codes
     assert all('refused the run' in logs[n] for n in others)
+    assert ending is not None and ending <= REFUSAL_END_S, ending
+
+
+def _digests(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob('*'))
+            if p.is_file()}
+
+
+def test_a_second_run_by_hand_into_the_same_run_dir_is_refused_and_ends(prefix, tmp_path):
+    """The README's seven terminals twice: the first run stays byte for byte, the second ends."""
+    def short(line):
+        return line + ' -p horizon:=2.0'  # on every node: one configuration
+
+    domain = runs.domain(35)
+    with supervise.ProcessGroup(tmp_path / 'logs_1') as group:
+        work, _ = start_terminals(group, prefix, tmp_path, domain, short)
+        codes, _ = wait_all(group, 120)
+    assert codes == dict.fromkeys(codes, 0), codes
+    out = work / 'runs' / 'by_hand'
+    first = _digests(out)
+    assert {'trace.csv', 'summary.json', 'links.json', 'agents/agent_03.json'} <= set(first)
+    with supervise.ProcessGroup(tmp_path / 'logs_2') as group:
+        _, names = start_terminals(group, prefix, tmp_path, domain, short)
+        codes, ending = wait_all(group, 90)
+    logs = {n: (tmp_path / 'logs_2' / f'{n}.log').read_text() for n in names}
+    assert _digests(out) == first
+    writers = [n for n in names if n.endswith(('monitor', 'fault_injector', 'follower'))]
+    for n in writers:  # each refuses its own files with one line saying what to do
+        fatal = [line for line in logs[n].splitlines() if 'FATAL' in line]
+        assert codes[n] == 2 and len(fatal) == 1, (n, codes[n], logs[n][-800:])
+        assert 'holds a run already' in fatal[0] and '-p run_dir:=' in fatal[0], fatal
+    clock = next(n for n in names if n.endswith('clock'))
+    assert codes[clock] == 1 and 'refusing to start: /' in logs[clock], logs[clock][-1500:]
+    assert 'could not start (run_dir: runs/by_hand holds a run already' in logs[clock]
+    leader = next(n for n in names if n.endswith('leader'))
+    assert codes[leader] == 1 and 'refused the run' in logs[leader], logs[leader][-800:]
     assert ending is not None and ending <= REFUSAL_END_S, ending
 
 

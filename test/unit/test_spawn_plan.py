@@ -157,7 +157,9 @@ def test_a_dead_follower_is_ridden_out_and_restarted_a_bounded_number_of_times(t
     for k in range(1, MAX_RESTARTS + 1):
         assert sup._look() is None
         again = f'agent_02.restart{k}'
-        assert sup.group.started[-1] == (again, ['argv', 'agent_02'])
+        # The same command line, told it restarts a follower of this run (its statistics
+        # replace its predecessor's instead of being refused).
+        assert sup.group.started[-1] == (again, ['argv', 'agent_02', '-p', 'restarted:=true'])
         sup.watched[again].status = -9
     assert sup._look() is None and len(sup.group.started) == MAX_RESTARTS
     assert [f['restarted_as'] for f in sup.record.failures] == [
