@@ -65,8 +65,6 @@ def check_out_dir(out: str, flag: str = '--out') -> Path:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     check_seed(args.seed)
-    # Before the simulation and before anything is written: another run stays as it is.
-    refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
     scenario = load_scenario(args.scenario, args.set or ())
     schedule = None
     if args.schedule:
@@ -83,6 +81,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               f'protocol={scenario.control.protocol}, gain={scenario.control.gain}, '
               f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
     check_out_dir(args.out)
+    # Before the simulation and before anything is written: another run stays as it is.
+    refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
     result = simulate(scenario, seed=args.seed, schedule=schedule,
                       progress=None if args.quiet else _progress)
     summary = write_run(result, args.out, args.trace_format)
