@@ -373,6 +373,14 @@ def _parse_expression(expr: str, n: int, where: str) -> ast.Expression:
             raise ScenarioError(f'{where}: only calls of '
                                 f'{", ".join(sorted(set(EXPRESSION_FUNCTIONS) - {"pi"}))} '
                                 f'with positional arguments are allowed in {_short(expr)}')
+        if isinstance(node, ast.Call) and node.func.id in EXPRESSION_FUNCTIONS:
+            # A ufunc's extra positional argument is its output array: sin(x[0], x[1])
+            # would write into the state.
+            arity = EXPRESSION_FUNCTIONS[node.func.id].nin
+            if len(node.args) != arity:
+                raise ScenarioError(f'{where}: {node.func.id} takes {arity} argument'
+                                    f'{"s" if arity > 1 else ""}, {len(node.args)} given in '
+                                    f'{_short(expr)}')
     return ast.fix_missing_locations(_FloatConstants().visit(tree))
 
 
@@ -428,48 +436,73 @@ def imported_function(ref: str, where: str = 'plant.f') -> StateFunction:
 
 def plant_from_spec(spec: object) -> Plant:
     """
-    Build a plant from a scenario's ``plant`` entry.
+    Build a plant from a scenario's ``plant`` entry (checked against the scenario schema).
 
     ``spec`` is a built-in name (``'manipulator'``, ``'motor'``), a mapping
     ``{name: motor, params: {...}}``, or a user plant
     ``{name, A, B, f, state_labels?, lipschitz?}`` where ``f`` is a list of expressions in
     ``x[k]`` or a ``module:function`` reference.
     """
-    if isinstance(spec, str):
-        spec = {'name': spec}
-    if not isinstance(spec, Mapping):
-        raise ScenarioError('plant: must be a plant name or a mapping')
-    name = spec.get('name')
+    from .schema import validate_plant
+    spec = validate_plant(spec)
     if 'A' not in spec:
-        if name not in BUILTIN_PLANTS:
-            raise ScenarioError(f'plant.name: unknown plant {name!r}; built-in plants are '
-                                f'{sorted(BUILTIN_PLANTS)}, or give A, B and f')
-        params = spec.get('params') or {}
-        if not isinstance(params, Mapping):
-            raise ScenarioError('plant.params: must be a mapping')
-        if name == 'manipulator' and params:
-            raise ScenarioError('plant.params: the manipulator takes no parameters')
-        return BUILTIN_PLANTS[name](**params)
-    for key in ('A', 'B', 'f'):
-        if key not in spec:
-            raise ScenarioError(f'plant.{key}: required for a user-defined plant')
-    try:
-        A = np.array(spec['A'], dtype=float)
-        B = np.array(spec['B'], dtype=float)
-    except (TypeError, ValueError):
-        raise ScenarioError('plant.A / plant.B: must be numeric matrices') from None
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        return BUILTIN_PLANTS[spec['name']](**spec['params'])
+    A = np.array(spec['A'], dtype=float)
+    if A.shape[0] != A.shape[1]:
         raise ScenarioError(f'plant.A: must be a square matrix, got shape {A.shape}')
     n = A.shape[0]
     if n > MAX_STATE_DIM:
         raise ScenarioError(f'plant.A: at most {MAX_STATE_DIM} states, got {n}')
-    f_spec = spec['f']
-    if isinstance(f_spec, str):
-        f = imported_function(f_spec)
+    if isinstance(spec['f'], str):
+        f = imported_function(spec['f'])
+        check_function(f, n, f'plant.f: {spec["f"]}')
     else:
-        f = expression_function(f_spec, n)
+        f = expression_function(spec['f'], n)
+        check_function(f, n, 'plant.f')
     labels = spec.get('state_labels') or [f'x{k + 1}' for k in range(n)]
-    lip = spec.get('lipschitz')
-    return Plant(name=str(name or 'user'), A=A, B=B, f=f, state_labels=tuple(labels),
-                 lipschitz=None if lip is None else float(lip),
-                 description=str(spec.get('description', 'user-defined plant')))
+    return Plant(name=spec['name'], A=A, B=np.array(spec['B'], dtype=float), f=f,
+                 state_labels=tuple(labels), lipschitz=spec.get('lipschitz'),
+                 description=spec['description'])
+
+
+#: Rows of the probe states ``check_function`` calls ``f`` with (the leader's one row, and
+#: several agents).
+PROBE_ROWS = (1, 3)
+
+
+def check_function(f: StateFunction, n: int, where: str) -> None:
+    """
+    Check a user's ``f`` once, on probe states, before any run uses it.
+
+    ``f`` is called as the simulator and the nodes call it: states of shape ``(M, n)``
+    (``M`` in :data:`PROBE_ROWS`), values in [-1, 1].  It must return a real array of the
+    same shape, finite there, and leave its argument as it was (the simulator passes views
+    of its state: a function that writes into ``x`` would change the run's states).
+
+    Raises
+    ------
+    ScenarioError
+        ``where``: what the function did, in one line.
+
+    """
+    for rows in PROBE_ROWS:
+        x = np.linspace(-1.0, 1.0, rows * n).reshape(rows, n)
+        before = x.copy()
+        try:
+            with np.errstate(all='ignore'):
+                out = np.asarray(f(x))
+        except Exception as exc:  # noqa: BLE001 - the user's code: any failure, one line
+            raise ScenarioError(f'{where}: failed on a probe state of shape {x.shape}: '
+                                f'{type(exc).__name__}: {exc}'.splitlines()[0]) from None
+        if not np.array_equal(x, before):
+            raise ScenarioError(f'{where}: writes into its argument x (a state of shape '
+                                f'{x.shape}); return a new array')
+        if out.shape != x.shape:
+            raise ScenarioError(f'{where}: returns shape {out.shape} for states of shape '
+                                f'{x.shape}; it must return one value per state and agent')
+        if out.dtype.kind not in 'fiu':
+            raise ScenarioError(f'{where}: returns {out.dtype} values; it must return real '
+                                'numbers')
+        if not np.all(np.isfinite(out)):
+            raise ScenarioError(f'{where}: returns a value that is not finite on a probe '
+                                f'state of shape {x.shape} (values in [-1, 1])')

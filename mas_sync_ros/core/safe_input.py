@@ -13,6 +13,7 @@ and refuses it before constructing any Python object.  Every refusal is a
 from __future__ import annotations
 
 from pathlib import Path
+import re
 from typing import Any, Dict, List, Tuple
 
 import yaml
@@ -33,7 +34,13 @@ class YamlLimitError(ScenarioError):
     """A YAML document is refused for its size, expansion or depth (not for its syntax)."""
 
 
-_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+class _Loader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ignore[misc]
+    """yaml's safe loader, reading ``1e-12`` as a number as YAML 1.2 does (1.1 needs a dot)."""
+
+
+_Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float', re.compile(r'^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
+    list('-+0123456789'))
 
 
 def read_text_limited(path: Path, limit: int, where: str) -> str:
@@ -93,6 +100,7 @@ def _expanded_size(root: yaml.Node, where: str) -> Tuple[int, int]:
             continue
         if isinstance(node, yaml.MappingNode):
             children = [c for pair in node.value for c in pair]
+            _no_duplicate_keys(node, where)
         else:
             children = list(node.value)
         if done:
@@ -116,6 +124,17 @@ def _expanded_size(root: yaml.Node, where: str) -> Tuple[int, int]:
         stack.append((node, True))
         stack.extend((c, False) for c in children if id(c) not in size)
     return size[id(root)], depth[id(root)]
+
+
+def _no_duplicate_keys(node: yaml.MappingNode, where: str) -> None:
+    """Refuse a mapping that gives a key twice (YAML parsers silently keep the last)."""
+    seen = set()
+    for key, _value in node.value:
+        if isinstance(key, yaml.ScalarNode):
+            if key.value in seen:
+                raise ScenarioError(f'{where}: key {key.value!r} is given twice (line '
+                                    f'{key.start_mark.line + 1})')
+            seen.add(key.value)
 
 
 def _one_line(exc: Exception) -> str:
@@ -146,7 +165,7 @@ def load_yaml(text: str, where: str) -> Any:
         more than :data:`MAX_YAML_VALUES` values.
 
     """
-    loader = _LOADER(text)
+    loader = _Loader(text)
     try:
         try:
             node = loader.get_single_node()

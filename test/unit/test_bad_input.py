@@ -7,11 +7,14 @@ line on stderr naming what is wrong, no traceback.
 """
 
 import json
+from pathlib import Path
 import shutil
 
 from mas_sync_ros import cli
 from mas_sync_ros.core.codes import EXIT_USAGE
+from mas_sync_ros.core.scenario import load_scenario, PACKAGED_DIR
 import pytest
+import yaml
 
 
 def run(argv, capsys):
@@ -183,3 +186,145 @@ def test_bag_recover_refuses_what_holds_nothing_to_recover(tmp_path, capsys):
     refused(['bag-recover', garbage], capsys, 'nothing could be recovered')
     assert not (tmp_path / 'garbage_bag_recovered').exists()
     refused(['bag-recover', tmp_path / 'no_such_bag'], capsys, 'not a bag directory')
+
+
+# --- the scenario loader: each a traceback or a silent acceptance at fb246e6 ----------------
+
+def scenario_file(tmp_path, change, base='counterexample_3'):
+    """Write the packaged ``base`` with ``change`` (dotted key -> value, None: remove)."""
+    data = yaml.safe_load((PACKAGED_DIR / f'{base}.yaml').read_text())
+    for key, value in change.items():
+        node = data
+        *parents, last = key.split('.')
+        for part in parents:
+            node = node.setdefault(part, {})
+        if value is None:
+            node.pop(last, None)
+        else:
+            node[last] = value
+    path = tmp_path / 'bad.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+USER = {'plant': {'name': 'user', 'A': [[0.0, 1.0], [0.0, 0.0]], 'B': [[0.0], [1.0]],
+                  'f': ['0', '-0.5 * sin(x[0])']},
+        'initial.leader': [0.5, 0.0]}
+MOTOR = {'plant': {'name': 'motor'}, 'initial.leader': [0.5, 0.0, 0.0]}
+LOADER_CASES = {
+    'plant name a list': ({'plant': {'name': [1, 2]}}, 'plant.name: must be one of'),
+    'user plant name a list': ({**USER, 'plant': {**USER['plant'], 'name': [1]}},
+                               'plant.name: must be a string'),
+    'motor M text': ({**MOTOR, 'plant': {'name': 'motor', 'params': {'M': 'abc'}}},
+                     "plant.params.M: must be a finite number > 0, got 'abc'"),
+    'motor M inf': ({**MOTOR, 'plant': {'name': 'motor', 'params': {'M': float('inf')}}},
+                    'plant.params.M: must be a finite number > 0, got inf'),
+    'motor eta1 1e300': ({**MOTOR, 'plant': {'name': 'motor', 'params': {'eta1': 1e300}}},
+                         'plant.params.eta1: 1e+300 is out of range'),
+    'B without columns': ({**USER, 'plant': {**USER['plant'], 'B': [[], []]}},
+                          'plant.B: must be a matrix'),
+    'state labels an integer': ({**USER, 'plant': {**USER['plant'], 'state_labels': 3}},
+                                'plant.state_labels: must be a list of strings'),
+    'state labels a 2-character string': (
+        {**USER, 'plant': {**USER['plant'], 'state_labels': 'ab'}},
+        'plant.state_labels: must be a list of strings'),
+    'lipschitz negative': ({**USER, 'plant': {**USER['plant'], 'lipschitz': -1.0}},
+                           'plant.lipschitz: must be a finite number >= 0, got -1.0'),
+    'lipschitz nan': ({**USER, 'plant': {**USER['plant'], 'lipschitz': float('nan')}},
+                      'plant.lipschitz: must be a finite number >= 0, got nan'),
+    'leader state text': ({'initial.leader': 'abc'}, 'initial.leader: must be a list'),
+    'leader state ragged': ({'initial.leader': [0.5, [0.5], 0, 0]},
+                            'initial.leader: must be a list of finite numbers'),
+    'leader state 1e308': ({'initial.leader': [1e308, 0, 0, 0]},
+                           'initial.leader: must be a list of finite numbers'),
+    'cyclic graphs an integer': ({'links.graphs': 3}, 'links.graphs: must be a list of graphs'),
+    'cyclic graph an integer': ({'links.graphs': [3]}, 'links.graphs: must be a list of graphs'),
+    'cyclic ids floats': ({'links.graphs': [[[0, 1.0], [2, 1]], [[0, 2], [3, 2]]]},
+                          'links.graphs: must be a list of graphs'),
+    'cyclic ids strings': ({'links.graphs': [[['0', 1], [2, 1]]]},
+                           'links.graphs: must be a list of graphs'),
+    'cyclic graphs without an arc': ({'links.graphs': [[], []], 'arcs': [[0, 1], [1, 2],
+                                                                         [2, 3]]},
+                                     'links.graphs: no graph has an arc'),
+    'scripted events an integer': ({'links': {'model': 'scripted', 'events': 5},
+                                    'arcs': [[0, 1], [1, 2], [2, 3]]},
+                                   'links.events: must be a list of [time, src, dst, up]'),
+    'scripted event flag "no"': ({'links': {'model': 'scripted',
+                                            'events': [[0.5, 0, 1, 'no']]},
+                                  'arcs': [[0, 1], [1, 2], [2, 3]]},
+                                 'links.events: must be a list of [time, src, dst, up]'),
+    'known_until null': ({'links': {'model': 'scripted', 'events': [], 'known_until': None},
+                          'arcs': [[0, 1], [1, 2], [2, 3]]},
+                         'links.known_until: must be a number (or .inf) >= 0, got None'),
+    'known_until nan': ({'links': {'model': 'scripted', 'events': [],
+                                   'known_until': float('nan')},
+                         'arcs': [[0, 1], [1, 2], [2, 3]]},
+                        'links.known_until: must be a number (or .inf) >= 0, got nan'),
+    'require_no_spanning_tree "false"': (
+        {'links': {'model': 'exponential', 'failure_rate': 1.0, 'repair_rate': 1.0,
+                   'require_no_spanning_tree': 'false'}, 'arcs': [[0, 1], [1, 2], [2, 3]]},
+        "links.require_no_spanning_tree: must be true or false, got 'false'"),
+    'k_star 1e-200': ({'control.k_star': 1e-200}, 'control.k_star: must be a finite number >= '),
+    'observer C nan': ({'observer': {'C': [[float('nan'), 0, 0, 0]]}},
+                       'observer.C: must be a matrix'),
+    'rtol tiny': ({'simulation.rtol': 1e-300, 'simulation.mode': 'continuous'},
+                  'simulation.rtol: must be a finite number >= 1e-12'),
+    'record period beyond the horizon': ({'simulation.record_period': 2.0,
+                                          'simulation.horizon': 1.0},
+                                         'simulation.record_period: 2 s is longer than the '
+                                         'horizon'),
+    'f writes through a ufunc out argument': (
+        {**USER, 'plant': {**USER['plant'], 'f': ['sin(x[0], x[1])', '0']}},
+        'plant.f[0]: sin takes 1 argument, 2 given'),
+    'f returns a scalar': ({**USER, 'plant': {**USER['plant'], 'f': 'user_f:scalar'}},
+                           'plant.f: user_f:scalar: returns shape ()'),
+    'f returns None': ({**USER, 'plant': {**USER['plant'], 'f': 'user_f:nothing'}},
+                       'plant.f: user_f:nothing: returns shape ()'),
+    'f writes into x': ({**USER, 'plant': {**USER['plant'], 'f': 'user_f:writes'}},
+                        'plant.f: user_f:writes: writes into its argument x'),
+    'f not finite': ({**USER, 'plant': {**USER['plant'], 'f': 'user_f:not_finite'}},
+                     'plant.f: user_f:not_finite: returns a value that is not finite'),
+    'f raises': ({**USER, 'plant': {**USER['plant'], 'f': 'user_f:fails'}},
+                 'plant.f: user_f:fails: failed on a probe state of shape (1, 2): '
+                 'RuntimeError: the user code failed'),
+    'f returns text': ({**USER, 'plant': {**USER['plant'], 'f': 'user_f:strings'}},
+                       'plant.f: user_f:strings: returns <U1 values'),
+}
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('case', sorted(LOADER_CASES))
+def test_a_bad_scenario_is_one_line_naming_the_key(case, tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / 'support'))
+    change, words = LOADER_CASES[case]
+    path = scenario_file(tmp_path, change)
+    refused(['simulate', path, '--quiet', '--out', tmp_path / 'run'], capsys, words)
+    assert not (tmp_path / 'run' / 'trace.csv').exists()
+
+
+@pytest.mark.unit
+def test_a_good_user_function_passes_the_probe(tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / 'support'))
+    path = scenario_file(tmp_path, {**USER, 'plant': {**USER['plant'], 'f': 'user_f:zeros'},
+                                    'simulation.horizon': 0.2})
+    status, _out, err = run(['simulate', path, '--quiet', '--out', tmp_path / 'run'], capsys)
+    assert status == 0, err
+
+
+@pytest.mark.unit
+def test_a_duplicate_yaml_key_is_refused(tmp_path, capsys):
+    path = tmp_path / 'dup.yaml'
+    path.write_text((PACKAGED_DIR / 'counterexample_3.yaml').read_text() + 'agents: 4\n')
+    refused(['simulate', path, '--quiet', '--out', tmp_path / 'run'], capsys,
+            "key 'agents' is given twice (line")
+
+
+@pytest.mark.unit
+def test_numbers_spelled_1e_minus_12_are_numbers(tmp_path, capsys):
+    status, _out, err = run(['simulate', 'counterexample_3', '--quiet', '--set', 'horizon=1',
+                             '--set', 'mode=continuous', '--set', 'simulation.rtol=1e-10',
+                             '--out', tmp_path / 'run'], capsys)
+    assert status == 0, err
+    path = scenario_file(tmp_path, {'simulation.horizon': 1})
+    path.write_text(path.read_text().replace('record_period: 0.05', 'record_period: 5e-2'))
+    assert load_scenario(str(path)).simulation.record_period == 0.05

@@ -143,7 +143,7 @@ def test_a_plant_of_too_many_states_is_refused(tmp_path):
 def test_too_many_agents_are_refused(tmp_path):
     text = ('plant: manipulator\nagents: 1000000000\ngenerate: {kind: clustered}\n'
             'links: {model: exponential, failure_rate: 1.0, repair_rate: 1.0}\n')
-    refuse(tmp_path, simulate(tmp_path, text), 'agents: at most')
+    refuse(tmp_path, simulate(tmp_path, text), 'agents: must be an integer >= 1 and <= 10000')
 
 
 def test_ordinary_yaml_and_expressions_still_load():

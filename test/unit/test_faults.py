@@ -74,9 +74,9 @@ def test_drops_are_seeded_per_arc_and_tick_and_have_the_rate():
 
 
 @pytest.mark.parametrize('sets, match', [
-    (['loss=-0.1'], 'faults.loss: must be >= 0'),
-    (['loss=1.5'], 'faults.loss: a probability'),
-    (['loss=often'], 'faults.loss: must be a number'),
+    (['loss=-0.1'], 'faults.loss: must be a finite number >= 0 and <= 1, got -0.1'),
+    (['loss=1.5'], 'faults.loss: must be a finite number >= 0 and <= 1, got 1.5'),
+    (['loss=often'], "faults.loss: must be a finite number >= 0 and <= 1, got 'often'"),
     (['delay_ticks=2'], 'faults.delay_ticks: 2 is more than simulation.max_delay_ticks'),
     (['delay_ticks=1.5', 'max_delay_ticks=2'], 'faults.delay_ticks: must be an integer'),
     (['faults.jitter=1'], "faults: unknown key(s) ['jitter']"),

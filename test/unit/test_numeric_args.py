@@ -168,7 +168,7 @@ def test_a_bad_number_given_with_set_is_one_line_and_exit_2(key, value, tmp_path
 def test_set_refuses_a_run_too_long_to_do(key, value, tmp_path):
     code, err = _call(cli.main, ['simulate', 'counterexample_3', '--quiet', '--out',
                                  str(tmp_path / 'sim'), '--set', f'{key}={value}'])
-    assert code == EXIT_USAGE and 'must be <=' in err and len(err.strip().splitlines()) == 1
+    assert code == EXIT_USAGE and 'and <= ' in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.unit

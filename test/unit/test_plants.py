@@ -72,7 +72,7 @@ def test_user_plant_from_module_reference():
 
 
 @pytest.mark.parametrize('spec, match', [
-    ('rocket', 'unknown plant'),
+    ('rocket', 'plant.name: must be one of manipulator, motor'),
     ({'A': [[0, 1], [0, 0]], 'B': [[1]], 'f': ['0', '0']}, 'plant.B'),
     ({'A': [[0, 1]], 'B': [[1]], 'f': ['0']}, 'plant.A'),
     ({'A': [[0]], 'B': [[1]], 'f': ['__import__("os")']}, 'plant.f'),
@@ -97,7 +97,7 @@ def test_builtin_state_labels_are_single_names_with_units(plant):
     (['theta_rad', 'omega [rad/s]'], r"state_labels\[1\]: 'omega \[rad/s\]' contains '/'"),
     (['theta_rad', 'theta_rad'], r"state_labels\[1\]: 'theta_rad' is given twice"),
     (['theta_rad', ''], r'state_labels\[1\]: must be a non-empty string'),
-    (['theta_rad', 3], r'state_labels\[1\]: must be a non-empty string'),
+    (['theta_rad', 3], r'plant.state_labels: must be a list of strings'),
 ])
 def test_bad_state_labels_are_rejected_with_the_label(labels, match):
     spec = {'A': [[0, 1], [0, 0]], 'B': [[0], [1]], 'f': ['0', '0'], 'state_labels': labels}

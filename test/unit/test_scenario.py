@@ -31,21 +31,23 @@ def test_overrides_short_and_dotted():
 
 
 @pytest.mark.parametrize('change, match', [
-    ({'plant': 'rocket'}, 'plant.name: unknown plant'),
+    ({'plant': 'rocket'}, 'plant.name: must be one of manipulator, motor'),
     ({'plant': {'name': 'u', 'A': [[0, 1], [0, 0]], 'B': [[0], [1], [2]], 'f': ['0', '0']}},
      'plant.B'),
     ({'pins': [7]}, r'pins\[0\]: agent id 7 is outside 1..3'),
     ({'arcs': [[1, 2], [2, 9]]}, r'arcs\[1\]'),
     ({'arcs': [[2, 3]]}, 'no spanning tree'),
-    ({'links': {'failure_rate': -1.0}}, r'links.failure_rate: must be > 0'),
+    ({'links': {'failure_rate': -1.0}},
+     r'links.failure_rate: must be a finite number > 0, got -1.0'),
     ({'links': {'model': 'teleport'}}, 'links.model'),
     ({'links': {'colour': 'red'}}, 'unknown key'),
     ({'control': {'protocol': 'gossip'}}, 'control.protocol'),
     ({'control': {'gain_cap': 'huge'}}, 'control.gain_cap'),
-    ({'simulation': {'horizon': 'long'}}, 'simulation.horizon: must be a number'),
+    ({'simulation': {'horizon': 'long'}},
+     "simulation.horizon: must be a finite number > 0 and <= 1e\\+06, got 'long'"),
     ({'simulation': {'record_period': 0.015}}, 'whole multiple'),
     ({'initial': {'leader': [1, 2]}}, 'initial.leader'),
-    ({'agents': 0}, 'must be > 0'),
+    ({'agents': 0}, 'agents: must be an integer >= 1 and <= 10000, got 0'),
     ({'colour': 'red'}, 'scenario: unknown key'),
 ])
 def test_validation_names_the_key(change, match):
