@@ -35,12 +35,11 @@ from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence
 
 from .core.codes import DOMAIN_ID_RANGE
+from .core.params import LOOPBACK_ADDRESS
 
 #: Participant-port slots each process tries; above the largest process count we run.
 MUTATION_TRIES = 400
 PROFILE_FILE = 'fastdds_loopback.xml'
-#: The address of the default profile's only interface.
-LOOPBACK_ADDRESS = '127.0.0.1'
 #: Participant ids probed at each initial peer (``maxInitialPeersRange``): the unicast
 #: discovery announcements go to this many ports of every peer address, so it must exceed
 #: the number of ROS processes (participants) on any one host of the run, with room for

@@ -4,8 +4,9 @@ What one spawner starts: a frozen :class:`RunConfig`, and every node's command l
 The command line (:mod:`mas_sync_ros.spawn`) and the tests make a RunConfig; the node argv
 is rendered from it (:func:`node_commands`) and never read back: the spawner's own view of
 the scenario (:func:`node_scenario`) comes from the same typed fields that the ``-p``
-parameters are rendered from, through :func:`~mas_sync_ros.core.runconfig.scenario_sets`, as
-each node loads it.
+parameters are rendered from, through :func:`~mas_sync_ros.core.params.scenario_sets`, as
+each node loads it.  Those fields are the entries of the run's parameter table
+(:data:`~mas_sync_ros.core.params.RUN_PARAMETERS`) that have a spawner flag.
 
 A run can be split over several hosts: each host's spawner starts only the part that
 ``nodes`` names (:func:`parse_nodes`: ``infra`` = clock, leader, fault injector, monitor;
@@ -24,8 +25,8 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple
 import yaml
 
 from .build import executable
-from .core.runconfig import scenario_sets
-from .core.scenario import load_scenario, Scenario
+from .core.params import flagged, LOOPBACK_ADDRESS, scenario_sets
+from .core.scenario import apply_overrides, load_scenario, Scenario, scenario_from_dict
 from .dds import (DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES, DISCOVERY_SERVER,
                   discovery_server_port, DISCOVERY_SIMPLE)
 
@@ -53,8 +54,8 @@ DEFAULT_DISCOVERY = DISCOVERY_AUTO
 #: with simple discovery any ROS tool and any participant of the domain (an intruder the
 #: run must notice) see the run without a discovery-server profile.
 AUTO_SERVER_PROCESSES = 50
-#: Node parameters of type double: rendered as floats whatever number they are given as.
-FLOAT_PARAMETERS = ('real_time_factor', 'horizon', 'control_period')
+#: The entries of the parameter table a RunConfig carries (``scenario`` is its own field).
+SPAWNED = tuple(p for p in flagged() if p.name != 'scenario')
 
 
 class NodeSelection(NamedTuple):
@@ -141,12 +142,13 @@ class Network(NamedTuple):
     def describe(self, domain_id: int = 0) -> str:
         """Return one line for the log: which interface, which discovery."""
         if self.discovery == DISCOVERY_SERVER:
-            servers = ','.join(dict.fromkeys([self.interface or '127.0.0.1', *self.peers]))
-            return (f'interface {self.interface or "127.0.0.1"} only, discovery server at '
+            here = self.interface or LOOPBACK_ADDRESS
+            servers = ','.join(dict.fromkeys([here, *self.peers]))
+            return (f'interface {here} only, discovery server at '
                     f'{servers} port {discovery_server_port(domain_id)}')
         if self.interface is None and not self.peers:
-            return 'loopback only (127.0.0.1)'
-        where = f'interface {self.interface or "127.0.0.1"} only'
+            return f'loopback only ({LOOPBACK_ADDRESS})'
+        where = f'interface {self.interface or LOOPBACK_ADDRESS} only'
         if not self.peers:
             return f'{where}, multicast discovery'
         return (f'{where}, unicast discovery to {",".join(self.peers)} (and itself), '
@@ -165,15 +167,24 @@ class LiveView(NamedTuple):
     address: str
 
 
+#: The run parameters of a RunConfig, keyword-only fields made from the table: one per
+#: :data:`SPAWNED` entry, typed as the entry; None (the default but for ``seed`` and
+#: ``mode``) gives the nodes none, so they keep their default (the scenario's value).
+RunParameters = dataclasses.make_dataclass(
+    'RunParameters', [(p.name, Optional[p.kind], dataclasses.field(
+        default=p.default if p.always else None)) for p in SPAWNED],
+    frozen=True, kw_only=True)
+RunParameters.__doc__ = 'The run parameters the spawner gives every node (core/params.py).'
+
+
 @dataclasses.dataclass(frozen=True)
-class RunConfig:
+class RunConfig(RunParameters):
     """
     Everything one spawner starts, and how: the single source of every node's argv.
 
-    The optional scenario parameters (``horizon`` ... ``gain``) are those of
-    :data:`~mas_sync_ros.core.runconfig.SCENARIO_PARAMETERS`; None gives the node none, so
-    it keeps the scenario's value.  ``parameters`` are further ``(name, value)`` node
-    parameters given to every node after the run's own (tests, profiling).
+    Its run parameters (``seed``, ``mode``, ``horizon``, ``run_id`` ...) are the fields of
+    :class:`RunParameters`, given by keyword.  ``parameters`` are further ``(name, value)``
+    node parameters given to every node after the run's own (tests, profiling).
     """
 
     #: The colcon install prefix the node executables are started from.
@@ -186,25 +197,8 @@ class RunConfig:
     out: Path
     #: ROS_DOMAIN_ID of every process of the run.
     domain_id: int
-    seed: int = 1
-    #: ``lockstep`` or ``realtime``.
-    mode: str = 'lockstep'
     #: Wall seconds after which the spawner stops the run; None: at the horizon.
     duration: Optional[float] = None
-    #: Sim seconds to run, [s].
-    horizon: Optional[float] = None
-    protocol: Optional[str] = None
-    gain: Optional[str] = None
-    #: Control period, [s].
-    control_period: Optional[float] = None
-    #: Oldest usable sample, [control periods].
-    max_delay_ticks: Optional[int] = None
-    #: The ``agents`` parameter of a generated scenario (a fixed graph gets none).
-    agents: Optional[int] = None
-    #: Sim seconds per wall second (realtime).
-    real_time_factor: Optional[float] = None
-    #: The run's identity in every message; empty: none (the nodes do not check it).
-    run_id: str = ''
     parameters: Tuple[Tuple[str, str], ...] = ()
     #: Followers hosted per process.
     per_process: int = 1
@@ -212,26 +206,28 @@ class RunConfig:
     nodes: NodeSelection = ALL_NODES
     network: Network = LOOPBACK
     live: Optional[LiveView] = None
+    #: The scenario as the nodes load it, when the spawner has it already
+    #: (:func:`node_scenario`); None: loaded when asked for.
+    loaded: Optional[Scenario] = dataclasses.field(default=None, compare=False, repr=False)
+
+    def given(self) -> Dict[str, Any]:
+        """Return the run parameters given to the nodes, typed (name -> value), in order."""
+        values = {p.name: getattr(self, p.name) for p in SPAWNED}
+        return {k: v for k, v in values.items() if v is not None and v != ''}
 
     def scenario_parameters(self) -> Dict[str, Any]:
-        """Return the scenario parameters given to the nodes, typed (name -> value)."""
-        given = {'max_delay_ticks': self.max_delay_ticks, 'agents': self.agents,
-                 'control_period': self.control_period, 'horizon': self.horizon,
-                 'protocol': self.protocol, 'gain': self.gain}
-        return {k: v for k, v in given.items() if v is not None}
+        """Return the given parameters that override scenario keys (name -> value)."""
+        keyed = {p.name for p in SPAWNED if p.key is not None}
+        return {k: v for k, v in self.given().items() if k in keyed}
 
     def common_parameters(self) -> List[Tuple[str, str]]:
         """Return ``(name, text)`` of the parameters every node of the run gets, in order."""
-        # The order of the command lines before RunConfig (test/data/spawn_argv_reference).
-        typed: List[Tuple[str, Any]] = [
-            ('scenario', self.scenario), ('seed', self.seed), ('mode', self.mode),
-            ('real_time_factor', self.real_time_factor), ('horizon', self.horizon),
-            ('protocol', self.protocol), ('max_delay_ticks', self.max_delay_ticks),
-            ('agents', self.agents), ('gain', self.gain),
-            ('control_period', self.control_period), ('run_id', self.run_id or None)]
-        # A float parameter given as an integer (horizon=3) would be refused by its node.
-        return [(name, str(float(value)) if name in FLOAT_PARAMETERS else str(value))
-                for name, value in typed if value is not None] + list(self.parameters)
+        # In table order, which is that of the command lines before RunConfig
+        # (test/data/spawn_argv_reference.json); a node takes those it declares.
+        rendered = {p.name: p for p in SPAWNED}
+        return [('scenario', self.scenario)] + [
+            (name, rendered[name].render(value)) for name, value in self.given().items()
+        ] + list(self.parameters)
 
 
 def _arguments(pairs: List[Tuple[str, Any]]) -> List[str]:
@@ -299,10 +295,23 @@ def node_commands(config: RunConfig) -> List[Tuple[str, List[str]]]:
     return cmds
 
 
-def node_scenario(config: RunConfig) -> Scenario:
-    """Return the scenario as the nodes of the run load it (their scenario parameters)."""
-    return load_scenario(config.scenario, scenario_sets(config.scenario_parameters(),
-                                                        config.mode) + ['mode=sampled'])
+def derived_scenario(sc: Scenario, overrides: List[str]) -> Scenario:
+    """Return ``sc`` with further ``key=value`` overrides, from its data (no file read)."""
+    return scenario_from_dict(apply_overrides(sc.raw, overrides), source=sc.source)
+
+
+def node_scenario(config: RunConfig, base: Optional[Scenario] = None) -> Scenario:
+    """
+    Return the scenario as the nodes of the run load it (their scenario parameters).
+
+    ``config.loaded`` if the spawner has it; else made from ``base`` (the scenario
+    ``config.scenario`` names, as the spawner read it), or loaded from ``config.scenario``.
+    """
+    if config.loaded is not None:
+        return config.loaded
+    sets = scenario_sets(config.scenario_parameters(), config.mode) + ['mode=sampled']
+    return load_scenario(config.scenario, sets) if base is None else derived_scenario(
+        base, sets)
 
 
 def warm_design_cache(config: RunConfig) -> None:

@@ -36,19 +36,19 @@ from typing import Optional, Sequence
 
 from .build import ensure_built
 from .core.codes import (DOMAIN_ID_RANGE, EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED,
-                         EXIT_OK, EXIT_USAGE, MAX_SEED, REAL_TIME_FACTOR_RANGE)
-from .core.control import PROTOCOLS
+                         EXIT_OK, EXIT_USAGE)
 from .core.errors import ScenarioError
 from .core.metrics import REALTIME_LATE_FRACTION_LIMIT
-from .core.runconfig import check_run_id, REALTIME_MAX_DELAY_TICKS
+from .core.params import DEFAULT_RUN_MODE, DEFAULT_SCENARIO, flagged, LOOPBACK_ADDRESS
+from .core.runconfig import check_run_id
 from .core.rundir import LATEST_LINK, new_run_dir, point_latest, refuse_existing, RUN_FILES
-from .core.scenario import (load_scenario, MAX_AGENTS, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S,
-                            Scenario)
+from .core.scenario import load_scenario, Scenario
 from .dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
-from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, DISCOVERY_CHOICES, LiveView,
-                   Network, parse_nodes, resolve_discovery, RunConfig, SCENARIO_FILE,
-                   warm_design_cache, write_scenario)
-from .ros.live import DEFAULT_ADDRESS as LIVE_ADDRESS, DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
+from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, derived_scenario,
+                   DISCOVERY_CHOICES, LiveView, Network, node_scenario, parse_nodes,
+                   resolve_discovery, RunConfig, SCENARIO_FILE, SPAWNED, warm_design_cache,
+                   write_scenario)
+from .ros.live import DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .supervise import MAX_RESTARTS, supervise
 from .usage import OneLineParser
 
@@ -56,8 +56,6 @@ from .usage import OneLineParser
 #: :data:`~mas_sync_ros.core.codes.DOMAIN_ID_RANGE` (two spawners rarely share it).
 OWN_DOMAIN_FIRST = 5
 OWN_DOMAIN_SPAN = 90
-#: The seed of a whole run given none (a split run must give one).
-DEFAULT_SEED = 1
 #: Where a run given no ``--out`` goes: a new ``RUNS_DIR/<scenario>-<time>``.
 RUNS_DIR = Path('runs')
 #: The refusal of an ``--out`` that holds a run says what to do.
@@ -71,29 +69,25 @@ def argument_error(args: argparse.Namespace) -> Optional[str]:
     def bad(value: Optional[float], low: float, high: float) -> bool:
         return value is not None and not (math.isfinite(value) and low <= value <= high)
 
+    # The run parameters' ranges are the table's (core/params.py); these are the spawner's.
     checks = [
         ('--domain-id', args.domain_id, bad(args.domain_id, *DOMAIN_ID_RANGE),
          f'{DOMAIN_ID_RANGE[0]}..{DOMAIN_ID_RANGE[1]}'),
-        ('--agents', args.agents, bad(args.agents, 1, MAX_AGENTS), f'1..{MAX_AGENTS}'),
         ('--agents-per-process', args.agents_per_process,
          bad(args.agents_per_process, 1, math.inf), '1 or more'),
-        ('--horizon', args.horizon, bad(args.horizon, 0.0, MAX_HORIZON_S)
-         or args.horizon == 0.0, f'above 0 and at most {MAX_HORIZON_S:g} s'),
         ('--duration', args.duration, bad(args.duration, 0.0, math.inf)
          or args.duration == 0.0, 'above 0 s'),
-        ('--seed', args.seed, bad(args.seed, 0, MAX_SEED), f'0..{MAX_SEED}'),
         ('--peer-participants', args.peer_participants,
          bad(args.peer_participants, 1, MAX_PEER_PARTICIPANTS), f'1..{MAX_PEER_PARTICIPANTS}'),
-        ('--real-time-factor', args.real_time_factor,
-         bad(args.real_time_factor, *REAL_TIME_FACTOR_RANGE),
-         f'{REAL_TIME_FACTOR_RANGE[0]:g}..{REAL_TIME_FACTOR_RANGE[1]:g}'),
-        ('--max-delay-ticks', args.max_delay_ticks,
-         bad(args.max_delay_ticks, 0, MAX_DELAY_TICKS_LIMIT), f'0..{MAX_DELAY_TICKS_LIMIT}'),
     ]
     for option, value, wrong, legal in checks:
         if wrong:
             shown = value if isinstance(value, int) else f'{value:g}'
             return f'{option}: {shown} is out of range: give {legal}'
+    for p in flagged():
+        error = p.range_error(getattr(args, p.name))
+        if error is not None:
+            return error
     return None
 
 
@@ -167,30 +161,18 @@ def build_parser() -> OneLineParser:
     p.add_argument('--build-from', default=None, metavar='REPO',
                    help='(re)build the package from this source tree into --prefix first, '
                    'when any source is newer than the install')
-    p.add_argument('--scenario', default='paper_manipulators_30')
+    # The run's parameters, from their table (core/params.py): not given, the nodes' own.
+    for param in flagged():
+        p.add_argument(param.flag, type=param.kind, default=None,
+                       choices=param.choices or None, help=param.flag_text or param.text)
     p.add_argument('--set', action='append', default=None, metavar='KEY=VALUE',
                    help='override a scenario key, as `mas-sync simulate --set` does '
-                   '(links.failure_rate=2, gain=fixed, ...); repeatable.  The scenario with '
-                   f'the overrides is written to OUT/{SCENARIO_FILE} and every node reads it; '
-                   'every host of a run gives the same overrides')
-    p.add_argument('--agents', type=int, default=None,
-                   help="number of followers (default: the scenario's)")
-    p.add_argument('--seed', type=int, default=None,
-                   help='seed of the link process and initial states (default 1; required '
-                   'with --nodes other than all)')
-    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+                   '(links.failure_rate=2, gain=fixed, control_period=0.025, ...); '
+                   'repeatable.  The scenario with the overrides is written to '
+                   f'OUT/{SCENARIO_FILE} and every node reads it; every host of a run gives '
+                   'the same overrides')
     p.add_argument('--duration', type=float, default=None,
                    help='stop after this many wall seconds (default: at the horizon)')
-    p.add_argument('--horizon', type=float, default=None, help='sim seconds to run')
-    p.add_argument('--protocol', choices=PROTOCOLS, default=None,
-                   help="the followers' protocol (default: the scenario's)")
-    p.add_argument('--real-time-factor', type=float, default=None,
-                   help='realtime mode: sim seconds per wall second (default 1; about 0.2 '
-                   'suits 30 processes on 2 cores)')
-    p.add_argument('--max-delay-ticks', type=int, default=None,
-                   help='oldest usable sample in control periods (the gain cap is computed '
-                   "for this delay; default: the scenario's in lockstep, "
-                   f'{REALTIME_MAX_DELAY_TICKS} in realtime)')
     p.add_argument('--out', default=None, metavar='DIR',
                    help='the run directory, which must not hold a run (default: a new '
                    f'{RUNS_DIR}/<scenario>-<time>, and {RUNS_DIR}/{LATEST_LINK} points at it)')
@@ -221,13 +203,9 @@ def build_parser() -> OneLineParser:
     p.add_argument('--live', type=int, nargs='?', const=LIVE_PORT, default=None,
                    metavar='PORT', help='serve the run live to Foxglove (WebSocket protocol) '
                    f'on PORT (default {LIVE_PORT}); the monitor must run on this host')
-    p.add_argument('--live-address', default=LIVE_ADDRESS, metavar='ADDRESS',
-                   help=f'address of the live view (default {LIVE_ADDRESS}: this host only; '
+    p.add_argument('--live-address', default=LOOPBACK_ADDRESS, metavar='ADDRESS',
+                   help=f'address of the live view (default {LOOPBACK_ADDRESS}: this host only; '
                    'another local address for a split run whose monitor is elsewhere)')
-    p.add_argument('--run-id', default=None, metavar='ID',
-                   help="the run's identity that every message carries (default: drawn at "
-                   'random for a whole run; a split run: give every host the same one, or '
-                   'none checks it)')
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     p.add_argument('--restart-followers', action='store_true',
@@ -243,14 +221,13 @@ def own_domain_id() -> int:
 
 def run_scenario(args: argparse.Namespace) -> Scenario:
     """Return the scenario of ``--scenario`` with ``--agents`` and ``--set`` applied."""
-    sc = load_scenario(args.scenario)
-    fixed = 'generate' not in sc.raw
-    if args.agents is not None and fixed and args.agents != sc.n_agents:
+    sc = load_scenario(args.scenario or DEFAULT_SCENARIO, list(args.set or ()))
+    if args.agents is None or args.agents == sc.n_agents:
+        return sc
+    if 'generate' not in sc.raw:
         raise ScenarioError(f'--agents: scenario {sc.name} has a fixed graph of '
                             f'{sc.n_agents} agents; give that number or none')
-    overrides = ([f'agents={args.agents}'] if args.agents is not None and not fixed
-                 else []) + list(args.set or ())
-    return load_scenario(args.scenario, overrides) if overrides else sc
+    return derived_scenario(sc, [f'agents={args.agents}'])
 
 
 def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
@@ -271,27 +248,29 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
     if args.live is not None and not nodes.infra:
         raise ValueError(f'--live: the monitor runs on another host (--nodes {args.nodes}); '
                          'give --live on the spawner that runs it')
-    if args.real_time_factor is not None and args.mode != 'realtime':
+    mode = args.mode or DEFAULT_RUN_MODE
+    if args.real_time_factor is not None and mode != 'realtime':
         raise ValueError('--real-time-factor needs --mode realtime')
     peers = tuple(parse_peers(args.peers)) if args.peers else ()
     network = Network(args.interface and ipv4_address(args.interface), peers,
                       args.peer_participants,
                       resolve_discovery(args.discovery, nodes, sc.n_agents,
                                         args.agents_per_process, peers))
+    given = {p.name: getattr(args, p.name) for p in SPAWNED
+             if getattr(args, p.name) is not None}
+    # A generated graph is generated by every node for this many agents (a fixed one: none).
+    given['agents'] = None if 'generate' not in sc.raw else sc.n_agents
+    if args.run_id:
+        check_run_id(args.run_id, '--run-id')
     return RunConfig(
-        prefix=Path(args.prefix), scenario=args.scenario, n_agents=sc.n_agents,
+        prefix=Path(args.prefix), scenario=args.scenario or DEFAULT_SCENARIO,
+        n_agents=sc.n_agents,
         # A run given no --out gets its new directory in prepare(), once all is checked.
         out=Path(args.out) if args.out is not None else RUNS_DIR,
         domain_id=own_domain_id() if args.domain_id is None else args.domain_id,
-        seed=DEFAULT_SEED if args.seed is None else args.seed, mode=args.mode,
-        duration=args.duration, horizon=args.horizon, protocol=args.protocol,
-        max_delay_ticks=args.max_delay_ticks,
-        # A generated graph is generated by every node for this many agents.
-        agents=None if 'generate' not in sc.raw else sc.n_agents,
-        real_time_factor=args.real_time_factor,
-        run_id=check_run_id(args.run_id, '--run-id') if args.run_id else '',
-        per_process=args.agents_per_process, restart_followers=args.restart_followers,
-        nodes=nodes, network=network, live=live_view(args))
+        duration=args.duration, per_process=args.agents_per_process,
+        restart_followers=args.restart_followers, nodes=nodes, network=network,
+        live=live_view(args), **given)
 
 
 def usage_error(line: str) -> int:
@@ -336,6 +315,8 @@ def _written(config: RunConfig, sc: Scenario, args: argparse.Namespace) -> RunCo
         except OSError as exc:
             raise ValueError(f'--out {config.out}: cannot write the scenario: '
                              f'{exc.strerror}') from None
+    # The scenario as the nodes load it, from the one read here (not read again).
+    config = dataclasses.replace(config, loaded=node_scenario(config, sc))
     # Fill the gain design cache once, here, so that no follower computes the design or
     # imports scipy (the children inherit the cache directory); a failing design is a
     # scenario error.

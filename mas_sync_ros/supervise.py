@@ -22,6 +22,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from .build import byte_compile, executable, node_environment, package_environment
 from .core.codes import EXIT_DEGRADED, EXIT_OK, NODE_EXIT_CONFIG
+from .core.params import LOOPBACK_ADDRESS
 from .core.tracefile import TRACE_FILE
 from .dds import (dds_environment, DISCOVERY_SERVER, server_environment,
                   SUPER_CLIENT_PROFILE_FILE)
@@ -255,7 +256,7 @@ def host_record(config: RunConfig) -> Dict[str, Any]:
     network = config.network
     return {'nodes': config.nodes.describe(config.n_agents), 'domain_id': config.domain_id,
             'seed': config.seed, 'run_id': config.run_id or None,
-            'interface': network.interface or '127.0.0.1', 'peers': list(network.peers),
+            'interface': network.interface or LOOPBACK_ADDRESS, 'peers': list(network.peers),
             'discovery': network.discovery}
 
 

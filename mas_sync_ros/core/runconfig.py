@@ -8,29 +8,24 @@ what it loaded with :func:`run_configuration` into ``key -> text`` pairs, and th
 announces its own; :func:`config_differences` names what differs, so the refusal says which
 keys and values (``horizon: clock 5.0, /agent_01/follower 30.0``) instead of a hang.
 
-The mode-dependent defaults of the nodes live here too (one place, used by the nodes and the
-spawner), so that ``mode`` alone in a params file configures every node of the run alike.
+The parameters themselves, and the mode-dependent defaults of the nodes, are the table of
+:mod:`.params`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
 from .codes import MAX_SEED
 from .digest import sha256
 from .errors import ScenarioError
+from .params import check_run_mode
 from .scenario import MAX_AGENTS, OVERRIDE_ALIASES, Scenario
 
-#: How the clock advances sim time: in lockstep with the agents, or with the wall clock.
-RUN_MODES = ('lockstep', 'realtime')
-DEFAULT_RUN_MODE = 'lockstep'
-#: Input delay, [control periods], a realtime run's gain cap is computed for (the nodes'
-#: ``max_delay_ticks`` default in realtime mode): samples arrive up to a tick late there.
-REALTIME_MAX_DELAY_TICKS = 1
 #: Value text longer than this is carried as a digest of the value (arcs, initial states).
 MAX_VALUE_CHARS = 48
 #: Hex digits of a digest (of the configuration or of one long value).
@@ -66,73 +61,6 @@ def check_run_id(run_id: str, where: str = 'run_id') -> str:
                             f'{MAX_RUN_ID_CHARS - 1} letters, digits, _ and -; empty: no run '
                             'id)')
     return run_id
-
-
-def check_run_mode(mode: str) -> str:
-    """Return ``mode`` if it is one of :data:`RUN_MODES` (ScenarioError otherwise)."""
-    if mode not in RUN_MODES:
-        raise ScenarioError(f'mode: {mode!r} is not one of {RUN_MODES}')
-    return mode
-
-
-def leader_lead_ticks(mode: str) -> int:
-    """Ticks the leader publishes ahead of the clock: 1 in lockstep (a hop less per tick)."""
-    return 1 if check_run_mode(mode) == 'lockstep' else 0
-
-
-def follower_max_lag_ticks(mode: str) -> int:
-    """Clock lead, [ticks], beyond which followers stop waiting: 0 waits (lockstep)."""
-    return 0 if check_run_mode(mode) == 'lockstep' else 1
-
-
-def mode_max_delay_ticks(mode: str, given: int) -> Optional[int]:
-    """
-    Return a run's ``max_delay_ticks`` override: ``given`` when >= 0, else the mode's.
-
-    Returns None where the scenario's own value stands (lockstep, nothing given).
-    """
-    if given >= 0:
-        return given
-    return REALTIME_MAX_DELAY_TICKS if check_run_mode(mode) == 'realtime' else None
-
-
-#: Node parameters that override scenario keys: name -> (type, the value that keeps the
-#: scenario's).  Every node declares them (nodes/common.py); the spawner reads them back from
-#: the command lines it builds, so both load the scenario through :func:`scenario_sets`.
-SCENARIO_PARAMETERS = {
-    'max_delay_ticks': (int, -1), 'agents': (int, 0), 'control_period': (float, 0.0),
-    'horizon': (float, 0.0), 'protocol': (str, ''), 'gain': (str, ''),
-}
-
-
-def scenario_sets(params: Mapping[str, Any], mode: str) -> List[str]:
-    """
-    Return the scenario overrides (``key=value``) that a node's parameters make.
-
-    Parameters
-    ----------
-    params : mapping
-        Values of :data:`SCENARIO_PARAMETERS` (typed, or as the text of ``-p name:=value``);
-        a missing one keeps the scenario's value.
-    mode : str
-        The run's mode: ``max_delay_ticks`` -1 means 1 in realtime.
-
-    """
-    value = {k: kind(params[k]) if k in params else keep
-             for k, (kind, keep) in SCENARIO_PARAMETERS.items()}
-    sets = []
-    delay = mode_max_delay_ticks(mode, value['max_delay_ticks'])
-    if delay is not None:
-        sets.append(f'max_delay_ticks={delay}')
-    if value['agents'] > 0:
-        sets.append(f"agents={value['agents']}")
-    for key in ('control_period', 'horizon'):
-        if value[key] > 0:
-            sets.append(f'{key}={value[key]}')
-    for key in ('protocol', 'gain'):
-        if value[key]:
-            sets.append(f'{key}={value[key]}')
-    return sets
 
 
 def _plain(value: Any) -> Any:

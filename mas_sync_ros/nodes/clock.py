@@ -25,11 +25,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
-from .common import (declare_scenario_parameters, describe, log_note, MAX_LEAD_TICKS,
-                     run_node, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .common import log_note, run_node, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch
 from .configcheck import ConfigAuthority
+from .parameters import declare_run_parameters
 from ..core.barrier import BarrierConfig, BarrierStep, TickBarrier
-from ..core.codes import NODE_EXIT_REFUSED, REAL_TIME_FACTOR_RANGE
+from ..core.codes import NODE_EXIT_REFUSED
+from ..core.params import CLOCK, MAX_LEAD_TICKS
 from ..ros.codec import parse_done_frame, peek_header
 from ..ros.headers import base_frame, clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, tick_stamp
 from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, READY_READER_QOS,
@@ -61,19 +62,7 @@ class ClockNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('clock', **kwargs)
-        self.declare_parameter('real_time_factor', 1.0, describe(
-            'sim seconds per wall second in realtime mode', float_range=REAL_TIME_FACTOR_RANGE))
-        self.declare_parameter('tick_timeout', 3.0, describe(
-            'lockstep: wall seconds to wait for a silent agent (the followers wait for its '
-            'samples as long, then their sample_timeout) [s]', read_only=False,
-            float_range=(0.01, 600.0)))
-        self.declare_parameter('start_timeout', 300.0, describe(
-            'wall seconds to wait for every node to appear before starting anyway [s]',
-            float_range=(0.0, 3600.0)))
-        self.declare_parameter('settle_time', 1.0, describe(
-            'wall seconds between discovery complete and t = 0 [s]',
-            float_range=(0.0, 60.0)))
-        scenario = declare_scenario_parameters(self)
+        scenario = declare_run_parameters(self, CLOCK)
         self.mode = self.get_parameter('mode').value
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))

@@ -1,4 +1,4 @@
-"""Helpers shared by the nodes: parameters, scenario, readiness, foreign writers, main idiom."""
+"""Helpers shared by the nodes: configuration check, readiness, foreign writers, main idiom."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import sys
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.event_handler import EventHandler, QoSPublisherEventType, QoSSubscriptionEventType
@@ -24,74 +23,13 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from .configcheck import announce_start_refusal, ConfigCheck
-from ..core.codes import MAX_SEED, NODE_EXIT_CONFIG
+from ..core.codes import NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
-from ..core.runconfig import (check_run_id, check_run_mode, DEFAULT_RUN_MODE, RUN_MODES,
-                              SCENARIO_PARAMETERS, scenario_sets)
-from ..core.scenario import load_scenario, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, Scenario
+from ..core.scenario import Scenario
 from ..core.stepping import WARNING
 from ..exitguard import ExitGuard, flush_c_streams
 from ..ros.headers import run_frame
 from ..ros.topics import FOREIGN_QOS, READY_QOS, TOPIC_FOREIGN_WRITERS, TOPIC_READY
-
-#: Largest agent id a parameter accepts.
-MAX_AGENT_ID = 100000
-#: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
-#: samples up to this many ticks beyond the next one.
-MAX_LEAD_TICKS = 1
-
-
-def describe(text: str, read_only: bool = True, int_range: Optional[Tuple[int, int]] = None,
-             float_range: Optional[Tuple[float, float]] = None) -> ParameterDescriptor:
-    """Build a ParameterDescriptor with a description, an optional range, read-only by default."""
-    desc = ParameterDescriptor(description=text, read_only=read_only)
-    if int_range is not None:
-        desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1],
-                                           step=1)]
-    if float_range is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
-                                                        to_value=float(float_range[1]),
-                                                        step=0.0)]
-    return desc
-
-
-def declare_scenario_parameters(node: Node) -> Scenario:
-    """
-    Declare the run's parameters (``scenario``, ``seed``, ``mode`` and overrides); load it.
-
-    Every node of a run declares the same ones, so that one params file (``/**:``) configures
-    them all and each can tell whether it agrees with its clock (:func:`check_configuration`).
-    """
-    node.declare_parameter('scenario', 'paper_manipulators_30',
-                           describe('packaged scenario name or path of a scenario YAML'))
-    node.declare_parameter('seed', 1, describe('seed of the link process and initial states',
-                                               int_range=(0, MAX_SEED)))
-    node.declare_parameter('mode', DEFAULT_RUN_MODE, describe(
-        f"how the clock advances: one of {', '.join(RUN_MODES)} (the same on every node: "
-        'the defaults of lead_ticks, max_lag_ticks and max_delay_ticks follow it)'))
-    node.declare_parameter('control_period', 0.0, describe(
-        'control period [s]; 0 keeps the scenario value', float_range=(0.0, 10.0)))
-    node.declare_parameter('protocol', '', describe(
-        "'ntm', 'plain' or 'hybrid'; empty keeps the scenario value"))
-    node.declare_parameter('gain', '', describe("'fixed' or 'adaptive'; empty keeps the "
-                                                'scenario value'))
-    node.declare_parameter('horizon', 0.0, describe(
-        'run length [s]; 0 keeps the scenario value', float_range=(0.0, MAX_HORIZON_S)))
-    node.declare_parameter('agents', 0, describe(
-        'number of agents of a generated-graph scenario; 0 keeps the scenario value',
-        int_range=(0, MAX_AGENT_ID)))
-    node.declare_parameter('max_delay_ticks', -1, describe(
-        'oldest usable sample in control periods behind the current tick; the gain cap is '
-        'computed for this input delay (simulation.max_delay_ticks); -1: the scenario value '
-        'in lockstep, 1 in realtime', int_range=(-1, MAX_DELAY_TICKS_LIMIT)))
-    node.declare_parameter('run_id', '', describe(
-        "this run's identity, carried by every link state, clock tick and sample: the same "
-        'on every node (the spawner draws one); a message without it is dropped and counted; '
-        'empty: no run id, the check is off'))
-    check_run_id(node.get_parameter('run_id').value)
-    mode = check_run_mode(node.get_parameter('mode').value)
-    sets = scenario_sets({k: node.get_parameter(k).value for k in SCENARIO_PARAMETERS}, mode)
-    return load_scenario(node.get_parameter('scenario').value, sets + ['mode=sampled'])
 
 
 def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:

@@ -21,9 +21,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, declare_scenario_parameters, describe, ReadyReporter,
-                     run_node, RunEnd, SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_WITHOUT_RUN_ID,
+                     WriterWatch)
+from .parameters import declare_run_parameters
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
+from ..core.params import INJECTOR
 from ..core.rundir import INJECTOR_FILES, refuse_existing
 from ..core.stepping import ClockGuard
 from ..ros.codec import LinkStateCodec
@@ -42,12 +44,7 @@ class FaultInjector(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('fault_injector', **kwargs)
-        self.declare_parameter('lookahead', 1.0, describe(
-            'publish link changes this far ahead of the clock [s]', float_range=(0.0, 60.0)))
-        self.declare_parameter('schedule_file', '', describe(
-            'replay this links.json instead of drawing the link process'))
-        self.declare_parameter('run_dir', '', describe('where links.json is saved'))
-        scenario = declare_scenario_parameters(self)
+        scenario = declare_run_parameters(self, INJECTOR)
         seed = self.get_parameter('seed').value
         horizon = scenario.simulation.horizon
         path = self.get_parameter('schedule_file').value

@@ -26,17 +26,16 @@ from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, declare_scenario_parameters, describe, MAX_AGENT_ID,
-                     ReadyReporter, run_node, WriterWatch)
-from .stepper_node import declare_follower_parameters, StepperNode
+from .common import check_configuration, ReadyReporter, run_node, WriterWatch
+from .parameters import declare_run_parameters
+from .stepper_node import StepperNode
 from ..core.errors import ScenarioError
+from ..core.params import FOLLOWER
 from ..core.rosargs import node_options
+from ..core.scenario import MAX_AGENTS
 from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
                           STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
                           TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
-
-#: The ``agent_id`` parameter's description.
-AGENT_ID_TEXT = "this agent's id (1..N); it names the namespace /agent_XX when none is given"
 
 
 def namespace_from_agent_id(options: Dict[str, Any],
@@ -62,7 +61,7 @@ def namespace_from_agent_id(options: Dict[str, Any],
     if namespaced:
         return None
     if isinstance(agent_id, bool) or not isinstance(agent_id, int) or \
-            not 1 <= agent_id <= MAX_AGENT_ID:
+            not 1 <= agent_id <= MAX_AGENTS:
         agent_id = 1  # the parameter refuses it below, with rclpy's own message
     return agent_namespace(agent_id)
 
@@ -77,11 +76,7 @@ class Follower(StepperNode):
         if chosen is not None:
             kwargs['namespace'] = chosen
         super().__init__('follower', **kwargs)
-        self.declare_parameter('agent_id', 1, describe(AGENT_ID_TEXT,
-                                                       int_range=(1, MAX_AGENT_ID)))
-        declare_follower_parameters(self, "the run's directory: this agent's statistics "
-                                          'go to run_dir/agents/ (empty: none)')
-        scenario = declare_scenario_parameters(self)
+        scenario = declare_run_parameters(self, FOLLOWER)
         agent_id = self.get_parameter('agent_id').value
         if agent_id > scenario.n_agents:
             raise ScenarioError(f'agent_id: {agent_id} is outside 1..{scenario.n_agents} of '

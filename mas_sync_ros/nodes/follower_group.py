@@ -34,10 +34,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, declare_scenario_parameters, describe, MAX_AGENT_ID,
-                     ReadyReporter, run_node, WriterWatch)
-from .stepper_node import declare_follower_parameters, StepperNode
+from .common import check_configuration, ReadyReporter, run_node, WriterWatch
+from .parameters import declare_run_parameters
+from .stepper_node import StepperNode
 from ..core.errors import ScenarioError
+from ..core.params import FOLLOWER_GROUP
 from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_topic,
                           CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK,
                           TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
@@ -62,13 +63,7 @@ class FollowerGroup(StepperNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('follower_group', **kwargs)
-        self.declare_parameter('first_agent', 1, describe('first agent id hosted here',
-                                                          int_range=(1, MAX_AGENT_ID)))
-        self.declare_parameter('last_agent', 1, describe('last agent id hosted here',
-                                                         int_range=(1, MAX_AGENT_ID)))
-        declare_follower_parameters(self, "the run's directory: the hosted agents' "
-                                          'statistics go to run_dir/agents/ (empty: none)')
-        scenario = declare_scenario_parameters(self)
+        scenario = declare_run_parameters(self, FOLLOWER_GROUP)
         first = self.get_parameter('first_agent').value
         last = self.get_parameter('last_agent').value
         if last < first:

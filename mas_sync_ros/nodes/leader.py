@@ -13,11 +13,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, declare_scenario_parameters, describe,
-                     MAX_LEAD_TICKS, ReadyReporter, run_node, RunEnd, SEEN_WITHOUT_RUN_ID,
+from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_WITHOUT_RUN_ID,
                      WriterWatch)
+from .parameters import declare_run_parameters
 from ..core.agent import LeaderCore, Sample
-from ..core.runconfig import leader_lead_ticks
+from ..core.params import LEADER, leader_lead_ticks
 from ..core.stepping import ClockGuard
 from ..ros.codec import SampleCodec
 from ..ros.headers import clock_tag, LEADER_FRAME, run_frame, stamp_tick
@@ -31,12 +31,7 @@ class Leader(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('leader', **kwargs)
-        self.declare_parameter('lead_ticks', -1, describe(
-            "publish this many ticks ahead of the clock (0 or 1): in lockstep the reference's "
-            'next sample is then waiting when the clock ticks, which saves one message hop '
-            'per tick; agents still use a sample only at its own tick; -1: 1 in lockstep, 0 '
-            'in realtime', int_range=(-1, MAX_LEAD_TICKS)))
-        scenario = declare_scenario_parameters(self)
+        scenario = declare_run_parameters(self, LEADER)
         self.lead = self.get_parameter('lead_ticks').value
         if self.lead < 0:
             self.lead = leader_lead_ticks(self.get_parameter('mode').value)

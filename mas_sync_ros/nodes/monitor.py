@@ -29,11 +29,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt32
 
-from .common import (check_configuration, declare_scenario_parameters, describe,
-                     ReadyReporter, run_node, RunEnd, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
-                     WriterWatch)
+from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_CONFLICT,
+                     SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .parameters import declare_run_parameters
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
+from ..core.params import MONITOR
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
 from ..core.rundir import MONITOR_FILES, refuse_existing
 from ..core.scenario import Scenario
@@ -43,7 +44,7 @@ from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
 from ..ros.codec import LinkStateCodec, peek_header, SampleCodec
 from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame, to_time
-from ..ros.live import DEFAULT_ADDRESS, open_live_view
+from ..ros.live import open_live_view
 from ..ros.messages import DecodeError, diagnostics_to_msg, link_names, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_record_topic, agent_state_topic,
                           DIAGNOSTICS_QOS, FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_QOS,
@@ -89,11 +90,7 @@ class Monitor(Node):
 
     def _setup_run(self) -> Scenario:
         """Declare the run's parameters; return its scenario (ticks and records from it)."""
-        self.declare_parameter('run_dir', 'runs/distributed', describe(
-            'directory for trace.csv and summary.json'))
-        self.declare_parameter('mode_label', 'distributed', describe(
-            'value of "mode" in summary.json'))
-        scenario = declare_scenario_parameters(self)
+        scenario = declare_run_parameters(self, MONITOR)
         self.scenario = scenario
         self.seed = self.get_parameter('seed').value
         self.n = scenario.plant.n
@@ -109,8 +106,6 @@ class Monitor(Node):
     def _setup_recording(self) -> None:
         """Open the trace in ``run_dir`` and, with ``record_bag``, the bag."""
         self.run_dir = Path(self.get_parameter('run_dir').value)
-        self.declare_parameter('record_bag', True, describe(
-            'record what the monitor hears and publishes into run_dir/bag (rosbag2, MCAP)'))
         # Before anything is opened: a run directory with another run's trace, summary or
         # bag stays as it is (core/rundir.py).
         refuse_existing(self.run_dir, MONITOR_FILES)
@@ -199,9 +194,6 @@ class Monitor(Node):
     def _setup_diagnostics(self, scenario: Scenario) -> None:
         """Start the progress timer and the statuses on /diagnostics."""
         self.create_timer(PROGRESS_PERIOD_S, self.on_progress, clock=self.steady)
-        self.declare_parameter('diagnostics_period', 1.0, describe(
-            'wall seconds between statuses on /diagnostics (0: none)',
-            float_range=(0.0, 3600.0)))
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS,
                                                      DIAGNOSTICS_QOS)
         self.rate = RateWindow()
@@ -212,11 +204,6 @@ class Monitor(Node):
 
     def _setup_live_view(self, scenario: Scenario) -> None:
         """Serve the live view on ``live_port`` (0: none)."""
-        self.declare_parameter('live_port', 0, describe(
-            'port of the live view (Foxglove WebSocket protocol); 0: no live view',
-            int_range=(0, 65535)))
-        self.declare_parameter('live_address', DEFAULT_ADDRESS, describe(
-            'address the live view listens on (loopback unless a split run needs another)'))
         self.live = None
         port = int(self.get_parameter('live_port').value)
         if port:

@@ -33,10 +33,9 @@ from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
-from .common import (CallbackProfile, describe, log_note, MAX_LEAD_TICKS, RunEnd,
-                     SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID)
+from .common import CallbackProfile, log_note, RunEnd, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID
 from ..core.group import GroupCore, LEADER_ID
-from ..core.runconfig import follower_max_lag_ticks
+from ..core.params import follower_max_lag_ticks, MAX_LEAD_TICKS
 from ..core.rundir import agent_file, AGENTS_DIR, refuse_existing
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
@@ -52,26 +51,6 @@ from ..ros.topics import (agent_measurement_topic, agent_state_topic, TICK_DONE_
 DEADLINE_CHECK_PERIOD_S = 0.05
 #: Minimum interval between two warnings about rejected input or skipped ticks, [s].
 REJECT_LOG_PERIOD_S = 5.0
-
-
-def declare_follower_parameters(node: Node, run_dir_text: str) -> None:
-    """Declare the parameters every follower process has (besides the scenario's)."""
-    node.declare_parameter('sample_timeout', 1.0, describe(
-        "wall time to wait for a tick's samples before going on without them [s]; in "
-        'lockstep counted from the moment the clock has moved past the tick',
-        read_only=False, float_range=(0.001, 600.0)))
-    node.declare_parameter('max_lag_ticks', -1, describe(
-        'go on without waiting for samples once the clock is this many ticks ahead; 0 '
-        'waits (lockstep), 1 or more suits a realtime clock; -1: 0 in lockstep, 1 in '
-        'realtime', int_range=(-1, 1000)))
-    node.declare_parameter('run_dir', '', describe(run_dir_text))
-    node.declare_parameter('restarted', False, describe(
-        'this process restarts a follower process of the run (spawn --restart-followers): '
-        'its statistics in run_dir/agents/ replace those of the process it restarts; '
-        'otherwise statistics already there are refused at the start'))
-    node.declare_parameter('profile_callbacks', False, describe(
-        "time each callback's thread CPU and write it to the statistics files "
-        '(scripts/bench/profile_followers.py)'))
 
 
 class StepperNode(Node):

@@ -40,12 +40,13 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from ..core.netview import NetworkView, SCENE_FRAME, SCENE_SCHEMA, SceneEncoder
+from ..core.params import LOOPBACK_ADDRESS
 from ..status import RateWindow
 
 #: Default port of ``--live`` (Foxglove's default connection string ws://localhost:8765).
 DEFAULT_PORT = 8765
 #: Default address: loopback only.
-DEFAULT_ADDRESS = '127.0.0.1'
+DEFAULT_ADDRESS = LOOPBACK_ADDRESS
 #: The Foxglove layout of the live view and the bag (installed in share/mas_sync_ros/config/).
 LAYOUT_FILE = 'foxglove_layout.json'
 #: Shortest wall time between two scenes [s]: a faster-than-real-time run is not drawn at

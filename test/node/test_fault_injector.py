@@ -15,8 +15,8 @@ rclpy = pytest.importorskip('rclpy')  # noqa: I100 - skip the module where ROS i
 from mas_sync_ros import plan  # noqa: E402, I100
 from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
 from mas_sync_ros.core.stepping import LinkTable  # noqa: E402
-from mas_sync_ros.nodes.common import declare_scenario_parameters  # noqa: E402
 from mas_sync_ros.nodes.fault_injector import FaultInjector  # noqa: E402
+from mas_sync_ros.nodes.parameters import declare_run_parameters  # noqa: E402
 from mas_sync_ros.ros.headers import to_time  # noqa: E402
 from mas_sync_ros.ros.messages import msg_to_links  # noqa: E402
 from mas_sync_ros.ros.topics import (CLOCK_QOS, LINKS_QOS, TOPIC_CLOCK,  # noqa: E402
@@ -105,8 +105,8 @@ def test_a_late_reader_gets_every_link_state_of_the_ticks_to_come(context, agent
 
 @pytest.mark.parametrize('scenario, given', [
     ('clustered_manipulators', {'agents': 150, 'horizon': 2.0}),
-    ('paper_motors_4', {'protocol': 'hybrid', 'gain': 'fixed', 'max_delay_ticks': 1,
-                        'control_period': 0.025}),
+    ('paper_motors_4', {'protocol': 'hybrid', 'max_delay_ticks': 1, 'mode': 'realtime',
+                        'real_time_factor': 0.5}),
     ('counterexample_3', {'horizon': 0.0, 'max_delay_ticks': -1, 'protocol': '', 'seed': 4}),
 ])
 def test_the_spawner_loads_the_scenario_as_the_nodes_do(context, scenario, given):
@@ -116,11 +116,11 @@ def test_the_spawner_loads_the_scenario_as_the_nodes_do(context, scenario, given
     overrides = []
     for name, value in config.common_parameters():
         typed = {'agents': int, 'max_delay_ticks': int, 'seed': int, 'horizon': float,
-                 'control_period': float}.get(name, str)(value)
+                 'real_time_factor': float}.get(name, str)(value)
         overrides.append(Parameter(name, value=typed))
     node = rclpy.create_node('loads', context=context, parameter_overrides=overrides)
     try:
-        by_node = declare_scenario_parameters(node)
+        by_node = declare_run_parameters(node, 'clock')
     finally:
         node.destroy_node()
     by_spawner = plan.node_scenario(config)

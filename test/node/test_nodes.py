@@ -10,7 +10,8 @@ rclpy = pytest.importorskip('rclpy')  # noqa: I100 - skip the module where ROS i
 
 from mas_sync_ros.core.agent import Sample  # noqa: E402, I100
 from mas_sync_ros.core.errors import ScenarioError  # noqa: E402
-from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
+from mas_sync_ros.core.params import FOLLOWER, node_parameters  # noqa: E402
+from mas_sync_ros.core.scenario import load_scenario, MAX_AGENTS  # noqa: E402
 from mas_sync_ros.nodes.follower import Follower  # noqa: E402
 from mas_sync_ros.ros.codec import (CDR_LE, encode_tick_done, LinkStateCodec,  # noqa: E402
                                     SampleCodec)
@@ -52,6 +53,18 @@ def test_parameters_are_declared_described_and_read_only(context):
         result = node.set_parameters([Parameter('agent_id', value=3)])[0]
         assert not result.successful
         assert node.get_fully_qualified_name() == '/agent_02/follower'
+        # Every parameter is declared as the table of run parameters says (core/params.py).
+        for p in node_parameters(FOLLOWER):
+            desc = node.describe_parameter(p.name)
+            assert (desc.description, desc.read_only) == (p.text, not p.writable), p.name
+            span = p.declared_range()
+            ranges = desc.integer_range if p.kind is int else desc.floating_point_range
+            assert [(r.from_value, r.to_value) for r in ranges] == (
+                [] if span is None else [span]), p.name
+        assert node.describe_parameter('agents').integer_range[0].to_value == MAX_AGENTS
+        assert set(node.get_parameters_by_prefix('')) == {
+            p.name for p in node_parameters(FOLLOWER)} | {'use_sim_time',
+                                                          'start_type_description_service'}
     finally:
         node.destroy_node()
 

@@ -14,7 +14,7 @@ import sys
 import time
 
 from mas_sync_ros import build, plan, spawn, supervise
-from mas_sync_ros.core import codes, runconfig
+from mas_sync_ros.core import codes, params
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.tracefile import read_trace
 from mas_sync_ros.dds import loopback_environment
@@ -307,7 +307,7 @@ def test_realtime_run_tracks_like_the_simulation(prefix, tmp_path):
     assert code == 0 or (code == codes.EXIT_DEGRADED and all(
         r.startswith('lateness') for r in summary['degraded_reasons'])), summary
     assert summary['lateness']['agent_ticks'] > 0
-    assert summary['max_delay_ticks'] == runconfig.REALTIME_MAX_DELAY_TICKS
+    assert summary['max_delay_ticks'] == params.REALTIME_MAX_DELAY_TICKS
     assert summary['mode'] == 'distributed-realtime'
     tr = read_trace(out / 'trace.csv')
     res = simulated('counterexample_3', 1, ['horizon=4'])
@@ -420,9 +420,11 @@ def test_lockstep_hybrid_protocol_equals_sampled_simulation(prefix, tmp_path):
     simulator's hybrid run to 1e-9.
     """
     out = tmp_path / 'run'
-    code = supervise.run(plan.RunConfig(prefix, 'paper_motors_4', 4, out, _domain(23), seed=2,
+    # gain has no spawner option: it reaches the nodes in the run's scenario file.
+    scenario = plan.write_scenario(load_scenario('paper_motors_4', ['gain=fixed']), out)
+    code = supervise.run(plan.RunConfig(prefix, str(scenario), 4, out, _domain(23), seed=2,
                                         duration=120, per_process=2, horizon=4.0,
-                                        protocol='hybrid', gain='fixed'))
+                                        protocol='hybrid'))
     assert code == 0
     res = simulated('paper_motors_4', 2, ['horizon=4', 'protocol=hybrid', 'gain=fixed'])
     assert_matches_simulator(out, res)

@@ -112,12 +112,14 @@ def test_the_spawner_checks_a_run_into_its_summary_and_verdict(tmp_path, result,
 def test_the_spawner_loads_the_scenario_as_the_nodes_do():
     sc = plan.node_scenario(plan.RunConfig(
         Path('/p'), 'clustered_manipulators', 150, Path('/o'), 7, agents=150, horizon=2.0,
-        max_delay_ticks=-1, protocol='', gain='fixed', control_period=0.0, seed=3))
+        max_delay_ticks=-1, protocol='', seed=3))
     assert sc.n_agents == 150 and sc.simulation.horizon == 2.0
-    assert sc.simulation.mode == 'sampled' and sc.control.gain == 'fixed'
+    assert sc.simulation.mode == 'sampled' and sc.control.gain == 'adaptive'
     assert sc.control.protocol == 'ntm' and sc.simulation.control_period == 0.01
     sc = plan.node_scenario(plan.RunConfig(Path('/p'), 'paper_motors_4', 4, Path('/o'), 7,
                                            max_delay_ticks=2, protocol='hybrid',
-                                           control_period=0.025))
+                                           mode='realtime'))
     assert sc.simulation.max_delay_ticks == 2 and sc.control.protocol == 'hybrid'
-    assert sc.simulation.control_period == 0.025
+    realtime = plan.node_scenario(plan.RunConfig(Path('/p'), 'paper_motors_4', 4, Path('/o'),
+                                                 7, mode='realtime'))
+    assert realtime.simulation.max_delay_ticks == 1

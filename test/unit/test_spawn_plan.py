@@ -40,19 +40,19 @@ def _config(**fields):
 
 
 def test_a_run_config_renders_typed_values_and_further_parameters_last():
-    config = _config(horizon=3, control_period=0.025, gain='fixed', run_id='rz',
+    config = _config(horizon=3, protocol='plain', max_delay_ticks=1, run_id='rz',
                      parameters=(('tick_timeout', '1.0'), ('profile_callbacks', 'true')))
     argv = dict(node_commands(config))
     assert argv['clock'] == [
         '/p/mas_sync_ros/lib/mas_sync_ros/clock', '--ros-args', '-p',
         'scenario:=counterexample_3', '-p', 'seed:=1', '-p', 'mode:=lockstep', '-p',
-        'horizon:=3.0', '-p', 'gain:=fixed', '-p', 'control_period:=0.025', '-p',
+        'horizon:=3.0', '-p', 'protocol:=plain', '-p', 'max_delay_ticks:=1', '-p',
         'run_id:=rz', '-p', 'tick_timeout:=1.0', '-p', 'profile_callbacks:=true']
     assert argv['agent_02'][:8] == ['/p/mas_sync_ros/lib/mas_sync_ros/follower',
                                     '--ros-args', '-r', '__ns:=/agent_02', '-p',
                                     'agent_id:=2', '-p', 'run_dir:=/o']
-    assert config.scenario_parameters() == {'horizon': 3, 'control_period': 0.025,
-                                            'gain': 'fixed'}
+    assert config.scenario_parameters() == {'horizon': 3, 'protocol': 'plain',
+                                            'max_delay_ticks': 1}
 
 
 def test_only_the_monitor_gets_the_live_view_and_a_part_gets_only_its_nodes():
