@@ -163,7 +163,7 @@ def build_parser() -> OneLineParser:
                    'when any source is newer than the install')
     # The run's parameters, from their table (core/params.py): not given, the nodes' own.
     for param in flagged():
-        p.add_argument(param.flag, type=param.kind, default=None,
+        p.add_argument(param.flag, dest=param.name, type=param.kind, default=None,
                        choices=param.choices or None, help=param.flag_text or param.text)
     p.add_argument('--set', action='append', default=None, metavar='KEY=VALUE',
                    help='override a scenario key, as `mas-sync simulate --set` does '
