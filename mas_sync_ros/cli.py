@@ -12,6 +12,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .core.codes import EXIT_DEGRADED, EXIT_USAGE
+from .core.cost import ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS
 from .core.design import scenario_design
 from .core.errors import ConfigurationError, ScenarioError
 from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
@@ -70,8 +71,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.schedule:
         schedule = LinkSchedule.load(args.schedule, scenario.topology)
     sim = scenario.simulation
-    rows = (round(sim.horizon / sim.record_period) + 1) * (scenario.n_agents + 1)
-    if choose_trace_format(args.trace_format, rows) == 'parquet':
+    cost = check_cost(scenario if schedule is None else scenario.with_links(schedule),
+                      args.allow_cost)
+    if choose_trace_format(args.trace_format, cost.trace_rows) == 'parquet':
         try:  # before the simulation, not after it
             pyarrow_modules()
         except ImportError as exc:
@@ -80,6 +82,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f'simulating {scenario.name}: {scenario.n_agents} agents, mode={sim.mode}, '
               f'protocol={scenario.control.protocol}, gain={scenario.control.gain}, '
               f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
+        if cost.seconds > ANNOUNCE_AFTER_S:
+            print(f'  estimate: {cost.text()}', file=sys.stderr)
     check_out_dir(args.out)
     # Before the simulation and before anything is written: another run stays as it is.
     refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
@@ -291,6 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--schedule', help='replay this links.json instead of drawing links')
     p.add_argument('--out', required=True, help='run directory to write')
     p.add_argument('--quiet', action='store_true', help='no progress output')
+    p.add_argument('--allow-cost', type=finite_float, default=1.0, metavar='FACTOR',
+                   help='raise the limits of the cost estimate made before a run by FACTOR '
+                   f'(default 1: {DEFAULT_LIMITS.ticks:.0e} ticks, '
+                   f'{DEFAULT_LIMITS.link_events:.0e} link events, '
+                   f'{DEFAULT_LIMITS.memory_bytes / 2**30:g} GiB)')
     p.add_argument('--trace-format', choices=TRACE_FORMATS, default='auto',
                    help='trace.csv or trace.parquet (needs pyarrow); auto (the default): '
                    f'Parquet from {AUTO_PARQUET_MIN_ROWS:,} rows (agents + 1 times records) on')

@@ -37,6 +37,8 @@ from typing import Optional, Sequence
 from .build import ensure_built
 from .core.codes import (DOMAIN_ID_RANGE, EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED,
                          EXIT_OK, EXIT_USAGE)
+from .core.cost import (ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS,
+                        LOCKSTEP_SECONDS_PER_TICK)
 from .core.errors import ScenarioError
 from .core.metrics import REALTIME_LATE_FRACTION_LIMIT
 from .core.params import DEFAULT_RUN_MODE, DEFAULT_SCENARIO, flagged, LOOPBACK_ADDRESS
@@ -50,7 +52,7 @@ from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, derived_scenario,
                    write_scenario)
 from .ros.live import DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .supervise import MAX_RESTARTS, supervise
-from .usage import OneLineParser
+from .usage import finite_float, OneLineParser
 
 #: The domain id of a run given none: one of this process, ``FIRST + pid % SPAN``, inside
 #: :data:`~mas_sync_ros.core.codes.DOMAIN_ID_RANGE` (two spawners rarely share it).
@@ -206,6 +208,11 @@ def build_parser() -> OneLineParser:
     p.add_argument('--live-address', default=LOOPBACK_ADDRESS, metavar='ADDRESS',
                    help=f'address of the live view (default {LOOPBACK_ADDRESS}: this host only; '
                    'another local address for a split run whose monitor is elsewhere)')
+    p.add_argument('--allow-cost', type=finite_float, default=1.0, metavar='FACTOR',
+                   help='raise the limits of the cost estimate made before a run by FACTOR '
+                   f'(default 1: {DEFAULT_LIMITS.ticks:.0e} ticks, '
+                   f'{DEFAULT_LIMITS.link_events:.0e} link events, '
+                   f'{DEFAULT_LIMITS.memory_bytes / 2**30:g} GiB)')
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
     p.add_argument('--restart-followers', action='store_true',
@@ -288,6 +295,10 @@ def prepare(args: argparse.Namespace) -> RunConfig:
     """
     sc = run_scenario(args)
     config = run_config(args, sc)
+    cost = check_cost(sc, args.allow_cost, horizon=config.horizon or None,
+                      seconds_per_tick=LOCKSTEP_SECONDS_PER_TICK)
+    if cost.seconds > ANNOUNCE_AFTER_S:
+        print(f'[spawn] estimate: {cost.text()}', file=sys.stderr, flush=True)
     made = None
     if args.out is None:
         try:

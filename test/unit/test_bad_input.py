@@ -12,6 +12,8 @@ import shutil
 
 from mas_sync_ros import cli
 from mas_sync_ros.core.codes import EXIT_USAGE
+from mas_sync_ros.core.cost import check_cost, estimate
+from mas_sync_ros.core.links import ExponentialLinks
 from mas_sync_ros.core.scenario import load_scenario, PACKAGED_DIR
 import pytest
 import yaml
@@ -328,3 +330,72 @@ def test_numbers_spelled_1e_minus_12_are_numbers(tmp_path, capsys):
     path = scenario_file(tmp_path, {'simulation.horizon': 1})
     path.write_text(path.read_text().replace('record_period: 0.05', 'record_period: 5e-2'))
     assert load_scenario(str(path)).simulation.record_period == 0.05
+
+
+# --- item 3: cost guards --------------------------------------------------------------------
+
+@pytest.mark.unit
+@pytest.mark.parametrize('sets, words', [
+    (['control_period=1e-6', 'horizon=1e6'], 'cost: the run needs 1e+12 ticks (limit 1e+07)'),
+    (['horizon=1e6'], 'cost: the run needs 1e+08 ticks (limit 1e+07)'),
+    (['dwell=1e-12'], 'link events (limit 1e+07)'),
+    (['failure_rate=1e15', 'repair_rate=1e15'], 'link events (limit 1e+07)'),
+])
+def test_a_run_too_large_is_refused_with_its_estimate(sets, words, tmp_path, capsys):
+    name = 'paper_manipulators_30' if 'repair_rate=1e15' in sets else 'counterexample_3'
+    argv = ['simulate', name, '--out', tmp_path / 'run']
+    for item in sets:
+        argv += ['--set', item]
+    line = refused(argv, capsys, words, 'allows it', 'ticks', 'link events', 'records', 'GiB')
+    assert not (tmp_path / 'run').exists()
+    factor = float(line.rsplit('--allow-cost ', 1)[1].split()[0])
+    assert factor > 1.0
+
+
+@pytest.mark.unit
+def test_allow_cost_raises_the_limits_and_a_long_run_is_announced(tmp_path, capsys):
+    # 2e7 ticks: refused by default, allowed with the factor the error gives.
+    sc = load_scenario('counterexample_3', ['horizon=2e5'])
+    with pytest.raises(Exception, match='--allow-cost 2 allows it'):
+        check_cost(sc)
+    assert check_cost(sc, allow=2.0).ticks == pytest.approx(2e7)
+    refused(['simulate', 'counterexample_3', '--set', 'horizon=2e5', '--allow-cost', '0',
+             '--out', tmp_path / 'r'], capsys, '--allow-cost: 0: give a factor > 0')
+    (tmp_path / 'a_file').write_text('')
+    status, _out, err = run(['simulate', 'counterexample_3', '--set', 'horizon=3000',
+                             '--out', tmp_path / 'a_file'], capsys)
+    assert status == EXIT_USAGE
+    assert any(line.startswith('  estimate: 3e+05 ticks') for line in err), err
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize('name, sets', [
+    ('counterexample_3', []), ('paper_manipulators_30', []), ('paper_motors_4', []),
+    ('paper_manipulators_30', ['mode=continuous', 'horizon=5']),
+])
+def test_the_estimate_counts_what_the_run_does(name, sets):
+    sc = load_scenario(name, sets)
+    cost = estimate(sc)
+    schedule = sc.link_schedule(1)
+    events = len(schedule.times)
+    if isinstance(sc.links, ExponentialLinks):  # expected events: within 4 sigma or so
+        assert abs(cost.link_events - events) < 4 * cost.link_events ** 0.5 + 10
+    else:
+        assert cost.link_events == pytest.approx(events, rel=0.05, abs=3)
+    sim = sc.simulation
+    ticks = round(sim.horizon / sim.control_period) if sim.mode == 'sampled' else 0
+    assert cost.ticks == pytest.approx(ticks)
+    assert cost.records == round(sim.horizon / sim.record_period) + 1
+
+
+@pytest.mark.unit
+def test_spawn_refuses_a_run_too_large_before_starting(tmp_path, monkeypatch, capsys):
+    from mas_sync_ros import spawn
+    started = []
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
+    code = spawn.main(['--scenario', 'counterexample_3', '--out', str(tmp_path / 'run'),
+                       '--set', 'dwell=1e-12'])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == EXIT_USAGE and not started and not (tmp_path / 'run').exists()
+    assert len(err) == 1 and err[0].startswith('spawn: error: cost: the run needs'), err

@@ -32,6 +32,7 @@ HUGE = '18446744073709551616'  # 2**64: no int64, no float32
 #: (command, option) -> values beyond its range (besides the generic ones above).
 OUT_OF_RANGE = {
     ('simulate', '--seed'): ('-5', '-1', '2147483648', HUGE),
+    ('simulate', '--allow-cost'): ('-5', '0'),
     ('report', '--agent'): ('-5', '0', '4', HUGE),  # the run of `run_dir` has 3 agents
     ('report', '--frames'): ('-5', '0'),
     ('compare', '--tol'): ('-5', '-1e-300'),
@@ -45,6 +46,7 @@ OUT_OF_RANGE = {
     ('spawn', '--peer-participants'): ('-5', '0', '401', HUGE),
     ('spawn', '--live'): ('-5', '0', '65536', HUGE),
     ('spawn', '--agents-per-process'): ('-5', '0'),
+    ('spawn', '--allow-cost'): ('-5', '0'),
 }
 
 
