@@ -34,6 +34,7 @@ NODE_SCRIPTS = [
     'fault_injector = mas_sync_ros.nodes.fault_injector:main',
     'monitor = mas_sync_ros.nodes.monitor:main',
     'clock = mas_sync_ros.nodes.clock:main',
+    'plant = mas_sync_ros.nodes.plant:main',
     'discovery_server = mas_sync_ros.nodes.discovery_server:main',
 ]
 #: setuptools commands of colcon's ament_python build (pip never runs them: it builds wheels).

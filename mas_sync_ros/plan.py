@@ -157,6 +157,9 @@ class Network(NamedTuple):
 
 #: The default: every socket on 127.0.0.1.
 LOOPBACK = Network()
+#: ``--plant``: the followers' own plants (the default), plant nodes, or the user's.
+PLANT_NODES = 'nodes'
+PLANT_MODES = ('internal', PLANT_NODES, 'external')
 
 
 class LiveView(NamedTuple):
@@ -206,6 +209,9 @@ class RunConfig(RunParameters):
     nodes: NodeSelection = ALL_NODES
     network: Network = LOOPBACK
     live: Optional[LiveView] = None
+    #: Where the plants are (:data:`PLANT_MODES`): in the followers, plant nodes the
+    #: spawner starts, or the user's (external: none started).
+    plant: str = 'internal'
     #: The scenario as the nodes load it, when the spawner has it already
     #: (:func:`node_scenario`); None: loaded when asked for.
     loaded: Optional[Scenario] = dataclasses.field(default=None, compare=False, repr=False)
@@ -279,17 +285,27 @@ def node_commands(config: RunConfig) -> List[Tuple[str, List[str]]]:
         ('fault_injector', argv('fault_injector', ('run_dir', out))),
         ('leader', argv('leader')),
     ]
+    # The followers drive plants they do not own: plant nodes (started first, here) or the
+    # user's robots.
+    plant = () if config.plant == PLANT_MODES[0] else (('plant', 'external'),)
     if config.per_process > 1:
         for low, high in config.nodes.ranges(config.n_agents):
             for first in range(low, high + 1, config.per_process):
                 last = min(first + config.per_process - 1, high)
+                if config.plant == PLANT_NODES:
+                    plants = argv('plant', ('first_agent', first), ('last_agent', last))
+                    name = f'plants_{first:03d}_{last:03d}'
+                    cmds.append((name, plants[:2] + ['-r', f'__node:={name}'] + plants[2:]))
                 cmds.append((f'agents_{first:03d}_{last:03d}', argv(
                     'follower_group', ('first_agent', first), ('last_agent', last),
-                    ('run_dir', out))))
+                    ('run_dir', out), *plant)))
         return cmds
     for i in config.nodes.agent_ids(config.n_agents):
         name = f'agent_{i:02d}'
-        follower = argv('follower', ('agent_id', i), ('run_dir', out))
+        if config.plant == PLANT_NODES:
+            plants = argv('plant', ('agent_id', i))
+            cmds.append((f'plant_{i:02d}', plants[:2] + ['-r', f'__ns:=/{name}'] + plants[2:]))
+        follower = argv('follower', ('agent_id', i), ('run_dir', out), *plant)
         # The namespace is a remapping, not a parameter: it goes first, as ros2 run puts it.
         cmds.append((name, follower[:2] + ['-r', f'__ns:=/{name}'] + follower[2:]))
     return cmds

@@ -48,8 +48,8 @@ from .core.scenario import load_scenario, Scenario
 from .dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
 from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, derived_scenario,
                    DISCOVERY_CHOICES, LiveView, Network, node_scenario, parse_nodes,
-                   resolve_discovery, RunConfig, SCENARIO_FILE, SPAWNED, warm_design_cache,
-                   write_scenario)
+                   PLANT_MODES, resolve_discovery, RunConfig, SCENARIO_FILE, SPAWNED,
+                   warm_design_cache, write_scenario)
 from .ros.live import DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
 from .supervise import MAX_RESTARTS, supervise
 from .usage import finite_float, OneLineParser
@@ -215,6 +215,12 @@ def build_parser() -> OneLineParser:
                    f'{DEFAULT_LIMITS.memory_bytes / 2**30:g} GiB)')
     p.add_argument('--agents-per-process', type=int, default=1,
                    help='host this many followers per process (one node each)')
+    p.add_argument('--plant', choices=PLANT_MODES, default=PLANT_MODES[0],
+                   help='internal (default): each follower integrates its plant; nodes: a '
+                   'plant node per agent (grouped as --agents-per-process) behind '
+                   "ros2_control's topics; external: none is started, the run waits until "
+                   'every follower has matched a plant (your robots or simulator) on '
+                   '/agent_XX/joint_states and /agent_XX/effort_controller/commands')
     p.add_argument('--restart-followers', action='store_true',
                    help='start a follower process that died again with the same command line '
                    f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
@@ -258,6 +264,9 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
     mode = args.mode or DEFAULT_RUN_MODE
     if args.real_time_factor is not None and mode != 'realtime':
         raise ValueError('--real-time-factor needs --mode realtime')
+    if args.plant != PLANT_MODES[0] and sc.observer_c is not None:
+        raise ValueError(f'--plant {args.plant}: scenario {sc.name} is an observer scenario; '
+                         'an observer estimates, it drives nothing')
     peers = tuple(parse_peers(args.peers)) if args.peers else ()
     network = Network(args.interface and ipv4_address(args.interface), peers,
                       args.peer_participants,
@@ -277,7 +286,7 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
         domain_id=own_domain_id() if args.domain_id is None else args.domain_id,
         duration=args.duration, per_process=args.agents_per_process,
         restart_followers=args.restart_followers, nodes=nodes, network=network,
-        live=live_view(args), **given)
+        live=live_view(args), plant=args.plant, **given)
 
 
 def usage_error(line: str) -> int:

@@ -60,7 +60,7 @@ from .design import sampled_design
 from .faults import FaultModel
 from .gains import GainDesign, ObserverDesign
 from .graph import LEADER as LEADER_ID
-from .integrate import rk4_hold
+from .integrate import plant_hold, rk4_hold
 from .plants import Plant
 from .reachability import announce, NO_STAMP, ReachabilityConfig, TIME_TOLERANCE_S
 from .reachability import UNREACHABLE_HOPS
@@ -297,16 +297,20 @@ class GroupCore:
         Which held samples the receivers may use, arc by arc and tick by tick (message loss
         and delay: a :class:`~mas_sync_ros.core.faults.FaultModel`); None (the default): the
         newest one within the delay bound.
+    external : bool
+        Whether the plants are other nodes' (``plant:=external``): :meth:`control` then
+        integrates nothing, and each tick's states come from :meth:`set_plant_states`.
 
     """
 
     def __init__(self, spec: GroupSpec, x_init: np.ndarray,
-                 delivery: Optional[InputDelivery] = None) -> None:
+                 delivery: Optional[InputDelivery] = None, external: bool = False) -> None:
         x_init = np.array(x_init, dtype=float, ndmin=2)
         m, n = spec.size, spec.plant.n
         if x_init.shape != (m, n) or not np.all(np.isfinite(x_init)):
             raise ValueError(f'x_init must be {m} x {n} finite numbers')
         self.spec = spec
+        self.external = bool(external)
         self.tick = 0
         self.x = x_init.copy()
         gamma = np.full(m, float(spec.gamma0))
@@ -361,12 +365,25 @@ class GroupCore:
         self._kappa = np.full(m, float(spec.kappa))
 
     @staticmethod
-    def from_scenario(scenario: Scenario, agent_ids: Sequence[int], seed: int) -> 'GroupCore':
+    def from_scenario(scenario: Scenario, agent_ids: Sequence[int], seed: int,
+                      external: bool = False) -> 'GroupCore':
         """Agents ``agent_ids`` of a scenario, at their initial states for ``seed``."""
         spec = GroupSpec.from_scenario(scenario, agent_ids)
         xs = scenario.initial.follower_states(scenario.n_agents, seed)
         return GroupCore(spec, xs[[i - 1 for i in spec.agent_ids]],
-                         FaultModel.for_seed(scenario.faults, seed))
+                         FaultModel.for_seed(scenario.faults, seed), external=external)
+
+    def set_plant_states(self, rows: np.ndarray, states: np.ndarray) -> None:
+        """
+        Take the states of hosted rows ``rows`` at the current tick from their plants.
+
+        What an external plant reports (``plant:=external``) replaces the state held for the
+        tick, before the tick's announcement publishes it and its control uses it.
+        """
+        if len(rows) == 0:
+            return
+        self.x[rows] = states
+        self._history[self.tick] = self.x.copy()
 
     def _index_arcs(self) -> None:
         spec = self.spec
@@ -846,15 +863,15 @@ class GroupCore:
         spec = self.spec
         cap = spec.gain_cap
         # The held input's effect on the derivative, as the simulator applies it.
-        v = total[:, None] * (zeta @ self._injection_t)
-        a_t, f = self._a_t, spec.plant.nonlinearity
-
-        def rhs(y: np.ndarray) -> np.ndarray:
-            # Plant.rhs (A y + f(y)) with the input's term, four times per RK4 step.
-            return y @ a_t + f(y) + v
-
-        with np.errstate(over='ignore', invalid='ignore'):
-            x_next = rk4_hold(rhs, x_k, spec.control_period, spec.substeps)
+        if self.external:
+            # The plant is another node's: its state of the next tick comes as a message
+            # (set_plant_states); until then the held one stands.
+            x_next = self.x
+        else:
+            v = total[:, None] * (zeta @ self._injection_t)
+            with np.errstate(over='ignore', invalid='ignore'):
+                x_next = plant_hold(self._a_t, spec.plant.nonlinearity, x_k, v,
+                                    spec.control_period, spec.substeps)
         finite = np.isfinite(x_next).all(axis=1)
         if np.count_nonzero(finite) == spec.size:
             self.x = x_next
@@ -918,7 +935,7 @@ class GroupCore:
         x = self.x.copy()
         going = np.ones(spec.size, dtype=bool)
         with np.errstate(over='ignore', invalid='ignore'):
-            for _ in range(skipped):
+            for _ in range(0 if self.external else skipped):
                 if not going.any():
                     break
                 x_next = rk4_hold(spec.plant.rhs, x[going], spec.control_period,

@@ -50,8 +50,21 @@ MAX_CONTROL_PERIOD_S = 10.0
 #: The nodes of a run, as ``nodes`` of an entry names them.
 CLOCK, LEADER, INJECTOR, MONITOR = 'clock', 'leader', 'fault_injector', 'monitor'
 FOLLOWER, FOLLOWER_GROUP = 'follower', 'follower_group'
-EVERY_NODE = (CLOCK, LEADER, INJECTOR, MONITOR, FOLLOWER, FOLLOWER_GROUP)
+#: The project's plant node (``--plant nodes``): it loads the run's scenario as every node does.
+PLANT = 'plant'
+EVERY_NODE = (CLOCK, LEADER, INJECTOR, MONITOR, FOLLOWER, FOLLOWER_GROUP, PLANT)
 FOLLOWERS = (FOLLOWER, FOLLOWER_GROUP)
+#: A follower's ``plant``: integrated by itself, or another node's over ros2_control's topics.
+PLANT_INTERNAL, PLANT_EXTERNAL = 'internal', 'external'
+PLANT_CHOICES = (PLANT_INTERNAL, PLANT_EXTERNAL)
+#: An external plant's topics, relative to the agent's namespace: what
+#: ``joint_state_broadcaster`` and a ``JointGroupEffortController`` named
+#: ``effort_controller`` use (ros/topics.py has them too, for the nodes).
+JOINT_STATES, EFFORT_COMMANDS = 'joint_states', 'effort_controller/commands'
+#: Age beyond which a state an external plant sent is counted late, [control periods].
+DEFAULT_LATE_TICKS = 2
+#: Wall time without a state after which an external plant is silent, [s].
+DEFAULT_PLANT_TIMEOUT_S = 1.0
 #: How the table shows an entry without a scenario key.
 NODE_ONLY = 'node only'
 
@@ -135,7 +148,7 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
                  'node: the defaults of lead_ticks, max_lag_ticks and max_delay_ticks follow '
                  'it)', choices=RUN_MODES, flag='--mode', always=True),
     RunParameter('real_time_factor', float, 1.0, 'sim seconds per wall second in realtime mode',
-                 nodes=(CLOCK,), low=REAL_TIME_FACTOR_RANGE[0], high=REAL_TIME_FACTOR_RANGE[1],
+                 nodes=(CLOCK, PLANT), low=REAL_TIME_FACTOR_RANGE[0], high=REAL_TIME_FACTOR_RANGE[1],
                  flag='--real-time-factor',
                  flag_text='realtime mode: sim seconds per wall second (default 1; about 0.2 '
                  'suits 30 processes on 2 cores)'),
@@ -235,6 +248,38 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
     RunParameter('profile_callbacks', bool, False,
                  "time each callback's thread CPU and write it to the statistics files "
                  '(scripts/bench/profile_followers.py)', nodes=FOLLOWERS),
+    # A follower's plant (docs/distributed.md, external plants).
+    RunParameter('plant', str, PLANT_INTERNAL,
+                 f'{PLANT_INTERNAL}: the follower integrates its plant itself; '
+                 f'{PLANT_EXTERNAL}: it drives a plant it does not own (a robot, a simulator, '
+                 'the plant node) over state_topic (sensor_msgs/JointState) and command_topic '
+                 '(std_msgs/Float64MultiArray); the spawner sets it with --plant nodes|external',
+                 nodes=FOLLOWERS, choices=PLANT_CHOICES),
+    RunParameter('state_topic', str, JOINT_STATES,
+                 "an external plant's joint states, relative to the agent's namespace",
+                 nodes=FOLLOWERS + (PLANT,)),
+    RunParameter('command_topic', str, EFFORT_COMMANDS,
+                 "an external plant's commands (u in B's column order), relative to the agent's "
+                 'namespace', nodes=FOLLOWERS + (PLANT,)),
+    RunParameter('state_late_ticks', int, DEFAULT_LATE_TICKS,
+                 'realtime: an external state older than this many control periods when used is '
+                 'counted late', nodes=FOLLOWERS, low=0, high=100000),
+    RunParameter('plant_timeout', float, DEFAULT_PLANT_TIMEOUT_S,
+                 'wall seconds without a joint state after which an external plant is silent: '
+                 'zero command (the safe hold), one warning, a degraded run [s]',
+                 nodes=FOLLOWERS, low=0.001, high=600.0, unit='s'),
+    RunParameter('command_saturation', float, 0.0,
+                 'largest |u_j| a command to an external plant carries, larger values are '
+                 'clipped; 0: no limit', nodes=FOLLOWERS, low=0.0, high=1e12),
+    # The plant node's.
+    RunParameter('agent_id', int, 1,
+                 'the agent whose plant this is (1..N); it names the namespace /agent_XX',
+                 nodes=(PLANT,), low=1, high=MAX_AGENTS),
+    RunParameter('first_agent', int, 0,
+                 'first agent of several plants in this process (0: one plant, agent_id)',
+                 nodes=(PLANT,), low=0, high=MAX_AGENTS),
+    RunParameter('last_agent', int, 0, 'last agent of several plants in this process',
+                 nodes=(PLANT,), low=0, high=MAX_AGENTS),
 )
 
 

@@ -64,6 +64,98 @@ def check_state_labels(labels: Sequence[object]) -> None:
         seen.add(label)
 
 
+@dataclass(frozen=True)
+class Joint:
+    """
+    One joint of a plant: a name and the states that are its position and velocity.
+
+    Parameters
+    ----------
+    name : str
+        The joint's name in ``sensor_msgs/JointState`` ``name``.
+    position : int
+        Index of the state that is the joint's position (``position[i]`` of the message).
+    velocity : int, optional
+        Index of the state that is its velocity (``velocity[i]``); None: position only.
+
+    """
+
+    name: str
+    position: int
+    velocity: Optional[int] = None
+
+
+def check_joints(joints: Sequence[Joint], labels: Sequence[str]) -> None:
+    """
+    Check that ``joints`` name every state exactly once, with distinct joint names.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first offending joint or state.
+
+    """
+    n = len(labels)
+    if not joints:
+        raise ScenarioError('plant.joints: needs at least one joint')
+    names = set()
+    covered: Dict[int, str] = {}
+    for j, joint in enumerate(joints):
+        if not isinstance(joint.name, str) or not joint.name.strip() or \
+                LABEL_SEPARATOR in joint.name:
+            raise ScenarioError(f'plant.joints[{j}].name: must be a non-empty string without '
+                                f'{LABEL_SEPARATOR!r}, got {joint.name!r}')
+        if joint.name in names:
+            raise ScenarioError(f'plant.joints[{j}].name: {joint.name!r} is given twice')
+        names.add(joint.name)
+        for what, index in (('position', joint.position), ('velocity', joint.velocity)):
+            if index is None and what == 'velocity':
+                continue
+            if not isinstance(index, int) or not 0 <= index < n:
+                raise ScenarioError(f'plant.joints[{j}].{what}: not a state of the plant')
+            if index in covered:
+                raise ScenarioError(f'plant.joints[{j}].{what}: state {labels[index]!r} is '
+                                    f'already the {covered[index]}')
+            covered[index] = f'{what} of joint {joint.name!r}'
+    left = [labels[k] for k in range(n) if k not in covered]
+    if left:
+        raise ScenarioError(f"plant.joints: states {left} are no joint's position or "
+                            'velocity')
+
+
+def joints_from_spec(spec: object, labels: Sequence[str]) -> Tuple[Joint, ...]:
+    """
+    Build a user plant's joints from its scenario entry ``joints``.
+
+    A list of ``{name, position, velocity?}`` mappings, ``position`` and ``velocity`` being
+    state labels (see :func:`check_joints`).
+    """
+    if not isinstance(spec, (list, tuple)):
+        raise ScenarioError('plant.joints: must be a list of {name, position, velocity}')
+    index = {label: k for k, label in enumerate(labels)}
+    joints = []
+    for j, entry in enumerate(spec):
+        if not isinstance(entry, Mapping) or 'name' not in entry or 'position' not in entry:
+            raise ScenarioError(f'plant.joints[{j}]: must be a mapping with name and '
+                                'position (and velocity, optional)')
+        unknown = set(entry) - {'name', 'position', 'velocity'}
+        if unknown:
+            raise ScenarioError(f'plant.joints[{j}]: unknown keys {sorted(unknown)}')
+        found = []
+        for what in ('position', 'velocity'):
+            label = entry.get(what)
+            if label is None:
+                found.append(None)
+                continue
+            if label not in index:
+                raise ScenarioError(f'plant.joints[{j}].{what}: {label!r} is not a state '
+                                    f'label ({list(labels)})')
+            found.append(index[label])
+        joints.append(Joint(str(entry['name']), found[0], found[1]))
+    check_joints(joints, labels)
+    return tuple(joints)
+
+
 @dataclass(frozen=True, eq=False)
 class Plant:
     """
@@ -89,6 +181,10 @@ class Plant:
         A global Lipschitz constant ``rho`` of ``f`` (Assumption 2), if one exists.
     description : str
         Free text.
+    joints : tuple of Joint, optional
+        Which states are which joint's position and velocity, as a robot's
+        ``sensor_msgs/JointState`` names them (:mod:`~mas_sync_ros.core.joints`); by
+        default one joint per state, named by its label, position only.
 
     """
 
@@ -101,6 +197,7 @@ class Plant:
     lipschitz: Optional[float] = None
     description: str = ''
     params: Mapping[str, float] = field(default_factory=dict)
+    joints: Optional[Tuple['Joint', ...]] = None
 
     def __post_init__(self) -> None:
         A = np.array(self.A, dtype=float)
@@ -123,6 +220,10 @@ class Plant:
         object.__setattr__(self, 'A', A)
         object.__setattr__(self, 'B', B)
         object.__setattr__(self, 'state_labels', tuple(self.state_labels))
+        joints = (tuple(Joint(label, k) for k, label in enumerate(self.state_labels))
+                  if self.joints is None else tuple(self.joints))
+        check_joints(joints, self.state_labels)
+        object.__setattr__(self, 'joints', joints)
 
     @property
     def n(self) -> int:
@@ -210,6 +311,7 @@ def manipulator() -> Plant:
         name='manipulator', A=np.array(MANIPULATOR_A), B=np.array(MANIPULATOR_B), f=f,
         f_diff=f_diff, lipschitz=0.5 * MANIPULATOR_COS_GAIN,  # |d/dq2 cos(q2/2)/2| <= 1/4
         state_labels=('q1_rad', 'q2_rad', 'dq1_rad_s', 'dq2_rad_s'),
+        joints=(Joint('q1', 0, 2), Joint('q2', 1, 3)),
         description='one-link manipulator with elastic shaft (paper Sec. 6.1)')
 
 
@@ -440,8 +542,8 @@ def plant_from_spec(spec: object) -> Plant:
 
     ``spec`` is a built-in name (``'manipulator'``, ``'motor'``), a mapping
     ``{name: motor, params: {...}}``, or a user plant
-    ``{name, A, B, f, state_labels?, lipschitz?}`` where ``f`` is a list of expressions in
-    ``x[k]`` or a ``module:function`` reference.
+    ``{name, A, B, f, state_labels?, joints?, lipschitz?}`` where ``f`` is a list of
+    expressions in ``x[k]`` or a ``module:function`` reference.
     """
     from .schema import validate_plant
     spec = validate_plant(spec)
@@ -460,8 +562,10 @@ def plant_from_spec(spec: object) -> Plant:
         f = expression_function(spec['f'], n)
         check_function(f, n, 'plant.f')
     labels = spec.get('state_labels') or [f'x{k + 1}' for k in range(n)]
+    check_state_labels(labels)
+    joints = None if spec.get('joints') is None else joints_from_spec(spec['joints'], labels)
     return Plant(name=spec['name'], A=A, B=np.array(spec['B'], dtype=float), f=f,
-                 state_labels=tuple(labels), lipschitz=spec.get('lipschitz'),
+                 state_labels=tuple(labels), joints=joints, lipschitz=spec.get('lipschitz'),
                  description=spec['description'])
 
 

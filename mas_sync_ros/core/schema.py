@@ -156,6 +156,7 @@ class Key:
                 'graphs': 'a list of graphs, each a list of [src, dst] agent ids',
                 'events': 'a list of [time, src, dst, up] (up true/false or 1/0)',
                 'flags': 'a list of true/false', 'labels': 'a list of strings',
+                'joints': 'a list of {name, position, velocity} mappings',
                 'f': "a list of expressions in x[k], or 'module:function'"}[self.kind]
 
     def check(self, value: Any) -> Any:
@@ -242,6 +243,7 @@ _SHAPES: Dict[str, Callable[[Any], bool]] = {
     'events': _is_list(_is_event),
     'flags': _is_list(_is_flag),
     'labels': _is_list(lambda x: isinstance(x, str)),
+    'joints': _is_list(lambda x: isinstance(x, Mapping)),
     'f': _is_f,
 }
 
@@ -278,6 +280,9 @@ KEYS: Tuple[Key, ...] = (
         when=_user_plant, when_text='a user plant'),
     Key('plant.state_labels', 'labels', 'one label per state, its unit after an underscore, '
         'no /; default x1 .. xn', when=_user_plant, when_text='a user plant'),
+    Key('plant.joints', 'joints', "which states are which joint's position and velocity "
+        '(state labels), for a robot driven over ros2_control; default one joint per state, '
+        'position only', when=_user_plant, when_text='a user plant'),
     Key('plant.lipschitz', 'number', 'a global Lipschitz constant of f (mas-sync design)',
         low=0.0, when=_user_plant, when_text='a user plant'),
     Key('plant.description', 'text', 'free text', default='user-defined plant',

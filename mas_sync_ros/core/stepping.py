@@ -42,6 +42,7 @@ import numpy as np
 
 from .agent import Sample
 from .group import GroupCore, GroupTickResult
+from .plantlink import PlantLinks
 from .reachability import TIME_TOLERANCE_S
 
 #: Severities of a :class:`Note`.
@@ -218,6 +219,9 @@ class StepOutput:
     waiting: bool = False
     #: Why the offered input was rejected (None: accepted, or not an input event).
     rejected: Optional[str] = None
+    #: External plants: each tick's commands, one ``data`` list per hosted agent (without a
+    #: ``command`` callback, see :class:`GroupStepper`).
+    commands: List[List[list]] = field(default_factory=list)
 
 
 class GroupStepper:
@@ -238,14 +242,26 @@ class GroupStepper:
         to integrate the tick (a node sends them, and its tick completion, at once: the
         others and the lockstep clock need not wait for this agent's control step).  Without
         it (the default) they are returned in :attr:`StepOutput.published`.
+    plants : PlantLinks, optional
+        The hosted agents' external plants (``plant:=external``; the core is then made
+        ``external``): before a tick is announced, its states are taken from them (waited
+        for in lockstep), and each tick's ``u`` goes to them as commands.
+    command : callable, optional
+        Takes a tick's commands (one ``data`` list per hosted agent) the moment they are
+        computed; without it they are returned in :attr:`StepOutput.commands`.
 
     """
 
     def __init__(self, core: GroupCore, config: StepperConfig,
                  wall_time: Callable[[], float] = time.monotonic,
-                 send: Optional[Callable[[List[Published]], None]] = None) -> None:
+                 send: Optional[Callable[[List[Published]], None]] = None,
+                 plants: Optional[PlantLinks] = None,
+                 command: Optional[Callable[[List[list]], None]] = None) -> None:
         self.core = core
         self._send = send
+        self.plants = plants
+        self._command = command
+        self._plant_tick = -1
         self.config = config
         self.links = LinkTable()
         self.clock_tick = -1
@@ -336,6 +352,19 @@ class GroupStepper:
         self._steps(out, now)
         return out
 
+    def on_plant_state(self, index: int, names: Sequence[str], position: Sequence[float],
+                       velocity: Sequence[float], stamp_s: float,
+                       now: Optional[float] = None) -> StepOutput:
+        """Offer hosted row ``index``'s joint state from its plant (decoded and counted)."""
+        out = StepOutput(waiting=self.waiting)
+        now = self._wall() if now is None else now
+        out.rejected = self.plants.offer(index, names, position, velocity, stamp_s,
+                                         self.clock_tick, now)
+        if out.rejected:
+            return out
+        self._steps(out, now)
+        return out
+
     def on_deadline(self, now: Optional[float] = None) -> StepOutput:
         """Wake-up of the deadline timer: go on where a wait has timed out."""
         out = StepOutput()
@@ -391,6 +420,42 @@ class GroupStepper:
                                        f'({core.skipped_ticks} ticks skipped so far)',
                               throttled=True))
 
+    def _plant_states(self, out: StepOutput, k: int, now: Optional[float]) -> bool:
+        """
+        Put the external plants' states of tick ``k`` into the core; False: still awaited.
+
+        A plant silent for its timeout is not waited for: its agent's state stands, its
+        commands are zeros (one warning per silent interval).
+        """
+        plants = self.plants
+        now = self._wall() if now is None else now
+        waiting, fell = plants.pending(k, now)
+        for i in fell:
+            a = plants.agent_ids[i]
+            topic = plants.config.topics[i] if i < len(plants.config.topics) else ''
+            out.notes.append(Note(WARNING, f'agent {a}: its plant has sent no joint state for '
+                                           f'{plants.config.timeout_s:g} s ({topic}): zero '
+                                           'command (safe hold) until it speaks again'))
+        if waiting:
+            return False
+        if self._plant_tick == k:
+            return True  # taken already (the tick then waited for something else)
+        self._plant_tick = k
+        rows, states, back = plants.take(k, self.clock_tick)
+        for i in back:
+            out.notes.append(Note(INFO, f'agent {plants.agent_ids[i]}: its plant speaks again '
+                                        f'(tick {k})'))
+        self.core.set_plant_states(rows, states)
+        return True
+
+    def _commands(self, out: StepOutput, u: np.ndarray) -> None:
+        """Hand a tick's commands to the node (zeros for agents whose plant is silent)."""
+        data = self.plants.commands(u)
+        if self._command is None:
+            out.commands.append(data)
+        else:
+            self._command(data)
+
     def _steps(self, out: StepOutput, now: Optional[float]) -> None:
         """Advance as far as the inputs allow; set :attr:`waiting`."""
         self.waiting = out.waiting = self._advance(out, now)
@@ -423,6 +488,8 @@ class GroupStepper:
                                                f'comes ({self.overdue_link_ticks} so far)',
                                       throttled=True))
             if not self.announced:
+                if self.plants is not None and not self._plant_states(out, k, now):
+                    return True
                 if core.missing_leader(k, live) and not self._timed_out(now, k):
                     return True
                 # The announcement derives from the live in-neighbours' tick k - 1 ones.  A
@@ -453,6 +520,8 @@ class GroupStepper:
                 out.notes.append(Note(WARNING, f'tick {k}: no sample from {fresh}; going on '
                                                'without them until they publish again'))
             out.controlled.append(core.control(live))
+            if self.plants is not None:
+                self._commands(out, out.controlled[-1].u)
             self._used(k)
             self.last_gain = out.controlled[-1].gain
             self.announced = False

@@ -113,7 +113,7 @@ class Follower(StepperNode):
         # (those of recorded ticks) the monitor, and the tick completions the clock.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [
             (self.pub, scenario.topology.out_degree(agent_id)), (self.record_pub, 1),
-            (self.done_pub, 1)], self.run_id)
+            (self.done_pub, 1)] + self.plant_needs(agent_id), self.run_id)
         self.watch = WriterWatch(self, {e.topic_name: 1
                                         for e in subs + [self.pub, self.record_pub]},
                                  self.run_id)

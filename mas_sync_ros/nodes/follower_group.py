@@ -37,11 +37,12 @@ from sensor_msgs.msg import JointState
 from .common import check_configuration, ReadyReporter, run_node, WriterWatch
 from .parameters import declare_run_parameters
 from .stepper_node import StepperNode
-from ..core.errors import ScenarioError
+from ..core.errors import ConfigurationError, ScenarioError
 from ..core.params import FOLLOWER_GROUP
 from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_topic,
-                          CLOCK_READER_QOS, LINKS_QOS, STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK,
-                          TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_RECORD, TOPIC_STATE)
+                          agent_topic, CLOCK_READER_QOS, LINKS_QOS, STATE_QOS,
+                          STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                          TOPIC_RECORD, TOPIC_STATE)
 
 #: The stand-ins: never read, so keep one sample and ask for no acknowledgements.
 STAND_IN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -99,7 +100,8 @@ class FollowerGroup(StepperNode):
                        for a in spec.agent_ids}
         self.reporters = {a: ReadyReporter(self.faces[a], [(sub, 1) for sub in inputs[a]] + [
             (self.pubs[a], outside_out[a]), (self.record_pubs[a], 1),
-            (self.done_pub, 1)], self.run_id, watch=False) for a in spec.agent_ids}
+            (self.done_pub, 1)] + self.plant_needs(a), self.run_id, watch=False)
+            for a in spec.agent_ids}
         self.ready_timer = self.create_timer(GROUP_READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
         topics = {e.topic_name for subs in inputs.values() for e in subs}
@@ -162,6 +164,13 @@ class FollowerGroup(StepperNode):
             reporter.check()
         if all(r.ready for r in self.reporters.values()):
             self.ready_timer.cancel()
+
+    def plant_topic(self, agent_id: int, name: str) -> str:
+        """Return hosted agent ``agent_id``'s plant topic ``name`` under its namespace."""
+        if name.startswith('/') or name.startswith('~'):
+            raise ConfigurationError(f'state_topic / command_topic: {name!r} must be relative '
+                                     'in a follower_group (each hosted agent has its own)')
+        return agent_topic(agent_id, name)
 
     def publisher_of(self, agent_id: int) -> Publisher:
         """Return the publisher of hosted agent ``agent_id`` (held by its per-agent node)."""

@@ -31,11 +31,16 @@ from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Header
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
 
 from .common import CallbackProfile, log_note, RunEnd, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID
+from ..core.errors import ConfigurationError
 from ..core.group import GroupCore, LEADER_ID
-from ..core.params import follower_max_lag_ticks, MAX_LEAD_TICKS
+from ..core.joints import JointMap, MALFORMED
+from ..core.params import (follower_max_lag_ticks, MAX_LEAD_TICKS, PLANT_CHOICES,
+                           PLANT_EXTERNAL)
+from ..core.plantlink import PlantLinkConfig, PlantLinks
 from ..core.rundir import agent_file, AGENTS_DIR, refuse_existing
 from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
@@ -44,8 +49,9 @@ from ..ros.codec import done_frame, encode_tick_done, LinkStateCodec, SampleCode
 from ..ros.headers import (agent_id_of, base_frame, clock_tag, LEADER_FRAME,
                            NANOSECONDS_PER_SECOND, run_frame, stamp_tick)
 from ..ros.messages import DecodeError, output_labels, RUN_ID
-from ..ros.topics import (agent_measurement_topic, agent_state_topic, TICK_DONE_QOS, TOPIC_CLOCK,
-                          TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_TICK_DONE)
+from ..ros.topics import (agent_measurement_topic, agent_state_topic, PLANT_QOS,
+                          TICK_DONE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                          TOPIC_TICK_DONE)
 
 #: How often deadlines are checked while inputs are awaited, [s] (wall clock).
 DEADLINE_CHECK_PERIOD_S = 0.05
@@ -58,12 +64,13 @@ class StepperNode(Node):
 
     def setup_stepper(self, scenario: Scenario, agent_ids: Sequence[int]) -> None:
         """Build the core, the stepper and the shared state (after parameters are declared)."""
+        external = self._plant_choice(scenario)
         run_dir = self.get_parameter('run_dir').value
         if run_dir and not self.get_parameter('restarted').value:
             # At the start, not at the exit: another run's statistics stay as they are.
             refuse_existing(run_dir, [agent_file(a) for a in agent_ids])
         self.core = GroupCore.from_scenario(scenario, agent_ids,
-                                            self.get_parameter('seed').value)
+                                            self.get_parameter('seed').value, external)
         self.spec = self.core.spec
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
@@ -84,7 +91,9 @@ class StepperNode(Node):
             last_tick=self.last_tick,
             sample_timeout_s=self.get_parameter('sample_timeout').value,
             max_lag_ticks=self._max_lag_ticks(),
-            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall, send=self._send)
+            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall, send=self._send,
+            plants=self._plant_links(scenario) if external else None,
+            command=self._publish_commands)
         if self.profile is not None:
             for name in ('on_clock', 'on_links', 'on_sample', 'on_leader', 'on_deadline'):
                 setattr(self.stepper, name,
@@ -119,6 +128,48 @@ class StepperNode(Node):
         self.deadline_timer = self.create_timer(DEADLINE_CHECK_PERIOD_S, self.on_deadline,
                                                 clock=self.steady)
         self.deadline_timer.cancel()
+
+    def _plant_choice(self, scenario: Scenario) -> bool:
+        """Return whether the plant is external; refuse what cannot be (exit 2)."""
+        choice = self.get_parameter('plant').value
+        if choice not in PLANT_CHOICES:
+            raise ConfigurationError(
+                f'plant: {choice!r} is not one of {", ".join(PLANT_CHOICES)}')
+        if choice == PLANT_EXTERNAL and scenario.observer_c is not None:
+            raise ConfigurationError(
+                f'plant: {PLANT_EXTERNAL} is not for an observer scenario ({scenario.name}): an '
+                'observer estimates, it drives nothing')
+        return choice == PLANT_EXTERNAL
+
+    def plant_topic(self, agent_id: int, name: str) -> str:
+        """Return the name of plant topic ``name`` of a hosted agent (relative: as given)."""
+        return name
+
+    def _plant_links(self, scenario: Scenario) -> PlantLinks:
+        """Subscribe to the hosted agents' plants, make their command publishers."""
+        cap = self.get_parameter('command_saturation').value
+        joints = JointMap.for_plant(scenario.plant, cap if cap > 0 else None)
+        state_name = self.get_parameter('state_topic').value
+        command_name = self.get_parameter('command_topic').value
+        self.plant_subs, self.command_pubs = {}, []
+        for i, a in enumerate(self.spec.agent_ids):
+            self.plant_subs[a] = self.create_subscription(
+                JointState, self.plant_topic(a, state_name),
+                lambda msg, i=i: self.on_plant_state(i, msg), PLANT_QOS)
+            self.command_pubs.append(self.create_publisher(
+                Float64MultiArray, self.plant_topic(a, command_name), PLANT_QOS))
+        topics = tuple(self.plant_subs[a].topic_name for a in self.spec.agent_ids)
+        return PlantLinks(self.spec.agent_ids, PlantLinkConfig(
+            joints, lockstep=self._max_lag_ticks() == 0, control_period=self.h,
+            late_ticks=self.get_parameter('state_late_ticks').value,
+            timeout_s=self.get_parameter('plant_timeout').value, topics=topics))
+
+    def plant_needs(self, agent_id: int) -> list:
+        """Return a hosted agent's plant endpoints for its readiness (none: internal)."""
+        if self.stepper.plants is None:
+            return []
+        i = self.spec.agent_ids.index(agent_id)
+        return [(self.plant_subs[agent_id], 1), (self.command_pubs[i], 1)]
 
     def _max_lag_ticks(self) -> int:
         given = self.get_parameter('max_lag_ticks').value
@@ -247,6 +298,27 @@ class StepperNode(Node):
             self._count_reject(out.rejected, 'leader')
         self._handle(out)
 
+    def on_plant_state(self, index: int, msg: JointState) -> None:
+        """Offer a hosted agent's joint state from its plant (refusals counted, logged)."""
+        try:
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            names, position, velocity = list(msg.name), msg.position, msg.velocity
+        except (AttributeError, TypeError):  # pragma: no cover - rclpy gives a JointState
+            self.stepper.plants.count_refused(index, MALFORMED)
+            return
+        out = self.stepper.on_plant_state(index, names, position, velocity, stamp)
+        if out.rejected:
+            self.get_logger().warning(
+                f'refused a joint state from the plant of agent {self.spec.agent_ids[index]}: '
+                f'{out.rejected} ({sum(self.stepper.plants.refused[index].values())} so far)',
+                throttle_duration_sec=REJECT_LOG_PERIOD_S)
+        self._handle(out)
+
+    def _publish_commands(self, data) -> None:
+        """Publish a tick's commands, one per hosted agent, to their plants."""
+        for pub, d in zip(self.command_pubs, data):
+            pub.publish(Float64MultiArray(data=d))
+
     def on_deadline(self) -> None:
         """Deadline timer: go on where a wait has timed out."""
         self._handle(self.stepper.on_deadline())
@@ -334,4 +406,6 @@ class StepperNode(Node):
                      'overdue_link_ticks': self.stepper.overdue_link_ticks, 'written_at_s': now}
             if profile is not None:
                 stats['profile'] = profile
+            if self.stepper.plants is not None:
+                stats['plant'] = self.stepper.plants.statistics(i)
             (Path(run_dir) / agent_file(a)).write_text(json.dumps(stats))

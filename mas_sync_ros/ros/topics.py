@@ -6,6 +6,8 @@ from typing import Optional
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..core.params import EFFORT_COMMANDS, JOINT_STATES
+
 #: Global topics (absolute); per-agent topics are relative to the agent's namespace.
 TOPIC_CLOCK = '/clock'
 TOPIC_LINKS = '/links'
@@ -38,6 +40,13 @@ TOPIC_DIAGNOSTICS = '/diagnostics'
 #: ``{"node", "run_id", "foreign": {topic: [writer, ...]}, "messages": {topic: {kind: n}}}``):
 #: the monitor puts the union into ``summary.json``, also for nodes on other hosts.
 TOPIC_FOREIGN_WRITERS = '/foreign_writers'
+#: An external plant's state (sensor_msgs/JointState), relative to the agent's namespace: what
+#: ros2_control's ``joint_state_broadcaster`` publishes.
+TOPIC_JOINT_STATES = JOINT_STATES
+#: An external plant's input (std_msgs/Float64MultiArray, ``u`` in B's column order), relative
+#: to the agent's namespace: what ``effort_controllers/JointGroupEffortController`` named
+#: ``effort_controller`` takes.
+TOPIC_EFFORT_COMMANDS = EFFORT_COMMANDS
 
 
 def agent_namespace(agent_id: int) -> str:
@@ -58,6 +67,11 @@ def agent_record_topic(agent_id: int) -> str:
 def agent_measurement_topic(agent_id: int) -> str:
     """Absolute measurement topic of agent ``agent_id`` (observer scenarios)."""
     return f'{agent_namespace(agent_id)}/{TOPIC_MEASUREMENT}'
+
+
+def agent_topic(agent_id: int, name: str) -> str:
+    """Absolute name of relative topic ``name`` under agent ``agent_id``'s namespace."""
+    return f'{agent_namespace(agent_id)}/{name}'
 
 
 def _latched(depth: Optional[int]) -> QoSProfile:
@@ -121,6 +135,13 @@ TICK_DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 TICK_DONE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                   reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.VOLATILE)
+#: An external plant's state and command topics: ros2_control's system default QoS
+#: (reliable, volatile, keep last 10), so that a follower matches a plain
+#: ``joint_state_broadcaster`` and ``JointGroupEffortController`` (a transient-local reader
+#: would not match their volatile writers).
+PLANT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 #: Each node's report on ``/foreign_writers`` is kept by its writer (a monitor that matches
 #: late gets it); the monitor's reader keeps every node's (one keyless topic, many writers).
 FOREIGN_QOS = _latched(1)

@@ -7,7 +7,10 @@ tests of the stepper and of the fault model).
 
 from mas_sync_ros.core.agent import LeaderCore
 from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.joints import JointMap
 from mas_sync_ros.core.links import LinkFeed
+from mas_sync_ros.core.plantlink import PlantLinkConfig, PlantLinks
+from mas_sync_ros.core.plantsim import PlantSim
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig
 import numpy as np
 
@@ -18,7 +21,8 @@ def link_states(schedule, horizon):
     return [(t, schedule.state_at(t)) for t in times]
 
 
-def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True):
+def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True,
+               plants=False):
     """
     Run steppers in lockstep: a clock, a leader ``lead`` ticks ahead, random delivery order.
 
@@ -27,6 +31,8 @@ def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True)
     hands every link state over before the run; a lookahead [s] makes them come from a
     :class:`LinkFeed` as the injector publishes them, one delivery per clock tick in the
     same random order as the rest (with ``until`` False, without the time each holds until).
+    ``plants``: each group drives external plants (a :class:`PlantSim` per group, stepped
+    once per command, its states delivered as joint states in the same random order).
     Returns the error norms and the believed reachability at the record ticks.
     """
     sim = sc.simulation
@@ -35,15 +41,30 @@ def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True)
     every = int(round(sim.record_period / h))
     schedule = sc.link_schedule(seed)
     sent = []
-    cores = [GroupCore.from_scenario(sc, g, seed) for g in groups]
+    cores = [GroupCore.from_scenario(sc, g, seed, external=plants) for g in groups]
+    sims = [PlantSim(sc, g, seed) for g in groups] if plants else []
+    joints = JointMap.for_plant(sc.plant)
 
     def sender(core):
         def take(published):
             assert all(p.sample.tick == core.tick for p in published)  # not integrated yet
             sent.extend(published)
         return take if send else None
+
+    def links_of(core):
+        if not plants:
+            return None
+        return PlantLinks(core.spec.agent_ids, PlantLinkConfig(joints, True, h))
+    commanded = []  # (group, a tick's commands), as the steppers hand them over
     steppers = [GroupStepper(core, StepperConfig(last_tick=last), wall_time=lambda: 0.0,
-                             send=sender(core)) for core in cores]
+                             send=sender(core), plants=links_of(core),
+                             command=lambda data, g=g: commanded.append((g, data)))
+                for g, core in enumerate(cores)]
+
+    def plant_state(g, row):
+        # What the plant node publishes: the joint state, stamped with its tick's time.
+        names, position, velocity = joints.encode(sims[g].x[row])
+        return ('plant', (g, row, names, position, velocity, sims[g].steps[row] * h))
     if feed is None:
         for t, live in link_states(schedule, sim.horizon):
             for st in steppers:
@@ -70,12 +91,18 @@ def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True)
         queue.append(('leader', list(range(lead + 1)) if k == 0 else [k + lead]))
         if feed is not None:
             queue.append(('links', links.due(k * h)))
+        if plants and k == 0:
+            queue += [plant_state(g, r) for g, sim in enumerate(sims)
+                      for r in range(len(sim.agent_ids))]
         states = {}
         stamps = {}
         while queue:
             kind, arg = queue.pop(int(rng.integers(len(queue))))
             outs = []
-            for st in steppers:
+            if kind == 'plant':
+                g, row, *state = arg
+                outs.append(steppers[g].on_plant_state(row, *state))
+            for st in steppers if kind != 'plant' else ():
                 if kind == 'clock':
                     outs.append(st.on_clock(arg))
                 elif kind == 'leader' and st.core.spec.pinned_ids:
@@ -88,6 +115,12 @@ def run_events(sc, seed, groups, rng, lead=1, send=False, feed=None, until=True)
             for out in outs:
                 assert out.rejected is None
                 assert not (send and out.published)
+            for g, data in commanded:
+                for row, d in enumerate(data):
+                    assert sims[g].command(row, d) is None
+                    sims[g].step([row])
+                    queue.append(plant_state(g, row))
+            commanded.clear()
             published = [p for out in outs for p in out.published] + sent
             sent.clear()
             for p in published:

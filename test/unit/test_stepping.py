@@ -365,3 +365,19 @@ def test_a_due_link_state_is_waited_for_then_given_up_once():
         st.on_leader(k + 1, sc.initial.leader)
         st.on_clock(k)
     assert st.core.tick == 12 and st.on_clock(12).waiting
+
+
+@pytest.mark.parametrize('name, groups', [
+    ('counterexample_3', [(1, 2), (3,)]),
+    ('paper_manipulators_30', [range(1, 11), range(11, 21), range(21, 31)]),
+    ('paper_motors_4', [(1,), (2,), (3,), (4,)]),
+])
+def test_lockstep_with_external_plants_equals_the_sampled_simulator(name, groups):
+    # The followers integrate nothing: each tick's states come from PlantSim (the plant
+    # node's core) as joint states, after their commands, in a random delivery order.
+    sc = load_scenario(name, ['horizon=1', 'mode=sampled'])
+    res = simulate(sc, seed=2)
+    errs, believed = run_events(sc, 2, groups, np.random.default_rng(5), plants=True)
+    np.testing.assert_allclose(errs, res.error_norm, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(believed, res.believed)
+    assert res.error_norm[-1].max() > 1e-3  # not trivially zero
