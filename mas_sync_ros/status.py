@@ -96,11 +96,16 @@ class RunStatus:
         The run directory (``summary.json`` and ``logs/`` inside).
     clock : callable, optional
         Wall clock [s] (``time.monotonic``; tests pass their own).
+    waiting_for : str, optional
+        What else the start waits for (the user's plants), said until the run is under way.
 
     """
 
-    def __init__(self, run_dir: Path, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, run_dir: Path, clock: Callable[[], float] = time.monotonic,
+                 waiting_for: str = '') -> None:
         self.run_dir = Path(run_dir)
+        #: What the start also waits for, said until the run is under way ('': nothing more).
+        self.waiting_for = waiting_for
         self._clock = clock
         self._started = clock()
         self._started_epoch = time.time()
@@ -162,19 +167,24 @@ class RunStatus:
         self._read_summary()
         return self.line()
 
+    def _starting(self, wall: float) -> str:
+        """Return the status line before the first record."""
+        if self.discovered_s is not None:
+            return (f'discovered after {self.discovered_s:.1f} s; waiting for the first '
+                    f'samples ({_duration(wall)})')
+        if self.waiting is not None and self.waiting_total:
+            ready = self.waiting_total - self.waiting
+            return (f'discovery: {ready}/{self.waiting_total} ready, waiting for '
+                    f'{self.waiting} ({_duration(wall)})')
+        return f'starting the nodes ({_duration(wall)})'
+
     def line(self) -> str:
         """Return the status line from what was read so far."""
         wall = self._clock() - self._started
         s = self.summary
         if s is None or s.get('simulated_s') is None:
-            if self.discovered_s is not None:
-                return (f'discovered after {self.discovered_s:.1f} s; waiting for the first '
-                        f'samples ({_duration(wall)})')
-            if self.waiting is not None and self.waiting_total:
-                ready = self.waiting_total - self.waiting
-                return (f'discovery: {ready}/{self.waiting_total} ready, waiting for '
-                        f'{self.waiting} ({_duration(wall)})')
-            return f'starting the nodes ({_duration(wall)})'
+            also = f'; waiting for {self.waiting_for}' if self.waiting_for else ''
+            return self._starting(wall) + also
         t = float(s['simulated_s'])
         horizon = s.get('horizon_s') or self.horizon_s
         parts = [f't {t:.2f}/{horizon:g} s ({100 * t / horizon:.0f} %)' if horizon
@@ -257,11 +267,11 @@ class StatusLine:
 _RUNS: Dict[Path, Tuple[RunStatus, StatusLine]] = {}
 
 
-def show(run_dir: Path) -> None:
+def show(run_dir: Path, waiting_for: str = '') -> None:
     """Update the live status line of the run in ``run_dir`` (the spawner's wait loop)."""
     key = Path(run_dir).resolve()
     if key not in _RUNS:
-        _RUNS[key] = (RunStatus(key), StatusLine())
+        _RUNS[key] = (RunStatus(key, waiting_for=waiting_for), StatusLine())
     status, line = _RUNS[key]
     try:
         line.show(status.poll())

@@ -29,7 +29,8 @@ from .dds import (dds_environment, DISCOVERY_SERVER, server_environment,
 from .plan import (DISCOVERY_SERVER_NODE, new_run_id, node_commands, node_scenario, RunConfig,
                    warm_design_cache)
 from .status import done as end_status, show as show_status
-from .verdict import check_reference, Ending, exit_verdict, merge_into_summary, summary_reasons
+from .verdict import (check_reference, Ending, exit_verdict, merge_into_summary,
+                      merge_plant_statistics, summary_reasons)
 
 #: Grace periods when stopping children, [s].
 SIGINT_GRACE_S = 5.0
@@ -231,6 +232,11 @@ class SpawnRecord:
         tmp.replace(self.path)
 
 
+#: What a run with ``--plant external`` waits for besides its own nodes.
+EXTERNAL_WAIT = ('a plant on /agent_XX/joint_states and /agent_XX/effort_controller/commands '
+                 '(your robots or simulator)')
+
+
 def base_name(name: str) -> str:
     """Return a process's name without its restart suffix (``agent_02.restart1``: agent_02)."""
     return name.split(RESTART_SUFFIX)[0]
@@ -309,6 +315,10 @@ class Supervisor:
             print(f'[spawn] ros2 tools see this run as super clients: '
                   f'FASTRTPS_DEFAULT_PROFILES_FILE={out / "dds" / SUPER_CLIENT_PROFILE_FILE}'
                   f' ROS_DOMAIN_ID={config.domain_id}', flush=True)
+        if config.plant == 'external':
+            print(f'[spawn] --plant external: no plant is started; the run starts once every '
+                  f'follower has matched {EXTERNAL_WAIT} (a follower that has not logs '
+                  "'waiting for matches' with the topics)", flush=True)
         if not config.nodes.everything:
             print(f'[spawn] this host runs {", ".join(config.nodes.describe(config.n_agents))}'
                   ' of the run', flush=True)
@@ -338,7 +348,9 @@ class Supervisor:
                 print('[spawn] duration reached', flush=True)
                 break
             time.sleep(WATCH_PERIOD_S)
-            show_status(self.config.out)  # the live status line (mas_sync_ros/status.py)
+            # The live status line (mas_sync_ros/status.py).
+            show_status(self.config.out, EXTERNAL_WAIT if self.config.plant == 'external'
+                        else '')
         end_status(self.config.out)
         clock_status = None if clock is None else clock.poll()
         await_monitor(self.group.procs.get(MONITOR_NODE), interrupted, self.config.out)
@@ -468,6 +480,8 @@ def judge(config: RunConfig, ending: Ending, record: SpawnRecord) -> int:
         if config.mode == 'lockstep':
             # Equal to what the core computes for the same links, or degraded with the reason.
             check_reference(config.out, node_scenario(config), config.seed)
+        if config.plant != 'internal':
+            merge_plant_statistics(config.out)
         monitor_reasons = summary_reasons(config.out)
     status, reasons = exit_verdict(ending, record.reasons, monitor_reasons)
     record.extra.update({'exit_status': status, 'degraded': status == EXIT_DEGRADED,

@@ -137,6 +137,33 @@ def check_reference(out: Path, scenario: Scenario, seed: int) -> Optional[Dict[s
     return check
 
 
+def merge_plant_statistics(out: Path) -> Optional[Dict[str, Any]]:
+    """
+    Put the followers' external-plant counts (``agents/agent_XX.json`` ``plant``) into the summary.
+
+    ``summary.json`` ``plants`` maps each agent id (as text) to its counts: states received,
+    used, late, refused by reason, silent intervals, commands sent (only the agents whose
+    statistics files are on this host).  Returns them, None when there are none.
+    """
+    plants = {}
+    for path in sorted((Path(out) / 'agents').glob('agent_*.json')):
+        try:
+            stats = json.loads(path.read_text(encoding='utf-8'))
+        except (OSError, ValueError):
+            continue
+        if isinstance(stats, dict) and isinstance(stats.get('plant'), dict):
+            plants[str(stats.get('agent_id'))] = stats['plant']
+    if not plants:
+        return None
+    try:
+        summary = read_summary(out)
+    except (OSError, ValueError):
+        return plants
+    summary['plants'] = plants
+    _write_summary(out, summary)
+    return plants
+
+
 def merge_into_summary(out: Path, reasons: Sequence[str], failures: List[dict]) -> None:
     """Put the final verdict (the monitor's reasons and the spawner's) into summary.json."""
     try:

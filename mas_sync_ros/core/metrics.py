@@ -409,7 +409,43 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
     check = summary.get('reference_check')
     if check and not check.get('equal'):
         reasons.append(reference_reason(check))
+    reasons += plant_reasons(summary.get('plants') or {},
+                             str(summary.get('mode', '')).endswith('lockstep'))
     return bool(reasons), reasons
+
+
+def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[str]:
+    """
+    Return the degradation reasons of the followers' external plants (``summary.json`` plants).
+
+    A plant that was silent beyond its timeout (its agent was held at a zero command), joint
+    states refused, and states used late (in realtime over
+    :data:`REALTIME_LATE_FRACTION_LIMIT` of those used; in lockstep any).
+    """
+    reasons = []
+    silent = [(a, p) for a, p in sorted(plants.items(), key=lambda kv: int(kv[0]))
+              if int(p.get('silent_intervals') or 0) > 0]
+    if silent:
+        shown = ', '.join(f"agent {a}'s plant ({p.get('topic') or 'joint_states'}) "
+                          f"{p['silent_intervals']} time(s), {p.get('held_ticks', 0)} ticks held"
+                          for a, p in silent[:REASON_AGENTS_SHOWN])
+        more = ', ...' if len(silent) > REASON_AGENTS_SHOWN else ''
+        reasons.append(f'plant_silent: {shown}{more} silent beyond the plant timeout (zero '
+                       'command meanwhile)')
+    refused = {a: p.get('refused') or {} for a, p in plants.items()}
+    total = sum(int(n) for r in refused.values() for n in r.values())
+    if total:
+        worst = sorted(((sum(r.values()), a) for a, r in refused.items() if r), reverse=True)
+        shown = ', '.join(f'agent {a}: ' + ', '.join(f'{k} {n}' for k, n in
+                                                     sorted(refused[a].items()))
+                          for _, a in worst[:REASON_AGENTS_SHOWN])
+        reasons.append(f'plant_refused: {total} joint states refused ({shown})')
+    used = sum(int(p.get('states_used') or 0) for p in plants.values())
+    late = sum(int(p.get('late') or 0) for p in plants.values())
+    if used and late and (lockstep or late / used > REALTIME_LATE_FRACTION_LIMIT):
+        reasons.append(f'plant_late: {late} of {used} plant states used were late '
+                       f'({late / used:.1%})')
+    return reasons
 
 
 def reference_reason(check: Mapping[str, Any]) -> str:
