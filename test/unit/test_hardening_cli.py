@@ -78,6 +78,9 @@ def test_a_scenario_file_that_is_not_utf8_is_a_clear_error(tmp_path):
     ('follower', 'agent_id:=abc', "expecting type 'INTEGER'"),
     ('follower_group', 'first_agent:=0', 'first_agent out of range'),
     ('clock', 'tick_timeout:=0.0', 'tick_timeout out of range'),
+    ('follower', 'plant:=sometimes', "plant: 'sometimes' is not one of internal, external"),
+    ('follower', 'plant_timeout:=0.0', 'plant_timeout out of range'),
+    ('plant', 'agent_id:=0', 'agent_id out of range'),
 ])
 def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node, parameter,
                                                          words):
@@ -94,7 +97,7 @@ def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node,
 
 
 #: Every node executable of the package (setup.py's NODE_SCRIPTS).
-NODES = ('clock', 'monitor', 'leader', 'follower', 'follower_group', 'fault_injector')
+NODES = ('clock', 'monitor', 'leader', 'follower', 'follower_group', 'fault_injector', 'plant')
 
 
 @pytest.mark.system

@@ -1,0 +1,163 @@
+"""
+Followers that drive plants they do not own (``plant:=external``), over ros2_control's topics.
+
+The project's plant nodes (``--plant nodes``) in lockstep equal the sampled simulation; a
+stand-in that behaves as ros2_control does (test/support/stand_in.py: system default QoS,
+joints in another order, its own initial states, integrator and rate) is driven to
+convergence in real time; a silent or malformed one is held at zero, counted and reported.
+"""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+from mas_sync_ros import build, plan, supervise
+from mas_sync_ros.core import codes
+from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.dds import loopback_environment
+import numpy as np
+import pytest
+from support.runs import assert_matches_simulator, domain as _domain, simulated
+
+pytestmark = pytest.mark.system
+
+STAND_IN = Path(__file__).resolve().parents[1] / 'support' / 'stand_in.py'
+#: Sim seconds of the 30-agent lockstep runs (kept short: 60 or 64 processes start).
+LOCKSTEP_HORIZON_S = 0.5
+
+
+@pytest.mark.parametrize('offset, per_process', [
+    pytest.param(31, 1, id='one_per_process'), pytest.param(32, 10, id='ten_per_process')])
+def test_lockstep_with_plant_nodes_equals_the_sampled_simulation(prefix, tmp_path, offset,
+                                                                per_process):
+    out = tmp_path / 'run'
+    code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out,
+                                        _domain(offset), seed=2, horizon=LOCKSTEP_HORIZON_S,
+                                        duration=400, per_process=per_process,
+                                        plant='nodes'))
+    assert code == 0
+    res = simulated('paper_manipulators_30', 2, [f'horizon={LOCKSTEP_HORIZON_S}'])
+    assert_matches_simulator(out, res)
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=1e-9)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['reference_check']['equal'] and summary['missing_records'] == [0] * 30
+    ticks = int(round(LOCKSTEP_HORIZON_S / 0.01))
+    for a in range(1, 31):  # every state came from the agent's plant node, every u went there
+        p = summary['plants'][str(a)]
+        assert p['topic'] == f'/agent_{a:02d}/joint_states'
+        assert p['states_used'] == ticks + 1 and p['commands_sent'] == ticks, (a, p)
+        assert p['silent_intervals'] == 0 and not p['refused'] and p['late'] == 0
+    name = 'plant_01' if per_process == 1 else 'plants_001_010'
+    assert 'every plant reached the horizon' in (out / 'logs' / f'{name}.log').read_text()
+
+
+def _stand_in(prefix, tmp_path, domain, *args):
+    env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+    log = open(tmp_path / 'stand_in.log', 'w')
+    return subprocess.Popen([sys.executable, str(STAND_IN), '--scenario', 'paper_motors_4',
+                             '--agents', '1-4', '--out', str(tmp_path / 'stand_in'), *args],
+                            env=env, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        os.killpg(proc.pid, 2)
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        proc.wait()
+
+
+def _commands(tmp_path):
+    lines = (tmp_path / 'stand_in' / 'commands.jsonl').read_text().splitlines()
+    return [json.loads(line) for line in lines]
+
+
+def test_followers_drive_a_ros2_control_stand_in_to_convergence(prefix, tmp_path):
+    domain = _domain(33)
+    stand_in = _stand_in(prefix, tmp_path, domain, '--rate', '200')
+    try:
+        out = tmp_path / 'run'
+        code = supervise.run(plan.RunConfig(prefix, 'paper_motors_4', 4, out, domain,
+                                            mode='realtime', horizon=6.0, duration=200,
+                                            plant='external'))
+    finally:
+        _stop(stand_in)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert code == 0 or (code == codes.EXIT_DEGRADED and all(
+        r.startswith('lateness') for r in summary['degraded_reasons'])), summary
+    tr = read_trace(out / 'trace.csv')
+    res = simulated('paper_motors_4', 1, ['horizon=6'])
+    first, last = tr['error_norm'][0, 1:], tr['error_norm'][-1, 1:]
+    # Tick 0 holds the stand-in's own initial states (it holds still until commanded),
+    # not the scenario's for the seed.
+    initial = json.loads((tmp_path / 'stand_in' / 'initial.json').read_text())
+    for a in range(1, 5):
+        np.testing.assert_allclose(tr['x'][0, a], initial[str(a)], rtol=0, atol=1e-12)
+    assert np.abs(tr['x'][0, 1:] - (res.x0[0] + res.e[0])).max() > 0.05
+    converging = res.error_norm[-1] < 0.1 * res.error_norm[0]
+    assert converging.all()  # every agent converges in the simulation ...
+    # ... and on the stand-in (measured: 0.5-1.2 -> under 0.0015 at 6 s; simulation 0.0027).
+    assert (last < 0.1 * first).all() and (last < 0.05).all(), (first, last)
+    for a in range(1, 5):
+        p = summary['plants'][str(a)]
+        assert p['silent_intervals'] == 0 and not p['refused'], p
+        assert p['commands_sent'] == 600 and p['states_used'] == 601, p
+    sent = _commands(tmp_path)
+    assert {c['agent'] for c in sent} == {1, 2, 3, 4}
+    assert all(len(c['data']) == 1 and np.isfinite(c['data']).all() for c in sent)
+
+
+def test_a_silent_and_a_malformed_stand_in_are_held_at_zero_counted_and_reported(prefix,
+                                                                                tmp_path):
+    # Agent 2's robot goes silent 1.5 s into the run and comes back at 3.5 s; every 10th
+    # joint state of agent 1's carries a NaN, every 20th lacks a joint.
+    domain = _domain(34)
+    stand_in = _stand_in(prefix, tmp_path, domain, '--silent', '2:1.5:3.5',
+                         '--malformed', '1:10')
+    timeout = 0.5
+    try:
+        out = tmp_path / 'run'
+        code = supervise.run(plan.RunConfig(
+            prefix, 'paper_motors_4', 4, out, domain, mode='realtime', horizon=5.0,
+            duration=200, plant='external', parameters=(('plant_timeout', str(timeout)),)))
+    finally:
+        _stop(stand_in)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert code == codes.EXIT_DEGRADED
+    reasons = summary['degraded_reasons']
+    silent = [r for r in reasons if r.startswith('plant_silent')]
+    assert len(silent) == 1 and "agent 2's plant (/agent_02/joint_states) 1 time(s)" in \
+        silent[0], reasons
+    refused = [r for r in reasons if r.startswith('plant_refused')]
+    assert len(refused) == 1 and 'agent 1: missing_joint' in refused[0] and 'non_finite' in \
+        refused[0], reasons
+    p1, p2 = summary['plants']['1'], summary['plants']['2']
+    assert p1['refused']['non_finite'] > 0 and p1['refused']['missing_joint'] > 0
+    assert p1['silent_intervals'] == 0 and p2['silent_intervals'] == 1 and p2['held_ticks'] > 0
+    sent = [c for c in _commands(tmp_path) if c['agent'] == 2]
+    before = [c for c in sent if c['t'] < 1.5]
+    held = [c for c in sent if 1.5 + timeout + 0.25 < c['t'] < 3.5]
+    after = [c for c in sent if c['t'] > 3.5 + 0.25]
+    assert before and held and after
+    assert any(c['data'] != [0.0] for c in before)
+    assert all(c['data'] == [0.0] for c in held)  # the safe hold, within the timeout
+    assert any(c['data'] != [0.0] for c in after)  # it speaks again: the control goes on
+    log = (out / 'logs' / 'agent_02.log').read_text()
+    assert log.count('its plant has sent no joint state') == 1 and 'speaks again' in log
+
+
+def test_an_observer_with_an_external_plant_is_one_fatal_line(prefix, tmp_path):
+    env = build.package_environment(prefix, loopback_environment(_domain(35), tmp_path / 'd'))
+    proc = subprocess.run([str(build.executable(prefix, 'follower')), '--ros-args', '-p',
+                           'scenario:=observer_counterexample_3', '-p', 'plant:=external'],
+                          env=env, capture_output=True, text=True, timeout=120)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2 and 'Traceback' not in out, out
+    fatal = [line for line in out.splitlines() if 'FATAL' in line]
+    assert len(fatal) == 1 and 'an observer estimates, it drives nothing' in fatal[0], out
