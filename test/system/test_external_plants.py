@@ -30,8 +30,8 @@ LOCKSTEP_HORIZON_S = 0.5
 
 @pytest.mark.parametrize('offset, per_process', [
     pytest.param(31, 1, id='one_per_process'), pytest.param(32, 10, id='ten_per_process')])
-def test_lockstep_with_plant_nodes_equals_the_sampled_simulation(prefix, tmp_path, offset,
-                                                                per_process):
+def test_lockstep_with_plant_nodes_equals_the_sampled_simulation(
+        prefix, tmp_path, offset, per_process):
     out = tmp_path / 'run'
     code = supervise.run(plan.RunConfig(prefix, 'paper_manipulators_30', 30, out,
                                         _domain(offset), seed=2, horizon=LOCKSTEP_HORIZON_S,
@@ -113,8 +113,8 @@ def test_followers_drive_a_ros2_control_stand_in_to_convergence(prefix, tmp_path
     assert all(len(c['data']) == 1 and np.isfinite(c['data']).all() for c in sent)
 
 
-def test_a_silent_and_a_malformed_stand_in_are_held_at_zero_counted_and_reported(prefix,
-                                                                                tmp_path):
+def test_a_silent_and_a_malformed_stand_in_are_held_at_zero_counted_and_reported(
+        prefix, tmp_path):
     # Agent 2's robot goes silent 1.5 s into the run and comes back at 3.5 s; every 10th
     # joint state of agent 1's carries a NaN, every 20th lacks a joint.
     domain = _domain(34)
