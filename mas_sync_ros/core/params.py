@@ -148,7 +148,8 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
                  'node: the defaults of lead_ticks, max_lag_ticks and max_delay_ticks follow '
                  'it)', choices=RUN_MODES, flag='--mode', always=True),
     RunParameter('real_time_factor', float, 1.0, 'sim seconds per wall second in realtime mode',
-                 nodes=(CLOCK, PLANT), low=REAL_TIME_FACTOR_RANGE[0], high=REAL_TIME_FACTOR_RANGE[1],
+                 nodes=(CLOCK, PLANT), low=REAL_TIME_FACTOR_RANGE[0],
+                 high=REAL_TIME_FACTOR_RANGE[1],
                  flag='--real-time-factor',
                  flag_text='realtime mode: sim seconds per wall second (default 1; about 0.2 '
                  'suits 30 processes on 2 cores)'),

@@ -30,14 +30,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .common import declare_scenario_parameters, describe, MAX_AGENT_ID, run_node, RunEnd
+from .common import run_node, RunEnd
+from .parameters import declare_run_parameters
 from ..core.errors import ConfigurationError
+from ..core.params import follower_max_lag_ticks, MAX_AGENTS, PLANT
 from ..core.plantsim import PlantSim
 from ..core.rosargs import node_options
-from ..core.runconfig import follower_max_lag_ticks
 from ..ros.headers import to_time
-from ..ros.topics import (agent_namespace, agent_topic, PLANT_QOS, TOPIC_EFFORT_COMMANDS,
-                          TOPIC_JOINT_STATES)
+from ..ros.topics import agent_namespace, agent_topic, PLANT_QOS
 
 #: Wall seconds between republications of an unchanged lockstep state.
 REPUBLISH_PERIOD_S = 0.5
@@ -57,7 +57,7 @@ def plant_namespace(options: Dict[str, Any],
     if namespaced or first:
         return None
     if isinstance(agent_id, bool) or not isinstance(agent_id, int) or \
-            not 1 <= agent_id <= MAX_AGENT_ID:
+            not 1 <= agent_id <= MAX_AGENTS:
         agent_id = 1  # the parameter refuses it below, with rclpy's own message
     return agent_namespace(agent_id)
 
@@ -70,21 +70,9 @@ class PlantNode(Node):
         if chosen is not None:
             kwargs['namespace'] = chosen
         super().__init__('plant', **kwargs)
-        self.declare_parameter('agent_id', 1, describe(
-            'the agent whose plant this is (1..N); it names the namespace /agent_XX',
-            int_range=(1, MAX_AGENT_ID)))
-        self.declare_parameter('first_agent', 0, describe(
-            'first agent of several plants in this process (0: one plant, agent_id)',
-            int_range=(0, MAX_AGENT_ID)))
-        self.declare_parameter('last_agent', 0, describe(
-            'last agent of several plants in this process', int_range=(0, MAX_AGENT_ID)))
-        self.declare_parameter('state_topic', TOPIC_JOINT_STATES, describe(
-            "the plant's joint states, relative to the agent's namespace"))
-        self.declare_parameter('command_topic', TOPIC_EFFORT_COMMANDS, describe(
-            "the plant's commands, relative to the agent's namespace"))
-        self.declare_parameter('real_time_factor', 1.0, describe(
-            'sim seconds per wall second of the realtime integration', float_range=(0.01, 100.0)))
-        scenario = declare_scenario_parameters(self)
+        # Every parameter from the run's table (core/params.py): the run-wide ones, agent_id
+        # or first_agent..last_agent, the two topics, real_time_factor.
+        scenario = declare_run_parameters(self, PLANT)
         ids = self._agent_ids(scenario.n_agents)
         self.sim = PlantSim(scenario, ids, self.get_parameter('seed').value)
         self.h = scenario.simulation.control_period
