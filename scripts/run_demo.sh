@@ -11,8 +11,8 @@
 #   --agents-per-process 10 hosts ten followers per process in one vectorized core;
 #   --live serves the run to Foxglove on ws://127.0.0.1:8765 or PORT while it goes, and the
 #   report then has network.gif)
-# About 2 minutes on a 2-core machine (34 lockstep processes run at a real-time factor of
-# ~0.3-0.4 there; 112 s measured); under a minute with --agents-per-process 10.
+# 44-59 s on an otherwise idle 2-core machine, about two minutes while other jobs share it
+# (docs/performance.md); less with --agents-per-process 10.
 set -euo pipefail
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 scenario=paper_manipulators_30
@@ -66,21 +66,26 @@ mas="$VENV/bin/mas-sync"
 ran=$("$VENV/bin/python" -c \
   'import json, sys; print(json.load(open(sys.argv[1]))["protocol"])' \
   "$out/distributed/summary.json")
-"$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
-  --set "protocol=$ran" --schedule "$out/distributed/links.json" --out "$out/simulated" \
-  > /dev/null
-"$mas" compare "$out/distributed" "$out/simulated" --plot "$out/difference.png" || true
-# The other two protocols on the same links, drawn with the distributed run in versus.png.
+simulate() {  # protocol, output directory: the same links, simulated centrally
+  "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
+    --set "protocol=$1" --schedule "$out/distributed/links.json" --out "$2" > /dev/null
+}
+# The run's protocol (for the comparison) and the other two (drawn with the distributed run
+# in versus.png), side by side: each is one Python process, mostly start-up and one core.
+sims=()
+simulate "$ran" "$out/simulated" & sims+=($!)
 against=()
 for other in ntm plain hybrid; do
   if [ "$other" != "$ran" ]; then
-    "$mas" simulate "$scenario" --seed "$seed" --set "horizon=$horizon" --quiet \
-      --set "protocol=$other" --schedule "$out/distributed/links.json" --out "$out/$other" \
-      > /dev/null
+    simulate "$other" "$out/$other" & sims+=($!)
     against+=(--against "$out/$other")
   fi
 done
-"$mas" report "$out/distributed" "${against[@]}" ${live[0]:+--animate} > /dev/null
+for sim in "${sims[@]}"; do wait "$sim"; done
+"$mas" report "$out/distributed" "${against[@]}" ${live[0]:+--animate} > /dev/null &
+report=$!
+"$mas" compare "$out/distributed" "$out/simulated" --plot "$out/difference.png" || true
+wait "$report"
 echo "figures: $out/distributed/report/*.png (versus.png: the $ran run and the other two" \
   "protocols simulated on the same links)"
 echo "bag: $out/distributed/bag (rosbag2, MCAP; open it in Foxglove or PlotJuggler)"
