@@ -27,7 +27,7 @@ from typing import Any, Iterable, List, Mapping, Optional, Tuple
 from .codes import MAX_SEED, REAL_TIME_FACTOR_RANGE
 from .control import GAIN_LAWS, PROTOCOLS
 from .errors import ScenarioError
-from .scenario import MAX_AGENTS, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S
+from .schema import MAX_AGENTS, MAX_CONTROL_PERIOD_S, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S
 
 #: How the clock advances sim time: in lockstep with the agents, or with the wall clock.
 RUN_MODES = ('lockstep', 'realtime')
@@ -44,8 +44,6 @@ MAX_LEAD_TICKS = 1
 #: Input delay, [control periods], a realtime run's gain cap is computed for (the nodes'
 #: ``max_delay_ticks`` default in realtime mode): samples arrive up to a tick late there.
 REALTIME_MAX_DELAY_TICKS = 1
-#: Longest control period a node accepts, [s].
-MAX_CONTROL_PERIOD_S = 10.0
 
 #: The nodes of a run, as ``nodes`` of an entry names them.
 CLOCK, LEADER, INJECTOR, MONITOR = 'clock', 'leader', 'fault_injector', 'monitor'

@@ -38,6 +38,8 @@ MAX_SUBSTEPS = 1000
 #: Largest ``simulation.max_delay_ticks`` accepted: beyond a few ticks the delay-aware gain
 #: cap is so low that coupling is pointless.
 MAX_DELAY_TICKS_LIMIT = 20
+#: Longest control period, [s] (the nodes' ``control_period`` parameter has the same bound).
+MAX_CONTROL_PERIOD_S = 10.0
 #: Default control period of sampled runs, [s].
 DEFAULT_CONTROL_PERIOD_S = 0.01
 #: Default fixed-step RK4 substeps per control period.
@@ -326,9 +328,9 @@ KEYS: Tuple[Key, ...] = (
     Key('control', 'section', 'the control law', default={}),
     Key('control.protocol', 'choice', 'ntm (the mapping), plain (beta = alpha) or hybrid (the '
         'mapping for reachable agents, plain among unreachable ones)', choices=PROTOCOLS,
-        default='ntm', short='protocol'),
+        default='ntm'),
     Key('control.gain', 'choice', 'fixed (u1) or adaptive (u2-u3)', choices=GAIN_LAWS,
-        default='adaptive', short='gain'),
+        default='adaptive'),
     Key('control.kappa', 'number', 'fixed coupling gain', default=5.0, short='kappa',
         **_POSITIVE),
     Key('control.gamma0', 'number', 'initial adaptive gain gamma_i(0)', default=1.0, low=0.0,
@@ -345,9 +347,9 @@ KEYS: Tuple[Key, ...] = (
     Key('simulation.mode', 'choice', 'sampled (zero-order hold, as the nodes) or continuous',
         choices=MODES, default='sampled', short='mode'),
     Key('simulation.horizon', 'number', 'run length', default=30.0, high=MAX_HORIZON_S,
-        unit='s', short='horizon', **_POSITIVE),
+        unit='s', **_POSITIVE),
     Key('simulation.control_period', 'number', 'control period h (sampled mode)',
-        default=DEFAULT_CONTROL_PERIOD_S, unit='s', short='control_period', **_POSITIVE),
+        default=DEFAULT_CONTROL_PERIOD_S, high=MAX_CONTROL_PERIOD_S, unit='s', **_POSITIVE),
     Key('simulation.substeps', 'integer', 'RK4 steps per control period',
         default=DEFAULT_SUBSTEPS, low=1, high=MAX_SUBSTEPS, short='substeps'),
     Key('simulation.record_period', 'number', 'period of the recorded trace, a multiple of '
@@ -359,7 +361,7 @@ KEYS: Tuple[Key, ...] = (
         default=1e-10, high=1.0, **_POSITIVE),
     Key('simulation.max_delay_ticks', 'integer', 'oldest sample a follower may use, in '
         'control periods behind the current tick (the gain cap allows for it)', default=0,
-        low=0, high=MAX_DELAY_TICKS_LIMIT, short='max_delay_ticks'),
+        low=0, high=MAX_DELAY_TICKS_LIMIT),
     Key('initial', 'section', 'initial states', default={}),
     Key('initial.leader', 'numbers', "the leader's state (default 0)"),
     Key('initial.spread', 'number', 'followers start at leader + spread U(-1, 1) (seeded)',
@@ -377,7 +379,8 @@ KEYS: Tuple[Key, ...] = (
         short='delay_ticks'),
 )
 
-#: ``--set`` shorthand -> dotted key.
+#: ``--set`` shorthand -> dotted key, of the keys that are no node parameter (the others'
+#: shorthands are the node parameters' names, ``core/params.py``; :mod:`.scenario` joins both).
 SHORT_KEYS: Dict[str, str] = {k.short: k.path for k in KEYS if k.short and k.short != k.path}
 
 
@@ -440,8 +443,13 @@ def _cell(text: str) -> str:
     return text.replace('|', '\\|')
 
 
-def markdown_table(keys: Sequence[Key] = KEYS) -> str:
-    """Return the key table of ``docs/scenarios.md``: key, value, default, when, meaning."""
+def markdown_table(shorts: Mapping[str, str], keys: Sequence[Key] = KEYS) -> str:
+    """
+    Return the key table of ``docs/scenarios.md``: key, value, default, when, meaning.
+
+    ``shorts``: the ``--set`` shorthands (shorthand -> dotted key).
+    """
+    short_of = {path: short for short, path in shorts.items()}
     lines = ['| key | value | default | what |', '|---|---|---|---|']
     for key in keys:
         default = key.default
@@ -455,7 +463,7 @@ def markdown_table(keys: Sequence[Key] = KEYS) -> str:
             shown = str(default).lower() if isinstance(default, bool) else str(default)
         unit = f' [{key.unit}]' if key.unit else ''
         where = f' ({key.when_text})' if key.when_text else ''
-        short = f' `--set {key.short}=`' if key.short and key.short != key.path else ''
+        short = f' `--set {short_of[key.path]}=`' if key.path in short_of else ''
         lines.append(f'| `{key.path}`{where}{short} | {_cell(key.rule())}{unit} | '
                      f'{_cell(shown)} | {_cell(key.text)} |')
     return '\n'.join(lines) + '\n'
@@ -466,10 +474,10 @@ TABLE_BEGIN = '<!-- keys: generated from mas_sync_ros/core/schema.py; do not edi
 TABLE_END = '<!-- end of keys -->'
 
 
-def with_table(document: str) -> str:
+def with_table(document: str, shorts: Mapping[str, str]) -> str:
     """Return ``document`` with the text between the table markers replaced by the table."""
     head, begin, rest = document.partition(TABLE_BEGIN)
     _old, end, tail = rest.partition(TABLE_END)
     if not begin or not end:
         raise ValueError(f'the document has no {TABLE_BEGIN!r} ... {TABLE_END!r} block')
-    return head + begin + '\n\n' + markdown_table() + '\n' + end + tail
+    return head + begin + '\n\n' + markdown_table(shorts) + '\n' + end + tail
