@@ -37,6 +37,16 @@ from .stepping import INFO, Note, WARNING
 LEADER = 0
 
 
+def _run_nodes_first(name: str) -> Tuple[int, str]:
+    """
+    Sort key: the run's own nodes (``/monitor``, ``/leader``) before the agents'.
+
+    A run waits for all of them, but a missing monitor is not one agent among thirty: the
+    agents' nodes are in their namespaces (``/agent_XX/follower``).
+    """
+    return name.count('/'), name
+
+
 @dataclass(frozen=True)
 class BarrierConfig:
     """
@@ -138,6 +148,10 @@ class TickBarrier:
         #: Reports ignored for being too far ahead.
         self.future_samples = 0
         self.ready_nodes: Set[str] = set()
+        #: Nodes the run must hear that have been seen in the ROS graph, and since when each
+        #: has been absent from it (wall time, [s]) while the start waits.
+        self.in_graph: Set[str] = set()
+        self.absent_since: Dict[str, float] = {}
 
     # --- events ---------------------------------------------------------------------------
 
@@ -197,6 +211,27 @@ class TickBarrier:
         """Publish no more ticks (the run was refused)."""
         self.done = True
 
+    def on_graph(self, present: Set[str], now: float, confirm_s: float) -> List[str]:
+        """
+        Return the nodes of the run that have left the graph before tick 0 (none after it).
+
+        ``present``: the nodes in the ROS graph now (fully qualified names).  A node the run
+        must hear that was in the graph counts as gone once it has been absent for
+        ``confirm_s`` wall seconds [s] (a process that ended: its exit took it out of the
+        graph; one killed leaves when its lease ends), the run's own nodes first.
+        """
+        if self.tick >= 0 or self.done:
+            return []
+        wanted = self.config.must_be_ready
+        self.in_graph |= present & wanted
+        for name in self.in_graph:
+            if name in present:
+                self.absent_since.pop(name, None)
+            else:
+                self.absent_since.setdefault(name, float(now))
+        gone = [n for n, t in self.absent_since.items() if now - t >= confirm_s]
+        return sorted(gone, key=_run_nodes_first)
+
     # --- queries --------------------------------------------------------------------------
 
     def not_ready(self) -> List[str]:
@@ -204,9 +239,7 @@ class TickBarrier:
         missing = self.config.must_be_ready - self.ready_nodes
         if not missing:
             return []
-        # The run's own nodes (/monitor, /leader) before the agents' (/agent_XX/follower): a
-        # run waits for all, but a missing monitor is not one agent among thirty.
-        named = sorted(missing, key=lambda n: (n.count('/'), n))[:3]
+        named = sorted(missing, key=_run_nodes_first)[:3]
         return [f'{self.config.ready_topic} ({len(missing)} nodes not matched yet, e.g. '
                 f'{named})']
 

@@ -16,6 +16,7 @@ import datetime
 import os
 from pathlib import Path
 import re
+import shutil
 import sys
 from typing import Iterable, List, Optional, Union
 
@@ -79,6 +80,27 @@ def refuse_existing(run_dir: Union[str, Path], names: Iterable[str], how: str = 
         shown = ', '.join(found[:4]) + (', ...' if len(found) > 4 else '')
         raise RunDirectoryError(f'{what}: {run_dir} holds a run already ({shown}); nothing '
                                 f'was written: {how}')
+
+
+def forget_unstarted(run_dir: Union[str, Path], names: Iterable[str]) -> None:
+    """
+    Remove ``names`` from ``run_dir``: what a node made for a run that never started.
+
+    A run refused before its start (another configuration, a node that could not start)
+    leaves no file that would make the same ``run_dir`` refuse the next try; the directory
+    itself goes too when that leaves it empty.
+    """
+    root = Path(run_dir)
+    for name in names:
+        path = root / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    try:
+        root.rmdir()  # only if empty
+    except OSError:
+        pass
 
 
 def new_run_dir(parent: Union[str, Path], name: str,

@@ -55,6 +55,10 @@ REFUSAL_LINGER_S = 60.0
 HORIZON_LINGER_S = 0.5
 #: Distinct completion frames remembered (a hostile writer cannot grow the cache further).
 MAX_DONE_FRAMES = 4096
+#: While the start waits: how often the ROS graph is looked at for nodes of the run that have
+#: gone, and how long one must be absent to count as gone (not a discovery hiccup), [s].
+GRAPH_CHECK_PERIOD_S = 1.0
+GONE_CONFIRM_S = 2.0
 
 
 class ClockNode(Node):
@@ -86,6 +90,7 @@ class ClockNode(Node):
             start_window=FOREIGN_WINDOW_S, ready_topic=TOPIC_READY), self._wall())
         self.exit_code = 0
         self.refused_wall: Optional[float] = None
+        self.graph_wall = self._wall()
         self.watch = WriterWatch(self, {
             TOPIC_CLOCK: 1, TOPIC_LINKS: 1, TOPIC_LEADER_STATE: 1,
             **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}}, self.run_id)
@@ -213,6 +218,10 @@ class ClockNode(Node):
                 self.finished.set_result(-1)
             return
         barrier = self.barrier
+        if barrier.tick < 0 and now - self.graph_wall >= GRAPH_CHECK_PERIOD_S:
+            self.graph_wall = now
+            if self._gone_before_start(now):
+                return
         if barrier.done:
             if now - barrier.tick_wall > HORIZON_LINGER_S and not self.finished.done():
                 wall = barrier.tick_wall - barrier.origin_wall
@@ -227,6 +236,21 @@ class ClockNode(Node):
             self._apply(step)
             step = self._start_or_refuse(now)
         self._apply(step)
+
+    def _gone_before_start(self, now: float) -> bool:
+        """Refuse the run if a node it needs has left the graph before the start."""
+        present = {f'{ns.rstrip("/")}/{name}'
+                   for name, ns in self.get_node_names_and_namespaces()}
+        gone = self.barrier.on_graph(present, now, GONE_CONFIRM_S)
+        if not gone:
+            return False
+        failed = self.config.failed.get(gone[0])
+        self.config.refuse_run(
+            f'refusing to start: {gone[0]} has gone before the start '
+            + (f'({failed})' if failed else '(its process ended; its output says why)')
+            + ('' if len(gone) == 1 else f', and {len(gone) - 1} more ({gone[1:4]})')
+            + '; the run cannot go on without it', NODE_EXIT_REFUSED)
+        return True
 
     def _start_or_refuse(self, now: float) -> BarrierStep:
         """Tick 0, unless the run's topics have writers that are not the run's."""

@@ -248,9 +248,9 @@ class ConfigAuthority:
                 "of this run's configuration and refuses by itself, or belongs to another run "
                 'on this ROS_DOMAIN_ID')
             return
-        self._refuse_run(f'refusing to start: {ann.node} has another configuration: {diffs} '
-                         '(give every node of the run the same parameters, or choose another '
-                         'ROS_DOMAIN_ID if another run is on this one)', EXIT_CONFIG_DRIFT)
+        self.refuse_run(f'refusing to start: {ann.node} has another configuration: {diffs} '
+                        '(give every node of the run the same parameters, or choose another '
+                        'ROS_DOMAIN_ID if another run is on this one)', EXIT_CONFIG_DRIFT)
 
     def _start_refused(self, ann: Announcement) -> None:
         """Refuse the run if it has not started: a node said it could not start."""
@@ -260,10 +260,10 @@ class ConfigAuthority:
         if self.started():
             self.node.get_logger().error(f'{ann.node} could not start: {ann.refused}')
             return
-        self._refuse_run(f'refusing to start: {ann.node} could not start ({ann.refused}); '
-                         'the run cannot go on without it', EXIT_RUN_REFUSED)
+        self.refuse_run(f'refusing to start: {ann.node} could not start ({ann.refused}); '
+                        'the run cannot go on without it', EXIT_RUN_REFUSED)
 
-    def _refuse_run(self, why: str, status: int) -> None:
+    def refuse_run(self, why: str, status: int) -> None:
         """Refuse the run: one FATAL line, the refusal announced to every node."""
         self.refused = why
         self.node.get_logger().fatal(why)

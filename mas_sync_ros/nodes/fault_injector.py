@@ -26,8 +26,9 @@ from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_
 from .parameters import declare_run_parameters
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.params import INJECTOR
-from ..core.rundir import INJECTOR_FILES, refuse_existing
+from ..core.rundir import forget_unstarted, INJECTOR_FILES, refuse_existing
 from ..core.stepping import ClockGuard
+from ..core.tracefile import LINKS_FILE
 from ..ros.codec import LinkStateCodec
 from ..ros.headers import clock_tag, from_time, stamp_tick, to_time
 from ..ros.topics import CLOCK_READER_QOS, LINKS_DEPTH, LINKS_QOS, TOPIC_CLOCK, TOPIC_LINKS
@@ -55,9 +56,10 @@ class FaultInjector(Node):
             self.schedule = LinkSchedule.load(path, scenario.topology)
         else:
             self.schedule = scenario.link_schedule(seed, horizon)
+        self.run_dir = run_dir
         if run_dir:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
-            self.schedule.save(Path(run_dir) / 'links.json')
+            self.schedule.save(Path(run_dir) / LINKS_FILE)
         self.lookahead = self.get_parameter('lookahead').value
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(horizon / self.h))
@@ -116,6 +118,11 @@ class FaultInjector(Node):
         if now >= self.next_republish:
             self._publish_state(now)
             self.next_republish = now + REPUBLISH_PERIOD_S
+
+    def on_exit(self) -> None:
+        """Remove ``links.json`` if the run never started (no tick of the clock came)."""
+        if self.run_dir and self.clock_guard.tick < 0:
+            forget_unstarted(self.run_dir, [LINKS_FILE])  # the same run_dir takes a new try
 
 
 def main(args=None) -> None:

@@ -36,7 +36,7 @@ from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.params import MONITOR
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
-from ..core.rundir import MONITOR_FILES, refuse_existing
+from ..core.rundir import forget_unstarted, MONITOR_FILES, refuse_existing
 from ..core.scenario import Scenario
 from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
@@ -504,6 +504,11 @@ class Monitor(Node):
         if self.bag is not None:
             self.bag.close()
             self.bag_closed = True
+        if not self.rec_t:
+            # No record: the run never started here (refused, or ended before tick 0).  What
+            # this process made goes, so the same run_dir takes the next try.
+            forget_unstarted(self.run_dir, [TRACE_FILE, BAG_DIR])
+            self.get_logger().info(f'no record: nothing kept in {self.run_dir}')
         # The final status carries the figures of the final summary.json.
         self.publish_diagnostics(self.write_summary(), finished=True)
         if self.context.ok():

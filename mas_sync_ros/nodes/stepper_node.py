@@ -388,8 +388,8 @@ class StepperNode(Node):
     def on_exit(self) -> None:
         """Write each hosted agent's counters to ``run_dir/agents/agent_<id>.json`` (if set)."""
         run_dir = self.get_parameter('run_dir').value
-        if not run_dir:
-            return
+        if not run_dir or self.clock_guard.tick < 0:
+            return  # no run_dir, or the run never started: the same run_dir takes a new try
         self.watch.final_check()
         path = Path(run_dir) / AGENTS_DIR
         path.mkdir(parents=True, exist_ok=True)

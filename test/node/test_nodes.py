@@ -503,6 +503,9 @@ def test_an_injector_and_a_follower_refuse_their_files_of_another_run(context, t
     node = make_follower(context, agent_id=2, scenario='counterexample_3',
                          run_dir=str(tmp_path), restarted=True)
     try:
+        node.on_exit()  # it never followed a tick: it leaves no statistics
+        assert json.loads((tmp_path / 'agents' / 'agent_02.json').read_text()) == {'first': 1}
+        assert node.clock_guard.accept(0)
         node.on_exit()
         assert json.loads((tmp_path / 'agents' / 'agent_02.json').read_text())['agent_id'] == 2
     finally:

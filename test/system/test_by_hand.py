@@ -15,6 +15,7 @@ import time
 
 from mas_sync_ros import build, supervise
 from mas_sync_ros.core.links import LinkSchedule
+from mas_sync_ros.core.rundir import existing, RUN_FILES
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
@@ -228,6 +229,49 @@ def test_a_second_run_by_hand_into_the_same_run_dir_is_refused_and_ends(prefix, 
     leader = next(n for n in names if n.endswith('leader'))
     assert codes[leader] == 1 and 'refused the run' in logs[leader], logs[leader][-800:]
     assert ending is not None and ending <= REFUSAL_END_S, ending
+
+
+def test_a_node_that_dies_before_the_start_ends_the_run_by_hand(prefix, tmp_path):
+    """The monitor ends (SIGTERM) while the clock waits for agent 3: the run ends, naming it."""
+    import signal
+    held_back = []
+
+    def hold_back_agent_3(line):
+        if line.endswith('agent_id:=3'):
+            held_back.append(line)
+            return 'sleep 600  # mas_sync_ros follower: started below, once the monitor is gone'
+        return line
+
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        work, names = start_terminals(group, prefix, tmp_path, runs.domain(37),
+                                      hold_back_agent_3)
+        clock_log = tmp_path / 'logs' / f'{names[0]}.log'
+        monitor = next(n for n in names if n.endswith('monitor'))
+        # The monitor is up (its progress timer runs) and the clock waits for agent 3.
+        runs.wait_for_line(tmp_path / 'logs' / f'{monitor}.log', 'waiting for the first samples',
+                           timeout_s=60.0)
+        runs.wait_for_line(clock_log, 'start-up: waiting for', timeout_s=60.0)
+        time.sleep(2.0)  # the clock has the monitor in its graph by now
+        os.killpg(group.procs[monitor].pid, signal.SIGTERM)
+        t0 = time.monotonic()
+        runs.wait_for_line(clock_log, 'refusing to start', timeout_s=30.0)
+        took = time.monotonic() - t0
+        # A node started after the refusal hears it (latched) and ends too.
+        script = '\n'.join([f'cd {work}', *_setup_lines(readme_blocks()[0], runs.domain(37)),
+                            held_back[0]])
+        os.killpg(group.procs.pop(names[-1]).pid, signal.SIGKILL)  # the sleeping stand-in
+        group.start('late_follower', ['bash', '-c', script], _environment(prefix, tmp_path))
+        codes, _ = wait_all(group, 60)
+    logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in codes}
+    clock = logs[names[0]]
+    assert 'refusing to start: /monitor has gone before the start' in clock, clock[-1500:]
+    assert took <= REFUSAL_END_S, took
+    assert codes[names[0]] == 1
+    for n in codes:
+        if n not in (names[0], monitor):
+            assert codes[n] == 1 and 'refused the run' in logs[n], (n, codes[n], logs[n][-600:])
+    # A run that never started leaves nothing a retry into the same run_dir would refuse.
+    assert existing(work / 'runs' / 'by_hand', RUN_FILES) == []
 
 
 @pytest.mark.slow

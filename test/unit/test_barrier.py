@@ -180,3 +180,31 @@ def test_a_realtime_clock_follows_the_wall_clock_to_the_horizon():
     assert barrier.on_timer(0.005, TIMEOUT_S).published == [1]
     assert barrier.on_timer(0.021, TIMEOUT_S).published == [4]  # a late timer steps
     assert barrier.on_timer(1.0, TIMEOUT_S).published == [10] and barrier.done
+
+
+def test_the_wait_line_names_the_runs_own_nodes_before_the_agents():
+    names = frozenset({'/monitor', '/agent_01/follower', '/agent_02/follower', '/leader'})
+    cfg = BarrierConfig(n_agents=2, last_tick=10, control_period=0.01, must_be_ready=names)
+    barrier = TickBarrier(cfg, 0.0)
+    barrier.on_ready('/leader')
+    assert barrier.not_ready() == [
+        "/ready (3 nodes not matched yet, e.g. ['/monitor', '/agent_01/follower', "
+        "'/agent_02/follower'])"]
+
+
+def test_a_node_that_left_the_graph_before_the_start_is_gone_once_confirmed():
+    names = frozenset({'/monitor', '/agent_01/follower', '/leader'})
+    cfg = BarrierConfig(n_agents=1, last_tick=10, control_period=0.01, must_be_ready=names)
+    barrier = TickBarrier(cfg, 0.0)
+    everyone = set(names) | {'/clock', '/someone_else'}
+    assert barrier.on_graph(everyone, 1.0, 2.0) == []
+    # Never seen, never gone: a node not started yet is waited for, not given up.
+    assert barrier.on_graph({'/monitor'} | {'/clock'}, 2.0, 2.0) == []
+    # Absent for less than the confirmation: a hiccup of discovery.
+    assert barrier.on_graph(everyone - {'/monitor'}, 3.0, 2.0) == []
+    assert barrier.on_graph(everyone, 4.0, 2.0) == []
+    barrier.on_graph(everyone - {'/monitor', '/agent_01/follower'}, 5.0, 2.0)
+    # The monitor and the follower gone for 2 s (the leader only just): run's nodes first.
+    assert barrier.on_graph(set(), 7.0, 2.0) == ['/monitor', '/agent_01/follower']
+    barrier.start(8.0)  # once started, a node's death is the run's to ride out
+    assert barrier.on_graph(set(), 20.0, 2.0) == []

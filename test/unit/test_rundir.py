@@ -130,3 +130,18 @@ def test_the_demo_refuses_an_out_that_holds_a_run(tmp_path):
         f'run_demo.sh: --out {out} holds a run already; nothing was written: give another '
         '--out, or none for a new runs/demo/<scenario>-<time>']
     assert [p.name for p in out.iterdir()] == ['distributed']
+
+
+def test_what_a_run_that_never_started_made_is_removed_and_nothing_else(tmp_path):
+    from mas_sync_ros.core.rundir import forget_unstarted
+    run = tmp_path / 'by_hand'
+    (run / 'bag').mkdir(parents=True)
+    (run / 'bag' / 'bag_0.mcap').write_bytes(b'x')
+    (run / 'trace.csv').write_text('t\n')
+    (run / 'notes.txt').write_text('mine')
+    forget_unstarted(run, ['trace.csv', 'bag', 'links.json'])
+    assert sorted(p.name for p in run.iterdir()) == ['notes.txt']
+    (run / 'notes.txt').unlink()
+    (run / 'links.json').write_text('{}')
+    forget_unstarted(run, ['links.json'])
+    assert not run.exists()  # emptied: gone, as if never made
