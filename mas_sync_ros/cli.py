@@ -12,6 +12,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .core.codes import EXIT_DEGRADED, EXIT_USAGE
+from .core.control import PROTOCOLS
 from .core.cost import ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS
 from .core.design import scenario_design
 from .core.errors import ConfigurationError, ScenarioError
@@ -23,7 +24,7 @@ from .core.links import CyclicLinks, ExponentialLinks, LinkSchedule
 from .core.metrics import comparison_problems, run_coverage, write_run
 from .core.runconfig import check_seed
 from .core.rundir import refuse_existing, RUN_FILES
-from .core.scenario import load_scenario, packaged_scenarios
+from .core.scenario import load_scenario, MAX_HORIZON_S, packaged_scenarios
 from .core.simulate import simulate
 from .core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
 from .core.tracefile import TRACE_FORMATS
@@ -66,6 +67,13 @@ def check_out_dir(out: str, flag: str = '--out') -> Path:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     check_seed(args.seed)
+    if args.horizon is not None and not 0.0 < args.horizon <= MAX_HORIZON_S:
+        raise ScenarioError(f'--horizon: {args.horizon:g} is out of range: give above 0 and at '
+                            f'most {MAX_HORIZON_S:g} s')
+    # The spawner's option names; applied last, as a --set given after the others.
+    args.set = (list(args.set or ())
+                + ([] if args.horizon is None else [f'horizon={args.horizon!r}'])
+                + ([] if args.protocol is None else [f'protocol={args.protocol}']))
     scenario = load_scenario(args.scenario, args.set or ())
     schedule = None
     if args.schedule:
@@ -151,7 +159,8 @@ def cmd_design(args: argparse.Namespace) -> int:
     print(f'Theta (Lemma 1, scaled so sym(Theta H) > k* I): diag = {np.round(tq.theta, 4)}')
     print(f'  min eig sym(Theta H) = {tq.sym_theta_h_min_eig:.4g}; |eig H| in '
           f'[{tq.h_min_abs_eig:.4g}, {tq.h_max_abs_eig:.4g}]')
-    rho = 'none (f is not globally Lipschitz; taken as 0)' if tq.rho is None else f'{tq.rho:g}'
+    rho = ('none known (f is not globally Lipschitz, or plant.lipschitz is not given; taken as '
+           '0)') if tq.rho is None else f'{tq.rho:g}'
     print(f'Lipschitz constant rho: {rho}')
     print(f'Theorem 1 with kappa = {sc.control.kappa:g} on the healthy graph:')
     print(f"  Lyapunov bound V1' <= c |xi|^2, c = {tq.lyapunov_bound:.5g}")
@@ -165,6 +174,10 @@ def cmd_design(args: argparse.Namespace) -> int:
     print(f'  with the healthy graph depth {tq.depth} instead of N: m_c = {tq.m_c_depth:.4g}; '
           f'required wp_star > {(1 - tq.m_c_depth) / tq.m_c_depth * tq.divergence_rate:.4g}: '
           f'{"holds" if tq.condition_depth else "does NOT hold"}')
+    if not (tq.condition_paper and tq.condition_depth):
+        print('  (a condition that does not hold means that the theorem does not guarantee '
+              'convergence for this scenario; a run may still converge: mas-sync simulate '
+              'shows whether it does)')
     return 0
 
 
@@ -288,11 +301,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', required=True)
     p = sub.add_parser('simulate', help='run the centralized simulator')
     p.add_argument('scenario', help='packaged scenario name or YAML path')
-    p.add_argument('--seed', type=int, default=1, help='seed of links and initial states')
+    p.add_argument('--seed', type=int, default=1, help='seed of links and initial states '
+                   "(default 1), as the spawner's --seed")
+    p.add_argument('--horizon', type=finite_float, default=None, metavar='S',
+                   help="sim seconds to run (default: the scenario's), as the spawner's "
+                   '--horizon; the same as --set horizon=S')
+    p.add_argument('--protocol', choices=PROTOCOLS, default=None,
+                   help="the followers' protocol (default: the scenario's), as the "
+                   "spawner's --protocol; the same as --set protocol=P")
     p.add_argument('--set', action='append', metavar='KEY=VALUE',
                    help='override a scenario key (mode, protocol, gain, control_period, '
                    'horizon, ... or a dotted key such as links.failure_rate)')
-    p.add_argument('--schedule', help='replay this links.json instead of drawing links')
+    p.add_argument('--schedule', metavar='LINKS_JSON',
+                   help="replay this links.json instead of drawing links; give the run's "
+                   '--seed too: it also draws the initial states')
     p.add_argument('--out', required=True, help='run directory to write')
     p.add_argument('--quiet', action='store_true', help='no progress output')
     p.add_argument('--allow-cost', type=finite_float, default=1.0, metavar='FACTOR',
@@ -305,11 +327,12 @@ def build_parser() -> argparse.ArgumentParser:
                    f'Parquet from {AUTO_PARQUET_MIN_ROWS:,} rows (agents + 1 times records) on')
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser('design', help='print the gain design and Theorem 1-2 quantities')
-    p.add_argument('scenario')
-    p.add_argument('--set', action='append', metavar='KEY=VALUE')
+    p.add_argument('scenario', help='packaged scenario name or YAML path')
+    p.add_argument('--set', action='append', metavar='KEY=VALUE',
+                   help='override a scenario key, as simulate --set does')
     p.set_defaults(func=cmd_design)
     p = sub.add_parser('report', help='write the figures of a run directory (PNG)')
-    p.add_argument('run_dir')
+    p.add_argument('run_dir', help='a run directory (distributed or simulated)')
     p.add_argument('--agent', type=int, default=None,
                    help=f'agent of the reachability figure (default {DEFAULT_AGENT}, or 1 in a '
                    'smaller run)')
@@ -330,8 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
                        f'a run directory); {EXIT_INCOMPLETE} equal on the common records but '
                        'a run misses agent-records or the runs cover different time spans '
                        '(one stopped early), unless --allow-missing')
-    p.add_argument('run_a')
-    p.add_argument('run_b')
+    p.add_argument('run_a', help='a run directory (e.g. the distributed run)')
+    p.add_argument('run_b', help='another of the same scenario (e.g. its simulation)')
     p.add_argument('--tol', type=finite_float, default=1e-6, help='tolerance of the verdict')
     p.add_argument('--plot', help='PNG of the difference over time')
     p.add_argument('--json', action='store_true', help='also print the result as JSON')

@@ -360,6 +360,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             refuse_existing(args.out, RUN_FILES, OUT_HOW, '--out')
         except ValueError as exc:
             return usage_error(str(exc))
+    try:  # the scenario and its --set first: a bad one is refused before a build
+        config = prepare(args)
+    except ValueError as exc:  # ScenarioError included
+        return usage_error(str(exc))
     if args.build_from is not None:
         try:
             if ensure_built(Path(args.build_from), Path(args.prefix)):
@@ -367,10 +371,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except RuntimeError as exc:
             print(f'spawn: error: {exc}', file=sys.stderr)
             return EXIT_FAILED
-    try:
-        config = prepare(args)
-    except ValueError as exc:  # ScenarioError included
-        return usage_error(str(exc))
     if config.live is not None:
         layout = config.prefix / 'share' / 'mas_sync_ros' / 'config' / LAYOUT_FILE
         print(f'[spawn] live view: ws://{config.live.address}:{config.live.port} '

@@ -28,4 +28,6 @@ bash "$repo/scripts/setup_env.sh" >/dev/null
 py="$VENV/bin/python"
 cd "$repo"
 # Rebuilds with colcon into install/ first when any source is newer than the install.
-exec "$py" -m mas_sync_ros.spawn --prefix "$repo/install" --build-from "$repo" "$@"
+# Run as this script's name, so that its usage and errors name it (not spawn.py).
+exec "$py" -c 'import sys; sys.argv[0] = "spawn_agents.sh"; from mas_sync_ros.spawn import main
+sys.exit(main())' --prefix "$repo/install" --build-from "$repo" "$@"

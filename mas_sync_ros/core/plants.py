@@ -521,6 +521,13 @@ def expression_function(exprs: Sequence[str], n: int, where: str = 'plant.f') ->
     return f
 
 
+def expressions_use_state(exprs: Sequence[str], n: int, where: str = 'plant.f') -> bool:
+    """Whether any of the expressions of ``f`` reads the state ``x`` (a constant f does not)."""
+    return any(isinstance(node, ast.Name) and node.id == 'x'
+               for k, expr in enumerate(exprs)
+               for node in ast.walk(_parse_expression(str(expr), n, f'{where}[{k}]')))
+
+
 def imported_function(ref: str, where: str = 'plant.f') -> StateFunction:
     """Import ``package.module:function`` as ``f`` (it receives ``x`` of shape ``(M, n)``)."""
     if not isinstance(ref, str) or ':' not in ref:
@@ -564,8 +571,12 @@ def plant_from_spec(spec: object) -> Plant:
     labels = spec.get('state_labels') or [f'x{k + 1}' for k in range(n)]
     check_state_labels(labels)
     joints = None if spec.get('joints') is None else joints_from_spec(spec['joints'], labels)
+    lipschitz = spec.get('lipschitz')
+    if lipschitz is None and not isinstance(spec['f'], str) \
+            and not expressions_use_state(spec['f'], n):
+        lipschitz = 0.0  # f = 0 or constant: |f(x) - f(y)| = 0 for all x, y (Assumption 2)
     return Plant(name=spec['name'], A=A, B=np.array(spec['B'], dtype=float), f=f,
-                 state_labels=tuple(labels), joints=joints, lipschitz=spec.get('lipschitz'),
+                 state_labels=tuple(labels), joints=joints, lipschitz=lipschitz,
                  description=spec['description'])
 
 

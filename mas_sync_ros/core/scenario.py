@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field, replace
+import difflib
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -24,7 +25,7 @@ from .params import RUN_PARAMETERS
 from .plants import Plant, plant_from_spec
 from .safe_input import load_yaml, MAX_SCENARIO_BYTES, read_text_limited, YamlLimitError
 from .schema import (DEFAULT_CONTROL_PERIOD_S, DEFAULT_INITIAL_SPREAD,  # noqa: F401
-                     DEFAULT_RECORD_PERIOD_S, DEFAULT_SUBSTEPS, MAX_AGENTS,
+                     DEFAULT_RECORD_PERIOD_S, DEFAULT_SUBSTEPS, KEYS, MAX_AGENTS,
                      MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, MAX_NUMBER, MAX_SUBSTEPS, SHORT_KEYS,
                      validate)
 
@@ -32,6 +33,8 @@ from .schema import (DEFAULT_CONTROL_PERIOD_S, DEFAULT_INITIAL_SPREAD,  # noqa: 
 #: they override (core/params.py), the schema's shorthands for the others.
 OVERRIDE_ALIASES = {**SHORT_KEYS, **{p.name: p.key for p in RUN_PARAMETERS
                                      if p.key is not None and p.key != p.name}}
+#: How close a key must be to be suggested for a misspelt ``--set`` key (difflib's ratio).
+SUGGEST_CUTOFF = 0.6
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,29 @@ def _read_source(name_or_path: str) -> Tuple[Dict[str, Any], str]:
     return data, source
 
 
+def unknown_override(given: str, key: str) -> Optional[str]:
+    """
+    Return why ``--set GIVEN=...`` names no scenario key (one line, with the nearest), or None.
+
+    ``key`` is ``given`` with its shorthand expanded.  A key is known when the schema has
+    it, or lies inside one of its values (a matrix, a plant's parameters).  The nearest of
+    the shorthands and the dotted keys is suggested (difflib's closest match).
+    """
+    paths = {k.path: k.kind for k in KEYS}
+    parts = key.split('.')
+    if key in paths or any(paths.get('.'.join(parts[:n])) not in (None, 'section')
+                           for n in range(1, len(parts))):
+        return None
+    names = sorted(set(OVERRIDE_ALIASES) | set(paths))
+    near = difflib.get_close_matches(given, names, n=1, cutoff=SUGGEST_CUTOFF)
+    if near:
+        return (f'--set {given}: no such scenario key; did you mean {near[0]}? (the keys: '
+                'docs/scenarios.md)')
+    return (f'--set {given}: no such scenario key; the shorthands are '
+            f'{", ".join(sorted(OVERRIDE_ALIASES))}, or give a dotted key such as '
+            'links.failure_rate (docs/scenarios.md)')
+
+
 def apply_overrides(data: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
     """Apply ``key=value`` overrides (short names or dotted keys) to a raw scenario dict."""
     out = copy.deepcopy(data)
@@ -168,7 +194,11 @@ def apply_overrides(data: Dict[str, Any], overrides: Sequence[str]) -> Dict[str,
         if '=' not in item:
             raise ScenarioError(f'--set {item!r}: expected key=value')
         key, value = item.split('=', 1)
-        key = OVERRIDE_ALIASES.get(key.strip(), key.strip())
+        given = key.strip()
+        key = OVERRIDE_ALIASES.get(given, given)
+        unknown = unknown_override(given, key)
+        if unknown:
+            raise ScenarioError(unknown)
         try:
             parsed = load_yaml(value, f'--set {key}')
         except YamlLimitError:

@@ -134,7 +134,7 @@ def test_the_child_environment_pins_fast_dds(tmp_path):
 @pytest.mark.unit
 @pytest.mark.parametrize('override, says', [
     ('gain', "--set 'gain': expected key=value"),
-    ('links.bogus=1', "unknown key(s) ['bogus']"),
+    ('links.bogus=1', '--set links.bogus: no such scenario key'),
     ('gain=sometimes', 'control.gain'),
 ])
 def test_spawn_refuses_a_bad_set_before_starting(override, says, tmp_path, monkeypatch,

@@ -33,6 +33,7 @@ HUGE = '18446744073709551616'  # 2**64: no int64, no float32
 OUT_OF_RANGE = {
     ('simulate', '--seed'): ('-5', '-1', '2147483648', HUGE),
     ('simulate', '--allow-cost'): ('-5', '0'),
+    ('simulate', '--horizon'): ('-5', '0', '1000001', HUGE),
     ('report', '--agent'): ('-5', '0', '4', HUGE),  # the run of `run_dir` has 3 agents
     ('report', '--frames'): ('-5', '0'),
     ('compare', '--tol'): ('-5', '-1e-300'),
