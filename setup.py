@@ -111,7 +111,8 @@ setup(
     description='Multi-agent synchronization under failing links with the network '
                 'transformation mapping, on ROS 2.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest'], 'report': ['matplotlib', 'imageio-ffmpeg>=0.5'],
+    extras_require={'test': ['pytest', 'hypothesis'],
+                    'report': ['matplotlib', 'imageio-ffmpeg>=0.5'],
                     'bag': ['rosbags>=0.10', 'mcap>=1.6'],
                     'live': ['foxglove-sdk>=0.30,<0.31'], 'parquet': ['pyarrow>=14']},
     cmdclass={'install_scripts': LeanInstallScripts, 'develop': LeanDevelop},

@@ -96,7 +96,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     # Before the simulation and before anything is written: another run stays as it is.
     refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
     result = simulate(scenario, seed=args.seed, schedule=schedule,
-                      progress=None if args.quiet else _progress)
+                      progress=None if args.quiet else _progress,
+                      max_steps=DEFAULT_LIMITS.scaled(args.allow_cost).ticks)
     summary = write_run(result, args.out, args.trace_format)
     keys = ('final_max_error', 'final_max_relative_error', 'max_error_at',
             'mean_unreachable_agents', 'diverged', 'wall_time_s')

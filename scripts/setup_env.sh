@@ -165,6 +165,8 @@ fi
 pip_install --upgrade pip setuptools wheel
 pip_install 'numpy>=1.24' 'scipy>=1.10' 'pyyaml>=6' 'pytest>=7' 'matplotlib>=3.6' 'rosbags>=0.10' \
   'mcap>=1.6'
+# The input fuzzer of the tests (test/unit/test_fuzz.py).
+pip_install 'hypothesis>=6.100'
 # Parquet traces (core/tracefile.py: the simulator's from 250,000 rows on).
 pip_install 'pyarrow>=14'
 # The live view (foxglove-sdk, tested with a websockets client): optional at run time,

@@ -7,7 +7,9 @@ schedule, the ticks and the records are all known from the scenario before anyth
 :func:`estimate` counts them (and the memory they take), and :func:`check_cost` refuses a
 run beyond :data:`DEFAULT_LIMITS` with one line that gives the estimate and the option that
 raises the limits.  The figures are estimates: the exponential link process's events are its
-expected number, the time is :data:`SECONDS_PER_TICK` per tick.
+expected number, the time is :data:`SECONDS_PER_TICK` per tick.  The continuous mode's
+solver steps are not known in advance: the simulator counts them against the tick limit
+(``simulate(max_steps=...)``).
 """
 
 from __future__ import annotations

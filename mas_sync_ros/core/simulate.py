@@ -76,7 +76,8 @@ DENSE_COUPLING_MAX_AGENTS = 256
 
 
 def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule] = None,
-             progress: Optional[ProgressCallback] = None) -> SimulationResult:
+             progress: Optional[ProgressCallback] = None,
+             max_steps: Optional[float] = None) -> SimulationResult:
     """
     Run a scenario in its configured mode.
 
@@ -90,16 +91,21 @@ def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule]
         Replay this schedule instead of drawing one.
     progress : callable, optional
         Called as ``progress(t, horizon)`` about every tenth of the horizon.
+    max_steps : float, optional
+        Most steps the continuous mode's solver may take (its step count is not known in
+        advance, unlike the sampled mode's ticks): beyond, a ScenarioError.
 
     """
     sim = scenario.simulation
     if schedule is None:
         schedule = scenario.link_schedule(seed)
     elif schedule.known_until + TIME_TOLERANCE_S < sim.horizon:
-        raise ValueError(f'the schedule is known until {schedule.known_until} s only')
+        raise ScenarioError(f'links: the replayed schedule is known until '
+                            f'{schedule.known_until:g} s only, shorter than the horizon '
+                            f'({sim.horizon:g} s)')
     if schedule.n_arcs != scenario.topology.n_arcs or not np.array_equal(
             schedule.arcs, scenario.topology.arcs):
-        raise ValueError('the schedule was made for another topology')
+        raise ScenarioError('links: the replayed schedule was made for another topology')
     design = scenario_design(scenario)
     cap, g_crit = resolve_gain_cap(scenario, design, sim.mode)
     start = time.perf_counter()
@@ -112,7 +118,8 @@ def simulate(scenario: Scenario, seed: int = 1, schedule: Optional[LinkSchedule]
     elif sim.mode == 'sampled':
         result = _simulate_sampled(scenario, seed, schedule, design, cap, progress)
     else:
-        result = _simulate_continuous(scenario, seed, schedule, design, cap, progress)
+        result = _simulate_continuous(scenario, seed, schedule, design, cap, progress,
+                                      max_steps)
     result.wall_time_s = time.perf_counter() - start
     result.zoh_critical_gain = g_crit
     return result
@@ -292,7 +299,8 @@ def coupling_segments(scenario: Scenario, schedule: LinkSchedule
 
 def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
                          design: GainDesign, cap: Optional[np.ndarray],
-                         progress: Optional[ProgressCallback]) -> SimulationResult:
+                         progress: Optional[ProgressCallback],
+                         max_steps: Optional[float] = None) -> SimulationResult:
     import scipy.integrate  # lazy: only the continuous mode needs scipy here
     method = getattr(scipy.integrate, CONTINUOUS_METHOD)
     sim, ctl, topo, plant = scenario.simulation, scenario.control, scenario.topology, \
@@ -320,6 +328,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     y = np.concatenate([x0, e.ravel(), gamma])
     next_progress = PROGRESS_FRACTION * sim.horizon
     ri = 0
+    steps = 0
     diverged_at = None
 
     def unpack(yv: np.ndarray):
@@ -364,6 +373,12 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
         with np.errstate(over='ignore', invalid='ignore'):
             solver = method(rhs, t0, y, t1, rtol=sim.rtol, atol=sim.atol)
             while solver.status == 'running':
+                steps += 1
+                if max_steps is not None and steps > max_steps:
+                    raise ScenarioError(
+                        f'cost: the continuous solver took more than {max_steps:.3g} steps by '
+                        f't = {solver.t:.6g} of {sim.horizon:g} s (a stiff loop: a large gain or '
+                        'tight tolerances?); simulation.mode sampled, or --allow-cost')
                 solver.step()
                 if solver.status == 'failed':
                     break

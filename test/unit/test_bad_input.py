@@ -399,3 +399,14 @@ def test_spawn_refuses_a_run_too_large_before_starting(tmp_path, monkeypatch, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert code == EXIT_USAGE and not started and not (tmp_path / 'run').exists()
     assert len(err) == 1 and err[0].startswith('spawn: error: cost: the run needs'), err
+
+
+@pytest.mark.unit
+def test_a_stiff_continuous_run_stops_at_the_step_limit(tmp_path, capsys):
+    # The continuous solver's steps are not known in advance: they count against the tick
+    # limit as they are taken (kappa 1e5 needed ~1e5 steps per simulated second).
+    refused(['simulate', 'counterexample_3', '--set', 'mode=continuous', '--set', 'gain=fixed',
+             '--set', 'kappa=1e5', '--set', 'horizon=1', '--allow-cost', '1e-4', '--quiet',
+             '--out', tmp_path / 'run'], capsys,
+            'cost: the continuous solver took more than 1e+03 steps by t = ')
+    assert not (tmp_path / 'run' / 'trace.csv').exists()
