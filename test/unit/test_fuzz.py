@@ -257,7 +257,7 @@ def test_compare_of_a_damaged_run_is_a_result_or_one_line(name, cut, junk, rows,
         shutil.rmtree(folder, ignore_errors=True)
 
 
-@settings(FUZZ, max_examples=max(3, EXAMPLES // 5))
+@settings(FUZZ, max_examples=max(2, EXAMPLES // 10))  # report draws PNGs: ~1 s each
 @given(**DAMAGE)
 def test_report_of_a_damaged_run_is_figures_or_one_line(name, cut, junk, rows, good_run,
                                                         capsys):
