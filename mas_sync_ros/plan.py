@@ -48,11 +48,10 @@ DISCOVERY_CHOICES = (DISCOVERY_AUTO,) + DISCOVERY_MODES
 #: ``--discovery`` when not given.
 DEFAULT_DISCOVERY = DISCOVERY_AUTO
 #: Processes of a one-host run (the server not counted) from which ``auto`` takes the server.
-#: Measured here (bench_startup.py, spawn -> all nodes discovered): 5 processes simple 1.9 s,
-#: server 2.5 s; 34 simple 11.7 s, server 9.2 s; 100 simple 132.9 s, server 58.9 s.  Below 50
-#: simple is kept, though the server wins from 34: simple start-up is under 15 s there, and
-#: with simple discovery any ROS tool and any participant of the domain (an intruder the
-#: run must notice) see the run without a discovery-server profile.
+#: Below it simple discovery is kept, though the server starts a run faster from a few dozen
+#: processes (docs/performance.md): simple start-up is short there, and with simple
+#: discovery any ROS tool and any participant of the domain (an intruder the run must
+#: notice) see the run without a discovery-server profile.
 AUTO_SERVER_PROCESSES = 50
 #: The entries of the parameter table a RunConfig carries (``scenario`` is its own field).
 SPAWNED = tuple(p for p in flagged() if p.name != 'scenario')

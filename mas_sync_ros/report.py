@@ -276,8 +276,6 @@ ANIMATION_SIZE = (6.4, 4.8)
 ANIMATION_DPI = 80
 #: Colours of one GIF frame's palette (adaptive, no dithering: the same run gives the same file).
 GIF_COLOURS = 64
-#: Points per scene unit of line width (the scene's widths are in scene units).
-WIDTH_POINTS = 40.0
 #: The animation's file name in the report folder.
 ANIMATION_FILE = 'network.gif'
 #: The same frames as H.264 video, written where an ffmpeg exists (:func:`ffmpeg_executable`).

@@ -11,7 +11,6 @@ when all its processes have exited.  The exit status is
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from pathlib import Path
 import signal
@@ -22,6 +21,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from .build import byte_compile, executable, node_environment, package_environment
 from .core.codes import EXIT_DEGRADED, EXIT_OK, NODE_EXIT_CONFIG
+from .core.files import replace_json
 from .core.params import LOOPBACK_ADDRESS
 from .core.tracefile import TRACE_FILE
 from .dds import (dds_environment, DISCOVERY_SERVER, server_environment,
@@ -39,21 +39,20 @@ SIGKILL_WAIT_S = 5.0
 #: How often a stopped child's process group is looked at while it empties, [s].
 GROUP_POLL_S = 0.05
 #: Scheduling priority of the discovery server process (``nice``; lower runs first), when
-#: this user may raise it (root).  Measured: at 100 processes on 2 cores, the server at the
-#: same priority as the rest got its 1/100 of the CPU, its receive queue filled (7.9 MB) while
-#: its routine matched endpoints, and no node had matched its peers 240 s after the start.
+#: this user may raise it (root): at the same priority as a hundred nodes on two cores its
+#: receive queue fills while it matches endpoints, and the run never starts
+#: (docs/performance.md).
 DISCOVERY_SERVER_NICE = -10
 #: Nodes whose death ends the run (without the server no process could join or rejoin).
 ESSENTIAL_NODES = ('clock', 'leader', 'monitor', DISCOVERY_SERVER_NODE)
 INJECTOR_NODE = 'fault_injector'
 MONITOR_NODE = 'monitor'
-#: After the clock's end the monitor may still be working off what its readers hold (at
-#: 1000 agents on 2 cores it had 0.15 of 2 s recorded when the clock was done): the spawner
-#: waits for it to end by itself while its recording grows, until it has not grown for
-#: MONITOR_IDLE_WAIT_S (the monitor itself ends END_GRACE_S after its last progress; its
-#: exit then writes nothing new for a while: its final look at the writers of 3000 topics
-#: took 8.5 s at 1000 agents), and MONITOR_END_WAIT_S at most; how often it is looked at,
-#: and the wait on a host without a monitor, [s].
+#: After the clock's end the monitor may still be working off what its readers hold: the
+#: spawner waits for it to end by itself while its recording grows, until it has not grown
+#: for MONITOR_IDLE_WAIT_S (the monitor itself ends END_GRACE_S after its last progress, and
+#: its exit, a final look at the writers of every topic, writes nothing new for a while),
+#: and MONITOR_END_WAIT_S at most; how often it is looked at, and the wait on a host without
+#: a monitor, [s].  The figures behind them are in docs/performance.md.
 MONITOR_IDLE_WAIT_S = 30.0
 MONITOR_END_WAIT_S = 600.0
 END_POLL_S = 0.1
@@ -227,9 +226,7 @@ class SpawnRecord:
     def save(self) -> None:
         """Replace ``spawn.json`` at once."""
         data = {'node_failures': self.failures, 'degraded_reasons': self.reasons, **self.extra}
-        tmp = self.path.with_suffix('.json.tmp')
-        tmp.write_text(json.dumps(data, indent=1))
-        tmp.replace(self.path)
+        replace_json(self.path, data)
 
 
 #: What a run with ``--plant external`` waits for besides its own nodes.

@@ -10,13 +10,13 @@ into the summary (:func:`merge_into_summary`).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 import sys
 import time
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
 from .core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from .core.files import replace_json
 from .core.metrics import degradation, reference_reason
 from .core.reference import reference_check
 from .core.scenario import Scenario
@@ -79,10 +79,7 @@ def read_summary(out: Path) -> Dict[str, Any]:
 
 def _write_summary(out: Path, summary: Dict[str, Any]) -> None:
     """Replace ``out/summary.json`` at once (a reader never sees half of it)."""
-    path = Path(out) / SUMMARY_FILE
-    tmp = path.with_suffix('.json.tmp')
-    tmp.write_text(json.dumps(summary, indent=1))
-    tmp.replace(path)
+    replace_json(Path(out) / SUMMARY_FILE, summary)
 
 
 def summary_reasons(out: Path) -> List[str]:

@@ -93,6 +93,20 @@ def _skip_reason(report) -> str:
     return longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
 
 
+#: The layer each test folder holds (its tests' marker); test/multihost has its own marker.
+FOLDER_LAYERS = {'unit': 'unit', 'node': 'node', 'system': 'system', 'lint': 'linter'}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Refuse a test whose layer (marker) is not that of its folder (test/unit: unit, ...)."""
+    misplaced = [f'{item.nodeid} ({_layer(item)})' for item in items
+                 if FOLDER_LAYERS.get(Path(str(item.fspath)).parent.name, _layer(item))
+                 != _layer(item)]
+    if misplaced:
+        raise pytest.UsageError('tests outside the folder of their marker: '
+                                + ', '.join(misplaced))
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """Tag each report with its layer; under CI=true a skipped node/system/linter test fails."""

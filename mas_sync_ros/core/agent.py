@@ -28,10 +28,6 @@ HISTORY_TICKS = 50
 #: than losing its samples; a longer backlog is skipped
 #: (:meth:`~mas_sync_ros.core.group.GroupCore.skip_to`).
 CATCH_UP_TICKS = 2
-#: Reasons a received sample is rejected (each counted, :attr:`GroupCore.rejected
-#: <mas_sync_ros.core.group.GroupCore.rejected>`).
-REJECT_REASONS = ('unknown_sender', 'wrong_length', 'non_finite', 'bad_announcement',
-                  'stale', 'future')
 
 
 @dataclass(frozen=True)

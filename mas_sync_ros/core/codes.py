@@ -33,6 +33,8 @@ MAX_SEED = 2 ** 31 - 1
 DOMAIN_ID_RANGE = (1, 100)
 #: Real-time factors a realtime run accepts, [sim seconds per wall second].
 REAL_TIME_FACTOR_RANGE = (1e-3, 1e3)
+#: The address of every socket of a run that is given no other: loopback only.
+LOOPBACK_ADDRESS = '127.0.0.1'
 
 #: Environment of every node process besides DDS and the package: numpy's OpenBLAS with one
 #: thread (the nodes multiply 4 x 4 matrices; a second BLAS thread per process cost 0.5 MB

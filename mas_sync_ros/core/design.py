@@ -34,6 +34,7 @@ from typing import NamedTuple, Optional, Tuple, Union
 import numpy as np
 
 from .digest import sha256 as _sha256
+from .files import replace_text
 from .gains import design_gains, design_observer_gains, GainDesign, ObserverDesign
 from .gains import zoh_critical_gain, zoh_gain_cap
 from .scenario import Scenario
@@ -233,27 +234,16 @@ def store(scenario: Scenario, design: Design, g_crit: float,
     """
     Write ``(design, g_crit)`` to the cache atomically; the file, or None if it cannot.
 
-    A temporary file in the same directory is renamed over the entry, so a reader sees the
-    old file, the new one or none, never a half-written one.  An unwritable directory is not
-    an error: the next process computes the design itself.
+    A reader sees the old file, the new one or none, never a half-written one
+    (:func:`~.files.replace_text`).  An unwritable directory is not an error: the next
+    process computes the design itself.
     """
     path = cache_path(scenario, directory)
     text = json.dumps(_to_record(path.stem[len('design-'):], design, g_crit))
-    tmp = None
-    import tempfile  # here: a follower reading the cache does not need it (~0.8 MB)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix='.design-', suffix='.tmp')
-        with os.fdopen(fd, 'w') as f:
-            f.write(text)
-        os.replace(tmp, path)
-        return path
+        return replace_text(path, text)
     except OSError:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
         return None
 
 

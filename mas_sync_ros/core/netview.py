@@ -19,6 +19,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .stamps import split_time
+
 #: Distance between the layout's rings (scene units).
 RING_SPACING = 2.0
 #: Radius of an agent's disc, and of the ring marking an unreachable agent.
@@ -269,8 +271,8 @@ def _pose(x: float = 0.0, y: float = 0.0) -> dict:
 
 
 def _stamp(t: float) -> dict:
-    ns = int(round(t * 1e9))
-    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+    sec, nsec = split_time(t)
+    return {'sec': sec, 'nsec': nsec}
 
 
 def _lines(segments: np.ndarray, colour: Colour, width: float) -> dict:

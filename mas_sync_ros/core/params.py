@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import math
 from typing import Any, Iterable, List, Mapping, Optional, Tuple
 
-from .codes import MAX_SEED, REAL_TIME_FACTOR_RANGE
+from .codes import LOOPBACK_ADDRESS, MAX_SEED, REAL_TIME_FACTOR_RANGE
 from .control import GAIN_LAWS, PROTOCOLS
 from .errors import ScenarioError
 from .schema import MAX_AGENTS, MAX_CONTROL_PERIOD_S, MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S
@@ -36,8 +36,6 @@ DEFAULT_RUN_MODE = 'lockstep'
 DEFAULT_SCENARIO = 'paper_manipulators_30'
 #: The seed of a run given none (link schedule, initial states).
 DEFAULT_SEED = 1
-#: The address of every socket of a run that is given no other: loopback only.
-LOOPBACK_ADDRESS = '127.0.0.1'
 #: How far ahead of the clock the leader may publish, [ticks]; followers accept leader
 #: samples up to this many ticks beyond the next one.
 MAX_LEAD_TICKS = 1

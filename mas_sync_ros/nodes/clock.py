@@ -31,8 +31,9 @@ from .parameters import declare_run_parameters
 from ..core.barrier import BarrierConfig, BarrierStep, TickBarrier
 from ..core.codes import NODE_EXIT_REFUSED
 from ..core.params import CLOCK, MAX_LEAD_TICKS
+from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
 from ..ros.codec import parse_done_frame, peek_header
-from ..ros.headers import base_frame, clock_tag, LEADER_FRAME, NANOSECONDS_PER_SECOND, tick_stamp
+from ..ros.headers import base_frame, clock_tag, LEADER_FRAME, tick_stamp
 from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, READY_READER_QOS,
                           STATE_QOS, TICK_DONE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
                           TOPIC_LINKS, TOPIC_READY, TOPIC_TICK_DONE)
@@ -124,7 +125,7 @@ class ClockNode(Node):
         self.refused_wall = self._wall()
 
     def _wall(self) -> float:
-        return self.steady.now().nanoseconds * 1e-9
+        return clock_seconds(self.steady)
 
     def on_ready(self, msg: String) -> None:
         """Note a node whose endpoints have all matched."""

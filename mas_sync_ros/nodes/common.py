@@ -74,10 +74,8 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 #: Wall seconds between a waiting node's checks of its endpoints' matches, besides the check
-#: at each matched event; also the period of its log lines about what has not matched.  The
-#: events do the work: polling at 0.1 s (before) woke each of a 100-process run's nodes 10
-#: times a second while it waited (with the configuration check, 14 wake-ups a second), and
-#: those wake-ups took about half of the machine's two cores from discovery at start-up.
+#: at each matched event.  The events do the work; the check is a fallback, rare so that a
+#: waiting node sleeps (docs/performance.md, "Why the constants are what they are").
 READY_RECHECK_PERIOD_S = 5.0
 #: Wall seconds between a waiting node's log lines about what has not matched.
 READY_LOG_PERIOD_S = 5.0
@@ -202,14 +200,12 @@ def log_note(logger, note, throttle_s: float) -> None:
 END_GRACE_S = 2.0
 #: Wall seconds a node process, its recorded data saved (``on_exit``), may spend in rclpy's and
 #: Fast DDS's teardown (``destroy_node``, shutdown, the interpreter's exit) before it is ended
-#: with status 1 after dumping its stacks.  That teardown once hung in ``destroy_node`` for good
-#: after a follower had published its final samples and saved its statistics (a CI run of the
-#: README's 30-agent loop; rclpy's C++ code, so no Python thread could have ended it).
+#: with status 1 after dumping its stacks: that teardown can hang for good in rclpy's C++ code,
+#: where no Python thread can end it (docs/performance.md).
 TEARDOWN_LIMIT_S = 20.0
 #: Wall seconds after the start of its grace period, and again after its spin has returned,
 #: past which a node process still alive dumps every thread's Python stack to its log: a node
-#: that does not end says where it is stuck (a fault injector once did not end after "ending
-#: in 2 s" and was not caught in the act).  Generous, so that a large monitor's final write
+#: that does not end says where it is stuck.  Generous, so that a large monitor's final write
 #: is not taken for a hang.
 END_STACK_DUMP_S = 60.0
 
@@ -217,9 +213,8 @@ END_STACK_DUMP_S = 60.0
 #: Wall seconds a saved node's ``destroy_node`` may take before the process ends with the
 #: node's own status (:func:`destroy_saved_node`).  It destroys the node's endpoints and, in
 #: the last node of a process, Fast DDS's participant, whose deletion can busy-spin with the
-#: GIL held (eProsima/Fast-DDS#6513: one follower in about six by-hand 30-agent runs spun
-#: until :data:`TEARDOWN_LIMIT_S` ended it with status 1).  The normal teardown takes well
-#: under a second even when every node of a 34-process run ends at once.
+#: GIL held (eProsima/Fast-DDS#6513).  The normal teardown takes well under a second
+#: (docs/performance.md).
 PARTICIPANT_TEARDOWN_LIMIT_S = 2.0
 
 
@@ -349,10 +344,8 @@ class CallbackProfile:
 #: Wall seconds between two checks of the writers on a node's topics.
 WRITER_WATCH_PERIOD_S = 2.0
 #: Longest one periodic check may look at the graph, [s] (it goes on with the next topics at
-#: the next period).  ``count_publishers`` scans the whole ROS graph: with 1000 agents as 10
-#: processes of 100 one call took about 1 ms, and a check of every topic every period (the
-#: clock 1003 topics, the monitor 2002, a follower_group 200) held the executor for most of
-#: it: the clock ticked once per second.
+#: the next period).  ``count_publishers`` scans the whole ROS graph, so a check of
+#: thousands of topics at once would hold the executor (docs/performance.md).
 WRITER_WATCH_BUDGET_S = 0.02
 #: How a writer seen only in the data is named in a report (``unattributed: <kind>``).
 UNATTRIBUTED = 'unattributed'
@@ -494,9 +487,8 @@ def make_executor(context) -> Executor:
     """
     Create the executor for this process's nodes.
 
-    The EventsExecutor by default: measured here at a real-time factor of 0.27 against 0.15
-    for the SingleThreadedExecutor (30 follower processes, lockstep, 10 ms), with identical
-    results; ``MAS_SYNC_EXECUTOR=single`` selects the other.
+    The EventsExecutor by default, the faster here with identical results
+    (docs/performance.md); ``MAS_SYNC_EXECUTOR=single`` selects the other.
     """
     if executor_kind() == 'events':
         from rclpy.experimental import EventsExecutor
@@ -572,10 +564,9 @@ def config_error_message(exc: Exception) -> str:
 #: (``generate_py_impl``: lark, empy, rosidl_parser's grammar, hashlib) next to
 #: ``import_type_support``, which every message class imports when rclpy first uses it; a
 #: failed import of the generator is caught there (a debug log line).  ``_hashlib`` is
-#: OpenSSL's libcrypto (3.3 MB resident here): ``numpy.random`` imports ``secrets``, thus
-#: ``hmac`` and ``hashlib``, which use CPython's own digests without it (same results).
-#: Measured with ``python -X importtime`` and /proc/PID/smaps of a 10-agent follower_group:
-#: 3.0 MB for the generator, 3.3 MB for libcrypto.
+#: OpenSSL's libcrypto: ``numpy.random`` imports ``secrets``, thus ``hmac`` and ``hashlib``,
+#: which use CPython's own digests without it (same results).  What each saves is in
+#: docs/performance.md.
 LEAN_REFUSED = ('rosidl_generator_py.generate_py_impl', '_hashlib')
 #: What :func:`lean_imports` imports while :data:`LEAN_REFUSED` are refused.
 LEAN_PRELOADED = ('rosidl_generator_py', 'hashlib', 'hmac')

@@ -35,6 +35,7 @@ from ..core.codes import NODE_EXIT_CONFIG, NODE_EXIT_REFUSED
 from ..core.runconfig import (Announcement, config_differences, decode_announcement,
                               describe_differences, encode_announcement, run_configuration)
 from ..core.scenario import Scenario
+from ..core.stamps import clock_seconds
 from ..ros.topics import (agent_namespace, NODE_CONFIG_READER_QOS, RUN_CONFIG_QOS,
                           TOPIC_NODE_CONFIG, TOPIC_RUN_CONFIG)
 
@@ -85,9 +86,9 @@ def announce_start_refusal(node: Node, why: str) -> bool:
     publisher.publish(String(data=encode_announcement(Announcement(
         node.get_fully_qualified_name(), _instance(), {}, why))))
     steady = RosClock(clock_type=ClockType.STEADY_TIME)
-    deadline = steady.now().nanoseconds * 1e-9 + REFUSAL_DELIVERY_S
+    deadline = clock_seconds(steady) + REFUSAL_DELIVERY_S
     while publisher.get_subscription_count() == 0:
-        if steady.now().nanoseconds * 1e-9 > deadline:
+        if clock_seconds(steady) > deadline:
             return False
         time.sleep(REFUSAL_POLL_S)
     return publisher.wait_for_all_acked(Duration(nanoseconds=int(REFUSAL_ACK_S * 1e9)))
@@ -128,7 +129,7 @@ class ConfigCheck:
         self._timer.cancel()
 
     def _wall(self) -> float:
-        return self._steady.now().nanoseconds * 1e-9
+        return clock_seconds(self._steady)
 
     def on_announcement(self, msg: String) -> None:
         """Take the clock's announcement: the run's configuration, or its refusal."""
@@ -230,7 +231,7 @@ class ConfigAuthority:
         names = {ann.node} | {f'{agent_namespace(a)}/follower' for a in ann.agents}
         if not names <= self.heard:
             self.heard |= names
-            self.last_new_wall = self._steady.now().nanoseconds * 1e-9
+            self.last_new_wall = clock_seconds(self._steady)
         if ann.refused and not ann.config:
             self._start_refused(ann)
             return

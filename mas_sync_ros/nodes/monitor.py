@@ -32,12 +32,14 @@ from std_msgs.msg import String, UInt32
 from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_CONFLICT,
                      SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .parameters import declare_run_parameters
+from ..core.files import replace_json
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.params import MONITOR
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
 from ..core.rundir import forget_unstarted, MONITOR_FILES, refuse_existing
 from ..core.scenario import Scenario
+from ..core.stamps import clock_seconds
 from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
@@ -216,7 +218,7 @@ class Monitor(Node):
                 self.get_logger().info(f'live view: ws://{address}:{self.live.port}')
 
     def _wall(self) -> float:
-        return self.steady.now().nanoseconds * 1e-9
+        return clock_seconds(self.steady)
 
     def _record(self, topic: str, msg: object, msgtype: str = JOINT_STATE,
                 stamp_ns: Optional[int] = None) -> None:
@@ -452,9 +454,7 @@ class Monitor(Node):
         s = self.summary()
         if s is None:
             return None
-        tmp = self.run_dir / (SUMMARY_FILE + '.tmp')
-        tmp.write_text(json.dumps(s, indent=1))
-        tmp.replace(self.run_dir / SUMMARY_FILE)
+        replace_json(self.run_dir / SUMMARY_FILE, s)
         return s
 
     def on_diagnostics(self) -> None:

@@ -43,11 +43,11 @@ from ..core.params import (follower_max_lag_ticks, MAX_LEAD_TICKS, PLANT_CHOICES
 from ..core.plantlink import PlantLinkConfig, PlantLinks
 from ..core.rundir import agent_file, AGENTS_DIR, refuse_existing
 from ..core.scenario import Scenario
+from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..core.tells import ConflictTell
 from ..ros.codec import done_frame, encode_tick_done, LinkStateCodec, SampleCodec
-from ..ros.headers import (agent_id_of, base_frame, clock_tag, LEADER_FRAME,
-                           NANOSECONDS_PER_SECOND, run_frame, stamp_tick)
+from ..ros.headers import agent_id_of, base_frame, clock_tag, LEADER_FRAME, run_frame, stamp_tick
 from ..ros.messages import DecodeError, output_labels, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_state_topic, PLANT_QOS,
                           TICK_DONE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
@@ -191,7 +191,7 @@ class StepperNode(Node):
         raise NotImplementedError
 
     def _wall(self) -> float:
-        return self.steady.now().nanoseconds * 1e-9
+        return clock_seconds(self.steady)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for param in params:
@@ -393,7 +393,7 @@ class StepperNode(Node):
         self.watch.final_check()
         path = Path(run_dir) / AGENTS_DIR
         path.mkdir(parents=True, exist_ok=True)
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = clock_seconds(self.get_clock())
         # The process's figures, the same in every hosted agent's file (agents: their count).
         profile = (None if self.profile is None
                    else {**self.profile.report(), 'agents': len(self.spec.agent_ids)})

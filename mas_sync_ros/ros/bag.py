@@ -29,6 +29,8 @@ from typing import BinaryIO, Dict, List, Optional, Tuple
 import numpy as np
 import yaml
 
+from ..core.files import replace_text
+
 #: rosbag2 metadata version written (Jazzy reads 9).
 BAG_VERSION = 9
 #: Uncompressed bytes after which a chunk is closed even between flushes (rosbag2: 768 KiB).
@@ -183,10 +185,8 @@ class BagRecorder:
             'serialized_metadata': yaml.safe_dump(info, sort_keys=False)})
         self._writer.finish()
         self._fh.close()
-        tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info},
-                                      sort_keys=False))
-        tmp.replace(self.path / 'metadata.yaml')
+        replace_text(self.path / 'metadata.yaml',
+                     yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False))
         self.closed = True
 
 

@@ -42,12 +42,13 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from .headers import join_time, LINKS_FRAME, NANOSECONDS_PER_SECOND, run_frame, split_time
+from .headers import LINKS_FRAME, run_frame
 from .messages import (BAD_MAC, check_link_until, check_link_values, checked_sample,
                        DecodeError, EXTRA_FIELDS, link_names, link_state_until, MALFORMED,
                        msg_to_links, msg_to_sample, N_EXTRA, RUN_ID)
 from ..core.agent import Sample
 from ..core.runkey import MAC_HEX, MAC_SEPARATOR, MacChannel
+from ..core.stamps import join_time, NANOSECONDS_PER_SECOND, split_time
 
 #: Encapsulation headers: plain CDR, little or big endian (the options bytes are zero).
 CDR_LE = b'\x00\x01\x00\x00'

@@ -16,13 +16,12 @@ plain ``-p``) frames are bare, the clock untagged, and the check is off.
 
 from __future__ import annotations
 
-from typing import Optional, Tuple
+from typing import Optional
 
 from builtin_interfaces.msg import Time
 
 from ..core.digest import sha256
-
-NANOSECONDS_PER_SECOND = 1_000_000_000
+from ..core.stamps import join_time, NANOSECONDS_PER_SECOND, split_time
 #: Frame of the leader's samples (and of an observer scenario's measurements).
 LEADER_FRAME = 'leader'
 #: Frame of the fault injector's link-state messages.
@@ -33,16 +32,6 @@ AGENT_FRAME_PREFIX = 'agent_'
 RUN_ID_SEPARATOR = '/'
 #: Clock tags are ``1 .. CLOCK_TAG_SPAN_NS - 1`` nanoseconds (0: no run id).
 CLOCK_TAG_SPAN_NS = 1000
-
-
-def split_time(t: float) -> Tuple[int, int]:
-    """Seconds -> ``(sec, nanosec)``, rounded to the nanosecond."""
-    return divmod(int(round(t * NANOSECONDS_PER_SECOND)), NANOSECONDS_PER_SECOND)
-
-
-def join_time(sec: int, nanosec: int) -> float:
-    """``(sec, nanosec)`` -> seconds."""
-    return sec + nanosec * 1e-9
 
 
 def to_time(t: float) -> Time:

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..core.netview import NetworkView, SCENE_FRAME, SCENE_SCHEMA, SceneEncoder
 from ..core.params import LOOPBACK_ADDRESS
+from ..core.stamps import split_time
 from ..status import RateWindow
 
 #: Default port of ``--live`` (Foxglove's default connection string ws://localhost:8765).
@@ -87,9 +88,8 @@ def _number(v: float) -> Optional[float]:
 
 
 def _header(t: float, frame_id: str) -> dict:
-    ns = int(round(t * 1e9))
-    return {'stamp': {'sec': ns // 1_000_000_000, 'nanosec': ns % 1_000_000_000},
-            'frame_id': frame_id}
+    sec, nanosec = split_time(t)
+    return {'stamp': {'sec': sec, 'nanosec': nanosec}, 'frame_id': frame_id}
 
 
 class LiveView:
