@@ -10,6 +10,7 @@ into the summary (:func:`merge_into_summary`).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 import sys
 import time
