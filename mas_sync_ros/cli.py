@@ -267,7 +267,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f"compared {result['common_records']} common records over "
           f"{result['time_span_s'][0]:g}-{result['time_span_s'][1]:g} s "
           f"({result['missing']} agent-records missing in one run)")
-    print(f"largest |error difference|: {result['overall']:.3g} (agent {worst}); tolerance "
+    print('largest error-norm difference | |e_a| - |e_b| |: '
+          f"{result['overall']:.3g} (agent {worst}); tolerance "
           f"{result['tolerance']:g}: {'EQUAL' if result['equal'] else 'DIFFERENT'}")
     if problems:
         print(('accepted with --allow-missing: ' if args.allow_missing else

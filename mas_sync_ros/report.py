@@ -215,6 +215,24 @@ def _save(fig, path: Path, plt) -> Path:
     return path
 
 
+#: The measure ``compare`` reports and draws: per record and agent, the difference of the
+#: two runs' tracking-error norms.
+DIFFERENCE_NAME = '| |e_a| - |e_b| |, the error-norm difference'
+
+
+def difference_floor(values: np.ndarray) -> float:
+    """
+    Return the floor of a log plot of ``values``: a decade below the smallest positive one.
+
+    A zero (two equal runs) cannot be drawn on a log axis; it is drawn at the floor, which
+    the plot marks.  1e-300 without a positive value.
+    """
+    positive = values[np.isfinite(values) & (values > 0)]
+    if positive.size == 0:
+        return 1e-300
+    return float(10.0 ** (np.floor(np.log10(positive.min())) - 1))
+
+
 def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
             plot: Optional[Path] = None) -> Dict[str, object]:
     """
@@ -253,10 +271,14 @@ def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
     if plot is not None:
         plt = _plt()
         fig, ax = plt.subplots(figsize=(7, 3))
-        ax.semilogy(a['t'][ia], np.maximum(np.nanmax(diff, axis=1), LOG_FLOOR), lw=0.8)
+        largest = np.nanmax(np.where(np.isnan(diff), -np.inf, diff), axis=1)
+        floor = difference_floor(largest)
+        ax.semilogy(a['t'][ia], np.maximum(largest, floor), lw=0.8, label=DIFFERENCE_NAME)
         ax.axhline(tolerance, color='r', ls='--', lw=0.8, label=f'tolerance {tolerance:g}')
+        ax.axhline(floor, color='0.5', ls=':', lw=0.8,
+                   label=f'floor {floor:.0e}: a difference of 0 is drawn here')
         ax.set_xlabel('time [s]')
-        ax.set_ylabel('largest |error difference| over agents')
+        ax.set_ylabel('largest over agents')
         ax.legend(fontsize=7)
         fig.tight_layout()
         _save(fig, Path(plot), plt)

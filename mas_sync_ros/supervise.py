@@ -30,7 +30,7 @@ from .plan import (DISCOVERY_SERVER_NODE, new_run_id, node_commands, node_scenar
                    warm_design_cache)
 from .status import done as end_status, show as show_status
 from .verdict import (check_reference, Ending, exit_verdict, merge_into_summary,
-                      merge_plant_statistics, summary_reasons)
+                      merge_plant_statistics, summary_reasons, verdict_line, verdict_record)
 
 #: Grace periods when stopping children, [s].
 SIGINT_GRACE_S = 5.0
@@ -472,11 +472,11 @@ def supervise(config: RunConfig) -> int:
 
 def judge(config: RunConfig, ending: Ending, record: SpawnRecord) -> int:
     """Decide the run's exit status, write it into spawn.json and summary.json, print it."""
-    monitor_reasons = None
+    monitor_reasons = reference = None
     if ending.reached_end and config.nodes.infra:
         if config.mode == 'lockstep':
             # Equal to what the core computes for the same links, or degraded with the reason.
-            check_reference(config.out, node_scenario(config), config.seed)
+            reference = check_reference(config.out, node_scenario(config), config.seed)
         if config.plant != 'internal':
             merge_plant_statistics(config.out)
         monitor_reasons = summary_reasons(config.out)
@@ -484,8 +484,11 @@ def judge(config: RunConfig, ending: Ending, record: SpawnRecord) -> int:
     record.extra.update({'exit_status': status, 'degraded': status == EXIT_DEGRADED,
                          'verdict_reasons': reasons if status != EXIT_OK else []})
     record.save()
+    verdict = verdict_record(status, reasons, reference)
+    summary = None
     if status in (EXIT_OK, EXIT_DEGRADED) and config.nodes.infra:
-        merge_into_summary(config.out, reasons, record.failures)
-    if status == EXIT_DEGRADED:
-        print('[spawn] DEGRADED: ' + '; '.join(reasons), flush=True)
+        summary = merge_into_summary(config.out, reasons, record.failures, verdict)
+    # The last line of every run: what it is (a host without the monitor judges its own).
+    print(verdict_line(verdict, (summary or {}).get('lateness'), config.nodes.infra),
+          flush=True)
     return status

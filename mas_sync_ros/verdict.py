@@ -73,6 +73,58 @@ def exit_verdict(ending: Ending, spawn_reasons: Sequence[str] = (),
     return Verdict(EXIT_DEGRADED if reasons else EXIT_OK, reasons)
 
 
+#: What the status of a run is called in its verdict (``summary.json`` ``verdict.status``).
+VERDICT_WORDS = {EXIT_OK: 'complete', EXIT_DEGRADED: 'degraded', EXIT_FAILED: 'failed',
+                 EXIT_INTERRUPTED: 'interrupted'}
+
+
+def verdict_record(status: int, reasons: Sequence[str],
+                   reference: Optional[Dict[str, Any]]) -> Dict[str, Any]:
+    """
+    Return the run's verdict as ``summary.json`` keeps it (``verdict``).
+
+    ``status``: the word of the exit status (complete, degraded, failed, interrupted);
+    ``exit_status``; ``reasons`` (empty when complete); ``equal_to_simulation``: whether a
+    lockstep run equals the sampled simulation of its links (None: not compared, a realtime
+    run or one that did not reach its end) and ``largest_difference``, the reference check's
+    measure (relative to ``max(1, |x0|)``).
+    """
+    equal = None if reference is None else bool(reference.get('equal'))
+    return {'status': VERDICT_WORDS.get(status, str(status)), 'exit_status': status,
+            'reasons': list(reasons) if status != EXIT_OK else [],
+            'equal_to_simulation': equal,
+            'largest_difference': None if reference is None
+            else reference.get('max_difference')}
+
+
+def verdict_line(verdict: Dict[str, Any], lateness: Optional[Dict[str, Any]] = None,
+                 judged: bool = True) -> str:
+    """
+    Return the spawner's last line: ``[spawn] COMPLETE|DEGRADED|FAILED|INTERRUPTED: ...``.
+
+    Every run ends with one, real time included: a complete lockstep run says it equals the
+    simulation of its links, a complete realtime run how late its inputs were and that it
+    was not compared; a host without the monitor (``judged`` False) that its processes
+    ended as planned.
+    """
+    word = verdict['status'].upper()
+    if verdict['status'] != 'complete':
+        return f'[spawn] {word}: ' + '; '.join(verdict['reasons'] or ['(no reason given)'])
+    if not judged:
+        return ("[spawn] COMPLETE: this host's processes ended as planned (the host with the "
+                'monitor judges the run)')
+    if verdict['equal_to_simulation']:
+        return ('[spawn] COMPLETE: reached the horizon, every agent-record in, equal to the '
+                'sampled simulation of its links (largest state difference '
+                f'{verdict["largest_difference"]:.3g} relative to max(1, |x0|))')
+    late = lateness or {}
+    ticks, n_late = int(late.get('agent_ticks') or 0), int(late.get('late_or_missing') or 0)
+    shown = f'{n_late / ticks:.2%}' if ticks else 'no'
+    return (f'[spawn] COMPLETE: reached the horizon, every agent-record in; {shown} of its '
+            'agent-ticks had a late or missing input; a realtime run is not compared with a '
+            'simulation')
+
+
 def read_summary(out: Path) -> Dict[str, Any]:
     """Return ``out/summary.json``, checked; RunDataError (a ValueError) if damaged or absent."""
     return checked_summary(out, required=True)
@@ -127,9 +179,10 @@ def check_reference(out: Path, scenario: Scenario, seed: int) -> Optional[Dict[s
     summary['reference_check'] = check
     _write_summary(out, summary)
     if check['equal']:
-        print(f'[spawn] equal to the sampled simulation of its links: largest difference '
-              f'{check["max_difference"]:.3g} over {check["agent_records"]} agent-records '
-              f'({check["wall_time_s"]:.1f} s to check)', flush=True)
+        print(f'[spawn] equal to the sampled simulation of its links: largest state '
+              f'difference |x_run - x_sim| / max(1, |x0|) {check["max_difference"]:.3g} over '
+              f'{check["agent_records"]} agent-records ({check["wall_time_s"]:.1f} s to '
+              'check)', flush=True)
     else:
         print(f'[spawn] {reference_reason(check)}', file=sys.stderr, flush=True)
     return check
@@ -162,12 +215,20 @@ def merge_plant_statistics(out: Path) -> Optional[Dict[str, Any]]:
     return plants
 
 
-def merge_into_summary(out: Path, reasons: Sequence[str], failures: List[dict]) -> None:
-    """Put the final verdict (the monitor's reasons and the spawner's) into summary.json."""
+def merge_into_summary(out: Path, reasons: Sequence[str], failures: List[dict],
+                       verdict: Optional[Dict[str, Any]] = None) -> Optional[Dict[str, Any]]:
+    """
+    Put the final verdict (the monitor's reasons and the spawner's) into summary.json.
+
+    Returns the summary as written (None when there is none to write into).
+    """
     try:
         summary = read_summary(out)
     except (OSError, ValueError):
-        return
+        return None
     summary.update(degraded=bool(reasons), degraded_reasons=list(reasons),
                    node_failures=failures)
+    if verdict is not None:
+        summary['verdict'] = verdict
     _write_summary(out, summary)
+    return summary
