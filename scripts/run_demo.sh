@@ -90,5 +90,6 @@ echo "figures: $out/distributed/report/*.png (versus.png: the $ran run and the o
   "protocols simulated on the same links)"
 echo "bag: $out/distributed/bag (rosbag2, MCAP; open it in Foxglove or PlotJuggler)"
 echo "run directories: $out/distributed (the ROS run) and $out/simulated"
+echo "mas-sync: $mas (source $VENV/bin/activate puts it on the PATH)"
 if [ "$status" -eq 3 ]; then echo "the distributed run is DEGRADED (see above)"; fi
 exit "$status"

@@ -11,6 +11,9 @@ import json
 import os
 from pathlib import Path
 import re
+import shutil
+import subprocess
+import sys
 import time
 
 from mas_sync_ros import build, supervise
@@ -80,7 +83,7 @@ def _assert_loopback_profile_installed(prefix):
 
 def start_terminals(group, prefix, tmp_path, domain, edit=None):
     """Start each README node line as its own terminal (bash) in ``tmp_path/work``."""
-    setup, nodes = readme_blocks()[:2]
+    setup, nodes = readme_blocks()[1:3]  # the ROS 2 install's: per terminal
     work = tmp_path / 'work'
     work.mkdir(exist_ok=True)  # a second run in the same terminals' directory
     env = _environment(prefix, tmp_path)
@@ -125,7 +128,7 @@ def test_the_readme_params_files_are_the_installed_ones(prefix):
         params = data['/**']['ros__parameters']
         assert {'scenario', 'seed', 'mode', 'horizon', 'run_dir'} <= set(params)
         load_scenario(params['scenario'])  # a packaged scenario
-    block = readme_blocks()[0]
+    block = readme_blocks()[1]
     assert any('three_agents.yaml' in line for line in block)
     # The profile the README has every terminal use is the spawner's.
     assert (config / 'fastdds_loopback.xml').read_text() == LOOPBACK_PROFILE
@@ -282,11 +285,12 @@ def test_the_readme_thirty_agent_loop(prefix, tmp_path):
     data['/**']['ros__parameters']['horizon'] = 1.0
     short = tmp_path / 'demo_1s.yaml'
     short.write_text(yaml.safe_dump(data))
-    setup, _, loop = readme_blocks()[:3]
-    lines = [f'P={short}' if line.startswith('P=') else line for line in loop]
+    first, loop = readme_blocks()[0], readme_blocks()[3]
+    # The PyPI block's variables and exports (its build and run lines are the others).
+    setup = [line for line in first if line.startswith(('N=', 'C=', 'export '))]
+    lines = [re.sub(r'^P=\S+', f'P={short}', line) for line in loop]
     assert sum(line.startswith('P=') for line in loop) == 1 and lines[-1] == 'wait'
-    work = tmp_path / 'work'
-    work.mkdir()
+    work = Path(prefix).parent  # $PWD/install is the install
     _assert_loopback_profile_installed(prefix)
     script = '\n'.join([f'cd {work}', *_setup_lines(setup, runs.domain(34)), *lines])
     with supervise.ProcessGroup(tmp_path / 'logs') as group:
@@ -295,10 +299,67 @@ def test_the_readme_thirty_agent_loop(prefix, tmp_path):
     log = (tmp_path / 'logs' / 'terminal.log').read_text()
     assert codes == {'terminal': 0}, log[-3000:]
     assert log.count('running in /agent_') == 30
-    out = work / 'runs' / 'demo_by_hand'
+    (out,) = (work / 'runs' / 'demo_by_hand').iterdir()  # the block's new run directory
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['bag_complete'] is True and summary['missing_records'] == [0] * 30
     sc = load_scenario('paper_manipulators_30', ['horizon=1', 'mode=sampled'])
     res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
     tr = read_trace(out / 'trace.csv')
     np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)
+
+
+def _fresh_shell_environment():
+    """Return the environment of a new user's shell: no ROS or venv settings of this session."""
+    venv = str(Path(sys.executable).parents[1])
+    drop = ('ROS_', 'RMW_', 'FASTRTPS_', 'AMENT_', 'COLCON_', 'MAS_SYNC_')
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop) and k not in (
+        'PYTHONPATH', 'VIRTUAL_ENV', 'LD_LIBRARY_PATH', '_ROS_WHEELS_BOOTSTRAP_COMPLETE',
+        'OPENBLAS_NUM_THREADS')}
+    env['PATH'] = os.pathsep.join(p for p in env.get('PATH', '').split(os.pathsep)
+                                  if not p.startswith(venv))
+    return env
+
+
+def _clone_of_this_tree(dest):
+    """Copy the repository's files as they are (tracked and new, not ignored) to ``dest``."""
+    repo = README.parent
+    names = subprocess.run(['git', 'ls-files', '-co', '--exclude-standard'], cwd=repo,
+                           capture_output=True, text=True, check=True).stdout.splitlines()
+    for name in names:
+        src = repo / name
+        if src.is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / name)
+    # This session's venv is the clone's (setup_env.sh finds it up to date: same files).
+    (dest / '.venv').symlink_to(Path(sys.executable).parents[1])
+
+
+def test_the_readme_pypi_block_as_written_twice_from_a_clone(tmp_path):
+    """The README's first by-hand block, as written, twice: two complete runs, neither touched."""
+    clone = tmp_path / 'clone'
+    _clone_of_this_tree(clone)
+    block = readme_blocks()[0]
+    assert block[0].startswith('bash scripts/setup_env.sh') and 'ros2' not in ' '.join(
+        line.split('#')[0] for line in block), block  # no ros2cli
+    script = '\n'.join(['set -e', f'cd {clone}', *_setup_lines(block, runs.domain(38))])
+    finished = {}
+    for k in (1, 2):
+        proc = subprocess.run(['bash', '-c', script], capture_output=True, text=True,
+                              timeout=240, env=_fresh_shell_environment())
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        made = sorted((clone / 'runs' / 'by_hand').iterdir())
+        assert len(made) == k, made
+        finished[made[-1]] = _digests(made[-1])
+        time.sleep(1.0)  # the next run's directory is named by another second
+    sc = load_scenario('counterexample_3', ['horizon=10', 'mode=sampled'])
+    for out, digest in finished.items():
+        assert _digests(out) == digest  # the second run left the first as it was
+        summary = json.loads((out / 'summary.json').read_text())
+        assert summary['bag_complete'] is True and summary['missing_records'] == [0, 0, 0]
+        res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
+        tr = read_trace(out / 'trace.csv')
+        np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0,
+                                   atol=TOLERANCE)
+        assert (out / 'report' / 'errors_grid.png').is_file()  # the block's last line
+        assert sorted(p.name for p in (out / 'agents').iterdir()) == [
+            'agent_01.json', 'agent_02.json', 'agent_03.json']
