@@ -1,5 +1,6 @@
 """A run never destroys another: the spawner twice into one --out, the first run intact."""
 
+import json
 import os
 from pathlib import Path
 import subprocess
@@ -24,6 +25,13 @@ def test_a_second_spawn_into_the_same_out_is_refused_and_the_first_stays_byte_id
     first = subprocess.run(argv, capture_output=True, text=True, timeout=180,
                            env=dict(os.environ))
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    # The run says what it is, last, and so does its summary.
+    assert first.stdout.strip().splitlines()[-1].startswith(
+        '[spawn] COMPLETE: reached the horizon, every agent-record in, equal to the sampled '
+        'simulation of its links (largest state difference '), first.stdout[-1000:]
+    verdict = json.loads((out / 'summary.json').read_text())['verdict']
+    assert verdict['status'] == 'complete' and verdict['exit_status'] == 0
+    assert verdict['equal_to_simulation'] is True and verdict['largest_difference'] < 1e-9
     before = digests(out)
     assert {'trace.csv', 'summary.json', 'links.json', 'spawn.json', 'logs/monitor.log',
             'agents/agent_01.json', 'bag/metadata.yaml'} <= set(before)
