@@ -8,6 +8,8 @@ it, and the check that a lockstep run equals the centralized sampled simulation.
 
 import os
 from pathlib import Path
+import shutil
+import subprocess
 import sys
 import time
 from typing import List, Sequence
@@ -86,3 +88,29 @@ def wait_for_line(log: Path, text: str, timeout_s: float) -> None:
             return
         time.sleep(0.1)
     raise AssertionError(f'no {text!r} in {log} after {timeout_s:g} s')
+
+
+def fresh_shell_environment() -> dict:
+    """Return the environment of a new user's shell: no ROS or venv settings of this session."""
+    venv = str(Path(sys.executable).parents[1])
+    drop = ('ROS_', 'RMW_', 'FASTRTPS_', 'AMENT_', 'COLCON_', 'MAS_SYNC_')
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop) and k not in (
+        'PYTHONPATH', 'VIRTUAL_ENV', 'LD_LIBRARY_PATH', '_ROS_WHEELS_BOOTSTRAP_COMPLETE',
+        'OPENBLAS_NUM_THREADS')}
+    env['PATH'] = os.pathsep.join(p for p in env.get('PATH', '').split(os.pathsep)
+                                  if not p.startswith(venv))
+    return env
+
+
+def clone_of_this_tree(dest: Path) -> None:
+    """Copy the repository's files as they are (tracked and new, not ignored) to ``dest``."""
+    repo = Path(__file__).resolve().parents[2]
+    names = subprocess.run(['git', 'ls-files', '-co', '--exclude-standard'], cwd=repo,
+                           capture_output=True, text=True, check=True).stdout.splitlines()
+    for name in names:
+        src = repo / name
+        if src.is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / name)
+    # This session's venv is the clone's (setup_env.sh finds it up to date: same files).
+    (dest / '.venv').symlink_to(Path(sys.executable).parents[1])

@@ -11,9 +11,7 @@ import json
 import os
 from pathlib import Path
 import re
-import shutil
 import subprocess
-import sys
 import time
 
 from mas_sync_ros import build, supervise
@@ -308,36 +306,10 @@ def test_the_readme_thirty_agent_loop(prefix, tmp_path):
     np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)
 
 
-def _fresh_shell_environment():
-    """Return the environment of a new user's shell: no ROS or venv settings of this session."""
-    venv = str(Path(sys.executable).parents[1])
-    drop = ('ROS_', 'RMW_', 'FASTRTPS_', 'AMENT_', 'COLCON_', 'MAS_SYNC_')
-    env = {k: v for k, v in os.environ.items() if not k.startswith(drop) and k not in (
-        'PYTHONPATH', 'VIRTUAL_ENV', 'LD_LIBRARY_PATH', '_ROS_WHEELS_BOOTSTRAP_COMPLETE',
-        'OPENBLAS_NUM_THREADS')}
-    env['PATH'] = os.pathsep.join(p for p in env.get('PATH', '').split(os.pathsep)
-                                  if not p.startswith(venv))
-    return env
-
-
-def _clone_of_this_tree(dest):
-    """Copy the repository's files as they are (tracked and new, not ignored) to ``dest``."""
-    repo = README.parent
-    names = subprocess.run(['git', 'ls-files', '-co', '--exclude-standard'], cwd=repo,
-                           capture_output=True, text=True, check=True).stdout.splitlines()
-    for name in names:
-        src = repo / name
-        if src.is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dest / name)
-    # This session's venv is the clone's (setup_env.sh finds it up to date: same files).
-    (dest / '.venv').symlink_to(Path(sys.executable).parents[1])
-
-
 def test_the_readme_pypi_block_as_written_twice_from_a_clone(tmp_path):
     """The README's first by-hand block, as written, twice: two complete runs, neither touched."""
     clone = tmp_path / 'clone'
-    _clone_of_this_tree(clone)
+    runs.clone_of_this_tree(clone)
     block = readme_blocks()[0]
     assert block[0].startswith('bash scripts/setup_env.sh') and 'ros2' not in ' '.join(
         line.split('#')[0] for line in block), block  # no ros2cli
@@ -345,7 +317,7 @@ def test_the_readme_pypi_block_as_written_twice_from_a_clone(tmp_path):
     finished = {}
     for k in (1, 2):
         proc = subprocess.run(['bash', '-c', script], capture_output=True, text=True,
-                              timeout=240, env=_fresh_shell_environment())
+                              timeout=240, env=runs.fresh_shell_environment())
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
         made = sorted((clone / 'runs' / 'by_hand').iterdir())
         assert len(made) == k, made

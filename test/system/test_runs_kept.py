@@ -46,3 +46,32 @@ def test_a_second_spawn_into_the_same_out_is_refused_and_the_first_stays_byte_id
         'runs/<scenario>-<time>'] and second.stdout == ''
     assert took < 10.0  # nothing was built or started
     assert digests(out) == before
+
+
+def test_the_demo_twice_as_written_gives_two_complete_runs(tmp_path):
+    """``run_demo.sh`` twice (a short scenario): two new directories, latest the second."""
+    clone = tmp_path / 'clone'
+    runs.clone_of_this_tree(clone)
+    argv = ['bash', str(clone / 'scripts' / 'run_demo.sh'), '--scenario', 'counterexample_3',
+            '--horizon', '2']
+    made = []
+    for k in (1, 2):
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=clone,
+                              env=runs.fresh_shell_environment())
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        demo = sorted(p for p in (clone / 'runs' / 'demo').iterdir() if not p.is_symlink())
+        assert len(demo) == k, demo
+        made.append((demo[-1], digests(demo[-1])))
+        assert (clone / 'runs' / 'demo' / 'latest').resolve() == demo[-1].resolve()
+        # It says where mas-sync is (the venv's: .venv resolved).
+        assert any(line.startswith('mas-sync: /') and '/bin/mas-sync (source ' in line
+                   for line in proc.stdout.splitlines()), proc.stdout[-1000:]
+        time.sleep(1.0)  # another second: another name (within one it would be -2)
+    for path, before in made:
+        assert digests(path) == before  # the second demo left the first as it was
+        for part in ('distributed', 'simulated'):
+            summary = json.loads((path / part / 'summary.json').read_text())
+            assert summary['horizon_s'] == 2.0
+        assert json.loads((path / 'distributed' / 'summary.json').read_text())[
+            'verdict']['status'] == 'complete'
+        assert (path / 'difference.png').is_file()
