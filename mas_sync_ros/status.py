@@ -26,7 +26,6 @@ its summary (the dict it writes to ``summary.json``) and its last record into on
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import math
 from pathlib import Path
 import re
@@ -35,6 +34,7 @@ import time
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, TextIO, Tuple
 
 from .core.metrics import degradation
+from .core.tracefile import read_summary
 
 #: Wall seconds of summaries over which the real-time factor is measured.
 RATE_WINDOW_S = 15.0
@@ -148,9 +148,9 @@ class RunStatus:
             mtime = path.stat().st_mtime
             if mtime < self._started_epoch - 1.0 or mtime == self._summary_mtime:
                 return  # an older run's, or not rewritten since
-            summary = json.loads(path.read_text(encoding='utf-8'))
-        except (OSError, ValueError):
-            return  # absent, or (not atomically written) mid-write: next time
+            summary = read_summary(self.run_dir, required=True)
+        except (OSError, ValueError):  # RunDataError included
+            return  # absent, damaged, or (not atomically written) mid-write: next time
         self._summary_mtime = mtime
         self.summary = summary
         t = summary.get('simulated_s')

@@ -410,3 +410,14 @@ def test_a_stiff_continuous_run_stops_at_the_step_limit(tmp_path, capsys):
              '--out', tmp_path / 'run'], capsys,
             'cost: the continuous solver took more than 1e+03 steps by t = ')
     assert not (tmp_path / 'run' / 'trace.csv').exists()
+
+
+@pytest.mark.unit
+def test_the_status_line_skips_a_damaged_summary(good_run, tmp_path):
+    from mas_sync_ros.status import RunStatus
+    run_dir = damaged(good_run, tmp_path, 'summary.json', '[1, 2]')
+    status = RunStatus(run_dir)
+    status._started_epoch = 0.0  # the copy's summary is older than this process
+    assert isinstance(status.poll(), str) and status.summary is None
+    (run_dir / 'summary.json').write_text(json.dumps({'simulated_s': 'soon'}))
+    assert isinstance(status.poll(), str) and status.summary is None
