@@ -79,7 +79,7 @@ def test_drops_are_seeded_per_arc_and_tick_and_have_the_rate():
     (['loss=often'], "faults.loss: must be a finite number >= 0 and <= 1, got 'often'"),
     (['delay_ticks=2'], 'faults.delay_ticks: 2 is more than simulation.max_delay_ticks'),
     (['delay_ticks=1.5', 'max_delay_ticks=2'], 'faults.delay_ticks: must be an integer'),
-    (['faults.jitter=1'], "faults: unknown key(s) ['jitter']"),
+    (['faults.jitter=1'], '--set faults.jitter: no such scenario key'),
 ])
 def test_fault_keys_are_validated(sets, match):
     with pytest.raises(ScenarioError, match=re.escape(match)):
