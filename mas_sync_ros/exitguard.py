@@ -17,7 +17,6 @@ This module does not import rclpy.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 from typing import Optional
 
 #: ``sigev_notify`` value: call a function in a new thread (glibc's ``SIGEV_THREAD``).
@@ -26,6 +25,9 @@ SIGEV_THREAD = 2
 CLOCK_MONOTONIC = 1
 #: Seconds between the message and the exit: the message's thread writes before ``_exit``.
 MESSAGE_LEAD_S = 0.1
+#: glibc's librt by its soname (``ctypes.util.find_library`` would import subprocess and
+#: tempfile into every node for a name that is fixed).
+LIBRT = 'librt.so.1'
 #: Integers of padding in glibc's ``struct sigevent`` union (64 bytes in all).
 _SIGEV_PAD_INTS = 12
 
@@ -54,7 +56,7 @@ class _Itimerspec(ctypes.Structure):
 
 def _libc() -> Optional[ctypes.CDLL]:
     """Return the C library with ``timer_create`` (glibc >= 2.34; librt before)."""
-    for name in (None, ctypes.util.find_library('rt')):
+    for name in (None, LIBRT):
         try:
             lib = ctypes.CDLL(name, use_errno=True)
             lib.timer_create

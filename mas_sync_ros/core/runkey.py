@@ -18,7 +18,9 @@ unchanged old one is refused by the core as stale, as any old sample is.
 
 from __future__ import annotations
 
-from hmac import compare_digest
+# hmac.compare_digest is this function (or OpenSSL's); importing hmac would load _hashlib
+# (libcrypto) into every node for one constant-time comparison.
+from _operator import _compare_digest as compare_digest
 import os
 from pathlib import Path
 import stat
