@@ -56,6 +56,9 @@ def existing(run_dir: Union[str, Path], names: Iterable[str]) -> List[str]:
 
 #: How a node is given another run directory (the refusal says it).
 NODE_HOW = 'give every node of the run the same new -p run_dir:=DIR'
+#: How a follower is restarted into the run it belongs to (its refusal says it too).
+RESTART_HOW = (NODE_HOW + ' (a follower restarted into its own run under way: add -p '
+               'restarted:=true)')
 
 
 def refuse_existing(run_dir: Union[str, Path], names: Iterable[str], how: str = NODE_HOW,

@@ -41,7 +41,7 @@ from ..core.joints import JointMap, MALFORMED
 from ..core.params import (follower_max_lag_ticks, MAX_LEAD_TICKS, PLANT_CHOICES,
                            PLANT_EXTERNAL)
 from ..core.plantlink import PlantLinkConfig, PlantLinks
-from ..core.rundir import agent_file, AGENTS_DIR, refuse_existing
+from ..core.rundir import agent_file, AGENTS_DIR, refuse_existing, RESTART_HOW
 from ..core.scenario import Scenario
 from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
@@ -68,7 +68,7 @@ class StepperNode(Node):
         run_dir = self.get_parameter('run_dir').value
         if run_dir and not self.get_parameter('restarted').value:
             # At the start, not at the exit: another run's statistics stay as they are.
-            refuse_existing(run_dir, [agent_file(a) for a in agent_ids])
+            refuse_existing(run_dir, [agent_file(a) for a in agent_ids], RESTART_HOW)
         self.core = GroupCore.from_scenario(scenario, agent_ids,
                                             self.get_parameter('seed').value, external)
         self.spec = self.core.spec

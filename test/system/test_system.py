@@ -220,7 +220,9 @@ def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
         # clock's tick_timeout leaves no gap (the test failed so, with the gap 0, on a quiet
         # machine).
         wait_for_line(out / 'logs' / 'clock.log', 'no sample from [2]', timeout_s=60.0)
-        group.start('agent_02_restarted', cmds['agent_02'], env)
+        # Restarted by hand as --restart-followers does it: the run directory holds its
+        # predecessor's statistics, which a restarted follower replaces.
+        group.start('agent_02_restarted', cmds['agent_02'] + ['-p', 'restarted:=true'], env)
         clock = group.procs['clock']
         clock.wait(timeout=180)
         time.sleep(1.0)
