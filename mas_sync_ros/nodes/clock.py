@@ -19,13 +19,13 @@ from __future__ import annotations
 from typing import Dict, Optional
 
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
-from .common import log_note, run_node, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch
+from .common import (log_note, run_node, RunNode, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
+                     WriterWatch)
 from .configcheck import ConfigAuthority
 from .parameters import declare_run_parameters
 from ..core.barrier import BarrierConfig, BarrierStep, TickBarrier
@@ -62,7 +62,7 @@ GRAPH_CHECK_PERIOD_S = 1.0
 GONE_CONFIRM_S = 2.0
 
 
-class ClockNode(Node):
+class ClockNode(RunNode):
     """Publishes ``/clock`` in lockstep with the agents, or at a fixed real-time factor."""
 
     def __init__(self, **kwargs) -> None:

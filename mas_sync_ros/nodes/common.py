@@ -32,7 +32,7 @@ from ..ros.headers import run_frame
 from ..ros.topics import FOREIGN_QOS, READY_QOS, TOPIC_FOREIGN_WRITERS, TOPIC_READY
 
 
-def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:
+def check_configuration(node: 'RunNode', scenario: Scenario) -> ConfigCheck:
     """
     Announce the node's configuration and compare it with its clock's (nodes/configcheck.py).
 
@@ -46,16 +46,12 @@ def check_configuration(node: Node, scenario: Scenario) -> ConfigCheck:
         # clock's refusal had not been heard yet, and the clock waited its longest).
         node.run_end.begin('configuration refused')
 
-    spec = getattr(node, 'spec', None)
     check = ConfigCheck(node, scenario, node.get_parameter('seed').value,
                         node.get_parameter('mode').value, refused,
-                        agents=() if spec is None else spec.agent_ids,
-                        run_id=node.get_parameter('run_id').value)
+                        agents=node.hosted_agents(), run_id=node.get_parameter('run_id').value)
     # Ready only once the clock hears this node's configuration: the clock then knows every
     # node's before it starts the run.
-    ready = getattr(node, 'ready', None)
-    reporters = [ready] if ready is not None else list(getattr(node, 'reporters', {}).values())
-    for reporter in reporters:
+    for reporter in node.ready_reporters():
         reporter.needs.append((check.publisher, 1))
     return check
 
@@ -218,7 +214,7 @@ END_STACK_DUMP_S = 60.0
 PARTICIPANT_TEARDOWN_LIMIT_S = 2.0
 
 
-def destroy_saved_node(node: Node, name: str) -> None:
+def destroy_saved_node(node: 'RunNode', name: str) -> None:
     """
     Destroy a node whose data is saved; end the process if that does not return in time.
 
@@ -229,7 +225,7 @@ def destroy_saved_node(node: Node, name: str) -> None:
     buffers are flushed first; the ROS log file may lack its last lines (it is flushed
     every few seconds), the console has them.
     """
-    status = getattr(node, 'exit_code', 0) or 0
+    status = node.exit_code or 0
     status = status if 0 <= status <= 255 else 1
     message = (f"[WARN] [{name}]: Fast DDS's participant teardown is still running after "
                f'{PARTICIPANT_TEARDOWN_LIMIT_S:g} s (eProsima/Fast-DDS#6513); the node saved '
@@ -546,6 +542,35 @@ def spin_nodes(nodes: Sequence[Node], stop: StopRequest,
         executor.shutdown()
 
 
+class RunNode(Node):
+    """
+    A node of a run, as :func:`run_node` runs it and :func:`check_configuration` checks it.
+
+    Every node of the package is one; the defaults are those of a node that has none of it
+    (the class attributes stand until the node sets its own in its ``__init__``).
+    """
+
+    #: Completes when the node's part of the run is over (None: spun until a stop signal).
+    finished: Optional[Future] = None
+    #: The node's own end of the run (None: it has none, the clock ends by ``finished``).
+    run_end: Optional[RunEnd] = None
+    #: The process's status once the node has ended (0: the run went well).
+    exit_code: int = 0
+    #: The node's readiness report on ``/ready`` (None: it has none, or several).
+    ready: Optional[ReadyReporter] = None
+
+    def on_exit(self) -> None:
+        """Save what the node recorded (called before ``destroy_node``; nothing by default)."""
+
+    def hosted_agents(self) -> Tuple[int, ...]:
+        """Return the agent ids this process hosts (none but in a follower's)."""
+        return ()
+
+    def ready_reporters(self) -> List[ReadyReporter]:
+        """Return the readiness reports the clock waits for from this process."""
+        return [] if self.ready is None else [self.ready]
+
+
 #: What a user's mistake raises while a node starts (bad scenario, environment variable or
 #: run directory, a ``-p`` value out of its declared range or of the wrong type): logged as
 #: one FATAL line, exit status 2.
@@ -626,14 +651,15 @@ def _tell_the_clock(exc: BaseException, line: str) -> None:
         pass
 
 
-def run_node(factory: Callable[[], Node], name: str, args=None,
+def run_node(factory: Callable[[], RunNode], name: str, args=None,
              tells_clock: bool = True) -> None:
     """
     Jazzy's ``main()`` idiom for one node: init, spin, clean up whatever happens.
 
-    The node may offer ``finished`` (a Future ending the spin), ``on_exit()`` (called before
-    ``destroy_node``, to save what it recorded) and ``exit_code`` (the process's status once
-    it has ended).  A ConfigurationError (bad parameters, scenario, environment variable or
+    ``factory`` makes a :class:`RunNode`: its ``finished`` ends the spin, its ``on_exit()``
+    saves what it recorded before ``destroy_node``, its ``exit_code`` is the process's status
+    once it has ended, and with a ``run_end`` its exit path is guarded against a teardown
+    that hangs.  A ConfigurationError (bad parameters, scenario, environment variable or
     run directory) or a parameter rclpy refuses (out of its declared range, wrong type) is logged
     as one fatal line and exits with status 2, without a traceback.  A middleware other than
     Fast DDS is refused the same way, earlier: when this package is imported, before rclpy
@@ -648,10 +674,9 @@ def run_node(factory: Callable[[], Node], name: str, args=None,
     try:
         executor_kind()  # an unknown executor is a clear error before anything starts
         node = factory()
-        run_end = getattr(node, 'run_end', None)
-        if isinstance(run_end, RunEnd):
-            run_end.stack_dump_s = END_STACK_DUMP_S
-        spin_nodes([node], stop, getattr(node, 'finished', None))
+        if node.run_end is not None:
+            node.run_end.stack_dump_s = END_STACK_DUMP_S
+        spin_nodes([node], stop, node.finished)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except CONFIG_ERRORS as exc:
@@ -665,15 +690,13 @@ def run_node(factory: Callable[[], Node], name: str, args=None,
             _tell_the_clock(exc, f'died at its start: {type(exc).__name__}: {exc}')
         raise
     finally:
-        if node is not None and getattr(node, 'run_end', None) is not None:
+        if node is not None and node.run_end is not None:
             # From here on, the exit path (on_exit, destroy_node, shutdown, the interpreter's
             # own exit) is what could hang; the dump runs in faulthandler's C thread.
             faulthandler.dump_traceback_later(END_STACK_DUMP_S, file=sys.stderr)
         if node is not None:
-            on_exit = getattr(node, 'on_exit', None)
-            if on_exit is not None:
-                on_exit()
-            if getattr(node, 'run_end', None) is not None:
+            node.on_exit()
+            if node.run_end is not None:
                 # Saved: what is left cannot lose data, so a hang there ends the process
                 # (faulthandler's C thread: it fires while rclpy's C++ code holds the GIL).
                 faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True,
@@ -684,6 +707,5 @@ def run_node(factory: Callable[[], Node], name: str, args=None,
         stop.restore()
         rclpy.try_shutdown()
     # A node that ended its run with a failure (the clock refusing to start) says so.
-    code = getattr(node, 'exit_code', 0)
-    if code:
-        raise SystemExit(code)
+    if node is not None and node.exit_code:
+        raise SystemExit(node.exit_code)

@@ -17,12 +17,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import List
 
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_WITHOUT_RUN_ID,
-                     WriterWatch)
+from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
+                     SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .parameters import declare_run_parameters
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.params import INJECTOR
@@ -40,7 +39,7 @@ REPUBLISH_PERIOD_S = 1.0
 MAX_STATES_AHEAD = LINKS_DEPTH // 2
 
 
-class FaultInjector(Node):
+class FaultInjector(RunNode):
     """Publishes the link state of the scenario's link process on the shared clock."""
 
     def __init__(self, **kwargs) -> None:

@@ -117,6 +117,10 @@ class FollowerGroup(StepperNode):
 
     # --- set-up ---------------------------------------------------------------------------
 
+    def ready_reporters(self) -> List[ReadyReporter]:
+        """Return the hosted agents' readiness reports (one per agent, as a follower's)."""
+        return list(self.reporters.values())
+
     def _subscribe(self, spec) -> Dict[int, List[object]]:
         """Create the shared subscriptions; return each hosted agent's inputs."""
         clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,

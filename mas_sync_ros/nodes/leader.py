@@ -9,12 +9,11 @@ true state on ``/leader/state`` for the monitor and the clock, which no agent he
 
 from __future__ import annotations
 
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_WITHOUT_RUN_ID,
-                     WriterWatch)
+from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
+                     SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .parameters import declare_run_parameters
 from ..core.agent import LeaderCore, Sample
 from ..core.params import LEADER, leader_lead_ticks
@@ -26,7 +25,7 @@ from ..ros.topics import (agent_measurement_topic, CLOCK_READER_QOS, STATE_QOS, 
                           TOPIC_LEADER_STATE)
 
 
-class Leader(Node):
+class Leader(RunNode):
     """The virtual leader (reference system) on the shared tick grid."""
 
     def __init__(self, **kwargs) -> None:

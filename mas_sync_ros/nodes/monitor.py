@@ -25,12 +25,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt32
 
-from .common import (check_configuration, ReadyReporter, run_node, RunEnd, SEEN_CONFLICT,
-                     SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
+                     SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .parameters import declare_run_parameters
 from ..core.files import replace_json
 from ..core.graph import reachable
@@ -77,7 +76,7 @@ MAX_FOREIGN_REPORT_CHARS = 65536
 DIAGNOSTICS_ACK_TIMEOUT_S = 0.5
 
 
-class Monitor(Node):
+class Monitor(RunNode):
     """Records every agent's tracking error, gain and reachability."""
 
     def __init__(self, **kwargs) -> None:

@@ -26,11 +26,10 @@ import sys
 from typing import Any, Dict, Optional, Sequence
 
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .common import run_node, RunEnd
+from .common import run_node, RunEnd, RunNode
 from .parameters import declare_run_parameters
 from ..core.errors import ConfigurationError
 from ..core.params import follower_max_lag_ticks, MAX_AGENTS, PLANT
@@ -62,7 +61,7 @@ def plant_namespace(options: Dict[str, Any],
     return agent_namespace(agent_id)
 
 
-class PlantNode(Node):
+class PlantNode(RunNode):
     """The plants of agents ``agent_id`` (or ``first_agent..last_agent``) of a scenario."""
 
     def __init__(self, global_args: Optional[Sequence[str]] = None, **kwargs) -> None:

@@ -23,18 +23,18 @@ import dataclasses
 import json
 from pathlib import Path
 import time
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.logging import LoggingSeverity
-from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 
-from .common import CallbackProfile, log_note, RunEnd, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID
+from .common import (CallbackProfile, log_note, RunEnd, RunNode, SEEN_CONFLICT,
+                     SEEN_WITHOUT_RUN_ID)
 from ..core.errors import ConfigurationError
 from ..core.group import GroupCore, LEADER_ID
 from ..core.joints import JointMap, MALFORMED
@@ -59,7 +59,7 @@ DEADLINE_CHECK_PERIOD_S = 0.05
 REJECT_LOG_PERIOD_S = 5.0
 
 
-class StepperNode(Node):
+class StepperNode(RunNode):
     """A node that hosts agents ``agent_ids`` of a scenario in one core and steps them."""
 
     def setup_stepper(self, scenario: Scenario, agent_ids: Sequence[int]) -> None:
@@ -384,6 +384,10 @@ class StepperNode(Node):
             self.deadline_timer.reset()
         elif not out.waiting and not self.deadline_timer.is_canceled():
             self.deadline_timer.cancel()
+
+    def hosted_agents(self) -> Tuple[int, ...]:
+        """Return the agent ids this process hosts."""
+        return tuple(self.spec.agent_ids)
 
     def on_exit(self) -> None:
         """Write each hosted agent's counters to ``run_dir/agents/agent_<id>.json`` (if set)."""

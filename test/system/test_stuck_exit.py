@@ -30,7 +30,6 @@ CHILD = """
 import ctypes, sys, time
 import rclpy
 from mas_sync_ros.nodes import common
-from rclpy.node import Node
 
 where, saved, code = sys.argv[1], sys.argv[2], int(sys.argv[3])
 if where == 'exit':
@@ -39,7 +38,7 @@ elif where == 'shutdown':
     common.TEARDOWN_LIMIT_S = 1.0
 
 
-class Stuck(Node):
+class Stuck(common.RunNode):
     def __init__(self):
         super().__init__('stuck')
         self.run_end = common.RunEnd(self, grace_s=0.1)
