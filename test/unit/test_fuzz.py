@@ -194,6 +194,36 @@ def test_fuzzed_set_values_run_or_are_one_line(sets, capsys):
     simulate('counterexample_3', capsys, *argv)
 
 
+@FUZZ
+@given(sets=st.lists(st.tuples(st.sampled_from(sorted(set(OVERRIDE_ALIASES) | {
+    k.path for k in schema.KEYS} | {'nonsense', 'plant.name'})), SET_VALUES),
+    min_size=1, max_size=3))
+def test_fuzzed_set_values_to_the_spawner_start_or_are_one_line(sets, capsys, monkeypatch):
+    from mas_sync_ros import spawn
+    started = []
+    monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
+    monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
+    folder = _scratch()
+    try:
+        argv = ['--scenario', 'counterexample_3', '--out', str(folder / 'run'), '--horizon',
+                '0.5', '--allow-cost', ALLOW_COST]
+        for key, value in sets:
+            argv += ['--set', f'{key}={value}']
+        try:
+            status = spawn.main(argv)
+        except SystemExit as exc:
+            status = exc.code
+        lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+        assert status in (0, EXIT_USAGE), (status, lines)
+        if status == EXIT_USAGE:
+            assert not started and len(lines) == 1 and 'error' in lines[0], lines
+        else:
+            assert len(started) == 1
+        event(f'spawn exit {status}')
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 EVENT = st.one_of(st.lists(st.one_of(VALUES, st.floats(0, 1)), min_size=4, max_size=4),
                   VALUES)
 
