@@ -80,7 +80,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--agents-per-process', type=int, default=10)
     p.add_argument('--scenario', default='paper_manipulators_30')
     p.add_argument('--period', type=float, default=10.0, help='sampling period, [s]')
-    p.add_argument('--out', default=str(REPO / 'runs' / 'soak'))
+    # A new directory per soak (a run never overwrites another: the spawner refuses one).
+    p.add_argument('--out', default=str(REPO / 'runs' / f'soak-{time.strftime("%Y%m%d-%H%M%S")}'),
+                   help='run directory (default: a new runs/soak-<time>)')
     p.add_argument('--prefix', default=str(REPO / 'install'), help='colcon install prefix')
     p.add_argument('--seed', type=int, default=1)
     args = p.parse_args(argv)
