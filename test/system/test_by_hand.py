@@ -262,7 +262,9 @@ def test_a_node_that_dies_before_the_start_ends_the_run_by_hand(prefix, tmp_path
                             held_back[0]])
         os.killpg(group.procs.pop(names[-1]).pid, signal.SIGKILL)  # the sleeping stand-in
         group.start('late_follower', ['bash', '-c', script], _environment(prefix, tmp_path))
-        codes, _ = wait_all(group, 60)
+        # The clock stays up until it has heard every node of the run (the late follower may
+        # end before its announcement reaches it), at most REFUSAL_LINGER_S (60 s).
+        codes, _ = wait_all(group, 90)
     logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in codes}
     clock = logs[names[0]]
     assert 'refusing to start: /monitor has gone before the start' in clock, clock[-1500:]
