@@ -141,7 +141,8 @@ EPILOG = f"""exit status:
   {EXIT_OK}    the run reached its horizon complete: not degraded
   {EXIT_FAILED}    a node the run needs (clock, leader, monitor) died, a node refused its
        parameters or scenario (its FATAL line is printed), or the build failed
-  {EXIT_USAGE}    bad command line or scenario; nothing was started
+  {EXIT_USAGE}    bad command line or scenario, or an --out that holds a run; nothing was
+       started or written
   {EXIT_DEGRADED}    the run ended but is degraded: agent-records missing, late inputs
        (any in lockstep, over {REALTIME_LATE_FRACTION_LIMIT:.0%} of agent-ticks in realtime),
        rejected messages, stopped before the horizon, a follower process or the
@@ -149,6 +150,10 @@ EPILOG = f"""exit status:
        summary.json has "degraded" and "degraded_reasons", RUN_DIR/spawn.json
        the node failures
   {EXIT_INTERRUPTED}  interrupted (SIGINT / SIGTERM)
+
+every run ends with one verdict line: "[spawn] COMPLETE: ..." (in lockstep: equal to the
+sampled simulation of its links), DEGRADED, FAILED or INTERRUPTED with the reasons; the
+run's summary.json has it as "verdict"
 
 a host that runs no clock (--nodes agents:A-B) cannot see the run end: it stops at
 --duration, on SIGINT / SIGTERM, or when all its processes have exited; without the
