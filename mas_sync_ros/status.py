@@ -311,8 +311,9 @@ class Diagnostic:
     hardware_id : str
         The run (scenario and seed), the same for every status of a run.
     values : tuple of (str, str)
-        Key and value; numbers are written in full (``repr``), ``nan`` when unknown, flags as
-        ``1`` / ``0``, so plotting tools read them as numbers.
+        Key and value; numbers as float literals of :data:`DIAGNOSTIC_DIGITS` significant
+        digits (``7.6``), ``nan`` when unknown, flags as ``1`` / ``0``, so that people and
+        plotting tools read them as numbers.
 
     """
 
@@ -328,12 +329,18 @@ def agent_status_name(agent_id: int) -> str:
     return f'{DIAGNOSTIC_PREFIX}agent_{agent_id:02d}'
 
 
+#: Significant digits of a number on /diagnostics: enough for any time or error a run
+#: reports, few enough that a sum of ticks reads as it is (``7.6``, not
+#: ``7.6000000000000005``).
+DIAGNOSTIC_DIGITS = 12
+
+
 def _num(value: Any) -> str:
-    """Format a number as a value: ``repr`` of the float, ``nan`` for None or NaN."""
+    """Format a number as a value: a float literal of :data:`DIAGNOSTIC_DIGITS`, or ``nan``."""
     if value is None:
         return 'nan'
     value = float(value)
-    return 'nan' if math.isnan(value) else repr(value)
+    return 'nan' if math.isnan(value) else repr(float(f'{value:.{DIAGNOSTIC_DIGITS}g}'))
 
 
 def run_level(summary: Optional[Mapping[str, Any]], finished: bool) -> Tuple[int, str]:

@@ -244,3 +244,15 @@ def test_the_statuses_of_many_agents_read_the_summarys_lists_once():
     assert len(diags) == n + 1 and Counting.reads - base <= 10
     assert values(diags[n]) == {'error_norm': '0.5', 'reachable': '1', 'reachable_true': '1',
                                 'gain': '2.0', 'missing_records': '1', 'late_ticks': '1'}
+
+
+def test_diagnostics_numbers_read_as_people_write_them():
+    # 760 ticks of 0.01 s summed: 7.6000000000000005 (what `ros2 topic echo` showed).
+    t = sum([0.01] * 760)
+    assert repr(t) != '7.6'
+    s = run_summary(simulated_s=t, final_max_error=1 / 3, wall_time_s=float('inf'))
+    run = values(status.run_diagnostics(s, hardware_id='x', rtf=None, error_norm=[],
+                                        believed=[], true=[])[0])
+    assert run['sim_time_s'] == '7.6' and float(run['sim_time_s']) == pytest.approx(t)
+    assert run['max_error'] == '0.333333333333' and run['wall_time_s'] == 'inf'
+    assert run['real_time_factor'] == 'nan'
