@@ -36,6 +36,8 @@ INFRA_NODES = ('clock', 'monitor', 'fault_injector', 'leader')
 DISCOVERY_SERVER_NODE = 'discovery_server'
 #: The scenario with the run's ``--set`` overrides, in the run directory (the nodes read it).
 SCENARIO_FILE = 'scenario.yaml'
+#: The key file the spawner makes in a run directory (mode 0600).
+RUN_KEY_FILE = 'run.key'
 #: Random bytes of a run id the spawner draws (hex: twice as many characters).
 RUN_ID_BYTES = 8
 #: First character of a drawn run id: a letter, as :func:`~.core.runconfig.check_run_id` wants.
@@ -211,6 +213,9 @@ class RunConfig(RunParameters):
     #: Where the plants are (:data:`PLANT_MODES`): in the followers, plant nodes the
     #: spawner starts, or the user's (external: none started).
     plant: str = 'internal'
+    #: Whether a whole run given no ``run_key_file`` gets a key made for it in its run
+    #: directory (:data:`RUN_KEY_FILE`); False (``--no-run-key``): no key.
+    make_run_key: bool = True
     #: The scenario as the nodes load it, when the spawner has it already
     #: (:func:`node_scenario`); None: loaded when asked for.
     loaded: Optional[Scenario] = dataclasses.field(default=None, compare=False, repr=False)

@@ -44,6 +44,7 @@ from .core.metrics import REALTIME_LATE_FRACTION_LIMIT
 from .core.params import DEFAULT_RUN_MODE, DEFAULT_SCENARIO, flagged, LOOPBACK_ADDRESS
 from .core.runconfig import check_run_id
 from .core.rundir import LATEST_LINK, new_run_dir, point_latest, refuse_existing, RUN_FILES
+from .core.runkey import load_run_key
 from .core.scenario import load_scenario, Scenario
 from .dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
 from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, derived_scenario,
@@ -178,6 +179,9 @@ def build_parser() -> OneLineParser:
                    'repeatable.  The scenario with the overrides is written to '
                    f'OUT/{SCENARIO_FILE} and every node reads it; every host of a run gives '
                    'the same overrides')
+    p.add_argument('--no-run-key', action='store_true',
+                   help='no run key: the run id check alone (a peer that copies the run id '
+                   'off the wire is reported, but its messages are taken)')
     p.add_argument('--duration', type=float, default=None,
                    help='stop after this many wall seconds (default: at the horizon)')
     p.add_argument('--out', default=None, metavar='DIR',
@@ -283,6 +287,16 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
     given['agents'] = None if 'generate' not in sc.raw else sc.n_agents
     if args.run_id:
         check_run_id(args.run_id, '--run-id')
+    if args.run_key_file and args.no_run_key:
+        raise ValueError('--run-key and --no-run-key exclude each other')
+    if args.run_key_file:
+        # Every node reads the same path, wherever it runs from; a bad key file is one line
+        # here, before anything starts.
+        given['run_key_file'] = str(Path(args.run_key_file).resolve())
+        try:
+            load_run_key(given['run_key_file'])
+        except ValueError as exc:
+            raise ValueError(f'--run-key: {exc}') from None
     return RunConfig(
         prefix=Path(args.prefix), scenario=args.scenario or DEFAULT_SCENARIO,
         n_agents=sc.n_agents,
@@ -291,7 +305,7 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
         domain_id=own_domain_id() if args.domain_id is None else args.domain_id,
         duration=args.duration, per_process=args.agents_per_process,
         restart_followers=args.restart_followers, nodes=nodes, network=network,
-        live=live_view(args), plant=args.plant, **given)
+        live=live_view(args), plant=args.plant, make_run_key=not args.no_run_key, **given)
 
 
 def usage_error(line: str) -> int:

@@ -23,11 +23,12 @@ from .build import byte_compile, executable, node_environment, package_environme
 from .core.codes import EXIT_DEGRADED, EXIT_OK, NODE_EXIT_CONFIG
 from .core.files import replace_json
 from .core.params import LOOPBACK_ADDRESS
+from .core.runkey import load_run_key, write_run_key
 from .core.tracefile import TRACE_FILE
 from .dds import (dds_environment, DISCOVERY_SERVER, server_environment,
                   SUPER_CLIENT_PROFILE_FILE)
-from .plan import (DISCOVERY_SERVER_NODE, new_run_id, node_commands, node_scenario, RunConfig,
-                   warm_design_cache)
+from .plan import (DISCOVERY_SERVER_NODE, new_run_id, node_commands, node_scenario, RUN_KEY_FILE,
+                   RunConfig, warm_design_cache)
 from .status import done as end_status, show as show_status
 from .verdict import (check_reference, Ending, exit_verdict, merge_into_summary,
                       merge_plant_statistics, summary_reasons, verdict_line, verdict_record)
@@ -259,6 +260,7 @@ def host_record(config: RunConfig) -> Dict[str, Any]:
     network = config.network
     return {'nodes': config.nodes.describe(config.n_agents), 'domain_id': config.domain_id,
             'seed': config.seed, 'run_id': config.run_id or None,
+            'run_key': key_fingerprint(config),
             'interface': network.interface or LOOPBACK_ADDRESS, 'peers': list(network.peers),
             'discovery': network.discovery}
 
@@ -307,7 +309,9 @@ class Supervisor:
         print(f'[spawn] {len(self.group.procs)} processes on ROS_DOMAIN_ID={config.domain_id} '
               f'({config.network.describe(config.domain_id)}), logs in {out / "logs"}; '
               + (f'run id {config.run_id}' if config.run_id else 'no run id (the check is '
-                 'off: give every host the same --run-id)'), flush=True)
+                 'off: give every host the same --run-id)')
+              + (f', run key {key_fingerprint(config)} ({config.run_key_file})'
+                 if config.run_key_file else ', no run key'), flush=True)
         if config.network.discovery == DISCOVERY_SERVER:
             print(f'[spawn] ros2 tools see this run as super clients: '
                   f'FASTRTPS_DEFAULT_PROFILES_FILE={out / "dds" / SUPER_CLIENT_PROFILE_FILE}'
@@ -412,6 +416,27 @@ def with_run_id(config: RunConfig) -> RunConfig:
     return dataclasses.replace(config, out=config.out.resolve(), run_id=run_id)
 
 
+def with_run_key(config: RunConfig) -> RunConfig:
+    """
+    Return ``config`` with its key file: the one given, or for a whole run a new one.
+
+    The new key is ``OUT/run.key`` (mode 0600, 32 random bytes; a key file an earlier run
+    left there is replaced): every node of the run is given its path, never its bytes.  A
+    split run's hosts are given the same file (``--run-key``), or the run has no key.
+    """
+    if config.run_key_file or not (config.make_run_key and config.nodes.everything):
+        return config
+    path = config.out / RUN_KEY_FILE
+    path.unlink(missing_ok=True)
+    write_run_key(path)
+    return dataclasses.replace(config, run_key_file=str(path))
+
+
+def key_fingerprint(config: RunConfig) -> Optional[str]:
+    """Return the fingerprint of the run's key (None: no key)."""
+    return load_run_key(config.run_key_file).fingerprint if config.run_key_file else None
+
+
 def run(config: RunConfig) -> int:
     """Fill the gain design cache (:func:`~.plan.warm_design_cache`), then :func:`supervise`."""
     warm_design_cache(config)
@@ -444,6 +469,7 @@ def supervise(config: RunConfig) -> int:
     config = with_run_id(config)
     out = config.out
     out.mkdir(parents=True, exist_ok=True)
+    config = with_run_key(config)
     byte_compile(config.prefix)
     network = config.network
     env = node_environment(package_environment(config.prefix, dds_environment(

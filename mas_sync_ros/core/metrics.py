@@ -66,10 +66,11 @@ class RunRecords:
 #: nothing missing, late or rejected, no bag, no foreign writer (``missing_records`` of a
 #: simulation is a list of N zeros).  ``foreign_messages``: topic -> kind of data tell ->
 #: messages (the most any node counted); ``run_id_check``: whether the run's messages
-#: carried a run id that every node checked.
+#: carried a run id that every node checked; ``run_key``: the fingerprint of the run's key
+#: (every control message carried its MAC), None without one.
 DISTRIBUTED_KEYS: Dict[str, Any] = {
     'missing_records': None, 'rejected_messages': 0, 'lateness': None, 'bag_complete': None,
-    'foreign_writers': {}, 'foreign_messages': {}, 'run_id_check': False,
+    'foreign_writers': {}, 'foreign_messages': {}, 'run_id_check': False, 'run_key': None,
     'links_silent_s': 0.0}
 #: Keys only the simulator knows (None in the monitor's summary).
 SIMULATOR_KEYS: Dict[str, Any] = {

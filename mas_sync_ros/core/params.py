@@ -176,6 +176,14 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
                  flag_text="the run's identity that every message carries (default: drawn at "
                  'random for a whole run; a split run: give every host the same one, or none '
                  'checks it)'),
+    RunParameter('run_key_file', str, '',
+                 "path of the run's key file (at least 32 random bytes, mode 0600, the same "
+                 'file on every node): every control message then carries a MAC of it, and '
+                 "one without a valid MAC is dropped and counted; only the key's fingerprint "
+                 'is shown; empty: no key, the run id check alone', flag='--run-key',
+                 flag_text="the run's key file (at least 32 random bytes, mode 0600): every "
+                 'control message carries its MAC (default: a new OUT/run.key for a whole '
+                 'run; a split run: give every host the same file, or none has one)'),
     # The clock's.
     RunParameter('tick_timeout', float, 3.0,
                  'lockstep: wall seconds to wait for a silent agent (the followers wait for '

@@ -35,6 +35,9 @@ DIGEST_CHARS = 16
 MAX_RUN_ID_CHARS = 64
 RUN_ID_ALPHABET = frozenset('abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-')
 
+#: The configuration's entry of the run key's fingerprint (present only with a key).
+RUN_KEY_ENTRY = 'run_key'
+
 #: Dotted scenario keys -> the short names ``--set`` and the node parameters use.
 _SHORT_NAMES = {dotted: short for short, dotted in OVERRIDE_ALIASES.items()}
 
@@ -96,7 +99,7 @@ def _text(value: Any) -> str:
 
 
 def run_configuration(scenario: Scenario, seed: int, mode: str,
-                      run_id: str = '') -> Dict[str, str]:
+                      run_id: str = '', run_key: str = '') -> Dict[str, str]:
     """
     Flatten what a node of a run loaded into ``key -> text``.
 
@@ -112,6 +115,9 @@ def run_configuration(scenario: Scenario, seed: int, mode: str,
     run_id : str
         The run's id (empty: none; the nodes then do not check it), which every message of
         the run carries.
+    run_key : str
+        The fingerprint of the run's key (``core/runkey.py``; empty: no key, and no
+        ``run_key`` entry, so a run without a key has the configuration it had before keys).
 
     Returns
     -------
@@ -144,6 +150,8 @@ def run_configuration(scenario: Scenario, seed: int, mode: str,
             config[dotted if short in config else short] = _text(item)
     # A user plant's expression lives in the scenario file, not in the Plant's fields.
     config['plant.definition'] = _text(_plain(scenario.raw.get('plant')))
+    if run_key:
+        config[RUN_KEY_ENTRY] = run_key
     return config
 
 

@@ -18,18 +18,22 @@ unchanged old one is refused by the core as stale, as any old sample is.
 
 from __future__ import annotations
 
-# hmac.compare_digest is this function (or OpenSSL's); importing hmac would load _hashlib
-# (libcrypto) into every node for one constant-time comparison.
-from _operator import _compare_digest as compare_digest
 import os
 from pathlib import Path
 import stat
 from typing import Dict, Optional, Tuple
 
+# CPython's own BLAKE2b and constant-time comparison (what hashlib.blake2b and
+# hmac.compare_digest are): importing hashlib or hmac would load OpenSSL's libcrypto into
+# every node process (test_footprint.py).
 try:
     from _blake2 import blake2b
 except ImportError:  # pragma: no cover - CPython always builds _blake2
     from hashlib import blake2b
+try:
+    from _operator import _compare_digest as compare_digest
+except ImportError:  # pragma: no cover - as above
+    from hmac import compare_digest
 
 from .errors import ConfigurationError
 
@@ -147,6 +151,37 @@ def open_text(channel: MacChannel, signed: str) -> Optional[str]:
     """Return the text of a :func:`sign_text` string if its MAC verifies, else None."""
     text, sep, mac = signed.rpartition(MAC_SEPARATOR)
     if not sep or len(mac) != MAC_HEX or not mac.isascii():
+        return None
+    return text if channel.check_hex(mac.encode(), text.encode()) else None
+
+
+#: The MAC's member of a signed JSON object, as :func:`sign_json` appends it.
+_JSON_MAC_HEAD = ', "mac": "'
+_JSON_MAC_TAIL = '"}'
+
+
+def sign_json(channel: MacChannel, text: str) -> str:
+    """
+    Return the JSON object ``text`` with its MAC as a last member ``"mac"``.
+
+    ``text`` is a JSON object's text (it ends with ``}``, and has no ``"mac"`` member); the
+    result is still JSON, and :func:`open_json` gives ``text`` back byte for byte.
+    """
+    if not text.endswith('}') or text == '{}':
+        raise ValueError('sign_json signs a non-empty JSON object')
+    return f'{text[:-1]}{_JSON_MAC_HEAD}{channel.hex_tag(text.encode()).decode()}' \
+        f'{_JSON_MAC_TAIL}'
+
+
+def open_json(channel: MacChannel, signed: str) -> Optional[str]:
+    """Return the JSON text a :func:`sign_json` string signs if its MAC verifies, else None."""
+    n = len(_JSON_MAC_HEAD) + MAC_HEX + len(_JSON_MAC_TAIL)
+    if len(signed) <= n or not signed.endswith(_JSON_MAC_TAIL) or \
+            not signed.startswith(_JSON_MAC_HEAD, len(signed) - n):
+        return None
+    text = signed[:-n] + '}'
+    mac = signed[len(signed) - n + len(_JSON_MAC_HEAD):-len(_JSON_MAC_TAIL)]
+    if not mac.isascii():
         return None
     return text if channel.check_hex(mac.encode(), text.encode()) else None
 

@@ -24,19 +24,22 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
-from .common import (log_note, run_node, RunNode, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
-                     WriterWatch)
+from .common import (log_note, run_node, RunNode, SEEN_BAD_MAC, SEEN_CONFLICT, seen_kind,
+                     SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .configcheck import ConfigAuthority
 from .parameters import declare_run_parameters
 from ..core.barrier import BarrierConfig, BarrierStep, TickBarrier
 from ..core.codes import NODE_EXIT_REFUSED
 from ..core.params import CLOCK, MAX_LEAD_TICKS
+from ..core.runkey import open_text
 from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
-from ..ros.codec import parse_done_frame, peek_header
-from ..ros.headers import base_frame, clock_tag, LEADER_FRAME, tick_stamp
+from ..ros.codec import encode_header, parse_done_frame, peek_header
+from ..ros.headers import (base_frame, CLOCK_FRAME, clock_tag, LEADER_FRAME, run_frame,
+                           tick_stamp)
+from ..ros.messages import BAD_MAC, DecodeError
 from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, READY_READER_QOS,
-                          STATE_QOS, TICK_DONE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                          TOPIC_LINKS, TOPIC_READY, TOPIC_TICK_DONE)
+                          STATE_QOS, TICK_DONE_READER_QOS, TOPIC_CLOCK, TOPIC_CLOCK_AUTH,
+                          TOPIC_LEADER_STATE, TOPIC_LINKS, TOPIC_READY, TOPIC_TICK_DONE)
 
 #: Wall seconds between log lines while the start-up barrier waits.
 WAITING_LOG_PERIOD_S = 5.0
@@ -76,6 +79,15 @@ class ClockNode(RunNode):
         self.clock_tag = clock_tag(self.run_id)
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.pub = self.create_publisher(Clock, TOPIC_CLOCK, CLOCK_QOS)
+        # With a run key: every tick also on /clock/auth with its MAC (the nodes' ticks), and
+        # every message the clock reads verified on its topic's channel.
+        key = self.run_key
+        self.channels = {topic: None if key is None else key.channel(topic, self.run_id)
+                         for topic in (TOPIC_CLOCK_AUTH, TOPIC_LEADER_STATE, TOPIC_TICK_DONE,
+                                       TOPIC_READY)}
+        self.auth_pub = (None if key is None else
+                         self.create_publisher(Header, TOPIC_CLOCK_AUTH, CLOCK_QOS))
+        self.clock_frame = run_frame(CLOCK_FRAME, self.run_id)
         self.finished = Future()
         # The decisions (core/barrier.py): every node reports on /ready when its own
         # endpoints have matched (ReadyReporter), then the lockstep barrier or the wall clock.
@@ -94,7 +106,8 @@ class ClockNode(RunNode):
         self.graph_wall = self._wall()
         self.watch = WriterWatch(self, {
             TOPIC_CLOCK: 1, TOPIC_LINKS: 1, TOPIC_LEADER_STATE: 1,
-            **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}}, self.run_id)
+            **({} if key is None else {TOPIC_CLOCK_AUTH: 1}),
+            **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)}}, self.run_id, key)
         self.rejected = 0
         # The leader's samples arrive serialized (raw): the clock needs a sample's sender
         # and tick only, which the header holds (frame id; stamp = tick x h).
@@ -113,7 +126,8 @@ class ClockNode(RunNode):
         # Every node of the run compares its configuration with this one (configcheck.py).
         self.config = ConfigAuthority(self, scenario, self.get_parameter('seed').value,
                                       self.mode, started=lambda: self.barrier.tick >= 0,
-                                      on_refused=self._refuse, run_id=self.run_id)
+                                      on_refused=self._refuse, run_id=self.run_id,
+                                      run_key=key)
         self.get_logger().info(f'{self.mode} clock for {scenario.name}: {self.n_agents} agents,'
                                f' h = {self.h} s, {self.last_tick} ticks')
 
@@ -129,7 +143,15 @@ class ClockNode(RunNode):
 
     def on_ready(self, msg: String) -> None:
         """Note a node whose endpoints have all matched."""
-        name = base_frame(msg.data, self.run_id)
+        text = msg.data
+        channel = self.channels[TOPIC_READY]
+        if channel is not None:
+            text = open_text(channel, text)
+            if text is None:
+                self.rejected += 1
+                self.watch.saw(TOPIC_READY, SEEN_BAD_MAC)
+                return
+        name = base_frame(text, self.run_id)
         if name is None:
             self.rejected += 1
             self.watch.saw(TOPIC_READY, SEEN_WITHOUT_RUN_ID)
@@ -147,6 +169,11 @@ class ClockNode(RunNode):
                 self.watch.final_check()
             msg = Clock()
             msg.clock = tick_stamp(tick, self.h, self.clock_tag)
+            if self.auth_pub is not None:
+                # First: the nodes tick on it; /clock is for ROS tools.
+                self.auth_pub.publish(encode_header(
+                    msg.clock.sec * NANOSECONDS_PER_SECOND + msg.clock.nanosec,
+                    self.clock_frame, self.channels[TOPIC_CLOCK_AUTH]))
             self.pub.publish(msg)
 
     def _tick_of(self, msg: bytes, topic: str):
@@ -156,9 +183,11 @@ class ClockNode(RunNode):
         The frame without the run's id; a message without it is refused and reported.
         """
         try:
-            stamp_ns, frame = peek_header(msg)
-        except ValueError:
+            stamp_ns, frame = peek_header(msg, self.channels[topic])
+        except DecodeError as err:
             self.rejected += 1
+            if err.reason == BAD_MAC:
+                self.watch.saw(topic, seen_kind(err.reason))
             return None, None
         frame = base_frame(frame, self.run_id)
         if frame is None:

@@ -10,6 +10,7 @@ import sys
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
+from builtin_interfaces.msg import Time
 import rclpy
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.event_handler import EventHandler, QoSPublisherEventType, QoSSubscriptionEventType
@@ -20,16 +21,22 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from std_msgs.msg import String
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header, String
 
-from .configcheck import announce_start_refusal, ConfigCheck
+from .configcheck import announce_start_refusal, ConfigCheck, SEEN_BAD_MAC
 from ..core.codes import NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
+from ..core.runkey import RunKey, sign_json, sign_text
 from ..core.scenario import Scenario
 from ..core.stepping import WARNING
 from ..exitguard import ExitGuard, flush_c_streams
-from ..ros.headers import run_frame
-from ..ros.topics import FOREIGN_QOS, READY_QOS, TOPIC_FOREIGN_WRITERS, TOPIC_READY
+from ..ros.codec import peek_header
+from ..ros.headers import (CLOCK_FRAME, clock_tag, NANOSECONDS_PER_SECOND, run_frame,
+                           stamp_tick)
+from ..ros.messages import BAD_MAC, DecodeError, RUN_ID
+from ..ros.topics import (CLOCK_READER_QOS, FOREIGN_QOS, READY_QOS, TOPIC_CLOCK,
+                          TOPIC_CLOCK_AUTH, TOPIC_FOREIGN_WRITERS, TOPIC_READY)
 
 
 def check_configuration(node: 'RunNode', scenario: Scenario) -> ConfigCheck:
@@ -48,7 +55,8 @@ def check_configuration(node: 'RunNode', scenario: Scenario) -> ConfigCheck:
 
     check = ConfigCheck(node, scenario, node.get_parameter('seed').value,
                         node.get_parameter('mode').value, refused,
-                        agents=node.hosted_agents(), run_id=node.get_parameter('run_id').value)
+                        agents=node.hosted_agents(), run_id=node.get_parameter('run_id').value,
+                        run_key=getattr(node, 'run_key', None))
     # Ready only once the clock hears this node's configuration: the clock then knows every
     # node's before it starts the run.
     for reporter in node.ready_reporters():
@@ -129,13 +137,16 @@ class ReadyReporter:
     """
 
     def __init__(self, node: Node, needs: Sequence[Tuple[object, int]],
-                 run_id: str = '', watch: bool = True) -> None:
+                 run_id: str = '', watch: bool = True, run_key: Optional[RunKey] = None) -> None:
         self.node = node
         self.needs = list(needs)
         self.ready = False
         #: Checks made so far (at events, at the period, by the owner).
         self.checks = 0
-        self._msg = String(data=run_frame(node.get_fully_qualified_name(), run_id))
+        text = run_frame(node.get_fully_qualified_name(), run_id)
+        if run_key is not None:
+            text = sign_text(run_key.channel(TOPIC_READY, run_id), text)
+        self._msg = String(data=text)
         self._pub = node.create_publisher(String, TOPIC_READY, READY_QOS)
         self._timer = None
         if watch:
@@ -350,6 +361,60 @@ SEEN_WITHOUT_RUN_ID = 'messages without the run id'
 SEEN_CONFLICT = 'two different messages for one tick or time'
 
 
+def seen_kind(reason: str) -> str:
+    """Return the kind of data evidence of a decoder's refusal ``reason`` (WriterWatch.saw)."""
+    return {RUN_ID: SEEN_WITHOUT_RUN_ID, BAD_MAC: SEEN_BAD_MAC}.get(reason, reason)
+
+
+class ClockReader:
+    """
+    The run's clock ticks as a node hears them.
+
+    Without a run key: ``/clock`` (rosgraph_msgs/Clock, the run's tag in its nanoseconds).
+    With one: ``/clock/auth``, the clock's companion of each tick (std_msgs/Header: the
+    same stamp, frame ``<run_id>/clock#<MAC>``), since a Clock message has no field for a
+    MAC; ``/clock`` then stays for ROS tools (``use_sim_time``, a bag) and drives nothing.
+    ``callback`` gets each message; :meth:`tick` reads it.
+    """
+
+    def __init__(self, node: Node, h: float, run_id: str, run_key: Optional[RunKey],
+                 callback: Callable[[object], None]) -> None:
+        self.h = h
+        self.tag = clock_tag(run_id)
+        self.channel = None if run_key is None else run_key.channel(TOPIC_CLOCK_AUTH, run_id)
+        self.frame = run_frame(CLOCK_FRAME, run_id)
+        #: The topic the ticks come on.
+        self.topic = TOPIC_CLOCK if self.channel is None else TOPIC_CLOCK_AUTH
+        if self.channel is None:
+            self.subscription = node.create_subscription(Clock, TOPIC_CLOCK, callback,
+                                                         CLOCK_READER_QOS)
+        else:
+            self.subscription = node.create_subscription(Header, TOPIC_CLOCK_AUTH, callback,
+                                                         CLOCK_READER_QOS, raw=True)
+
+    def tick(self, msg) -> int:
+        """
+        Return the tick of a message the subscription took.
+
+        Raises
+        ------
+        DecodeError
+            ``run_id`` without the run's tag (or frame), ``mac``, ``malformed``.
+
+        """
+        if self.channel is None:
+            tick = stamp_tick(msg.clock, self.h, self.tag)
+        else:
+            stamp_ns, frame = peek_header(msg, self.channel)
+            if frame != self.frame:
+                raise DecodeError(RUN_ID)
+            sec, nanosec = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
+            tick = stamp_tick(Time(sec=sec, nanosec=nanosec), self.h, self.tag)
+        if tick is None:
+            raise DecodeError(RUN_ID)
+        return tick
+
+
 class WriterWatch:
     """
     Watch, for the whole run, that no topic of the run has a writer that is not the run's.
@@ -371,10 +436,14 @@ class WriterWatch:
     (about 20 s).
     """
 
-    def __init__(self, node: Node, expected: Dict[str, int], run_id: str = '') -> None:
+    def __init__(self, node: Node, expected: Dict[str, int], run_id: str = '',
+                 run_key: Optional[RunKey] = None) -> None:
         self.node = node
         self.expected = dict(expected)
         self.run_id = run_id
+        # With a run key the reports carry its MAC (the monitor takes no other).
+        self._channel = (None if run_key is None
+                         else run_key.channel(TOPIC_FOREIGN_WRITERS, run_id))
         #: Topic -> the writers the graph showed on it (when more than the run's).
         self.foreign: Dict[str, List[str]] = {}
         self._next = 0
@@ -466,7 +535,8 @@ class WriterWatch:
                            'foreign': self.report(), 'messages': self.messages},
                           sort_keys=True)
         if text != self._published:
-            self._pub.publish(String(data=text))
+            self._pub.publish(String(data=text if self._channel is None
+                                     else sign_json(self._channel, text)))
             self._published = text
         self._changed = False
 

@@ -18,6 +18,15 @@ Another run on the same ``ROS_DOMAIN_ID`` has another clock: a node takes the fi
 whose configuration equals its own as its run's (each announcement carries its process's
 random ``instance``) and only reports the others; a node that hears no equal configuration
 for :data:`CONFIG_GRACE_S` refuses.
+
+With a run key the configuration holds the key's fingerprint (``run_key``), and each
+announcement carries a MAC of the key (``core/runkey.sign_json``, on the topic, not bound to
+the run id, which the configuration holds).  An announcement with this node's fingerprint
+and no valid MAC is a forgery: dropped, counted and reported.  One with another fingerprint
+(or none, as a node that could not start sends) cannot be checked and is what it says,
+another configuration: nodes with different keys refuse each other as for any other
+difference, one line naming the fingerprints (``run_key: clock 3f..., /agent_01/follower
+9a...``).
 """
 
 from __future__ import annotations
@@ -33,7 +42,9 @@ from std_msgs.msg import String
 
 from ..core.codes import NODE_EXIT_CONFIG, NODE_EXIT_REFUSED
 from ..core.runconfig import (Announcement, config_differences, decode_announcement,
-                              describe_differences, encode_announcement, run_configuration)
+                              describe_differences, encode_announcement, run_configuration,
+                              RUN_KEY_ENTRY)
+from ..core.runkey import MacChannel, open_json, RunKey, sign_json
 from ..core.scenario import Scenario
 from ..core.stamps import clock_seconds
 from ..ros.topics import (agent_namespace, NODE_CONFIG_READER_QOS, RUN_CONFIG_QOS,
@@ -58,19 +69,51 @@ REFUSAL_ACK_S = 1.0
 REFUSAL_POLL_S = 0.1
 
 
+#: A message whose MAC does not verify with the run's key (what a node's writer watch
+#: reports it as).
+SEEN_BAD_MAC = "messages that fail the run key's MAC"
+
+
 def _instance() -> str:
     return uuid.uuid4().hex[:16]
 
 
+def _channels(run_key: Optional[RunKey]) -> Dict[str, Optional[MacChannel]]:
+    """Return the MAC channels of the two announcement topics (not bound to a run id)."""
+    return {topic: None if run_key is None else run_key.channel(topic)
+            for topic in (TOPIC_RUN_CONFIG, TOPIC_NODE_CONFIG)}
+
+
+def _encode(ann: Announcement, channel: Optional[MacChannel]) -> String:
+    text = encode_announcement(ann)
+    return String(data=text if channel is None else sign_json(channel, text))
+
+
 def _decode(side, msg: String, topic: str) -> Optional[Announcement]:
     """Return the announcement in ``msg``, or None (logged, counted in ``side.rejected``)."""
+    channel = side.channels[topic]
+    text = msg.data
+    opened = None if channel is None else open_json(channel, text)
     try:
-        return decode_announcement(msg.data)
+        ann = decode_announcement(text if opened is None else opened)
     except ValueError as exc:
         side.rejected += 1
         side.node.get_logger().warning(f'{topic}: dropped: {exc}',
                                        throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
         return None
+    fingerprint = side.config.get(RUN_KEY_ENTRY)
+    if channel is not None and opened is None and \
+            ann.config.get(RUN_KEY_ENTRY) == fingerprint:
+        # It claims this run's key and cannot prove it: a forgery.
+        side.rejected += 1
+        watch = getattr(side.node, 'watch', None)
+        if watch is not None:
+            watch.saw(topic, SEEN_BAD_MAC)
+        side.node.get_logger().warning(
+            f'{topic}: dropped an announcement of {ann.node!r} without a valid MAC of the '
+            "run's key", throttle_duration_sec=FOREIGN_LOG_PERIOD_S)
+        return None
+    return ann
 
 
 def announce_start_refusal(node: Node, why: str) -> bool:
@@ -104,10 +147,12 @@ class ConfigCheck:
 
     def __init__(self, node: Node, scenario: Scenario, seed: int, mode: str,
                  on_refused: Callable[[int, str], None], agents: Sequence[int] = (),
-                 run_id: str = '') -> None:
+                 run_id: str = '', run_key: Optional[RunKey] = None) -> None:
         self.node = node
         self.name = node.get_fully_qualified_name()
-        self.config = run_configuration(scenario, seed, mode, run_id)
+        self.config = run_configuration(scenario, seed, mode, run_id,
+                                        '' if run_key is None else run_key.fingerprint)
+        self.channels = _channels(run_key)
         self.mine = Announcement(self.name, _instance(), self.config,
                                  agents=tuple(int(a) for a in agents))
         self.on_refused = on_refused
@@ -120,7 +165,7 @@ class ConfigCheck:
         self.refused = False
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.publisher = node.create_publisher(String, TOPIC_NODE_CONFIG, RUN_CONFIG_QOS)
-        self.publisher.publish(String(data=encode_announcement(self.mine)))
+        self.publisher.publish(_encode(self.mine, self.channels[TOPIC_NODE_CONFIG]))
         node.create_subscription(String, TOPIC_RUN_CONFIG, self.on_announcement,
                                  RUN_CONFIG_QOS)
         # Armed only while a clock with another configuration is the only one heard: a node
@@ -198,10 +243,13 @@ class ConfigAuthority:
 
     def __init__(self, node: Node, scenario: Scenario, seed: int, mode: str,
                  started: Callable[[], bool],
-                 on_refused: Callable[[int, str], None], run_id: str = '') -> None:
+                 on_refused: Callable[[int, str], None], run_id: str = '',
+                 run_key: Optional[RunKey] = None) -> None:
         self.node = node
         self.name = node.get_fully_qualified_name()
-        self.config = run_configuration(scenario, seed, mode, run_id)
+        self.config = run_configuration(scenario, seed, mode, run_id,
+                                        '' if run_key is None else run_key.fingerprint)
+        self.channels = _channels(run_key)
         self.mine = Announcement(self.name, _instance(), self.config)
         self.started = started
         self.on_refused = on_refused
@@ -219,7 +267,7 @@ class ConfigAuthority:
         self.failed: Dict[str, str] = {}
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.publisher = node.create_publisher(String, TOPIC_RUN_CONFIG, RUN_CONFIG_QOS)
-        self.publisher.publish(String(data=encode_announcement(self.mine)))
+        self.publisher.publish(_encode(self.mine, self.channels[TOPIC_RUN_CONFIG]))
         node.create_subscription(String, TOPIC_NODE_CONFIG, self.on_node,
                                  NODE_CONFIG_READER_QOS)
 
@@ -268,7 +316,7 @@ class ConfigAuthority:
         """Refuse the run: one FATAL line, the refusal announced to every node."""
         self.refused = why
         self.node.get_logger().fatal(why)
-        self.publisher.publish(String(data=encode_announcement(Announcement(
+        self.publisher.publish(_encode(Announcement(
             self.name, self.mine.instance, self.config, self.refused,
-            tuple(sorted(self._other_instances))))))
+            tuple(sorted(self._other_instances))), self.channels[TOPIC_RUN_CONFIG]))
         self.on_refused(status, why)

@@ -20,8 +20,8 @@ from typing import List
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
-                     SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .common import (check_configuration, ClockReader, ReadyReporter, run_node, RunEnd, RunNode,
+                     seen_kind, WriterWatch)
 from .parameters import declare_run_parameters
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.params import INJECTOR
@@ -29,8 +29,9 @@ from ..core.rundir import forget_unstarted, INJECTOR_FILES, refuse_existing
 from ..core.stepping import ClockGuard
 from ..core.tracefile import LINKS_FILE
 from ..ros.codec import LinkStateCodec
-from ..ros.headers import clock_tag, from_time, stamp_tick, to_time
-from ..ros.topics import CLOCK_READER_QOS, LINKS_DEPTH, LINKS_QOS, TOPIC_CLOCK, TOPIC_LINKS
+from ..ros.headers import from_time, to_time
+from ..ros.messages import DecodeError
+from ..ros.topics import LINKS_DEPTH, LINKS_QOS, TOPIC_CLOCK, TOPIC_LINKS
 
 #: Period of the full-state republication, [s of sim time].
 REPUBLISH_PERIOD_S = 1.0
@@ -69,16 +70,18 @@ class FaultInjector(RunNode):
         self.feed = LinkFeed(self.schedule, self.lookahead, MAX_STATES_AHEAD, self.h)
         # Link states go out as CDR bytes laid out once (ros/codec.py LinkStateCodec).
         self.run_id = self.get_parameter('run_id').value
-        self.clock_tag = clock_tag(self.run_id)
-        self.codec = LinkStateCodec(self.schedule.arcs, self.run_id)
+        key = self.run_key
+        self.codec = LinkStateCodec(self.schedule.arcs, self.run_id,
+                                    None if key is None else key.channel(TOPIC_LINKS, self.run_id))
         self.pub = self.create_publisher(JointState, TOPIC_LINKS, LINKS_QOS)
-        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
-                                             CLOCK_READER_QOS)
+        self.clock_reader = ClockReader(self, self.h, self.run_id, key, self.on_clock)
+        clock_sub = self.clock_reader.subscription
         # Every follower and the monitor hear the link state.
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, scenario.n_agents + 1)],
-                                   self.run_id)
+                                   self.run_id, run_key=key)
         # It reads the clock only: another writer there would drive the link process.
-        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, TOPIC_LINKS: 1}, self.run_id)
+        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, self.clock_reader.topic: 1,
+                                        TOPIC_LINKS: 1}, self.run_id, key)
         self.config_check = check_configuration(self, scenario)
         # The state at t = 0 (events at 0 applied): one state per effective time, the same
         # as the changes and republications of that time, so that two different ones for
@@ -104,9 +107,10 @@ class FaultInjector(RunNode):
 
     def on_clock(self, msg: Clock) -> None:
         """Publish the changes up to the clock plus the lookahead (LinkFeed); republish."""
-        tick = stamp_tick(msg.clock, self.h, self.clock_tag)
-        if tick is None:
-            self.watch.saw(TOPIC_CLOCK, SEEN_WITHOUT_RUN_ID)
+        try:
+            tick = self.clock_reader.tick(msg)
+        except DecodeError as err:
+            self.watch.saw(self.clock_reader.topic, seen_kind(err.reason))
             return
         now = from_time(to_time(tick * self.h))  # the tick's time, without the run's tag
         if not self.clock_guard.accept(tick):

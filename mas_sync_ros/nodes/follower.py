@@ -23,7 +23,6 @@ import sys
 from typing import Any, Dict, Optional, Sequence
 
 from rclpy.publisher import Publisher
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import check_configuration, ReadyReporter, run_node, WriterWatch
@@ -33,7 +32,7 @@ from ..core.errors import ScenarioError
 from ..core.params import FOLLOWER
 from ..core.rosargs import node_options
 from ..core.scenario import MAX_AGENTS
-from ..ros.topics import (agent_namespace, agent_state_topic, CLOCK_READER_QOS, LINKS_QOS,
+from ..ros.topics import (agent_namespace, agent_state_topic, LINKS_QOS,
                           STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
                           TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
 
@@ -96,8 +95,7 @@ class Follower(StepperNode):
         self.setup_stepper(scenario, [agent_id])
         self.pub = self.create_publisher(JointState, TOPIC_STATE, STATE_QOS)
         self.record_pub = self.create_publisher(JointState, TOPIC_RECORD, STATE_QOS)
-        subs = [self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
-                                         CLOCK_READER_QOS),
+        subs = [self.clock_reader.subscription,
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links, LINKS_QOS,
                                          raw=True)]
         if self.spec.pinned_ids:
@@ -113,10 +111,13 @@ class Follower(StepperNode):
         # (those of recorded ticks) the monitor, and the tick completions the clock.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs] + [
             (self.pub, scenario.topology.out_degree(agent_id)), (self.record_pub, 1),
-            (self.done_pub, 1)] + self.plant_needs(agent_id), self.run_id)
-        self.watch = WriterWatch(self, {e.topic_name: 1
-                                        for e in subs + [self.pub, self.record_pub]},
-                                 self.run_id)
+            (self.done_pub, 1)] + self.plant_needs(agent_id), self.run_id,
+            run_key=self.run_key)
+        # /clock too: with a key the ticks come on /clock/auth, and a writer on /clock is
+        # still another's.
+        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, **{
+            e.topic_name: 1 for e in subs + [self.pub, self.record_pub]}},
+            self.run_id, self.run_key)
         self.config_check = check_configuration(self, scenario)
         hears = sorted({int(s) for s in self.spec.arc_src})
         self.get_logger().info(

@@ -31,7 +31,6 @@ from typing import Dict, List, Tuple
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .common import check_configuration, ReadyReporter, run_node, WriterWatch
@@ -40,7 +39,7 @@ from .stepper_node import StepperNode
 from ..core.errors import ConfigurationError, ScenarioError
 from ..core.params import FOLLOWER_GROUP
 from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_topic,
-                          agent_topic, CLOCK_READER_QOS, LINKS_QOS, STATE_QOS,
+                          agent_topic, LINKS_QOS, STATE_QOS,
                           STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
                           TOPIC_RECORD, TOPIC_STATE)
 
@@ -100,14 +99,15 @@ class FollowerGroup(StepperNode):
                        for a in spec.agent_ids}
         self.reporters = {a: ReadyReporter(self.faces[a], [(sub, 1) for sub in inputs[a]] + [
             (self.pubs[a], outside_out[a]), (self.record_pubs[a], 1),
-            (self.done_pub, 1)] + self.plant_needs(a), self.run_id, watch=False)
+            (self.done_pub, 1)] + self.plant_needs(a), self.run_id, watch=False,
+            run_key=self.run_key)
             for a in spec.agent_ids}
         self.ready_timer = self.create_timer(GROUP_READY_CHECK_PERIOD_S, self._check_ready,
                                              clock=self.steady)
         topics = {e.topic_name for subs in inputs.values() for e in subs}
-        self.watch = WriterWatch(self, {**dict.fromkeys(topics, 1), **{
+        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, **dict.fromkeys(topics, 1), **{
             p.topic_name: 1 for p in [*self.pubs.values(), *self.record_pubs.values()]}},
-            self.run_id)
+            self.run_id, self.run_key)
         self.config_check = check_configuration(self, scenario)
         self.get_logger().info(
             f'{"observers" if spec.is_observer else "agents"} {first}..{last} of '
@@ -123,8 +123,7 @@ class FollowerGroup(StepperNode):
 
     def _subscribe(self, spec) -> Dict[int, List[object]]:
         """Create the shared subscriptions; return each hosted agent's inputs."""
-        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
-                                             CLOCK_READER_QOS)
+        clock_sub = self.clock_reader.subscription
         links_sub = self.create_subscription(JointState, TOPIC_LINKS, self.on_links,
                                              LINKS_QOS, raw=True)
         inputs = {a: [clock_sub, links_sub] for a in spec.agent_ids}

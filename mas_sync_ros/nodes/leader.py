@@ -12,16 +12,16 @@ from __future__ import annotations
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
-                     SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .common import (check_configuration, ClockReader, ReadyReporter, run_node, RunEnd, RunNode,
+                     seen_kind, WriterWatch)
 from .parameters import declare_run_parameters
 from ..core.agent import LeaderCore, Sample
 from ..core.params import LEADER, leader_lead_ticks
 from ..core.stepping import ClockGuard
 from ..ros.codec import SampleCodec
-from ..ros.headers import clock_tag, LEADER_FRAME, run_frame, stamp_tick
-from ..ros.messages import output_labels
-from ..ros.topics import (agent_measurement_topic, CLOCK_READER_QOS, STATE_QOS, TOPIC_CLOCK,
+from ..ros.headers import LEADER_FRAME, run_frame
+from ..ros.messages import DecodeError, output_labels
+from ..ros.topics import (agent_measurement_topic, CHANNEL_MEASUREMENT, STATE_QOS, TOPIC_CLOCK,
                           TOPIC_LEADER_STATE)
 
 
@@ -40,29 +40,31 @@ class Leader(RunNode):
         self.labels = scenario.plant.state_labels
         # Samples go out as CDR bytes (ros/codec.py), laid out once.
         self.run_id = self.get_parameter('run_id').value
-        self.clock_tag = clock_tag(self.run_id)
         frame = run_frame(LEADER_FRAME, self.run_id)
-        self.encoder = SampleCodec(self.labels).sender(frame)
+        self.encoder = SampleCodec(self.labels, self.run_key, self.run_id).sender(
+            frame, TOPIC_LEADER_STATE)
         self.core = LeaderCore(scenario.plant, scenario.initial.leader, self.h, sim.substeps,
                                scenario.observer_c)
         self.pub = self.create_publisher(JointState, TOPIC_LEADER_STATE, STATE_QOS)
         self.measurement_pubs = []
         if scenario.observer_c is not None:
             self.output_labels = output_labels(scenario.observer_c, self.labels)
-            self.output_encoder = SampleCodec(self.output_labels).sender(frame)
+            self.output_encoder = SampleCodec(self.output_labels, self.run_key,
+                                              self.run_id).sender(frame, CHANNEL_MEASUREMENT)
             self.measurement_pubs = [
                 self.create_publisher(JointState, agent_measurement_topic(int(i)), STATE_QOS)
                 for i in scenario.topology.pins]
-        clock_sub = self.create_subscription(Clock, TOPIC_CLOCK, self.on_clock,
-                                             CLOCK_READER_QOS)
+        self.clock_reader = ClockReader(self, self.h, self.run_id, self.run_key, self.on_clock)
+        clock_sub = self.clock_reader.subscription
         # Heard by the monitor and the clock, and by the pins unless they are observers (each
         # measurement topic: its agent and the monitor).
         state_listeners = 2 + (0 if self.measurement_pubs else scenario.topology.out_degree(0))
         self.ready = ReadyReporter(self, [(clock_sub, 1), (self.pub, state_listeners)]
-                                   + [(pub, 2) for pub in self.measurement_pubs], self.run_id)
-        self.watch = WriterWatch(self, {e.topic_name: 1 for e in
-                                        [clock_sub, self.pub] + self.measurement_pubs},
-                                 self.run_id)
+                                   + [(pub, 2) for pub in self.measurement_pubs], self.run_id,
+                                   run_key=self.run_key)
+        self.watch = WriterWatch(self, {TOPIC_CLOCK: 1, **{e.topic_name: 1 for e in
+                                        [clock_sub, self.pub] + self.measurement_pubs}},
+                                 self.run_id, self.run_key)
         self.clock_tick = -1
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
@@ -78,9 +80,10 @@ class Leader(RunNode):
 
     def on_clock(self, msg: Clock) -> None:
         """Publish every tick up to the clock's (plus the lead), integrating in between."""
-        clock_tick = stamp_tick(msg.clock, self.h, self.clock_tag)
-        if clock_tick is None:
-            self.watch.saw(TOPIC_CLOCK, SEEN_WITHOUT_RUN_ID)  # dropped and counted there
+        try:
+            clock_tick = self.clock_reader.tick(msg)
+        except DecodeError as err:
+            self.watch.saw(self.clock_reader.topic, seen_kind(err.reason))  # dropped, counted
             return
         if not self.clock_guard.accept(clock_tick):
             if clock_tick > self.clock_tick:

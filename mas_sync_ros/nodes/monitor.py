@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt32
 
 from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
-                     SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
+                     SEEN_BAD_MAC, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
 from .parameters import declare_run_parameters
 from ..core.files import replace_json
 from ..core.graph import reachable
@@ -37,19 +37,21 @@ from ..core.metrics import RunRecords, summarize_records
 from ..core.params import MONITOR
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
 from ..core.rundir import forget_unstarted, MONITOR_FILES, refuse_existing
+from ..core.runkey import open_json
 from ..core.scenario import Scenario
 from ..core.stamps import clock_seconds
 from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
-from ..ros.codec import LinkStateCodec, peek_header, SampleCodec
+from ..ros.codec import LinkStateCodec, peek_header, SampleCodec, verify_header_mac
 from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame, to_time
 from ..ros.live import open_live_view
-from ..ros.messages import DecodeError, diagnostics_to_msg, link_names, RUN_ID
+from ..ros.messages import BAD_MAC, DecodeError, diagnostics_to_msg, link_names, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_record_topic, agent_state_topic,
-                          DIAGNOSTICS_QOS, FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_QOS,
-                          STATE_QOS, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
+                          CHANNEL_MEASUREMENT, DIAGNOSTICS_QOS, FOREIGN_READER_QOS,
+                          MONITOR_LINKS_QOS, MONITOR_QOS, STATE_QOS, TOPIC_CLOCK,
+                          TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
                           TOPIC_LEADER_STATE, TOPIC_LINKS)
 from ..status import RateWindow, run_diagnostics
 
@@ -154,12 +156,22 @@ class Monitor(RunNode):
         self.agent_names = [f'agent_{i}' for i in range(1, self.n_agents + 1)]
         # Samples arrive serialized (raw): they go into the bag as they are, and only those
         # of recorded ticks are parsed (one in record_period / control_period).
-        self.codec = SampleCodec(scenario.plant.state_labels)
+        # With a run key every message it takes must carry a valid MAC (core/runkey.py).
+        key = self.run_key
+        self.codec = SampleCodec(scenario.plant.state_labels, key, self.run_id)
+        self.leader_sender = self.codec.sender(run_frame(LEADER_FRAME, self.run_id),
+                                               TOPIC_LEADER_STATE)
+        self.measurement_channel = (None if key is None
+                                    else key.channel(CHANNEL_MEASUREMENT, self.run_id))
+        self.report_channel = (None if key is None
+                               else key.channel(TOPIC_FOREIGN_WRITERS, self.run_id))
         self.h_ns = int(round(self.h * 1e9))
         # Link states too: a JointState of every arc's name (1375 at 1000 agents) cost the
         # monitor a deserialization and a list of names per message; the codec reads the
         # injector's layout at fixed offsets.
-        self.link_codec = LinkStateCodec(scenario.topology.arcs, self.run_id)
+        self.link_codec = LinkStateCodec(
+            scenario.topology.arcs, self.run_id,
+            None if key is None else key.channel(TOPIC_LINKS, self.run_id))
         subs = [self.create_subscription(JointState, TOPIC_LEADER_STATE, self.on_leader,
                                          MONITOR_QOS, raw=True),
                 self.create_subscription(JointState, TOPIC_LINKS, self.on_links,
@@ -167,7 +179,7 @@ class Monitor(RunNode):
         self.agent_topics = [agent_record_topic(i) for i in range(self.n_agents + 1)]
         # Each agent's own layout, read at fixed offsets (anything else: codec.decode).
         self.decoders = [None] + [
-            self.codec.sender(run_frame(f'agent_{i}', self.run_id))
+            self.codec.sender(run_frame(f'agent_{i}', self.run_id), agent_state_topic(i))
             for i in range(1, self.n_agents + 1)]
         for i in range(1, self.n_agents + 1):
             subs.append(self.create_subscription(JointState, agent_record_topic(i),
@@ -179,18 +191,20 @@ class Monitor(RunNode):
             for i in scenario.topology.pins:
                 topic = agent_measurement_topic(int(i))
                 subs.append(self.create_subscription(
-                    JointState, topic, lambda m, topic=topic: self._record_raw(topic, m),
-                    MONITOR_QOS, raw=True))
+                    JointState, topic, lambda m, topic=topic: self._record_raw(
+                        topic, m, self.measurement_channel), MONITOR_QOS, raw=True))
         # Ready (for the clock's start) once every recorded topic's writer has matched.
-        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs], self.run_id)
+        self.ready = ReadyReporter(self, [(sub, 1) for sub in subs], self.run_id,
+                                   run_key=key)
         self.create_subscription(String, TOPIC_FOREIGN_WRITERS, self.on_foreign_report,
                                  FOREIGN_READER_QOS)
         self.config_check = check_configuration(self, scenario)
         # The clock and the agents' sample topics too: the monitor does not read them, but a
         # foreign clock drives the agents and foreign samples reach them.
         self.watch = WriterWatch(self, {
-            TOPIC_CLOCK: 1, **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
-            **{sub.topic_name: 1 for sub in subs}}, self.run_id)
+            TOPIC_CLOCK: 1, **({} if key is None else {TOPIC_CLOCK_AUTH: 1}),
+            **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
+            **{sub.topic_name: 1 for sub in subs}}, self.run_id, key)
 
     def _setup_diagnostics(self, scenario: Scenario) -> None:
         """Start the progress timer and the statuses on /diagnostics."""
@@ -231,8 +245,26 @@ class Monitor(RunNode):
             return
         self.bag.write(topic, msgtype, msg, stamp_ns)
 
-    def _record_raw(self, topic: str, raw: bytes) -> Optional[int]:
-        """Record a serialized sample into the bag; return its tick (None if malformed)."""
+    def _authentic(self, topic: str, raw: bytes, channel) -> bool:
+        """Whether ``raw`` has a valid MAC on ``channel`` (True without a key); else counted."""
+        if channel is None:
+            return True
+        try:
+            verify_header_mac(raw, channel)
+        except DecodeError:
+            self.rejected += 1
+            self.watch.saw(topic, SEEN_BAD_MAC)
+            return False
+        return True
+
+    def _record_raw(self, topic: str, raw: bytes, channel=None) -> Optional[int]:
+        """
+        Record a serialized sample into the bag; return its tick (None if malformed).
+
+        With ``channel`` (a run key's) only a message whose MAC verifies on it.
+        """
+        if not self._authentic(topic, raw, channel):
+            return None
         try:
             stamp_ns, _ = peek_header(raw)
         except ValueError:
@@ -244,6 +276,8 @@ class Monitor(RunNode):
 
     def on_links(self, msg: bytes) -> None:
         """Keep the link states (for the true reachability column)."""
+        if not self._authentic(TOPIC_LINKS, msg, self.link_codec.channel):
+            return
         try:
             stamp_ns, _ = peek_header(msg)
         except ValueError:
@@ -254,8 +288,9 @@ class Monitor(RunNode):
             t, live = self.link_codec.decode(msg)
         except DecodeError as err:
             self.rejected += 1
-            if err.reason == RUN_ID:
-                self.watch.saw(TOPIC_LINKS, SEEN_WITHOUT_RUN_ID)
+            if err.reason in (RUN_ID, BAD_MAC):
+                self.watch.saw(TOPIC_LINKS, SEEN_WITHOUT_RUN_ID if err.reason == RUN_ID
+                               else SEEN_BAD_MAC)
             return
         if self.tells.offer(-1, stamp_ns, live.tobytes()):
             self.watch.saw(TOPIC_LINKS, SEEN_CONFLICT)
@@ -264,11 +299,11 @@ class Monitor(RunNode):
 
     def on_leader(self, msg: bytes) -> None:
         """Store a leader sample and write what is complete."""
-        tick = self._record_raw(TOPIC_LEADER_STATE, msg)
+        tick = self._record_raw(TOPIC_LEADER_STATE, msg, self.leader_sender.channel)
         if tick is None or not self.records.wants(tick):
             return
         try:
-            frame, _, sample, _, _ = self.codec.decode(msg)
+            frame, _, sample, _, _ = self.codec.decode(msg, self.leader_sender)
         except DecodeError:
             self.rejected += 1
             return
@@ -293,6 +328,9 @@ class Monitor(RunNode):
 
     def on_agent(self, agent_id: int, msg: bytes) -> None:
         """Store an agent's sample (recorded ticks only) and write what is complete."""
+        if not self._authentic(self.agent_topics[agent_id], msg,
+                               self.decoders[agent_id].channel):
+            return
         try:
             fast = self.decoders[agent_id].match(msg)
         except DecodeError:
@@ -315,7 +353,7 @@ class Monitor(RunNode):
         if tick is None or not self.records.wants(tick):
             return
         try:
-            frame, _, sample, gain, late = self.codec.decode(msg)
+            frame, _, sample, gain, late = self.codec.decode(msg, self.decoders[agent_id])
         except DecodeError:
             self.rejected += 1
             return
@@ -402,10 +440,18 @@ class Monitor(RunNode):
 
     def on_foreign_report(self, msg: String) -> None:
         """Keep a node's report of the foreign writers it saw (WriterWatch.publish)."""
+        text = msg.data
+        if self.report_channel is not None:
+            text = open_json(self.report_channel, text)
+            if text is None:
+                # Not of a node holding the run's key: itself a foreign writer.
+                self.rejected += 1
+                self.watch.saw(TOPIC_FOREIGN_WRITERS, SEEN_BAD_MAC)
+                return
         try:
-            if len(msg.data) > MAX_FOREIGN_REPORT_CHARS:
+            if len(text) > MAX_FOREIGN_REPORT_CHARS:
                 raise ValueError('too long')
-            data = json.loads(msg.data)
+            data = json.loads(text)
             node, foreign, messages = data['node'], data['foreign'], data['messages']
             if not (isinstance(node, str) and isinstance(foreign, dict)
                     and isinstance(messages, dict)):
@@ -437,7 +483,9 @@ class Monitor(RunNode):
                 for kind, n in kinds.items():
                     mine[kind] = max(mine.get(kind, 0), n)
         return {'foreign_writers': {t: sorted(w) for t, w in sorted(writers.items())},
-                'foreign_messages': counts, 'run_id_check': bool(self.run_id)}
+                'foreign_messages': counts, 'run_id_check': bool(self.run_id),
+                # Only the key's fingerprint: the key is never written anywhere.
+                'run_key': None if self.run_key is None else self.run_key.fingerprint}
 
     def lateness(self) -> dict:
         """

@@ -33,8 +33,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 
-from .common import (CallbackProfile, log_note, RunEnd, RunNode, SEEN_CONFLICT,
-                     SEEN_WITHOUT_RUN_ID)
+from .common import (CallbackProfile, ClockReader, log_note, RunEnd, RunNode, SEEN_CONFLICT,
+                     seen_kind)
 from ..core.errors import ConfigurationError
 from ..core.group import GroupCore, LEADER_ID
 from ..core.joints import JointMap, MALFORMED
@@ -47,10 +47,10 @@ from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..core.tells import ConflictTell
 from ..ros.codec import done_frame, encode_tick_done, LinkStateCodec, SampleCodec
-from ..ros.headers import agent_id_of, base_frame, clock_tag, LEADER_FRAME, run_frame, stamp_tick
-from ..ros.messages import DecodeError, output_labels, RUN_ID
-from ..ros.topics import (agent_measurement_topic, agent_state_topic, PLANT_QOS,
-                          TICK_DONE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame
+from ..ros.messages import BAD_MAC, DecodeError, output_labels, RUN_ID
+from ..ros.topics import (agent_measurement_topic, agent_state_topic, CHANNEL_MEASUREMENT,
+                          PLANT_QOS, TICK_DONE_QOS, TOPIC_LEADER_STATE, TOPIC_LINKS,
                           TOPIC_TICK_DONE)
 
 #: How often deadlines are checked while inputs are awaited, [s] (wall clock).
@@ -74,10 +74,13 @@ class StepperNode(RunNode):
         self.spec = self.core.spec
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
-        # The run's identity (nodes/common.py): frames carry it, the clock its tag.
+        # The run's identity (nodes/common.py): frames carry it, the clock its tag; with a
+        # run key every message read and written carries a MAC (core/runkey.py).
         self.run_id = self.get_parameter('run_id').value
-        self.clock_tag = clock_tag(self.run_id)
-        self.link_codec = LinkStateCodec(scenario.topology.arcs, self.run_id)
+        key = self.run_key
+        self.link_codec = LinkStateCodec(
+            scenario.topology.arcs, self.run_id,
+            None if key is None else key.channel(TOPIC_LINKS, self.run_id))
         # Two different samples for one agent and tick, or link states for one time, come
         # from two writers (core/tells.py); inputs dropped before the core, per kind.
         self.tells = ConflictTell()
@@ -106,18 +109,26 @@ class StepperNode(RunNode):
         # Samples travel as CDR bytes (ros/codec.py): a sender's layout is the same in every
         # message, so it is laid out once here, and what comes is compared with the layout of
         # the sender expected on the topic first.
-        self.codec = SampleCodec(labels)
+        self.codec = SampleCodec(labels, key, self.run_id)
         self.leader_codec = SampleCodec(
-            output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels)
-        self.encoders = {a: self.codec.sender(run_frame(f'agent_{a}', self.run_id))
+            output_labels(scenario.observer_c, labels) if self.spec.is_observer else labels,
+            key, self.run_id)
+        self.encoders = {a: self.codec.sender(run_frame(f'agent_{a}', self.run_id),
+                                              agent_state_topic(a))
                          for a in self.spec.agent_ids}
-        self.sources = {s: self.codec.sender(run_frame(f'agent_{s}', self.run_id))
+        self.sources = {s: self.codec.sender(run_frame(f'agent_{s}', self.run_id),
+                                             agent_state_topic(s))
                         for s in self.spec.outside_sources}
-        self.leader_sender = self.leader_codec.sender(run_frame(LEADER_FRAME, self.run_id))
+        self.leader_sender = self.leader_codec.sender(
+            run_frame(LEADER_FRAME, self.run_id),
+            CHANNEL_MEASUREMENT if self.spec.is_observer else TOPIC_LEADER_STATE)
         self.record_every = int(round(scenario.simulation.record_period / self.h))
         self.h_ns = int(round(self.h * NANOSECONDS_PER_SECOND))
         self.done_pub = self.create_publisher(Header, TOPIC_TICK_DONE, TICK_DONE_QOS)
         self.done_frame = run_frame(done_frame(self.spec.agent_ids), self.run_id)
+        self.done_channel = None if key is None else key.channel(TOPIC_TICK_DONE, self.run_id)
+        # The clock's ticks: /clock, or with a key its authenticated companion.
+        self.clock_reader = ClockReader(self, self.h, self.run_id, key, self.on_clock)
         # Hosted agents whose sample topic has had a reader (see _handle).
         self.read_agents = set()
         self.rejected_total = 0
@@ -212,7 +223,7 @@ class StepperNode(RunNode):
         """Count an input dropped before the core (``kind``: its input) as a foreign writer's."""
         key = f'{kind}.{reason}'
         self.dropped[key] = self.dropped.get(key, 0) + 1
-        self.watch.saw(topic, SEEN_WITHOUT_RUN_ID if reason == RUN_ID else reason)
+        self.watch.saw(topic, seen_kind(reason))
         self.rejected_total += 1
         # A flood's messages come by the thousand: the line's own throttle (rclpy looks up
         # the call site on every call) would cost more than the refusal; this one is a clock.
@@ -221,7 +232,7 @@ class StepperNode(RunNode):
             self._drop_logged_wall = now
             self.get_logger().warning(
                 f'dropped input from {kind}: {reason} ({self.rejected_total} dropped so far; '
-                f'{sum(self.dropped.values())} without the run id)')
+                f'{sum(self.dropped.values())} without the run id or its MAC)')
 
     def _tell(self, topic: str, source: int, key: int, payload: bytes) -> None:
         """Report a second, different message for one key (taken as before: which is right?)."""
@@ -230,9 +241,10 @@ class StepperNode(RunNode):
 
     def on_clock(self, msg: Clock) -> None:
         """Hand the shared clock's tick to the stepper (within the run, see ClockGuard)."""
-        tick = stamp_tick(msg.clock, self.h, self.clock_tag)
-        if tick is None:
-            self._drop(TOPIC_CLOCK, 'clock', RUN_ID)
+        try:
+            tick = self.clock_reader.tick(msg)
+        except DecodeError as err:
+            self._drop(self.clock_reader.topic, 'clock', err.reason)
             return
         if not self.clock_guard.accept(tick):
             if tick > self.stepper.clock_tick:
@@ -245,8 +257,8 @@ class StepperNode(RunNode):
         try:
             t, live, until = self.link_codec.decode_state(msg)
         except DecodeError as err:
-            if err.reason == RUN_ID:
-                self._drop(TOPIC_LINKS, 'links', RUN_ID)
+            if err.reason in (RUN_ID, BAD_MAC):
+                self._drop(TOPIC_LINKS, 'links', err.reason)
             else:
                 self._count_reject(err.reason, 'links')
             return
@@ -256,9 +268,14 @@ class StepperNode(RunNode):
     def on_neighbour(self, src: int, msg: bytes) -> None:
         """Decode an outside in-neighbour's sample and offer it."""
         try:
-            frame, _, sample, _, _ = self.codec.decode(msg, self.sources.get(src))
+            frame, _, sample, _, _ = self.codec.decode(msg, self.sources.get(src),
+                                                       agent_state_topic(src))
         except DecodeError as err:
-            self._count_reject(self.core.count_rejection(src, err.reason), src)
+            if err.reason == BAD_MAC:
+                self.core.count_rejection(src, BAD_MAC)
+                self._drop(agent_state_topic(src), f'agent_{src}', BAD_MAC)
+            else:
+                self._count_reject(self.core.count_rejection(src, err.reason), src)
             return
         base = base_frame(frame, self.run_id)
         if base is None:
@@ -276,13 +293,17 @@ class StepperNode(RunNode):
 
     def on_leader(self, msg: bytes, agents: Optional[Sequence[int]] = None) -> None:
         """Decode a leader sample (state, or an observer's measurement) and offer it."""
+        topic = TOPIC_LEADER_STATE if agents is None else agent_measurement_topic(agents[0])
         try:
             frame, _, sample, _, _ = self.leader_codec.decode(msg, self.leader_sender)
         except DecodeError as err:
-            self._count_reject(self.core.count_rejection(LEADER_ID, err.reason, agents),
-                               'leader')
+            if err.reason == BAD_MAC:
+                self.core.count_rejection(LEADER_ID, BAD_MAC, agents)
+                self._drop(topic, 'leader', BAD_MAC)
+            else:
+                self._count_reject(self.core.count_rejection(LEADER_ID, err.reason, agents),
+                                   'leader')
             return
-        topic = TOPIC_LEADER_STATE if agents is None else agent_measurement_topic(agents[0])
         base = base_frame(frame, self.run_id)
         if base is None:
             self.core.count_rejection(LEADER_ID, RUN_ID, agents)
@@ -363,7 +384,8 @@ class StepperNode(RunNode):
         if published:
             # Every hosted agent is at the group's tick: the newest published tick is done.
             tick = max(p.sample.tick for p in published)
-            self.done_pub.publish(encode_tick_done(self.done_frame, tick * self.h_ns))
+            self.done_pub.publish(encode_tick_done(self.done_frame, tick * self.h_ns,
+                                                   self.done_channel))
             if tick == self.last_tick:
                 self.run_end.begin('published the final samples')
 
@@ -405,6 +427,7 @@ class StepperNode(RunNode):
             stats = {**self.core.statistics(i), 'foreign_writers': self.watch.report(),
                      'foreign_messages': self.watch.messages, 'dropped': self.dropped,
                      'conflicts': self.tells.total, 'run_id_check': bool(self.run_id),
+                     'run_key': None if self.run_key is None else self.run_key.fingerprint,
                      'longest_send_s': self.longest_send_s,
                      'late_link_states': self.stepper.late_link_states,
                      'overdue_link_ticks': self.stepper.overdue_link_ticks, 'written_at_s': now}

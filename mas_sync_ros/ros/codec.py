@@ -122,7 +122,9 @@ def encode_header(stamp_ns: int, frame: str, channel: Optional[MacChannel] = Non
     """
     Serialize a std_msgs/Header stamped ``stamp_ns`` [ns] with ``frame``, MAC'd on ``channel``.
 
-    Tick completions and, with a run key, the clock's authenticated ticks.
+    Tick completions and, with a run key, the clock's authenticated ticks.  With a channel
+    the message is padded to a multiple of 4 bytes itself, so that it arrives as it was
+    MAC'd.
     """
     sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
     if channel is None:
@@ -131,7 +133,10 @@ def encode_header(stamp_ns: int, frame: str, channel: Optional[MacChannel] = Non
         return CDR_LE + bytes(body)
     text = frame.encode() + _MAC_SEPARATOR
     head = CDR_LE + _STAMP.pack(sec, nanosec) + _U32.pack(len(text) + MAC_HEX + 1) + text
-    return head + channel.hex_tag(head, b'\x00') + b'\x00'
+    # The NUL and zeros up to a multiple of 4 bytes: Fast DDS pads a payload so between
+    # processes (measured: 73 bytes sent, 76 received), and the MAC covers every byte.
+    tail = bytes(1 + _pad(len(head) + MAC_HEX + 1, 4))
+    return head + channel.hex_tag(head, tail) + tail
 
 
 def _pad(n: int, align: int) -> int:

@@ -26,6 +26,8 @@ from ..core.stamps import join_time, NANOSECONDS_PER_SECOND, split_time
 LEADER_FRAME = 'leader'
 #: Frame of the fault injector's link-state messages.
 LINKS_FRAME = 'links'
+#: Frame of the clock's authenticated ticks (``/clock/auth``, with a run key).
+CLOCK_FRAME = 'clock'
 #: Prefix of an agent's frame: ``agent_7``.
 AGENT_FRAME_PREFIX = 'agent_'
 #: Separator between the run id and the frame.

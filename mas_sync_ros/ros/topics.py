@@ -10,6 +10,14 @@ from ..core.params import EFFORT_COMMANDS, JOINT_STATES
 
 #: Global topics (absolute); per-agent topics are relative to the agent's namespace.
 TOPIC_CLOCK = '/clock'
+#: With a run key, the clock's authenticated companion of each ``/clock`` tick
+#: (std_msgs/Header: the tick's stamp, frame ``<run_id>/clock#<MAC>``), which the nodes take
+#: their ticks from: rosgraph_msgs/Clock has no field a MAC could go in.
+TOPIC_CLOCK_AUTH = '/clock/auth'
+#: The MAC channel of every observer's measurement topic: the leader sends the same y0 to
+#: each, so one MAC serves all (a measurement moved to another measuring agent's topic is
+#: what that agent is sent anyway); ``/leader/state`` is another channel.
+CHANNEL_MEASUREMENT = '/agent_XX/measurement'
 TOPIC_LINKS = '/links'
 TOPIC_LEADER_STATE = '/leader/state'
 TOPIC_STATE = 'state'

@@ -87,7 +87,8 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizon: float,
                 out: Path, domain_id: int, live: Optional[plan.LiveView] = None, seed: int = 1,
-                timeout_s: float = 1800.0, real_time_factor: Optional[float] = None) -> dict:
+                timeout_s: float = 1800.0, real_time_factor: Optional[float] = None,
+                run_key_file: str = '') -> dict:
     """
     Run the project once (``plan.node_commands``); return its figures.
 
@@ -97,7 +98,8 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
         ``processes, ticks, wall_s`` (t = 0 to the horizon, from the clock's log),
         ``ticks_per_s, real_time_factor, discovery_s, follower_max_rss_mb,
         follower_cpu_percent`` (mean per follower process from t = 0 to the clock's exit),
-        ``cpu_s`` per process, ``out``.
+        ``cpu_s`` per process, ``window_cpu_s`` per process (from t = 0 to the clock's
+        exit), ``out``.  With ``run_key_file`` every node is given that key.
 
     Raises
     ------
@@ -112,7 +114,7 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
     config = plan.RunConfig(prefix, name, sc.n_agents, out, domain_id, seed=seed, mode=mode,
                             horizon=horizon, agents=sc.n_agents if sets else None,
                             real_time_factor=real_time_factor, per_process=per_process,
-                            live=live)
+                            live=live, run_key_file=run_key_file or None)
     try:  # what supervise.run does: no follower computes the design or imports scipy
         plan.warm_design_cache(config)
     except ValueError as exc:
@@ -183,7 +185,15 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
             'follower_processes': len(followers),
             'follower_max_rss_mb': sampler.max_rss(followers),
             'follower_cpu_percent': sampler.window_cpu_percent(followers),
-            'cpu_s': dict(sampler.cpu), 'out': str(out)}
+            'cpu_s': dict(sampler.cpu), 'window_cpu_s': _window_cpu(sampler), 'out': str(out)}
+
+
+def _window_cpu(sampler: ProcSampler) -> Dict[str, float]:
+    """CPU seconds of each process over the sampler's window (t = 0 to the clock's exit)."""
+    if sampler.window_start is None or sampler.window_end is None:
+        return {}
+    (_, c0), (_, c1) = sampler.window_start, sampler.window_end
+    return {n: c1[n] - c0.get(n, 0.0) for n in c1}
 
 
 def _children_of(pid: int) -> Dict[str, int]:

@@ -3,7 +3,7 @@
 Our own per-tick work, without the middleware: microseconds per agent-tick.
 
     .venv/bin/python scripts/bench/bench_tick.py [--scenario paper_manipulators_30] [--ticks 500]
-                                           [--agents-per-process 1] [--profile]
+                                           [--agents-per-process 1] [--run-key] [--profile]
 
 A follower process spends each tick in three places: rclpy/DDS (taking and sending
 messages), the codec (``ros/codec.py``: its sample encoded once, each outside
@@ -13,7 +13,9 @@ one process and in lockstep (a clock, the leader one tick ahead, every sample en
 sender and decoded by each receiving group), and prints the CPU time of this thread per
 agent-tick of each (other processes on the machine move CPU time less than wall time).  It
 checks on the way that the run equals the sampled simulation (the figure of a broken fast
-path is not a figure).  ``--profile`` prints the cProfile of the run instead.
+path is not a figure).  ``--profile`` prints the cProfile of the run instead.  ``--run-key``:
+with a run key (issue 30), as a keyed run's nodes do: every sample encoded with its MAC and
+verified before it is decoded.
 
 What rclpy and DDS cost on top is measured by ``scripts/bench/bench_distributed.py`` (the floor).
 """
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import sys
 import time
@@ -29,12 +32,17 @@ from typing import Dict, List
 
 from mas_sync_ros.core.agent import LeaderCore, Sample
 from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.runkey import RunKey
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig
 from mas_sync_ros.ros.codec import SampleCodec
+from mas_sync_ros.ros.headers import run_frame
+from mas_sync_ros.ros.topics import agent_state_topic, TOPIC_LEADER_STATE
 import numpy as np
 
+#: The run id every frame carries (as a spawned run's).
+RUN_ID = 'r3f9c01d2a4b6e8f0'
 #: Largest difference to the sampled simulation a valid run may show.
 EQUALITY_TOLERANCE = 1e-9
 
@@ -42,7 +50,8 @@ EQUALITY_TOLERANCE = 1e-9
 class Run:
     """Groups of followers, a leader and the codec, stepped in lockstep in memory."""
 
-    def __init__(self, scenario_name: str, ticks: int, per_process: int, seed: int) -> None:
+    def __init__(self, scenario_name: str, ticks: int, per_process: int, seed: int,
+                 keyed: bool = False) -> None:
         h = load_scenario(scenario_name).simulation.control_period
         self.sc = load_scenario(scenario_name, [f'horizon={ticks * h}', 'mode=sampled'])
         self.seed = seed
@@ -56,10 +65,13 @@ class Run:
                                       StepperConfig(last_tick=self.last), wall_time=lambda: 0.0)
                          for g in self.groups]
         # As the nodes lay the senders out (nodes/stepper_node.py): one layout per sender.
-        self.codec = SampleCodec(sc.plant.state_labels)
-        self.encoders = {a: self.codec.sender(f'agent_{a}') for a in ids}
-        self.leader_codec = SampleCodec(sc.plant.state_labels)
-        self.leader_sender = self.leader_codec.sender('leader')
+        key = RunKey(os.urandom(32)) if keyed else None
+        self.codec = SampleCodec(sc.plant.state_labels, key, RUN_ID)
+        self.encoders = {a: self.codec.sender(run_frame(f'agent_{a}', RUN_ID),
+                                              agent_state_topic(a)) for a in ids}
+        self.leader_codec = SampleCodec(sc.plant.state_labels, key, RUN_ID)
+        self.leader_sender = self.leader_codec.sender(run_frame('leader', RUN_ID),
+                                                      TOPIC_LEADER_STATE)
         self.leader = LeaderCore(sc.plant, sc.initial.leader, self.h, sc.simulation.substeps,
                                  sc.observer_c)
         schedule = sc.link_schedule(seed)
@@ -143,11 +155,13 @@ def main(argv=None) -> int:
     parser.add_argument('--ticks', type=int, default=500)
     parser.add_argument('--agents-per-process', type=int, default=1)
     parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--run-key', action='store_true',
+                        help='MAC every sample and verify it (a keyed run)')
     parser.add_argument('--profile', action='store_true')
     args = parser.parse_args(argv)
     if args.ticks < 2 or args.agents_per_process < 1:
         parser.error('--ticks must be >= 2 and --agents-per-process >= 1')
-    run = Run(args.scenario, args.ticks, args.agents_per_process, args.seed)
+    run = Run(args.scenario, args.ticks, args.agents_per_process, args.seed, args.run_key)
     if args.profile:
         prof = cProfile.Profile()
         prof.enable()
@@ -160,7 +174,8 @@ def main(argv=None) -> int:
     agent_ticks = (run.last + 1) * run.sc.n_agents
     codec = run.encode_s + run.decode_s
     print(f'{args.scenario}, {args.agents_per_process} agent(s) per process, '
-          f'{run.last + 1} ticks, {run.sc.n_agents} agents')
+          f'{run.last + 1} ticks, {run.sc.n_agents} agents, '
+          f'{"with" if args.run_key else "without"} a run key')
     print(f'  stepper + core : {1e6 * (wall - codec) / agent_ticks:7.1f} us per agent-tick')
     print(f'  encode         : {1e6 * run.encode_s / agent_ticks:7.1f} us per agent-tick')
     print(f'  decode         : {1e6 * run.decode_s / agent_ticks:7.1f} us per agent-tick')

@@ -38,7 +38,7 @@ def monitor_summary(res, mode='distributed-lockstep', missing=None):
         rec_ref=list(np.linalg.norm(res.x0, axis=1)), rec_gain=list(res.gain),
         rec_believed=list(res.believed), rec_true=list(res.true),
         records=records, rejected=0,
-        watch=SimpleNamespace(report=dict, messages={}), reports={}, run_id='',
+        watch=SimpleNamespace(report=dict, messages={}), reports={}, run_id='', run_key=None,
         get_fully_qualified_name=lambda: '/monitor', bag=object(), bag_closed=True,
         links_silent_records=0, every=1)
     fake.lateness = lambda: Monitor.lateness(fake)

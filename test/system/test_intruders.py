@@ -51,13 +51,14 @@ def _wait_for_run_id(out: Path, timeout_s: float = 60.0) -> str:
 
 
 def _intruded_run(prefix, tmp_path, topic, offset, rogue_args=(), copy_run_id=False,
-                  from_tick=ROGUE_FROM_TICK):
+                  from_tick=ROGUE_FROM_TICK, spawn_args=()):
     """Run with a rogue on ``topic`` from tick ``from_tick``; return (exit status, summary)."""
     out = tmp_path / 'run'
     domain = runs.domain(offset)
     group = supervise.ProcessGroup(tmp_path / 'logs')
     with group:
-        run = group.start('run', runs.spawn_argv(prefix, out, domain, HORIZON_S), dict(os.environ))
+        run = group.start('run', runs.spawn_argv(prefix, out, domain, HORIZON_S)
+                          + list(spawn_args), dict(os.environ))
         run_id = _wait_for_run_id(out)
         args = [*rogue_args, '--after-tick', str(from_tick)]
         if copy_run_id:  # a peer that read the run id off the wire
@@ -109,9 +110,14 @@ def test_an_intruder_in_the_last_ticks_is_reported(prefix, tmp_path, topic):
 
 @pytest.mark.parametrize('repeat', range(REPEATS))
 def test_a_peer_that_copies_the_run_id_is_still_reported(prefix, tmp_path, repeat):
-    """Forged samples with the run's id: taken (not covered), but the data tells, every time."""
+    """
+    Without a run key, forged samples with the run's id: taken, but the data tells, every time.
+
+    With a key (the spawner's default) they fail their MAC: test_run_key.py.
+    """
     topic = '/agent_02/state'
-    code, summary = _intruded_run(prefix, tmp_path, topic, 85 + repeat, copy_run_id=True)
+    code, summary = _intruded_run(prefix, tmp_path, topic, 85 + repeat, copy_run_id=True,
+                                  spawn_args=['--no-run-key'])
     assert topic in summary['foreign_writers']
     assert summary['foreign_messages'][topic].get('two different messages for one tick or '
                                                   'time', 0) > 0

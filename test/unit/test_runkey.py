@@ -14,7 +14,8 @@ import sys
 
 from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.runkey import (FINGERPRINT_HEX, load_run_key, MAC_HEX, MIN_KEY_BYTES,
-                                      open_text, RunKey, RunKeyError, sign_text, write_run_key)
+                                      open_json, open_text, RunKey, RunKeyError, sign_json,
+                                      sign_text, write_run_key)
 from mas_sync_ros.ros.codec import (encode_header, encode_tick_done, LinkStateCodec,
                                     peek_header, SampleCodec, strip_mac, verify_header_mac)
 from mas_sync_ros.ros.messages import BAD_MAC, DecodeError
@@ -140,6 +141,18 @@ def test_a_signed_text_opens_only_unchanged_on_its_channel():
     assert open_text(ch, signed[:-1] + ('0' if signed[-1] != '0' else '1')) is None
 
 
+def test_a_signed_json_object_stays_json_and_opens_only_unchanged():
+    import json
+    ch = RunKey(SECRET).channel('/run_config', RUN)
+    text = json.dumps({'node': '/clock', 'config': {'run_key': 'ab'}}, sort_keys=True)
+    signed = sign_json(ch, text)
+    assert json.loads(signed)['node'] == '/clock' and len(json.loads(signed)['mac']) == MAC_HEX
+    assert open_json(ch, signed) == text
+    assert open_json(ch, signed.replace('/clock', '/clocx')) is None
+    assert open_json(ch, text) is None
+    assert open_json(RunKey(SECRET).channel('/run_config/nodes', RUN), signed) is None
+
+
 # --- authenticated messages ---------------------------------------------------------------
 
 
@@ -242,6 +255,11 @@ def test_keyed_link_states_read_back_and_forgeries_are_refused():
 def test_keyed_headers_verify_and_give_the_frame_without_the_mac():
     ch = RunKey(SECRET).channel('/tick_done', RUN)
     raw = encode_tick_done(f'{RUN}/1,2,3', 120_000_000, ch)
+    # Padded to 4 bytes by the sender (DDS would pad it between processes, after the MAC).
+    assert len(raw) % 4 == 0
+    for frame in ('a', 'ab', 'abc', 'abcd'):
+        assert len(encode_header(5, frame, ch)) % 4 == 0
+        assert peek_header(encode_header(5, frame, ch), ch) == (5, frame)
     assert peek_header(raw, ch) == (120_000_000, f'{RUN}/1,2,3')
     assert peek_header(raw)[1].startswith(f'{RUN}/1,2,3#')
     assert strip_mac(peek_header(raw)[1]) == f'{RUN}/1,2,3'

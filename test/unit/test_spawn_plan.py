@@ -65,6 +65,24 @@ def test_only_the_monitor_gets_the_live_view_and_a_part_gets_only_its_nodes():
         'clock', 'monitor', 'fault_injector', 'leader']
 
 
+def test_a_whole_run_gets_a_new_0600_key_and_a_part_or_no_run_key_none(tmp_path):
+    import stat
+    from mas_sync_ros.supervise import with_run_key
+    out = tmp_path / 'run'
+    out.mkdir()
+    made = with_run_key(_config(out=out))
+    key = out / 'run.key'
+    assert made.run_key_file == str(key) and stat.S_IMODE(key.stat().st_mode) == 0o600
+    assert len(key.read_bytes()) == 32
+    argv = dict(node_commands(made))['clock']
+    assert f'run_key_file:={key}' in argv
+    assert key.read_bytes().hex() not in ' '.join(argv)  # the path, never the key
+    assert with_run_key(_config(out=out, run_key_file='/given.key')).run_key_file == \
+        '/given.key'
+    assert not with_run_key(_config(out=out, make_run_key=False)).run_key_file
+    assert not with_run_key(_config(out=out, nodes=parse_nodes('infra', 3))).run_key_file
+
+
 def test_a_whole_run_draws_a_run_id_and_a_part_keeps_what_it_was_given():
     drawn = with_run_id(_config()).run_id
     assert drawn.startswith('r') and len(drawn) == 17
@@ -110,8 +128,19 @@ def test_the_exit_policy(ending, spawn_reasons, monitor_reasons, verdict):
     (['--set', 'horizon=-1'], 'horizon'),
     (['--nodes', 'agents:3-4'], "--nodes: 'agents:3-4': the scenario has agents 1..3"),
     (['--seed', '-1'], '--seed: -1 is out of range: give 0..2147483647'),
+    (['--run-key', 'KEYDIR/missing.key'], '--run-key: run_key_file: KEYDIR/missing.key: no such'),
+    (['--run-key', 'KEYDIR/short.key'], 'short.key: 31 bytes, a key has at least 32'),
+    (['--run-key', 'KEYDIR/open.key'], 'mode 0644 lets the group or others at the key'),
+    (['--run-key', 'KEYDIR/good.key', '--no-run-key'], '--run-key and --no-run-key exclude'),
 ])
 def test_a_bad_command_line_is_one_line_and_exit_2(argv, says, tmp_path, capsys):
+    keys = tmp_path / 'keys'
+    keys.mkdir()
+    for name, size, mode in (('short', 31, 0o600), ('open', 32, 0o644), ('good', 32, 0o600)):
+        (keys / f'{name}.key').write_bytes(bytes(size))
+        (keys / f'{name}.key').chmod(mode)
+    argv = [a.replace('KEYDIR', str(keys)) for a in argv]
+    says = says.replace('KEYDIR', str(keys))
     code = spawn.main(['--scenario', 'counterexample_3', '--prefix', str(tmp_path / 'none'),
                        '--out', str(tmp_path / 'run'), *argv])
     err = capsys.readouterr().err
