@@ -167,8 +167,9 @@ def test_nodes_with_different_keys_refuse_each_other_by_hand(prefix, tmp_path):
 def test_the_readme_run_by_hand_with_a_key_ends_complete_and_equal(prefix, tmp_path):
     """The README's key command, and its ``-p run_key_file:=`` on every node."""
     readme = by_hand.README.read_text()
-    make = re.search(r'`(\(umask 077[^`]*)`', readme).group(1)
-    param = re.search(r'`(-p run_key_file:=[^`]*)`', readme).group(1)
+    # As rendered: a line break inside a code span is a space.
+    make = ' '.join(re.search(r'`(\(umask 077[^`]*)`', readme).group(1).split())
+    param = ' '.join(re.search(r'`(-p run_key_file:=[^`]*)`', readme).group(1).split())
     work = tmp_path / 'work'
     work.mkdir()
     import subprocess
