@@ -258,7 +258,7 @@ def test_a_node_that_dies_before_the_start_ends_the_run_by_hand(prefix, tmp_path
         runs.wait_for_line(clock_log, 'refusing to start', timeout_s=30.0)
         took = time.monotonic() - t0
         # A node started after the refusal hears it (latched) and ends too.
-        script = '\n'.join([f'cd {work}', *_setup_lines(readme_blocks()[0], runs.domain(37)),
+        script = '\n'.join([f'cd {work}', *_setup_lines(readme_blocks()[1], runs.domain(37)),
                             held_back[0]])
         os.killpg(group.procs.pop(names[-1]).pid, signal.SIGKILL)  # the sleeping stand-in
         group.start('late_follower', ['bash', '-c', script], _environment(prefix, tmp_path))
