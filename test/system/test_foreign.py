@@ -214,12 +214,14 @@ while rclpy.ok():
 def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
         prefix, tmp_path):
     out = tmp_path / 'run'
-    code = runs.run_with_intruder(prefix, tmp_path, out, runs.domain(25), 20.0, 'hostile',
+    # 100 s of sim time: a 3-agent lockstep run goes at up to ~1000 ticks/s here, and the
+    # intruder, started once the run is under way, must be heard before its end.
+    code = runs.run_with_intruder(prefix, tmp_path, out, runs.domain(25), 100.0, 'hostile',
                                   HOSTILE, timeout_s=240)
     # Every sample was refused: the agents' results are the simulation's.
-    runs.assert_matches_simulator(out, runs.simulated('counterexample_3', 1, ['horizon=20']))
+    runs.assert_matches_simulator(out, runs.simulated('counterexample_3', 1, ['horizon=100']))
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['simulated_s'] == 20.0 and summary['missing_records'] == [0, 0, 0]
+    assert summary['simulated_s'] == 100.0 and summary['missing_records'] == [0, 0, 0]
     # And the run says that foreign writers were on its topics.
     assert code == codes.EXIT_DEGRADED
     assert {'/clock', '/links', '/leader/state', *[f'/agent_0{i}/{kind}' for i in (1, 2, 3)
@@ -228,7 +230,7 @@ def test_malformed_and_out_of_range_samples_on_every_topic_change_nothing(
     assert summary['rejected_messages'] > 0  # the monitor refused its share
     for i in (1, 2, 3):  # each agent refused what came on the topics it reads
         stats = json.loads((out / 'agents' / f'agent_{i:02d}.json').read_text())
-        assert stats['tick'] == 2000 and sum(stats['rejected'].values()) > 0, stats
+        assert stats['tick'] == 10000 and sum(stats['rejected'].values()) > 0, stats
         assert not stats['diverged'] and stats['late_ticks'] == 0
 
 

@@ -158,7 +158,8 @@ def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
         # A rogue publisher on agent 2's state topic (heard by agent 1): wrong length and
         # NaN.  Started once the run is under way: before it, the clock refuses to start
         # beside a foreign writer (test_foreign.py).
-        run = group.start('run', _spawn_argv(prefix, out, domain, 20.0), dict(os.environ))
+        # 100 s of sim time: the run (up to ~1000 ticks/s) lasts until the rogue is heard.
+        run = group.start('run', _spawn_argv(prefix, out, domain, 100.0), dict(os.environ))
         _wait_under_way(out)
         env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('rogue', [sys.executable, '-c', ROGUE], env)
@@ -245,7 +246,8 @@ def test_killed_follower_gap_and_rejoin(prefix, tmp_path):
 def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp_path):
     out = tmp_path / 'run'
     with supervise.ProcessGroup(out / 'logs') as group:
-        _start_nodes(group, prefix, out, _domain(10), 60.0)
+        # A horizon the run cannot reach before the kill (it goes at up to ~1000 ticks/s).
+        _start_nodes(group, prefix, out, _domain(10), 600.0)
         summary_path = out / 'summary.json'
         deadline = time.monotonic() + 90
         # Two progress periods: the summary has been rewritten and the bag flushed.
@@ -488,7 +490,9 @@ def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(pre
         env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
         group.start('listener', [sys.executable, '-c', DIAGNOSTICS_LISTENER, str(heard_file)],
                     env)
-        run = group.start('run', _spawn_argv(prefix, out, domain, 6.0), dict(os.environ))
+        # 60 s of sim time: several seconds of wall time at up to ~1000 ticks/s, so that
+        # the once-a-second diagnostics are heard during the run.
+        run = group.start('run', _spawn_argv(prefix, out, domain, 60.0), dict(os.environ))
         code = run.wait(timeout=180)
         group.stop('listener')
     assert code == codes.EXIT_OK
@@ -507,9 +511,9 @@ def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(pre
     final = heard[-1]['status']
     run_values = final[0]['values']
     assert (final[0]['level'], final[0]['message']) == (0, 'finished, clean')
-    assert float(run_values['sim_time_s']) == summary['simulated_s'] == 6.0
+    assert float(run_values['sim_time_s']) == summary['simulated_s'] == 60.0
     assert float(run_values['wall_time_s']) == summary['wall_time_s']
-    assert int(run_values['records']) == summary['records'] == 121
+    assert int(run_values['records']) == summary['records'] == 1201
     assert int(run_values['missing_records']) == sum(summary['missing_records']) == 0
     assert int(run_values['rejected_messages']) == summary['rejected_messages'] == 0
     assert int(run_values['foreign_writers']) == len(summary['foreign_writers']) == 0
