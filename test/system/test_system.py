@@ -13,7 +13,7 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros import build, plan, spawn, supervise
+from mas_sync_ros import build, plan, spawn, status, supervise
 from mas_sync_ros.core import codes, params
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.tracefile import read_trace
@@ -171,7 +171,9 @@ def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
     assert [r for r in summary['degraded_reasons'] if r.startswith('foreign_writers: ')]
     stats = json.loads((out / 'agents' / 'agent_01.json').read_text())
     assert sum(stats['rejected'].values()) > 0
-    assert {'wrong_length', 'non_finite'} & set(stats['rejected'])
+    # A spawner run has a run key: the rogue's samples fail their MAC before their fields
+    # are read (the field checks themselves: test/unit/test_codec.py).
+    assert set(stats['rejected']) == {'mac'}
     tr = read_trace(out / 'trace.csv')
     assert np.all(np.isfinite(tr['x'][:, 1:]))
     # The rogue messages changed nothing: the run still equals the simulation.
@@ -480,6 +482,11 @@ except KeyboardInterrupt:
 """
 
 
+def _shown(value):
+    """Return ``value`` as /diagnostics shows it (status.DIAGNOSTIC_DIGITS significant digits)."""
+    return float(f'{value:.{status.DIAGNOSTIC_DIGITS}g}')
+
+
 def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(prefix, tmp_path):
     """A /diagnostics subscriber, as rqt_runtime_monitor or Foxglove: the run and each agent."""
     out = tmp_path / 'run'
@@ -512,14 +519,14 @@ def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(pre
     run_values = final[0]['values']
     assert (final[0]['level'], final[0]['message']) == (0, 'finished, clean')
     assert float(run_values['sim_time_s']) == summary['simulated_s'] == 60.0
-    assert float(run_values['wall_time_s']) == summary['wall_time_s']
+    assert float(run_values['wall_time_s']) == _shown(summary['wall_time_s'])
     assert int(run_values['records']) == summary['records'] == 1201
     assert int(run_values['missing_records']) == sum(summary['missing_records']) == 0
     assert int(run_values['rejected_messages']) == summary['rejected_messages'] == 0
     assert int(run_values['foreign_writers']) == len(summary['foreign_writers']) == 0
     assert float(run_values['late_percent']) == 100 * summary['lateness']['fraction'] == 0
     assert int(run_values['agent_ticks']) == summary['lateness']['agent_ticks'] > 0
-    assert float(run_values['max_error']) == summary['final_max_error']
+    assert float(run_values['max_error']) == _shown(summary['final_max_error'])
     assert int(run_values['unreachable_agents']) == summary['final_unreachable_agents']
     assert float(run_values['real_time_factor']) > 0
     # One status per agent, with the last record's error norm and reachability (trace.csv)
@@ -529,7 +536,7 @@ def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(pre
     for i, agent in enumerate(final[1:], start=1):
         v = agent['values']
         assert agent['level'] == 0 and int(v['missing_records']) == 0, agent
-        assert float(v['error_norm']) == tr['error_norm'][-1, i]
+        assert float(v['error_norm']) == _shown(tr['error_norm'][-1, i])
         assert int(v['reachable']) == tr['reachable'][-1, i]
         assert int(v['reachable_true']) == tr['reachable_true'][-1, i]
-        assert float(v['gain']) == summary['final_applied_gains'][i - 1]
+        assert float(v['gain']) == _shown(summary['final_applied_gains'][i - 1])
