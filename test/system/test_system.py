@@ -177,7 +177,7 @@ def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
     tr = read_trace(out / 'trace.csv')
     assert np.all(np.isfinite(tr['x'][:, 1:]))
     # The rogue messages changed nothing: the run still equals the simulation.
-    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=20']))
+    assert_matches_simulator(out, simulated('counterexample_3', 1, ['horizon=100']))
 
 
 ROGUE = """
