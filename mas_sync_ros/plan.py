@@ -285,7 +285,9 @@ def node_commands(config: RunConfig) -> List[Tuple[str, List[str]]]:
     cmds = [] if not config.nodes.infra else [
         ('clock', argv('clock')),
         ('monitor', argv('monitor', ('run_dir', out),
-                         ('mode_label', f'distributed-{config.mode}'), tail=live)),
+                         ('mode_label', f'distributed-{config.mode}'),
+                         *((('record_plants', 'true'),) if config.plant != PLANT_MODES[0]
+                           else ()), tail=live)),
         ('fault_injector', argv('fault_injector', ('run_dir', out))),
         ('leader', argv('leader')),
     ]

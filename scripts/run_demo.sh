@@ -4,6 +4,7 @@
 # centralized simulation of the same link schedule, their comparison, and the figures.
 #   scripts/run_demo.sh [--scenario NAME|FILE] [--seed N] [--horizon S] [--out DIR]
 #                       [--agents-per-process K] [--protocol ntm|plain|hybrid] [--live [PORT]]
+#                       [--plant internal|nodes]
 #   (defaults: paper_manipulators_30, 1, 30 s, a new runs/demo/<scenario>-<time> that
 #   runs/demo/latest points at (a given --out must not hold a run), one process per follower, the
 #   scenario's protocol; the other two protocols are simulated on the same links for versus.png;
@@ -22,6 +23,7 @@ out=
 per_process=1
 protocol=
 live=()
+plant=internal
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario) scenario=$2; shift 2 ;;
@@ -32,7 +34,8 @@ while [ $# -gt 0 ]; do
     --protocol) protocol=$2; shift 2 ;;
     --live)
       if [[ ${2:-} =~ ^[0-9]+$ ]]; then live=(--live "$2"); shift 2; else live=(--live); shift; fi ;;
-    -h|--help) sed -n 2,15p "$0"; exit 0 ;;
+    --plant) plant=$2; shift 2 ;;
+    -h|--help) sed -n 2,17p "$0"; exit 0 ;;
     *) echo "run_demo.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -53,6 +56,7 @@ fi
 # reaches the spawner, which stops every node by PID.
 bash "$repo/scripts/spawn_agents.sh" --scenario "$scenario" --seed "$seed" --horizon "$horizon" \
   --agents-per-process "$per_process" ${protocol:+--protocol "$protocol"} "${live[@]}" \
+  --plant "$plant" \
   --out "$out/distributed" &
 spawner=$!
 trap 'kill -TERM "$spawner" 2>/dev/null; wait "$spawner"; exit 130' TERM INT

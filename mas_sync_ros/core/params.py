@@ -217,6 +217,10 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
     RunParameter('record_bag', bool, True,
                  'record what the monitor hears and publishes into run_dir/bag (rosbag2, MCAP)',
                  nodes=(MONITOR,)),
+    RunParameter('record_plants', bool, False,
+                 "record every agent's external plant into the bag: /agent_XX/joint_states and "
+                 '/agent_XX/effort_controller/commands (the spawner sets it with --plant nodes|'
+                 'external)', nodes=(MONITOR,)),
     RunParameter('diagnostics_period', float, 1.0,
                  'wall seconds between statuses on /diagnostics (0: none)', nodes=(MONITOR,),
                  low=0.0, high=3600.0, unit='s'),

@@ -26,7 +26,7 @@ import numpy as np
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String, UInt32
+from std_msgs.msg import Float64MultiArray, String, UInt32
 
 from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
                      SEEN_BAD_MAC, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
@@ -49,14 +49,16 @@ from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame, to_t
 from ..ros.live import open_live_view
 from ..ros.messages import BAD_MAC, DecodeError, diagnostics_to_msg, link_names, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_record_topic, agent_state_topic,
-                          CHANNEL_MEASUREMENT, DIAGNOSTICS_QOS, FOREIGN_READER_QOS,
-                          MONITOR_LINKS_QOS, MONITOR_QOS, STATE_QOS, TOPIC_CLOCK,
-                          TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS, TOPIC_FOREIGN_WRITERS,
+                          agent_topic, CHANNEL_MEASUREMENT, DIAGNOSTICS_QOS,
+                          FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_QOS, PLANT_QOS,
+                          STATE_QOS, TOPIC_CLOCK, TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS,
+                          TOPIC_EFFORT_COMMANDS, TOPIC_FOREIGN_WRITERS, TOPIC_JOINT_STATES,
                           TOPIC_LEADER_STATE, TOPIC_LINKS)
 from ..status import RateWindow, run_diagnostics
 
 #: Type of the sample topics in the bag.
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 #: Wall seconds between progress lines and summary rewrites.
 PROGRESS_PERIOD_S = 3.0
 #: Folder of the rosbag2 recording inside the run directory.
@@ -193,6 +195,8 @@ class Monitor(RunNode):
                 subs.append(self.create_subscription(
                     JointState, topic, lambda m, topic=topic: self._record_raw(
                         topic, m, self.measurement_channel), MONITOR_QOS, raw=True))
+        if self.get_parameter('record_plants').value:
+            self._record_plants()
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs], self.run_id,
                                    run_key=key)
@@ -205,6 +209,34 @@ class Monitor(RunNode):
             TOPIC_CLOCK: 1, **({} if key is None else {TOPIC_CLOCK_AUTH: 1}),
             **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
             **{sub.topic_name: 1 for sub in subs}}, self.run_id, key)
+
+    def _record_plants(self) -> None:
+        """Record every agent's external plant: its joint states and its commands."""
+        # Not among the readiness needs: the followers wait for their plants themselves.
+        self.plant_stamp_ns = [0] * (self.n_agents + 1)
+        for i in range(1, self.n_agents + 1):
+            states, commands = agent_topic(i, TOPIC_JOINT_STATES), \
+                agent_topic(i, TOPIC_EFFORT_COMMANDS)
+            self.create_subscription(JointState, states,
+                                     lambda m, i=i, t=states: self._on_plant_state(i, t, m),
+                                     PLANT_QOS, raw=True)
+            self.create_subscription(Float64MultiArray, commands,
+                                     lambda m, i=i, t=commands: self._on_command(i, t, m),
+                                     PLANT_QOS, raw=True)
+
+    def _on_plant_state(self, agent_id: int, topic: str, raw: bytes) -> None:
+        try:
+            stamp_ns, _ = peek_header(raw)
+        except ValueError:
+            return  # the follower refuses and counts it; the bag keeps what it can place
+        if stamp_ns >= 0 and self.bag is not None:
+            self.plant_stamp_ns[agent_id] = stamp_ns
+            self.bag.write_raw(topic, JOINT_STATE, raw, stamp_ns)
+
+    def _on_command(self, agent_id: int, topic: str, raw: bytes) -> None:
+        # A command has no header: it is logged at the time of the state it answers.
+        if self.bag is not None:
+            self.bag.write_raw(topic, FLOAT64_MULTI_ARRAY, raw, self.plant_stamp_ns[agent_id])
 
     def _setup_diagnostics(self, scenario: Scenario) -> None:
         """Start the progress timer and the statuses on /diagnostics."""

@@ -4,7 +4,7 @@ Benchmark of the distributed system against the lockstep floor of bare rclpy, pe
 
     .venv/bin/python scripts/bench/bench_distributed.py [--layouts 1,10,30] [--horizon 5]
         [--ticks 1500] [--no-realtime] [--realtime-layouts 1,10] [--realtime-horizon 10]
-        [--prefix install]
+        [--prefix install] [--plant internal|nodes]
 
 For each layout (agents per process) it runs the floor (``scripts/bench/bench_floor.py``: a bare
 rclpy barrier with the project's message pattern, environment, QoS, executor and process
@@ -88,7 +88,7 @@ def _tail(path: Path, lines: int = 8) -> str:
 def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizon: float,
                 out: Path, domain_id: int, live: Optional[plan.LiveView] = None, seed: int = 1,
                 timeout_s: float = 1800.0, real_time_factor: Optional[float] = None,
-                run_key_file: str = '') -> dict:
+                run_key_file: str = '', plant: str = 'internal') -> dict:
     """
     Run the project once (``plan.node_commands``); return its figures.
 
@@ -114,7 +114,7 @@ def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizo
     config = plan.RunConfig(prefix, name, sc.n_agents, out, domain_id, seed=seed, mode=mode,
                             horizon=horizon, agents=sc.n_agents if sets else None,
                             real_time_factor=real_time_factor, per_process=per_process,
-                            live=live, run_key_file=run_key_file or None)
+                            live=live, run_key_file=run_key_file or None, plant=plant)
     try:  # what supervise.run does: no follower computes the design or imports scipy
         plan.warm_design_cache(config)
     except ValueError as exc:
@@ -294,7 +294,7 @@ def _summary(run: Path) -> dict:
 
 
 def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
-                       seed: int = 1, per_process: int = 1) -> dict:
+                       seed: int = 1, per_process: int = 1, plant: str = 'internal') -> dict:
     """
     Realtime run at factor 1.0 (30 agents, ``per_process`` each) against the simulation.
 
@@ -309,7 +309,7 @@ def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
     """
     run_dir, sim_dir = out / 'distributed', out / 'simulated'
     result = run_project(prefix, 30, per_process, 'realtime', horizon, run_dir, domain_id,
-                         seed=seed, real_time_factor=1.0)
+                         seed=seed, real_time_factor=1.0, plant=plant)
     links = run_dir / 'links.json'
     if not links.exists():
         raise RunFailed(f'realtime: {links} was not written')
@@ -397,6 +397,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--agents', type=int, default=30)
     p.add_argument('--layouts', type=parse_layouts, default=[1, 10, 30],
                    help='agents per process, comma-separated (default 1,10,30)')
+    p.add_argument('--plant', choices=('internal', 'nodes'), default='internal',
+                   help="the project's plants: in the followers (default) or plant nodes "
+                   "behind ros2_control's topics (spawn --plant nodes), one per follower "
+                   'process')
     p.add_argument('--agents-per-process', type=int, default=None,
                    help='one layout only (same as --layouts K)')
     p.add_argument('--horizon', type=float, default=5.0,
@@ -478,7 +482,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 print(f'bench_distributed: error: {exc}', file=sys.stderr, flush=True)
         try:
             pr = run_project(prefix, args.agents, k, 'lockstep', args.horizon,
-                             out / f'project_{tag}', domain(), seed=args.seed)
+                             out / f'project_{tag}', domain(), seed=args.seed,
+                             plant=args.plant)
             row['project'] = pr
             print(f"[project] {pr['ticks']} ticks in {pr['wall_s']:.2f} s: "
                   f"{pr['ticks_per_s']:.1f} ticks/s, real-time factor "
@@ -494,7 +499,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             try:
                 realtime_runs.append(run_realtime_check(
                     prefix, args.realtime_horizon, out / f'realtime_{k:02d}', domain(),
-                    args.seed, k))
+                    args.seed, k, args.plant))
             except RunFailed as exc:
                 errors.append(str(exc))
                 print(f'bench_distributed: error: {exc}', file=sys.stderr, flush=True)

@@ -337,3 +337,35 @@ def test_the_readme_pypi_block_as_written_twice_from_a_clone(tmp_path):
         assert (out / 'report' / 'errors_grid.png').is_file()  # the block's last line
         assert sorted(p.name for p in (out / 'agents').iterdir()) == [
             'agent_01.json', 'agent_02.json', 'agent_03.json']
+
+
+def test_the_readme_run_by_hand_with_plant_nodes(prefix, tmp_path):
+    """The three-agent run by hand with the README's plant nodes ("Drive your own robot")."""
+    text = README.read_text()
+    start = text.index('## Drive your own robot')
+    block = re.findall(r'```bash\n(.*?)```', text[start:text.index('\n## ', start + 5)],
+                       re.S)[0].strip().splitlines()
+    assert len(block) == 1 and 'mas_sync_ros plant' in block[0]
+    domain = runs.domain(36)
+    with supervise.ProcessGroup(tmp_path / 'logs') as group:
+        # The followers as the README says: each with -p plant:=external.
+        work, names = start_terminals(
+            group, prefix, tmp_path, domain,
+            edit=lambda line: line + ' -p plant:=external' if ' follower ' in line else line)
+        setup = readme_blocks()[1]  # the ROS 2 install's terminal set-up
+        script = '\n'.join([f'cd {work}', *_setup_lines(setup, domain), block[0], 'wait'])
+        group.start('terminal_plants', ['bash', '-c', script], _environment(prefix, tmp_path))
+        codes, _ = wait_all(group, 180)
+    logs = {n: (tmp_path / 'logs' / f'{n}.log').read_text() for n in codes}
+    assert codes == dict.fromkeys(codes, 0), (codes, {n: logs[n][-3000:] for n in codes})
+    assert logs['terminal_plants'].count('every plant reached the horizon') == 3
+    out = work / 'runs' / 'by_hand'
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['bag_complete'] is True and summary['missing_records'] == [0, 0, 0]
+    sc = load_scenario('counterexample_3', ['horizon=10', 'mode=sampled'])
+    res = simulate(sc, seed=1, schedule=LinkSchedule.load(out / 'links.json', sc.topology))
+    tr = read_trace(out / 'trace.csv')
+    np.testing.assert_allclose(tr['error_norm'][:, 1:], res.error_norm, rtol=0, atol=TOLERANCE)
+    for a in (1, 2, 3):  # every state came from the agent's plant node
+        stats = json.loads((out / 'agents' / f'agent_{a:02d}.json').read_text())
+        assert stats['plant']['states_used'] == 1001 and stats['plant']['commands_sent'] == 1000

@@ -50,6 +50,13 @@ def test_lockstep_with_plant_nodes_equals_the_sampled_simulation(
         assert p['topic'] == f'/agent_{a:02d}/joint_states'
         assert p['states_used'] == ticks + 1 and p['commands_sent'] == ticks, (a, p)
         assert p['silent_intervals'] == 0 and not p['refused'] and p['late'] == 0
+    # The bag holds the plant topics: every command, and the states they answer.
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out / 'bag']) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    for a in range(1, 31):
+        assert counts[f'/agent_{a:02d}/effort_controller/commands'] == ticks, a
+        assert counts[f'/agent_{a:02d}/joint_states'] >= ticks + 1, a
     name = 'plant_01' if per_process == 1 else 'plants_001_010'
     assert 'every plant reached the horizon' in (out / 'logs' / f'{name}.log').read_text()
 
