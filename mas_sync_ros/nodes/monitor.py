@@ -50,7 +50,7 @@ from ..ros.live import open_live_view
 from ..ros.messages import BAD_MAC, DecodeError, diagnostics_to_msg, link_names, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_record_topic, agent_state_topic,
                           agent_topic, CHANNEL_MEASUREMENT, DIAGNOSTICS_QOS,
-                          FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_QOS, PLANT_QOS,
+                          FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_PLANT_QOS, MONITOR_QOS,
                           STATE_QOS, TOPIC_CLOCK, TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS,
                           TOPIC_EFFORT_COMMANDS, TOPIC_FOREIGN_WRITERS, TOPIC_JOINT_STATES,
                           TOPIC_LEADER_STATE, TOPIC_LINKS)
@@ -196,7 +196,7 @@ class Monitor(RunNode):
                     JointState, topic, lambda m, topic=topic: self._record_raw(
                         topic, m, self.measurement_channel), MONITOR_QOS, raw=True))
         if self.get_parameter('record_plants').value:
-            self._record_plants()
+            subs += self._record_plants()
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs], self.run_id,
                                    run_key=key)
@@ -210,19 +210,21 @@ class Monitor(RunNode):
             **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
             **{sub.topic_name: 1 for sub in subs}}, self.run_id, key)
 
-    def _record_plants(self) -> None:
-        """Record every agent's external plant: its joint states and its commands."""
-        # Not among the readiness needs: the followers wait for their plants themselves.
+    def _record_plants(self) -> list:
+        """Subscribe to every agent's external plant (joint states, commands); return them."""
+        # Among the readiness needs, so that the bag has them from the start.
         self.plant_stamp_ns = [0] * (self.n_agents + 1)
+        subs = []
         for i in range(1, self.n_agents + 1):
             states, commands = agent_topic(i, TOPIC_JOINT_STATES), \
                 agent_topic(i, TOPIC_EFFORT_COMMANDS)
-            self.create_subscription(JointState, states,
-                                     lambda m, i=i, t=states: self._on_plant_state(i, t, m),
-                                     PLANT_QOS, raw=True)
-            self.create_subscription(Float64MultiArray, commands,
-                                     lambda m, i=i, t=commands: self._on_command(i, t, m),
-                                     PLANT_QOS, raw=True)
+            subs.append(self.create_subscription(
+                JointState, states, lambda m, i=i, t=states: self._on_plant_state(i, t, m),
+                MONITOR_PLANT_QOS, raw=True))
+            subs.append(self.create_subscription(
+                Float64MultiArray, commands, lambda m, i=i, t=commands: self._on_command(i, t, m),
+                MONITOR_PLANT_QOS, raw=True))
+        return subs
 
     def _on_plant_state(self, agent_id: int, topic: str, raw: bytes) -> None:
         try:

@@ -150,6 +150,11 @@ TICK_DONE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 PLANT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+#: The monitor's readers of the plant topics: the same, and deep, since the lockstep clock does
+#: not wait for the monitor (a depth-10 reader lost 5 of an agent's 50 commands under load).
+MONITOR_PLANT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
 #: Each node's report on ``/foreign_writers`` is kept by its writer (a monitor that matches
 #: late gets it); the monitor's reader keeps every node's (one keyless topic, many writers).
 FOREIGN_QOS = _latched(1)
