@@ -15,6 +15,7 @@ from .core.codes import EXIT_DEGRADED, EXIT_USAGE
 from .core.control import PROTOCOLS
 from .core.cost import ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS
 from .core.design import scenario_design
+from .core.difference import DIFFERENCE_FORMULA
 from .core.errors import ConfigurationError, ScenarioError
 from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
 from .core.gains import theorem_quantities
@@ -244,7 +245,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .report import compare
+    from .report import compare, compare_line
     if not args.tol >= 0.0:
         raise ScenarioError(f'compare: --tol {args.tol:g}: give a tolerance of 0 or more')
     try:
@@ -261,15 +262,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     problems = comparison_problems(*coverage, names=(args.run_a, args.run_b))
     result['coverage'] = coverage
     result['incomplete'] = problems
-    worst = int(np.argmax(result['max_difference'])) + 1
     for tag, title in zip('AB', result['runs']):
         print(f'{tag}: {title}')
     print(f"compared {result['common_records']} common records over "
           f"{result['time_span_s'][0]:g}-{result['time_span_s'][1]:g} s "
           f"({result['missing']} agent-records missing in one run)")
-    print('largest error-norm difference | |e_a| - |e_b| |: '
-          f"{result['overall']:.3g} (agent {worst}); tolerance "
-          f"{result['tolerance']:g}: {'EQUAL' if result['equal'] else 'DIFFERENT'}")
+    print(compare_line(result))
     if problems:
         print(('accepted with --allow-missing: ' if args.allow_missing else
                'INCOMPLETE (equal only on the common records): ') + '; '.join(problems)
@@ -349,7 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f'most frames of network.gif (default {MAX_FRAMES}; a longer run is '
                    'drawn every few records)')
     p.set_defaults(func=cmd_report)
-    p = sub.add_parser('compare', help='largest per-agent error difference of two runs',
+    p = sub.add_parser('compare', help='largest relative error difference of two runs, '
+                       f'{DIFFERENCE_FORMULA}',
                        epilog='exit status: 0 equal within the tolerance over the same time '
                        'span with no agent-record missing; 1 different; 2 bad input (not '
                        f'a run directory); {EXIT_INCOMPLETE} equal on the common records but '
@@ -357,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
                        '(one stopped early), unless --allow-missing')
     p.add_argument('run_a', help='a run directory (e.g. the distributed run)')
     p.add_argument('run_b', help='another of the same scenario (e.g. its simulation)')
-    p.add_argument('--tol', type=finite_float, default=1e-6, help='tolerance of the verdict')
+    p.add_argument('--tol', type=finite_float, default=1e-6,
+                   help='largest relative error difference taken as equal (default 1e-6)')
     p.add_argument('--plot', help='PNG of the difference over time')
     p.add_argument('--json', action='store_true', help='also print the result as JSON')
     p.add_argument('--allow-missing', action='store_true',

@@ -2,7 +2,7 @@
 Figures and comparisons of a run directory (simulator or distributed: one trace format).
 
 ``mas-sync report RUN_DIR`` writes PNGs answering what the paper's figures answer;
-``mas-sync compare RUN_A RUN_B`` reports the largest per-agent difference in tracking error.
+``mas-sync compare RUN_A RUN_B`` reports their largest relative error difference.
 Plotting is kept here, apart from the computation in :mod:`mas_sync_ros.core`.
 """
 
@@ -14,6 +14,8 @@ from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
+from .core.difference import (common_records, describe, DIFFERENCE_FORMULA,
+                              DIFFERENCE_NAME, error_difference, largest)
 from .core.tracefile import read_run, read_summary
 
 #: Default agent of the reachability-vs-error figure (the paper's Fig. 8 shows agent 21).
@@ -215,11 +217,6 @@ def _save(fig, path: Path, plt) -> Path:
     return path
 
 
-#: The measure ``compare`` reports and draws: per record and agent, the difference of the
-#: two runs' tracking-error norms.
-DIFFERENCE_NAME = '| |e_a| - |e_b| |, the error-norm difference'
-
-
 def difference_floor(values: np.ndarray) -> float:
     """
     Return the floor of a log plot of ``values``: a decade below the smallest positive one.
@@ -236,57 +233,92 @@ def difference_floor(values: np.ndarray) -> float:
 def compare(run_a: Path, run_b: Path, tolerance: float = DEFAULT_TOLERANCE,
             plot: Optional[Path] = None) -> Dict[str, object]:
     """
-    Largest per-agent difference of the tracking-error norm over the common time span.
+    Compare two runs by the relative error difference over their common records.
 
-    Records are matched by time (to 1e-9 s); an agent missing in either run at a time is
-    left out there and counted.
+    The measure is :func:`~mas_sync_ros.core.difference.error_difference` (``run_b`` the
+    reference), the one the spawner's reference check reports.  Records are matched by time
+    (to 1e-9 s); an agent missing in either run at a time is left out there and counted.
 
     Returns
     -------
     dict
-        ``runs`` (each run's scenario, mode, protocol/gain and seed), ``max_difference``
-        per agent, ``overall``, ``tolerance``, ``equal`` (overall <= tolerance),
-        ``common_records`` and ``missing``.
+        ``runs`` (each run's scenario, mode, protocol/gain and seed), ``measure`` and
+        ``formula``, ``max_difference`` per agent (1..N), ``leader_difference``,
+        ``overall`` (the largest, leader included), ``agent`` and ``t_s`` where it is
+        (agent 0: the leader), ``tolerance``, ``equal`` (overall <= tolerance),
+        ``common_records``, ``missing`` and ``time_span_s``.
 
     """
     a = read_run(run_a)[1]
     b = read_run(run_b)[1]
-    if a['error_norm'].shape[1] != b['error_norm'].shape[1]:
-        raise ValueError('the runs have different numbers of agents')
-    ia, ib = [], []
-    j = 0
-    for i, t in enumerate(a['t']):
-        while j < len(b['t']) and b['t'][j] < t - 1e-9:
-            j += 1
-        if j < len(b['t']) and abs(b['t'][j] - t) <= 1e-9:
-            ia.append(i)
-            ib.append(j)
-    if not ia:
+    if a['e'].shape[1:] != b['e'].shape[1:]:
+        raise ValueError('the runs have different numbers of agents or states')
+    ia, ib = common_records(a['t'], b['t'])
+    if not len(ia):
         raise ValueError('the runs have no record time in common')
-    ea, eb = a['error_norm'][ia, 1:], b['error_norm'][ib, 1:]
-    diff = np.abs(ea - eb)
+    diff = error_difference(a['e'][ia, 1:], b['e'][ib, 1:], a['x'][ia, 0], b['x'][ib, 0])
     missing = int(np.isnan(diff).sum())
-    per_agent = np.nanmax(np.where(np.isnan(diff), -np.inf, diff), axis=0)
-    overall = float(np.max(per_agent))
+    per_agent = np.max(np.where(np.isnan(diff), -np.inf, diff), axis=0)
+    worst = largest(diff)
+    if worst is None:
+        raise ValueError('the runs have no agent-record in common')
     if plot is not None:
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(7, 3))
-        largest = np.nanmax(np.where(np.isnan(diff), -np.inf, diff), axis=1)
-        floor = difference_floor(largest)
-        ax.semilogy(a['t'][ia], np.maximum(largest, floor), lw=0.8, label=DIFFERENCE_NAME)
-        ax.axhline(tolerance, color='r', ls='--', lw=0.8, label=f'tolerance {tolerance:g}')
-        ax.axhline(floor, color='0.5', ls=':', lw=0.8,
-                   label=f'floor {floor:.0e}: a difference of 0 is drawn here')
-        ax.set_xlabel('time [s]')
-        ax.set_ylabel('largest over agents')
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        _save(fig, Path(plot), plt)
+        plot_difference(a['t'][ia], diff, tolerance, Path(plot))
     return {'runs': [_title(Path(run_a)), _title(Path(run_b))],
-            'max_difference': [float(v) for v in per_agent], 'overall': overall,
-            'tolerance': tolerance, 'equal': bool(overall <= tolerance),
+            'measure': DIFFERENCE_NAME, 'formula': DIFFERENCE_FORMULA,
+            'max_difference': [float(v) if np.isfinite(v) else None for v in per_agent[1:]],
+            'leader_difference': float(per_agent[0]) if np.isfinite(per_agent[0]) else None,
+            'overall': worst.value, 'agent': worst.agent,
+            't_s': float(a['t'][ia[worst.record]]),
+            'tolerance': tolerance, 'equal': bool(worst.value <= tolerance),
             'common_records': len(ia), 'missing': missing,
             'time_span_s': [float(a['t'][ia[0]]), float(a['t'][ia[-1]])]}
+
+
+def compare_line(result: Dict[str, object]) -> str:
+    """
+    Return ``compare``'s verdict line on :func:`compare`'s result.
+
+    ``largest relative error difference |e_a - e_b| / max(1, |x0|) 1.01e-14 (agent 30 at
+    12.4 s); tolerance 1e-06: EQUAL``.
+    """
+    where = 'the leader' if result['agent'] == 0 else f"agent {result['agent']}"
+    return (f"{describe(result['overall'])} ({where} at {result['t_s']:g} s); tolerance "
+            f"{result['tolerance']:g}: {'EQUAL' if result['equal'] else 'DIFFERENT'}")
+
+
+def difference_labels(floor: float, tolerance: float) -> Dict[str, str]:
+    """Return the legend of difference.png: the measure, the tolerance and the floor."""
+    return {'difference': f'largest {DIFFERENCE_NAME} over agents, {DIFFERENCE_FORMULA}',
+            'tolerance': f'tolerance {tolerance:g}',
+            'floor': f'floor {floor:.0e}: a difference of 0 is drawn here'}
+
+
+def plot_difference(t: np.ndarray, diff: np.ndarray, tolerance: float,
+                    path: Path) -> List[str]:
+    """
+    Draw difference.png: the largest difference over agents per record, tolerance and floor.
+
+    ``diff`` is :func:`~mas_sync_ros.core.difference.error_difference` at the record times
+    ``t`` [s].  A zero cannot be drawn on the log axis: it is drawn at the floor
+    (:func:`difference_floor`), which is marked and labelled.  Returns the legend's texts.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 3))
+    per_record = np.max(np.where(np.isnan(diff), -np.inf, diff), axis=1)
+    floor = difference_floor(per_record)
+    labels = difference_labels(floor, tolerance)
+    # A record with every agent missing is not drawn (at the floor it would read as equal).
+    drawn = np.where(np.isfinite(per_record), np.maximum(per_record, floor), np.nan)
+    ax.semilogy(t, drawn, lw=0.8, label=labels['difference'])
+    ax.axhline(tolerance, color='r', ls='--', lw=0.8, label=labels['tolerance'])
+    ax.axhline(floor, color='0.5', ls=':', lw=0.8, label=labels['floor'])
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel(f'{DIFFERENCE_NAME} (dimensionless)')
+    legend = ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path, plt)
+    return [text.get_text() for text in legend.get_texts()]
 
 
 #: Most frames of an animation: a longer run is drawn every few records.

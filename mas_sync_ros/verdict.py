@@ -17,6 +17,7 @@ import time
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
 from .core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from .core.difference import describe, DIFFERENCE_FORMULA, DIFFERENCE_NAME
 from .core.files import replace_json
 from .core.metrics import degradation, reference_reason
 from .core.reference import reference_check
@@ -87,14 +88,16 @@ def verdict_record(status: int, reasons: Sequence[str],
     ``exit_status``; ``reasons`` (empty when complete); ``equal_to_simulation``: whether a
     lockstep run equals the sampled simulation of its links (None: not compared, a realtime
     run or one that did not reach its end) and ``largest_difference``, the reference check's
-    measure (relative to ``max(1, |x0|)``).
+    figure in the project's one measure, named by ``difference_measure``
+    (:mod:`mas_sync_ros.core.difference`: the relative error difference).
     """
     equal = None if reference is None else bool(reference.get('equal'))
     return {'status': VERDICT_WORDS.get(status, str(status)), 'exit_status': status,
             'reasons': list(reasons) if status != EXIT_OK else [],
             'equal_to_simulation': equal,
             'largest_difference': None if reference is None
-            else reference.get('max_difference')}
+            else reference.get('max_difference'),
+            'difference_measure': f'{DIFFERENCE_NAME} {DIFFERENCE_FORMULA}'}
 
 
 def verdict_line(verdict: Dict[str, Any], lateness: Optional[Dict[str, Any]] = None,
@@ -115,8 +118,7 @@ def verdict_line(verdict: Dict[str, Any], lateness: Optional[Dict[str, Any]] = N
                 'monitor judges the run)')
     if verdict['equal_to_simulation']:
         return ('[spawn] COMPLETE: reached the horizon, every agent-record in, equal to the '
-                'sampled simulation of its links (largest state difference '
-                f'{verdict["largest_difference"]:.3g} relative to max(1, |x0|))')
+                f'sampled simulation of its links ({describe(verdict["largest_difference"])})')
     late = lateness or {}
     ticks, n_late = int(late.get('agent_ticks') or 0), int(late.get('late_or_missing') or 0)
     shown = f'{n_late / ticks:.2%}' if ticks else 'no'
@@ -179,10 +181,9 @@ def check_reference(out: Path, scenario: Scenario, seed: int) -> Optional[Dict[s
     summary['reference_check'] = check
     _write_summary(out, summary)
     if check['equal']:
-        print(f'[spawn] equal to the sampled simulation of its links: largest state '
-              f'difference |x_run - x_sim| / max(1, |x0|) {check["max_difference"]:.3g} over '
-              f'{check["agent_records"]} agent-records ({check["wall_time_s"]:.1f} s to '
-              'check)', flush=True)
+        print(f'[spawn] equal to the sampled simulation of its links: '
+              f'{describe(check["max_difference"])} over {check["agent_records"]} '
+              f'agent-records ({check["wall_time_s"]:.1f} s to check)', flush=True)
     else:
         print(f'[spawn] {reference_reason(check)}', file=sys.stderr, flush=True)
     return check

@@ -9,6 +9,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
+from .difference import describe
 from .gains import zoh_gain_cap
 from .results import DIVERGENCE_LIMIT, SimulationResult
 from .scenario import Scenario
@@ -453,15 +454,15 @@ def reference_reason(check: Mapping[str, Any]) -> str:
     """Return the degradation reason of a failed :mod:`~mas_sync_ros.core.reference` check."""
     if check.get('error'):
         return f'reference_check: not made ({check["error"]})'
-    largest = 'none compared'
+    largest = 'no agent-record compared'
     if check.get('max_difference') is not None:
         who = 'the leader' if check.get('agent') == 0 else f'agent {check.get("agent")}'
-        largest = (f'{check["max_difference"]:.3g} relative to max(1, |x0|) ({who} at '
+        largest = (f'{describe(check["max_difference"])} ({who} at '
                    f'{check.get("t_s"):g} s), {check.get("differing_agents")} agents beyond '
                    f'{check.get("tolerance"):g}')
     return (f'reference_check: the records differ from the sampled simulation of the same '
-            f'links: largest difference {largest}; {check.get("believed_mismatches")} '
-            'believed reachabilities differ')
+            f'links: {largest}; {check.get("believed_mismatches")} believed reachabilities '
+            'differ')
 
 
 def with_degradation(summary: Dict[str, Any]) -> Dict[str, Any]:

@@ -28,7 +28,8 @@ def test_a_second_spawn_into_the_same_out_is_refused_and_the_first_stays_byte_id
     # The run says what it is, last, and so does its summary.
     assert first.stdout.strip().splitlines()[-1].startswith(
         '[spawn] COMPLETE: reached the horizon, every agent-record in, equal to the sampled '
-        'simulation of its links (largest state difference '), first.stdout[-1000:]
+        'simulation of its links (largest relative error difference |e_a - e_b| / '
+        'max(1, |x0|) '), first.stdout[-1000:]
     verdict = json.loads((out / 'summary.json').read_text())['verdict']
     assert verdict['status'] == 'complete' and verdict['exit_status'] == 0
     assert verdict['equal_to_simulation'] is True and verdict['largest_difference'] < 1e-9

@@ -56,22 +56,26 @@ def test_grid_shape():
 def test_compare_identical_equal_perturbed_different(runs, tmp_path):
     same = compare(runs['ntm'], runs['ntm'])
     assert same['equal'] and same['overall'] == 0.0
-    # Perturb one agent's error norm by 1e-5 at one record: found, attributed, not equal.
+    # Perturb one agent's error by 1e-5 at one record: found, attributed, not equal.
     perturbed = tmp_path / 'perturbed'
     perturbed.mkdir()
     lines = (runs['ntm'] / 'trace.csv').read_text().splitlines()
     header = lines[0].split(',')
-    col = header.index('error_norm')
+    col = header.index('e1')
     row = 1 + 4 * 10 + 2  # record 10, agent 2 (each record: leader + 3 agents)
     cells = lines[row].split(',')
     assert cells[1] == '2'
+    leader = lines[row - 2].split(',')
+    assert leader[1] == '0'
+    x0 = [float(leader[header.index(f'x{k + 1}')]) for k in range(2)]
     cells[col] = repr(float(cells[col]) + 1e-5)
     lines[row] = ','.join(cells)
     (perturbed / 'trace.csv').write_text('\n'.join(lines) + '\n')
     diff = compare(runs['ntm'], perturbed, tolerance=1e-6, plot=tmp_path / 'diff.png')
     assert not diff['equal']
-    assert diff['overall'] == pytest.approx(1e-5, rel=1e-6)
-    assert int(np.argmax(diff['max_difference'])) == 1
+    # The relative error difference: over max(1, |x0|) at that record.
+    assert diff['overall'] == pytest.approx(1e-5 / max(1.0, np.hypot(*x0)), rel=1e-6)
+    assert int(np.argmax(diff['max_difference'])) == 1 and diff['agent'] == 2
     assert (tmp_path / 'diff.png').read_bytes()[:8] == PNG_MAGIC
     assert compare(runs['ntm'], perturbed, tolerance=1e-4)['equal']
 

@@ -12,10 +12,13 @@ pytestmark = pytest.mark.unit
 def test_a_complete_lockstep_run_says_it_equals_the_simulation():
     verdict = verdict_record(EXIT_OK, [], {'equal': True, 'max_difference': 1.01e-14})
     assert verdict == {'status': 'complete', 'exit_status': 0, 'reasons': [],
-                       'equal_to_simulation': True, 'largest_difference': 1.01e-14}
+                       'equal_to_simulation': True, 'largest_difference': 1.01e-14,
+                       'difference_measure': 'relative error difference |e_a - e_b| / '
+                       'max(1, |x0|)'}
     assert verdict_line(verdict) == (
         '[spawn] COMPLETE: reached the horizon, every agent-record in, equal to the sampled '
-        'simulation of its links (largest state difference 1.01e-14 relative to max(1, |x0|))')
+        'simulation of its links (largest relative error difference |e_a - e_b| / '
+        'max(1, |x0|) 1.01e-14)')
 
 
 def test_a_complete_realtime_run_says_how_late_it_was_and_that_it_was_not_compared():
