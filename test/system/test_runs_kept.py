@@ -77,7 +77,7 @@ def readme_demo_result() -> str:
 
 def check_readme_demo_result(stdout: str, out: Path) -> None:
     """
-    The README's demo figure is a line run_demo.sh prints, of the form it prints.
+    Check that the README quotes a line run_demo.sh prints, in the form it prints it.
 
     The short run's compare line is of the form the README quotes; its figure is the one the
     spawner's reference check put into ``verdict.largest_difference`` (the one measure), and
