@@ -182,7 +182,7 @@ def await_monitor(monitor: Optional[subprocess.Popen], stop: Callable[[], bool],
     Let the last samples reach the monitor before everyone is stopped.
 
     The monitor ends by itself once the final record is complete (or
-    :data:`~mas_sync_ros.nodes.common.END_GRACE_S` after its last progress once the leader's
+    :data:`~mas_sync_ros.nodes.lifecycle.END_GRACE_S` after its last progress once the leader's
     final sample is in); under load that came after a fixed 1 s wait, and 100 processes
     ended "early", their last record cut off.  Waits for that exit while the recording in
     ``out`` grows (:func:`recording_size`), until it has not grown for

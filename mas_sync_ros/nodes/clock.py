@@ -24,10 +24,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String
 
-from .common import (log_note, run_node, RunNode, SEEN_BAD_MAC, SEEN_CONFLICT, seen_kind,
-                     SEEN_WITHOUT_RUN_ID, WriterWatch)
-from .configcheck import ConfigAuthority
+from .common import log_note
+from .configcheck import ConfigAuthority, SEEN_BAD_MAC
+from .lifecycle import run_node, RunNode
 from .parameters import declare_run_parameters
+from .writers import SEEN_CONFLICT, seen_kind, SEEN_WITHOUT_RUN_ID, WriterWatch
 from ..core.barrier import BarrierConfig, BarrierStep, TickBarrier
 from ..core.codes import NODE_EXIT_REFUSED
 from ..core.params import CLOCK, MAX_LEAD_TICKS

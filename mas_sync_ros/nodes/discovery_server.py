@@ -13,7 +13,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .common import spin_nodes, StopRequest
+from .lifecycle import spin_nodes, StopRequest
 
 NODE_NAME = 'discovery_server'
 

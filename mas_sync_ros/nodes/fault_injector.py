@@ -20,9 +20,11 @@ from typing import List
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, ClockReader, ReadyReporter, run_node, RunEnd, RunNode,
-                     seen_kind, WriterWatch)
+from .common import check_configuration, ClockReader
+from .lifecycle import run_node, RunEnd, RunNode
 from .parameters import declare_run_parameters
+from .readiness import ReadyReporter
+from .writers import seen_kind, WriterWatch
 from ..core.links import LinkChange, LinkFeed, LinkSchedule
 from ..core.params import INJECTOR
 from ..core.rundir import forget_unstarted, INJECTOR_FILES, refuse_existing

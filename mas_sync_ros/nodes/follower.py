@@ -25,9 +25,12 @@ from typing import Any, Dict, Optional, Sequence
 from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
 
-from .common import check_configuration, ReadyReporter, run_node, WriterWatch
+from .common import check_configuration
+from .lifecycle import run_node
 from .parameters import declare_run_parameters
+from .readiness import ReadyReporter
 from .stepper_node import StepperNode
+from .writers import WriterWatch
 from ..core.errors import ScenarioError
 from ..core.params import FOLLOWER
 from ..core.rosargs import node_options

@@ -33,9 +33,12 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from .common import check_configuration, ReadyReporter, run_node, WriterWatch
+from .common import check_configuration
+from .lifecycle import run_node
 from .parameters import declare_run_parameters
+from .readiness import ReadyReporter
 from .stepper_node import StepperNode
+from .writers import WriterWatch
 from ..core.errors import ConfigurationError, ScenarioError
 from ..core.params import FOLLOWER_GROUP
 from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_state_topic,
@@ -50,7 +53,7 @@ STAND_IN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 
 #: Wall seconds between the group's checks of its hosted agents' matches.  A group polls, a
-#: follower waits for matched events (nodes/common.py ReadyReporter).  With matched-event
+#: follower waits for matched events (nodes/readiness.py ReadyReporter).  With matched-event
 #: handlers on the per-agent nodes' endpoints, taken by this node, a 150-agent group's run
 #: never started: the injector's /links writer matched 150 of its 151 readers
 #: (test_many_agents_per_process[150-150-41]; the cause is not found).  A run has few group

@@ -12,9 +12,11 @@ from __future__ import annotations
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (check_configuration, ClockReader, ReadyReporter, run_node, RunEnd, RunNode,
-                     seen_kind, WriterWatch)
+from .common import check_configuration, ClockReader
+from .lifecycle import run_node, RunEnd, RunNode
 from .parameters import declare_run_parameters
+from .readiness import ReadyReporter
+from .writers import seen_kind, WriterWatch
 from ..core.agent import LeaderCore, Sample
 from ..core.params import LEADER, leader_lead_ticks
 from ..core.stepping import ClockGuard

@@ -28,9 +28,12 @@ from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String, UInt32
 
-from .common import (check_configuration, ReadyReporter, run_node, RunEnd, RunNode,
-                     SEEN_BAD_MAC, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch)
+from .common import check_configuration
+from .configcheck import SEEN_BAD_MAC
+from .lifecycle import run_node, RunEnd, RunNode
 from .parameters import declare_run_parameters
+from .readiness import ReadyReporter
+from .writers import SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch
 from ..core.files import replace_json
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records

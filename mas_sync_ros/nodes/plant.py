@@ -29,7 +29,7 @@ from rclpy.clock import Clock as RosClock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .common import run_node, RunEnd, RunNode
+from .lifecycle import run_node, RunEnd, RunNode
 from .parameters import declare_run_parameters
 from ..core.errors import ConfigurationError
 from ..core.params import follower_max_lag_ticks, MAX_AGENTS, PLANT

@@ -8,7 +8,7 @@ the clock (through :class:`~mas_sync_ros.core.stepping.ClockGuard`), link states
 leader samples (decoded from CDR bytes), the deadline timer; it publishes the samples the
 stepper hands over the moment they are announced (before the tick is integrated), logs the
 stepper's notes and writes the hosted agents' statistics at exit.  A subclass creates
-the endpoints, a :class:`~mas_sync_ros.nodes.common.WriterWatch` as ``watch``, and says which
+the endpoints, a :class:`~mas_sync_ros.nodes.writers.WriterWatch` as ``watch``, and says which
 publishers carry an agent's samples (:meth:`publisher_of`, and :meth:`record_publisher_of`
 for the samples of the recorded ticks, which the monitor hears).
 
@@ -33,8 +33,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 
-from .common import (CallbackProfile, ClockReader, log_note, RunEnd, RunNode, SEEN_CONFLICT,
-                     seen_kind)
+from .common import ClockReader, log_note
+from .lifecycle import RunEnd, RunNode
+from .profiling import profile_stepper_node
+from .writers import SEEN_CONFLICT, seen_kind
 from ..core.errors import ConfigurationError
 from ..core.group import GroupCore, LEADER_ID
 from ..core.joints import JointMap, MALFORMED
@@ -74,7 +76,7 @@ class StepperNode(RunNode):
         self.spec = self.core.spec
         self.h = scenario.simulation.control_period
         self.last_tick = int(round(scenario.simulation.horizon / self.h))
-        # The run's identity (nodes/common.py): frames carry it, the clock its tag; with a
+        # The run's identity (ros/headers.py): frames carry it, the clock its tag; with a
         # run key every message read and written carries a MAC (core/runkey.py).
         self.run_id = self.get_parameter('run_id').value
         key = self.run_key
@@ -87,20 +89,17 @@ class StepperNode(RunNode):
         self.dropped = {}
         self._drop_logged_wall = -REJECT_LOG_PERIOD_S
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        self.profile = None
-        if self.get_parameter('profile_callbacks').value:
-            self._profile_callbacks()
+        # send looks _send up at each call, so that a profile's timed _send is the one called.
         self.stepper = GroupStepper(self.core, StepperConfig(
             last_tick=self.last_tick,
             sample_timeout_s=self.get_parameter('sample_timeout').value,
             max_lag_ticks=self._max_lag_ticks(),
-            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall, send=self._send,
+            leader_lead_ticks=MAX_LEAD_TICKS), wall_time=self._wall,
+            send=lambda published: self._send(published),
             plants=self._plant_links(scenario) if external else None,
             command=self._publish_commands)
-        if self.profile is not None:
-            for name in ('on_clock', 'on_links', 'on_sample', 'on_leader', 'on_deadline'):
-                setattr(self.stepper, name,
-                        self.profile.wrap(f'stepper.{name}', getattr(self.stepper, name)))
+        self.profile = (profile_stepper_node(self, self.stepper)
+                        if self.get_parameter('profile_callbacks').value else None)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.clock_guard = ClockGuard(self.h, self.last_tick)
         self.run_end = RunEnd(self)
@@ -185,13 +184,6 @@ class StepperNode(RunNode):
     def _max_lag_ticks(self) -> int:
         given = self.get_parameter('max_lag_ticks').value
         return given if given >= 0 else follower_max_lag_ticks(self.get_parameter('mode').value)
-
-    def _profile_callbacks(self) -> None:
-        """Time the callbacks (instance attributes shadow the methods the endpoints call)."""
-        self.profile = CallbackProfile(start_on='on_clock')
-        for name in ('on_clock', 'on_links', 'on_neighbour', 'on_leader', 'on_deadline',
-                     '_send', '_handle'):
-            setattr(self, name, self.profile.wrap(name, getattr(self, name)))
 
     def publisher_of(self, agent_id: int) -> Publisher:
         """Return the publisher of hosted agent ``agent_id``'s samples."""

@@ -29,7 +29,7 @@ from mas_sync_ros import build
 import yaml
 
 REPO = Path(__file__).resolve().parents[2]
-#: What destroy_saved_node (nodes/common.py) writes when the participant teardown spun.
+#: What destroy_saved_node (nodes/lifecycle.py) writes when the participant teardown spun.
 SPIN_LINE = "Fast DDS's participant teardown is still running"
 #: What faulthandler writes when it dumps a stuck process's stacks.
 DUMP_LINE = 'Timeout ('

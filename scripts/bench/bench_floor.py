@@ -338,7 +338,7 @@ def run_role(args: argparse.Namespace) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from mas_sync_ros.nodes.common import spin_nodes, StopRequest
+    from mas_sync_ros.nodes.lifecycle import spin_nodes, StopRequest
     from mas_sync_ros.ros.headers import to_time
     from mas_sync_ros.ros.topics import (agent_namespace, agent_state_topic, CLOCK_QOS, LINKS_QOS,
                                          MONITOR_QOS, READY_QOS, READY_READER_QOS, STATE_QOS,

@@ -54,8 +54,8 @@ def test_what_a_node_process_loads_at_run_time_leaves_out_the_generator_and_open
     # (its publishers and services load type support) and random initial states.
     pytest.importorskip('rclpy')
     code = ('import sys\n'
-            'from mas_sync_ros.nodes import common\n'
-            'common.lean_imports()\n'
+            'from mas_sync_ros.nodes import lifecycle\n'
+            'lifecycle.lean_imports()\n'
             'import rclpy\n'
             'from sensor_msgs.msg import JointState\n'
             'rclpy.init()\n'
@@ -66,7 +66,7 @@ def test_what_a_node_process_loads_at_run_time_leaves_out_the_generator_and_open
             'import hashlib, hmac\n'
             'assert hmac.new(b"k", b"m", "sha256").digest() == hmac.digest(b"k", b"m", "sha256")\n'
             '# The refusals are lifted afterwards: an explicit import would work.\n'
-            'assert all(sys.modules.get(m, 1) is not None for m in common.LEAN_REFUSED)\n'
+            'assert all(sys.modules.get(m, 1) is not None for m in lifecycle.LEAN_REFUSED)\n'
             'print(" ".join(sorted(sys.modules)))\n'
             'node.destroy_node()\n'
             'rclpy.shutdown()\n')
@@ -117,25 +117,25 @@ def test_the_periodic_writer_check_holds_the_executor_briefly_and_covers_every_t
     # 1000 agents: the clock watches 1003 topics and one graph query took ~1 ms; a check of
     # every topic at every period held its executor for about a second.
     pytest.importorskip('rclpy')
-    from mas_sync_ros.nodes import common
+    from mas_sync_ros.nodes import writers
     topics = [f'/agent_{i}/state' for i in range(200)]
     node = _SlowGraph(0.002, odd=topics[-1])
-    watch = common.WriterWatch(node, dict.fromkeys(topics, 1))
+    watch = writers.WriterWatch(node, dict.fromkeys(topics, 1))
     rounds = 0
     while not watch.foreign:
         before = node.calls
         node.callback()
         # Each query takes at least cost_s: at most budget / cost_s + 1 of them per period.
-        assert 1 <= node.calls - before <= common.WRITER_WATCH_BUDGET_S / node.cost_s + 1
+        assert 1 <= node.calls - before <= writers.WRITER_WATCH_BUDGET_S / node.cost_s + 1
         rounds += 1
         assert rounds < 100, 'the extra writer was never seen'
     # Every topic once before the last one (the round may go on into the next within its
     # budget).
     assert list(watch.foreign) == [topics[-1]]
-    assert len(topics) <= node.calls <= len(topics) + common.WRITER_WATCH_BUDGET_S / node.cost_s
+    assert len(topics) <= node.calls <= len(topics) + writers.WRITER_WATCH_BUDGET_S / node.cost_s
     assert rounds > 1
     # A few topics: all of them at every period, as before.
     few = _SlowGraph(0.0, odd='/b')
-    watch = common.WriterWatch(few, {'/a': 1, '/b': 1, '/c': 1})
+    watch = writers.WriterWatch(few, {'/a': 1, '/b': 1, '/c': 1})
     few.callback()
     assert few.calls == 3 and list(watch.foreign) == ['/b']

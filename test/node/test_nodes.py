@@ -180,7 +180,7 @@ def test_observer_wiring_y0_goes_only_to_the_measuring_agents(context):
 def test_stop_signal_ends_the_spin_loop_without_an_exception(context):
     import signal
     import threading
-    from mas_sync_ros.nodes.common import spin_nodes, StopRequest
+    from mas_sync_ros.nodes.lifecycle import spin_nodes, StopRequest
     node = make_follower(context, agent_id=2, scenario='counterexample_3')
     stop = StopRequest()
     try:
@@ -300,7 +300,7 @@ def test_the_monitor_ends_as_soon_as_the_final_record_is_complete(context, tmp_p
 
 
 def test_callback_profile_counts_calls_and_cpu_from_the_first_clock_tick():
-    from mas_sync_ros.nodes.common import CallbackProfile
+    from mas_sync_ros.nodes.profiling import CallbackProfile
     prof = CallbackProfile(start_on='on_clock')
     links = prof.wrap('on_links', lambda x: x + 1)
     clock = prof.wrap('on_clock', lambda: sum(range(20000)))
@@ -447,22 +447,22 @@ def test_the_monitor_publishes_diagnostics_with_its_summary_figures(context, tmp
 
 def test_an_unknown_executor_is_a_configuration_error_of_its_own(monkeypatch):
     from mas_sync_ros.core.errors import ConfigurationError, EnvironmentVariableError
-    from mas_sync_ros.nodes import common
-    monkeypatch.setenv(common.EXECUTOR_ENV, 'multi')
+    from mas_sync_ros.nodes import lifecycle
+    monkeypatch.setenv(lifecycle.EXECUTOR_ENV, 'multi')
     with pytest.raises(EnvironmentVariableError, match="MAS_SYNC_EXECUTOR: 'multi'") as info:
-        common.executor_kind()
+        lifecycle.executor_kind()
     assert not isinstance(info.value, ScenarioError)
     # Refused as every configuration error is: one line, no 'invalid parameter' prefix.
-    assert isinstance(info.value, common.CONFIG_ERRORS)
+    assert isinstance(info.value, lifecycle.CONFIG_ERRORS)
     assert isinstance(info.value, ConfigurationError)
-    assert common.config_error_message(info.value).startswith('MAS_SYNC_EXECUTOR:')
+    assert lifecycle.config_error_message(info.value).startswith('MAS_SYNC_EXECUTOR:')
 
 
 @pytest.mark.parametrize('left', ['bag', 'trace.csv', 'summary.json'])
 def test_a_monitor_refuses_a_run_dir_that_holds_a_run_and_leaves_it_as_it_was(
         context, tmp_path, left):
     from mas_sync_ros.core.errors import ConfigurationError, RunDirectoryError
-    from mas_sync_ros.nodes import common
+    from mas_sync_ros.nodes import lifecycle
     from mas_sync_ros.nodes.monitor import BAG_DIR, Monitor
     run_dir = tmp_path / 'mon'
     run_dir.mkdir()
@@ -479,7 +479,7 @@ def test_a_monitor_refuses_a_run_dir_that_holds_a_run_and_leaves_it_as_it_was(
             Parameter('run_dir', value=str(run_dir))])
     assert isinstance(info.value, ConfigurationError)
     assert not isinstance(info.value, ScenarioError)
-    assert isinstance(info.value, common.CONFIG_ERRORS)  # one FATAL line, exit status 2
+    assert isinstance(info.value, lifecycle.CONFIG_ERRORS)  # one FATAL line, exit status 2
     # Nothing opened, cut or added (the trace was opened before the bag was checked).
     assert {p: p.read_bytes() for p in run_dir.rglob('*') if p.is_file()} == before
 
@@ -632,10 +632,10 @@ def _peers_for(driver, needs):
 @pytest.mark.parametrize('executor', ['events', 'single'])
 def test_a_waiting_follower_sleeps_and_is_ready_at_the_match_that_completes_it(
         context, monkeypatch, executor):
-    from mas_sync_ros.nodes import common, configcheck
+    from mas_sync_ros.nodes import configcheck, lifecycle, readiness
     # Count the readiness and configuration checks whatever calls them (timer or event).
     checks = []
-    for cls in (common.ReadyReporter, configcheck.ConfigCheck):
+    for cls in (readiness.ReadyReporter, configcheck.ConfigCheck):
         original = cls.check
 
         def counted(self, _original=original, _name=cls.__name__):
@@ -647,7 +647,7 @@ def test_a_waiting_follower_sleeps_and_is_ready_at_the_match_that_completes_it(
     driver = rclpy.create_node('driver', context=context)
     got = []
     driver.create_subscription(String, TOPIC_READY, got.append, READY_READER_QOS)
-    ex = common.make_executor(context) if executor == 'events' else \
+    ex = lifecycle.make_executor(context) if executor == 'events' else \
         SingleThreadedExecutor(context=context)
     ex.add_node(node)
     ex.add_node(driver)

@@ -24,7 +24,7 @@ from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
 from mas_sync_ros.dds import loopback_environment
-from mas_sync_ros.nodes.common import SEEN_BAD_MAC
+from mas_sync_ros.nodes.configcheck import SEEN_BAD_MAC
 import numpy as np
 import pytest
 from support import runs

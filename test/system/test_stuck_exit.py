@@ -1,5 +1,5 @@
 """
-A node process that does not end says where it is stuck (``nodes/common.run_node``).
+A node process that does not end says where it is stuck (``nodes/lifecycle.run_node``).
 
 A node with a :class:`RunEnd` that is still alive :data:`END_STACK_DUMP_S` after the
 end began, or after its spin returned, writes every thread's Python stack to its log.  The
@@ -29,19 +29,19 @@ pytestmark = pytest.mark.system
 CHILD = """
 import ctypes, sys, time
 import rclpy
-from mas_sync_ros.nodes import common
+from mas_sync_ros.nodes import lifecycle
 
 where, saved, code = sys.argv[1], sys.argv[2], int(sys.argv[3])
 if where == 'exit':
-    common.END_STACK_DUMP_S = 0.5
+    lifecycle.END_STACK_DUMP_S = 0.5
 elif where == 'shutdown':
-    common.TEARDOWN_LIMIT_S = 1.0
+    lifecycle.TEARDOWN_LIMIT_S = 1.0
 
 
-class Stuck(common.RunNode):
+class Stuck(lifecycle.RunNode):
     def __init__(self):
         super().__init__('stuck')
-        self.run_end = common.RunEnd(self, grace_s=0.1)
+        self.run_end = lifecycle.RunEnd(self, grace_s=0.1)
         self.finished = self.run_end.finished
         self.exit_code = code
         self.create_timer(0.05, lambda: self.run_end.begin('the test says so'))
@@ -72,7 +72,7 @@ def hang_in_the_shutdown(*args, **kwargs):
 
 if where == 'shutdown':
     rclpy.try_shutdown = hang_in_the_shutdown
-common.run_node(Stuck, 'stuck')
+lifecycle.run_node(Stuck, 'stuck')
 """
 
 
