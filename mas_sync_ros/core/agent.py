@@ -4,7 +4,7 @@ What the per-agent code of both the simulator and the nodes exchanges, without R
 :class:`Sample` is one agent's state with the announcement made at the same tick (what a
 follower publishes and what a receiver offers to
 :class:`~mas_sync_ros.core.group.GroupCore`); :class:`TickResult` is one agent's part of a
-tick (:meth:`~mas_sync_ros.core.group.GroupTickResult.agent`); :class:`LeaderCore` is the
+tick (:meth:`~mas_sync_ros.core.groupspec.GroupTickResult.agent`); :class:`LeaderCore` is the
 leader's reference on the agents' tick grid (what the leader node and the faults simulator
 run).  The constants bound how much history a follower keeps and how far behind the clock it
 still replays.

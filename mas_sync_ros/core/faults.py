@@ -4,7 +4,7 @@ Message loss and delay at the receivers: an application-level fault model.
 The links of a scenario fail and recover as a whole (:mod:`~mas_sync_ros.core.links`); this
 model adds what a lossy, slow network does to single samples.  It acts where a follower
 picks the sample it uses from an arc (a :class:`FaultModel` is the
-:class:`~mas_sync_ros.core.group.InputDelivery` of a
+:class:`~mas_sync_ros.core.delivered.InputDelivery` of a
 :class:`~mas_sync_ros.core.group.GroupCore`), so a simulation and a distributed run apply
 it alike, whatever the process layout: the samples still travel (the clock, the monitor
 and every wait see them), and a receiver ignores those the model drops or has not yet

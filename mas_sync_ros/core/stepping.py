@@ -26,7 +26,7 @@ The deadline is ``sample_timeout`` wall seconds from the start of a wait, or, wi
 still at that tick: the clock is then waiting for their senders itself, and a sample merely
 slow on a starved machine is not given up (``sample_timeout`` runs once the clock has moved
 past the tick).  A group more
-than :attr:`~mas_sync_ros.core.group.GroupSpec.skip_lag_ticks` behind the clock skips ahead
+than :attr:`~mas_sync_ros.core.groupspec.GroupSpec.skip_lag_ticks` behind the clock skips ahead
 open loop (:meth:`~mas_sync_ros.core.group.GroupCore.skip_to`).  With the lockstep clock this
 is the sampled contract of :mod:`mas_sync_ros.core.simulate`.
 """
@@ -41,7 +41,8 @@ from typing import Callable, List, Optional, Sequence
 import numpy as np
 
 from .agent import Sample
-from .group import GroupCore, GroupTickResult
+from .group import GroupCore
+from .groupspec import GroupTickResult
 from .plantlink import PlantLinks
 from .reachability import TIME_TOLERANCE_S
 

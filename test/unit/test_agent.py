@@ -2,7 +2,8 @@
 
 from conftest import small_scenario_dict
 from mas_sync_ros.core.agent import LeaderCore, Sample
-from mas_sync_ros.core.group import GroupCore, GroupSpec
+from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
 from mas_sync_ros.core.simulate import simulate
 import numpy as np

@@ -9,7 +9,7 @@ import sys
 from conftest import small_scenario_dict
 from mas_sync_ros.core import design as dz
 from mas_sync_ros.core.gains import ObserverDesign
-from mas_sync_ros.core.group import GroupSpec
+from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
 import numpy as np
 import pytest
@@ -187,7 +187,7 @@ def test_cache_directory_from_the_environment(tmp_path, monkeypatch):
 FOLLOWER_IMPORTS = """
 import sys
 import mas_sync_ros.nodes.follower
-from mas_sync_ros.core.group import GroupSpec
+from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario
 spec = GroupSpec.from_scenario(load_scenario('paper_manipulators_30', ['mode=sampled']), [3])
 print('scipy' in sys.modules, any(m.startswith('rosbags') for m in sys.modules))

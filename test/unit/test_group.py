@@ -1,7 +1,8 @@
 """Grouped agents as one vectorized core against the per-agent oracle and the simulator."""
 
 from mas_sync_ros.core.agent import LeaderCore, Sample
-from mas_sync_ros.core.group import GroupCore, GroupSpec
+from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 import numpy as np

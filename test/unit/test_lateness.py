@@ -5,7 +5,8 @@ import dataclasses
 from mas_sync_ros.core.agent import LeaderCore, Sample
 from mas_sync_ros.core.design import scenario_design
 from mas_sync_ros.core.gains import delayed_loop_matrix, zoh_critical_gain, zoh_matrices
-from mas_sync_ros.core.group import GroupCore, GroupSpec
+from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.integrate import rk4_hold
 from mas_sync_ros.core.scenario import load_scenario
 import numpy as np

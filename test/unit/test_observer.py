@@ -5,7 +5,8 @@ from mas_sync_ros.core.agent import LeaderCore
 from mas_sync_ros.core.control import omega
 from mas_sync_ros.core.design import scenario_design
 from mas_sync_ros.core.errors import ScenarioError
-from mas_sync_ros.core.group import GroupCore, GroupSpec
+from mas_sync_ros.core.group import GroupCore
+from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
 from mas_sync_ros.core.simulate import simulate
 import numpy as np
