@@ -22,12 +22,13 @@ from .graph import arcs_from_pairs, clustered_arcs, has_spanning_tree, Topology
 from .links import (CyclicLinks, ExponentialLinks, graphs_to_masks, LinkProcess, LinkSchedule,
                     ScriptedLinks, stream, STREAM_INITIAL_STATES)
 from .params import RUN_PARAMETERS
-from .plants import Plant, plant_from_spec
+from .plants import Plant
 from .safe_input import load_yaml, MAX_SCENARIO_BYTES, read_text_limited, YamlLimitError
 from .schema import (DEFAULT_CONTROL_PERIOD_S, DEFAULT_INITIAL_SPREAD,  # noqa: F401
                      DEFAULT_RECORD_PERIOD_S, DEFAULT_SUBSTEPS, KEYS, MAX_AGENTS,
                      MAX_DELAY_TICKS_LIMIT, MAX_HORIZON_S, MAX_NUMBER, MAX_SUBSTEPS, SHORT_KEYS,
                      validate)
+from .userplants import plant_from_spec
 
 #: ``--set`` short names -> dotted scenario keys: the node parameters' names for the keys
 #: they override (core/params.py), the schema's shorthands for the others.

@@ -34,7 +34,7 @@ from ..core.codes import NODE_EXIT_REFUSED
 from ..core.params import CLOCK, MAX_LEAD_TICKS
 from ..core.runkey import open_text
 from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
-from ..ros.codec import encode_header, parse_done_frame, peek_header
+from ..ros.cdr import encode_header, parse_done_frame, peek_header
 from ..ros.headers import (base_frame, CLOCK_FRAME, clock_tag, LEADER_FRAME, run_frame,
                            tick_stamp)
 from ..ros.messages import BAD_MAC, DecodeError

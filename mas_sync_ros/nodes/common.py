@@ -14,7 +14,7 @@ from .lifecycle import RunNode
 from ..core.runkey import RunKey
 from ..core.scenario import Scenario
 from ..core.stepping import WARNING
-from ..ros.codec import peek_header
+from ..ros.cdr import peek_header
 from ..ros.headers import (CLOCK_FRAME, clock_tag, NANOSECONDS_PER_SECOND, run_frame,
                            stamp_tick)
 from ..ros.messages import DecodeError, RUN_ID

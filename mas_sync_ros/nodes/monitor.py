@@ -47,7 +47,8 @@ from ..core.stepping import LinkTable
 from ..core.tells import ConflictTell
 from ..core.tracefile import SUMMARY_FILE, TRACE_FILE, TraceRecord, TraceWriter
 from ..ros.bag import open_recorder
-from ..ros.codec import LinkStateCodec, peek_header, SampleCodec, verify_header_mac
+from ..ros.cdr import peek_header, verify_header_mac
+from ..ros.codec import LinkStateCodec, SampleCodec
 from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame, to_time
 from ..ros.live import open_live_view
 from ..ros.messages import BAD_MAC, DecodeError, diagnostics_to_msg, link_names, RUN_ID

@@ -48,7 +48,8 @@ from ..core.scenario import Scenario
 from ..core.stamps import clock_seconds, NANOSECONDS_PER_SECOND
 from ..core.stepping import ClockGuard, GroupStepper, Published, StepOutput, StepperConfig
 from ..core.tells import ConflictTell
-from ..ros.codec import done_frame, encode_tick_done, LinkStateCodec, SampleCodec
+from ..ros.cdr import done_frame, encode_tick_done
+from ..ros.codec import LinkStateCodec, SampleCodec
 from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame
 from ..ros.messages import BAD_MAC, DecodeError, output_labels, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_state_topic, CHANNEL_MEASUREMENT,

@@ -39,145 +39,18 @@ import struct
 from typing import NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 
+from .cdr import (CDR_LE, cdr_string, deserialize_joint_state, EMPTY_SEQUENCES, encode_names, F64,
+                  FRAME_AT, FRAME_LENGTH_AT, frame_or_none, HEADER_BYTES, LE_ID, mac_frame, pad,
+                  split_at_mac, STAMP, STAMP_AT, strip_mac, U32, UNTIL_SEQUENCES,
+                  verify_header_mac)
 from .headers import LINKS_FRAME, run_frame
-from .messages import (BAD_MAC, check_link_until, check_link_values, checked_sample,
-                       DecodeError, EXTRA_FIELDS, link_names, link_state_until, MALFORMED,
-                       msg_to_links, msg_to_sample, N_EXTRA, RUN_ID)
+from .messages import (check_link_until, check_link_values, checked_sample, DecodeError,
+                       link_names, link_state_until, msg_to_links, msg_to_sample, N_EXTRA,
+                       RUN_ID)
 from ..core.agent import Sample
-from ..core.runkey import MAC_HEX, MAC_SEPARATOR, MacChannel
+from ..core.runkey import MAC_HEX, MacChannel
 from ..core.stamps import join_time, NANOSECONDS_PER_SECOND, split_time
-
-#: Encapsulation headers: plain CDR, little or big endian (the options bytes are zero).
-CDR_LE = b'\x00\x01\x00\x00'
-CDR_BE = b'\x00\x00\x00\x00'
-#: The encapsulation identifier (the options that follow it are ignored, as rclpy does).
-_LE_ID = CDR_LE[:2]
-_HEADER_BYTES = 4
-_U32 = struct.Struct('<I')
-#: std_msgs/Header's stamp: int32 sec, uint32 nanosec.
-_STAMP = struct.Struct('<iI')
-#: Where the stamp and the frame id's length are, and where the frame's text starts.
-_STAMP_AT = _HEADER_BYTES
-_FRAME_LENGTH_AT = _STAMP_AT + _STAMP.size
-_FRAME_AT = _FRAME_LENGTH_AT + _U32.size
-#: A Header's stamp and frame length, per byte order of the encapsulation identifier.
-_HEADER_FIELDS = {_LE_ID: struct.Struct('<iII'), CDR_BE[:2]: struct.Struct('>iII')}
-#: JointState's velocity and effort, always empty: two zero counts.
-_EMPTY_SEQUENCES = bytes(8)
-#: A link state's empty velocity and its effort of one element, the time it holds until.
-_UNTIL_SEQUENCES = _U32.pack(0) + _U32.pack(1)
-_F64 = struct.Struct('<d')
-#: A frame id's MAC suffix as bytes: the separator, and the placeholder a layout holds.
-_MAC_SEPARATOR = MAC_SEPARATOR.encode()
-_MAC_PLACEHOLDER = b'0' * MAC_HEX
-
-
-def mac_frame(frame: str, keyed: bool) -> str:
-    """Return the frame id text a layout holds: ``frame#000...`` when keyed (the MAC's place)."""
-    return f'{frame}{MAC_SEPARATOR}{_MAC_PLACEHOLDER.decode()}' if keyed else frame
-
-
-def strip_mac(frame: str) -> str:
-    """Return a frame id without its MAC suffix (the frame itself if it has none)."""
-    head, sep, _ = frame.rpartition(MAC_SEPARATOR)
-    return head if sep else frame
-
-
-def _split_at_mac(middle: bytes, frame_at: int, frame: bytes) -> Tuple[bytes, bytes]:
-    """Split a layout's bytes around the MAC placeholder at the end of ``frame``'s text."""
-    start = frame_at + len(frame) + len(_MAC_SEPARATOR)
-    return middle[:start], middle[start + MAC_HEX:]
-
-
-def verify_header_mac(raw: bytes, channel: MacChannel) -> None:
-    """
-    Check the MAC at the end of the frame id of a serialized message that starts with a Header.
-
-    The MAC covers every other byte of ``raw`` (either byte order), on ``channel``.
-
-    Raises
-    ------
-    DecodeError
-        ``mac`` for a message without a frame that ends in ``#<MAC>`` or whose MAC is not
-        that of its bytes.
-
-    """
-    fields = _HEADER_FIELDS.get(raw[:2])
-    if fields is None or len(raw) < _FRAME_AT:
-        raise DecodeError(BAD_MAC, 'no header')
-    length = fields.unpack_from(raw, _STAMP_AT)[2]
-    end = _FRAME_AT + length - 1  # the frame's NUL
-    start = end - MAC_HEX
-    if length < MAC_HEX + 2 or end >= len(raw) or raw[start - 1] != _MAC_SEPARATOR[0]:
-        raise DecodeError(BAD_MAC, 'no MAC')
-    view = memoryview(raw)
-    if not channel.check_hex(view[start:end], view[:start], view[end:]):
-        raise DecodeError(BAD_MAC, 'the MAC does not verify')
-
-
-def encode_header(stamp_ns: int, frame: str, channel: Optional[MacChannel] = None) -> bytes:
-    """
-    Serialize a std_msgs/Header stamped ``stamp_ns`` [ns] with ``frame``, MAC'd on ``channel``.
-
-    Tick completions and, with a run key, the clock's authenticated ticks.  With a channel
-    the message is padded to a multiple of 4 bytes itself, so that it arrives as it was
-    MAC'd.
-    """
-    sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
-    if channel is None:
-        body = bytearray(_STAMP.pack(sec, nanosec))
-        _cdr_string(frame, body)
-        return CDR_LE + bytes(body)
-    text = frame.encode() + _MAC_SEPARATOR
-    head = CDR_LE + _STAMP.pack(sec, nanosec) + _U32.pack(len(text) + MAC_HEX + 1) + text
-    # The NUL and zeros up to a multiple of 4 bytes: Fast DDS pads a payload so between
-    # processes (measured: 73 bytes sent, 76 received), and the MAC covers every byte.
-    tail = bytes(1 + _pad(len(head) + MAC_HEX + 1, 4))
-    return head + channel.hex_tag(head, tail) + tail
-
-
-def _pad(n: int, align: int) -> int:
-    """Return the padding after ``n`` bytes of payload to the next multiple of ``align``."""
-    return -n % align
-
-
-def _cdr_string(text: str, body: bytearray) -> None:
-    data = text.encode() + b'\x00'
-    body += b'\x00' * _pad(len(body), 4)
-    body += _U32.pack(len(data)) + data
-
-
-def encode_names(labels: Sequence[str]) -> bytes:
-    """CDR of the ``name`` field of a sample message, as it follows an aligned header."""
-    body = bytearray(_U32.pack(len(labels) + N_EXTRA))
-    for name in list(labels) + list(EXTRA_FIELDS):
-        _cdr_string(name, body)
-    return bytes(body)
-
-
-def _deserialize_joint_state(raw: bytes) -> JointState:
-    """
-    Deserialize plain CDR bytes with rclpy (the fallback of every decoder of JointStates).
-
-    Raises
-    ------
-    DecodeError
-        ``malformed`` for another encapsulation (XCDR2: no writer of a run sends it) or bytes
-        that do not deserialize.
-
-    """
-    if raw[:2] not in _HEADER_FIELDS:
-        raise DecodeError(MALFORMED, 'not plain CDR')
-    try:
-        return deserialize_message(bytes(raw), JointState)
-    except Exception:  # rclpy raises several types for bytes that are no JointState
-        raise DecodeError(MALFORMED, 'does not deserialize as a JointState') from None
-
-
-# --- samples ------------------------------------------------------------------------------
 
 
 class DecodedSample(NamedTuple):
@@ -215,7 +88,7 @@ class SampleCodec:
         self._values = struct.Struct(f'<{count}d')
         # From the name field to the position count: the same bytes whatever the frame,
         # since the name field starts 4-aligned (only the padding before the values moves).
-        self._block = self.names + bytes(_pad(len(self.names), 4)) + _U32.pack(count)
+        self._block = self.names + bytes(pad(len(self.names), 4)) + U32.pack(count)
 
     @property
     def keyed(self) -> bool:
@@ -284,18 +157,18 @@ class SampleCodec:
             The reasons of :func:`~.messages.checked_sample` for values out of range.
 
         """
-        if raw[:2] != _LE_ID or len(raw) < _FRAME_AT:
+        if raw[:2] != LE_ID or len(raw) < FRAME_AT:
             return None
-        (length,) = _U32.unpack_from(raw, _FRAME_LENGTH_AT)
-        end = _FRAME_AT + length
-        at = end + _pad(end - _HEADER_BYTES, 4)
+        (length,) = U32.unpack_from(raw, FRAME_LENGTH_AT)
+        end = FRAME_AT + length
+        at = end + pad(end - HEADER_BYTES, 4)
         if length < 1 or not raw.startswith(self._block, at):
             return None
         at += len(self._block)
-        at += _pad(at - _HEADER_BYTES, 8)
-        if not raw.startswith(_EMPTY_SEQUENCES, at + self._values.size):
+        at += pad(at - HEADER_BYTES, 8)
+        if not raw.startswith(EMPTY_SEQUENCES, at + self._values.size):
             return None
-        text = raw[_FRAME_AT:end - 1]
+        text = raw[FRAME_AT:end - 1]
         # rclpy ends a string at its first NUL: a frame with one inside is read its way.
         if raw[end - 1] != 0 or 0 in text:
             return None
@@ -303,13 +176,13 @@ class SampleCodec:
             frame = text.decode()
         except UnicodeDecodeError:
             return None
-        sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
+        sec, nanosec = STAMP.unpack_from(raw, STAMP_AT)
         return DecodedSample(frame, sec * NANOSECONDS_PER_SECOND + nanosec,
                              *checked_sample(self._values.unpack_from(raw, at), self.n_state))
 
     def deserialize(self, raw: bytes) -> DecodedSample:
         """:meth:`decode` of any bytes through rclpy's deserialization (the slow path)."""
-        msg = _deserialize_joint_state(raw)
+        msg = deserialize_joint_state(raw)
         frame, sample, gain, late = msg_to_sample(msg, self.n_state)
         stamp = msg.header.stamp
         return DecodedSample(frame, stamp.sec * NANOSECONDS_PER_SECOND + stamp.nanosec,
@@ -337,18 +210,18 @@ class SenderLayout:
         #: The MAC channel of this sender's messages (None: no run key).
         self.channel = channel
         text = mac_frame(frame, channel is not None)
-        body = bytearray(_STAMP.pack(0, 0))
-        _cdr_string(text, body)
-        body += bytes(_pad(len(body), 4))
+        body = bytearray(STAMP.pack(0, 0))
+        cdr_string(text, body)
+        body += bytes(pad(len(body), 4))
         body += codec._block
-        body += bytes(_pad(len(body), 8))
-        self._middle = bytes(body[_STAMP.size:])
+        body += bytes(pad(len(body), 8))
+        self._middle = bytes(body[STAMP.size:])
         # With a key: the bytes before and after the MAC's place (the end of the frame).
-        self._before, self._after = _split_at_mac(self._middle, _FRAME_AT - _FRAME_LENGTH_AT,
-                                                  frame.encode())
+        self._before, self._after = split_at_mac(self._middle, FRAME_AT - FRAME_LENGTH_AT,
+                                                 frame.encode())
         self._values = codec._values
-        self._at = _FRAME_LENGTH_AT + len(self._middle)
-        self._size = self._at + self._values.size + len(_EMPTY_SEQUENCES)
+        self._at = FRAME_LENGTH_AT + len(self._middle)
+        self._size = self._at + self._values.size + len(EMPTY_SEQUENCES)
         self._n = codec.n_state
 
     def encode(self, sample: Sample, t: float, gain: float = float('nan'),
@@ -360,10 +233,10 @@ class SenderLayout:
         values = self._values.pack(*x.tolist(), float(sample.stamp), float(sample.hops),
                                    float(gain), float(sample.tick), float(late_ticks))
         if self.channel is None:
-            return b''.join((CDR_LE, _STAMP.pack(*split_time(t)), self._middle, values,
-                             _EMPTY_SEQUENCES))
-        head = CDR_LE + _STAMP.pack(*split_time(t)) + self._before
-        tail = self._after + values + _EMPTY_SEQUENCES
+            return b''.join((CDR_LE, STAMP.pack(*split_time(t)), self._middle, values,
+                             EMPTY_SEQUENCES))
+        head = CDR_LE + STAMP.pack(*split_time(t)) + self._before
+        tail = self._after + values + EMPTY_SEQUENCES
         return head + self.channel.hex_tag(head, tail) + tail
 
     def match(self, raw: bytes) -> Optional[DecodedSample]:
@@ -380,92 +253,19 @@ class SenderLayout:
             The reasons of :func:`~.messages.checked_sample` for values out of range.
 
         """
-        if len(raw) != self._size or raw[:2] != _LE_ID or not raw.endswith(_EMPTY_SEQUENCES):
+        if len(raw) != self._size or raw[:2] != LE_ID or not raw.endswith(EMPTY_SEQUENCES):
             return None
         if self.channel is None:
-            if not raw.startswith(self._middle, _FRAME_LENGTH_AT):
+            if not raw.startswith(self._middle, FRAME_LENGTH_AT):
                 return None
-        elif not (raw.startswith(self._before, _FRAME_LENGTH_AT) and raw.startswith(
-                self._after, _FRAME_LENGTH_AT + len(self._before) + MAC_HEX)):
+        elif not (raw.startswith(self._before, FRAME_LENGTH_AT) and raw.startswith(
+                self._after, FRAME_LENGTH_AT + len(self._before) + MAC_HEX)):
             return None  # the MAC's place is the caller's to check (SampleCodec.decode)
-        sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
+        sec, nanosec = STAMP.unpack_from(raw, STAMP_AT)
         if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
             return None
         return DecodedSample(self.frame, sec * NANOSECONDS_PER_SECOND + nanosec,
                              *checked_sample(self._values.unpack_from(raw, self._at), self._n))
-
-
-# --- headers and tick completions ---------------------------------------------------------
-
-
-def peek_header(raw: bytes, channel: Optional[MacChannel] = None) -> Tuple[int, str]:
-    """
-    Return ``(stamp [ns], frame_id)`` of a serialized message that starts with a Header.
-
-    With ``channel`` (a run key's), the MAC first (:func:`verify_header_mac`); the frame is
-    then returned without it.
-
-    Raises
-    ------
-    DecodeError
-        ``mac``; ``malformed`` if the bytes do not hold a header (a stamp before 1970 or a
-        nanosecond field of a second or more is none).
-
-    """
-    if channel is not None:
-        verify_header_mac(raw, channel)
-        stamp_ns, frame = peek_header(raw)
-        return stamp_ns, strip_mac(frame)
-    fields = _HEADER_FIELDS.get(raw[:2])
-    if fields is None or len(raw) < _FRAME_AT:
-        raise DecodeError(MALFORMED)
-    sec, nanosec, length = fields.unpack_from(raw, _STAMP_AT)
-    if length < 1 or _FRAME_AT + length > len(raw) or sec < 0 or \
-            nanosec >= NANOSECONDS_PER_SECOND:
-        raise DecodeError(MALFORMED)
-    try:
-        frame = raw[_FRAME_AT:_FRAME_AT + length - 1].decode()
-    except UnicodeDecodeError:
-        raise DecodeError(MALFORMED) from None
-    return sec * NANOSECONDS_PER_SECOND + nanosec, frame
-
-
-def _frame_or_none(raw: bytes) -> Optional[str]:
-    """Return the ``frame_id`` of a serialized message that starts with a Header, or None."""
-    try:
-        return peek_header(raw)[1]
-    except DecodeError:
-        return None
-
-
-def done_frame(agent_ids: Sequence[int]) -> str:
-    """``frame_id`` of a tick completion: the process's agent ids, comma-separated."""
-    return ','.join(str(int(a)) for a in agent_ids)
-
-
-def encode_tick_done(frame: str, tick_ns: int, channel: Optional[MacChannel] = None) -> bytes:
-    """Serialize a tick completion (std_msgs/Header) for the tick at ``tick_ns`` [ns]."""
-    return encode_header(tick_ns, frame, channel)
-
-
-def parse_done_frame(frame: str, n_agents: int) -> Tuple[int, ...]:
-    """
-    Agent ids of a tick completion's ``frame_id`` (the frame :func:`peek_header` returns).
-
-    Raises
-    ------
-    DecodeError
-        ``malformed`` unless it is a comma-separated list of distinct ids in 1..n_agents.
-
-    """
-    parts = frame.split(',')
-    if not frame or len(parts) > n_agents or not all(
-            p.isascii() and p.isdigit() and len(p) <= 6 for p in parts):
-        raise DecodeError(MALFORMED)
-    ids = tuple(int(p) for p in parts)
-    if len(set(ids)) != len(ids) or not all(1 <= i <= n_agents for i in ids):
-        raise DecodeError(MALFORMED)
-    return ids
 
 
 # --- link states --------------------------------------------------------------------------
@@ -494,19 +294,19 @@ class LinkStateCodec:
         self.channel = channel
         names = link_names(self._arcs)
         frame = run_frame(LINKS_FRAME, run_id)
-        body = bytearray(_STAMP.pack(0, 0))
-        _cdr_string(mac_frame(frame, channel is not None), body)
-        body += b'\x00' * _pad(len(body), 4)
-        body += _U32.pack(len(names))
+        body = bytearray(STAMP.pack(0, 0))
+        cdr_string(mac_frame(frame, channel is not None), body)
+        body += b'\x00' * pad(len(body), 4)
+        body += U32.pack(len(names))
         for name in names:
-            _cdr_string(name, body)
-        body += b'\x00' * _pad(len(body), 4)
-        body += _U32.pack(len(names))
-        body += b'\x00' * _pad(len(body), 8)
-        self._middle = bytes(body[_STAMP.size:])
-        self._before, self._after = _split_at_mac(self._middle, _FRAME_AT - _FRAME_LENGTH_AT,
-                                                  frame.encode())
-        self._values_at = _HEADER_BYTES + len(body)
+            cdr_string(name, body)
+        body += b'\x00' * pad(len(body), 4)
+        body += U32.pack(len(names))
+        body += b'\x00' * pad(len(body), 8)
+        self._middle = bytes(body[STAMP.size:])
+        self._before, self._after = split_at_mac(self._middle, FRAME_AT - FRAME_LENGTH_AT,
+                                                 frame.encode())
+        self._values_at = HEADER_BYTES + len(body)
         self._n = len(names)
 
     def encode(self, live: np.ndarray, effective_time: float,
@@ -520,12 +320,12 @@ class LinkStateCodec:
         live = np.asarray(live, dtype=bool)
         if live.shape != (self._n,):
             raise ValueError(f'a link state of this topology has {self._n} arcs')
-        tail = (_EMPTY_SEQUENCES if until is None
-                else _UNTIL_SEQUENCES + _F64.pack(float(until)))
+        tail = (EMPTY_SEQUENCES if until is None
+                else UNTIL_SEQUENCES + F64.pack(float(until)))
         if self.channel is None:
-            return b''.join((CDR_LE, _STAMP.pack(*split_time(effective_time)), self._middle,
+            return b''.join((CDR_LE, STAMP.pack(*split_time(effective_time)), self._middle,
                              live.astype('<f8').tobytes(), tail))
-        head = CDR_LE + _STAMP.pack(*split_time(effective_time)) + self._before
+        head = CDR_LE + STAMP.pack(*split_time(effective_time)) + self._before
         tail = self._after + live.astype('<f8').tobytes() + tail
         return head + self.channel.hex_tag(head, tail) + tail
 
@@ -560,7 +360,7 @@ class LinkStateCodec:
         hit = self.fast(raw)
         if hit is not None:
             return hit
-        frame = _frame_or_none(raw)
+        frame = frame_or_none(raw)
         if self.channel is not None and frame is not None:
             frame = strip_mac(frame)
         if self._run_id and frame != run_frame(LINKS_FRAME, self._run_id):
@@ -580,22 +380,22 @@ class LinkStateCodec:
 
         """
         end = self._values_at + 8 * self._n
-        if raw[:2] != _LE_ID:
+        if raw[:2] != LE_ID:
             return None
         if self.channel is None:
-            if not raw.startswith(self._middle, _FRAME_LENGTH_AT):
+            if not raw.startswith(self._middle, FRAME_LENGTH_AT):
                 return None
-        elif not (raw.startswith(self._before, _FRAME_LENGTH_AT) and raw.startswith(
-                self._after, _FRAME_LENGTH_AT + len(self._before) + MAC_HEX)):
+        elif not (raw.startswith(self._before, FRAME_LENGTH_AT) and raw.startswith(
+                self._after, FRAME_LENGTH_AT + len(self._before) + MAC_HEX)):
             return None
-        if len(raw) == end + len(_EMPTY_SEQUENCES) and raw.startswith(_EMPTY_SEQUENCES, end):
+        if len(raw) == end + len(EMPTY_SEQUENCES) and raw.startswith(EMPTY_SEQUENCES, end):
             until = None
-        elif len(raw) == end + len(_UNTIL_SEQUENCES) + _F64.size and \
-                raw.startswith(_UNTIL_SEQUENCES, end):
-            until = _F64.unpack_from(raw, end + len(_UNTIL_SEQUENCES))[0]
+        elif len(raw) == end + len(UNTIL_SEQUENCES) + F64.size and \
+                raw.startswith(UNTIL_SEQUENCES, end):
+            until = F64.unpack_from(raw, end + len(UNTIL_SEQUENCES))[0]
         else:
             return None
-        sec, nanosec = _STAMP.unpack_from(raw, _STAMP_AT)
+        sec, nanosec = STAMP.unpack_from(raw, STAMP_AT)
         values = np.frombuffer(raw, dtype='<f8', count=self._n, offset=self._values_at)
         check_link_values(values, sec)
         t = join_time(sec, nanosec)
@@ -605,7 +405,7 @@ class LinkStateCodec:
 
     def deserialize(self, raw: bytes) -> Tuple[float, np.ndarray, Optional[float]]:
         """:meth:`decode_state` of any bytes through rclpy's deserialization (the slow path)."""
-        msg = _deserialize_joint_state(raw)
+        msg = deserialize_joint_state(raw)
         if self.channel is not None:
             msg.header.frame_id = strip_mac(msg.header.frame_id)
         t, live = msg_to_links(msg, self._arcs, self._run_id or None)

@@ -13,8 +13,8 @@ from mas_sync_ros.core.errors import ScenarioError  # noqa: E402
 from mas_sync_ros.core.params import FOLLOWER, node_parameters  # noqa: E402
 from mas_sync_ros.core.scenario import load_scenario, MAX_AGENTS  # noqa: E402
 from mas_sync_ros.nodes.follower import Follower  # noqa: E402
-from mas_sync_ros.ros.codec import (CDR_LE, encode_tick_done, LinkStateCodec,  # noqa: E402
-                                    SampleCodec)
+from mas_sync_ros.ros.cdr import CDR_LE, encode_tick_done  # noqa: E402
+from mas_sync_ros.ros.codec import LinkStateCodec, SampleCodec  # noqa: E402
 from mas_sync_ros.ros.headers import LEADER_FRAME, run_frame, to_time  # noqa: E402
 from mas_sync_ros.ros.messages import (links_to_msg, msg_to_sample,  # noqa: E402
                                        output_labels, sample_to_msg)

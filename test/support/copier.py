@@ -23,7 +23,8 @@ import struct
 
 from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.ros.codec import peek_header, SampleCodec
+from mas_sync_ros.ros.cdr import peek_header
+from mas_sync_ros.ros.codec import SampleCodec
 from mas_sync_ros.ros.headers import NANOSECONDS_PER_SECOND, to_time
 from mas_sync_ros.ros.messages import links_to_msg, sample_to_msg
 from mas_sync_ros.ros.topics import (CLOCK_QOS, CLOCK_READER_QOS, LINKS_QOS, STATE_QOS,

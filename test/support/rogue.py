@@ -23,7 +23,8 @@ import time
 
 from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.ros.codec import encode_tick_done, LinkStateCodec, SampleCodec
+from mas_sync_ros.ros.cdr import encode_tick_done
+from mas_sync_ros.ros.codec import LinkStateCodec, SampleCodec
 from mas_sync_ros.ros.headers import agent_id_of, LEADER_FRAME, to_time
 from mas_sync_ros.ros.topics import (CLOCK_QOS, CLOCK_READER_QOS, LINKS_QOS, READY_QOS, STATE_QOS,
                                      TICK_DONE_QOS, TOPIC_CLOCK)

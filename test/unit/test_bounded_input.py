@@ -13,9 +13,9 @@ import subprocess
 import sys
 
 from mas_sync_ros.core.errors import ScenarioError
-from mas_sync_ros.core.plants import plant_from_spec
 from mas_sync_ros.core.safe_input import load_yaml, MAX_SCENARIO_BYTES
 from mas_sync_ros.core.scenario import apply_overrides
+from mas_sync_ros.core.userplants import plant_from_spec
 import pytest
 import yaml
 

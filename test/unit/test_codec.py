@@ -10,9 +10,10 @@ import math
 import struct
 
 from mas_sync_ros.core.agent import Sample
-from mas_sync_ros.ros import codec, topics
-from mas_sync_ros.ros.codec import (CDR_BE, CDR_LE, DecodedSample, done_frame, encode_tick_done,
-                                    LinkStateCodec, parse_done_frame, peek_header, SampleCodec)
+from mas_sync_ros.ros import cdr, topics
+from mas_sync_ros.ros.cdr import (CDR_BE, CDR_LE, done_frame, encode_tick_done, parse_done_frame,
+                                  peek_header)
+from mas_sync_ros.ros.codec import DecodedSample, LinkStateCodec, SampleCodec
 from mas_sync_ros.ros.headers import LINKS_FRAME
 from mas_sync_ros.ros.messages import (DECODE_REASONS, DecodeError, EXTRA_FIELDS, links_to_msg,
                                        msg_to_links, msg_to_sample, sample_to_msg)
@@ -374,7 +375,7 @@ def test_the_injectors_link_states_are_the_message_and_read_without_deserializin
 
     def refuse(*_):
         raise AssertionError('took the slow path')
-    monkeypatch.setattr(codec, 'deserialize_message', refuse)
+    monkeypatch.setattr(cdr, 'deserialize_message', refuse)
     t, live = LinkStateCodec(ARCS).decode(raw)
     assert t == 0.5 and live.tolist() == [False, True, True]
 
@@ -408,7 +409,7 @@ def test_a_link_state_says_until_when_it_holds(until, monkeypatch):
 
     def refuse(*_):
         raise AssertionError('took the slow path')
-    monkeypatch.setattr(codec, 'deserialize_message', refuse)
+    monkeypatch.setattr(cdr, 'deserialize_message', refuse)
     got = links.decode_state(raw)
     assert (got[0], got[1].tolist(), got[2]) == (0.5, live.tolist(), until)
     assert links.decode(raw)[0] == 0.5

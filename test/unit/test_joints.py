@@ -5,9 +5,10 @@ from mas_sync_ros.core.group import GroupCore
 from mas_sync_ros.core.joints import (JointMap, MISSING_JOINT, NON_FINITE, REPEATED_JOINT,
                                       WRONG_LENGTH)
 from mas_sync_ros.core.plantlink import PlantLinkConfig, PlantLinks
-from mas_sync_ros.core.plants import Joint, manipulator, motor, plant_from_spec
+from mas_sync_ros.core.plants import Joint, manipulator, motor
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.stepping import GroupStepper, StepperConfig, WARNING
+from mas_sync_ros.core.userplants import plant_from_spec
 import numpy as np
 import pytest
 

@@ -1,5 +1,6 @@
 from mas_sync_ros.core.errors import ScenarioError
-from mas_sync_ros.core.plants import manipulator, motor, plant_from_spec
+from mas_sync_ros.core.plants import manipulator, motor
+from mas_sync_ros.core.userplants import plant_from_spec
 import numpy as np
 import pytest
 

@@ -16,8 +16,9 @@ from mas_sync_ros.core.agent import Sample
 from mas_sync_ros.core.runkey import (FINGERPRINT_HEX, load_run_key, MAC_HEX, MIN_KEY_BYTES,
                                       open_json, open_text, RunKey, RunKeyError, sign_json,
                                       sign_text, write_run_key)
-from mas_sync_ros.ros.codec import (encode_header, encode_tick_done, LinkStateCodec,
-                                    peek_header, SampleCodec, strip_mac, verify_header_mac)
+from mas_sync_ros.ros.cdr import (encode_header, encode_tick_done, peek_header, strip_mac,
+                                  verify_header_mac)
+from mas_sync_ros.ros.codec import LinkStateCodec, SampleCodec
 from mas_sync_ros.ros.messages import BAD_MAC, DecodeError
 import numpy as np
 import pytest
