@@ -46,7 +46,7 @@ this is the same discretization as integrating each ``x_i`` on its own, as a nod
 from __future__ import annotations
 
 import time
-from typing import Iterator, Optional, Tuple
+from typing import Callable, Iterator, Optional, Tuple
 
 import numpy as np
 
@@ -131,6 +131,59 @@ def _initial(scenario: Scenario, seed: int):
     return x0, xs - x0[None, :]
 
 
+class _LinkCursor:
+    """
+    The links over the ticks: events applied in time order, not the state re-derived.
+
+    What a state means (centralized reachability, the pins and the agent arcs that are up)
+    is derived again only when an event changed it.
+    """
+
+    def __init__(self, topo, schedule: LinkSchedule) -> None:
+        self.topo, self.schedule = topo, schedule
+        self.live = schedule.initial_up.copy()
+        self.ev = 0
+        self.leader_arc = topo.is_leader_arc
+        self.agent_src0 = np.maximum(topo.src, 1) - 1  # leader arcs masked out below
+        self.dst0 = topo.dst - 1
+        self.true_l: Optional[np.ndarray] = None
+
+    def advance(self, t: float) -> None:
+        """Apply the link events up to ``t`` [s]; derive what the state means if it changed."""
+        schedule = self.schedule
+        changed = self.true_l is None
+        n_ev = len(schedule.times)
+        while self.ev < n_ev and schedule.times[self.ev] <= t + TIME_TOLERANCE_S:
+            self.live[schedule.arc[self.ev]] = schedule.up[self.ev]
+            self.ev += 1
+            changed = True
+        if changed:
+            live = self.live
+            self.true_l = reachable(self.topo, live)
+            self.pin_live = np.zeros(self.topo.n_agents, dtype=bool)
+            self.pin_live[self.dst0[live & self.leader_arc]] = True
+            heard = live & ~self.leader_arc
+            self.heard_src, self.heard_dst = self.agent_src0[heard], self.dst0[heard]
+
+
+def _held_input_step(plant, x0: np.ndarray, e: np.ndarray, u_b: np.ndarray, h: float,
+                     substeps: int) -> np.ndarray:
+    """Integrate the leader and the errors over one period with ``u_b`` held: ``[x0, e]``."""
+    a_t = plant.A.T
+    # The plant's vectorized functions, called directly in the hot loop (shapes are right).
+    f_leader = plant.f
+    f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
+
+    def rhs(y: np.ndarray) -> np.ndarray:
+        dy = y @ a_t
+        dy[:1] += f_leader(y[:1])
+        dy[1:] += f_error(y[0], y[1:]) + u_b
+        return dy
+
+    with np.errstate(over='ignore', invalid='ignore'):
+        return rk4_hold(rhs, np.vstack([x0[None, :], e]), h, substeps)
+
+
 def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
                       design: GainDesign, cap: Optional[np.ndarray],
                       progress: Optional[ProgressCallback]) -> SimulationResult:
@@ -147,23 +200,12 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     kappa = np.full(n_agents, ctl.kappa)
     stamps = np.full(n_agents, NO_STAMP)
     hops = np.full(n_agents, UNREACHABLE_HOPS, dtype=np.int64)
-    leader_arc = topo.is_leader_arc
-    agent_src0 = np.maximum(topo.src, 1) - 1  # leader arcs masked out below
-    dst0 = topo.dst - 1
-    a_t = plant.A.T
     # The coupling compares zeta = xi (followers) or zeta = C xi (observers, eq. do22);
     # gain x zeta enters the error dynamics through B calK or calK.
     inj_t, w_omega = design.injection(plant.B).T, design.omega_weight
-    # The plant's vectorized functions, called directly in the hot loop (shapes are right).
-    f_leader = plant.f
-    f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
     zeros_ref = np.zeros(plant.n)
-
-    # Link cursor: apply events in time order instead of re-deriving the state every tick.
-    live = schedule.initial_up.copy()
-    ev = 0
-    n_ev = len(schedule.times)
-    true_l = None
+    links = _LinkCursor(topo, schedule)
+    src0, dst0 = links.agent_src0, links.dst0
     rec = Recorder()
     reach = ReachabilityTimes(n_agents)
     next_progress = PROGRESS_FRACTION * sim.horizon
@@ -171,40 +213,20 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
 
     for k in range(n_ticks + 1):
         t = k * h
-        changed = true_l is None
-        while ev < n_ev and schedule.times[ev] <= t + TIME_TOLERANCE_S:
-            live[schedule.arc[ev]] = schedule.up[ev]
-            ev += 1
-            changed = True
-        if changed:
-            true_l = reachable(topo, live)
-            pin_live = np.zeros(n_agents, dtype=bool)
-            pin_live[dst0[live & leader_arc]] = True
-            heard = live & ~leader_arc
-            heard_src, heard_dst = agent_src0[heard], dst0[heard]
-        stamps, hops = announce(t, pin_live, heard_dst, stamps[heard_src], hops[heard_src],
-                                max_age)
+        links.advance(t)
+        stamps, hops = announce(t, links.pin_live, links.heard_dst, stamps[links.heard_src],
+                                hops[links.heard_src], max_age)
         ell = is_reachable(stamps)
-        weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
-        zeta = design.output(coupling_error(e, e[agent_src0], dst0, weights, zeros_ref, iota))
+        weights, iota = mapped_weights(topo, links.live, ell, ctl.protocol)
+        zeta = design.output(coupling_error(e, e[src0], dst0, weights, zeros_ref, iota))
         total, rate = coupling_gain(ctl.gain, zeta, w_omega, kappa, gamma, cap)
 
         if k % record_every == 0:
-            rec.add(t, x0, e, total, ell, true_l)
+            rec.add(t, x0, e, total, ell, links.true_l)
         if k == n_ticks:
             break
-        reach.add(true_l, ell)
-
-        u_b = total[:, None] * (zeta @ inj_t)
-
-        def rhs(y: np.ndarray) -> np.ndarray:
-            dy = y @ a_t
-            dy[:1] += f_leader(y[:1])
-            dy[1:] += f_error(y[0], y[1:]) + u_b
-            return dy
-
-        with np.errstate(over='ignore', invalid='ignore'):
-            y = rk4_hold(rhs, np.vstack([x0[None, :], e]), h, sim.substeps)
+        reach.add(links.true_l, ell)
+        y = _held_input_step(plant, x0, e, total[:, None] * (zeta @ inj_t), h, sim.substeps)
         if not np.all(np.isfinite(y)) or np.abs(y[1:]).max() > DIVERGENCE_LIMIT:
             diverged_at = t + h
             break
@@ -297,54 +319,52 @@ def coupling_segments(scenario: Scenario, schedule: LinkSchedule
         yield tuple(held)
 
 
-def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
-                         design: GainDesign, cap: Optional[np.ndarray],
-                         progress: Optional[ProgressCallback],
-                         max_steps: Optional[float] = None) -> SimulationResult:
-    import scipy.integrate  # lazy: only the continuous mode needs scipy here
-    method = getattr(scipy.integrate, CONTINUOUS_METHOD)
-    sim, ctl, topo, plant = scenario.simulation, scenario.control, scenario.topology, \
-        scenario.plant
-    n_agents, n = topo.n_agents, plant.n
-    n_err = n_agents * n
-    x0, e = _initial(scenario, seed)
-    gamma = np.full(n_agents, ctl.gamma0)
-    kappa = np.full(n_agents, ctl.kappa)
-    agent_src0 = np.maximum(topo.src, 1) - 1
-    dst0 = topo.dst - 1
-    inj_t, w_omega = design.injection(plant.B).T, design.omega_weight  # as in sampled mode
-    a_t = plant.A.T
-    adaptive = ctl.gain == 'adaptive'
-    # The plant's vectorized functions, called directly (shapes are right), as in sampled mode.
-    f_leader = plant.f
-    f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
-    n_rec = int(round(sim.horizon / sim.record_period))
-    rec_times = np.arange(n_rec + 1) * sim.record_period
-    rec = Recorder()
-    acc_true = np.zeros(n_agents)
-    unreachable_sum = 0.0
-    # One state vector [x0, e, gamma] (gamma constant under the fixed law): the step-size
-    # control's error norm is taken over all of it.
-    y = np.concatenate([x0, e.ravel(), gamma])
-    next_progress = PROGRESS_FRACTION * sim.horizon
-    ri = 0
-    steps = 0
-    diverged_at = None
+class _ContinuousLoop:
+    """
+    The continuous closed loop as one state vector ``[x0, e, gamma]``: its parts, its rhs.
 
-    def unpack(yv: np.ndarray):
-        return yv[:n], yv[n:n + n_err].reshape(n_agents, n), yv[n + n_err:]
+    ``gamma`` is constant under the fixed law; the step-size control's error norm is taken
+    over the whole vector.
+    """
 
-    def gains(zeta: np.ndarray, gr: np.ndarray):
-        if not adaptive:
-            return kappa, None
-        return coupling_gain('adaptive', zeta, w_omega, kappa, gr, cap)
+    def __init__(self, scenario: Scenario, design: GainDesign,
+                 cap: Optional[np.ndarray]) -> None:
+        ctl, topo, plant = scenario.control, scenario.topology, scenario.plant
+        self.n_agents, self.n = topo.n_agents, plant.n
+        self.n_err = self.n_agents * self.n
+        self.design, self.cap = design, cap
+        self.kappa = np.full(self.n_agents, ctl.kappa)
+        self.agent_src0 = np.maximum(topo.src, 1) - 1
+        self.dst0 = topo.dst - 1
+        self.inj_t, self.w_omega = design.injection(plant.B).T, design.omega_weight
+        self.a_t = plant.A.T
+        self.adaptive = ctl.gain == 'adaptive'
+        # The plant's vectorized functions, called directly (shapes are right), as sampled.
+        self.f_leader = plant.f
+        self.f_error = plant.f_diff if plant.f_diff is not None else plant.nonlinearity_diff
 
-    for t0, t1, ell, weights, iota in coupling_segments(scenario, schedule):
-        acc_true += ell * (t1 - t0)
-        unreachable_sum += (n_agents - int(ell.sum())) * (t1 - t0)
-        g_mat = coupling_matrix(n_agents, agent_src0, dst0, weights, iota)
+    def unpack(self, yv: np.ndarray):
+        """Return ``(x0, e, gamma)`` of a state vector (views)."""
+        n, n_err = self.n, self.n_err
+        return yv[:n], yv[n:n + n_err].reshape(self.n_agents, n), yv[n + n_err:]
 
-        def rhs(_t: float, yv: np.ndarray, g_mat=g_mat) -> np.ndarray:
+    def gains(self, zeta: np.ndarray, gr: np.ndarray):
+        """Return the total gains and the adaptation rate (None under the fixed law)."""
+        if not self.adaptive:
+            return self.kappa, None
+        return coupling_gain('adaptive', zeta, self.w_omega, self.kappa, gr, self.cap)
+
+    def coupling(self, weights: np.ndarray, iota: np.ndarray):
+        """Return the coupling matrix of a segment's weights (:func:`coupling_matrix`)."""
+        return coupling_matrix(self.n_agents, self.agent_src0, self.dst0, weights, iota)
+
+    def rhs(self, g_mat) -> Callable[[float, np.ndarray], np.ndarray]:
+        """Return the right-hand side of the loop over a segment of coupling ``g_mat``."""
+        n, n_err, cap, design = self.n, self.n_err, self.cap, self.design
+        a_t, inj_t, f_leader, f_error = self.a_t, self.inj_t, self.f_leader, self.f_error
+        unpack, gains = self.unpack, self.gains
+
+        def rhs(_t: float, yv: np.ndarray) -> np.ndarray:
             xr, er, gr = unpack(yv)
             zeta = design.output(g_mat @ er)
             total, rate = gains(zeta, gr)
@@ -359,37 +379,93 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
             else:
                 dy[n + n_err:] = rate
             return dy
+        return rhs
 
-        def record(tr: float, yr: np.ndarray) -> None:
-            xr, er, gr = unpack(yr)
-            total, _ = gains(design.output(g_mat @ er), gr)
-            rec.add(tr, xr, er, total, ell, ell)
+    def total_gains(self, g_mat, yv: np.ndarray) -> np.ndarray:
+        """Return the total gains at state ``yv`` under coupling ``g_mat``."""
+        _, er, gr = self.unpack(yv)
+        return self.gains(self.design.output(g_mat @ er), gr)[0]
 
-        while ri <= n_rec and rec_times[ri] < t0 - TIME_TOLERANCE_S:
-            ri += 1
-        while ri <= n_rec and rec_times[ri] <= t0:
-            record(rec_times[ri], y)
-            ri += 1
-        with np.errstate(over='ignore', invalid='ignore'):
-            solver = method(rhs, t0, y, t1, rtol=sim.rtol, atol=sim.atol)
-            while solver.status == 'running':
-                steps += 1
-                if max_steps is not None and steps > max_steps:
-                    raise ScenarioError(
-                        f'cost: the continuous solver took more than {max_steps:.3g} steps by '
-                        f't = {solver.t:.6g} of {sim.horizon:g} s (a stiff loop: a large gain or '
-                        'tight tolerances?); simulation.mode sampled, or --allow-cost')
-                solver.step()
-                if solver.status == 'failed':
-                    break
-                # Records inside this step, from its dense output (built only when needed).
-                if ri <= n_rec and rec_times[ri] < min(solver.t, t1 - TIME_TOLERANCE_S):
-                    dense = solver.dense_output()
-                    while ri <= n_rec and rec_times[ri] < min(solver.t,
-                                                              t1 - TIME_TOLERANCE_S):
-                        record(rec_times[ri], dense(rec_times[ri]))
-                        ri += 1
-        if solver.status == 'failed' or np.abs(solver.y[n:n + n_err]).max() > DIVERGENCE_LIMIT:
+
+class _Records:
+    """The record times of a continuous run and the next one due."""
+
+    def __init__(self, sim) -> None:
+        self.n_rec = int(round(sim.horizon / sim.record_period))
+        self.times = np.arange(self.n_rec + 1) * sim.record_period
+        self.next = 0
+
+    def due_before(self, t: float) -> bool:
+        """Whether a record is due before ``t`` [s]."""
+        return self.next <= self.n_rec and self.times[self.next] < t
+
+
+def _solve_segment(method, rhs, record, t0: float, t1: float, y: np.ndarray, records: _Records,
+                   sim, max_steps: Optional[float], steps: int):
+    """
+    Solve one segment from ``y`` at ``t0`` to ``t1``, recording on the way.
+
+    Returns the solver and the steps taken so far (``steps`` included); a run past
+    ``max_steps`` is refused (ScenarioError).
+    """
+    with np.errstate(over='ignore', invalid='ignore'):
+        solver = method(rhs, t0, y, t1, rtol=sim.rtol, atol=sim.atol)
+        while solver.status == 'running':
+            steps += 1
+            if max_steps is not None and steps > max_steps:
+                raise ScenarioError(
+                    f'cost: the continuous solver took more than {max_steps:.3g} steps by '
+                    f't = {solver.t:.6g} of {sim.horizon:g} s (a stiff loop: a large gain or '
+                    'tight tolerances?); simulation.mode sampled, or --allow-cost')
+            solver.step()
+            if solver.status == 'failed':
+                break
+            # Records inside this step, from its dense output (built only when needed).
+            if records.due_before(min(solver.t, t1 - TIME_TOLERANCE_S)):
+                dense = solver.dense_output()
+                while records.due_before(min(solver.t, t1 - TIME_TOLERANCE_S)):
+                    record(records.times[records.next], dense(records.times[records.next]))
+                    records.next += 1
+    return solver, steps
+
+
+def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
+                         design: GainDesign, cap: Optional[np.ndarray],
+                         progress: Optional[ProgressCallback],
+                         max_steps: Optional[float] = None) -> SimulationResult:
+    import scipy.integrate  # lazy: only the continuous mode needs scipy here
+    method = getattr(scipy.integrate, CONTINUOUS_METHOD)
+    sim, ctl, topo = scenario.simulation, scenario.control, scenario.topology
+    loop = _ContinuousLoop(scenario, design, cap)
+    n_agents = loop.n_agents
+    x0, e = _initial(scenario, seed)
+    records = _Records(sim)
+    rec = Recorder()
+    acc_true = np.zeros(n_agents)
+    unreachable_sum = 0.0
+    y = np.concatenate([x0, e.ravel(), np.full(n_agents, ctl.gamma0)])
+    next_progress = PROGRESS_FRACTION * sim.horizon
+    steps = 0
+    diverged_at = None
+
+    for t0, t1, ell, weights, iota in coupling_segments(scenario, schedule):
+        acc_true += ell * (t1 - t0)
+        unreachable_sum += (n_agents - int(ell.sum())) * (t1 - t0)
+        g_mat = loop.coupling(weights, iota)
+
+        def record(tr: float, yr: np.ndarray, g_mat=g_mat, ell=ell) -> None:
+            xr, er, _ = loop.unpack(yr)
+            rec.add(tr, xr, er, loop.total_gains(g_mat, yr), ell, ell)
+
+        while records.due_before(t0 - TIME_TOLERANCE_S):
+            records.next += 1
+        while records.next <= records.n_rec and records.times[records.next] <= t0:
+            record(records.times[records.next], y)
+            records.next += 1
+        solver, steps = _solve_segment(method, loop.rhs(g_mat), record, t0, t1, y, records,
+                                       sim, max_steps, steps)
+        if solver.status == 'failed' or \
+                np.abs(solver.y[loop.n:loop.n + loop.n_err]).max() > DIVERGENCE_LIMIT:
             diverged_at = t0
             break
         # The state at the interval's end is the solver's last step, not a dense evaluation.
@@ -404,15 +480,14 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     live = schedule.state_at(t_end)
     ell = reachable(topo, live)
     weights, iota = mapped_weights(topo, live, ell, ctl.protocol)
-    xr, er, gr = unpack(y)
-    g_mat = coupling_matrix(n_agents, agent_src0, dst0, weights, iota)
-    total, _ = gains(design.output(g_mat @ er), gr)
-    if diverged_at is None and ri <= n_rec:
-        rec.add(rec_times[n_rec], xr, er, total, ell, ell)
+    xr, er, gr = loop.unpack(y)
+    if diverged_at is None and records.next <= records.n_rec:
+        rec.add(records.times[records.n_rec], xr, er,
+                loop.total_gains(loop.coupling(weights, iota), y), ell, ell)
     arrays = rec.arrays()
     return SimulationResult(
         scenario=scenario, seed=seed, mode='continuous', schedule=schedule, design=design,
-        gain_cap=cap, final_gamma=gr.copy() if adaptive else kappa,
+        gain_cap=cap, final_gamma=gr.copy() if loop.adaptive else loop.kappa,
         true_reachable_time=acc_true, believed_reachable_time=acc_true.copy(),
         false_reachable_time=np.zeros(n_agents), false_unreachable_time=np.zeros(n_agents),
         unreachable_time_integral=unreachable_sum, wall_time_s=0.0,
