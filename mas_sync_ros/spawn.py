@@ -165,6 +165,14 @@ def build_parser() -> OneLineParser:
     """Return the spawner's command-line parser."""
     p = OneLineParser(description='Start a distributed mas_sync_ros run.', epilog=EPILOG,
                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_run_options(p)
+    _add_network_options(p)
+    _add_process_options(p)
+    return p
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """Add what to run: the install, the run's parameters, the overrides, where it goes."""
     p.add_argument('--prefix', default='install', help='colcon install prefix')
     p.add_argument('--build-from', default=None, metavar='REPO',
                    help='(re)build the package from this source tree into --prefix first, '
@@ -187,6 +195,10 @@ def build_parser() -> OneLineParser:
     p.add_argument('--out', default=None, metavar='DIR',
                    help='the run directory, which must not hold a run (default: a new '
                    f'{RUNS_DIR}/<scenario>-<time>, and {RUNS_DIR}/{LATEST_LINK} points at it)')
+
+
+def _add_network_options(p: argparse.ArgumentParser) -> None:
+    """Add where the run's DDS traffic goes and which part of the run this host starts."""
     p.add_argument('--domain-id', type=int, default=None,
                    help=f'ROS_DOMAIN_ID, {DOMAIN_ID_RANGE[0]}..{DOMAIN_ID_RANGE[1]} (default: '
                    'one of this process; required with --nodes other than all)')
@@ -211,6 +223,10 @@ def build_parser() -> OneLineParser:
                    'the host with --nodes infra, at port 7300 + domain id) or auto (server '
                    f'for a one-host run of {AUTO_SERVER_PROCESSES} processes or more, simple '
                    f'otherwise); default {DEFAULT_DISCOVERY}')
+
+
+def _add_process_options(p: argparse.ArgumentParser) -> None:
+    """Add how the processes run: the live view, the cost limits, grouping, plants, restarts."""
     p.add_argument('--live', type=int, nargs='?', const=LIVE_PORT, default=None,
                    metavar='PORT', help='serve the run live to Foxglove (WebSocket protocol) '
                    f'on PORT (default {LIVE_PORT}); the monitor must run on this host')
@@ -233,7 +249,6 @@ def build_parser() -> OneLineParser:
     p.add_argument('--restart-followers', action='store_true',
                    help='start a follower process that died again with the same command line '
                    f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
-    return p
 
 
 def own_domain_id() -> int:
