@@ -10,14 +10,13 @@ group are subject to the model too, so the hosted agents' announcements are kept
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import List, Optional, Protocol, Tuple, TYPE_CHECKING
+from typing import Dict, List, Optional, Protocol, Tuple
 
 import numpy as np
 
 from .graph import LEADER as LEADER_ID
-
-if TYPE_CHECKING:  # pragma: no cover - names for the annotations only
-    from .group import GroupCore
+from .groupspec import GroupSpec
+from .intake import SampleIntake
 
 
 class InputDelivery(Protocol):
@@ -41,21 +40,23 @@ class DeliveredInputs:
 
     Parameters
     ----------
-    core : GroupCore
-        The group whose held samples and history the model picks from.
+    spec : GroupSpec
+        The group's configuration.
+    intake : SampleIntake
+        The samples the group holds, which the model picks from.
     delivery : InputDelivery
         Which held samples the receivers may use, arc by arc and tick by tick.
 
+    The group's history of states (tick -> states, (M, n)) is passed to each call: the
+    model picks only ticks it holds.
     """
 
-    def __init__(self, core: 'GroupCore', delivery: 'InputDelivery') -> None:
-        spec = core.spec
-        self.core = core
-        self.delivery = delivery
+    def __init__(self, spec: GroupSpec, intake: SampleIntake, delivery: InputDelivery) -> None:
+        self.spec, self.intake, self.delivery = spec, intake, delivery
         # Every arc's topology index, source id and receiving row.
         self.arc_ids = [int(a) for a in spec.arc_index]
         self.arc_src_ids = [int(s) for s in spec.arc_src]
-        self.arc_dst_rows = [core.intake.local[int(d)] for d in spec.arc_dst]
+        self.arc_dst_rows = [intake.local[int(d)] for d in spec.arc_dst]
         #: The hosted agents' announcements (stamps, hops) by tick.
         self.own_announcements: 'OrderedDict[int, Tuple[np.ndarray, np.ndarray]]' = \
             OrderedDict()
@@ -63,10 +64,10 @@ class DeliveredInputs:
     def keep_announcements(self, tick: int, stamp: np.ndarray, hops: np.ndarray) -> None:
         """Keep the hosted agents' announcements of ``tick`` for the arcs inside the group."""
         self.own_announcements[tick] = (stamp.copy(), hops.copy())
-        while len(self.own_announcements) > self.core.spec.history_ticks:
+        while len(self.own_announcements) > self.spec.history_ticks:
             self.own_announcements.popitem(last=False)
 
-    def pick(self, pos: int, upto: int) -> Optional[int]:
+    def pick(self, pos: int, upto: int, history: Dict[int, np.ndarray]) -> Optional[int]:
         """
         Newest tick the delivery model gives arc position ``pos`` for tick ``upto``, or None.
 
@@ -74,7 +75,7 @@ class DeliveredInputs:
         history, of which the model delivers a tick by ``upto``
         (:meth:`InputDelivery.delivered`).
         """
-        intake = self.core.intake
+        intake = self.intake
         src = self.arc_src_ids[pos]
         if src == LEADER_ID:
             held = intake.leader[self.arc_dst_rows[pos]]
@@ -82,8 +83,7 @@ class DeliveredInputs:
             held = self.own_announcements
         else:
             held = intake.samples[src]
-        oldest = upto - self.core.spec.max_delay_ticks
-        history = self.core.history
+        oldest = upto - self.spec.max_delay_ticks
         arc = self.arc_ids[pos]
         for tick in reversed(held):
             if tick < oldest:
@@ -92,18 +92,17 @@ class DeliveredInputs:
                 return tick
         return None
 
-    def announce_inputs(self, k: int, stamps: np.ndarray, hops: np.ndarray,
-                        use: np.ndarray) -> None:
+    def announce_inputs(self, k: int, history: Dict[int, np.ndarray], stamps: np.ndarray,
+                        hops: np.ndarray, use: np.ndarray) -> None:
         """Fill the announcement inputs of tick ``k`` (stamps, hops, presence per arc)."""
-        core = self.core
-        local, samples = core.intake.local, core.intake.samples
+        local, samples = self.intake.local, self.intake.samples
         for pos, src in enumerate(self.arc_src_ids):
-            tick = self.pick(pos, k if src == LEADER_ID else k - 1)
+            tick = self.pick(pos, k if src == LEADER_ID else k - 1, history)
             if tick is None:
                 continue
             use[pos] = True
             if src == LEADER_ID:
-                stamps[pos], hops[pos] = core.time_of(tick), -1
+                stamps[pos], hops[pos] = tick * self.spec.control_period, -1
             elif src in local:
                 stamp, hop = self.own_announcements[tick]
                 stamps[pos], hops[pos] = stamp[local[src]], hop[local[src]]
@@ -111,15 +110,15 @@ class DeliveredInputs:
                 sample = samples[src][tick]
                 stamps[pos], hops[pos] = sample.stamp, sample.hops
 
-    def control_inputs(self, k: int, x_k: np.ndarray, y_k: np.ndarray, inputs) -> None:
+    def control_inputs(self, k: int, history: Dict[int, np.ndarray], x_k: np.ndarray,
+                       y_k: np.ndarray, inputs) -> None:
         """Fill the control inputs of tick ``k`` (the core's ``_ControlInputs``), arc by arc."""
-        core = self.core
-        history = core.history
-        output = core.spec.design.output
-        local, samples, leader = core.intake.local, core.intake.samples, core.intake.leader
+        output = self.spec.design.output
+        intake = self.intake
+        local, samples, leader = intake.local, intake.samples, intake.leader
         for pos, src in enumerate(self.arc_src_ids):
             dst = self.arc_dst_rows[pos]
-            tick = self.pick(pos, k)
+            tick = self.pick(pos, k, history)
             inputs.picked.append(tick)
             if tick is None:
                 continue
@@ -147,8 +146,8 @@ class DeliveredInputs:
         What the model delivers late is on time: only a pick older than the model's ideal
         (or none where it delivers one) is late.
         """
-        late = np.zeros(self.core.spec.size, dtype=bool)
-        max_delay = self.core.spec.max_delay_ticks
+        late = np.zeros(self.spec.size, dtype=bool)
+        max_delay = self.spec.max_delay_ticks
         for pos, used in enumerate(picked):
             if not live_e[pos]:
                 continue

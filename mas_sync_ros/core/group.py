@@ -164,7 +164,8 @@ class GroupCore:
         self._view = LinkViews(spec.arc_index, self._nbr, self._dst, m, self._outside,
                                self._leader_arcs).view
         # The inputs a delivery model gives (core/delivered.py); None: the newest usable one.
-        self._delivered = None if delivery is None else DeliveredInputs(self, delivery)
+        self._delivered = (None if delivery is None
+                           else DeliveredInputs(spec, self.intake, delivery))
         # Per-tick arrays start as copies of these (a copy costs less than np.full).
         e = len(spec.arc_index)
         self._stamps0 = np.full(e, NO_STAMP)
@@ -310,7 +311,7 @@ class GroupCore:
         hops = self._hops0.copy()
         use = self._bool0.copy()
         if self._delivered is not None:
-            self._delivered.announce_inputs(k, stamps, hops, use)
+            self._delivered.announce_inputs(k, self.history, stamps, hops, use)
             return stamps, hops, use
         if self._hosted_pos.size and self._ann_tick == k - 1 and (k - 1) in self.history:
             pos = self._hosted_pos
@@ -372,7 +373,7 @@ class GroupCore:
                                 self._hops0.copy(), np.zeros(y_k.shape),
                                 np.zeros(m, dtype=bool), np.zeros(m, dtype=np.int64), [])
         if self._delivered is not None:
-            self._delivered.control_inputs(k, x_k, y_k, inputs)
+            self._delivered.control_inputs(k, self.history, x_k, y_k, inputs)
             return inputs
         history = self.history
         rows, avail, src_stamp, age, y_ref, has_ref, ref_age, _ = inputs
