@@ -15,6 +15,7 @@ import numpy as np
 
 from .gains import GainDesign
 from .links import LinkSchedule
+from .reachability import TIME_TOLERANCE_S
 from .scenario import Scenario
 
 ProgressCallback = Callable[[float, float], None]
@@ -111,3 +112,28 @@ class ReachabilityTimes:
                 'false_reachable_time': self.false_pos * h,
                 'false_unreachable_time': self.false_neg * h,
                 'unreachable_time_integral': self.unreachable * h}
+
+
+class Progress:
+    """
+    The progress callback of a simulation, called about every tenth of the horizon.
+
+    Parameters
+    ----------
+    callback : callable or None
+        Called as ``callback(t [s], horizon [s])``; None: no progress reported.
+    horizon : float
+        The run's horizon, [s].
+
+    """
+
+    def __init__(self, callback: Optional[ProgressCallback], horizon: float) -> None:
+        self.callback, self.horizon = callback, horizon
+        self.next = PROGRESS_FRACTION * horizon
+
+    def reached(self, t: float) -> None:
+        """Report ``t`` [s] if the next tenth of the horizon is reached."""
+        if self.callback is not None and t >= self.next - TIME_TOLERANCE_S:
+            self.callback(t, self.horizon)
+            while self.next <= t + TIME_TOLERANCE_S:
+                self.next += PROGRESS_FRACTION * self.horizon

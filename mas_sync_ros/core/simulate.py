@@ -59,7 +59,7 @@ from .integrate import rk4_hold
 from .links import LinkSchedule
 from .reachability import announce, is_reachable, NO_STAMP, ReachabilityConfig
 from .reachability import TIME_TOLERANCE_S, UNREACHABLE_HOPS
-from .results import (DIVERGENCE_LIMIT, PROGRESS_FRACTION, ProgressCallback,
+from .results import (DIVERGENCE_LIMIT, Progress, ProgressCallback,
                       ReachabilityTimes, Recorder, SimulationResult)
 from .scenario import Scenario
 from .simulate_faults import simulate_sampled_with_faults
@@ -208,7 +208,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
     src0, dst0 = links.agent_src0, links.dst0
     rec = Recorder()
     reach = ReachabilityTimes(n_agents)
-    next_progress = PROGRESS_FRACTION * sim.horizon
+    report = Progress(progress, sim.horizon)
     diverged_at = None
 
     for k in range(n_ticks + 1):
@@ -233,9 +233,7 @@ def _simulate_sampled(scenario: Scenario, seed: int, schedule: LinkSchedule,
         x0, e = y[0], y[1:]
         if ctl.gain == 'adaptive':
             gamma = advance_gamma(gamma, rate, h, cap)
-        if progress is not None and t + h >= next_progress - TIME_TOLERANCE_S:
-            progress(t + h, sim.horizon)
-            next_progress += PROGRESS_FRACTION * sim.horizon
+        report.reached(t + h)
 
     arrays = rec.arrays()
     dt_total = float(arrays['t'][-1]) if diverged_at is not None else n_ticks * h
@@ -444,7 +442,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
     acc_true = np.zeros(n_agents)
     unreachable_sum = 0.0
     y = np.concatenate([x0, e.ravel(), np.full(n_agents, ctl.gamma0)])
-    next_progress = PROGRESS_FRACTION * sim.horizon
+    report = Progress(progress, sim.horizon)
     steps = 0
     diverged_at = None
 
@@ -470,10 +468,7 @@ def _simulate_continuous(scenario: Scenario, seed: int, schedule: LinkSchedule,
             break
         # The state at the interval's end is the solver's last step, not a dense evaluation.
         y = solver.y
-        if progress is not None and t1 >= next_progress - TIME_TOLERANCE_S:
-            progress(t1, sim.horizon)
-            while next_progress <= t1 + TIME_TOLERANCE_S:
-                next_progress += PROGRESS_FRACTION * sim.horizon
+        report.reached(t1)
 
     # Final record at the horizon (or where it diverged), with the links as they are then.
     t_end = sim.horizon if diverged_at is None else diverged_at

@@ -21,8 +21,7 @@ from .gains import GainDesign
 from .graph import reachable
 from .group import GroupCore
 from .links import LinkSchedule
-from .reachability import TIME_TOLERANCE_S
-from .results import (DIVERGENCE_LIMIT, PROGRESS_FRACTION, ProgressCallback,
+from .results import (DIVERGENCE_LIMIT, Progress, ProgressCallback,
                       ReachabilityTimes, Recorder, SimulationResult)
 from .scenario import Scenario
 
@@ -63,7 +62,7 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
                         scenario.observer_c)
     rec = Recorder()
     reach = ReachabilityTimes(n_agents)
-    next_progress = PROGRESS_FRACTION * sim.horizon
+    report = Progress(progress, sim.horizon)
     diverged_at = None
     for k in range(n_ticks + 1):
         t = k * h
@@ -87,9 +86,7 @@ def simulate_sampled_with_faults(scenario: Scenario, seed: int, schedule: LinkSc
                 np.abs(core.x - leader.x).max() > DIVERGENCE_LIMIT:
             diverged_at = t + h
             break
-        if progress is not None and t + h >= next_progress - TIME_TOLERANCE_S:
-            progress(t + h, sim.horizon)
-            next_progress += PROGRESS_FRACTION * sim.horizon
+        report.reached(t + h)
     arrays = rec.arrays()
     faults = scenario.faults
     return SimulationResult(

@@ -19,62 +19,30 @@ compared through ``C`` (eqs. do21-do22).
 
 from __future__ import annotations
 
-import sys
-from typing import Any, Dict, Optional, Sequence
+from typing import Optional, Sequence
 
 from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
 
 from .common import check_configuration
 from .lifecycle import run_node
-from .parameters import declare_run_parameters
+from .parameters import agent_namespace_of, declare_run_parameters
 from .readiness import ReadyReporter
 from .stepper_node import StepperNode
 from .writers import WriterWatch
 from ..core.errors import ScenarioError
 from ..core.params import FOLLOWER
-from ..core.rosargs import node_options
-from ..core.scenario import MAX_AGENTS
-from ..ros.topics import (agent_namespace, agent_state_topic, LINKS_QOS,
-                          STATE_QOS, STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE,
-                          TOPIC_LINKS, TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
-
-
-def namespace_from_agent_id(options: Dict[str, Any],
-                            global_args: Optional[Sequence[str]] = None) -> Optional[str]:
-    """
-    Return ``/agent_XX`` for a follower the command line gives no namespace, else None.
-
-    A node's namespace is fixed when it is created, its parameters are read only afterwards:
-    ``agent_id`` and any ``__ns`` remap are read from the node options (``namespace``,
-    ``parameter_overrides``, ``cli_args``) and the process's arguments (``global_args``,
-    default ``sys.argv``) by :func:`~mas_sync_ros.core.rosargs.node_options`, without a node.
-    """
-    if options.get('namespace'):
-        return None
-    argv = []
-    if options.get('use_global_arguments', True):
-        argv += list(sys.argv if global_args is None else global_args)
-    argv += list(options.get('cli_args') or [])
-    agent_id, namespaced = node_options(argv, 'follower', 'agent_id')
-    for param in options.get('parameter_overrides') or ():
-        if param.name == 'agent_id':
-            agent_id = param.value
-    if namespaced:
-        return None
-    if isinstance(agent_id, bool) or not isinstance(agent_id, int) or \
-            not 1 <= agent_id <= MAX_AGENTS:
-        agent_id = 1  # the parameter refuses it below, with rclpy's own message
-    return agent_namespace(agent_id)
+from ..ros.topics import (agent_namespace, agent_state_topic, LINKS_QOS, STATE_QOS,
+                          STATE_READER_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE, TOPIC_LINKS,
+                          TOPIC_MEASUREMENT, TOPIC_RECORD, TOPIC_STATE)
 
 
 class Follower(StepperNode):
     """One agent: plant, reachability announcements and control law over topics."""
 
     def __init__(self, global_args: Optional[Sequence[str]] = None, **kwargs) -> None:
-        # REP 135: a node of a run lives in a namespace; started in '/' (``ros2 run ... -p
-        # agent_id:=3`` as written), a follower takes /agent_03.  ``-r __ns:=`` still wins.
-        chosen = namespace_from_agent_id(kwargs, global_args)
+        # Started in '/' with -p agent_id:=3, a follower takes /agent_03 (REP 135).
+        chosen = agent_namespace_of(kwargs, 'follower', global_args)
         if chosen is not None:
             kwargs['namespace'] = chosen
         super().__init__('follower', **kwargs)

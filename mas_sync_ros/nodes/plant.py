@@ -22,21 +22,19 @@ state of the agent for the seed and is integrated by the simulator's own code
 
 from __future__ import annotations
 
-import sys
-from typing import Any, Dict, Optional, Sequence
+from typing import Optional, Sequence
 
 from rclpy.clock import Clock as RosClock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .lifecycle import run_node, RunEnd, RunNode
-from .parameters import declare_run_parameters
+from .parameters import agent_namespace_of, declare_run_parameters
 from ..core.errors import ConfigurationError
-from ..core.params import follower_max_lag_ticks, MAX_AGENTS, PLANT
+from ..core.params import follower_max_lag_ticks, PLANT
 from ..core.plantsim import PlantSim
-from ..core.rosargs import node_options
 from ..ros.headers import to_time
-from ..ros.topics import agent_namespace, agent_topic, PLANT_QOS
+from ..ros.topics import agent_topic, PLANT_QOS
 
 #: Wall seconds between republications of an unchanged lockstep state.
 REPUBLISH_PERIOD_S = 0.5
@@ -44,28 +42,11 @@ REPUBLISH_PERIOD_S = 0.5
 REFUSE_LOG_PERIOD_S = 5.0
 
 
-def plant_namespace(options: Dict[str, Any],
-                    global_args: Optional[Sequence[str]] = None) -> Optional[str]:
-    """Return ``/agent_XX`` for a one-agent plant the command line gives no namespace."""
-    if options.get('namespace'):
-        return None
-    argv = list(sys.argv if global_args is None else global_args)
-    argv += list(options.get('cli_args') or [])
-    agent_id, namespaced = node_options(argv, 'plant', 'agent_id')
-    first, _ = node_options(argv, 'plant', 'first_agent')
-    if namespaced or first:
-        return None
-    if isinstance(agent_id, bool) or not isinstance(agent_id, int) or \
-            not 1 <= agent_id <= MAX_AGENTS:
-        agent_id = 1  # the parameter refuses it below, with rclpy's own message
-    return agent_namespace(agent_id)
-
-
 class PlantNode(RunNode):
     """The plants of agents ``agent_id`` (or ``first_agent..last_agent``) of a scenario."""
 
     def __init__(self, global_args: Optional[Sequence[str]] = None, **kwargs) -> None:
-        chosen = plant_namespace(kwargs, global_args)
+        chosen = agent_namespace_of(kwargs, 'plant', global_args, grouped_by='first_agent')
         if chosen is not None:
             kwargs['namespace'] = chosen
         super().__init__('plant', **kwargs)

@@ -90,6 +90,13 @@ def _latched(depth: Optional[int]) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def _volatile(depth: int) -> QoSProfile:
+    """Reliable, volatile QoS keeping the last ``depth`` samples."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 #: Samples: reliable, and transient-local with a short history so a subscriber that matches
 #: a little late (start-up, restart) still gets the recent ticks.
 STATE_QOS = _latched(20)
@@ -131,30 +138,20 @@ CLOCK_QOS = _latched(1)
 CLOCK_READER_QOS = _latched(10)
 #: Diagnostics: reliable and volatile, a short history, as ``diagnostic_updater`` publishes
 #: (a reliable writer also serves best-effort readers).
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = _volatile(10)
 #: Tick completions: reliable; volatile, since only the current tick's matter.  One keyless
 #: topic written by every follower process: the reader's history holds the samples of all
 #: writers together, so it is deep.
-TICK_DONE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                           reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.VOLATILE)
-TICK_DONE_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                                  reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.VOLATILE)
+TICK_DONE_QOS = _volatile(10)
+TICK_DONE_READER_QOS = _volatile(1000)
 #: An external plant's state and command topics: ros2_control's system default QoS
 #: (reliable, volatile, keep last 10), so that a follower matches a plain
 #: ``joint_state_broadcaster`` and ``JointGroupEffortController`` (a transient-local reader
 #: would not match their volatile writers).
-PLANT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+PLANT_QOS = _volatile(10)
 #: The monitor's readers of the plant topics: the same, and deep, since the lockstep clock does
 #: not wait for the monitor (a depth-10 reader lost 5 of an agent's 50 commands under load).
-MONITOR_PLANT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+MONITOR_PLANT_QOS = _volatile(2000)
 #: Each node's report on ``/foreign_writers`` is kept by its writer (a monitor that matches
 #: late gets it); the monitor's reader keeps every node's (one keyless topic, many writers).
 FOREIGN_QOS = _latched(1)
