@@ -38,6 +38,9 @@ class DeliveredInputs:
     """
     The inputs a delivery model gives a group's arcs (one per core made with a model).
 
+    The group's history of states (tick -> states, (M, n)) is passed to each call: the
+    model picks only ticks it holds.
+
     Parameters
     ----------
     spec : GroupSpec
@@ -47,8 +50,6 @@ class DeliveredInputs:
     delivery : InputDelivery
         Which held samples the receivers may use, arc by arc and tick by tick.
 
-    The group's history of states (tick -> states, (M, n)) is passed to each call: the
-    model picks only ticks it holds.
     """
 
     def __init__(self, spec: GroupSpec, intake: SampleIntake, delivery: InputDelivery) -> None:
