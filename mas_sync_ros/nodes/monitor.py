@@ -16,7 +16,6 @@ set it also serves each record and status to Foxglove clients (``ros.live``).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Dict, List, Optional
@@ -33,14 +32,14 @@ from .configcheck import SEEN_BAD_MAC
 from .lifecycle import run_node, RunEnd, RunNode
 from .parameters import declare_run_parameters
 from .readiness import ReadyReporter
-from .writers import SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID, WriterWatch
+from .writers import (ForeignReports, REPORT_MALFORMED, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
+                      WriterWatch)
 from ..core.files import replace_json
 from ..core.graph import reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.params import MONITOR
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
 from ..core.rundir import forget_unstarted, MONITOR_FILES, refuse_existing
-from ..core.runkey import open_json
 from ..core.scenario import Scenario
 from ..core.stamps import clock_seconds
 from ..core.stepping import LinkTable
@@ -77,8 +76,6 @@ TOPIC_UNREACHABLE = '/monitor/unreachable'
 #: and publishes changes its default lookahead (1 s) ahead, so a longer silence means it
 #: fell further behind the clock than its lookahead (hung, or starved); 0.5 s of margin.
 LINKS_SILENCE_LIMIT_S = 2.5
-#: Longest report on /foreign_writers parsed, [characters].
-MAX_FOREIGN_REPORT_CHARS = 65536
 #: Longest wait at exit for the subscribers of /diagnostics to acknowledge the final status
 #: (wall seconds): a reader that does not answer delays the end by no more than this.
 DIAGNOSTICS_ACK_TIMEOUT_S = 0.5
@@ -150,8 +147,6 @@ class Monitor(RunNode):
         self.run_id = self.get_parameter('run_id').value
         # Two different records of one agent and tick, or link states of one time.
         self.tells = ConflictTell()
-        # Every node's report of the foreign writers it saw: node -> (writers, messages).
-        self.reports: Dict[str, tuple] = {}
         self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.wall0 = self._wall()
 
@@ -169,8 +164,9 @@ class Monitor(RunNode):
                                                TOPIC_LEADER_STATE)
         self.measurement_channel = (None if key is None
                                     else key.channel(CHANNEL_MEASUREMENT, self.run_id))
-        self.report_channel = (None if key is None
-                               else key.channel(TOPIC_FOREIGN_WRITERS, self.run_id))
+        # Every node's report of the foreign writers it saw.
+        self.foreign_reports = ForeignReports(
+            self.run_id, None if key is None else key.channel(TOPIC_FOREIGN_WRITERS, self.run_id))
         self.h_ns = int(round(self.h * 1e9))
         # Link states too: a JointState of every arc's name (1375 at 1000 agents) cost the
         # monitor a deserialization and a list of names per message; the codec reads the
@@ -478,50 +474,16 @@ class Monitor(RunNode):
 
     def on_foreign_report(self, msg: String) -> None:
         """Keep a node's report of the foreign writers it saw (WriterWatch.publish)."""
-        text = msg.data
-        if self.report_channel is not None:
-            text = open_json(self.report_channel, text)
-            if text is None:
-                # Not of a node holding the run's key: itself a foreign writer.
-                self.rejected += 1
-                self.watch.saw(TOPIC_FOREIGN_WRITERS, SEEN_BAD_MAC)
-                return
-        try:
-            if len(text) > MAX_FOREIGN_REPORT_CHARS:
-                raise ValueError('too long')
-            data = json.loads(text)
-            node, foreign, messages = data['node'], data['foreign'], data['messages']
-            if not (isinstance(node, str) and isinstance(foreign, dict)
-                    and isinstance(messages, dict)):
-                raise ValueError('malformed')
-            writers = {str(t): sorted(str(w) for w in names) for t, names in foreign.items()}
-            counts = {str(t): {str(k): int(n) for k, n in kinds.items()}
-                      for t, kinds in messages.items()}
-        except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
+        refused = self.foreign_reports.take(msg.data)
+        if refused is not None:
             self.rejected += 1
-            return
-        if data.get('run_id') != self.run_id:
-            # Not a node of this run (or a forged report): itself a foreign writer.
-            self.rejected += 1
-            self.watch.saw(TOPIC_FOREIGN_WRITERS, SEEN_WITHOUT_RUN_ID)
-            return
-        self.reports[node] = (writers, counts)
+            if refused != REPORT_MALFORMED:  # its writer is itself a foreign writer
+                self.watch.saw(TOPIC_FOREIGN_WRITERS, refused)
 
     def foreign_writers(self) -> dict:
         """Return the union of every node's foreign writers (this one's too) for the summary."""
-        reports = {**self.reports, self.get_fully_qualified_name(): (
-            self.watch.report(), self.watch.messages)}
-        writers: Dict[str, set] = {}
-        counts: Dict[str, Dict[str, int]] = {}
-        for foreign, messages in reports.values():
-            for topic, names in foreign.items():
-                writers.setdefault(topic, set()).update(names)
-            for topic, kinds in messages.items():
-                mine = counts.setdefault(topic, {})
-                for kind, n in kinds.items():
-                    mine[kind] = max(mine.get(kind, 0), n)
-        return {'foreign_writers': {t: sorted(w) for t, w in sorted(writers.items())},
-                'foreign_messages': counts, 'run_id_check': bool(self.run_id),
+        return {**self.foreign_reports.union(self.get_fully_qualified_name(), self.watch),
+                'run_id_check': bool(self.run_id),
                 # Only the key's fingerprint: the key is never written anywhere.
                 'run_key': None if self.run_key is None else self.run_key.fingerprint}
 

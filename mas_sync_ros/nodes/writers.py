@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from .configcheck import SEEN_BAD_MAC
-from ..core.runkey import RunKey, sign_json
+from ..core.runkey import MacChannel, open_json, RunKey, sign_json
 from ..ros.messages import BAD_MAC, RUN_ID
 from ..ros.topics import FOREIGN_QOS, TOPIC_FOREIGN_WRITERS
 
@@ -27,6 +27,10 @@ UNATTRIBUTED = 'unattributed'
 #: Kinds of data evidence of a foreign writer (:meth:`WriterWatch.saw`).
 SEEN_WITHOUT_RUN_ID = 'messages without the run id'
 SEEN_CONFLICT = 'two different messages for one tick or time'
+#: Longest report on /foreign_writers parsed, [characters].
+MAX_FOREIGN_REPORT_CHARS = 65536
+#: Why a report on /foreign_writers is not taken though its writer may be of the run.
+REPORT_MALFORMED = 'malformed report'
 
 
 def seen_kind(reason: str) -> str:
@@ -158,3 +162,61 @@ class WriterWatch:
                                      else sign_json(self._channel, text)))
             self._published = text
         self._changed = False
+
+
+class ForeignReports:
+    """
+    Every node's report on ``/foreign_writers`` (:meth:`WriterWatch.publish`), as kept.
+
+    The monitor's summary has their union with its own watch's (:meth:`union`).  With a
+    run key a report must carry its MAC on ``channel``.
+    """
+
+    def __init__(self, run_id: str, channel: Optional[MacChannel]) -> None:
+        self.run_id, self.channel = run_id, channel
+        #: Node -> (topic -> writers, topic -> kind -> messages).
+        self.reports: Dict[str, Tuple[Dict[str, List[str]], Dict[str, Dict[str, int]]]] = {}
+
+    def take(self, text: str) -> Optional[str]:
+        """
+        Keep one report; return None, or why it was refused.
+
+        :data:`REPORT_MALFORMED`, or the kind of evidence that its writer is not of the
+        run (:data:`SEEN_BAD_MAC`, :data:`SEEN_WITHOUT_RUN_ID`).
+        """
+        if self.channel is not None:
+            text = open_json(self.channel, text)
+            if text is None:
+                return SEEN_BAD_MAC  # not of a node holding the run's key
+        try:
+            if len(text) > MAX_FOREIGN_REPORT_CHARS:
+                raise ValueError('too long')
+            data = json.loads(text)
+            node, foreign, messages = data['node'], data['foreign'], data['messages']
+            if not (isinstance(node, str) and isinstance(foreign, dict)
+                    and isinstance(messages, dict)):
+                raise ValueError('malformed')
+            writers = {str(t): sorted(str(w) for w in names) for t, names in foreign.items()}
+            counts = {str(t): {str(k): int(n) for k, n in kinds.items()}
+                      for t, kinds in messages.items()}
+        except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
+            return REPORT_MALFORMED
+        if data.get('run_id') != self.run_id:
+            return SEEN_WITHOUT_RUN_ID  # not a node of this run, or a forged report
+        self.reports[node] = (writers, counts)
+        return None
+
+    def union(self, name: str, watch: WriterWatch) -> Dict[str, dict]:
+        """Return every node's foreign writers and message counts, node ``name``'s too."""
+        reports = {**self.reports, name: (watch.report(), watch.messages)}
+        writers: Dict[str, set] = {}
+        counts: Dict[str, Dict[str, int]] = {}
+        for foreign, messages in reports.values():
+            for topic, names in foreign.items():
+                writers.setdefault(topic, set()).update(names)
+            for topic, kinds in messages.items():
+                mine = counts.setdefault(topic, {})
+                for kind, n in kinds.items():
+                    mine[kind] = max(mine.get(kind, 0), n)
+        return {'foreign_writers': {t: sorted(w) for t, w in sorted(writers.items())},
+                'foreign_messages': counts}

@@ -25,6 +25,7 @@ def monitor_summary(res, mode='distributed-lockstep', missing=None):
     pytest.importorskip('rclpy')  # the monitor node imports rclpy; the summary needs no ROS
     from mas_sync_ros.core.recording import RecordAssembler, RecordingConfig
     from mas_sync_ros.nodes.monitor import Monitor
+    from mas_sync_ros.nodes.writers import ForeignReports
     n_agents = res.scenario.n_agents
     h = res.scenario.simulation.control_period
     records = RecordAssembler(RecordingConfig(n_agents, 1, len(res.t) - 1))
@@ -38,7 +39,8 @@ def monitor_summary(res, mode='distributed-lockstep', missing=None):
         rec_ref=list(np.linalg.norm(res.x0, axis=1)), rec_gain=list(res.gain),
         rec_believed=list(res.believed), rec_true=list(res.true),
         records=records, rejected=0,
-        watch=SimpleNamespace(report=dict, messages={}), reports={}, run_id='', run_key=None,
+        watch=SimpleNamespace(report=dict, messages={}), foreign_reports=ForeignReports('', None),
+        run_id='', run_key=None,
         get_fully_qualified_name=lambda: '/monitor', bag=object(), bag_closed=True,
         links_silent_records=0, every=1)
     fake.lateness = lambda: Monitor.lateness(fake)
@@ -90,6 +92,7 @@ def test_the_monitor_records_no_message_stamped_before_1970():
     # (times are unsigned) and the monitor die, which ended the run (test_foreign.py).
     pytest.importorskip('rclpy')
     from mas_sync_ros.nodes.monitor import Monitor
+    from mas_sync_ros.nodes.writers import ForeignReports
     from sensor_msgs.msg import JointState
     written = []
     fake = SimpleNamespace(bag=SimpleNamespace(write=lambda *args: written.append(args)))
