@@ -92,7 +92,6 @@ def test_the_monitor_records_no_message_stamped_before_1970():
     # (times are unsigned) and the monitor die, which ended the run (test_foreign.py).
     pytest.importorskip('rclpy')
     from mas_sync_ros.nodes.monitor import Monitor
-    from mas_sync_ros.nodes.writers import ForeignReports
     from sensor_msgs.msg import JointState
     written = []
     fake = SimpleNamespace(bag=SimpleNamespace(write=lambda *args: written.append(args)))
