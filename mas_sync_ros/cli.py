@@ -87,15 +87,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             pyarrow_modules()
         except ImportError as exc:
             raise ScenarioError(f'{exc}; --trace-format csv writes trace.csv')
+    check_out_dir(args.out)
+    # Before the simulation, before anything is written and before the announcement (a
+    # refusal is one line): another run stays as it is.
+    refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
     if not args.quiet:
         print(f'simulating {scenario.name}: {scenario.n_agents} agents, mode={sim.mode}, '
               f'protocol={scenario.control.protocol}, gain={scenario.control.gain}, '
               f'horizon={sim.horizon:g} s, seed={args.seed}', file=sys.stderr)
         if cost.seconds > ANNOUNCE_AFTER_S:
             print(f'  estimate: {cost.text()}', file=sys.stderr)
-    check_out_dir(args.out)
-    # Before the simulation and before anything is written: another run stays as it is.
-    refuse_existing(args.out, RUN_FILES, 'give another --out', '--out')
     result = simulate(scenario, seed=args.seed, schedule=schedule,
                       progress=None if args.quiet else _progress,
                       max_steps=DEFAULT_LIMITS.scaled(args.allow_cost).ticks)

@@ -353,7 +353,8 @@ def test_a_run_too_large_is_refused_with_its_estimate(sets, words, tmp_path, cap
 
 
 @pytest.mark.unit
-def test_allow_cost_raises_the_limits_and_a_long_run_is_announced(tmp_path, capsys):
+def test_allow_cost_raises_the_limits_and_a_long_run_is_announced(
+        tmp_path, capsys, monkeypatch):
     # 2e7 ticks: refused by default, allowed with the factor the error gives.
     sc = load_scenario('counterexample_3', ['horizon=2e5'])
     with pytest.raises(Exception, match='--allow-cost 2 allows it'):
@@ -364,7 +365,15 @@ def test_allow_cost_raises_the_limits_and_a_long_run_is_announced(tmp_path, caps
     (tmp_path / 'a_file').write_text('')
     status, _out, err = run(['simulate', 'counterexample_3', '--set', 'horizon=3000',
                              '--out', tmp_path / 'a_file'], capsys)
-    assert status == EXIT_USAGE
+    assert status == EXIT_USAGE and len(err) == 1, err  # a refusal is one line
+    # A run that goes is announced with its estimate before it starts (not run here).
+
+    def not_run(*args, **kwargs):
+        raise cli.ScenarioError('not run')
+    monkeypatch.setattr(cli, 'simulate', not_run)
+    status, _out, err = run(['simulate', 'counterexample_3', '--set', 'horizon=3000',
+                             '--out', tmp_path / 'r'], capsys)
+    assert status == EXIT_USAGE and err[-1] == 'mas-sync: error: not run', err
     assert any(line.startswith('  estimate: 3e+05 ticks') for line in err), err
 
 

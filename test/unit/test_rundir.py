@@ -69,7 +69,8 @@ def test_simulate_into_a_run_is_refused_and_the_run_stays_byte_identical(tmp_pat
     before = digests(out)
     assert {'trace.csv', 'summary.json', 'links.json'} <= set(before)
     capsys.readouterr()
-    assert cli.main(argv[:-1] + ['--seed', '2', '--quiet']) == 2
+    # Without --quiet too (as the README's block gives it): the refusal is the only line.
+    assert cli.main(argv[:-1] + ['--seed', '2']) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f'mas-sync: error: --out: {out} holds a run')
     assert digests(out) == before
