@@ -282,9 +282,13 @@ def compare_line(result: Dict[str, object]) -> str:
     ``largest relative error difference |e_a - e_b| / max(1, |x0|) 1.01e-14 (agent 30 at
     12.4 s); tolerance 1e-06: EQUAL``.
     """
-    where = 'the leader' if result['agent'] == 0 else f"agent {result['agent']}"
-    return (f"{describe(result['overall'])} ({where} at {result['t_s']:g} s); tolerance "
-            f"{result['tolerance']:g}: {'EQUAL' if result['equal'] else 'DIFFERENT'}")
+    if not result['overall']:  # no agent-record differs: there is no place to name
+        where = 'every agent-record alike'
+    else:
+        who = 'the leader' if result['agent'] == 0 else f"agent {result['agent']}"
+        where = f"{who} at {result['t_s']:g} s"
+    return (f"{describe(result['overall'])} ({where}); tolerance {result['tolerance']:g}: "
+            f"{'EQUAL' if result['equal'] else 'DIFFERENT'}")
 
 
 def difference_labels(floor: float, tolerance: float) -> Dict[str, str]:

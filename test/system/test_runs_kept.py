@@ -6,6 +6,7 @@ from pathlib import Path
 import re
 import subprocess
 import time
+from typing import List
 
 from mas_sync_ros.core.difference import describe
 from mas_sync_ros.core.scenario import load_scenario
@@ -57,12 +58,17 @@ README = Path(__file__).resolve().parents[2] / 'README.md'
 NUMBER = r'\d+(?:\.\d+)?(?:e[-+]\d+)?'
 
 
+#: Where compare's line says the largest difference is (or that there is none).
+PLACE = r' \((?:(?:agent \d+|the leader) at [^)]* s|every agent-record alike)\)'
+
+
 def printed_form(line: str) -> str:
-    """Return a pattern of ``line`` with its figures (and the agent it names) left open."""
-    line = re.sub(r'\((?:agent \d+|the leader) at ', '(WHERE at ', line)
+    """Return a pattern of ``line`` with its figures and the place it names left open."""
+    line, places = re.subn(PLACE, ' PLACE', line)
+    assert places == 1, line
     parts = re.split(NUMBER, line)
-    return '(?:agent \\d+|the leader)'.join(
-        NUMBER.join(re.escape(piece) for piece in parts).split('WHERE'))
+    pattern = NUMBER.join(re.escape(piece) for piece in parts)
+    return pattern.replace('PLACE', PLACE[1:].replace('[^)]*', NUMBER))
 
 
 def readme_demo_result() -> str:
@@ -72,6 +78,26 @@ def readme_demo_result() -> str:
     section = section[:section.index('\n## ', 1)]
     (line,) = [quoted for quoted in re.findall(r'`([^`]+)`', section)
                if quoted.startswith('largest ')]
+    return line
+
+
+def readme_block(section: str) -> List[str]:
+    """Return the README's first ```bash block under ``## section``: its lines, comments cut."""
+    text = README.read_text()
+    start = text.index(f'\n## {section}\n')
+    end = text.find('\n## ', start + 1)
+    block = re.search(r'```bash\n(.*?)```', text[start:end], re.S).group(1)
+    return [line.split('  #')[0].strip() for line in block.strip().splitlines()]
+
+
+#: Appended to the README's demo command: the 3-agent counterexample for 2 s, not 30 agents.
+SHORT_DEMO = ' --scenario counterexample_3 --horizon 2'
+
+
+def readme_demo_command() -> str:
+    """Return the README's demo command ("Two commands"), as written."""
+    (line,) = [line for line in readme_block('Two commands') if 'run_demo.sh' in line]
+    assert line == 'bash scripts/run_demo.sh', line
     return line
 
 
@@ -107,11 +133,10 @@ def test_the_demo_twice_as_written_gives_two_complete_runs(tmp_path):
     """
     clone = tmp_path / 'clone'
     runs.clone_of_this_tree(clone)
-    argv = ['bash', str(clone / 'scripts' / 'run_demo.sh'), '--scenario', 'counterexample_3',
-            '--horizon', '2']
     made = []
     for k in (1, 2):
-        proc = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=clone,
+        proc = subprocess.run(['bash', '-c', readme_demo_command() + SHORT_DEMO],
+                              capture_output=True, text=True, timeout=300, cwd=clone,
                               env=runs.fresh_shell_environment())
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
         demo = sorted(p for p in (clone / 'runs' / 'demo').iterdir() if not p.is_symlink())
@@ -131,3 +156,50 @@ def test_the_demo_twice_as_written_gives_two_complete_runs(tmp_path):
         assert json.loads((path / 'distributed' / 'summary.json').read_text())[
             'verdict']['status'] == 'complete'
         assert (path / 'difference.png').is_file()
+
+
+def run_files(root: Path) -> dict:
+    """Every file under ``root`` but the figures ``report`` draws again (path -> bytes)."""
+    return {path: data for path, data in digests(root).items() if '/report/' not in f'/{path}'}
+
+
+def test_the_readme_mas_sync_commands_twice_as_written(tmp_path):
+    """
+    The README's ``mas-sync`` block as written, twice, in a clone with a (short) demo run.
+
+    The first time every line succeeds.  The second, the three simulations into runs/a, runs/b
+    and runs/c are refused with one line each, status 2 (an ``--out`` that holds a run is never
+    written over), and so is bag-recover into the bag_recovered it made; the other lines run
+    again; no file of the first time's runs changed (the figures are drawn again).
+    """
+    clone = tmp_path / 'clone'
+    runs.clone_of_this_tree(clone)
+    env = runs.fresh_shell_environment()
+    demo = subprocess.run(['bash', '-c', readme_demo_command() + SHORT_DEMO],
+                          capture_output=True, text=True, timeout=300, cwd=clone, env=env)
+    assert demo.returncode == 0, demo.stdout[-3000:] + demo.stderr[-3000:]
+    # "mas-sync below is .venv/bin/mas-sync, and source .venv/bin/activate puts it on the PATH"
+    lines = [re.sub(r' \[[^]]*\]', '', line) for line in readme_block('The `mas-sync` command')]
+    assert all(line.startswith('mas-sync ') for line in lines) and len(lines) >= 8, lines
+    refused_again = ('mas-sync simulate ', 'mas-sync bag-recover ')
+    before = None
+    for k in (1, 2):
+        for line in lines:
+            proc = subprocess.run(['bash', '-c', f'source .venv/bin/activate && {line}'],
+                                  capture_output=True, text=True, timeout=300, cwd=clone,
+                                  env=env)
+            if k == 2 and line.startswith(refused_again):
+                assert proc.returncode == 2, (line, proc.stdout[-2000:], proc.stderr[-2000:])
+                (error,) = proc.stderr.strip().splitlines()  # one line
+                assert 'holds a run already' in error or 'exists already' in error, error
+                continue
+            assert proc.returncode == 0, (line, proc.stdout[-2000:], proc.stderr[-2000:])
+        made = {name: run_files(clone / 'runs' / name) for name in ('a', 'b', 'c')}
+        made['demo'] = run_files((clone / 'runs' / 'demo' / 'latest').resolve())
+        if before is None:
+            before = made
+    assert made == before  # the second time left the first time's runs as they were
+    assert {'trace.csv', 'summary.json', 'links.json'} <= set(before['a'])
+    assert 'distributed/bag_recovered/metadata.yaml' in before['demo']
+    assert (clone / 'runs' / 'a' / 'report' / 'network.gif').is_file()
+    assert (clone / 'runs' / 'a' / 'report' / 'versus.png').is_file()

@@ -89,6 +89,8 @@ def test_every_output_names_the_measure_the_same_way(pair, tmp_path):
     assert describe(expected).startswith(named)
     line = compare_line(compare(base / 'run', base / 'sim', tolerance=1e-3))
     assert line == f'{describe(expected)} (agent 2 at 0.5 s); tolerance 0.001: EQUAL'
+    assert compare_line(compare(base / 'sim', base / 'sim')) == (
+        f'{describe(0.0)} (every agent-record alike); tolerance 1e-06: EQUAL')
     printed = subprocess.run(
         [sys.executable, '-m', 'mas_sync_ros.cli', 'compare', str(base / 'run'),
          str(base / 'sim'), '--plot', str(tmp_path / 'difference.png')],
