@@ -213,6 +213,9 @@ class RunConfig(RunParameters):
     #: Where the plants are (:data:`PLANT_MODES`): in the followers, plant nodes the
     #: spawner starts, or the user's (external: none started).
     plant: str = 'internal'
+    #: Where the leader's reference comes from (:data:`PLANT_MODES`, ``--leader-plant``): its
+    #: own integration, a plant node in ``/leader`` the spawner starts, or the user's.
+    leader_plant: str = 'internal'
     #: Whether a whole run given no ``run_key_file`` gets a key made for it in its run
     #: directory (:data:`RUN_KEY_FILE`); False (``--no-run-key``): no key.
     make_run_key: bool = True
@@ -287,10 +290,16 @@ def node_commands(config: RunConfig) -> List[Tuple[str, List[str]]]:
         ('monitor', argv('monitor', ('run_dir', out),
                          ('mode_label', f'distributed-{config.mode}'),
                          *((('record_plants', 'true'),) if config.plant != PLANT_MODES[0]
-                           else ()), tail=live)),
+                           else ()),
+                         *((('record_leader_plant', 'true'),)
+                           if config.leader_plant != PLANT_MODES[0] else ()), tail=live)),
         ('fault_injector', argv('fault_injector', ('run_dir', out))),
-        ('leader', argv('leader')),
+        ('leader', argv('leader', *((('plant', 'external'), ('run_dir', out))
+                                    if config.leader_plant != PLANT_MODES[0] else ()))),
     ]
+    if config.nodes.infra and config.leader_plant == PLANT_NODES:
+        # agent_id 0: the leader's plant, in /leader (nodes/plant.py).
+        cmds.append(('leader_plant', argv('plant', ('agent_id', 0))))
     # The followers drive plants they do not own: plant nodes (started first, here) or the
     # user's robots.
     plant = () if config.plant == PLANT_MODES[0] else (('plant', 'external'),)

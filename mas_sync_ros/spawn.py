@@ -246,6 +246,11 @@ def _add_process_options(p: argparse.ArgumentParser) -> None:
                    "ros2_control's topics; external: none is started, the run waits until "
                    'every follower has matched a plant (your robots or simulator) on '
                    '/agent_XX/joint_states and /agent_XX/effort_controller/commands')
+    p.add_argument('--leader-plant', choices=PLANT_MODES, default=PLANT_MODES[0],
+                   help='internal (default): the leader integrates its reference; nodes: a '
+                   "plant node in /leader gives it (stepped by the leader's empty commands); "
+                   'external: none is started, the run waits until the leader has matched '
+                   'one (your robot or simulator) on /leader/joint_states')
     p.add_argument('--restart-followers', action='store_true',
                    help='start a follower process that died again with the same command line '
                    f'(at most {MAX_RESTARTS} times each); it rejoins at the current tick')
@@ -291,6 +296,9 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
     if args.plant != PLANT_MODES[0] and sc.observer_c is not None:
         raise ValueError(f'--plant {args.plant}: scenario {sc.name} is an observer scenario; '
                          'an observer estimates, it drives nothing')
+    if args.leader_plant != PLANT_MODES[0] and sc.observer_c is not None:
+        raise ValueError(f'--leader-plant {args.leader_plant}: scenario {sc.name} is an '
+                         'observer scenario; its leader is the system the agents estimate')
     peers = tuple(parse_peers(args.peers)) if args.peers else ()
     network = Network(args.interface and ipv4_address(args.interface), peers,
                       args.peer_participants,
@@ -320,7 +328,8 @@ def run_config(args: argparse.Namespace, sc: Scenario) -> RunConfig:
         domain_id=own_domain_id() if args.domain_id is None else args.domain_id,
         duration=args.duration, per_process=args.agents_per_process,
         restart_followers=args.restart_followers, nodes=nodes, network=network,
-        live=live_view(args), plant=args.plant, make_run_key=not args.no_run_key, **given)
+        live=live_view(args), plant=args.plant, leader_plant=args.leader_plant,
+        make_run_key=not args.no_run_key, **given)
 
 
 def usage_error(line: str) -> int:

@@ -233,6 +233,15 @@ class SpawnRecord:
 #: What a run with ``--plant external`` waits for besides its own nodes.
 EXTERNAL_WAIT = ('a plant on /agent_XX/joint_states and /agent_XX/effort_controller/commands '
                  '(your robots or simulator)')
+#: What a run with ``--leader-plant external`` waits for besides its own nodes.
+LEADER_EXTERNAL_WAIT = "the leader's plant on /leader/joint_states (your robot or simulator)"
+
+
+def external_wait(config: RunConfig) -> str:
+    """Return what a run waits for that the spawner does not start ('' when nothing)."""
+    return ' and '.join(what for what, mode in ((EXTERNAL_WAIT, config.plant),
+                                                (LEADER_EXTERNAL_WAIT, config.leader_plant))
+                        if mode == 'external')
 
 
 def base_name(name: str) -> str:
@@ -316,9 +325,9 @@ class Supervisor:
             print(f'[spawn] ros2 tools see this run as super clients: '
                   f'FASTRTPS_DEFAULT_PROFILES_FILE={out / "dds" / SUPER_CLIENT_PROFILE_FILE}'
                   f' ROS_DOMAIN_ID={config.domain_id}', flush=True)
-        if config.plant == 'external':
-            print(f'[spawn] --plant external: no plant is started; the run starts once every '
-                  f'follower has matched {EXTERNAL_WAIT} (a follower that has not logs '
+        if external_wait(config):
+            print(f'[spawn] an external plant: the run starts once it has matched '
+                  f'{external_wait(config)} (a node that has not logs '
                   "'waiting for matches' with the topics)", flush=True)
         if not config.nodes.everything:
             print(f'[spawn] this host runs {", ".join(config.nodes.describe(config.n_agents))}'
@@ -350,8 +359,7 @@ class Supervisor:
                 break
             time.sleep(WATCH_PERIOD_S)
             # The live status line (mas_sync_ros/status.py).
-            show_status(self.config.out, EXTERNAL_WAIT if self.config.plant == 'external'
-                        else '')
+            show_status(self.config.out, external_wait(self.config))
         end_status(self.config.out)
         clock_status = None if clock is None else clock.poll()
         await_monitor(self.group.procs.get(MONITOR_NODE), interrupted, self.config.out)
@@ -503,7 +511,7 @@ def judge(config: RunConfig, ending: Ending, record: SpawnRecord) -> int:
         if config.mode == 'lockstep':
             # Equal to what the core computes for the same links, or degraded with the reason.
             reference = check_reference(config.out, node_scenario(config), config.seed)
-        if config.plant != 'internal':
+        if config.plant != 'internal' or config.leader_plant != 'internal':
             merge_plant_statistics(config.out)
         monitor_reasons = summary_reasons(config.out)
     status, reasons = exit_verdict(ending, record.reasons, monitor_reasons)

@@ -21,6 +21,7 @@ from .core.difference import describe, DIFFERENCE_FORMULA, DIFFERENCE_NAME
 from .core.files import replace_json
 from .core.metrics import degradation, reference_reason
 from .core.reference import reference_check
+from .core.rundir import AGENTS_DIR, LEADER_FILE
 from .core.scenario import Scenario
 from .core.tracefile import read_summary as checked_summary, SUMMARY_FILE
 
@@ -191,14 +192,16 @@ def check_reference(out: Path, scenario: Scenario, seed: int) -> Optional[Dict[s
 
 def merge_plant_statistics(out: Path) -> Optional[Dict[str, Any]]:
     """
-    Put the followers' external-plant counts (``agents/agent_XX.json`` ``plant``) into the summary.
+    Put the external-plant counts (``agents/agent_XX.json`` ``plant``) into the summary.
 
-    ``summary.json`` ``plants`` maps each agent id (as text) to its counts: states received,
-    used, late, refused by reason, silent intervals, commands sent (only the agents whose
-    statistics files are on this host).  Returns them, None when there are none.
+    ``summary.json`` ``plants`` maps each agent id (as text; ``0``: the leader's plant,
+    ``agents/leader.json``) to its counts: states received, used, late, refused by reason,
+    silent intervals, commands sent (only the agents whose statistics files are on this
+    host).  Returns them, None when there are none.
     """
     plants = {}
-    for path in sorted((Path(out) / 'agents').glob('agent_*.json')):
+    agents = Path(out) / AGENTS_DIR
+    for path in [Path(out) / LEADER_FILE, *sorted(agents.glob('agent_*.json'))]:
         try:
             stats = json.loads(path.read_text(encoding='utf-8'))
         except (OSError, ValueError):

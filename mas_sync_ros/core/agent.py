@@ -75,9 +75,13 @@ class LeaderCore:
 
     def output(self) -> np.ndarray:
         """Return what a pinned agent receives now: ``x0``, or ``y0 = C x0`` for observers."""
+        return self.output_of(self.x)
+
+    def output_of(self, x: np.ndarray) -> np.ndarray:
+        """Return what a pinned agent receives for the leader's state ``x (n,)``."""
         if self.output_matrix is None:
-            return self.x.copy()
-        return self.output_matrix @ self.x
+            return np.array(x, dtype=float)
+        return self.output_matrix @ x
 
     def step(self) -> np.ndarray:
         """Advance one period; return the new sample."""

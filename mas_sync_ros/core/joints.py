@@ -73,6 +73,11 @@ class JointMap:
             raise ValueError(f'saturation must be a positive finite number, got {saturation}')
         return JointMap(tuple(plant.joints), plant.n, plant.m, saturation)
 
+    @staticmethod
+    def for_leader(plant: Plant) -> 'JointMap':
+        """Return the map of the leader's plant: ``plant``'s joints, and no input (m = 0)."""
+        return JointMap(tuple(plant.joints), plant.n, 0)
+
     @property
     def names(self) -> Tuple[str, ...]:
         """Joint names, in the plant's order."""

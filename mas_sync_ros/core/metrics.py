@@ -416,6 +416,10 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
     return bool(reasons), reasons
 
 
+def _plant_owner(agent: str) -> str:
+    return "the leader's" if str(agent) == '0' else f"agent {agent}'s"
+
+
 def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[str]:
     """
     Return the degradation reasons of the followers' external plants (``summary.json`` plants).
@@ -428,18 +432,18 @@ def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[str]:
     silent = [(a, p) for a, p in sorted(plants.items(), key=lambda kv: int(kv[0]))
               if int(p.get('silent_intervals') or 0) > 0]
     if silent:
-        shown = ', '.join(f"agent {a}'s plant ({p.get('topic') or 'joint_states'}) "
+        shown = ', '.join(f"{_plant_owner(a)} plant ({p.get('topic') or 'joint_states'}) "
                           f"{p['silent_intervals']} time(s), {p.get('held_ticks', 0)} ticks held"
                           for a, p in silent[:REASON_AGENTS_SHOWN])
         more = ', ...' if len(silent) > REASON_AGENTS_SHOWN else ''
-        reasons.append(f'plant_silent: {shown}{more} silent beyond the plant timeout (zero '
-                       'command meanwhile)')
+        reasons.append(f'plant_silent: {shown}{more} silent beyond the plant timeout (held '
+                       'meanwhile: an agent at a zero command, the leader at its newest state)')
     refused = {a: p.get('refused') or {} for a, p in plants.items()}
     total = sum(int(n) for r in refused.values() for n in r.values())
     if total:
         worst = sorted(((sum(r.values()), a) for a, r in refused.items() if r), reverse=True)
-        shown = ', '.join(f'agent {a}: ' + ', '.join(f'{k} {n}' for k, n in
-                                                     sorted(refused[a].items()))
+        shown = ', '.join(('the leader' if a == '0' else f'agent {a}') + ': ' +
+                          ', '.join(f'{k} {n}' for k, n in sorted(refused[a].items()))
                           for _, a in worst[:REASON_AGENTS_SHOWN])
         reasons.append(f'plant_refused: {total} joint states refused ({shown})')
     used = sum(int(p.get('states_used') or 0) for p in plants.values())

@@ -209,6 +209,9 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
                  'replay this links.json instead of drawing the link process',
                  nodes=(INJECTOR,)),
     RunParameter('run_dir', str, '', 'where links.json is saved', nodes=(INJECTOR,)),
+    RunParameter('run_dir', str, '',
+                 "the run's directory: with plant:=external the leader's plant counts go to "
+                 'run_dir/agents/leader.json (empty: none)', nodes=(LEADER,)),
     # The monitor's.
     RunParameter('run_dir', str, 'runs/distributed', 'directory for trace.csv and summary.json',
                  nodes=(MONITOR,)),
@@ -221,6 +224,10 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
                  "record every agent's external plant into the bag: /agent_XX/joint_states and "
                  '/agent_XX/effort_controller/commands (the spawner sets it with --plant nodes|'
                  'external)', nodes=(MONITOR,)),
+    RunParameter('record_leader_plant', bool, False,
+                 "record the leader's external plant into the bag: /leader/joint_states and "
+                 '/leader/effort_controller/commands (the spawner sets it with --leader-plant '
+                 'nodes|external)', nodes=(MONITOR,)),
     RunParameter('diagnostics_period', float, 1.0,
                  'wall seconds between statuses on /diagnostics (0: none)', nodes=(MONITOR,),
                  low=0.0, high=3600.0, unit='s'),
@@ -262,28 +269,31 @@ RUN_PARAMETERS: Tuple[RunParameter, ...] = (
                  f'{PLANT_INTERNAL}: the follower integrates its plant itself; '
                  f'{PLANT_EXTERNAL}: it drives a plant it does not own (a robot, a simulator, '
                  'the plant node) over state_topic (sensor_msgs/JointState) and command_topic '
-                 '(std_msgs/Float64MultiArray); the spawner sets it with --plant nodes|external',
-                 nodes=FOLLOWERS, choices=PLANT_CHOICES),
+                 '(std_msgs/Float64MultiArray); the spawner sets it with --plant nodes|external '
+                 '(the leader: with --leader-plant, its reference from /leader/joint_states)',
+                 nodes=FOLLOWERS + (LEADER,), choices=PLANT_CHOICES),
     RunParameter('state_topic', str, JOINT_STATES,
-                 "an external plant's joint states, relative to the agent's namespace",
-                 nodes=FOLLOWERS + (PLANT,)),
+                 "an external plant's joint states, relative to the agent's namespace (the "
+                 "leader's: /leader)", nodes=FOLLOWERS + (LEADER, PLANT)),
     RunParameter('command_topic', str, EFFORT_COMMANDS,
                  "an external plant's commands (u in B's column order), relative to the agent's "
-                 'namespace', nodes=FOLLOWERS + (PLANT,)),
+                 "namespace (the leader's: /leader, each command empty)",
+                 nodes=FOLLOWERS + (LEADER, PLANT)),
     RunParameter('state_late_ticks', int, DEFAULT_LATE_TICKS,
                  'realtime: an external state older than this many control periods when used is '
-                 'counted late', nodes=FOLLOWERS, low=0, high=100000),
+                 'counted late', nodes=FOLLOWERS + (LEADER,), low=0, high=100000),
     RunParameter('plant_timeout', float, DEFAULT_PLANT_TIMEOUT_S,
                  'wall seconds without a joint state after which an external plant is silent: '
-                 'zero command (the safe hold), one warning, a degraded run [s]',
-                 nodes=FOLLOWERS, low=0.001, high=600.0, unit='s'),
+                 'zero command (the safe hold; the leader: its newest state stands), one '
+                 'warning, a degraded run [s]', nodes=FOLLOWERS + (LEADER,), low=0.001,
+                 high=600.0, unit='s'),
     RunParameter('command_saturation', float, 0.0,
                  'largest |u_j| a command to an external plant carries, larger values are '
                  'clipped; 0: no limit', nodes=FOLLOWERS, low=0.0, high=1e12),
     # The plant node's.
     RunParameter('agent_id', int, 1,
-                 'the agent whose plant this is (1..N); it names the namespace /agent_XX',
-                 nodes=(PLANT,), low=1, high=MAX_AGENTS),
+                 'the agent whose plant this is (1..N; it names the namespace /agent_XX), or 0: '
+                 "the leader's plant (/leader)", nodes=(PLANT,), low=0, high=MAX_AGENTS),
     RunParameter('first_agent', int, 0,
                  'first agent of several plants in this process (0: one plant, agent_id)',
                  nodes=(PLANT,), low=0, high=MAX_AGENTS),

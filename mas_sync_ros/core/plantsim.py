@@ -4,9 +4,10 @@ The scenario's plants of ``M`` agents behind ros2_control's interface, without R
 What the ``plant`` node runs (one agent, or several in one process): each agent starts at the
 scenario's initial state for the seed and is integrated over one control period at a time with
 its latest command held, by :func:`~mas_sync_ros.core.integrate.plant_hold`, the code a
-follower's own plant and the simulator's sampled mode use.  In lockstep the node steps an agent
-once per command it receives (the state after ``k`` commands is the state of tick ``k``); in
-real time it steps every agent on its own timer.
+follower's own plant and the simulator's sampled mode use.  Agent 0 is the leader's plant:
+``x0' = A x0 + f(x0)`` from the leader's initial state, with no input (a command is empty).
+In lockstep the node steps an agent once per command it receives (the state after ``k``
+commands is the state of tick ``k``); in real time it steps every agent on its own timer.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .graph import LEADER as LEADER_ID
 from .integrate import plant_hold
 from .joints import JointMap
 from .scenario import Scenario
@@ -38,18 +40,26 @@ class PlantSim:
     def __init__(self, scenario: Scenario, agent_ids: Sequence[int], seed: int) -> None:
         plant = scenario.plant
         self.agent_ids = tuple(int(a) for a in agent_ids)
-        bad = [a for a in self.agent_ids if not 1 <= a <= scenario.n_agents]
-        if bad:
-            raise ValueError(f'agent_id {bad[0]} is outside 1..{scenario.n_agents}')
-        xs = scenario.initial.follower_states(scenario.n_agents, seed)
-        self.x = np.array(xs[[a - 1 for a in self.agent_ids]], dtype=float)
-        self.u = np.zeros((len(self.agent_ids), plant.m))
+        #: Whether this is the leader's plant (agent 0): no input, the leader's initial state.
+        self.leader = self.agent_ids == (LEADER_ID,)
+        if self.leader:
+            self.x = np.array([scenario.initial.leader], dtype=float)
+            self.joints = JointMap.for_leader(plant)
+            self._b_t = np.zeros((0, plant.n))
+        else:
+            bad = [a for a in self.agent_ids if not 1 <= a <= scenario.n_agents]
+            if bad:
+                raise ValueError(f'agent_id {bad[0]} is outside 1..{scenario.n_agents} (0: '
+                                 "the leader's plant, alone in its process)")
+            xs = scenario.initial.follower_states(scenario.n_agents, seed)
+            self.x = np.array(xs[[a - 1 for a in self.agent_ids]], dtype=float)
+            self.joints = JointMap.for_plant(plant)
+            self._b_t = plant.B.T
+        self.u = np.zeros((len(self.agent_ids), self.joints.m))
         self.steps = np.zeros(len(self.agent_ids), dtype=np.int64)
-        self.joints = JointMap.for_plant(plant)
         self.period = scenario.simulation.control_period
         self.substeps = scenario.simulation.substeps
         self._a_t = plant.A.T
-        self._b_t = plant.B.T
         self._f = plant.nonlinearity
         #: Commands refused per agent (wrong length, non-finite), by reason.
         self.refused = [{} for _ in self.agent_ids]

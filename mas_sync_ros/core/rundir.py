@@ -43,6 +43,10 @@ STAMP_FORMAT = '%Y%m%d-%H%M%S'
 MAX_SAME_SECOND_RUNS = 1000
 
 
+#: The leader's counts of its external plant (``plant:=external``).
+LEADER_FILE = f'{AGENTS_DIR}/leader.json'
+
+
 def agent_file(agent_id: int) -> str:
     """Return the path of agent ``agent_id``'s statistics inside a run directory."""
     return f'{AGENTS_DIR}/agent_{agent_id:02d}.json'

@@ -35,7 +35,7 @@ from .readiness import ReadyReporter
 from .writers import (ForeignReports, REPORT_MALFORMED, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
                       WriterWatch)
 from ..core.files import replace_json
-from ..core.graph import reachable
+from ..core.graph import LEADER as LEADER_ID, reachable
 from ..core.metrics import RunRecords, summarize_records
 from ..core.params import MONITOR
 from ..core.recording import Assembled, RecordAssembler, RecordingConfig
@@ -51,12 +51,13 @@ from ..ros.codec import LinkStateCodec, SampleCodec
 from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame, to_time
 from ..ros.live import open_live_view
 from ..ros.messages import BAD_MAC, DecodeError, diagnostics_to_msg, link_names, RUN_ID
-from ..ros.topics import (agent_measurement_topic, agent_record_topic, agent_state_topic,
-                          agent_topic, CHANNEL_MEASUREMENT, DIAGNOSTICS_QOS,
-                          FOREIGN_READER_QOS, MONITOR_LINKS_QOS, MONITOR_PLANT_QOS, MONITOR_QOS,
-                          STATE_QOS, TOPIC_CLOCK, TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS,
-                          TOPIC_EFFORT_COMMANDS, TOPIC_FOREIGN_WRITERS, TOPIC_JOINT_STATES,
-                          TOPIC_LEADER_STATE, TOPIC_LINKS)
+from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_record_topic,
+                          agent_state_topic, CHANNEL_MEASUREMENT, DIAGNOSTICS_QOS,
+                          FOREIGN_READER_QOS, LEADER_NAMESPACE, MONITOR_LINKS_QOS,
+                          MONITOR_PLANT_QOS, MONITOR_QOS, STATE_QOS, TOPIC_CLOCK,
+                          TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS, TOPIC_EFFORT_COMMANDS,
+                          TOPIC_FOREIGN_WRITERS, TOPIC_JOINT_STATES, TOPIC_LEADER_STATE,
+                          TOPIC_LINKS)
 from ..status import RateWindow, run_diagnostics
 
 #: Type of the sample topics in the bag.
@@ -195,8 +196,12 @@ class Monitor(RunNode):
                 subs.append(self.create_subscription(
                     JointState, topic, lambda m, topic=topic: self._record_raw(
                         topic, m, self.measurement_channel), MONITOR_QOS, raw=True))
-        if self.get_parameter('record_plants').value:
-            subs += self._record_plants()
+        plants = list(range(1, self.n_agents + 1)) if self.get_parameter(
+            'record_plants').value else []
+        if self.get_parameter('record_leader_plant').value:
+            plants.insert(0, LEADER_ID)
+        if plants:
+            subs += self._record_plants(plants)
         # Ready (for the clock's start) once every recorded topic's writer has matched.
         self.ready = ReadyReporter(self, [(sub, 1) for sub in subs], self.run_id,
                                    run_key=key)
@@ -210,14 +215,15 @@ class Monitor(RunNode):
             **{agent_state_topic(i): 1 for i in range(1, self.n_agents + 1)},
             **{sub.topic_name: 1 for sub in subs}}, self.run_id, key)
 
-    def _record_plants(self) -> list:
-        """Subscribe to every agent's external plant (joint states, commands); return them."""
+    def _record_plants(self, agent_ids: List[int]) -> list:
+        """Subscribe to these agents' external plants (0: the leader's); return the readers."""
         # Among the readiness needs, so that the bag has them from the start.
         self.plant_stamp_ns = [0] * (self.n_agents + 1)
         subs = []
-        for i in range(1, self.n_agents + 1):
-            states, commands = agent_topic(i, TOPIC_JOINT_STATES), \
-                agent_topic(i, TOPIC_EFFORT_COMMANDS)
+        for i in agent_ids:
+            space = LEADER_NAMESPACE if i == LEADER_ID else agent_namespace(i)
+            states = f'{space}/{TOPIC_JOINT_STATES}'
+            commands = f'{space}/{TOPIC_EFFORT_COMMANDS}'
             subs.append(self.create_subscription(
                 JointState, states, lambda m, i=i, t=states: self._on_plant_state(i, t, m),
                 MONITOR_PLANT_QOS, raw=True))

@@ -55,7 +55,8 @@ def declare_run_parameters(node: Node, kind: str) -> Scenario:
 
 def agent_namespace_of(options: Dict[str, Any], node: str,
                        global_args: Optional[Sequence[str]] = None,
-                       grouped_by: Optional[str] = None) -> Optional[str]:
+                       grouped_by: Optional[str] = None,
+                       zero_is: Optional[str] = None) -> Optional[str]:
     """
     Return ``/agent_XX`` for a one-agent node the command line gives no namespace, else None.
 
@@ -65,7 +66,8 @@ def agent_namespace_of(options: Dict[str, Any], node: str,
     parameter that makes the node host several agents, e.g. ``first_agent``) and any
     ``__ns`` remap are read from the node options (``namespace``, ``parameter_overrides``,
     ``cli_args``) and the process's arguments (``global_args``, default ``sys.argv``) by
-    :func:`~mas_sync_ros.core.rosargs.node_options`, without a node.
+    :func:`~mas_sync_ros.core.rosargs.node_options`, without a node.  ``zero_is``: the
+    namespace of ``agent_id`` 0 (the plant node's: the leader's plant in ``/leader``).
     """
     if options.get('namespace'):
         return None
@@ -82,6 +84,8 @@ def agent_namespace_of(options: Dict[str, Any], node: str,
             grouped = param.value
     if namespaced or grouped:
         return None
+    if zero_is is not None and agent_id == 0 and not isinstance(agent_id, bool):
+        return zero_is
     if isinstance(agent_id, bool) or not isinstance(agent_id, int) or \
             not 1 <= agent_id <= MAX_AGENTS:
         agent_id = 1  # the parameter refuses it below, with rclpy's own message

@@ -6,10 +6,12 @@ in ``/agent_03`` (its namespace from ``agent_id``, as a follower's): it publishe
 ``sensor_msgs/JointState`` on ``joint_states`` (the plant's joints by name, position and
 velocity, :mod:`~mas_sync_ros.core.joints`) and takes ``u`` as ``std_msgs/Float64MultiArray``
 on ``effort_controller/commands``, both with ros2_control's QoS, which is what a follower with
-``plant:=external`` reads and writes.  ``-p first_agent:=1 -p last_agent:=10`` hosts agents
-1..10 in one process, each under its own namespace.  The plant starts at the scenario's initial
-state of the agent for the seed and is integrated by the simulator's own code
-(:class:`~mas_sync_ros.core.plantsim.PlantSim`).
+``plant:=external`` reads and writes.  ``-p agent_id:=0`` is the leader's plant, in ``/leader``:
+``x0' = A x0 + f(x0)`` from the leader's initial state, stepped by the leader's empty commands
+(a leader with ``plant:=external`` takes its reference from it). ``-p first_agent:=1 -p
+last_agent:=10`` hosts agents 1..10 in one process, each under its own namespace. The plant
+starts at the scenario's initial state of the agent for the seed and is integrated by the
+simulator's own code (:class:`~mas_sync_ros.core.plantsim.PlantSim`).
 
 * **lockstep**: one period per command; the new state is stamped with its tick's time
   ``k h``.  Until the next command comes the state is sent again every
@@ -31,10 +33,11 @@ from std_msgs.msg import Float64MultiArray
 from .lifecycle import run_node, RunEnd, RunNode
 from .parameters import agent_namespace_of, declare_run_parameters
 from ..core.errors import ConfigurationError
+from ..core.graph import LEADER as LEADER_ID
 from ..core.params import follower_max_lag_ticks, PLANT
 from ..core.plantsim import PlantSim
 from ..ros.headers import to_time
-from ..ros.topics import agent_topic, PLANT_QOS
+from ..ros.topics import agent_topic, LEADER_NAMESPACE, PLANT_QOS
 
 #: Wall seconds between republications of an unchanged lockstep state.
 REPUBLISH_PERIOD_S = 0.5
@@ -46,7 +49,8 @@ class PlantNode(RunNode):
     """The plants of agents ``agent_id`` (or ``first_agent..last_agent``) of a scenario."""
 
     def __init__(self, global_args: Optional[Sequence[str]] = None, **kwargs) -> None:
-        chosen = agent_namespace_of(kwargs, 'plant', global_args, grouped_by='first_agent')
+        chosen = agent_namespace_of(kwargs, 'plant', global_args, grouped_by='first_agent',
+                                    zero_is=LEADER_NAMESPACE)
         if chosen is not None:
             kwargs['namespace'] = chosen
         super().__init__('plant', **kwargs)
@@ -111,7 +115,8 @@ class PlantNode(RunNode):
         names, position, velocity = self.joints.encode(self.sim.x[index])
         msg = JointState(name=list(names), position=position, velocity=velocity)
         msg.header.stamp = to_time(int(self.sim.steps[index]) * self.h)
-        msg.header.frame_id = f'agent_{self.sim.agent_ids[index]}'
+        agent = self.sim.agent_ids[index]
+        msg.header.frame_id = 'leader' if agent == LEADER_ID else f'agent_{agent}'
         self.state_pubs[index].publish(msg)
 
     def on_command(self, index: int, msg: Float64MultiArray) -> None:

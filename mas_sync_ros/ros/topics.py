@@ -19,7 +19,9 @@ TOPIC_CLOCK_AUTH = '/clock/auth'
 #: what that agent is sent anyway); ``/leader/state`` is another channel.
 CHANNEL_MEASUREMENT = '/agent_XX/measurement'
 TOPIC_LINKS = '/links'
-TOPIC_LEADER_STATE = '/leader/state'
+#: The leader's namespace: its external plant's relative topics are under it.
+LEADER_NAMESPACE = '/leader'
+TOPIC_LEADER_STATE = f'{LEADER_NAMESPACE}/state'
 TOPIC_STATE = 'state'
 #: An agent's samples of the recorded ticks (every ``record_period``), for the monitor: the
 #: same messages as on ``state``, so the monitor neither takes nor is sent the others.

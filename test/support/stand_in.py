@@ -11,7 +11,10 @@ midpoint steps of 1 ms) on its own wall-clock timer (``--rate``), holds still un
 command, and stamps with its own clock.  Faults on request: ``--silent A:T0:T1`` stops agent
 A's joint states from T0 to T1 wall seconds after the first command (its commands are still
 read); ``--malformed A:K`` makes every K-th joint state of agent A carry a NaN, and every
-2K-th lack a joint.  Every command received is appended to ``OUT/commands.jsonl``
+2K-th lack a joint.  Agent 0 in ``--agents`` (``0-4``) is the leader's robot: it publishes
+``/leader/joint_states`` from the leader's initial state moved by ``LEADER_OFFSET``, integrates
+``x0' = A x0 + f(x0)`` (no input) and holds still until the leader's first (empty) command.
+Every command received is appended to ``OUT/commands.jsonl``
 (``{"agent", "t", "data"}``, t in wall seconds after the first command), and the initial
 states to ``OUT/initial.json``.
 
@@ -39,6 +42,8 @@ from std_msgs.msg import Float64MultiArray
 STEP_S = 0.001
 #: Seed of its own initial states (the scenario's distribution).
 OWN_SEED = 99
+#: The leader's robot starts this far from the scenario's leader state (each state).
+LEADER_OFFSET = 0.05
 
 
 def _span(text):
@@ -54,8 +59,9 @@ class StandIn(Node):
         sc = load_scenario(args.scenario)
         self.plant = sc.plant
         self.agents = _span(args.agents)
-        self.x = sc.initial.follower_states(sc.n_agents, OWN_SEED)[
-            [a - 1 for a in self.agents]].copy()
+        states = sc.initial.follower_states(sc.n_agents, OWN_SEED)
+        self.x = np.array([np.asarray(sc.initial.leader, dtype=float) + LEADER_OFFSET if a == 0
+                           else states[a - 1] for a in self.agents])
         self.u = np.zeros((len(self.agents), self.plant.m))
         self.out = Path(args.out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -74,7 +80,7 @@ class StandIn(Node):
         self.sent = [0] * len(self.agents)
         self.pubs, self.subs = [], []
         for i, a in enumerate(self.agents):
-            ns = f'/agent_{a:02d}'
+            ns = '/leader' if a == 0 else f'/agent_{a:02d}'
             self.pubs.append(self.create_publisher(JointState, f'{ns}/joint_states',
                                                    qos_profile_system_default))
             self.subs.append(self.create_subscription(
@@ -88,7 +94,8 @@ class StandIn(Node):
         if self.first is None:
             self.first = now
             self.last = now
-        self.u[i] = np.array(msg.data, dtype=float)
+        if self.agents[i] != 0:  # the leader's robot has no input
+            self.u[i] = np.array(msg.data, dtype=float)
         self.log.write(json.dumps({'agent': self.agents[i], 't': now - self.first,
                                    'data': list(msg.data)}) + '\n')
         self.log.flush()

@@ -168,3 +168,78 @@ def test_an_observer_with_an_external_plant_is_one_fatal_line(prefix, tmp_path):
     assert proc.returncode == 2 and 'Traceback' not in out, out
     fatal = [line for line in out.splitlines() if 'FATAL' in line]
     assert len(fatal) == 1 and 'an observer estimates, it drives nothing' in fatal[0], out
+
+
+def test_lockstep_with_the_leaders_plant_node_equals_the_sampled_simulation(prefix, tmp_path):
+    # The reference from a plant node in /leader (--leader-plant nodes), the followers' plants
+    # from plant nodes too: equal to the simulation, each of the leader's states used once.
+    out, horizon = tmp_path / 'run', 2.0
+    code = supervise.run(plan.RunConfig(prefix, 'paper_motors_4', 4, out, _domain(36),
+                                        seed=3, horizon=horizon, duration=300, plant='nodes',
+                                        leader_plant='nodes'))
+    assert code == 0
+    res = simulated('paper_motors_4', 3, [f'horizon={horizon}'])
+    assert_matches_simulator(out, res)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['reference_check']['equal']
+    ticks = int(round(horizon / 0.01))
+    leader = summary['plants']['0']
+    assert leader['topic'] == '/leader/joint_states'
+    assert leader['states_used'] == ticks + 1 and leader['commands_sent'] == ticks, leader
+    assert leader['silent_intervals'] == 0 and not leader['refused']
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out / 'bag']) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/leader/effort_controller/commands'] == ticks
+    assert counts['/leader/joint_states'] >= ticks + 1
+    assert 'every plant reached the horizon' in (out / 'logs' / 'leader_plant.log').read_text()
+
+
+def test_followers_track_a_leader_robot_stand_in(prefix, tmp_path):
+    # The leader's robot (agent 0 of the stand-in: its own start, integrator and rate) gives
+    # the reference; the followers' robots are the stand-in's too.
+    domain = _domain(37)
+    stand_in = _stand_in(prefix, tmp_path, domain, '--agents', '0-4', '--rate', '200')
+    try:
+        out = tmp_path / 'run'
+        code = supervise.run(plan.RunConfig(prefix, 'paper_motors_4', 4, out, domain,
+                                            mode='realtime', horizon=6.0, duration=200,
+                                            plant='external', leader_plant='external'))
+    finally:
+        _stop(stand_in)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert code == 0 or (code == codes.EXIT_DEGRADED and all(
+        r.startswith('lateness') for r in summary['degraded_reasons'])), summary
+    tr = read_trace(out / 'trace.csv')
+    initial = json.loads((tmp_path / 'stand_in' / 'initial.json').read_text())
+    np.testing.assert_allclose(tr['x'][0, 0], initial['0'], rtol=0, atol=1e-12)
+    first, last = tr['error_norm'][0, 1:], tr['error_norm'][-1, 1:]
+    assert (last < 0.1 * first).all() and (last < 0.05).all(), (first, last)
+    leader = summary['plants']['0']
+    assert leader['silent_intervals'] == 0 and not leader['refused'] and \
+        leader['states_used'] == 601, leader
+
+
+def test_a_silent_leader_robot_is_held_at_its_newest_state_and_reported(prefix, tmp_path):
+    domain = _domain(38)
+    stand_in = _stand_in(prefix, tmp_path, domain, '--agents', '0-4', '--silent', '0:1.0:2.5')
+    try:
+        out = tmp_path / 'run'
+        code = supervise.run(plan.RunConfig(
+            prefix, 'paper_motors_4', 4, out, domain, mode='realtime', horizon=4.0,
+            duration=200, plant='external', leader_plant='external',
+            parameters=(('plant_timeout', '0.5'),)))
+    finally:
+        _stop(stand_in)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert code == codes.EXIT_DEGRADED
+    silent = [r for r in summary['degraded_reasons'] if r.startswith('plant_silent')]
+    assert len(silent) == 1 and "the leader's plant (/leader/joint_states) 1 time(s)" in \
+        silent[0], summary['degraded_reasons']
+    assert summary['plants']['0']['silent_intervals'] == 1
+    # While silent the reference stands still: some run of ticks repeats one leader state.
+    x0 = read_trace(out / 'trace.csv')['x'][:, 0]
+    still = np.all(np.diff(x0, axis=0) == 0, axis=1)
+    assert still.sum() >= 20, still.sum()
+    log = (out / 'logs' / 'leader.log').read_text()
+    assert log.count("the leader's plant has been silent") == 1 and 'speaks again' in log
