@@ -293,7 +293,8 @@ def compare_line(result: Dict[str, object]) -> str:
 
 def difference_labels(floor: float, tolerance: float) -> Dict[str, str]:
     """Return the legend of difference.png: the measure, the tolerance and the floor."""
-    return {'difference': f'largest {DIFFERENCE_NAME} over agents, {DIFFERENCE_FORMULA}',
+    return {'difference': f'largest {DIFFERENCE_NAME} {DIFFERENCE_FORMULA} of the record '
+                          '(the leader and every agent)',
             'tolerance': f'tolerance {tolerance:g}',
             'floor': f'floor {floor:.0e}: a difference of 0 is drawn here'}
 
@@ -318,7 +319,7 @@ def plot_difference(t: np.ndarray, diff: np.ndarray, tolerance: float,
     ax.axhline(tolerance, color='r', ls='--', lw=0.8, label=labels['tolerance'])
     ax.axhline(floor, color='0.5', ls=':', lw=0.8, label=labels['floor'])
     ax.set_xlabel('time [s]')
-    ax.set_ylabel(f'{DIFFERENCE_NAME} (dimensionless)')
+    ax.set_ylabel('dimensionless')  # the legend names the measure (too long for the axis)
     legend = ax.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path, plt)

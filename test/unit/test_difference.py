@@ -105,6 +105,7 @@ def test_difference_png_marks_and_labels_its_floor(tmp_path):
     t = np.array([0.0, 0.05, 0.1])
     diff = np.array([[0.0, 0.0], [0.0, 2.5e-14], [0.0, 4e-13]])  # record 0: equal
     legend = plot_difference(t, diff, 1e-6, tmp_path / 'difference.png')
-    assert legend == [f'largest {DIFFERENCE_NAME} over agents, {DIFFERENCE_FORMULA}',
+    assert legend == [f'largest {DIFFERENCE_NAME} {DIFFERENCE_FORMULA} of the record (the '
+                      'leader and every agent)',
                       'tolerance 1e-06', 'floor 1e-15: a difference of 0 is drawn here']
     assert (tmp_path / 'difference.png').read_bytes()[:4] == b'\x89PNG'
