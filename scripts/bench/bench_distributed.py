@@ -48,6 +48,7 @@ import time
 from typing import Dict, List, Optional, Sequence
 
 from mas_sync_ros import build, plan, supervise
+from mas_sync_ros.core.difference import describe
 from mas_sync_ros.dds import loopback_environment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -302,7 +303,7 @@ def run_realtime_check(prefix: Path, horizon: float, out: Path, domain_id: int,
     -------
     dict
         The run's figures (as :func:`run_project`) plus ``max_error_difference`` (``mas-sync
-        compare``'s largest error difference), ``common_records``, ``missing_records``,
+        compare``'s largest relative error difference), ``common_records``, ``missing_records``,
         ``final_max_error_run``, ``final_max_error_sim`` and ``late_fraction`` (None when
         ``summary.json`` has no ``lateness``).
 
@@ -509,9 +510,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"\nrealtime, factor 1.0, 30 agents in {realtime['processes']} processes, "
               f'{args.realtime_horizon:g} s: the clock ran at factor '
               f"{realtime['real_time_factor']:.3f}")
-        print('  largest |error difference| vs the sampled simulation of the same links: '
-              f"{realtime['max_error_difference']:.3g} ({realtime['common_records']} common "
-              f"records, {realtime['missing_records']} agent-records missing)")
+        print(f"  {describe(realtime['max_error_difference'])} vs the sampled simulation of "
+              f"the same links ({realtime['common_records']} common records, "
+              f"{realtime['missing_records']} agent-records missing)")
         print(f"  final largest error: run {_f(realtime['final_max_error_run'], '.4g')}, "
               f"simulation {_f(realtime['final_max_error_sim'], '.4g')}")
         print(f"  agent-ticks late or missing: {_f(late, '.4f')}")
