@@ -193,6 +193,9 @@ def test_lockstep_with_the_leaders_plant_node_equals_the_sampled_simulation(pref
     assert counts['/leader/effort_controller/commands'] == ticks
     assert counts['/leader/joint_states'] >= ticks + 1
     assert 'every plant reached the horizon' in (out / 'logs' / 'leader_plant.log').read_text()
+    # The offline report reads such a run as any other: its six figures for agent 1.
+    from mas_sync_ros.report import report
+    assert len(report(out, tmp_path / 'figures', agent=1)) == 6
 
 
 def test_followers_track_a_leader_robot_stand_in(prefix, tmp_path):
