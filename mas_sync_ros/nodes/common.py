@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Callable, Optional
 
-from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
@@ -15,8 +14,7 @@ from ..core.runkey import RunKey
 from ..core.scenario import Scenario
 from ..core.stepping import WARNING
 from ..ros.cdr import peek_header
-from ..ros.headers import (CLOCK_FRAME, clock_tag, NANOSECONDS_PER_SECOND, run_frame,
-                           stamp_tick)
+from ..ros.headers import CLOCK_FRAME, clock_tag, ns_tick, run_frame, stamp_tick
 from ..ros.messages import DecodeError, RUN_ID
 from ..ros.topics import CLOCK_READER_QOS, TOPIC_CLOCK, TOPIC_CLOCK_AUTH
 
@@ -106,8 +104,9 @@ class ClockReader:
             stamp_ns, frame = peek_header(msg, self.channel)
             if frame != self.frame:
                 raise DecodeError(RUN_ID)
-            sec, nanosec = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
-            tick = stamp_tick(Time(sec=sec, nanosec=nanosec), self.h, self.tag)
+            # From the nanoseconds: building a builtin_interfaces/Time per tick cost more
+            # than the MAC (profile_followers.py).
+            tick = ns_tick(stamp_ns, self.h, self.tag)
         if tick is None:
             raise DecodeError(RUN_ID)
         return tick

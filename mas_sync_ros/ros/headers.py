@@ -95,9 +95,14 @@ def stamp_tick(stamp: Time, h: float, tag: int = 0) -> Optional[int]:
     This is the one reading of a clock tick: rclpy deserializes rosgraph_msgs/Clock (a
     typed subscription), there is no byte-level path.
     """
+    return ns_tick(stamp.sec * NANOSECONDS_PER_SECOND + stamp.nanosec, h, tag)
+
+
+def ns_tick(stamp_ns: int, h: float, tag: int = 0) -> Optional[int]:
+    """:func:`stamp_tick` of a stamp given in nanoseconds (a header's, read from bytes)."""
     if not tag:
-        return int(round(from_time(stamp) / h))
-    ns = stamp.sec * NANOSECONDS_PER_SECOND + stamp.nanosec - tag
+        return int(round(stamp_ns * 1e-9 / h))
+    ns = stamp_ns - tag
     tick = int(round(ns / (h * NANOSECONDS_PER_SECOND)))
     sec, nanosec = split_time(tick * h)
     return tick if ns == sec * NANOSECONDS_PER_SECOND + nanosec else None

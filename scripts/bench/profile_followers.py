@@ -86,6 +86,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument('--agents-per-process', type=int, default=1)
     p.add_argument('--keep', type=Path, default=None, help='run directory to keep')
     p.add_argument('--prefix', type=Path, default=REPO / 'install')
+    p.add_argument('--no-run-key', action='store_true',
+                   help="run without a run key (the spawner's default makes one)")
     args = p.parse_args(argv)
     if args.horizon <= 0 or args.agents_per_process < 1:
         p.error('--horizon must be > 0 and --agents-per-process >= 1')
@@ -97,6 +99,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                             bench_floor.default_domain_id(), seed=args.seed,
                                             duration=None, per_process=args.agents_per_process,
                                             horizon=args.horizon,
+                                            make_run_key=not args.no_run_key,
                                             parameters=(('profile_callbacks', 'true'),)))
         profs = profiles(out)
         if not profs:

@@ -27,8 +27,8 @@ def test_frames_carry_the_run_id_and_others_are_not_the_runs():
 
 @pytest.mark.parametrize('h', [0.01, 0.002, 0.05, 1 / 3])
 def test_a_clock_tick_carries_the_run_tag_and_keeps_its_tick(h):
-    from mas_sync_ros.ros.headers import (clock_tag, CLOCK_TAG_SPAN_NS, from_time, stamp_tick,
-                                          tick_stamp, to_time)
+    from mas_sync_ros.ros.headers import (clock_tag, CLOCK_TAG_SPAN_NS, from_time, ns_tick,
+                                          stamp_tick, tick_stamp, to_time)
     tag = clock_tag(RUN)
     assert 1 <= tag < CLOCK_TAG_SPAN_NS and clock_tag('') == 0
     assert clock_tag(RUN) == tag  # the same in every node
@@ -44,6 +44,10 @@ def test_a_clock_tick_carries_the_run_tag_and_keeps_its_tick(h):
         # No run id: any stamp rounds to its tick, as before.
         assert stamp_tick(to_time(tick * h), h, 0) == tick
         assert stamp_tick(stamp, h, 0) == tick
+        # A keyed reader takes the header's nanoseconds (ClockReader): the same ticks.
+        ns = stamp.sec * 10 ** 9 + stamp.nanosec
+        assert ns_tick(ns, h, tag) == tick and ns_tick(ns, h, 0) == tick
+        assert ns_tick(ns + 1, h, tag) is None and ns_tick(ns - tag, h, tag) is None
 
 
 def test_link_states_without_the_run_id_are_refused_with_it_taken():
