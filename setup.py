@@ -25,7 +25,7 @@ from setuptools.command.install_scripts import install_scripts
 
 PACKAGE_NAME = 'mas_sync_ros'
 #: The user command, on PATH after a pip install.
-USER_SCRIPTS = ['mas-sync = mas_sync_ros.cli:main']
+USER_SCRIPTS = ['mas-sync = mas_sync_ros.tool.cli:main']
 #: The node executables, for ``ros2 run``: in ``lib/mas_sync_ros/`` of a colcon install only.
 NODE_SCRIPTS = [
     'follower = mas_sync_ros.nodes.follower:main',

@@ -12,6 +12,6 @@ cd "$repo"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( ($$ % 90) + 5 ))}
 unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS ROS_DISCOVERY_SERVER
-# The package runs on Fast DDS only (mas_sync_ros/dds.py): so do the tests' own processes.
+# The package runs on Fast DDS only (mas_sync_ros/ros/dds.py): so do the tests' own processes.
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 exec "$VENV/bin/python" -m pytest -q "$@"

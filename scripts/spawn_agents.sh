@@ -16,7 +16,7 @@
 # unless --interface names another local address (then that one only; --peers: unicast
 # discovery to the other hosts).  A run split over hosts: one spawner per host, each with
 # --nodes for its part and the same --scenario, --seed, --mode, --horizon and --domain-id
-# (python -m mas_sync_ros.spawn --help).  Arguments pass through unchanged.
+# (python -m mas_sync_ros.spawner --help).  Arguments pass through unchanged.
 # --live serves the run to Foxglove (ws://127.0.0.1:8765 by default) while it goes.
 # Ctrl-C stops every child; the run directory keeps summary.json, trace.csv and links.json.
 set -euo pipefail
@@ -28,6 +28,6 @@ bash "$repo/scripts/setup_env.sh" >/dev/null
 py="$VENV/bin/python"
 cd "$repo"
 # Rebuilds with colcon into install/ first when any source is newer than the install.
-# Run as this script's name, so that its usage and errors name it (not spawn.py).
-exec "$py" -c 'import sys; sys.argv[0] = "spawn_agents.sh"; from mas_sync_ros.spawn import main
+# Run as this script's name, so that its usage and errors name it (not cli.py).
+exec "$py" -c 'import sys; sys.argv[0] = "spawn_agents.sh"; from mas_sync_ros.spawner.cli import main
 sys.exit(main())' --prefix "$repo/install" --build-from "$repo" "$@"

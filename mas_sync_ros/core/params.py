@@ -8,9 +8,9 @@ has no option for it).  From the table come
 
 * the nodes' declarations, each with its ParameterDescriptor (``nodes/parameters.py``);
 * the scenario overrides a node's parameters make (:func:`scenario_sets`), so the digest of
-  the run's configuration (:mod:`.runconfig`) covers them as the scenario's own keys;
-* the spawner's options and their one-line range errors (``spawn.py``), the fields of its
-  ``RunConfig`` and every node's ``-p name:=value`` arguments (``plan.py``);
+  the run's configuration (:mod:`.configdigest`) covers them as the scenario's own keys;
+* the spawner's options and their one-line range errors (``spawner/cli.py``), the fields of its
+  ``RunConfig`` and every node's ``-p name:=value`` arguments (``spawner/plan.py``);
 * the table of docs/architecture.md (:func:`markdown_table`, checked by a test).
 
 Adding a parameter is adding one entry.  A scenario key reaches a node by one channel: a

@@ -1,7 +1,7 @@
 """
 A run's key: who may write on its topics, proven by a keyed MAC in every control message.
 
-The run id (``core/runconfig.py``) travels in clear, so any process on the domain that reads
+The run id (``core/configdigest.py``) travels in clear, so any process on the domain that reads
 one message can write with it.  A run key is a secret of at least :data:`MIN_KEY_BYTES`
 random bytes in a file only its owner can read (``run_key_file`` on every node; the spawner
 makes one per run); each message the control depends on carries a BLAKE2b MAC (keyed mode,

@@ -12,7 +12,7 @@ import os
 import sys
 
 from ..core.codes import NODE_ENVIRONMENT, NODE_EXIT_CONFIG
-from ..dds import middleware_error
+from ..ros.dds import middleware_error
 
 # What the spawner gives its nodes, for a node started by hand (``ros2 run``) too: set
 # before any node module imports numpy, after which OpenBLAS has read it.

@@ -41,9 +41,9 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from ..core.codes import NODE_EXIT_CONFIG, NODE_EXIT_REFUSED
-from ..core.runconfig import (Announcement, config_differences, decode_announcement,
-                              describe_differences, encode_announcement, run_configuration,
-                              RUN_KEY_ENTRY)
+from ..core.configdigest import (Announcement, config_differences, decode_announcement,
+                                 describe_differences, encode_announcement, run_configuration,
+                                 RUN_KEY_ENTRY)
 from ..core.runkey import MacChannel, open_json, RunKey, sign_json
 from ..core.scenario import Scenario
 from ..core.stamps import clock_seconds

@@ -2,8 +2,8 @@
 The run's Fast DDS discovery server: one participant that every other process discovers through.
 
 Started by the spawner with ``spawn --discovery server`` in the environment of
-:func:`mas_sync_ros.dds.server_environment`, whose default profile makes this process's one
-participant a ``SERVER`` at ``interface:port`` (:func:`mas_sync_ros.dds.server_profile_xml`);
+:func:`mas_sync_ros.ros.dds.server_environment`, whose default profile makes this process's one
+participant a ``SERVER`` at ``interface:port`` (:func:`mas_sync_ros.ros.dds.server_profile_xml`);
 every other process of the run is its client.  An rclpy node creates the participant (rmw
 makes one per context, at the first node); it has no parameters, timers or subscriptions,
 no rosout and no parameter services: it only has to exist.  It ends on SIGINT / SIGTERM.

@@ -18,11 +18,11 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from .configcheck import announce_start_refusal
+from .exitguard import ExitGuard, flush_c_streams
 from .readiness import ReadyReporter
 from ..core.codes import NODE_EXIT_CONFIG
 from ..core.errors import ConfigurationError, EnvironmentVariableError
 from ..core.runkey import RunKey
-from ..exitguard import ExitGuard, flush_c_streams
 
 
 #: Longest wait of the loop around spin_until_future_complete, [s]: how late a stop signal

@@ -34,6 +34,7 @@ from .parameters import declare_run_parameters
 from .readiness import ReadyReporter
 from .writers import (ForeignReports, REPORT_MALFORMED, SEEN_CONFLICT, SEEN_WITHOUT_RUN_ID,
                       WriterWatch)
+from ..core.diagnostics import RateWindow, run_diagnostics
 from ..core.files import replace_json
 from ..core.graph import LEADER as LEADER_ID, reachable
 from ..core.metrics import RunRecords, summarize_records
@@ -58,7 +59,6 @@ from ..ros.topics import (agent_measurement_topic, agent_namespace, agent_record
                           TOPIC_CLOCK_AUTH, TOPIC_DIAGNOSTICS, TOPIC_EFFORT_COMMANDS,
                           TOPIC_FOREIGN_WRITERS, TOPIC_JOINT_STATES, TOPIC_LEADER_STATE,
                           TOPIC_LINKS)
-from ..status import RateWindow, run_diagnostics
 
 #: Type of the sample topics in the bag.
 JOINT_STATE = 'sensor_msgs/msg/JointState'

@@ -8,10 +8,10 @@ from typing import Any, Dict, Optional, Sequence
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
+from ..core.configdigest import check_run_id
 from ..core.params import (check_run_mode, node_parameters, RUN_PARAMETERS, RunParameter,
                            scenario_sets)
 from ..core.rosargs import node_options
-from ..core.runconfig import check_run_id
 from ..core.runkey import optional_run_key
 from ..core.scenario import load_scenario, MAX_AGENTS, Scenario
 from ..ros.topics import agent_namespace

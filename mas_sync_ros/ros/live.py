@@ -39,10 +39,10 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from ..core.diagnostics import RateWindow
 from ..core.netview import NetworkView, SCENE_FRAME, SCENE_SCHEMA, SceneEncoder
 from ..core.params import LOOPBACK_ADDRESS
 from ..core.stamps import split_time
-from ..status import RateWindow
 
 #: Default port of ``--live`` (Foxglove's default connection string ws://localhost:8765).
 DEFAULT_PORT = 8765

@@ -21,8 +21,8 @@ from sensor_msgs.msg import JointState
 
 from .headers import from_time, LINKS_FRAME, run_frame, to_time
 from ..core.agent import Sample
+from ..core.diagnostics import Diagnostic
 from ..core.links import LinkSchedule
-from ..status import Diagnostic
 
 #: Bytes that are no message of the type, or a field of the wrong form (names, an integer
 #: field that is not one, a frame id that is no list of agents).
@@ -272,7 +272,7 @@ def output_labels(C: np.ndarray, state_labels: Sequence[str]) -> Tuple[str, ...]
 
 
 def diagnostics_to_msg(statuses: Sequence[Diagnostic], stamp: Time) -> DiagnosticArray:
-    """Convert the statuses of :func:`mas_sync_ros.status.run_diagnostics` to a message."""
+    """Convert the statuses of :func:`~mas_sync_ros.core.diagnostics.run_diagnostics` to a msg."""
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     msg.status = [DiagnosticStatus(level=bytes([d.level]), name=d.name, message=d.message,

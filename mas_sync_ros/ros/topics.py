@@ -38,7 +38,7 @@ TOPIC_MEASUREMENT = 'measurement'
 #: and writers have matched the endpoints the run needs (std_msgs/String).
 TOPIC_READY = '/ready'
 #: The run's configuration as the clock loaded it (std_msgs/String, JSON,
-#: :func:`~mas_sync_ros.core.runconfig.encode_announcement`): every other node compares its
+#: :func:`~mas_sync_ros.core.configdigest.encode_announcement`): every other node compares its
 #: own with it and refuses to run on another one.
 TOPIC_RUN_CONFIG = '/run_config'
 #: Every other node's configuration, for the clock (same format).

@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 
-from mas_sync_ros import build
+from mas_sync_ros.spawner import build
 import yaml
 
 REPO = Path(__file__).resolve().parents[2]

@@ -47,9 +47,9 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core.difference import describe
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, plan, supervise
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_floor  # noqa: E402,I100  (the sibling script)
@@ -87,7 +87,7 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 
 def run_project(prefix: Path, n_agents: int, per_process: int, mode: str, horizon: float,
-                out: Path, domain_id: int, live: Optional[plan.LiveView] = None, seed: int = 1,
+                out: Path, domain_id: int, live: Optional[plan.LiveAddress] = None, seed: int = 1,
                 timeout_s: float = 1800.0, real_time_factor: Optional[float] = None,
                 run_key_file: str = '', plant: str = 'internal') -> dict:
     """
@@ -223,7 +223,7 @@ def run_scale(prefix: Path, n_agents: int, per_process: int, horizon: float, out
     ``max_rss_mb`` (any process), ``min_available_mb``, ``exit_status``,
     ``reference_check`` (from ``summary.json``).
     """
-    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix),
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawner', '--prefix', str(prefix),
             '--scenario', 'clustered_manipulators', '--agents', str(n_agents),
             '--agents-per-process', str(per_process), '--horizon', str(horizon),
             '--seed', str(seed), '--domain-id', str(domain_id), '--out', str(out / 'run')]
@@ -284,7 +284,7 @@ def print_scale(rows: List[dict]) -> None:
 def mas_sync() -> List[str]:
     """Return the command line of ``mas-sync`` in this interpreter's environment."""
     exe = Path(sys.executable).parent / 'mas-sync'
-    return [str(exe)] if exe.exists() else [sys.executable, '-m', 'mas_sync_ros.cli']
+    return [str(exe)] if exe.exists() else [sys.executable, '-m', 'mas_sync_ros.tool']
 
 
 def _summary(run: Path) -> dict:

@@ -19,17 +19,17 @@ import sys
 import tempfile
 import time
 
-from mas_sync_ros import build, supervise
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, supervise
 
 ROGUE = Path(__file__).resolve().parents[2] / 'test' / 'support' / 'rogue.py'
 #: Records the run has before the rogue starts (record period 0.05 s: 0.5 s of sim time).
 RECORDS_BEFORE = 10
 
 SPAWNER = """
-import sys
+from mas_sync_ros.spawner import plan, supervise
 from pathlib import Path
-from mas_sync_ros import plan, supervise
+import sys
 sys.exit(supervise.run(plan.RunConfig(Path(sys.argv[1]), 'counterexample_3', 3, Path(sys.argv[2]),
                                       int(sys.argv[3]), duration=600, horizon=float(sys.argv[4]),
                                       parameters=(('profile_callbacks', 'true'),))))

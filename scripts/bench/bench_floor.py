@@ -42,9 +42,9 @@ import tempfile
 import time
 from typing import Dict, Iterator, List, Optional, Sequence
 
-from mas_sync_ros import supervise
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.dds import DOMAIN_ID_RANGE, loopback_environment
+from mas_sync_ros.ros.dds import DOMAIN_ID_RANGE, loopback_environment
+from mas_sync_ros.spawner import supervise
 import procstat  # the sibling module (this script's folder is on sys.path)
 
 SCENARIO = 'paper_manipulators_30'

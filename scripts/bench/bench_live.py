@@ -44,7 +44,7 @@ sys.path.insert(0, str(REPO / 'scripts' / 'bench'))
 import bench_distributed  # noqa: E402
 import bench_floor  # noqa: E402
 
-from mas_sync_ros import build, plan  # noqa: E402
+from mas_sync_ros.spawner import build, plan  # noqa: E402
 
 CONDITIONS = ('off', 'server', 'reader', 'stalled')
 #: The WebSocket subprotocol of the foxglove-sdk server.
@@ -110,7 +110,7 @@ def client(url: str, read: bool, counts: Path) -> int:
 def one_run(prefix: Path, condition: str, per_process: int, horizon: float, out: Path,
             domain_id: int, port: int, seed: int) -> dict:
     """Run the project once under ``condition``; return its figures."""
-    live = None if condition == 'off' else plan.LiveView(port, '127.0.0.1')
+    live = None if condition == 'off' else plan.LiveAddress(port, '127.0.0.1')
     reader = None
     if condition in ('reader', 'stalled'):
         out.mkdir(parents=True, exist_ok=True)

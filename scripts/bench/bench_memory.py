@@ -32,9 +32,9 @@ import sys
 import tempfile
 import time
 
-from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, plan, supervise
 
 REPO = Path(__file__).resolve().parents[2]
 STATUS_KEYS = ('VmRSS', 'RssAnon', 'RssFile', 'RssShmem', 'VmHWM')

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     p.add_argument('--profile', action='store_true')
     args = p.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix='bench_monitor_'))
-    from mas_sync_ros.dds import loopback_environment
+    from mas_sync_ros.ros.dds import loopback_environment
     os.environ.update(loopback_environment(os.getpid() % 90 + 5, tmp / 'dds'))
     os.environ.setdefault('ROS_LOG_DIR', str(tmp / 'ros_log'))
     import rclpy

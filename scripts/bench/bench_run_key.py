@@ -24,8 +24,8 @@ import sys
 import tempfile
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import build
 from mas_sync_ros.core.runkey import write_run_key
+from mas_sync_ros.spawner import build
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_distributed  # noqa: E402,I100  (the sibling script)

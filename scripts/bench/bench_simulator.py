@@ -108,7 +108,8 @@ def plain_continuous(sc, seed=1):
 
 #: The child of a ``--big`` run: ``mas-sync simulate`` as the command line runs it, then its
 #: own peak RSS as the last line.
-CHILD = ('import json, resource, sys; from mas_sync_ros.cli import main; rc = main(sys.argv[1:]);'
+CHILD = ('import json, resource, sys; from mas_sync_ros.tool.cli import main; '
+         'rc = main(sys.argv[1:]);'
          ' print(json.dumps({"peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF)'
          '.ru_maxrss / 1024})); sys.exit(rc)')
 

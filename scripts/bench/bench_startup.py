@@ -12,7 +12,7 @@ the other:
   calls ``rclpy.init()``, creates one node and prints the wall time; the project's loopback
   DDS environment; no discovery is waited for): the time from the start to the last node;
 - the project's **spawn -> discovered** for each ``--discovery`` mode: the spawner started as
-  a user starts it (``python -m mas_sync_ros.spawn``, lockstep, ``--horizon`` sim seconds),
+  a user starts it (``python -m mas_sync_ros.spawner``, lockstep, ``--horizon`` sim seconds),
   from its start to the wall stamp of the clock's "all nodes discovered" line, with the
   run's exit status (0: it reached its horizon equal to the sampled simulation).
 
@@ -36,8 +36,8 @@ import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import build
-from mas_sync_ros.dds import DISCOVERY_MODES, loopback_environment
+from mas_sync_ros.ros.dds import DISCOVERY_MODES, loopback_environment
+from mas_sync_ros.spawner import build
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_floor  # noqa: E402,I100  (the sibling script)
@@ -109,7 +109,7 @@ def run_spawn(prefix: Path, n: int, discovery: str, horizon: float, out: Path,
               domain_id: int) -> Dict[str, object]:
     """Run the spawner for a run of ``n`` processes; return its start-up and exit status."""
     spec = layout(n)
-    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix),
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawner', '--prefix', str(prefix),
             '--scenario', str(spec['scenario']), '--agents', str(spec['agents']),
             '--agents-per-process', str(spec['per_process']), '--horizon', str(horizon),
             '--domain-id', str(domain_id), '--discovery', discovery, '--out', str(out / 'run')]

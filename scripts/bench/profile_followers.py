@@ -28,8 +28,8 @@ import sys
 import tempfile
 from typing import Dict, List, Optional, Sequence
 
-from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.spawner import build, plan, supervise
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_floor  # noqa: E402,I100  (the sibling script)

@@ -2,7 +2,7 @@
 """
 Soak run: a long realtime run of grouped agents, with every process's memory and CPU sampled.
 
-Starts ``mas_sync_ros.spawn`` (realtime clock, ``--agents-per-process`` followers per
+Starts ``mas_sync_ros.spawner.cli`` (realtime clock, ``--agents-per-process`` followers per
 process, the horizon ``--minutes`` long at a real-time factor of 1), reads ``VmRSS`` and the
 CPU time of the spawner and of every process under it from ``/proc`` every ``--period``
 seconds, and prints per process the resident size at the first sample once the run is
@@ -92,7 +92,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     out = Path(args.out).resolve()
     horizon = args.minutes * 60.0
-    cmd = [sys.executable, '-m', 'mas_sync_ros.spawn', '--build-from', str(REPO),
+    cmd = [sys.executable, '-m', 'mas_sync_ros.spawner', '--build-from', str(REPO),
            '--prefix', args.prefix, '--scenario', args.scenario, '--mode', 'realtime',
            '--real-time-factor', '1.0', '--horizon', f'{horizon:g}', '--seed', str(args.seed),
            '--agents-per-process', str(args.agents_per_process), '--out', str(out),

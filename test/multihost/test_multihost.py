@@ -2,7 +2,7 @@
 One run split over three hosts: network namespaces on a bridge (test/support/multihost_net.py).
 
 Host A runs the infrastructure (clock, leader, fault injector, monitor), host B agent 1,
-host C agents 2 and 3, each host through its own spawner (``python -m mas_sync_ros.spawn
+host C agents 2 and 3, each host through its own spawner (``python -m mas_sync_ros.spawner
 --nodes ... --interface ADDR --peers ...``) inside its namespace, with its own run directory.
 The namespaces' links exist only between them (test-only addresses, no route out), so eth0's
 counters in the root namespace must not move because of these tests.  Needs root; skipped
@@ -18,12 +18,13 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros import dds, plan, supervise
 from mas_sync_ros.core.codes import EXIT_DEGRADED, EXIT_INTERRUPTED, EXIT_OK
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.dds import dds_environment
+from mas_sync_ros.ros import dds
+from mas_sync_ros.ros.dds import dds_environment
+from mas_sync_ros.spawner import plan, supervise
 import numpy as np
 import pytest
 from support import multihost_net
@@ -130,7 +131,7 @@ def _domain():
 
 def _spawner(net, host, prefix, out, seed, horizon, mode, extra=()):
     """Start host's spawner inside its namespace; return the Popen."""
-    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix),
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawner', '--prefix', str(prefix),
             '--scenario', SCENARIO, '--nodes', LAYOUT[host], '--domain-id', str(_domain()),
             '--seed', str(seed), '--mode', mode, '--horizon', str(horizon),
             '--out', str(out / host), '--interface', net.address[host],
@@ -289,7 +290,7 @@ def test_partition_of_host_c_mid_run(prefix, hosts, tmp_path, factor):
         # ... not before it, and report again after it, to the horizon.  Agent 2's sample
         # writer has a reader on B that missed the cut: with blocking UDP sends it stalled
         # 0.1-0.2 s about 0.45 s after the rejoin, skipped ~10 ticks and lost 2-5 records
-        # (5 of 5 runs here, and in CI); dds.py's profile sends without blocking.
+        # (5 of 5 runs here, and in CI); ros/dds.py's profile sends without blocking.
         gone = t[~seen[:, i]]
         assert gone.min() >= cut['down_t'] - 0.25, (i, cut, gone)
         after = t > cut['up_t'] + rejoin

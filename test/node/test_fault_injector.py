@@ -12,8 +12,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')  # noqa: I100 - skip the module where ROS is missing
 
-from mas_sync_ros import plan  # noqa: E402, I100
-from mas_sync_ros.core.scenario import load_scenario  # noqa: E402
+from mas_sync_ros.core.scenario import load_scenario  # noqa: E402, I100
 from mas_sync_ros.core.stepping import LinkTable  # noqa: E402
 from mas_sync_ros.nodes.fault_injector import FaultInjector  # noqa: E402
 from mas_sync_ros.nodes.parameters import declare_run_parameters  # noqa: E402
@@ -21,6 +20,7 @@ from mas_sync_ros.ros.headers import to_time  # noqa: E402
 from mas_sync_ros.ros.messages import msg_to_links  # noqa: E402
 from mas_sync_ros.ros.topics import (CLOCK_QOS, LINKS_QOS, TOPIC_CLOCK,  # noqa: E402
                                      TOPIC_LINKS)
+from mas_sync_ros.spawner import plan  # noqa: E402
 import numpy as np  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402

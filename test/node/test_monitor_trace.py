@@ -31,7 +31,7 @@ def _on_grid(result):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *args],
+    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', *args],
                           capture_output=True, text=True, timeout=120)
 
 

@@ -14,11 +14,11 @@ import sys
 import time
 from typing import List, Sequence
 
-from mas_sync_ros import build, supervise
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, supervise
 import numpy as np
 
 #: Lockstep distributed run vs the centralized sampled simulation, on every error norm.
@@ -43,7 +43,7 @@ def wait_under_way(run_dir: Path, records: int = 20, timeout_s: float = 90.0) ->
 
 def spawn_argv(install: Path, out: Path, domain: int, horizon: float) -> List[str]:
     """Command line of a 3-agent lockstep counterexample_3 run in its own spawner process."""
-    return [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(install),
+    return [sys.executable, '-m', 'mas_sync_ros.spawner', '--prefix', str(install),
             '--scenario', 'counterexample_3', '--seed', '1', '--horizon', str(horizon),
             '--domain-id', str(domain), '--out', str(out)]
 

@@ -14,13 +14,13 @@ import re
 import subprocess
 import time
 
-from mas_sync_ros import build, supervise
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.rundir import existing, RUN_FILES
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.dds import LOOPBACK_PROFILE
+from mas_sync_ros.ros.dds import LOOPBACK_PROFILE
+from mas_sync_ros.spawner import build, supervise
 import numpy as np
 import pytest
 from support import runs

@@ -9,9 +9,10 @@ import sys
 import threading
 import time
 
-from mas_sync_ros import dds, plan, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.ros import dds
+from mas_sync_ros.spawner import plan, supervise
 import numpy as np
 import pytest
 
@@ -94,7 +95,7 @@ def test_lockstep_run_with_a_discovery_server_equals_the_simulation(prefix, tmp_
 @pytest.mark.system
 def test_an_interrupted_spawner_stops_its_discovery_server(prefix, tmp_path):
     out = tmp_path / 'run'
-    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix),
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawner', '--prefix', str(prefix),
             '--scenario', 'counterexample_3', '--horizon', '60', '--discovery', 'server',
             '--domain-id', str((os.getpid() + 1) % 90 + 5), '--out', str(out)]
     env = dict(os.environ, PYTHONPATH=str(REPO))

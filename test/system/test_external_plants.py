@@ -13,10 +13,10 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, plan, supervise
 import numpy as np
 import pytest
 from support.runs import assert_matches_simulator, domain as _domain, simulated
@@ -194,7 +194,7 @@ def test_lockstep_with_the_leaders_plant_node_equals_the_sampled_simulation(pref
     assert counts['/leader/joint_states'] >= ticks + 1
     assert 'every plant reached the horizon' in (out / 'logs' / 'leader_plant.log').read_text()
     # The offline report reads such a run as any other: its six figures for agent 1.
-    from mas_sync_ros.report import report
+    from mas_sync_ros.tool.report import report
     assert len(report(out, tmp_path / 'figures', agent=1)) == 6
 
 

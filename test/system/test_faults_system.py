@@ -3,10 +3,10 @@
 from importlib import resources
 import json
 
-from mas_sync_ros import plan, supervise
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.spawner import plan, supervise
 import numpy as np
 import pytest
 from support import runs

@@ -3,7 +3,7 @@
 import os
 import subprocess
 
-from mas_sync_ros import build
+from mas_sync_ros.spawner import build
 import pytest
 
 
@@ -16,7 +16,7 @@ def test_the_installed_node_executables_do_not_import_importlib_metadata(prefix,
     # setuptools' console-script template finds its entry point through importlib.metadata;
     # the lean one imports the node module directly.  A bad scenario ends the follower with
     # status 2 once its node exists (type support loaded).
-    from mas_sync_ros.dds import loopback_environment
+    from mas_sync_ros.ros.dds import loopback_environment
     env = build.package_environment(prefix, loopback_environment(
         os.getpid() % 90 + 5, tmp_path / 'dds', dict(os.environ, PYTHONPROFILEIMPORTTIME='1')))
     for node in ('follower', 'follower_group'):

@@ -11,20 +11,20 @@ from pathlib import Path
 import sys
 import time
 
-from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core import codes
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, plan, supervise
 import pytest
 from support import runs
 
 pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 FORGED_CLOCK = """
+from mas_sync_ros.ros.headers import to_time
+from mas_sync_ros.ros.topics import CLOCK_QOS
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from mas_sync_ros.ros.headers import to_time
-from mas_sync_ros.ros.topics import CLOCK_QOS
 rclpy.init()
 node = Node('forger')
 pub = node.create_publisher(Clock, '/clock', CLOCK_QOS)
@@ -131,15 +131,15 @@ def _follower_pid(log_dir, agent):
 
 #: Malformed and out-of-range messages on every topic of a counterexample_3 run, over and over.
 HOSTILE = """
+from mas_sync_ros.core.plants import manipulator
+from mas_sync_ros.ros.headers import to_time
+from mas_sync_ros.ros.messages import EXTRA_FIELDS
+from mas_sync_ros.ros.topics import CLOCK_QOS, LINKS_QOS, READY_QOS, STATE_QOS, TICK_DONE_QOS
 import math, rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header, String, UInt32
-from mas_sync_ros.core.plants import manipulator
-from mas_sync_ros.ros.headers import to_time
-from mas_sync_ros.ros.messages import EXTRA_FIELDS
-from mas_sync_ros.ros.topics import CLOCK_QOS, LINKS_QOS, READY_QOS, STATE_QOS, TICK_DONE_QOS
 rclpy.init()
 node = Node('hostile')
 labels = list(manipulator().state_labels)

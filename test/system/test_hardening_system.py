@@ -3,8 +3,8 @@
 import os
 import subprocess
 
-from mas_sync_ros import build
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build
 import pytest
 
 

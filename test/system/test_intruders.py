@@ -17,9 +17,9 @@ import re
 import sys
 import time
 
-from mas_sync_ros import build, supervise
 from mas_sync_ros.core import codes
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, supervise
 import pytest
 from support import runs
 

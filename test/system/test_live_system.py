@@ -4,12 +4,12 @@ import os
 import socket
 import time
 
-from mas_sync_ros import supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.netview import SEGMENTS_PER_ARC
 from mas_sync_ros.core.tracefile import read_trace
 from mas_sync_ros.ros import live
+from mas_sync_ros.spawner import supervise
 import numpy as np  # noqa: I100, I201 (the ament linter's order)
 import pytest
 

@@ -12,9 +12,9 @@ import signal
 import threading
 import time
 
-from mas_sync_ros import build, plan, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.spawner import build, plan, supervise
 import numpy as np
 import pytest
 from support import runs

@@ -16,15 +16,15 @@ from pathlib import Path
 import re
 import sys
 
-from mas_sync_ros import build, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.runkey import RunKey
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.dds import loopback_environment
 from mas_sync_ros.nodes.configcheck import SEEN_BAD_MAC
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, supervise
 import numpy as np
 import pytest
 from support import runs

@@ -9,11 +9,11 @@ import json
 import os
 from pathlib import Path
 
-from mas_sync_ros import plan, supervise
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.spawner import plan, supervise
 import numpy as np
 import pytest
 

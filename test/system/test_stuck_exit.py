@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
 import pytest
 from support import runs
 
@@ -28,8 +28,8 @@ pytestmark = pytest.mark.system
 #: to ``sys.argv[2]``.  ``sys.argv[3]`` is the node's ``exit_code``.
 CHILD = """
 import ctypes, sys, time
-import rclpy
 from mas_sync_ros.nodes import lifecycle
+import rclpy
 
 where, saved, code = sys.argv[1], sys.argv[2], int(sys.argv[3])
 if where == 'exit':

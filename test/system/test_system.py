@@ -13,11 +13,11 @@ import subprocess
 import sys
 import time
 
-from mas_sync_ros import build, plan, spawn, status, supervise
-from mas_sync_ros.core import codes, params
+from mas_sync_ros.core import codes, diagnostics, params
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import build, cli as spawn, plan, supervise
 import numpy as np
 import pytest
 from support.runs import (assert_matches_simulator, domain as _domain, simulated,
@@ -76,7 +76,7 @@ def test_lockstep_equals_sampled_simulation_small(prefix, tmp_path, monkeypatch,
                                        'late_ticks']
         assert msg.position[-1] == 0  # lockstep: no input was ever late
     # The report and the comparison work on a distributed run as on a simulated one.
-    from mas_sync_ros.report import report
+    from mas_sync_ros.tool.report import report
     assert len(report(out, tmp_path / 'figures', agent=1)) == 6
 
 
@@ -181,11 +181,11 @@ def test_malformed_messages_are_dropped_and_counted(prefix, tmp_path):
 
 
 ROGUE = """
-import time, rclpy
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from mas_sync_ros.ros.messages import EXTRA_FIELDS
 from mas_sync_ros.ros.topics import STATE_QOS
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+import time, rclpy
 rclpy.init()
 node = Node('rogue')
 pub = node.create_publisher(JointState, '/agent_02/state', STATE_QOS)
@@ -267,7 +267,7 @@ def test_a_killed_monitor_keeps_its_trace_and_its_bag_is_recoverable(prefix, tmp
     assert len(tr['t']) >= summary['records']  # every record the summary counted is in
     assert not np.isnan(tr['error_norm'][:summary['records']]).any()
     assert not (out / 'bag' / 'metadata.yaml').exists()
-    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'bag-recover',
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'bag-recover',
                            str(out / 'bag')], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     from rosbags.highlevel import AnyReader
@@ -460,8 +460,8 @@ def test_nodes_started_by_hand_end_by_themselves(prefix, tmp_path):
 
 #: Writes every DiagnosticArray heard on /diagnostics to argv[1], one JSON line each.
 DIAGNOSTICS_LISTENER = """
-import json, sys, rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+import json, sys, rclpy
 from mas_sync_ros.ros.topics import DIAGNOSTICS_QOS, TOPIC_DIAGNOSTICS
 rclpy.init()
 node = rclpy.create_node('diagnostics_listener')
@@ -483,8 +483,8 @@ except KeyboardInterrupt:
 
 
 def _shown(value):
-    """Return ``value`` as /diagnostics shows it (status.DIAGNOSTIC_DIGITS significant digits)."""
-    return float(f'{value:.{status.DIAGNOSTIC_DIGITS}g}')
+    """Return ``value`` as /diagnostics shows it (DIAGNOSTIC_DIGITS significant digits)."""
+    return float(f'{value:.{diagnostics.DIAGNOSTIC_DIGITS}g}')
 
 
 def test_diagnostics_are_heard_during_a_run_and_end_with_the_summary_figures(prefix, tmp_path):

@@ -10,11 +10,11 @@ import json
 from pathlib import Path
 import shutil
 
-from mas_sync_ros import cli
 from mas_sync_ros.core.codes import EXIT_USAGE
 from mas_sync_ros.core.cost import check_cost, estimate
 from mas_sync_ros.core.links import ExponentialLinks
 from mas_sync_ros.core.scenario import load_scenario, PACKAGED_DIR
+from mas_sync_ros.tool import cli
 import pytest
 import yaml
 
@@ -169,7 +169,7 @@ def test_animate_refuses_a_damaged_links_json_naming_it(text, words, good_run, t
 
 @pytest.mark.unit
 def test_the_spawners_judge_names_a_damaged_summary(good_run, tmp_path):
-    from mas_sync_ros import verdict
+    from mas_sync_ros.spawner import verdict
     run_dir = damaged(good_run, tmp_path, 'summary.json', '[1]')
     reasons = verdict.summary_reasons(run_dir)
     assert len(reasons) == 1 and 'summary.json: must be a JSON object' in reasons[0]
@@ -399,7 +399,7 @@ def test_the_estimate_counts_what_the_run_does(name, sets):
 
 @pytest.mark.unit
 def test_spawn_refuses_a_run_too_large_before_starting(tmp_path, monkeypatch, capsys):
-    from mas_sync_ros import spawn
+    from mas_sync_ros.spawner import cli as spawn
     started = []
     monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
     monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
@@ -423,7 +423,7 @@ def test_a_stiff_continuous_run_stops_at_the_step_limit(tmp_path, capsys):
 
 @pytest.mark.unit
 def test_the_status_line_skips_a_damaged_summary(good_run, tmp_path):
-    from mas_sync_ros.status import RunStatus
+    from mas_sync_ros.spawner.statusline import RunStatus
     run_dir = damaged(good_run, tmp_path, 'summary.json', '[1, 2]')
     status = RunStatus(run_dir)
     status._started_epoch = 0.0  # the copy's summary is older than this process

@@ -15,10 +15,10 @@ JS = 'sensor_msgs/msg/JointState'
 
 # A recorder that writes 300 messages, flushes, writes 50 more and is SIGKILLed.
 KILLED_RECORDER = """
+from mas_sync_ros.ros.bag import BagRecorder
 import os, sys
 from pathlib import Path
 from types import SimpleNamespace as NS
-from mas_sync_ros.ros.bag import BagRecorder
 bag = BagRecorder(Path(sys.argv[1]))
 def msg(k):
     return NS(header=NS(stamp=NS(sec=k, nanosec=5), frame_id='agent_1'),
@@ -41,7 +41,7 @@ def test_a_killed_recorder_loses_only_what_it_had_not_flushed(tmp_path):
     assert proc.returncode == -9, proc.stderr
     assert not (bag / 'metadata.yaml').exists()  # unfinished: no reader opens it as it is
     out = tmp_path / 'recovered'
-    cli = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'bag-recover', str(bag),
+    cli = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'bag-recover', str(bag),
                           '--out', str(out)], capture_output=True, text=True, timeout=60)
     assert cli.returncode == 0, cli.stderr
     assert 'recovered 303 messages on 2 topics' in cli.stdout
@@ -56,7 +56,7 @@ def test_a_killed_recorder_loses_only_what_it_had_not_flushed(tmp_path):
     np.testing.assert_array_equal([m.position[1] for _, m in got], np.arange(300))
     assert got[7][1].header.frame_id == 'agent_1' and got[7][1].header.stamp.nanosec == 5
     # A second recovery into the same place is refused, not overwritten.
-    again = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'bag-recover', str(bag),
+    again = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'bag-recover', str(bag),
                             '--out', str(out)], capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and 'exists already' in again.stderr
 
@@ -151,10 +151,10 @@ def test_a_closed_bag_reads_back_with_rosbags_and_with_mcap(tmp_path):
 
 # Writes PER_FLUSH messages, flushes, reports how many are on file, forever (until killed).
 FLUSHING_RECORDER = """
-import sys
-from pathlib import Path
-from types import SimpleNamespace as NS
 from mas_sync_ros.ros.bag import BagRecorder
+from pathlib import Path
+import sys
+from types import SimpleNamespace as NS
 bag = BagRecorder(Path(sys.argv[1]))
 per_flush = int(sys.argv[2])
 k = 0
@@ -199,7 +199,7 @@ def test_a_recorder_killed_at_any_moment_loses_only_its_unflushed_tail(tmp_path,
     assert len(stamps) >= flushed and len(stamps) % PER_FLUSH == 0
     assert stamps == list(range(len(stamps)))
     out = tmp_path / 'recovered'
-    cli = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'bag-recover', str(bag),
+    cli = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'bag-recover', str(bag),
                           '--out', str(out)], capture_output=True, text=True, timeout=60)
     assert cli.returncode == 0, cli.stderr
     from rosbags.highlevel import AnyReader

@@ -23,8 +23,8 @@ pytestmark = pytest.mark.unit
 
 #: Runs the command line in the child; prints its wall and CPU time, [s], as the last line.
 CHILD = """
+from mas_sync_ros.tool import cli
 import sys, time
-from mas_sync_ros import cli
 t0, c0 = time.monotonic(), time.process_time()
 status = cli.main(sys.argv[1:])
 print(f'{time.monotonic() - t0:.3f} {time.process_time() - c0:.3f}')

@@ -9,7 +9,7 @@ pytestmark = pytest.mark.unit
 
 
 def run(*args):
-    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *args],
+    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', *args],
                           capture_output=True, text=True, timeout=120)
 
 
@@ -90,7 +90,7 @@ def test_a_seed_out_of_range_is_one_line_and_exit_2(seed, tmp_path):
 
 
 def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
-    from mas_sync_ros import plan, spawn
+    from mas_sync_ros.spawner import cli as spawn, plan
     started = []
     monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
     monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
@@ -103,7 +103,7 @@ def test_spawn_passes_the_protocol_to_every_node(tmp_path, monkeypatch):
 
 
 def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
-    from mas_sync_ros import supervise
+    from mas_sync_ros.spawner import supervise
 
     class Monitor:
         """A monitor process that ends by itself after a few looks."""
@@ -127,7 +127,7 @@ def test_the_spawner_waits_for_the_monitor_to_end_by_itself_and_no_longer():
 def test_the_spawner_waits_for_a_monitor_whose_recording_grows(tmp_path, monkeypatch):
     # At 1000 agents the monitor was still working off its readers' samples when the clock
     # was done (0.15 of 2 s recorded); it was stopped 10 s later, its recording cut off.
-    from mas_sync_ros import supervise
+    from mas_sync_ros.spawner import supervise
     monkeypatch.setattr(supervise, 'MONITOR_IDLE_WAIT_S', 0.5)
     monkeypatch.setattr(supervise, 'END_POLL_S', 0.02)
     trace = tmp_path / supervise.TRACE_FILE

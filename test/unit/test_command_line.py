@@ -6,8 +6,9 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import cli, spawn
 from mas_sync_ros.core.scenario import load_scenario, scenario_from_dict
+from mas_sync_ros.spawner import cli as spawn
+from mas_sync_ros.tool import cli
 import pytest
 
 pytestmark = pytest.mark.unit

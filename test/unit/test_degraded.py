@@ -4,11 +4,11 @@ import json
 import subprocess
 import sys
 
-from mas_sync_ros import verdict
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.metrics import (comparison_problems, degradation,
                                        REALTIME_LATE_FRACTION_LIMIT, run_coverage)
 from mas_sync_ros.core.tracefile import TraceRecord, TraceWriter
+from mas_sync_ros.spawner import verdict
 import numpy as np
 import pytest
 
@@ -102,7 +102,7 @@ def write_run(run_dir, t_end, missing=(), summary=None):
 
 
 def compare(a, b, *extra):
-    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'compare', str(a), str(b),
+    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'compare', str(a), str(b),
                            *extra], capture_output=True, text=True, timeout=120)
 
 

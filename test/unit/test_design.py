@@ -185,10 +185,10 @@ def test_cache_directory_from_the_environment(tmp_path, monkeypatch):
 
 
 FOLLOWER_IMPORTS = """
-import sys
-import mas_sync_ros.nodes.follower
 from mas_sync_ros.core.groupspec import GroupSpec
 from mas_sync_ros.core.scenario import load_scenario
+import mas_sync_ros.nodes.follower
+import sys
 spec = GroupSpec.from_scenario(load_scenario('paper_manipulators_30', ['mode=sampled']), [3])
 print('scipy' in sys.modules, any(m.startswith('rosbags') for m in sys.modules))
 """

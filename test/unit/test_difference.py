@@ -10,8 +10,8 @@ from mas_sync_ros.core.reference import compare_to_reference
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
-from mas_sync_ros.report import compare, compare_line, plot_difference
-from mas_sync_ros.verdict import verdict_line, verdict_record
+from mas_sync_ros.spawner.verdict import verdict_line, verdict_record
+from mas_sync_ros.tool.report import compare, compare_line, plot_difference
 import numpy as np
 import pytest
 
@@ -92,7 +92,7 @@ def test_every_output_names_the_measure_the_same_way(pair, tmp_path):
     assert compare_line(compare(base / 'sim', base / 'sim')) == (
         f'{describe(0.0)} (every agent-record alike); tolerance 1e-06: EQUAL')
     printed = subprocess.run(
-        [sys.executable, '-m', 'mas_sync_ros.cli', 'compare', str(base / 'run'),
+        [sys.executable, '-m', 'mas_sync_ros.tool', 'compare', str(base / 'run'),
          str(base / 'sim'), '--plot', str(tmp_path / 'difference.png')],
         capture_output=True, text=True, timeout=120)
     assert printed.returncode == 1  # 1e-6 by default: different

@@ -1,6 +1,6 @@
 """difference.png draws the difference it measures: its floor is below it, and marked."""
 
-from mas_sync_ros.report import difference_floor
+from mas_sync_ros.tool.report import difference_floor
 import numpy as np
 import pytest
 

@@ -8,8 +8,9 @@ domain).  The runs with a server are test/system/test_discovery_system.py.
 from pathlib import Path
 import xml.etree.ElementTree as ET
 
-from mas_sync_ros import dds, spawn
 from mas_sync_ros.core import codes
+from mas_sync_ros.ros import dds
+from mas_sync_ros.spawner import cli as spawn
 import pytest
 
 NS = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}

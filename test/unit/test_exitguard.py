@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 CHILD = """
 import ctypes, sys
 sys.path.insert(0, sys.argv[4])
-from mas_sync_ros.exitguard import ExitGuard
+from mas_sync_ros.nodes.exitguard import ExitGuard
 
 limit, status, hold = float(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 with ExitGuard(limit, status, 'the guarded call did not return') as guard:
@@ -53,6 +53,6 @@ def test_a_block_that_returns_disarms_the_guard():
 
 
 def test_a_status_out_of_range_is_refused():
-    from mas_sync_ros.exitguard import ExitGuard
+    from mas_sync_ros.nodes.exitguard import ExitGuard
     with pytest.raises(ValueError, match='256 is not in 0..255'):
         ExitGuard(1.0, 256, 'x')

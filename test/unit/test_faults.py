@@ -2,12 +2,12 @@
 
 import re
 
-from mas_sync_ros import cli
 from mas_sync_ros.core import faults, simulate_faults
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.faults import FaultConfig, FaultModel
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.tool import cli
 import numpy as np
 import pytest
 from support.events import run_events

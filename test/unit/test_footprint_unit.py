@@ -5,8 +5,8 @@ import os
 import subprocess
 import sys
 
-from mas_sync_ros import build
 from mas_sync_ros.core.digest import sha256
+from mas_sync_ros.spawner import build
 import pytest
 
 
@@ -41,9 +41,9 @@ def test_node_environment_gives_numpy_one_thread_unless_told_otherwise():
 #: What a node process started by hand sees of OpenBLAS's thread setting, once the node
 #: package is imported (as every node executable does first), and numpy's threads then.
 BY_HAND_THREADS = """
-import os
 import mas_sync_ros.nodes  # noqa: F401
 import numpy
+import os
 print(os.environ.get('OPENBLAS_NUM_THREADS'),
       len(os.listdir(f'/proc/{os.getpid()}/task')))
 """

@@ -19,10 +19,10 @@ import tempfile
 import time
 
 from hypothesis import event, given, HealthCheck, settings, strategies as st
-from mas_sync_ros import cli
 from mas_sync_ros.core import schema
 from mas_sync_ros.core.codes import EXIT_USAGE
 from mas_sync_ros.core.scenario import OVERRIDE_ALIASES
+from mas_sync_ros.tool import cli
 import pytest
 import yaml
 
@@ -199,7 +199,7 @@ def test_fuzzed_set_values_run_or_are_one_line(sets, capsys):
     k.path for k in schema.KEYS} | {'nonsense', 'plant.name'})), SET_VALUES),
     min_size=1, max_size=3))
 def test_fuzzed_set_values_to_the_spawner_start_or_are_one_line(sets, capsys, monkeypatch):
-    from mas_sync_ros import spawn
+    from mas_sync_ros.spawner import cli as spawn
     started = []
     monkeypatch.setattr(spawn, 'supervise', lambda config: started.append(config) or 0)
     monkeypatch.setattr(spawn, 'warm_design_cache', lambda config: None)
@@ -312,7 +312,7 @@ def test_the_real_command_line_refuses_in_one_line_without_a_traceback(good_run,
                  ['simulate', 'counterexample_3', '--set', 'k_star=1e-200', '--out',
                   str(tmp_path / 'b')],
                  ['report', str(damaged)]):
-        proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *argv],
+        proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', *argv],
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == EXIT_USAGE, proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr

@@ -5,11 +5,11 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import plan, spawn
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.dds import loopback_environment
+from mas_sync_ros.ros.dds import loopback_environment
+from mas_sync_ros.spawner import cli as spawn, plan
 import pytest
 import yaml
 
@@ -57,12 +57,12 @@ def test_a_scenario_file_that_is_not_utf8_is_a_clear_error(tmp_path):
     path.write_bytes('name: café\nplant: manipulator\n'.encode('latin-1'))
     with pytest.raises(ScenarioError, match='is not UTF-8 text'):
         load_scenario(str(path))
-    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'simulate', str(path),
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'simulate', str(path),
                            '--out', str(tmp_path / 'run')], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
     assert 'is not UTF-8 text' in proc.stderr and 'Traceback' not in proc.stderr
-    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.spawn', '--scenario', str(path),
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.spawner', '--scenario', str(path),
                            '--out', str(tmp_path / 'run')], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
@@ -71,7 +71,7 @@ def test_a_scenario_file_that_is_not_utf8_is_a_clear_error(tmp_path):
 
 @pytest.mark.unit
 def test_the_child_environment_pins_fast_dds(tmp_path):
-    from mas_sync_ros.dds import middleware_error
+    from mas_sync_ros.ros.dds import middleware_error
     env = loopback_environment(7, tmp_path / 'dds',
                                base={'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'})
     assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'

@@ -10,7 +10,7 @@ from mas_sync_ros.core.plantlink import PlantLinkConfig, PlantLinks
 from mas_sync_ros.core.plantsim import PlantSim
 from mas_sync_ros.core.rundir import LEADER_FILE
 from mas_sync_ros.core.scenario import load_scenario
-from mas_sync_ros.verdict import merge_plant_statistics
+from mas_sync_ros.spawner.verdict import merge_plant_statistics
 import numpy as np
 import pytest
 

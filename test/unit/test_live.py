@@ -195,10 +195,10 @@ def test_the_shipped_layout_is_the_generated_one():
 
 
 def test_spawn_live_options_reach_the_monitor_only_and_bad_ones_are_one_line(capsys):
-    from mas_sync_ros import plan, spawn
+    from mas_sync_ros.spawner import cli as spawn, plan
     from mas_sync_ros.core import codes
     cmds = dict(plan.node_commands(plan.RunConfig(Path('/p'), 'counterexample_3', 3, Path('/o'),
-                                                  7, live=plan.LiveView(9000, '127.0.0.1'))))
+                                                  7, live=plan.LiveAddress(9000, '127.0.0.1'))))
     assert [n for n, argv in cmds.items() if 'live_port:=9000' in argv] == ['monitor']
     for argv, message in [
             (['--live', '0'], '--live: port 0 is out of range: give 1..65535'),

@@ -3,8 +3,9 @@
 from pathlib import Path
 import xml.etree.ElementTree as ET
 
-from mas_sync_ros import dds, plan, spawn
 from mas_sync_ros.core import codes
+from mas_sync_ros.ros import dds
+from mas_sync_ros.spawner import cli as spawn, plan
 import pytest
 
 pytestmark = pytest.mark.unit

@@ -14,10 +14,11 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import cli, spawn
 from mas_sync_ros.core.codes import EXIT_USAGE
 from mas_sync_ros.core.scenario import OVERRIDE_ALIASES
-from mas_sync_ros.usage import finite_float
+from mas_sync_ros.spawner import cli as spawn
+from mas_sync_ros.tool import cli
+from mas_sync_ros.tool.usage import finite_float
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
@@ -183,8 +184,8 @@ def test_report_keeps_its_default_agent_for_a_small_run(run_dir, tmp_path):
 
 @pytest.mark.unit
 @pytest.mark.parametrize('argv', [
-    ['-m', 'mas_sync_ros.cli', 'simulate', 'counterexample_3', '--seed', 'x', '--out', 'o'],
-    ['-m', 'mas_sync_ros.spawn', '--agents', '1.5'],
+    ['-m', 'mas_sync_ros.tool', 'simulate', 'counterexample_3', '--seed', 'x', '--out', 'o'],
+    ['-m', 'mas_sync_ros.spawner', '--agents', '1.5'],
 ])
 def test_a_parse_error_of_the_real_commands_is_one_line(argv, tmp_path):
     proc = subprocess.run([sys.executable] + argv, capture_output=True, text=True,

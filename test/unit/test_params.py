@@ -3,11 +3,11 @@
 import json
 from pathlib import Path
 
-from mas_sync_ros import plan, spawn
 from mas_sync_ros.core import scenario as scenario_module
 from mas_sync_ros.core.params import (EVERY_NODE, flagged, node_parameters, RUN_PARAMETERS,
                                       scenario_sets, with_table)
 from mas_sync_ros.core.scenario import load_scenario
+from mas_sync_ros.spawner import cli as spawn, plan
 import pytest
 
 pytestmark = pytest.mark.unit

@@ -4,13 +4,13 @@ from dataclasses import replace
 import json
 from pathlib import Path
 
-from mas_sync_ros import plan, verdict
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.links import LinkSchedule
 from mas_sync_ros.core.metrics import degradation, write_run
 from mas_sync_ros.core.reference import compare_to_reference, reference_check
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
+from mas_sync_ros.spawner import plan, verdict
 import numpy as np
 import pytest
 

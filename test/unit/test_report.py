@@ -7,7 +7,7 @@ import sys
 from mas_sync_ros.core.metrics import write_run
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
-from mas_sync_ros.report import axis_words, compare, grid_shape, report, versus
+from mas_sync_ros.tool.report import axis_words, compare, grid_shape, report, versus
 import numpy as np
 import pytest
 
@@ -82,7 +82,7 @@ def test_compare_identical_equal_perturbed_different(runs, tmp_path):
 
 def test_cli_compare_exit_codes(runs):
     def run(*args):
-        return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *args],
+        return subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', *args],
                               capture_output=True, text=True, timeout=120)
     same = run('compare', str(runs['ntm']), str(runs['ntm']), '--json')
     assert same.returncode == 0 and 'EQUAL' in same.stdout
@@ -99,7 +99,7 @@ def test_versus_draws_three_protocols_in_one_figure(runs, tmp_path):
     assert path.read_bytes()[:8] == PNG_MAGIC
     assert [lab.split(' | ')[2] for lab in labels] == ['ntm/adaptive', 'plain/adaptive',
                                                        'hybrid/adaptive']
-    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'report', str(runs['ntm']),
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'report', str(runs['ntm']),
                            '--agent', '1', '--against', str(runs['plain']), '--against',
                            str(runs['hybrid']), '--out', str(tmp_path / 'fig')],
                           capture_output=True, text=True, timeout=120)
@@ -114,7 +114,7 @@ def test_compare_names_the_runs_and_hybrid_equals_ntm_on_the_counterexample(runs
     same = compare(runs['hybrid'], runs['ntm'], tolerance=0.0)
     assert same['equal'] and same['overall'] == 0.0
     assert [r.split(' | ')[2] for r in same['runs']] == ['hybrid/adaptive', 'ntm/adaptive']
-    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'compare',
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'compare',
                            str(runs['hybrid']), str(runs['plain'])],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and 'DIFFERENT' in proc.stdout

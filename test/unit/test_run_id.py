@@ -1,7 +1,7 @@
 """A run's identity in its messages, and the data tells of a second writer (issue 21)."""
 
+from mas_sync_ros.core.configdigest import check_run_id, config_differences, run_configuration
 from mas_sync_ros.core.errors import ScenarioError
-from mas_sync_ros.core.runconfig import check_run_id, config_differences, run_configuration
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.tells import ConflictTell
 import numpy as np
@@ -113,7 +113,7 @@ def test_a_drawn_run_id_is_a_string_to_ros_even_when_its_hex_is_all_digits(monke
     # A run drew 5715286841443482; `-p run_id:=5715286841443482` is an integer to ROS (YAML),
     # and the clock refused its parameter (exit 2) before the run started.
     import secrets
-    from mas_sync_ros import plan
+    from mas_sync_ros.spawner import plan
     for drawn in ('5715286841443482', '12e4000000000000', '0000000000000000'):
         monkeypatch.setattr(secrets, 'token_hex', lambda _n, drawn=drawn: drawn)
         run_id = plan.new_run_id()

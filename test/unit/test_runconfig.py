@@ -2,13 +2,13 @@
 
 import json
 
+from mas_sync_ros.core.configdigest import (Announcement, config_differences, config_digest,
+                                            decode_announcement, describe_differences,
+                                            encode_announcement, MAX_ANNOUNCEMENT_CHARS,
+                                            run_configuration)
 from mas_sync_ros.core.errors import ScenarioError
 from mas_sync_ros.core.params import (follower_max_lag_ticks, leader_lead_ticks,
                                       mode_max_delay_ticks, REALTIME_MAX_DELAY_TICKS)
-from mas_sync_ros.core.runconfig import (Announcement, config_differences, config_digest,
-                                         decode_announcement, describe_differences,
-                                         encode_announcement, MAX_ANNOUNCEMENT_CHARS,
-                                         run_configuration)
 from mas_sync_ros.core.scenario import load_scenario
 import pytest
 

@@ -7,10 +7,11 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import cli, spawn
 from mas_sync_ros.core.errors import RunDirectoryError
 from mas_sync_ros.core.rundir import (agent_file, LATEST_LINK, MONITOR_FILES, new_run_dir,
                                       point_latest, refuse_existing, RUN_FILES)
+from mas_sync_ros.spawner import cli as spawn
+from mas_sync_ros.tool import cli
 import pytest
 
 pytestmark = pytest.mark.unit

@@ -70,7 +70,7 @@ def test_cli_exits_2_with_message_and_no_traceback(tmp_path):
     bad = tmp_path / 'bad.yaml'
     data = small_scenario_dict(pins=[42])
     bad.write_text(yaml.safe_dump(data))
-    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', 'simulate', str(bad),
+    proc = subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', 'simulate', str(bad),
                            '--out', str(tmp_path / 'run')], capture_output=True, text=True)
     assert proc.returncode == 2
     assert 'pins[0]: agent id 42 is outside 1..3' in proc.stderr

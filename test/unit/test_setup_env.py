@@ -5,7 +5,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-from mas_sync_ros import build
+from mas_sync_ros.spawner import build
 import pytest
 
 pytestmark = pytest.mark.unit

@@ -5,13 +5,13 @@ import os
 from pathlib import Path
 import time
 
-from mas_sync_ros import spawn
 from mas_sync_ros.core.codes import (EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
                                      EXIT_USAGE, NODE_EXIT_CONFIG)
-from mas_sync_ros.plan import ALL_NODES, LiveView, node_commands, parse_nodes, RunConfig
-from mas_sync_ros.supervise import (host_record, MAX_RESTARTS, SPAWN_FILE, SpawnRecord,
-                                    Supervisor, with_run_id)
-from mas_sync_ros.verdict import Ending, exit_verdict, Verdict
+from mas_sync_ros.spawner import cli as spawn
+from mas_sync_ros.spawner.plan import ALL_NODES, LiveAddress, node_commands, parse_nodes, RunConfig
+from mas_sync_ros.spawner.supervise import (host_record, MAX_RESTARTS, SPAWN_FILE, SpawnRecord,
+                                            Supervisor, with_run_id)
+from mas_sync_ros.spawner.verdict import Ending, exit_verdict, Verdict
 import pytest
 
 pytestmark = pytest.mark.unit
@@ -56,7 +56,7 @@ def test_a_run_config_renders_typed_values_and_further_parameters_last():
 
 
 def test_only_the_monitor_gets_the_live_view_and_a_part_gets_only_its_nodes():
-    cmds = dict(node_commands(_config(live=LiveView(9000, '127.0.0.1'))))
+    cmds = dict(node_commands(_config(live=LiveAddress(9000, '127.0.0.1'))))
     assert [n for n, argv in cmds.items() if 'live_port:=9000' in argv] == ['monitor']
     assert cmds['monitor'][-4:] == ['-p', 'live_port:=9000', '-p', 'live_address:=127.0.0.1']
     part = _config(nodes=parse_nodes('agents:2-3', 3), per_process=10)
@@ -67,7 +67,7 @@ def test_only_the_monitor_gets_the_live_view_and_a_part_gets_only_its_nodes():
 
 def test_a_whole_run_gets_a_new_0600_key_and_a_part_or_no_run_key_none(tmp_path):
     import stat
-    from mas_sync_ros.supervise import with_run_key
+    from mas_sync_ros.spawner.supervise import with_run_key
     out = tmp_path / 'run'
     out.mkdir()
     made = with_run_key(_config(out=out))
@@ -224,7 +224,7 @@ wait
 
 @pytest.mark.parametrize('how', ['stop', 'stop_all'])
 def test_a_child_left_in_a_stopped_process_group_is_killed(tmp_path, monkeypatch, how):
-    from mas_sync_ros import supervise
+    from mas_sync_ros.spawner import supervise
     for name in ('SIGINT_GRACE_S', 'SIGTERM_GRACE_S', 'SIGKILL_WAIT_S'):
         monkeypatch.setattr(supervise, name, 0.5)
     group = supervise.ProcessGroup(tmp_path / 'logs')

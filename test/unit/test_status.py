@@ -4,8 +4,9 @@ import io
 import json
 import os
 
-from mas_sync_ros import status
-from mas_sync_ros.status import RunStatus, StatusLine
+from mas_sync_ros.core import diagnostics as diag
+from mas_sync_ros.spawner import statusline
+from mas_sync_ros.spawner.statusline import RunStatus, StatusLine
 import pytest
 
 pytestmark = pytest.mark.unit
@@ -105,9 +106,9 @@ def test_plain_output_gets_one_line_per_period():
 
 def test_show_and_done_follow_a_run_directory(tmp_path, capsys):
     clock_log(tmp_path, "start-up: waiting for 4: ['/links']")
-    status.show(tmp_path)
-    status.done(tmp_path)
-    status.done(tmp_path)  # a second end does nothing
+    statusline.show(tmp_path)
+    statusline.done(tmp_path)
+    statusline.done(tmp_path)  # a second end does nothing
     printed = capsys.readouterr().out  # not a terminal: one plain line
     assert printed.startswith('[status] discovery: 0/4 ready, waiting for 4 (')
     assert printed.count('\n') == 1 and printed.endswith('s)\n')
@@ -134,12 +135,12 @@ def values(diag):
 
 
 def test_a_clean_run_is_ok_while_short_of_its_horizon_and_error_once_it_stopped_early():
-    assert status.run_level(run_summary(), finished=False) == (status.OK, 'running, clean')
-    level, message = status.run_level(run_summary(), finished=True)
-    assert level == status.ERROR and 'stopped early: 2 of 4 s' in message
+    assert diag.run_level(run_summary(), finished=False) == (diag.OK, 'running, clean')
+    level, message = diag.run_level(run_summary(), finished=True)
+    assert level == diag.ERROR and 'stopped early: 2 of 4 s' in message
     done = run_summary(simulated_s=4.0, records=81)
-    assert status.run_level(done, finished=True) == (status.OK, 'finished, clean')
-    assert status.run_level(None, finished=False) == (status.OK, 'waiting for the first record')
+    assert diag.run_level(done, finished=True) == (diag.OK, 'finished, clean')
+    assert diag.run_level(None, finished=False) == (diag.OK, 'waiting for the first record')
 
 
 @pytest.mark.parametrize('more, reason', [
@@ -157,17 +158,17 @@ def test_a_clean_run_is_ok_while_short_of_its_horizon_and_error_once_it_stopped_
      'lateness: 7 of 600 agent-ticks (1.2%)'),
 ])
 def test_a_degraded_run_is_error_with_its_reason(more, reason):
-    level, message = status.run_level(run_summary(**more), finished=False)
-    assert level == status.ERROR
+    level, message = diag.run_level(run_summary(**more), finished=False)
+    assert level == diag.ERROR
     assert message.startswith('running, degraded: ') and reason in message
 
 
 def test_a_realtime_run_with_late_inputs_within_the_limit_is_warn():
     late = {'agent_ticks': 600, 'late_or_missing': 3, 'fraction': 3 / 600,
             'late_ticks': [0, 3, 0]}
-    level, message = status.run_level(
+    level, message = diag.run_level(
         run_summary(mode='distributed-realtime', lateness=late), finished=False)
-    assert level == status.WARN
+    assert level == diag.WARN
     assert message == ('running, late: 3 of 600 agent-ticks (0.50 %) had a late or missing '
                        'input')
 
@@ -176,9 +177,9 @@ def test_diagnostics_carry_the_summary_figures_and_one_status_per_agent():
     s = run_summary(mode='distributed-realtime',
                     lateness={'agent_ticks': 600, 'late_or_missing': 3, 'fraction': 0.005,
                               'late_ticks': [0, 3, 0]})
-    diags = status.run_diagnostics(s, hardware_id='counterexample_3 seed 1', rtf=0.75,
-                                   error_norm=[0.125, 0.25, float('nan')],
-                                   believed=[True, False, False], true=[True, True, False])
+    diags = diag.run_diagnostics(s, hardware_id='counterexample_3 seed 1', rtf=0.75,
+                                 error_norm=[0.125, 0.25, float('nan')],
+                                 believed=[True, False, False], true=[True, True, False])
     assert [d.name for d in diags] == ['mas_sync_ros: run', 'mas_sync_ros: agent_01',
                                        'mas_sync_ros: agent_02', 'mas_sync_ros: agent_03']
     assert {d.hardware_id for d in diags} == {'counterexample_3 seed 1'}
@@ -189,14 +190,14 @@ def test_diagnostics_carry_the_summary_figures_and_one_status_per_agent():
     assert run['missing_records'] == '0' and run['rejected_messages'] == '0'
     assert run['foreign_writers'] == '0' and run['foreign_writer_topics'] == ''
     assert run['max_error'] == '0.25' and run['unreachable_agents'] == '1'
-    assert diags[0].level == status.WARN
+    assert diags[0].level == diag.WARN
     # Agent 1: clean and reachable; 2: late ticks; 3: no sample at the last record.
-    assert (diags[1].level, diags[1].message) == (status.OK, 'reachable')
+    assert (diags[1].level, diags[1].message) == (diag.OK, 'reachable')
     assert values(diags[1]) == {'error_norm': '0.125', 'reachable': '1', 'reachable_true': '1',
                                 'gain': '1.5', 'missing_records': '0', 'late_ticks': '0'}
-    assert diags[2].level == status.WARN and diags[2].message.startswith('not reachable')
+    assert diags[2].level == diag.WARN and diags[2].message.startswith('not reachable')
     assert values(diags[2])['late_ticks'] == '3' and values(diags[2])['reachable'] == '0'
-    assert (diags[3].level, diags[3].message) == (status.ERROR, 'no sample at the last record')
+    assert (diags[3].level, diags[3].message) == (diag.ERROR, 'no sample at the last record')
     assert values(diags[3])['error_norm'] == 'nan' and values(diags[3])['gain'] == 'nan'
     # Names, keys and the run id hold no '/', so tools do not split them into trees.
     assert not any('/' in d.name + d.hardware_id + ''.join(k for k, _ in d.values)
@@ -204,16 +205,16 @@ def test_diagnostics_carry_the_summary_figures_and_one_status_per_agent():
 
 
 def test_a_diverged_agent_is_error_and_before_the_first_record_only_the_run_is_shown():
-    diags = status.run_diagnostics(run_summary(), hardware_id='x', error_norm=[float('inf')],
-                                   believed=[True], true=[True])
-    assert (diags[1].level, diags[1].message) == (status.ERROR, 'reachable, diverged')
-    only = status.run_diagnostics(None, hardware_id='x')
-    assert len(only) == 1 and only[0].level == status.OK
+    diags = diag.run_diagnostics(run_summary(), hardware_id='x', error_norm=[float('inf')],
+                                 believed=[True], true=[True])
+    assert (diags[1].level, diags[1].message) == (diag.ERROR, 'reachable, diverged')
+    only = diag.run_diagnostics(None, hardware_id='x')
+    assert len(only) == 1 and only[0].level == diag.OK
     assert values(only[0]) == {'real_time_factor': 'nan'}
 
 
 def test_rate_window_measures_over_the_last_window():
-    rate = status.RateWindow(window_s=10.0)
+    rate = diag.RateWindow(window_s=10.0)
     assert rate.rate() is None
     rate.add(0.0, 0.0)
     assert rate.rate() is None
@@ -239,8 +240,8 @@ def test_the_statuses_of_many_agents_read_the_summarys_lists_once():
                              lateness={'agent_ticks': 10 * n, 'late_or_missing': n,
                                        'late_ticks': [1] * n}))
     base = Counting.reads
-    diags = status.run_diagnostics(s, hardware_id='x', error_norm=[0.5] * n,
-                                   believed=[True] * n, true=[True] * n)
+    diags = diag.run_diagnostics(s, hardware_id='x', error_norm=[0.5] * n,
+                                 believed=[True] * n, true=[True] * n)
     assert len(diags) == n + 1 and Counting.reads - base <= 10
     assert values(diags[n]) == {'error_norm': '0.5', 'reachable': '1', 'reachable_true': '1',
                                 'gain': '2.0', 'missing_records': '1', 'late_ticks': '1'}
@@ -251,8 +252,8 @@ def test_diagnostics_numbers_read_as_people_write_them():
     t = sum([0.01] * 760)
     assert repr(t) != '7.6'
     s = run_summary(simulated_s=t, final_max_error=1 / 3, wall_time_s=float('inf'))
-    run = values(status.run_diagnostics(s, hardware_id='x', rtf=None, error_norm=[],
-                                        believed=[], true=[])[0])
+    run = values(diag.run_diagnostics(s, hardware_id='x', rtf=None, error_norm=[],
+                                      believed=[], true=[])[0])
     assert run['sim_time_s'] == '7.6' and float(run['sim_time_s']) == pytest.approx(t)
     assert run['max_error'] == '0.333333333333' and run['wall_time_s'] == 'inf'
     assert run['real_time_factor'] == 'nan'

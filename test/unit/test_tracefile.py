@@ -42,7 +42,7 @@ def test_a_zero_reference_gives_an_infinite_relative_error(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.cli', *args],
+    return subprocess.run([sys.executable, '-m', 'mas_sync_ros.tool', *args],
                           capture_output=True, text=True, timeout=120)
 
 
@@ -145,7 +145,7 @@ def test_compare_report_and_coverage_read_a_parquet_run(tmp_path):
 @pytest.mark.unit
 def test_a_parquet_run_without_pyarrow_stops_before_it_simulates(tmp_path, monkeypatch,
                                                                  capsys):
-    from mas_sync_ros import cli
+    from mas_sync_ros.tool import cli
 
     def missing():
         raise ImportError('trace.parquet needs pyarrow')

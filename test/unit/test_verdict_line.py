@@ -3,7 +3,7 @@
 import json
 
 from mas_sync_ros.core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
-from mas_sync_ros.verdict import merge_into_summary, verdict_line, verdict_record
+from mas_sync_ros.spawner.verdict import merge_into_summary, verdict_line, verdict_record
 import pytest
 
 pytestmark = pytest.mark.unit

@@ -15,7 +15,7 @@ import subprocess
 import sys
 from typing import Dict, Iterator
 
-from .core.codes import NODE_ENVIRONMENT
+from ..core.codes import NODE_ENVIRONMENT
 
 PACKAGE = 'mas_sync_ros'
 #: Sources whose change makes :func:`ensure_built` rebuild (relative to the repository).

@@ -16,14 +16,14 @@ import sys
 import time
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
-from .core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
-from .core.difference import describe, DIFFERENCE_FORMULA, DIFFERENCE_NAME
-from .core.files import replace_json
-from .core.metrics import degradation, reference_reason
-from .core.reference import reference_check
-from .core.rundir import AGENTS_DIR, LEADER_FILE
-from .core.scenario import Scenario
-from .core.tracefile import read_summary as checked_summary, SUMMARY_FILE
+from ..core.codes import EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from ..core.difference import describe, DIFFERENCE_FORMULA, DIFFERENCE_NAME
+from ..core.files import replace_json
+from ..core.metrics import degradation, reference_reason
+from ..core.reference import reference_check
+from ..core.rundir import AGENTS_DIR, LEADER_FILE
+from ..core.scenario import Scenario
+from ..core.tracefile import read_summary as checked_summary, SUMMARY_FILE
 
 
 class Ending(NamedTuple):
@@ -164,7 +164,7 @@ def check_reference(out: Path, scenario: Scenario, seed: int) -> Optional[Dict[s
     Compare a lockstep run with the sampled simulation of its links; put it in the summary.
 
     :func:`~mas_sync_ros.core.reference.reference_check` of ``out`` against ``scenario`` as
-    its nodes loaded it (:func:`mas_sync_ros.plan.node_scenario`), stored as
+    its nodes loaded it (:func:`mas_sync_ros.spawner.plan.node_scenario`), stored as
     ``reference_check`` in ``out/summary.json`` (a difference, or a check that could not be
     made, is then a degradation reason).  Returns the check, None for a run without a
     summary (:func:`summary_reasons` says so).

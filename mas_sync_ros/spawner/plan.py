@@ -1,7 +1,7 @@
 """
 What one spawner starts: a frozen :class:`RunConfig`, and every node's command line from it.
 
-The command line (:mod:`mas_sync_ros.spawn`) and the tests make a RunConfig; the node argv
+The command line (:mod:`mas_sync_ros.spawner.cli`) and the tests make a RunConfig; the node argv
 is rendered from it (:func:`node_commands`) and never read back: the spawner's own view of
 the scenario (:func:`node_scenario`) comes from the same typed fields that the ``-p``
 parameters are rendered from, through :func:`~mas_sync_ros.core.params.scenario_sets`, as
@@ -25,10 +25,10 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple
 import yaml
 
 from .build import executable
-from .core.params import flagged, LOOPBACK_ADDRESS, scenario_sets
-from .core.scenario import apply_overrides, load_scenario, Scenario, scenario_from_dict
-from .dds import (DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES, DISCOVERY_SERVER,
-                  discovery_server_port, DISCOVERY_SIMPLE)
+from ..core.params import flagged, LOOPBACK_ADDRESS, scenario_sets
+from ..core.scenario import apply_overrides, load_scenario, Scenario, scenario_from_dict
+from ..ros.dds import (DEFAULT_PEER_PARTICIPANTS, DISCOVERY_MODES, DISCOVERY_SERVER,
+                       discovery_server_port, DISCOVERY_SIMPLE)
 
 #: What ``--nodes infra`` starts, in start order: the nodes of a run that are not followers.
 INFRA_NODES = ('clock', 'monitor', 'fault_injector', 'leader')
@@ -40,7 +40,7 @@ SCENARIO_FILE = 'scenario.yaml'
 RUN_KEY_FILE = 'run.key'
 #: Random bytes of a run id the spawner draws (hex: twice as many characters).
 RUN_ID_BYTES = 8
-#: First character of a drawn run id: a letter, as :func:`~.core.runconfig.check_run_id` wants.
+#: First character of a drawn run id: a letter, as :func:`~..core.configdigest.check_run_id` wants.
 RUN_ID_PREFIX = 'r'
 #: ``--discovery auto``: the discovery server for a run of at least
 #: :data:`AUTO_SERVER_PROCESSES` processes on one host, simple discovery otherwise.
@@ -129,7 +129,7 @@ def parse_nodes(text: str, n_agents: int) -> NodeSelection:
 
 
 class Network(NamedTuple):
-    """The network this host's DDS may use (:func:`mas_sync_ros.dds.profile_xml`)."""
+    """The network this host's DDS may use (:func:`mas_sync_ros.ros.dds.profile_xml`)."""
 
     #: The one local IPv4 address whitelisted; None: 127.0.0.1 (loopback only).
     interface: Optional[str] = None
@@ -137,7 +137,7 @@ class Network(NamedTuple):
     peers: Tuple[str, ...] = ()
     #: ``maxInitialPeersRange``: participant ids probed at each peer.
     peer_participants: int = DEFAULT_PEER_PARTICIPANTS
-    #: ``simple`` or ``server`` (:data:`mas_sync_ros.dds.DISCOVERY_MODES`).
+    #: ``simple`` or ``server`` (:data:`mas_sync_ros.ros.dds.DISCOVERY_MODES`).
     discovery: str = DISCOVERY_SIMPLE
 
     def describe(self, domain_id: int = 0) -> str:
@@ -163,7 +163,7 @@ PLANT_NODES = 'nodes'
 PLANT_MODES = ('internal', PLANT_NODES, 'external')
 
 
-class LiveView(NamedTuple):
+class LiveAddress(NamedTuple):
     """The monitor's live view (``--live``): where it serves the run to Foxglove."""
 
     port: int
@@ -209,7 +209,7 @@ class RunConfig(RunParameters):
     restart_followers: bool = False
     nodes: NodeSelection = ALL_NODES
     network: Network = LOOPBACK
-    live: Optional[LiveView] = None
+    live: Optional[LiveAddress] = None
     #: Where the plants are (:data:`PLANT_MODES`): in the followers, plant nodes the
     #: spawner starts, or the user's (external: none started).
     plant: str = 'internal'
@@ -275,7 +275,7 @@ def node_commands(config: RunConfig) -> List[Tuple[str, List[str]]]:
     live view's parameters.
     """
     # Every node gets the same run parameters: the mode-dependent defaults (the leader's lead,
-    # the followers' lag and input delay) follow ``mode`` in each node (core/runconfig.py).
+    # the followers' lag and input delay) follow ``mode`` in each node (core/configdigest.py).
     common = _arguments(config.common_parameters())
     out, prefix = config.out, config.prefix
 
@@ -353,7 +353,7 @@ def warm_design_cache(config: RunConfig) -> None:
     children inherit the cache directory).  Raises ScenarioError or ValueError for a
     scenario whose design fails.
     """
-    from .core.design import CACHE_ENV, cache_dir, warm_cache
+    from ..core.design import CACHE_ENV, cache_dir, warm_cache
     os.environ.setdefault(CACHE_ENV, str(cache_dir()))
     warm_cache(node_scenario(config))
 

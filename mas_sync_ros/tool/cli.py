@@ -11,26 +11,26 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .core.codes import EXIT_DEGRADED, EXIT_USAGE
-from .core.control import PROTOCOLS
-from .core.cost import ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS
-from .core.design import scenario_design
-from .core.difference import DIFFERENCE_FORMULA
-from .core.errors import ConfigurationError, ScenarioError
-from .core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
-from .core.gains import theorem_quantities
-from .core.gains import zoh_critical_gain, zoh_gain_cap
-from .core.graph import unreachable_parts_strongly_connected
-from .core.links import CyclicLinks, ExponentialLinks, LinkSchedule
-from .core.metrics import comparison_problems, run_coverage, write_run
-from .core.runconfig import check_seed
-from .core.rundir import refuse_existing, RUN_FILES
-from .core.scenario import load_scenario, MAX_HORIZON_S, packaged_scenarios
-from .core.simulate import simulate
-from .core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
-from .core.tracefile import TRACE_FORMATS
 from .report import DEFAULT_AGENT, MAX_FRAMES
 from .usage import finite_float, OneLineParser
+from ..core.codes import EXIT_DEGRADED, EXIT_USAGE
+from ..core.configdigest import check_seed
+from ..core.control import PROTOCOLS
+from ..core.cost import ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS
+from ..core.design import scenario_design
+from ..core.difference import DIFFERENCE_FORMULA
+from ..core.errors import ConfigurationError, ScenarioError
+from ..core.gains import DECAY_GAIN_GRID, decay_rate_limit, observability_matrix
+from ..core.gains import theorem_quantities
+from ..core.gains import zoh_critical_gain, zoh_gain_cap
+from ..core.graph import unreachable_parts_strongly_connected
+from ..core.links import CyclicLinks, ExponentialLinks, LinkSchedule
+from ..core.metrics import comparison_problems, run_coverage, write_run
+from ..core.rundir import refuse_existing, RUN_FILES
+from ..core.scenario import load_scenario, MAX_HORIZON_S, packaged_scenarios
+from ..core.simulate import simulate
+from ..core.tracefile import AUTO_PARQUET_MIN_ROWS, choose_trace_format, pyarrow_modules
+from ..core.tracefile import TRACE_FORMATS
 
 #: ``compare``: the runs are equal on their common records, but one misses agent-records or
 #: they cover different time spans (without ``--allow-missing``).
@@ -281,7 +281,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_recover(args: argparse.Namespace) -> int:
-    from .ros.bag import recover
+    from ..ros.bag import recover
     bag = Path(args.bag)
     out = Path(args.out) if args.out else bag.with_name(bag.name + '_recovered')
     try:

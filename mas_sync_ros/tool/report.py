@@ -14,9 +14,9 @@ from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
-from .core.difference import (common_records, describe, DIFFERENCE_FORMULA,
-                              DIFFERENCE_NAME, error_difference, largest)
-from .core.tracefile import read_run, read_summary
+from ..core.difference import (common_records, describe, DIFFERENCE_FORMULA, DIFFERENCE_NAME,
+                               error_difference, largest)
+from ..core.tracefile import read_run, read_summary
 
 #: Default agent of the reachability-vs-error figure (the paper's Fig. 8 shows agent 21).
 DEFAULT_AGENT = 21
@@ -354,7 +354,7 @@ class NetworkFigure:
 
     def __init__(self, view, title: str) -> None:
         from matplotlib.collections import LineCollection
-        from .core import netview
+        from ..core import netview
         self.netview = netview
         plt = _plt()
         self.plt = plt
@@ -539,9 +539,9 @@ def animate(run_dir: Path, out_dir: Optional[Path] = None, max_frames: int = MAX
 
     """
     from PIL import Image
-    from .core.links import LinkSchedule
-    from .core.netview import NetworkView
-    from .core.tracefile import LINKS_FILE
+    from ..core.links import LinkSchedule
+    from ..core.netview import NetworkView
+    from ..core.tracefile import LINKS_FILE
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
     out.mkdir(parents=True, exist_ok=True)

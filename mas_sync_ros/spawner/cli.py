@@ -2,18 +2,19 @@
 Start a distributed run: clock, leader, fault injector, monitor and N followers.
 
 The command line of the spawner.  It checks the options, loads the scenario, and makes one
-:class:`~mas_sync_ros.plan.RunConfig` from which every node's command line is rendered
-(:mod:`mas_sync_ros.plan`); :mod:`mas_sync_ros.supervise` starts and watches the processes,
-:mod:`mas_sync_ros.verdict` judges the run, :mod:`mas_sync_ros.build` builds and locates the
-installed package.  Each node is its own process, started as ``ros2 run mas_sync_ros <node>``
-starts it, in the loopback-only DDS environment of :mod:`mas_sync_ros.dds`.
+:class:`~mas_sync_ros.spawner.plan.RunConfig` from which every node's command line is
+rendered (:mod:`~mas_sync_ros.spawner.plan`); :mod:`~mas_sync_ros.spawner.supervise` starts
+and watches the processes, :mod:`~mas_sync_ros.spawner.verdict` judges the run,
+:mod:`~mas_sync_ros.spawner.build` builds and locates the installed package.
+Each node is its own process, started as ``ros2 run mas_sync_ros <node>`` starts it, in the
+loopback-only DDS environment of :mod:`mas_sync_ros.ros.dds`.
 
-    python -m mas_sync_ros.spawn --prefix install --agents 30 --out runs/demo
+    python -m mas_sync_ros.spawner --prefix install --agents 30 --out runs/demo
 
 A run can be split over several hosts: each host's spawner starts only the part ``--nodes``
 names (``infra`` = clock, leader, fault injector, monitor; ``agents:A-B`` = followers A..B),
 all with the same scenario, seed, mode, horizon and ``--domain-id``, on the network that
-``--interface`` and ``--peers`` name (:func:`mas_sync_ros.dds.profile_xml`).  The host with
+``--interface`` and ``--peers`` name (:func:`mas_sync_ros.ros.dds.profile_xml`).  The host with
 the clock ends when the clock reaches the horizon; a host without it ends at ``--duration``,
 on SIGINT / SIGTERM, or when all its processes have exited.
 
@@ -35,25 +36,24 @@ import sys
 from typing import Optional, Sequence
 
 from .build import ensure_built
-from .core.codes import (DOMAIN_ID_RANGE, EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED,
-                         EXIT_OK, EXIT_USAGE)
-from .core.cost import (ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS,
-                        LOCKSTEP_SECONDS_PER_TICK)
-from .core.errors import ScenarioError
-from .core.metrics import REALTIME_LATE_FRACTION_LIMIT
-from .core.params import DEFAULT_RUN_MODE, DEFAULT_SCENARIO, flagged, LOOPBACK_ADDRESS
-from .core.runconfig import check_run_id
-from .core.rundir import LATEST_LINK, new_run_dir, point_latest, refuse_existing, RUN_FILES
-from .core.runkey import load_run_key
-from .core.scenario import load_scenario, Scenario
-from .dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
-from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, derived_scenario,
-                   DISCOVERY_CHOICES, LiveView, Network, node_scenario, parse_nodes,
-                   PLANT_MODES, resolve_discovery, RunConfig, SCENARIO_FILE, SPAWNED,
-                   warm_design_cache, write_scenario)
-from .ros.live import DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
+from .plan import (AUTO_SERVER_PROCESSES, DEFAULT_DISCOVERY, derived_scenario, DISCOVERY_CHOICES,
+                   LiveAddress, Network, node_scenario, parse_nodes, PLANT_MODES,
+                   resolve_discovery, RunConfig, SCENARIO_FILE, SPAWNED, warm_design_cache,
+                   write_scenario)
 from .supervise import MAX_RESTARTS, supervise
-from .usage import finite_float, OneLineParser
+from ..core.codes import (DOMAIN_ID_RANGE, EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
+                          EXIT_USAGE)
+from ..core.configdigest import check_run_id
+from ..core.cost import ANNOUNCE_AFTER_S, check_cost, DEFAULT_LIMITS, LOCKSTEP_SECONDS_PER_TICK
+from ..core.errors import ScenarioError
+from ..core.metrics import REALTIME_LATE_FRACTION_LIMIT
+from ..core.params import DEFAULT_RUN_MODE, DEFAULT_SCENARIO, flagged, LOOPBACK_ADDRESS
+from ..core.rundir import LATEST_LINK, new_run_dir, point_latest, refuse_existing, RUN_FILES
+from ..core.runkey import load_run_key
+from ..core.scenario import load_scenario, Scenario
+from ..ros.dds import DEFAULT_PEER_PARTICIPANTS, ipv4_address, MAX_PEER_PARTICIPANTS, parse_peers
+from ..ros.live import DEFAULT_PORT as LIVE_PORT, LAYOUT_FILE
+from ..tool.usage import finite_float, OneLineParser
 
 #: The domain id of a run given none: one of this process, ``FIRST + pid % SPAN``, inside
 #: :data:`~mas_sync_ros.core.codes.DOMAIN_ID_RANGE` (two spawners rarely share it).
@@ -133,9 +133,9 @@ def live_error(args: argparse.Namespace) -> Optional[str]:
     return local_address_error(address, '--live-address')
 
 
-def live_view(args: argparse.Namespace) -> Optional[LiveView]:
+def live_view(args: argparse.Namespace) -> Optional[LiveAddress]:
     """Return the monitor's live view of ``--live`` (None without it)."""
-    return None if args.live is None else LiveView(args.live, ipv4_address(args.live_address))
+    return None if args.live is None else LiveAddress(args.live, ipv4_address(args.live_address))
 
 
 EPILOG = f"""exit status:

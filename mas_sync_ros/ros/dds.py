@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence
 
 # Only what imports no numpy: nodes/__init__.py imports this module before numpy is loaded.
-from .core.codes import DOMAIN_ID_RANGE, LOOPBACK_ADDRESS
+from ..core.codes import DOMAIN_ID_RANGE, LOOPBACK_ADDRESS
 
 #: Participant-port slots each process tries; above the largest process count we run.
 MUTATION_TRIES = 400

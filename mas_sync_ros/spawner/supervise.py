@@ -1,11 +1,11 @@
 """
-Run the processes of a :class:`~mas_sync_ros.plan.RunConfig`: start, watch, restart, stop, judge.
+Run the processes of a :class:`~.plan.RunConfig`: start, watch, restart, stop, judge.
 
 Every child gets its own process group and is stopped by PID (SIGINT, then SIGTERM, then
 SIGKILL) when the run ends, fails or is interrupted.  The host with the clock ends when the
 clock reaches the horizon; a host without it ends at ``duration``, on SIGINT / SIGTERM, or
 when all its processes have exited.  The exit status is
-:func:`mas_sync_ros.verdict.exit_verdict`'s.
+:func:`mas_sync_ros.spawner.verdict.exit_verdict`'s.
 """
 
 from __future__ import annotations
@@ -20,18 +20,18 @@ import time
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from .build import byte_compile, executable, node_environment, package_environment
-from .core.codes import EXIT_DEGRADED, EXIT_OK, NODE_EXIT_CONFIG
-from .core.files import replace_json
-from .core.params import LOOPBACK_ADDRESS
-from .core.runkey import load_run_key, write_run_key
-from .core.tracefile import TRACE_FILE
-from .dds import (dds_environment, DISCOVERY_SERVER, server_environment,
-                  SUPER_CLIENT_PROFILE_FILE)
 from .plan import (DISCOVERY_SERVER_NODE, new_run_id, node_commands, node_scenario, RUN_KEY_FILE,
                    RunConfig, warm_design_cache)
-from .status import done as end_status, show as show_status
+from .statusline import done as end_status, show as show_status
 from .verdict import (check_reference, Ending, exit_verdict, merge_into_summary,
                       merge_plant_statistics, summary_reasons, verdict_line, verdict_record)
+from ..core.codes import EXIT_DEGRADED, EXIT_OK, NODE_EXIT_CONFIG
+from ..core.files import replace_json
+from ..core.params import LOOPBACK_ADDRESS
+from ..core.runkey import load_run_key, write_run_key
+from ..core.tracefile import TRACE_FILE
+from ..ros.dds import (dds_environment, DISCOVERY_SERVER, server_environment,
+                       SUPER_CLIENT_PROFILE_FILE)
 
 #: Grace periods when stopping children, [s].
 SIGINT_GRACE_S = 5.0
@@ -358,7 +358,7 @@ class Supervisor:
                 print('[spawn] duration reached', flush=True)
                 break
             time.sleep(WATCH_PERIOD_S)
-            # The live status line (mas_sync_ros/status.py).
+            # The live status line (mas_sync_ros/spawner/statusline.py).
             show_status(self.config.out, external_wait(self.config))
         end_status(self.config.out)
         clock_status = None if clock is None else clock.poll()
@@ -469,10 +469,10 @@ def supervise(config: RunConfig) -> int:
     freezes the links; the run goes on.  Both make the run degraded.  The death of the
     clock, the leader or the monitor, or a node refusing its configuration, ends the run.
     A lockstep run's records are compared with the sampled simulation of its links
-    (:func:`~mas_sync_ros.verdict.check_reference`): a difference makes it degraded.
+    (:func:`~mas_sync_ros.spawner.verdict.check_reference`): a difference makes it degraded.
 
     Returns EXIT_OK, EXIT_FAILED, EXIT_DEGRADED (last line ``[spawn] DEGRADED: <reasons>``)
-    or EXIT_INTERRUPTED (:func:`~mas_sync_ros.verdict.exit_verdict`).
+    or EXIT_INTERRUPTED (:func:`~mas_sync_ros.spawner.verdict.exit_verdict`).
     """
     config = with_run_id(config)
     out = config.out

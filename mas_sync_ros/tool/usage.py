@@ -6,7 +6,7 @@ import argparse
 import math
 from typing import NoReturn
 
-from .core.codes import EXIT_USAGE
+from ..core.codes import EXIT_USAGE
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -1,0 +1,1 @@
+"""The spawner: start a run's processes, watch them, judge the run (no ROS)."""

@@ -1,0 +1,1 @@
+"""The offline tool: the ``mas-sync`` command (simulate, design, report, compare)."""
