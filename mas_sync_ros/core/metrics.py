@@ -97,6 +97,60 @@ def _row_max(values: np.ndarray) -> np.ndarray:
     return out
 
 
+def _check_given(exact: Optional[Mapping[str, Any]], simulator: Optional[Mapping[str, Any]],
+                 distributed: Optional[Mapping[str, Any]]) -> None:
+    """Refuse (ValueError) a key of ``exact``, ``simulator``, ``distributed`` not theirs."""
+    for given, allowed, what in ((exact, TIME_KEYS, 'exact'),
+                                 (simulator, SIMULATOR_KEYS, 'simulator'),
+                                 (distributed, DISTRIBUTED_KEYS, 'distributed')):
+        unknown = sorted(set(given or ()) - set(allowed))
+        if unknown:
+            raise ValueError(f'summarize_records: {what} keys {unknown} are not summary keys')
+
+
+def _diverged_at(t: np.ndarray, max_err: np.ndarray) -> Optional[float]:
+    """Return the first record time whose largest error is inf or huge, [s] (None: none)."""
+    # A row without any report is NaN (missing, not diverged); inf or huge is diverged.
+    bad = np.isinf(max_err) | (np.nan_to_num(max_err) > DIVERGENCE_LIMIT)
+    return float(t[np.argmax(bad)]) if bad.any() else None
+
+
+def _reachability_times(true: np.ndarray, believed: np.ndarray,
+                        record_period: float) -> Dict[str, Any]:
+    """Return the :data:`TIME_KEYS` from the records (fractions of records, record counts)."""
+    n_agents = true.shape[1]
+    return {
+        'reachable_fraction': [float(v) for v in true.mean(axis=0)],
+        'believed_reachable_fraction': [float(v) for v in believed.mean(axis=0)],
+        'mean_unreachable_agents': float(np.mean(n_agents - true.sum(axis=1))),
+        'false_reachable_time_s': [float(v) * record_period
+                                   for v in (believed & ~true).sum(axis=0)],
+        'false_unreachable_time_s': [float(v) * record_period
+                                     for v in (~believed & true).sum(axis=0)],
+    }
+
+
+def _run_fields(sc: Scenario, seed: int, mode: str, simulated_s: float,
+                control_period_s: Optional[float]) -> Dict[str, Any]:
+    """Return the summary's first keys: what was run (scenario, seed, mode, periods)."""
+    return {
+        'scenario': sc.name,
+        'seed': int(seed),
+        'protocol': sc.control.protocol,
+        'gain': sc.control.gain,
+        'mode': mode,
+        'observer': sc.observer_c is not None,
+        'error_quantity': error_quantity(sc.observer_c is not None),
+        'state_labels': list(sc.plant.state_labels),
+        'horizon_s': float(sc.simulation.horizon),
+        'max_delay_ticks': int(sc.simulation.max_delay_ticks),
+        'simulated_s': simulated_s,
+        'n_agents': sc.n_agents,
+        'control_period_s': None if control_period_s is None else float(control_period_s),
+        'record_period_s': float(sc.simulation.record_period),
+    }
+
+
 def summarize_records(scenario: Scenario, records: RunRecords, *, seed: int, mode: str,
                       control_period_s: Optional[float], simulated_s: Optional[float] = None,
                       diverged_at_s: Optional[float] = None,
@@ -161,25 +215,16 @@ def summarize_records(scenario: Scenario, records: RunRecords, *, seed: int, mod
         If ``exact``, ``simulator`` or ``distributed`` holds a key that is not theirs.
 
     """
-    for given, allowed, what in ((exact, TIME_KEYS, 'exact'),
-                                 (simulator, SIMULATOR_KEYS, 'simulator'),
-                                 (distributed, DISTRIBUTED_KEYS, 'distributed')):
-        unknown = sorted(set(given or ()) - set(allowed))
-        if unknown:
-            raise ValueError(f'summarize_records: {what} keys {unknown} are not summary keys')
+    _check_given(exact, simulator, distributed)
     sc = scenario
     n_agents = sc.n_agents
     t = np.asarray(records.t, dtype=float)
-    err = np.asarray(records.error_norm, dtype=float)
     ref = np.asarray(records.leader_norm, dtype=float)
     true = np.asarray(records.true, dtype=bool)
-    believed = np.asarray(records.believed, dtype=bool)
     gain = np.asarray(records.gain, dtype=float)
-    max_err = _row_max(err)
+    max_err = _row_max(np.asarray(records.error_norm, dtype=float))
     if diverged_at_s is None:
-        # A row without any report is NaN (missing, not diverged); inf or huge is diverged.
-        bad = np.isinf(max_err) | (np.nan_to_num(max_err) > DIVERGENCE_LIMIT)
-        diverged_at_s = float(t[np.argmax(bad)]) if bad.any() else None
+        diverged_at_s = _diverged_at(t, max_err)
     diverged = diverged_at_s is not None
     simulated = float(t[-1]) if simulated_s is None else float(simulated_s)
     at = {}
@@ -190,33 +235,12 @@ def summarize_records(scenario: Scenario, records: RunRecords, *, seed: int, mod
     final_ref = float(ref[-1])
     final = max_err[-1]
     record_period = float(sc.simulation.record_period)
-    times = {
-        'reachable_fraction': [float(v) for v in true.mean(axis=0)],
-        'believed_reachable_fraction': [float(v) for v in believed.mean(axis=0)],
-        'mean_unreachable_agents': float(np.mean(n_agents - true.sum(axis=1))),
-        'false_reachable_time_s': [float(v) * record_period
-                                   for v in (believed & ~true).sum(axis=0)],
-        'false_unreachable_time_s': [float(v) * record_period
-                                     for v in (~believed & true).sum(axis=0)],
-    }
+    times = _reachability_times(true, np.asarray(records.believed, dtype=bool), record_period)
     times.update(exact or {})
     gains = np.full(n_agents, np.nan) if final_gains is None else np.asarray(final_gains,
                                                                              dtype=float)
     summary: Dict[str, Any] = {
-        'scenario': sc.name,
-        'seed': int(seed),
-        'protocol': sc.control.protocol,
-        'gain': sc.control.gain,
-        'mode': mode,
-        'observer': sc.observer_c is not None,
-        'error_quantity': error_quantity(sc.observer_c is not None),
-        'state_labels': list(sc.plant.state_labels),
-        'horizon_s': float(sc.simulation.horizon),
-        'max_delay_ticks': int(sc.simulation.max_delay_ticks),
-        'simulated_s': simulated,
-        'n_agents': n_agents,
-        'control_period_s': None if control_period_s is None else float(control_period_s),
-        'record_period_s': record_period,
+        **_run_fields(sc, seed, mode, simulated, control_period_s),
         'records': int(len(t)),
         'final_max_error': None if diverged else _number(final),
         'final_max_relative_error': (_number(final / final_ref)
