@@ -116,6 +116,19 @@ def _fmt(mat: np.ndarray) -> str:
 def cmd_design(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, args.set or ())
     design = scenario_design(sc)
+    _print_design(sc, design)
+    _print_sampling(sc, design)
+    _print_protocol(sc)
+    if sc.observer_c is not None:
+        print('(Theorems 1-2 are stated for the control law; Corollary 2 is their dual and '
+              'gives no separate numbers)')
+        return 0
+    _print_theorems(sc, design)
+    return 0
+
+
+def _print_design(sc, design) -> None:
+    """Print the plant, the gain design (K, P, calK) and its checks."""
     plant = sc.plant
     acl = design.closed_loop(plant.A, plant.B)
     print(f'scenario {sc.name}: plant {plant.name} (n={plant.n}, m={plant.m}), '
@@ -135,6 +148,11 @@ def cmd_design(args: argparse.Namespace) -> int:
         print('calK = P^-1 C^T K^T P^2 K (n x p, acting on zeta) =\n' + _fmt(design.calK))
     else:
         print('calK = K K^T B^T P =\n' + _fmt(design.calK))
+
+
+def _print_sampling(sc, design) -> None:
+    """Print the sampled loop's gain limit and cap, and the decay the design can reach."""
+    plant = sc.plant
     h = sc.simulation.control_period
     g_crit = zoh_critical_gain(plant, design, h)
     print(f'ZOH critical scalar gain at h = {h:g} s: {g_crit:.5g}')
@@ -147,18 +165,17 @@ def cmd_design(args: argparse.Namespace) -> int:
     print(f'error growth when cut off {lim.open_loop_growth:.4g} 1/s; best decay when reachable '
           f'{lim.best_closed_loop_decay:.4g} 1/s (scalar loop gain {lim.gain_at_best:.4g}{edge});'
           f' break-even reachable fraction {lim.break_even_reachable_fraction:.1%}')
-    _print_protocol(sc)
-    if sc.observer_c is not None:
-        print('(Theorems 1-2 are stated for the control law; Corollary 2 is their dual and '
-              'gives no separate numbers)')
-        return 0
+
+
+def _print_theorems(sc, design) -> None:
+    """Print Theorems 1 and 2's quantities and whether their conditions hold."""
     links = sc.links
     if isinstance(links, ExponentialLinks):
         lam, mu = links.failure_rate, links.repair_rate
     else:
         lam, mu = 1.0, 1.0
         print('(links are not exponential: m_c below uses lambda = mu = 1 for illustration)')
-    tq = theorem_quantities(plant, sc.topology, design, sc.control.kappa, lam, mu)
+    tq = theorem_quantities(sc.plant, sc.topology, design, sc.control.kappa, lam, mu)
     print(f'Theta (Lemma 1, scaled so sym(Theta H) > k* I): diag = {np.round(tq.theta, 4)}')
     print(f'  min eig sym(Theta H) = {tq.sym_theta_h_min_eig:.4g}; |eig H| in '
           f'[{tq.h_min_abs_eig:.4g}, {tq.h_max_abs_eig:.4g}]')
@@ -181,7 +198,6 @@ def cmd_design(args: argparse.Namespace) -> int:
         print('  (a condition that does not hold means that the theorem does not guarantee '
               'convergence for this scenario; a run may still converge: mas-sync simulate '
               'shows whether it does)')
-    return 0
 
 
 #: What each protocol's weights are and which of the paper's results speak for it.
@@ -300,6 +316,17 @@ def build_parser() -> argparse.ArgumentParser:
         prog='mas-sync', description='Multi-agent synchronization under failing links with '
         'the network transformation mapping: centralized simulation and gain design.')
     sub = parser.add_subparsers(dest='command', required=True)
+    _add_simulate(sub)
+    _add_design(sub)
+    _add_report(sub)
+    _add_compare(sub)
+    _add_bag_recover(sub)
+    _add_scenarios(sub)
+    return parser
+
+
+def _add_simulate(sub) -> None:
+    """Add the ``simulate`` command."""
     p = sub.add_parser('simulate', help='run the centralized simulator')
     p.add_argument('scenario', help='packaged scenario name or YAML path')
     p.add_argument('--seed', type=int, default=1, help='seed of links and initial states '
@@ -327,11 +354,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help='trace.csv or trace.parquet (needs pyarrow); auto (the default): '
                    f'Parquet from {AUTO_PARQUET_MIN_ROWS:,} rows (agents + 1 times records) on')
     p.set_defaults(func=cmd_simulate)
+
+
+def _add_design(sub) -> None:
+    """Add the ``design`` command."""
     p = sub.add_parser('design', help='print the gain design and Theorem 1-2 quantities')
     p.add_argument('scenario', help='packaged scenario name or YAML path')
     p.add_argument('--set', action='append', metavar='KEY=VALUE',
                    help='override a scenario key, as simulate --set does')
     p.set_defaults(func=cmd_design)
+
+
+def _add_report(sub) -> None:
+    """Add the ``report`` command."""
     p = sub.add_parser('report', help='write the figures of a run directory (PNG)')
     p.add_argument('run_dir', help='a run directory (distributed or simulated)')
     p.add_argument('--agent', type=int, default=None,
@@ -348,6 +383,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f'most frames of network.gif (default {MAX_FRAMES}; a longer run is '
                    'drawn every few records)')
     p.set_defaults(func=cmd_report)
+
+
+def _add_compare(sub) -> None:
+    """Add the ``compare`` command."""
     p = sub.add_parser('compare', help='largest relative error difference of two runs, '
                        f'{DIFFERENCE_FORMULA}',
                        epilog='exit status: 0 equal within the tolerance over the same time '
@@ -365,14 +404,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help='accept missing agent-records and different time spans (exit 0 if '
                    'the common records are equal)')
     p.set_defaults(func=cmd_compare)
+
+
+def _add_bag_recover(sub) -> None:
+    """Add the ``bag-recover`` command."""
     p = sub.add_parser('bag-recover', help="rebuild a killed monitor's bag (RUN_DIR/bag) "
                        'from its unfinished MCAP file')
     p.add_argument('bag', help='the bag directory (RUN_DIR/bag)')
     p.add_argument('--out', help='new bag directory (default BAG_recovered)')
     p.set_defaults(func=cmd_bag_recover)
+
+
+def _add_scenarios(sub) -> None:
+    """Add the ``scenarios`` command."""
     p = sub.add_parser('scenarios', help='list the packaged scenarios')
     p.set_defaults(func=cmd_scenarios)
-    return parser
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
