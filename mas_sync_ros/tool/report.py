@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, Mapping, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 
@@ -78,8 +78,7 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / 'report'
     summary, tr = read_run(run_dir)
-    t, err = tr['t'], tr['error_norm'][:, 1:]
-    n = err.shape[1]
+    n = tr['error_norm'].shape[1] - 1
     if agent is None:
         k = DEFAULT_AGENT if DEFAULT_AGENT <= n else 1
     elif 1 <= agent <= n:
@@ -87,10 +86,33 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
     else:
         raise ValueError(f'--agent {agent}: the run has agents 1..{n}')
     out.mkdir(parents=True, exist_ok=True)
-    title = _title(run_dir)
-    words = axis_words(run_dir)
-    written = []
+    page = _Page(plt, out, _title(run_dir), axis_words(run_dir), tr['t'])
+    written = [_errors_grid(page, tr), _unreachable(page, tr), _agent_reachability(page, tr, k),
+               _gains(page, tr)]
+    labels = _state_labels(summary, tr)
+    written += [_leader(page, tr, labels), _agent_states(page, tr, k, labels)]
+    if against is not None:
+        others = [Path(against)] if isinstance(against, (str, Path)) else \
+            [Path(a) for a in against]
+        written.append(versus([run_dir] + others, out / 'versus.png')[0])
+    return written
 
+
+class _Page(NamedTuple):
+    """What every figure of a report shares: pyplot, the folder, title, words, times."""
+
+    plt: object
+    out: Path
+    title: str
+    words: Dict[str, str]
+    t: np.ndarray
+
+
+def _errors_grid(page: _Page, tr) -> Path:
+    """Draw every agent's error, one panel each (errors_grid.png)."""
+    plt, t, words = page.plt, page.t, page.words
+    err = tr['error_norm'][:, 1:]
+    n = err.shape[1]
     rows, cols = grid_shape(n)
     fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 1.7 * rows), sharex=True,
                              sharey=True, squeeze=False)
@@ -104,47 +126,68 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
         ax.tick_params(labelsize=7)
     fig.supxlabel('time [s]')
     fig.supylabel(f"{words['error']} {words['err_sym']}")
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(page.title, fontsize=9)
     fig.tight_layout()
-    written.append(_save(fig, out / 'errors_grid.png', plt))
+    return _save(fig, page.out / 'errors_grid.png', plt)
 
+
+def _unreachable(page: _Page, tr) -> Path:
+    """Draw how many agents have no path from the leader over time (unreachable.png)."""
+    plt = page.plt
     true = tr['reachable_true'][:, 1:]
     fig, ax = plt.subplots(figsize=(7, 3))
-    ax.step(t, np.nansum(true == 0, axis=1), where='post', lw=0.8)
+    ax.step(page.t, np.nansum(true == 0, axis=1), where='post', lw=0.8)
     ax.set_xlabel('time [s]')
     ax.set_ylabel('agents without a path from the leader')
-    ax.set_ylim(0, n)
-    ax.set_title(title, fontsize=9)
+    ax.set_ylim(0, true.shape[1])
+    ax.set_title(page.title, fontsize=9)
     fig.tight_layout()
-    written.append(_save(fig, out / 'unreachable.png', plt))
+    return _save(fig, page.out / 'unreachable.png', plt)
 
+
+def _agent_reachability(page: _Page, tr, k: int) -> Path:
+    """Draw agent ``k``'s true and announced reachability and error (agent_<k>.png)."""
+    plt, t, words = page.plt, page.t, page.words
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
-    a1.step(t, true[:, k - 1], where='post', label='true (BFS)', lw=1.0)
+    a1.step(t, tr['reachable_true'][:, k], where='post', label='true (BFS)', lw=1.0)
     a1.step(t, tr['reachable'][:, k], where='post', label='announced (Algorithm 1)', lw=0.8,
             ls='--')
     a1.set_ylabel('reachable')
     a1.set_yticks([0, 1])
     a1.legend(fontsize=7, loc='upper right')
-    a2.semilogy(t, np.maximum(err[:, k - 1], LOG_FLOOR), lw=0.8)
+    a2.semilogy(t, np.maximum(tr['error_norm'][:, k], LOG_FLOOR), lw=0.8)
     a2.set_xlabel('time [s]')
     a2.set_ylabel(words['error'])
-    a1.set_title(f'agent {k}: {title}', fontsize=9)
+    a1.set_title(f'agent {k}: {page.title}', fontsize=9)
     fig.tight_layout()
-    written.append(_save(fig, out / f'agent_{k}.png', plt))
+    return _save(fig, page.out / f'agent_{k}.png', plt)
 
-    gains = tr['gain'][:, 1:]
+
+def _gains(page: _Page, tr) -> Path:
+    """Draw every agent's applied coupling gain (gains.png)."""
+    plt = page.plt
     fig, ax = plt.subplots(figsize=(7, 3))
-    ax.plot(t, gains, lw=0.6)
+    ax.plot(page.t, tr['gain'][:, 1:], lw=0.6)
     ax.set_xlabel('time [s]')
     ax.set_ylabel('coupling gain (applied)')
-    ax.set_title(title, fontsize=9)
+    ax.set_title(page.title, fontsize=9)
     fig.tight_layout()
-    written.append(_save(fig, out / 'gains.png', plt))
+    return _save(fig, page.out / 'gains.png', plt)
 
-    x0 = tr['x'][:, 0]
+
+def _state_labels(summary: Mapping, tr) -> List[str]:
+    """Return the state's labels: the summary's, else the trace's column names."""
+    n = tr['x'].shape[2]
     labels = summary.get('state_labels') or []
-    if len(labels) != x0.shape[1] or not all(isinstance(v, str) for v in labels):
-        labels = tr['columns'][2:2 + x0.shape[1]]
+    if len(labels) != n or not all(isinstance(v, str) for v in labels):
+        labels = tr['columns'][2:2 + n]
+    return labels
+
+
+def _leader(page: _Page, tr, labels: Sequence[str]) -> Path:
+    """Draw the leader's state, component by component, and its norm (leader.png)."""
+    plt, t, words = page.plt, page.t, page.words
+    x0 = tr['x'][:, 0]
     fig, ax = plt.subplots(figsize=(7, 3))
     for c in range(x0.shape[1]):
         ax.plot(t, x0[:, c], lw=0.8, label=labels[c])
@@ -152,12 +195,15 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
     ax.set_xlabel('time [s]')
     ax.set_ylabel(words['leader'])
     ax.legend(fontsize=7, ncol=3)
-    ax.set_title(f"{words['ref_title']}: {title}", fontsize=9)
+    ax.set_title(f"{words['ref_title']}: {page.title}", fontsize=9)
     fig.tight_layout()
-    written.append(_save(fig, out / 'leader.png', plt))
+    return _save(fig, page.out / 'leader.png', plt)
 
-    # One agent's state (or estimate) beside the leader's, component by component.
-    xk = tr['x'][:, k]
+
+def _agent_states(page: _Page, tr, k: int, labels: Sequence[str]) -> Path:
+    """Draw one agent's state (or estimate) beside the leader's (states_agent_<k>.png)."""
+    plt, t, words = page.plt, page.t, page.words
+    x0, xk = tr['x'][:, 0], tr['x'][:, k]
     fig, axes = plt.subplots(x0.shape[1], 1, figsize=(7, 1.4 * x0.shape[1] + 0.6),
                              sharex=True, squeeze=False)
     for c in range(x0.shape[1]):
@@ -168,15 +214,10 @@ def report(run_dir: Path, out_dir: Optional[Path] = None, agent: Optional[int] =
         ax.tick_params(labelsize=7)
     axes[0][0].legend(fontsize=7, loc='upper left')
     axes[-1][0].set_xlabel('time [s]')
-    axes[0][0].set_title(f"agent {k}'s {words['agent_state']} and x_0\n{title}", fontsize=9)
+    axes[0][0].set_title(f"agent {k}'s {words['agent_state']} and x_0\n{page.title}",
+                         fontsize=9)
     fig.tight_layout()
-    written.append(_save(fig, out / f'states_agent_{k}.png', plt))
-
-    if against is not None:
-        others = [Path(against)] if isinstance(against, (str, Path)) else \
-            [Path(a) for a in against]
-        written.append(versus([run_dir] + others, out / 'versus.png')[0])
-    return written
+    return _save(fig, page.out / f'states_agent_{k}.png', plt)
 
 
 #: Line styles of the runs of one versus figure, in order (cycled beyond four).
