@@ -11,6 +11,9 @@ import numpy as np
 
 from .difference import describe
 from .gains import zoh_gain_cap
+from .reasons import (DIVERGED, FOREIGN_WRITERS, LATENESS, LINKS_SILENT, MISSING_RECORDS,
+                      PLANT_LATE, PLANT_REFUSED, PLANT_SILENT, Reason, REFERENCE_CHECK,
+                      REJECTED_MESSAGES, STOPPED_EARLY)
 from .results import DIVERGENCE_LIMIT, SimulationResult
 from .scenario import Scenario
 from .tracefile import (choose_trace_format, LINKS_FILE, PARQUET_TRACE_FILE, read_run,
@@ -371,7 +374,7 @@ def _record_period(summary: Mapping[str, Any]) -> Optional[float]:
     return None
 
 
-def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
+def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[Reason]]:
     """
     Whether a run's results are incomplete or suspect, and why, from its ``summary.json``.
 
@@ -390,8 +393,8 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
 
     Returns
     -------
-    (bool, list of str)
-        ``degraded`` and one reason per finding, with its counts.
+    (bool, list of Reason)
+        ``degraded`` and one reason per finding, with its counts (a ``str``: its text).
 
     """
     reasons = []
@@ -400,38 +403,41 @@ def degradation(summary: Mapping[str, Any]) -> Tuple[bool, List[str]]:
         worst = sorted((n, i + 1) for i, n in enumerate(missing) if n > 0)[::-1]
         shown = ', '.join(f'agent {i}: {n}' for n, i in worst[:REASON_AGENTS_SHOWN])
         more = ', ...' if len(worst) > REASON_AGENTS_SHOWN else ''
-        reasons.append(f'missing_records: {sum(missing)} agent-records missing '
-                       f'({shown}{more})')
+        reasons.append(Reason(MISSING_RECORDS, f'{sum(missing)} agent-records missing '
+                                               f'({shown}{more})'))
     late = summary.get('lateness') or {}
     ticks, n_late = int(late.get('agent_ticks') or 0), int(late.get('late_or_missing') or 0)
     if ticks > 0 and n_late > 0:
         fraction = n_late / ticks
         if str(summary.get('mode', '')).endswith('lockstep'):
-            reasons.append(f'lateness: {n_late} of {ticks} agent-ticks had a late or missing '
-                           'input (a lockstep run allows none)')
+            reasons.append(Reason(LATENESS, f'{n_late} of {ticks} agent-ticks had a late or '
+                                            'missing input (a lockstep run allows none)'))
         elif fraction > REALTIME_LATE_FRACTION_LIMIT:
-            reasons.append(f'lateness: {n_late} of {ticks} agent-ticks ({fraction:.1%}) had a '
-                           f'late or missing input (limit {REALTIME_LATE_FRACTION_LIMIT:.0%})')
+            reasons.append(Reason(LATENESS, f'{n_late} of {ticks} agent-ticks ({fraction:.1%}) '
+                                            'had a late or missing input (limit '
+                                            f'{REALTIME_LATE_FRACTION_LIMIT:.0%})'))
     foreign = summary.get('foreign_writers') or {}
     if foreign:
-        reasons.append(f'foreign_writers: {len(foreign)} topics had writers that are not the '
-                       f'run\'s ({", ".join(sorted(foreign)[:3])})')
+        topics = ', '.join(sorted(foreign)[:3])
+        reasons.append(Reason(FOREIGN_WRITERS, f'{len(foreign)} topics had writers that are '
+                                               f"not the run's ({topics})"))
     silent = float(summary.get('links_silent_s') or 0.0)
     if silent > 0:
-        reasons.append(f'links_silent: for {silent:g} s of the run no link state had come from '
-                       'the fault injector for longer than it may be late (hung or too slow?): '
-                       'the followers may have used frozen links')
+        reasons.append(Reason(LINKS_SILENT, f'for {silent:g} s of the run no link state had '
+                                            'come from the fault injector for longer than it '
+                                            'may be late (hung or too slow?): the followers '
+                                            'may have used frozen links'))
     rejected = int(summary.get('rejected_messages') or 0)
     if rejected > 0:
-        reasons.append(f'rejected_messages: {rejected} messages rejected')
+        reasons.append(Reason(REJECTED_MESSAGES, f'{rejected} messages rejected'))
     horizon, simulated = summary.get('horizon_s'), summary.get('simulated_s')
     if horizon is not None and simulated is not None:
         period = _record_period(summary) or 0.0
         if float(simulated) < float(horizon) - period - 1e-9:
-            reasons.append(f'stopped early: {float(simulated):g} of {float(horizon):g} s '
-                           f'simulated ({summary.get("records", "?")} records)')
+            reasons.append(Reason(STOPPED_EARLY, f'{float(simulated):g} of {float(horizon):g} s '
+                                  f'simulated ({summary.get("records", "?")} records)'))
     if summary.get('diverged'):
-        reasons.append('diverged: the error exceeded the divergence bound')
+        reasons.append(Reason(DIVERGED, 'the error exceeded the divergence bound'))
     check = summary.get('reference_check')
     if check and not check.get('equal'):
         reasons.append(reference_reason(check))
@@ -444,7 +450,7 @@ def _plant_owner(agent: str) -> str:
     return "the leader's" if str(agent) == '0' else f"agent {agent}'s"
 
 
-def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[str]:
+def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[Reason]:
     """
     Return the degradation reasons of the followers' external plants (``summary.json`` plants).
 
@@ -460,8 +466,9 @@ def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[str]:
                           f"{p['silent_intervals']} time(s), {p.get('held_ticks', 0)} ticks held"
                           for a, p in silent[:REASON_AGENTS_SHOWN])
         more = ', ...' if len(silent) > REASON_AGENTS_SHOWN else ''
-        reasons.append(f'plant_silent: {shown}{more} silent beyond the plant timeout (held '
-                       'meanwhile: an agent at a zero command, the leader at its newest state)')
+        reasons.append(Reason(PLANT_SILENT, f'{shown}{more} silent beyond the plant timeout '
+                                            '(held meanwhile: an agent at a zero command, the '
+                                            'leader at its newest state)'))
     refused = {a: p.get('refused') or {} for a, p in plants.items()}
     total = sum(int(n) for r in refused.values() for n in r.values())
     if total:
@@ -469,28 +476,28 @@ def plant_reasons(plants: Mapping[str, Any], lockstep: bool) -> List[str]:
         shown = ', '.join(('the leader' if a == '0' else f'agent {a}') + ': ' +
                           ', '.join(f'{k} {n}' for k, n in sorted(refused[a].items()))
                           for _, a in worst[:REASON_AGENTS_SHOWN])
-        reasons.append(f'plant_refused: {total} joint states refused ({shown})')
+        reasons.append(Reason(PLANT_REFUSED, f'{total} joint states refused ({shown})'))
     used = sum(int(p.get('states_used') or 0) for p in plants.values())
     late = sum(int(p.get('late') or 0) for p in plants.values())
     if used and late and (lockstep or late / used > REALTIME_LATE_FRACTION_LIMIT):
-        reasons.append(f'plant_late: {late} of {used} plant states used were late '
-                       f'({late / used:.1%})')
+        reasons.append(Reason(PLANT_LATE, f'{late} of {used} plant states used were late '
+                                          f'({late / used:.1%})'))
     return reasons
 
 
-def reference_reason(check: Mapping[str, Any]) -> str:
+def reference_reason(check: Mapping[str, Any]) -> Reason:
     """Return the degradation reason of a failed :mod:`~mas_sync_ros.core.reference` check."""
     if check.get('error'):
-        return f'reference_check: not made ({check["error"]})'
+        return Reason(REFERENCE_CHECK, f'not made ({check["error"]})')
     largest = 'no agent-record compared'
     if check.get('max_difference') is not None:
         who = 'the leader' if check.get('agent') == 0 else f'agent {check.get("agent")}'
         largest = (f'{describe(check["max_difference"])} ({who} at '
                    f'{check.get("t_s"):g} s), {check.get("differing_agents")} agents beyond '
                    f'{check.get("tolerance"):g}')
-    return (f'reference_check: the records differ from the sampled simulation of the same '
-            f'links: {largest}; {check.get("believed_mismatches")} believed reachabilities '
-            'differ')
+    return Reason(REFERENCE_CHECK, f'the records differ from the sampled simulation of the '
+                  f'same links: {largest}; {check.get("believed_mismatches")} believed '
+                  'reachabilities differ')
 
 
 def with_degradation(summary: Dict[str, Any]) -> Dict[str, Any]:
