@@ -11,7 +11,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .report import DEFAULT_AGENT, MAX_FRAMES
+from .animation import MAX_FRAMES
+from .report import DEFAULT_AGENT
 from .usage import finite_float, OneLineParser
 from ..core.codes import EXIT_DEGRADED, EXIT_USAGE
 from ..core.configdigest import check_seed
@@ -238,7 +239,8 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report import animate, report
+    from .animation import animate
+    from .report import report
     out = Path(args.out) if args.out else None
     if args.frames < 1:
         raise ScenarioError(f'report: --frames {args.frames}: give 1 or more')

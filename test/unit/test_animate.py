@@ -9,9 +9,9 @@ from mas_sync_ros.core.metrics import write_run
 from mas_sync_ros.core.scenario import load_scenario
 from mas_sync_ros.core.simulate import simulate
 from mas_sync_ros.core.tracefile import read_trace
+from mas_sync_ros.tool.animation import (animate, ANIMATION_FILE, animation_frames,
+                                         ffmpeg_executable, VIDEO_FILE)
 from mas_sync_ros.tool.cli import main as cli_main
-from mas_sync_ros.tool.report import animate, ANIMATION_FILE, animation_frames, ffmpeg_executable
-from mas_sync_ros.tool.report import VIDEO_FILE
 import numpy as np  # noqa: I100, I201 (the ament linter's order)
 import pytest
 
