@@ -362,7 +362,13 @@ class Supervisor:
             show_status(self.config.out, external_wait(self.config))
         end_status(self.config.out)
         clock_status = None if clock is None else clock.poll()
-        await_monitor(self.group.procs.get(MONITOR_NODE), interrupted, self.config.out)
+        if failed is None and not interrupted():
+            failed = self._look()  # a node the run needs that died as the clock ended
+        if failed is None:
+            # A run that lost a node it needs has no final record to wait for (and an
+            # external plant's states would keep the recording growing): it is stopped now,
+            # the monitor saving what it has.
+            await_monitor(self.group.procs.get(MONITOR_NODE), interrupted, self.config.out)
         # A signal while the monitor ends still interrupts the run.
         return Ending(bool(interrupted()), failed, clock_status)
 

@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 from mas_sync_ros.core import codes
 from mas_sync_ros.core.tracefile import read_trace
@@ -246,3 +247,57 @@ def test_a_silent_leader_robot_is_held_at_its_newest_state_and_reported(prefix, 
     assert still.sum() >= 20, still.sum()
     log = (out / 'logs' / 'leader.log').read_text()
     assert log.count("the leader's plant has been silent") == 1 and 'speaks again' in log
+
+
+def _pid_of(executable, out):
+    """The pid of the run's process of ``executable`` (its command line names ``out``)."""
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        # A node's executable is a Python script: python, then its path.
+        if any(a.endswith(executable.encode()) for a in argv[:2]) and \
+                any(str(out).encode() in a for a in argv):
+            return int(entry.name)
+    return None
+
+
+def test_a_dead_leader_ends_a_run_whose_robots_go_on_publishing(prefix, tmp_path):
+    # The robots keep their joint states coming (the monitor's bag grows with them), so the
+    # spawner must not wait for the monitor to finish a run that has lost its leader.
+    domain = _domain(39)
+    stand_in = _stand_in(prefix, tmp_path, domain, '--agents', '0-4')
+    out = tmp_path / 'run'
+    env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix), '--scenario',
+            'paper_motors_4', '--mode', 'realtime', '--horizon', '60', '--domain-id',
+            str(domain), '--out', str(out), '--plant', 'external', '--leader-plant', 'external']
+    log = open(tmp_path / 'spawn.log', 'w')
+    spawner = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+    try:
+        leader = None
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and spawner.poll() is None:
+            trace = out / 'trace.csv'
+            if trace.exists() and trace.stat().st_size > 20000:  # under way
+                leader = _pid_of('lib/mas_sync_ros/leader', out)
+                break
+            time.sleep(0.2)
+        assert leader is not None, (tmp_path / 'spawn.log').read_text()[-2000:]
+        os.kill(leader, 9)
+        killed = time.monotonic()
+        code = spawner.wait(timeout=300)
+        ended_s = time.monotonic() - killed
+    finally:
+        _stop(spawner)
+        _stop(stand_in)
+    text = (tmp_path / 'spawn.log').read_text()
+    assert code == codes.EXIT_FAILED, text[-2000:]
+    assert 'leader exited with status' in text
+    # Within the SIGINT grace of the stop, not the monitor's 600 s wait.
+    assert ended_s < 60, (ended_s, text[-2000:])
+    assert json.loads((out / 'summary.json').read_text())['records'] > 0  # saved at the stop
