@@ -272,7 +272,7 @@ def test_a_dead_leader_ends_a_run_whose_robots_go_on_publishing(prefix, tmp_path
     stand_in = _stand_in(prefix, tmp_path, domain, '--agents', '0-4')
     out = tmp_path / 'run'
     env = build.package_environment(prefix, loopback_environment(domain, tmp_path / 'dds'))
-    argv = [sys.executable, '-m', 'mas_sync_ros.spawn', '--prefix', str(prefix), '--scenario',
+    argv = [sys.executable, '-m', 'mas_sync_ros.spawner', '--prefix', str(prefix), '--scenario',
             'paper_motors_4', '--mode', 'realtime', '--horizon', '60', '--domain-id',
             str(domain), '--out', str(out), '--plant', 'external', '--leader-plant', 'external']
     log = open(tmp_path / 'spawn.log', 'w')

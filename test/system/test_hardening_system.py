@@ -18,7 +18,8 @@ import pytest
     ('clock', 'tick_timeout:=0.0', 'tick_timeout out of range'),
     ('follower', 'plant:=sometimes', "plant: 'sometimes' is not one of internal, external"),
     ('follower', 'plant_timeout:=0.0', 'plant_timeout out of range'),
-    ('plant', 'agent_id:=0', 'agent_id out of range'),
+    ('plant', 'agent_id:=-1', 'agent_id out of range'),  # 0 is the leader's plant
+    ('leader', 'plant:=sometimes', "plant: 'sometimes' is not one of internal, external"),
 ])
 def test_a_node_parameter_out_of_range_is_one_fatal_line(prefix, tmp_path, node, parameter,
                                                          words):
