@@ -36,7 +36,7 @@ from ..core.scenario import Scenario
 from ..core.stepping import ClockGuard
 from ..ros.codec import SampleCodec
 from ..ros.headers import LEADER_FRAME, run_frame
-from ..ros.messages import DecodeError, output_labels
+from ..ros.messages import DecodeError, joint_state_parts, output_labels
 from ..ros.topics import (agent_measurement_topic, CHANNEL_MEASUREMENT, LEADER_NAMESPACE,
                           PLANT_QOS, STATE_QOS, TOPIC_CLOCK, TOPIC_LEADER_STATE)
 
@@ -189,13 +189,11 @@ class Leader(RunNode):
 
     def on_plant_state(self, msg: JointState) -> None:
         """Offer a joint state of the leader's plant (refusals counted, logged)."""
-        try:
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            names, position, velocity = list(msg.name), msg.position, msg.velocity
-        except (AttributeError, TypeError):  # pragma: no cover - rclpy gives a JointState
+        parts = joint_state_parts(msg)
+        if parts is None:
             self.stepper.plant.count_refused(0, MALFORMED)
             return
-        step = self.stepper.offer(names, position, velocity, stamp, self._wall())
+        step = self.stepper.offer(*parts, self._wall())
         if step.rejected:
             self.get_logger().warning(
                 f"refused a joint state from the leader's plant: {step.rejected} "

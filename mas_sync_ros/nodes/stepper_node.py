@@ -51,7 +51,7 @@ from ..core.tells import ConflictTell
 from ..ros.cdr import done_frame, encode_tick_done
 from ..ros.codec import LinkStateCodec, SampleCodec
 from ..ros.headers import agent_id_of, base_frame, LEADER_FRAME, run_frame
-from ..ros.messages import BAD_MAC, DecodeError, output_labels, RUN_ID
+from ..ros.messages import BAD_MAC, DecodeError, joint_state_parts, output_labels, RUN_ID
 from ..ros.topics import (agent_measurement_topic, agent_state_topic, CHANNEL_MEASUREMENT,
                           PLANT_QOS, TICK_DONE_QOS, TOPIC_LEADER_STATE, TOPIC_LINKS,
                           TOPIC_TICK_DONE)
@@ -314,13 +314,11 @@ class StepperNode(RunNode):
 
     def on_plant_state(self, index: int, msg: JointState) -> None:
         """Offer a hosted agent's joint state from its plant (refusals counted, logged)."""
-        try:
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            names, position, velocity = list(msg.name), msg.position, msg.velocity
-        except (AttributeError, TypeError):  # pragma: no cover - rclpy gives a JointState
+        parts = joint_state_parts(msg)
+        if parts is None:
             self.stepper.plants.count_refused(index, MALFORMED)
             return
-        out = self.stepper.on_plant_state(index, names, position, velocity, stamp)
+        out = self.stepper.on_plant_state(index, *parts)
         if out.rejected:
             self.get_logger().warning(
                 f'refused a joint state from the plant of agent {self.spec.agent_ids[index]}: '

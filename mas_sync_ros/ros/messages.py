@@ -255,6 +255,20 @@ def msg_to_links(msg: JointState, arcs: np.ndarray,
     return from_time(msg.header.stamp), values == 1.0
 
 
+def joint_state_parts(msg: JointState) -> Optional[Tuple[list, Sequence[float],
+                                                         Sequence[float], float]]:
+    """
+    Return ``(name, position, velocity, stamp_s)`` of an external plant's joint state.
+
+    None for a message that is not a JointState at all (the caller counts it ``malformed``).
+    """
+    try:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        return list(msg.name), msg.position, msg.velocity, stamp
+    except (AttributeError, TypeError):  # pragma: no cover - rclpy gives a JointState
+        return None
+
+
 def output_labels(C: np.ndarray, state_labels: Sequence[str]) -> Tuple[str, ...]:
     """
     Names of the outputs ``y = C x``: a row picking one state is named after it.
