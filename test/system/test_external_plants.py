@@ -250,7 +250,7 @@ def test_a_silent_leader_robot_is_held_at_its_newest_state_and_reported(prefix, 
 
 
 def _pid_of(executable, out):
-    """The pid of the run's process of ``executable`` (its command line names ``out``)."""
+    """Return the pid of the run's process of ``executable`` (its command line names ``out``)."""
     for entry in Path('/proc').iterdir():
         if not entry.name.isdigit():
             continue

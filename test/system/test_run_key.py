@@ -165,11 +165,19 @@ def test_nodes_with_different_keys_refuse_each_other_by_hand(prefix, tmp_path):
 
 
 def test_the_readme_run_by_hand_with_a_key_ends_complete_and_equal(prefix, tmp_path):
-    """The README's key command, and its ``-p run_key_file:=`` on every node."""
+    """
+    The key command for runs by hand, and its ``-p run_key_file:=`` on every node.
+
+    The README's by-hand section links docs/distributed.md "Runs started by hand" for them.
+    """
     readme = by_hand.README.read_text()
+    assert 'docs/distributed.md#runs-started-by-hand' in readme
+    docs = (by_hand.README.parent / 'docs' / 'distributed.md').read_text()
+    section = docs[docs.index('## Runs started by hand'):]
+    section = section[:section.index('\n## ', 1)]
     # As rendered: a line break inside a code span is a space.
-    make = ' '.join(re.search(r'`(\(umask 077[^`]*)`', readme).group(1).split())
-    param = ' '.join(re.search(r'`(-p run_key_file:=[^`]*)`', readme).group(1).split())
+    make = ' '.join(re.search(r'`(\(umask 077[^`]*)`', section).group(1).split())
+    param = ' '.join(re.search(r'`(-p run_key_file:=[^`]*)`', section).group(1).split())
     work = tmp_path / 'work'
     work.mkdir()
     import subprocess
