@@ -64,8 +64,13 @@ def _environment(prefix, tmp_path):
     shim_dir = tmp_path / 'bin'
     shim_dir.mkdir(exist_ok=True)
     shim = shim_dir / 'ros2'
-    shim.write_text(ROS2_SHIM)
-    shim.chmod(0o755)
+    if not shim.exists():
+        # Written once per test and by rename: a terminal of this test may be running it
+        # already, and writing into an executable that runs fails (ETXTBSY).
+        part = shim_dir / 'ros2.part'
+        part.write_text(ROS2_SHIM)
+        part.chmod(0o755)
+        os.replace(part, shim)
     env = build.package_environment(prefix, dict(os.environ))
     env['PATH'] = f'{shim_dir}{os.pathsep}{env["PATH"]}'
     env['MAS_PREFIX'] = str(Path(prefix).resolve())

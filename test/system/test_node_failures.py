@@ -68,13 +68,18 @@ def run_with_kill(prefix, out, domain, needles, horizon, restart=False):
     return code
 
 
+#: Sim seconds of the restart case: a 3-agent lockstep run goes at 400-1000 ticks/s here, so
+#: 12 s were over (2.8 s wall) before the restarted process had discovered its peers.
+RESTART_HORIZON_S = 100.0
+
+
 @pytest.mark.parametrize('restart', [False, True])
 def test_a_killed_follower_degrades_the_run_and_the_others_go_on(
         prefix, tmp_path, capsys, restart):
     out = tmp_path / 'run'
     code = run_with_kill(prefix, out, runs.domain(21 + restart),
                          ['agent_id:=2', f'run_dir:={out}'],
-                         horizon=12.0 if restart else 5.0, restart=restart)
+                         horizon=RESTART_HORIZON_S if restart else 5.0, restart=restart)
     printed = capsys.readouterr()
     assert code == codes.EXIT_DEGRADED, printed.out + printed.err
     last = printed.out.strip().splitlines()[-1]
